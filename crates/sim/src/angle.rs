@@ -1,0 +1,58 @@
+//! Heading helpers: wrapping errors to (−π, π] and unwrapping headings along a path.
+use std::f64::consts::{PI, TAU};
+
+/// Wraps an angle to the half-open interval (−π, π].
+///
+/// Used for every heading error `θ − θ_r`, since the reference heading is unwrapped
+/// (continuous) and the robot's may differ from it by whole turns.
+pub fn wrap_angle(angle: f64) -> f64 {
+    if !angle.is_finite() {
+        return angle;
+    }
+    let mut a = angle.rem_euclid(TAU); // [0, 2π)
+    if a > PI {
+        a -= TAU;
+    }
+    // rem_euclid maps −π to π already; a is now in (−π, π].
+    a
+}
+
+/// Returns the angle equal to `angle` modulo 2π that is closest to `previous`.
+///
+/// Applied sample by sample this makes a heading sequence continuous.
+pub fn unwrap_angle(previous: f64, angle: f64) -> f64 {
+    previous + wrap_angle(angle - previous)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    #[test]
+    fn wrap_edges() {
+        assert_eq!(wrap_angle(PI), PI);
+        assert!((wrap_angle(-PI) - PI).abs() < 1e-15);
+        assert!((wrap_angle(3.0 * PI) - PI).abs() < 1e-12);
+        assert!((wrap_angle(-0.5) + 0.5).abs() < 1e-15);
+        assert!((wrap_angle(TAU + 0.25) - 0.25).abs() < 1e-12);
+        assert!(wrap_angle(f64::NAN).is_nan());
+    }
+
+    proptest! {
+        #[test]
+        fn wrap_is_in_range_and_equivalent(a in -1.0e4f64..1.0e4) {
+            let w = wrap_angle(a);
+            prop_assert!(w > -PI && w <= PI);
+            let turns = (a - w) / TAU;
+            prop_assert!((turns - turns.round()).abs() < 1e-9);
+        }
+
+        #[test]
+        fn unwrap_stays_close(prev in -100.0f64..100.0, a in -100.0f64..100.0) {
+            let u = unwrap_angle(prev, a);
+            prop_assert!((u - prev).abs() <= PI + 1e-9);
+            prop_assert!(wrap_angle(u - a).abs() < 1e-9);
+        }
+    }
+}

@@ -1,0 +1,376 @@
+//! The paper's data set (§5.1) and a far-from-origin test set.
+//!
+//! Each trajectory starts at a state `x0` (zero for the paper's set), is driven by smooth random
+//! inputs ([`crate::ou`]) and is integrated with the true plant. Trajectory `i` uses its own
+//! random stream (ChaCha8, stream `i`), so generation is parallel and yet bit-reproducible.
+use crate::error::{check_positive, check_range};
+use crate::ou::OuProcess;
+use crate::plant::integrate;
+use crate::{Input, PlantConfig, SimError, State};
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use std::f64::consts::PI;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+/// What a data set is made of.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DatasetConfig {
+    /// Number of trajectories `N` (paper: 20,000).
+    pub trajectories: usize,
+    /// Steps per trajectory `S` (paper: 200, i.e. 201 states).
+    pub steps: usize,
+    /// Sample time (s) (paper: 0.02).
+    pub dt: f64,
+    /// Seed of the inputs and of the split.
+    pub seed: u64,
+    /// The simulated robot.
+    pub plant: PlantConfig,
+    /// Speed process. Its mean is mostly forward: a symmetric speed distribution leaves a fitted
+    /// model with almost no steering authority (SPEC §1).
+    pub speed: OuProcess,
+    /// Steering process.
+    pub steering: OuProcess,
+    /// Fraction of trajectories in the training split.
+    pub train_fraction: f64,
+    /// Fraction of trajectories in the validation split (the test split gets the rest).
+    pub val_fraction: f64,
+}
+
+impl Default for DatasetConfig {
+    fn default() -> Self {
+        Self {
+            trajectories: 20_000,
+            steps: 200,
+            dt: 0.02,
+            seed: 0,
+            plant: PlantConfig::default(),
+            speed: OuProcess {
+                mean_range: [0.2, 1.2],
+                std: 0.45,
+                time_constant: 1.0,
+            },
+            steering: OuProcess {
+                mean_range: [-0.15, 0.15],
+                std: 0.3,
+                time_constant: 0.5,
+            },
+            train_fraction: 0.8,
+            val_fraction: 0.1,
+        }
+    }
+}
+
+impl DatasetConfig {
+    /// Checks every field and names the first bad one.
+    pub fn validate(&self) -> Result<(), SimError> {
+        check_range(
+            "dataset.trajectories",
+            self.trajectories as f64,
+            1.0,
+            10_000_000.0,
+        )?;
+        check_range("dataset.steps", self.steps as f64, 1.0, 1_000_000.0)?;
+        check_positive("dataset.dt", self.dt, 10.0)?;
+        self.plant.validate()?;
+        self.speed.validate("dataset.speed")?;
+        self.steering.validate("dataset.steering")?;
+        check_range("dataset.train_fraction", self.train_fraction, 0.0, 1.0)?;
+        check_range(
+            "dataset.val_fraction",
+            self.val_fraction,
+            0.0,
+            1.0 - self.train_fraction,
+        )
+    }
+}
+
+/// A far-from-origin test set: random start poses, any heading, `|X|, |Y| ≤ radius`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FarTestConfig {
+    /// Number of trajectories.
+    pub trajectories: usize,
+    /// Bound on `|X|` and `|Y|` of the start pose (m).
+    pub radius: f64,
+    /// Seed (independent of the main set's).
+    pub seed: u64,
+}
+
+impl Default for FarTestConfig {
+    fn default() -> Self {
+        Self {
+            trajectories: 2_000,
+            radius: 50.0,
+            seed: 1_000_003,
+        }
+    }
+}
+
+impl FarTestConfig {
+    /// Checks `trajectories ≥ 1` and `radius ∈ [0, 1e6]`.
+    pub fn validate(&self) -> Result<(), SimError> {
+        check_range(
+            "far_test.trajectories",
+            self.trajectories as f64,
+            1.0,
+            10_000_000.0,
+        )?;
+        check_range("far_test.radius", self.radius, 0.0, 1e6)
+    }
+}
+
+/// Trajectories stored flat, row-major: `x` has shape `(n, steps + 1, 3)`, `u` `(n, steps, 2)`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Dataset {
+    /// Number of trajectories.
+    pub n: usize,
+    /// Steps per trajectory.
+    pub steps: usize,
+    /// Sample time (s).
+    pub dt: f64,
+    /// The plant that produced the data.
+    pub plant: PlantConfig,
+    /// States, `n × (steps + 1) × 3`.
+    pub x: Vec<f64>,
+    /// Inputs, `n × steps × 2`.
+    pub u: Vec<f64>,
+}
+
+/// Which split a data set is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Split {
+    /// Training (80 %).
+    Train,
+    /// Validation (10 %).
+    Val,
+    /// Test (10 %).
+    Test,
+}
+
+impl Split {
+    /// All splits in file order.
+    pub const ALL: [Split; 3] = [Split::Train, Split::Val, Split::Test];
+
+    /// Lower-case name (`train`, `val`, `test`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Split::Train => "train",
+            Split::Val => "val",
+            Split::Test => "test",
+        }
+    }
+}
+
+/// The three splits of a data set.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Splits {
+    /// Training split.
+    pub train: Dataset,
+    /// Validation split.
+    pub val: Dataset,
+    /// Test split.
+    pub test: Dataset,
+}
+
+impl Splits {
+    /// The split named `split`.
+    pub fn get(&self, split: Split) -> &Dataset {
+        match split {
+            Split::Train => &self.train,
+            Split::Val => &self.val,
+            Split::Test => &self.test,
+        }
+    }
+}
+
+impl Dataset {
+    /// State `k` of trajectory `i`.
+    pub fn state(&self, i: usize, k: usize) -> State {
+        let o = (i * (self.steps + 1) + k) * 3;
+        State::new(self.x[o], self.x[o + 1], self.x[o + 2])
+    }
+
+    /// Input `k` of trajectory `i`.
+    pub fn input(&self, i: usize, k: usize) -> Input {
+        let o = (i * self.steps + k) * 2;
+        Input::new(self.u[o], self.u[o + 1])
+    }
+
+    /// The trajectories at `indices`, in that order.
+    pub fn select(&self, indices: &[usize]) -> Dataset {
+        let xs = (self.steps + 1) * 3;
+        let us = self.steps * 2;
+        let mut x = Vec::with_capacity(indices.len() * xs);
+        let mut u = Vec::with_capacity(indices.len() * us);
+        for &i in indices {
+            x.extend_from_slice(&self.x[i * xs..(i + 1) * xs]);
+            u.extend_from_slice(&self.u[i * us..(i + 1) * us]);
+        }
+        Dataset {
+            n: indices.len(),
+            steps: self.steps,
+            dt: self.dt,
+            plant: self.plant,
+            x,
+            u,
+        }
+    }
+
+    /// Checks shapes and finiteness (for data that came from outside).
+    pub fn validate(&self) -> Result<(), SimError> {
+        if self.x.len() != self.n * (self.steps + 1) * 3 {
+            return Err(SimError::invalid(
+                "x",
+                format!("{} values", self.x.len()),
+                &format!("n × (steps + 1) × 3 = {}", self.n * (self.steps + 1) * 3),
+            ));
+        }
+        if self.u.len() != self.n * self.steps * 2 {
+            return Err(SimError::invalid(
+                "u",
+                format!("{} values", self.u.len()),
+                &format!("n × steps × 2 = {}", self.n * self.steps * 2),
+            ));
+        }
+        if let Some(p) = self.x.iter().position(|v| !v.is_finite()) {
+            return Err(SimError::invalid("x", format!("non-finite at flat index {p}"), "finite values"));
+        }
+        if let Some(p) = self.u.iter().position(|v| !v.is_finite()) {
+            return Err(SimError::invalid("u", format!("non-finite at flat index {p}"), "finite values"));
+        }
+        check_positive("dt", self.dt, 10.0)
+    }
+}
+
+/// Generates the paper's data set: every trajectory from the zero state.
+///
+/// `progress` is called with the number of trajectories finished so far (from worker threads).
+pub fn generate(config: &DatasetConfig, progress: &(dyn Fn(usize) + Sync)) -> Result<Dataset, SimError> {
+    config.validate()?;
+    Ok(generate_from(config, config.seed, config.trajectories, progress, |_| {
+        State::zeros()
+    }))
+}
+
+/// Generates the far-from-origin test set with the inputs of `config` and start poses drawn
+/// uniformly with `|X|, |Y| ≤ far.radius` and any heading.
+pub fn generate_far_test(
+    config: &DatasetConfig,
+    far: &FarTestConfig,
+    progress: &(dyn Fn(usize) + Sync),
+) -> Result<Dataset, SimError> {
+    config.validate()?;
+    far.validate()?;
+    let radius = far.radius;
+    Ok(generate_from(config, far.seed, far.trajectories, progress, move |rng| {
+        State::new(
+            rng.random_range(-radius..=radius),
+            rng.random_range(-radius..=radius),
+            rng.random_range(-PI..PI),
+        )
+    }))
+}
+
+fn generate_from(
+    config: &DatasetConfig,
+    seed: u64,
+    n: usize,
+    progress: &(dyn Fn(usize) + Sync),
+    start: impl Fn(&mut ChaCha8Rng) -> State + Sync,
+) -> Dataset {
+    let steps = config.steps;
+    let xs = (steps + 1) * 3;
+    let us = steps * 2;
+    let mut x = vec![0.0; n * xs];
+    let mut u = vec![0.0; n * us];
+    let workers = std::thread::available_parallelism()
+        .map(|p| p.get())
+        .unwrap_or(1)
+        .clamp(1, 16);
+    let per = n.div_ceil(workers).max(1);
+    let done = AtomicUsize::new(0);
+    std::thread::scope(|scope| {
+        for (chunk, (xc, uc)) in x.chunks_mut(per * xs).zip(u.chunks_mut(per * us)).enumerate() {
+            let start = &start;
+            let done = &done;
+            scope.spawn(move || {
+                let mut v = vec![0.0; steps];
+                let mut d = vec![0.0; steps];
+                for (j, (xt, ut)) in xc.chunks_mut(xs).zip(uc.chunks_mut(us)).enumerate() {
+                    let i = chunk * per + j;
+                    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+                    rng.set_stream(i as u64);
+                    let x0 = start(&mut rng);
+                    simulate_one(config, &mut rng, x0, &mut v, &mut d, xt, ut);
+                    let finished = done.fetch_add(1, Ordering::Relaxed) + 1;
+                    if finished % 256 == 0 || finished == n {
+                        progress(finished);
+                    }
+                }
+            });
+        }
+    });
+    Dataset {
+        n,
+        steps,
+        dt: config.dt,
+        plant: config.plant,
+        x,
+        u,
+    }
+}
+
+fn simulate_one(
+    config: &DatasetConfig,
+    rng: &mut ChaCha8Rng,
+    x0: State,
+    v: &mut [f64],
+    d: &mut [f64],
+    xt: &mut [f64],
+    ut: &mut [f64],
+) {
+    let limits = config.plant.limits;
+    config.speed.sample_path(rng, config.dt, limits.v_max, v);
+    config.steering.sample_path(rng, config.dt, limits.delta_max, d);
+    let mut state = x0;
+    xt[..3].copy_from_slice(state.as_slice());
+    let zero = State::zeros();
+    for k in 0..config.steps {
+        let input = Input::new(v[k], d[k]);
+        ut[2 * k] = input[0];
+        ut[2 * k + 1] = input[1];
+        state = integrate(
+            &config.plant.params,
+            &state,
+            &input,
+            &zero,
+            config.dt,
+            config.plant.substeps,
+        );
+        xt[3 * (k + 1)..3 * (k + 2)].copy_from_slice(state.as_slice());
+    }
+}
+
+/// Splits a data set by a seeded shuffle into train / val / test.
+///
+/// Sizes: `round(N · train_fraction)`, `round(N · val_fraction)`, and the rest.
+pub fn split(data: &Dataset, config: &DatasetConfig) -> Splits {
+    let n = data.n;
+    let mut order: Vec<usize> = (0..n).collect();
+    let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
+    // the trajectories use streams 0..N; the shuffle uses the last one
+    rng.set_stream(u64::MAX);
+    for i in (1..n).rev() {
+        let j = rng.random_range(0..=i);
+        order.swap(i, j);
+    }
+    let n_train = ((n as f64) * config.train_fraction).round() as usize;
+    let n_val = (((n as f64) * config.val_fraction).round() as usize).min(n - n_train);
+    Splits {
+        train: data.select(&order[..n_train]),
+        val: data.select(&order[n_train..n_train + n_val]),
+        test: data.select(&order[n_train + n_val..]),
+    }
+}

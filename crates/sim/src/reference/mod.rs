@@ -1,0 +1,237 @@
+//! Reference trajectories: `x_r(t)` with a continuous heading and the nominal feed-forward
+//! `u_r(t)` (SPEC §1).
+//!
+//! Each reference is a smooth path `p(t) = (X(t), Y(t))` with known first and second
+//! derivatives ([`Path`]). From them, with the nominal parameters `ℓ, ℓr`:
+//!
+//! ```text
+//! v_r = |ṗ|,   κ = (Ẋ Ÿ − Ẏ Ẍ) / |ṗ|³,   β_r = asin(ℓr κ),
+//! δ_r = atan(ℓ κ / cos β_r),   θ_r = atan2(Ẏ, Ẋ) − β_r   (unwrapped)
+//! ```
+//!
+//! These follow from the plant of SPEC §1 with `K = 0`: the velocity points along `θ + β`, and
+//! the path curvature is `θ̇ / v = cos β tan δ / ℓ`.
+mod paths;
+mod points;
+
+pub use paths::{Circle, DoubleLaneChange, FigureEight, Square};
+pub use points::{parse_points_csv, PointsPath};
+
+use crate::error::{check_positive, check_range};
+use crate::{unwrap_angle, BicycleParams, Input, InputLimits, SimError, State};
+use nalgebra::Vector2;
+use serde::{Deserialize, Serialize};
+
+/// Position and its first two time derivatives at one instant.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PathSample {
+    /// Position `p` (m).
+    pub position: Vector2<f64>,
+    /// Velocity `ṗ` (m/s).
+    pub velocity: Vector2<f64>,
+    /// Acceleration `p̈` (m/s²).
+    pub acceleration: Vector2<f64>,
+}
+
+/// A planar path parametrized by time.
+pub trait Path {
+    /// The path at time `t ≥ 0`.
+    fn sample(&self, t: f64) -> PathSample;
+}
+
+/// One point of a reference trajectory.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ReferencePoint {
+    /// Time (s).
+    pub t: f64,
+    /// Reference state `x_r = [X_r, Y_r, θ_r]`, heading unwrapped.
+    pub state: State,
+    /// Feed-forward input `u_r = [v_r, δ_r]` of the nominal model.
+    pub input: Input,
+    /// Path curvature `κ` (1/m).
+    pub curvature: f64,
+}
+
+/// A reference sampled at a fixed step, ready for a controller.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ReferenceTrajectory {
+    /// Sample time (s).
+    pub dt: f64,
+    /// Points at `t = k dt`, `k = 0, 1, …`.
+    pub points: Vec<ReferencePoint>,
+}
+
+impl ReferenceTrajectory {
+    /// Point `k`; beyond the end the last point is held with zero speed and steering.
+    pub fn at(&self, k: usize) -> ReferencePoint {
+        match self.points.get(k) {
+            Some(p) => *p,
+            None => {
+                let last = self.points[self.points.len() - 1];
+                ReferencePoint {
+                    t: k as f64 * self.dt,
+                    input: Input::zeros(),
+                    curvature: 0.0,
+                    ..last
+                }
+            }
+        }
+    }
+
+    /// Number of points.
+    pub fn len(&self) -> usize {
+        self.points.len()
+    }
+
+    /// True when there are no points.
+    pub fn is_empty(&self) -> bool {
+        self.points.is_empty()
+    }
+}
+
+/// Which reference to follow, with its geometry (one TOML table, `kind = "circle"`, …).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum ReferenceConfig {
+    /// A circle driven counter-clockwise at constant speed.
+    Circle(Circle),
+    /// The paper's "double-shift": two smooth lane changes.
+    DoubleLaneChange(DoubleLaneChange),
+    /// A square with rounded corners (not in the training distribution).
+    Square(Square),
+    /// A figure eight (lemniscate of Gerono).
+    FigureEight(FigureEight),
+    /// A path through `(t, X, Y)` points, interpolated by a natural cubic spline.
+    Points {
+        /// The points, times strictly increasing.
+        points: Vec<[f64; 3]>,
+    },
+}
+
+impl Default for ReferenceConfig {
+    fn default() -> Self {
+        ReferenceConfig::Circle(Circle::default())
+    }
+}
+
+impl ReferenceConfig {
+    /// The reference named on the command line: `circle`, `double-lane-change`, `square` or
+    /// `figure-eight`, with default geometry. (Points come from [`parse_points_csv`].)
+    pub fn by_name(name: &str) -> Result<Self, SimError> {
+        Ok(match name {
+            "circle" => ReferenceConfig::Circle(Circle::default()),
+            "double-lane-change" | "lane-change" => {
+                ReferenceConfig::DoubleLaneChange(DoubleLaneChange::default())
+            }
+            "square" => ReferenceConfig::Square(Square::default()),
+            "figure-eight" => ReferenceConfig::FigureEight(FigureEight::default()),
+            other => {
+                return Err(SimError::invalid(
+                    "reference",
+                    format!("`{other}`"),
+                    "circle, double-lane-change, square, figure-eight or csv:PATH",
+                ));
+            }
+        })
+    }
+
+    /// Checks the geometry.
+    pub fn validate(&self) -> Result<(), SimError> {
+        self.build().map(|_| ())
+    }
+
+    /// Builds the path.
+    pub fn build(&self) -> Result<Reference, SimError> {
+        let path: Box<dyn Path + Send + Sync> = match self {
+            ReferenceConfig::Circle(c) => {
+                c.validate()?;
+                Box::new(*c)
+            }
+            ReferenceConfig::DoubleLaneChange(c) => {
+                c.validate()?;
+                Box::new(*c)
+            }
+            ReferenceConfig::Square(c) => {
+                c.validate()?;
+                Box::new(*c)
+            }
+            ReferenceConfig::FigureEight(c) => {
+                c.validate()?;
+                Box::new(*c)
+            }
+            ReferenceConfig::Points { points } => Box::new(PointsPath::new(points)?),
+        };
+        Ok(Reference { path })
+    }
+}
+
+/// A reference path, to be sampled into a [`ReferenceTrajectory`].
+pub struct Reference {
+    path: Box<dyn Path + Send + Sync>,
+}
+
+impl std::fmt::Debug for Reference {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("Reference")
+    }
+}
+
+impl Reference {
+    /// The raw path sample at `t`.
+    pub fn path_sample(&self, t: f64) -> PathSample {
+        self.path.sample(t)
+    }
+
+    /// Samples `x_r`, `u_r` at `t = k dt` for `t ∈ [0, duration]`, with the nominal model's
+    /// parameters, the steering clamped to the limits.
+    ///
+    /// The heading is unwrapped against the previous point; at a standstill (`v_r ≈ 0`) the
+    /// heading and steering of the previous point are held.
+    pub fn sample(
+        &self,
+        dt: f64,
+        duration: f64,
+        nominal: &BicycleParams,
+        limits: &InputLimits,
+    ) -> Result<ReferenceTrajectory, SimError> {
+        check_positive("dt", dt, 10.0)?;
+        check_range("duration", duration, 0.0, 1e6)?;
+        let n = (duration / dt).round() as usize + 1;
+        let mut points = Vec::with_capacity(n);
+        let mut prev_heading: Option<f64> = None;
+        let mut prev_delta = 0.0;
+        for k in 0..n {
+            let t = k as f64 * dt;
+            let s = self.path.sample(t);
+            let speed = s.velocity.norm();
+            let (heading, delta, curvature) = if speed > 1e-9 {
+                let kappa = (s.velocity.x * s.acceleration.y - s.velocity.y * s.acceleration.x)
+                    / speed.powi(3);
+                let beta = (nominal.rear_axle_distance * kappa).clamp(-1.0, 1.0).asin();
+                let delta = (nominal.wheelbase * kappa / beta.cos())
+                    .atan()
+                    .clamp(-limits.delta_max, limits.delta_max);
+                let path_angle = s.velocity.y.atan2(s.velocity.x);
+                let heading = match prev_heading {
+                    Some(p) => unwrap_angle(p, path_angle - beta),
+                    None => path_angle - beta,
+                };
+                (heading, delta, kappa)
+            } else {
+                (prev_heading.unwrap_or(0.0), prev_delta, 0.0)
+            };
+            prev_heading = Some(heading);
+            prev_delta = delta;
+            points.push(ReferencePoint {
+                t,
+                state: State::new(s.position.x, s.position.y, heading),
+                input: Input::new(speed.min(limits.v_max), delta),
+                curvature,
+            });
+        }
+        Ok(ReferenceTrajectory { dt, points })
+    }
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,157 @@
+use super::*;
+use crate::plant::integrate;
+use crate::wrap_angle;
+
+fn traj(cfg: &ReferenceConfig, duration: f64) -> ReferenceTrajectory {
+    cfg.build()
+        .unwrap()
+        .sample(
+            0.01,
+            duration,
+            &BicycleParams::nominal(),
+            &InputLimits::default(),
+        )
+        .unwrap()
+}
+
+/// Drives the nominal model with `u_r` from `x_r(0)` and returns the largest position and
+/// heading deviation from `x_r`.
+fn feed_forward_error(t: &ReferenceTrajectory) -> (f64, f64) {
+    let p = BicycleParams::nominal();
+    let mut x = t.points[0].state;
+    let (mut pos, mut head) = (0.0f64, 0.0f64);
+    for k in 0..t.len() - 1 {
+        x = integrate(&p, &x, &t.points[k].input, &State::zeros(), t.dt, 4);
+        let r = t.points[k + 1].state;
+        pos = pos.max(((x[0] - r[0]).powi(2) + (x[1] - r[1]).powi(2)).sqrt());
+        head = head.max(wrap_angle(x[2] - r[2]).abs());
+    }
+    (pos, head)
+}
+
+#[test]
+fn circle_geometry_and_feed_forward() {
+    let c = Circle::default();
+    let t = traj(&ReferenceConfig::Circle(c), 20.0);
+    for p in &t.points {
+        let r = ((p.state[0] - c.center[0]).powi(2) + (p.state[1] - c.center[1]).powi(2)).sqrt();
+        assert!((r - c.radius).abs() < 1e-12);
+        assert!((p.curvature - 1.0 / c.radius).abs() < 1e-9);
+        assert!((p.input[0] - c.speed).abs() < 1e-12);
+    }
+    // heading is continuous (unwrapped) and grows by v/R per second
+    let last = t.points.last().unwrap();
+    let beta = (BicycleParams::nominal().rear_axle_distance / c.radius).asin();
+    assert!((last.state[2] - (20.0 * c.speed / c.radius - beta)).abs() < 1e-9);
+    let (pos, head) = feed_forward_error(&t);
+    assert!(pos < 1e-6 && head < 1e-6, "circle feed-forward error {pos} m, {head} rad");
+}
+
+#[test]
+fn lane_change_offsets_and_feed_forward() {
+    let c = DoubleLaneChange::default();
+    let t = traj(&ReferenceConfig::DoubleLaneChange(c), 20.0);
+    assert!((t.points[0].state[1] - c.start[1]).abs() < 1e-3);
+    // in the middle of the shifted section the offset is reached
+    let mid = ((c.shifts[0] + c.shifts[1]) / 2.0 / c.speed / t.dt) as usize;
+    assert!((t.points[mid].state[1] - (c.start[1] + c.offset)).abs() < 1e-3);
+    // after the second shift it is back
+    let end = t.points.last().unwrap();
+    assert!((end.state[1] - c.start[1]).abs() < 1e-3);
+    assert!((end.state[0] - (c.start[0] + 30.0)).abs() < 1e-9);
+    let (pos, head) = feed_forward_error(&t);
+    assert!(pos < 0.01 && head < 0.01, "lane change feed-forward error {pos} m, {head} rad");
+}
+
+#[test]
+fn square_corners_and_feed_forward() {
+    let c = Square::default();
+    let t = traj(&ReferenceConfig::Square(c), 30.0);
+    let (lo_x, lo_y) = (c.corner[0], c.corner[1]);
+    let (hi_x, hi_y) = (lo_x + c.side, lo_y + c.side);
+    for p in &t.points {
+        let (x, y) = (p.state[0], p.state[1]);
+        assert!(x >= lo_x - 1e-9 && x <= hi_x + 1e-9 && y >= lo_y - 1e-9 && y <= hi_y + 1e-9);
+        // corners are rounded: no point nearer to a square corner than the rounding allows
+        for (cx, cy) in [(lo_x, lo_y), (hi_x, lo_y), (hi_x, hi_y), (lo_x, hi_y)] {
+            let d = ((x - cx).powi(2) + (y - cy).powi(2)).sqrt();
+            let min = c.corner_radius * (2f64.sqrt() - 1.0);
+            assert!(d >= min - 1e-9, "point ({x}, {y}) cuts corner ({cx}, {cy})");
+        }
+        assert!(p.curvature.abs() < 1e-9 || (p.curvature - 1.0 / c.corner_radius).abs() < 1e-9);
+    }
+    // the extreme points of the path touch each side
+    let max_x = t.points.iter().map(|p| p.state[0]).fold(f64::MIN, f64::max);
+    let max_y = t.points.iter().map(|p| p.state[1]).fold(f64::MIN, f64::max);
+    assert!((max_x - hi_x).abs() < 1e-6 && (max_y - hi_y).abs() < 1e-6);
+    assert!((t.points[0].state[0] - (lo_x + c.start_offset)).abs() < 1e-12);
+    // at the corners the curvature jumps, so the feed-forward lags a little
+    let (pos, head) = feed_forward_error(&t);
+    assert!(pos < 0.05 && head < 0.05, "square feed-forward error {pos} m, {head} rad");
+}
+
+#[test]
+fn figure_eight_is_periodic_and_consistent() {
+    let c = FigureEight::default();
+    let t = traj(&ReferenceConfig::FigureEight(c), 30.0);
+    let period = TAU_OVER(c.omega());
+    let k = (period / t.dt).round() as usize;
+    let (a, b) = (t.points[0].state, t.points[k].state);
+    assert!(((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt() < 0.02);
+    let (pos, head) = feed_forward_error(&t);
+    assert!(pos < 0.02 && head < 0.02, "figure eight feed-forward error {pos} m, {head} rad");
+}
+
+#[allow(non_snake_case)]
+fn TAU_OVER(w: f64) -> f64 {
+    std::f64::consts::TAU / w
+}
+
+#[test]
+fn points_path_interpolates_and_is_consistent() {
+    // points sampled from the default circle at 0.5 s
+    let c = Circle::default();
+    let pts: Vec<[f64; 3]> = (0..41)
+        .map(|i| {
+            let t = i as f64 * 0.5;
+            let s = c.sample(t);
+            [t, s.position.x, s.position.y]
+        })
+        .collect();
+    let t = traj(&ReferenceConfig::Points { points: pts.clone() }, 18.0);
+    for p in &pts[..37] {
+        let k = (p[0] / t.dt).round() as usize;
+        let s = t.points[k].state;
+        assert!((s[0] - p[1]).abs() < 1e-9 && (s[1] - p[2]).abs() < 1e-9);
+    }
+    // between the knots the spline stays close to the circle
+    for pt in &t.points[100..1700] {
+        let r = ((pt.state[0] - c.center[0]).powi(2) + (pt.state[1] - c.center[1]).powi(2)).sqrt();
+        assert!((r - c.radius).abs() < 2e-3, "radius {r}");
+    }
+    let beyond = t.at(100_000);
+    assert_eq!(beyond.input, Input::zeros());
+}
+
+#[test]
+fn csv_parsing_and_errors() {
+    let ok = parse_points_csv("t,X,Y\n0,0,0\n# comment\n\n1,1,0\n2,2,1\n").unwrap();
+    assert_eq!(ok.len(), 3);
+    let e = parse_points_csv("t,X,Y\n0,0,0\n1,abc,0\n").unwrap_err().to_string();
+    assert!(e.contains("line 3"), "{e}");
+    let e = parse_points_csv("0,0\n").unwrap_err().to_string();
+    assert!(e.contains("3 columns"), "{e}");
+    let e = PointsPath::new(&[[0.0, 0.0, 0.0], [0.0, 1.0, 1.0]]).unwrap_err().to_string();
+    assert!(e.contains("does not increase"), "{e}");
+    let e = PointsPath::new(&[[0.0, 0.0, 0.0]]).unwrap_err().to_string();
+    assert!(e.contains("at least 2"), "{e}");
+}
+
+#[test]
+fn unknown_reference_name_is_an_error() {
+    let e = ReferenceConfig::by_name("spiral").unwrap_err().to_string();
+    assert!(e.contains("spiral") && e.contains("circle"), "{e}");
+    for name in ["circle", "double-lane-change", "square", "figure-eight"] {
+        ReferenceConfig::by_name(name).unwrap().validate().unwrap();
+    }
+}
