@@ -29,6 +29,14 @@ pub enum KoopmanError {
         /// The allowed range in words.
         allowed: String,
     },
+    /// A model file (or its bytes) is malformed.
+    #[error("model file field `{field}`: {reason}")]
+    Format {
+        /// The header key, metadata key or tensor at fault.
+        field: String,
+        /// What is wrong.
+        reason: String,
+    },
 }
 
 impl KoopmanError {

@@ -14,6 +14,7 @@
 #![warn(missing_docs)]
 
 mod error;
+pub mod format;
 pub mod mlp;
 pub mod model;
 pub mod observables;

@@ -69,7 +69,10 @@ impl Mlp {
         if weights.is_empty() || weights.len() != biases.len() {
             return Err(KoopmanError::dimension(
                 format!("{name} layers"),
-                format!("as many biases as weights, at least one ({} weights)", weights.len()),
+                format!(
+                    "as many biases as weights, at least one ({} weights)",
+                    weights.len()
+                ),
                 format!("{} biases", biases.len()),
             ));
         }
@@ -120,7 +123,10 @@ impl Mlp {
 
     /// Scratch buffers for [`Mlp::forward_into`], one per layer.
     pub fn scratch(&self) -> Vec<DVector<f64>> {
-        self.weights.iter().map(|w| DVector::zeros(w.nrows())).collect()
+        self.weights
+            .iter()
+            .map(|w| DVector::zeros(w.nrows()))
+            .collect()
     }
 
     /// Evaluates the network on `input`, writing the output to `out`, using `scratch` from

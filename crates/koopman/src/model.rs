@@ -121,13 +121,25 @@ impl KoopmanModel {
         let l = self.observables.dim();
         let shape = |m: &DMatrix<f64>| format!("{}×{}", m.nrows(), m.ncols());
         if self.a.shape() != (l, l) {
-            return Err(KoopmanError::dimension("A", format!("{l}×{l}"), shape(&self.a)));
+            return Err(KoopmanError::dimension(
+                "A",
+                format!("{l}×{l}"),
+                shape(&self.a),
+            ));
         }
         if self.b.nrows() != l || self.b.ncols() == 0 {
-            return Err(KoopmanError::dimension("B", format!("{l}×m"), shape(&self.b)));
+            return Err(KoopmanError::dimension(
+                "B",
+                format!("{l}×m"),
+                shape(&self.b),
+            ));
         }
         if self.c.shape() != (3, l) {
-            return Err(KoopmanError::dimension("C", format!("3×{l}"), shape(&self.c)));
+            return Err(KoopmanError::dimension(
+                "C",
+                format!("3×{l}"),
+                shape(&self.c),
+            ));
         }
         if !self.n.is_empty() && self.n.len() != self.b.ncols() {
             return Err(KoopmanError::dimension(
@@ -138,11 +150,19 @@ impl KoopmanModel {
         }
         for (i, ni) in self.n.iter().enumerate() {
             if ni.shape() != (l, l) {
-                return Err(KoopmanError::dimension(format!("N{i}"), format!("{l}×{l}"), shape(ni)));
+                return Err(KoopmanError::dimension(
+                    format!("N{i}"),
+                    format!("{l}×{l}"),
+                    shape(ni),
+                ));
             }
         }
         if self.b.ncols() != 2 {
-            return Err(KoopmanError::dimension("B columns (inputs)", 2, self.b.ncols()));
+            return Err(KoopmanError::dimension(
+                "B columns (inputs)",
+                2,
+                self.b.ncols(),
+            ));
         }
         if let Some(d) = &self.decoder {
             if d.input_dim() != l || d.output_dim() != 3 {
@@ -161,7 +181,9 @@ impl KoopmanModel {
         }
         for (i, ni) in self.n.iter().enumerate() {
             if ni.iter().any(|v| !v.is_finite()) {
-                return Err(KoopmanError::NonFinite { what: format!("N{i}") });
+                return Err(KoopmanError::NonFinite {
+                    what: format!("N{i}"),
+                });
             }
         }
         if !(self.dt.is_finite() && self.dt > 0.0) {
@@ -206,13 +228,18 @@ impl KoopmanModel {
     pub fn workspace(&self) -> ModelWorkspace {
         ModelWorkspace {
             lift: self.observables.workspace(),
-            decoder: self.decoder.as_ref().map(|d| d.scratch()).unwrap_or_default(),
+            decoder: self
+                .decoder
+                .as_ref()
+                .map(|d| d.scratch())
+                .unwrap_or_default(),
         }
     }
 
     /// `z = φ(x)` into `out` without allocating.
     pub fn lift_into(&self, x: &State, ws: &mut ModelWorkspace, out: &mut DVector<f64>) {
-        self.observables.lift_into(x, &mut ws.lift, out.as_mut_slice());
+        self.observables
+            .lift_into(x, &mut ws.lift, out.as_mut_slice());
     }
 
     /// `z = φ(x)`.

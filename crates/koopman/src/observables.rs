@@ -72,13 +72,18 @@ impl Feature {
             Feature::State { index } if index > 2 => {
                 Err(bad(format!("state index {index}"), "0, 1 or 2"))
             }
-            Feature::SinHeading { harmonic } | Feature::CosHeading { harmonic } if harmonic == 0 => {
+            Feature::SinHeading { harmonic } | Feature::CosHeading { harmonic }
+                if harmonic == 0 =>
+            {
                 Err(bad("harmonic 0".into(), "harmonic ≥ 1"))
             }
             Feature::Rbf { center, width }
                 if !(width.is_finite() && width > 0.0) || center.iter().any(|c| !c.is_finite()) =>
             {
-                Err(bad(format!("rbf width {width}"), "finite centre, width > 0"))
+                Err(bad(
+                    format!("rbf width {width}"),
+                    "finite centre, width > 0",
+                ))
             }
             _ => Ok(()),
         }
@@ -166,7 +171,10 @@ impl Observables {
                         allowed: "at least one feature".into(),
                     });
                 }
-                features.iter().enumerate().try_for_each(|(i, f)| f.validate(i))
+                features
+                    .iter()
+                    .enumerate()
+                    .try_for_each(|(i, f)| f.validate(i))
             }
             Observables::Encoder {
                 net,
