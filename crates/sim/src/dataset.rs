@@ -305,7 +305,7 @@ fn generate_from(
                     let x0 = start(&mut rng);
                     simulate_one(config, &mut rng, x0, &mut v, &mut d, xt, ut);
                     let finished = done.fetch_add(1, Ordering::Relaxed) + 1;
-                    if finished % 256 == 0 || finished == n {
+                    if finished.is_multiple_of(256) || finished == n {
                         progress(finished);
                     }
                 }
@@ -372,5 +372,105 @@ pub fn split(data: &Dataset, config: &DatasetConfig) -> Splits {
         train: data.select(&order[..n_train]),
         val: data.select(&order[n_train..n_train + n_val]),
         test: data.select(&order[n_train + n_val..]),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn small() -> DatasetConfig {
+        DatasetConfig {
+            trajectories: 50,
+            steps: 40,
+            ..DatasetConfig::default()
+        }
+    }
+
+    #[test]
+    fn shapes_split_sizes_and_limits() {
+        let cfg = small();
+        let data = generate(&cfg, &|_| {}).unwrap();
+        assert_eq!(data.x.len(), 50 * 41 * 3);
+        assert_eq!(data.u.len(), 50 * 40 * 2);
+        for i in 0..data.n {
+            assert_eq!(data.state(i, 0), State::zeros());
+        }
+        let lim = cfg.plant.limits;
+        assert!(data.u.chunks(2).all(|u| u[0].abs() <= lim.v_max && u[1].abs() <= lim.delta_max));
+        // mostly forward speed
+        let forward = data.u.chunks(2).filter(|u| u[0] > 0.0).count() as f64 / (data.u.len() / 2) as f64;
+        assert!(forward > 0.8, "forward fraction {forward}");
+        let s = split(&data, &cfg);
+        assert_eq!((s.train.n, s.val.n, s.test.n), (40, 5, 5));
+        // the split is a partition: every trajectory appears exactly once
+        let mut all: Vec<Vec<f64>> = [&s.train, &s.val, &s.test]
+            .iter()
+            .flat_map(|d| d.x.chunks(41 * 3).map(|c| c.to_vec()).collect::<Vec<_>>())
+            .collect();
+        let mut orig: Vec<Vec<f64>> = data.x.chunks(41 * 3).map(|c| c.to_vec()).collect();
+        all.sort_by(|a, b| a.partial_cmp(b).unwrap());
+        orig.sort_by(|a, b| a.partial_cmp(b).unwrap());
+        assert_eq!(all, orig);
+    }
+
+    #[test]
+    fn reproducible_by_seed_and_independent_of_threads() {
+        let cfg = small();
+        let a = generate(&cfg, &|_| {}).unwrap();
+        let b = generate(&cfg, &|_| {}).unwrap();
+        assert_eq!(a, b);
+        let other = generate(&DatasetConfig { seed: 1, ..cfg.clone() }, &|_| {}).unwrap();
+        assert_ne!(a.u, other.u);
+        // a smaller set gives the same first trajectories: trajectory i depends only on (seed, i)
+        let fewer = generate(&DatasetConfig { trajectories: 7, ..cfg.clone() }, &|_| {}).unwrap();
+        assert_eq!(&a.x[..fewer.x.len()], &fewer.x[..]);
+        assert_eq!(split(&a, &cfg), split(&b, &cfg));
+    }
+
+    #[test]
+    fn states_follow_from_inputs_through_the_plant() {
+        let cfg = small();
+        let data = generate(&cfg, &|_| {}).unwrap();
+        for i in [0, 17, 49] {
+            for k in [0, 10, 39] {
+                let next = integrate(
+                    &cfg.plant.params,
+                    &data.state(i, k),
+                    &data.input(i, k),
+                    &State::zeros(),
+                    cfg.dt,
+                    cfg.plant.substeps,
+                );
+                assert_eq!(next, data.state(i, k + 1));
+            }
+        }
+    }
+
+    #[test]
+    fn far_test_starts_far_with_any_heading() {
+        let cfg = small();
+        let far = FarTestConfig {
+            trajectories: 200,
+            ..FarTestConfig::default()
+        };
+        let d = generate_far_test(&cfg, &far, &|_| {}).unwrap();
+        let starts: Vec<State> = (0..d.n).map(|i| d.state(i, 0)).collect();
+        assert!(starts.iter().all(|s| s[0].abs() <= 50.0 && s[1].abs() <= 50.0));
+        assert!(starts.iter().any(|s| s[0].abs() > 30.0));
+        assert!(starts.iter().any(|s| s[2] > 2.5) && starts.iter().any(|s| s[2] < -2.5));
+    }
+
+    #[test]
+    fn bad_config_is_named() {
+        let mut cfg = small();
+        cfg.dt = 0.0;
+        assert!(generate(&cfg, &|_| {}).unwrap_err().to_string().contains("dataset.dt"));
+        let mut cfg = small();
+        cfg.trajectories = 0;
+        assert!(generate(&cfg, &|_| {}).unwrap_err().to_string().contains("dataset.trajectories"));
+        let mut cfg = small();
+        cfg.val_fraction = 0.5;
+        assert!(generate(&cfg, &|_| {}).unwrap_err().to_string().contains("dataset.val_fraction"));
     }
 }

@@ -75,9 +75,9 @@ impl Default for DoubleLaneChange {
     fn default() -> Self {
         Self {
             start: [1.0, 1.0],
-            speed: 1.5,
+            speed: 1.2,
             offset: 1.0,
-            shifts: [10.0, 20.0],
+            shifts: [8.0, 16.0],
             width: 1.5,
         }
     }
@@ -147,7 +147,7 @@ impl Default for Square {
         Self {
             corner: [-1.0, 1.0],
             side: 4.0,
-            corner_radius: 0.5,
+            corner_radius: 1.0,
             speed: 0.8,
             start_offset: 1.0,
         }
@@ -229,8 +229,8 @@ impl Default for FigureEight {
     fn default() -> Self {
         Self {
             center: [1.0, 1.0],
-            half_width: 3.0,
-            speed: 0.8,
+            half_width: 5.0,
+            speed: 1.0,
         }
     }
 }
@@ -244,7 +244,8 @@ impl FigureEight {
         check_positive("reference.speed", self.speed, 100.0)
     }
 
-    fn omega(&self) -> f64 {
+    /// Angular rate `ω` of the parametrization (rad/s).
+    pub fn omega(&self) -> f64 {
         // the lemniscate's length is about 6.1 a per period 2π/ω
         const LENGTH_PER_HALF_WIDTH: f64 = 6.097;
         TAU * self.speed / (LENGTH_PER_HALF_WIDTH * self.half_width)

@@ -1,0 +1,165 @@
+//! `kmpc dataset`: the paper's data set (§5.1) as `.npz` files.
+use crate::dataset_files::{split_path, write_dataset, FAR_TEST_FILE};
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
+use sim::{dataset, DatasetConfig, FarTestConfig, Split};
+use std::path::PathBuf;
+use std::time::Instant;
+
+/// Options of `kmpc dataset`.
+#[derive(Debug, Args)]
+#[command(
+    about = "Generate the paper's data set: train/val/test .npz files (80/10/10 by seed) and a \
+             far-from-origin test set",
+    long_about = "Generate the paper's data set (§5.1): N trajectories of S steps at DT seconds \
+                  from the zero state, driven by smooth random inputs (clipped Ornstein-Uhlenbeck \
+                  processes, mostly forward speed) through the simulated robot, split 80/10/10 by \
+                  seed into DIR/train.npz, DIR/val.npz and DIR/test.npz, plus DIR/far_test.npz \
+                  whose trajectories start at random poses far from the origin.\n\n\
+                  Each file holds arrays x (N, S+1, 3) = [X, Y, θ], u (N, S, 2) = [v, δ], the \
+                  scalar dt and the plant's parameters; numpy.load reads it without this project. \
+                  DIR/dataset.toml records the full configuration."
+)]
+pub struct DatasetArgs {
+    /// Output directory (created if missing).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Number of trajectories N (paper: 20000).
+    #[arg(long, allow_hyphen_values = true)]
+    pub trajectories: Option<i64>,
+    /// Steps per trajectory S (paper: 200, i.e. 201 states).
+    #[arg(long, allow_hyphen_values = true)]
+    pub steps: Option<i64>,
+    /// Sample time in seconds (paper: 0.02; the controller runs at 0.05).
+    #[arg(long, allow_hyphen_values = true)]
+    pub dt: Option<f64>,
+    /// Seed of the inputs and of the split.
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Trajectories in the far-from-origin test set (0 = none; default N/10).
+    #[arg(long, allow_hyphen_values = true)]
+    pub far_trajectories: Option<i64>,
+    /// A TOML file with a full [`DatasetConfig`] (command-line options override it).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Print the summary as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+fn positive(name: &str, v: i64) -> Result<usize> {
+    if v < 1 {
+        bail!("--{name} must be at least 1 (got {v})");
+    }
+    Ok(v as usize)
+}
+
+/// Runs `kmpc dataset`.
+pub fn run(args: &DatasetArgs) -> Result<()> {
+    let mut config = match &args.config {
+        Some(path) => {
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("cannot read `{}`", path.display()))?;
+            toml::from_str::<DatasetConfig>(&text)
+                .with_context(|| format!("`{}`", path.display()))?
+        }
+        None => DatasetConfig::default(),
+    };
+    if let Some(n) = args.trajectories {
+        config.trajectories = positive("trajectories", n)?;
+    }
+    if let Some(s) = args.steps {
+        config.steps = positive("steps", s)?;
+    }
+    if let Some(dt) = args.dt {
+        if !(dt.is_finite() && dt > 0.0) {
+            bail!("--dt must be a positive number of seconds (got {dt})");
+        }
+        config.dt = dt;
+    }
+    if let Some(seed) = args.seed {
+        config.seed = seed;
+    }
+    config.validate()?;
+    let far_n = match args.far_trajectories {
+        Some(v) if v < 0 => bail!("--far-trajectories must be 0 or more (got {v})"),
+        Some(v) => v as usize,
+        None => (config.trajectories / 10).max(1),
+    };
+    let far = FarTestConfig {
+        trajectories: far_n.max(1),
+        seed: config.seed.wrapping_add(1_000_003),
+        ..FarTestConfig::default()
+    };
+
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("cannot create output directory `{}`", args.out.display()))?;
+    let probe = args.out.join(".kmpc-write-test");
+    std::fs::write(&probe, b"")
+        .with_context(|| format!("output directory `{}` is not writable", args.out.display()))?;
+    let _ = std::fs::remove_file(&probe);
+
+    let started = Instant::now();
+    let total = config.trajectories + if far_n > 0 { far_n } else { 0 };
+    let bar = ProgressBar::new(total as u64);
+    bar.set_style(
+        ProgressStyle::with_template("{msg:>10} [{bar:40}] {pos}/{len} trajectories ({eta})")
+            .expect("valid template")
+            .progress_chars("=> "),
+    );
+    bar.set_message("simulating");
+    let data = dataset::generate(&config, &|done| bar.set_position(done as u64))?;
+    let far_data = if far_n > 0 {
+        let offset = config.trajectories as u64;
+        Some(dataset::generate_far_test(&config, &far, &|done| {
+            bar.set_position(offset + done as u64)
+        })?)
+    } else {
+        None
+    };
+    bar.set_message("writing");
+    let splits = dataset::split(&data, &config);
+    for split in Split::ALL {
+        write_dataset(&split_path(&args.out, split), splits.get(split), config.seed)?;
+    }
+    if let Some(f) = &far_data {
+        write_dataset(&args.out.join(FAR_TEST_FILE), f, far.seed)?;
+    }
+    let toml_text = toml::to_string_pretty(&config).context("cannot serialize the configuration")?;
+    crate::atomic_file::write_atomic(&args.out.join("dataset.toml"), toml_text.as_bytes())?;
+    bar.finish_and_clear();
+    let seconds = started.elapsed().as_secs_f64();
+
+    if args.json {
+        let summary = serde_json::json!({
+            "out": args.out,
+            "train": splits.train.n,
+            "val": splits.val.n,
+            "test": splits.test.n,
+            "far_test": far_data.as_ref().map(|f| f.n).unwrap_or(0),
+            "steps": config.steps,
+            "dt": config.dt,
+            "seed": config.seed,
+            "seconds": seconds,
+        });
+        println!("{summary}");
+    } else {
+        println!(
+            "wrote {} train / {} val / {} test{} trajectories of {} steps at dt = {} s (seed {}) to {} in {:.2} s",
+            splits.train.n,
+            splits.val.n,
+            splits.test.n,
+            far_data
+                .as_ref()
+                .map(|f| format!(" / {} far-test", f.n))
+                .unwrap_or_default(),
+            config.steps,
+            config.dt,
+            config.seed,
+            args.out.display(),
+            seconds
+        );
+    }
+    Ok(())
+}

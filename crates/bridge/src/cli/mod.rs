@@ -1,0 +1,32 @@
+//! The `kmpc` subcommands, one module each.
+use clap::{Parser, Subcommand};
+
+pub mod dataset;
+pub mod simulate;
+
+/// koopman-mpc: learn a lifted (Koopman) model of a wheeled robot from data and track a
+/// trajectory with it (ESO + self-triggered adaptive-horizon MPC).
+#[derive(Debug, Parser)]
+#[command(name = "kmpc", version, about, long_about = None)]
+pub struct Cli {
+    /// What to do.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// The subcommands.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Generate the paper's data set (train/val/test .npz files readable by numpy.load).
+    Dataset(dataset::DatasetArgs),
+    /// Drive the simulated robot open loop with a reference's feed-forward input; write a CSV.
+    Simulate(simulate::SimulateArgs),
+}
+
+/// Runs one parsed command line.
+pub fn run(cli: Cli) -> anyhow::Result<()> {
+    match cli.command {
+        Command::Dataset(args) => dataset::run(&args),
+        Command::Simulate(args) => simulate::run(&args),
+    }
+}

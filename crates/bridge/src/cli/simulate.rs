@@ -1,0 +1,133 @@
+//! `kmpc simulate`: the robot driven open loop by a reference's feed-forward input.
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use sim::{
+    reference::parse_points_csv, wrap_angle, BicycleParams, DisturbanceConfig,
+    DisturbanceScenario, InputLimits, Plant, PlantConfig, ReferenceConfig, State,
+};
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+/// Options of `kmpc simulate`.
+#[derive(Debug, Args)]
+#[command(
+    about = "Drive the simulated robot open loop with a reference's feed-forward input; write a CSV",
+    long_about = "Drive the simulated robot (true parameters, hidden from the controller) with the \
+                  feed-forward input u_r(t) of a reference, computed from the nominal model, \
+                  starting on the reference. The gap between the columns X,Y,θ and X_r,Y_r,θ_r \
+                  shows the model mismatch (and the disturbance, if any) that feedback must \
+                  remove. Columns: t,X,Y,θ,v,δ,X_r,Y_r,θ_r (v, δ: the input the wheels see)."
+)]
+pub struct SimulateArgs {
+    /// circle, double-lane-change, square, figure-eight, or csv:PATH (rows t,X,Y).
+    #[arg(long)]
+    pub reference: String,
+    /// Duration in seconds.
+    #[arg(long, default_value_t = 20.0, allow_hyphen_values = true)]
+    pub duration: f64,
+    /// Sample time in seconds.
+    #[arg(long, default_value_t = 0.05, allow_hyphen_values = true)]
+    pub dt: f64,
+    /// Disturbance: none, or paper (a random constant from t = 0 that jumps at t = 9 s).
+    #[arg(long, default_value = "none")]
+    pub disturbance: String,
+    /// Seed of the disturbance.
+    #[arg(long, default_value_t = 7)]
+    pub seed: u64,
+    /// Output CSV file.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Print the summary as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Resolves `circle`, … or `csv:PATH` to a reference configuration.
+pub fn reference_from_arg(arg: &str) -> Result<ReferenceConfig> {
+    if let Some(path) = arg.strip_prefix("csv:") {
+        let text = std::fs::read_to_string(Path::new(path))
+            .with_context(|| format!("cannot read reference CSV `{path}`"))?;
+        let points = parse_points_csv(&text).with_context(|| format!("reference CSV `{path}`"))?;
+        let cfg = ReferenceConfig::Points { points };
+        cfg.validate()
+            .with_context(|| format!("reference CSV `{path}`"))?;
+        Ok(cfg)
+    } else {
+        Ok(ReferenceConfig::by_name(arg)?)
+    }
+}
+
+/// Resolves `none` / `paper` to a disturbance configuration.
+pub fn disturbance_from_arg(arg: &str, seed: u64) -> Result<DisturbanceConfig> {
+    Ok(match arg {
+        "none" => DisturbanceConfig {
+            scenario: DisturbanceScenario::None,
+            seed,
+            ..DisturbanceConfig::default()
+        },
+        "paper" => DisturbanceConfig::paper(seed),
+        other => bail!("unknown disturbance `{other}` (allowed: none, paper)"),
+    })
+}
+
+/// Runs `kmpc simulate`.
+pub fn run(args: &SimulateArgs) -> Result<()> {
+    if !(args.dt.is_finite() && args.dt > 0.0) {
+        bail!("--dt must be a positive number of seconds (got {})", args.dt);
+    }
+    if !(args.duration.is_finite() && args.duration > 0.0) {
+        bail!("--duration must be a positive number of seconds (got {})", args.duration);
+    }
+    let reference = reference_from_arg(&args.reference)?;
+    let disturbance = disturbance_from_arg(&args.disturbance, args.seed)?.build()?;
+    let nominal = BicycleParams::nominal();
+    let limits = InputLimits::default();
+    let trajectory = reference
+        .build()?
+        .sample(args.dt, args.duration, &nominal, &limits)?;
+    let plant = Plant::new(PlantConfig::default(), args.dt)?.with_disturbance(disturbance);
+
+    let mut csv = String::with_capacity(trajectory.len() * 96);
+    csv.push_str("t,X,Y,θ,v,δ,X_r,Y_r,θ_r\n");
+    let mut x: State = trajectory.points[0].state;
+    let (mut max_pos, mut max_head) = (0.0f64, 0.0f64);
+    for (k, r) in trajectory.points.iter().enumerate() {
+        let applied = plant.applied_input(&r.input, r.t);
+        let _ = writeln!(
+            csv,
+            "{},{},{},{},{},{},{},{},{}",
+            r.t, x[0], x[1], x[2], applied[0], applied[1], r.state[0], r.state[1], r.state[2]
+        );
+        max_pos = max_pos.max(((x[0] - r.state[0]).powi(2) + (x[1] - r.state[1]).powi(2)).sqrt());
+        max_head = max_head.max(wrap_angle(x[2] - r.state[2]).abs());
+        if k + 1 < trajectory.len() {
+            x = plant.step(&x, &r.input, r.t);
+        }
+    }
+    if let Some(parent) = args.out.parent().filter(|p| !p.as_os_str().is_empty()) {
+        if !parent.is_dir() {
+            bail!("cannot write `{}`: directory `{}` does not exist", args.out.display(), parent.display());
+        }
+    }
+    crate::atomic_file::write_atomic(&args.out, csv.as_bytes())?;
+    if args.json {
+        println!(
+            "{}",
+            serde_json::json!({
+                "out": args.out,
+                "samples": trajectory.len(),
+                "max_position_error_m": max_pos,
+                "max_heading_error_rad": max_head,
+            })
+        );
+    } else {
+        println!(
+            "wrote {} samples to {}; open-loop drift from the reference: max {:.3} m, {:.3} rad",
+            trajectory.len(),
+            args.out.display(),
+            max_pos,
+            max_head
+        );
+    }
+    Ok(())
+}

@@ -1,0 +1,12 @@
+//! # bridge — adapters around the pure stages
+//!
+//! Files (NumPy `.npy`/`.npz` data sets, model files, CSV), the `kmpc` command line and, later,
+//! the bus and the logs. The pure crates (`sim`, `koopman`, `eso`, `apst_mpc`) know nothing of
+//! these.
+#![warn(missing_docs)]
+
+pub mod atomic_file;
+pub mod cli;
+pub mod dataset_files;
+pub mod model_file;
+pub mod npz;
