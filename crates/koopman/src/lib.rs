@@ -13,8 +13,10 @@
 //! `w = [v, v tan δ / ℓ]` of SPEC §2.
 #![warn(missing_docs)]
 
+pub mod edmd;
 mod error;
 pub mod format;
+pub mod linearize;
 pub mod mlp;
 pub mod model;
 pub mod observables;

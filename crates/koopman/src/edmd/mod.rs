@@ -1,0 +1,304 @@
+//! Extended dynamic mode decomposition (paper §2.1, eqs. 5–8) and its bilinear variant.
+//!
+//! Given pairs `(x_k, u_k, x_{k+1})` within trajectories, lift `z = φ(x)`, `w = g(u)` and solve
+//! eq. 5 in the least-squares sense, `[A B] = V Gᵀ (G Gᵀ)†` (eq. 7), from moments accumulated in
+//! one pass ([`gram`]) by an SVD pseudo-inverse with an optional ridge ([`solve`]).
+//!
+//! * Structure: linear, regressors `[z; w]` (the paper's), or bilinear, regressors
+//!   `[z; w; w₁ z; w₂ z]` giving `z⁺ = A z + B w + Σᵢ wᵢ Nᵢ z` (SPEC §2).
+//! * Regressors ([`Regressors`]): [`Regressors::All`] regresses every row on all of `z` (eq. 7 as
+//!   written). [`Regressors::Features`] (default) uses SPEC §2's symmetry: `X, Y, θ` enter only
+//!   as the identity part of `z`. Their rows are fitted as increments `x_{k+1} − x_k` (so `A` has
+//!   an identity block there) and no row uses `X, Y, θ` as a regressor: the remaining regressors
+//!   are `[h; w; w ⊗ h]` with `h = z₃..` the other features. This is eq. 7 with `G` restricted to
+//!   those rows and `V` shifted by the identity part.
+//! * Output ([`OutputMap`]): `C = X H†` (eq. 8, `H = [φ(x₁) … φ(x_M)]`), or, when `X, Y, θ` are
+//!   features, the exact selection `C = [I 0]` (default: then `C φ(x) = x` exactly).
+mod dictionary;
+pub mod gram;
+pub mod solve;
+
+pub use dictionary::DictionaryConfig;
+
+use crate::{
+    Feature, InputMap, KoopmanError, KoopmanModel, ModelKind, Observables, Provenance, Structure,
+};
+use nalgebra::DMatrix;
+use serde::{Deserialize, Serialize};
+use sim::Dataset;
+
+/// Which lifted coordinates are regressors (see the module docs).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Regressors {
+    /// `X, Y, θ` only as the identity part; their rows fitted as increments (SPEC §2).
+    Features,
+    /// All of `z` (eq. 7 as written).
+    All,
+}
+
+/// How `C` is obtained.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum OutputMap {
+    /// Selection when `X, Y, θ` are features, else least squares.
+    Auto,
+    /// `C` picks `X, Y, θ` out of `z` (an error if they are not features).
+    Selection,
+    /// `C = X H†` (eq. 8).
+    LeastSquares,
+}
+
+/// EDMD options.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EdmdConfig {
+    /// The dictionary.
+    pub dictionary: DictionaryConfig,
+    /// Linear (the paper's) or bilinear.
+    pub structure: Structure,
+    /// Model input `w = g(u)`.
+    pub input_map: InputMap,
+    /// Regressors.
+    pub regressors: Regressors,
+    /// How `C` is obtained.
+    pub output: OutputMap,
+    /// Ridge `λ ≥ 0`, added to the unit-scaled Gram matrix (so it is relative).
+    pub ridge: f64,
+    /// Relative cut-off of the pseudo-inverse's singular values.
+    pub rcond: f64,
+    /// Worker threads for the moments (the result does not depend on it).
+    pub threads: usize,
+}
+
+impl Default for EdmdConfig {
+    fn default() -> Self {
+        Self {
+            dictionary: DictionaryConfig::default(),
+            structure: Structure::Linear,
+            input_map: InputMap::Identity,
+            regressors: Regressors::Features,
+            output: OutputMap::Auto,
+            ridge: 0.0,
+            rcond: 1e-12,
+            threads: 2,
+        }
+    }
+}
+
+impl EdmdConfig {
+    /// Checks the ranges and names the first bad field.
+    pub fn validate(&self) -> Result<(), KoopmanError> {
+        let bad = |field: &str, value: String, allowed: &str| KoopmanError::InvalidConfig {
+            field: field.into(),
+            value,
+            allowed: allowed.into(),
+        };
+        self.dictionary.validate()?;
+        if !(self.ridge.is_finite() && self.ridge >= 0.0) {
+            return Err(bad("ridge", self.ridge.to_string(), "≥ 0"));
+        }
+        if !(self.rcond.is_finite() && self.rcond >= 0.0 && self.rcond < 1.0) {
+            return Err(bad("rcond", self.rcond.to_string(), "[0, 1)"));
+        }
+        if !(1..=256).contains(&self.threads) {
+            return Err(bad("threads", self.threads.to_string(), "1..=256"));
+        }
+        if let InputMap::SpeedYawRate { wheelbase } = self.input_map
+            && !(wheelbase.is_finite() && wheelbase > 0.0)
+        {
+            return Err(bad("input_map.wheelbase", wheelbase.to_string(), "> 0"));
+        }
+        Ok(())
+    }
+}
+
+/// Fits an EDMD model with the dictionary of `config`.
+pub fn fit(config: &EdmdConfig, data: &Dataset) -> Result<KoopmanModel, KoopmanError> {
+    let features = config.dictionary.features()?;
+    fit_observables(config, Observables::Dictionary(features), data)
+}
+
+/// Positions of `X, Y, θ` in `z`, if they are all features.
+fn identity_positions(obs: &Observables) -> Option<[usize; 3]> {
+    match obs {
+        Observables::Encoder { .. } => Some([0, 1, 2]),
+        Observables::Dictionary(f) => {
+            let find = |i| f.iter().position(|g| *g == Feature::State { index: i });
+            Some([find(0)?, find(1)?, find(2)?])
+        }
+    }
+}
+
+fn check_data(data: &Dataset) -> Result<(), KoopmanError> {
+    data.validate().map_err(|e| match e {
+        sim::SimError::InvalidConfig {
+            field,
+            value,
+            allowed,
+        } => KoopmanError::InvalidConfig {
+            field: format!("data.{field}"),
+            value,
+            allowed,
+        },
+        other => KoopmanError::InvalidConfig {
+            field: "data".into(),
+            value: other.to_string(),
+            allowed: "a valid data set".into(),
+        },
+    })?;
+    if data.n == 0 || data.steps == 0 {
+        return Err(KoopmanError::InvalidConfig {
+            field: "data".into(),
+            value: format!("{} trajectories of {} steps", data.n, data.steps),
+            allowed: "at least one pair of consecutive states".into(),
+        });
+    }
+    Ok(())
+}
+
+/// Fits the lifted matrices for given observables (a dictionary or a fixed encoder).
+pub fn fit_observables(
+    config: &EdmdConfig,
+    observables: Observables,
+    data: &Dataset,
+) -> Result<KoopmanModel, KoopmanError> {
+    config.validate()?;
+    observables.validate()?;
+    check_data(data)?;
+    let l = observables.dim();
+    let bilinear = config.structure == Structure::Bilinear;
+    let identity = identity_positions(&observables);
+    let (rz, increments): (Vec<usize>, Vec<usize>) = match config.regressors {
+        Regressors::All => ((0..l).collect(), Vec::new()),
+        Regressors::Features => {
+            if identity != Some([0, 1, 2]) {
+                return Err(KoopmanError::InvalidConfig {
+                    field: "regressors".into(),
+                    value: "features".into(),
+                    allowed: "`all` unless X, Y, θ are the first three features".into(),
+                });
+            }
+            ((3..l).collect(), vec![0, 1, 2])
+        }
+    };
+    let m = gram::accumulate(
+        data,
+        &observables,
+        &config.input_map,
+        bilinear,
+        config.threads,
+    );
+    let lay = m.layout;
+    let g = &m.gram;
+
+    // regressor positions in s
+    let mut reg: Vec<usize> = rz.clone();
+    reg.extend([lay.w(), lay.w() + 1]);
+    if bilinear {
+        for i in 0..2 {
+            reg.extend(rz.iter().map(|j| lay.wz(i) + j));
+        }
+    }
+    let p = reg.len();
+    let r = DMatrix::from_fn(p, p, |a, b| g[(reg[a], reg[b])]);
+    let q = DMatrix::from_fn(l, p, |j, b| {
+        let v = g[(lay.next() + j, reg[b])];
+        if increments.contains(&j) {
+            v - g[(j, reg[b])]
+        } else {
+            v
+        }
+    });
+    let (theta, rank) = solve::least_squares(&r, &q, config.ridge, config.rcond);
+
+    let nz = rz.len();
+    let mut a = DMatrix::zeros(l, l);
+    for (c, &j) in rz.iter().enumerate() {
+        a.set_column(j, &theta.column(c));
+    }
+    for &j in &increments {
+        a[(j, j)] += 1.0;
+    }
+    let b = theta.columns(nz, 2).into_owned();
+    let n = if bilinear {
+        (0..2)
+            .map(|i| {
+                let mut ni = DMatrix::zeros(l, l);
+                for (c, &j) in rz.iter().enumerate() {
+                    ni.set_column(j, &theta.column(nz + 2 + i * nz + c));
+                }
+                ni
+            })
+            .collect()
+    } else {
+        Vec::new()
+    };
+
+    let selection = match (config.output, identity) {
+        (OutputMap::LeastSquares, _) | (OutputMap::Auto, None) => None,
+        (_, Some(pos)) => Some(pos),
+        (OutputMap::Selection, None) => {
+            return Err(KoopmanError::InvalidConfig {
+                field: "output".into(),
+                value: "selection".into(),
+                allowed: "least-squares unless X, Y, θ are features".into(),
+            });
+        }
+    };
+    let c = match selection {
+        Some(pos) => {
+            let mut c = DMatrix::zeros(3, l);
+            for (i, &j) in pos.iter().enumerate() {
+                c[(i, j)] = 1.0;
+            }
+            c
+        }
+        None => {
+            // eq. 8: C = X Hᵀ (H Hᵀ)†
+            let hh = g.view((0, 0), (l, l)).into_owned();
+            let xh = g.view((lay.x(), 0), (3, l)).into_owned();
+            solve::least_squares(&hh, &xh, 0.0, config.rcond).0
+        }
+    };
+
+    let method = if bilinear { "bilinear-edmd" } else { "edmd" };
+    let provenance = Provenance::from([
+        ("method".to_string(), method.to_string()),
+        ("samples".to_string(), m.samples.to_string()),
+        ("trajectories".to_string(), data.n.to_string()),
+        (
+            "regressors".to_string(),
+            format!("{:?}", config.regressors).to_lowercase(),
+        ),
+        ("regressor_count".to_string(), p.to_string()),
+        ("regressor_rank".to_string(), rank.to_string()),
+        ("ridge".to_string(), config.ridge.to_string()),
+        (
+            "output".to_string(),
+            if selection.is_some() {
+                "selection"
+            } else {
+                "least-squares (eq. 8)"
+            }
+            .to_string(),
+        ),
+    ]);
+    let model = KoopmanModel {
+        kind: ModelKind::Edmd,
+        input_map: config.input_map,
+        observables,
+        a,
+        b,
+        n,
+        c,
+        decoder: None,
+        dt: data.dt,
+        provenance,
+    };
+    model.validate()?;
+    Ok(model)
+}
+
+#[cfg(test)]
+pub(crate) mod tests;
