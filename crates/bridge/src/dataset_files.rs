@@ -2,8 +2,8 @@
 //! `x` `(N, S+1, 3)`, `u` `(N, S, 2)`, the scalar `dt` and the plant's parameters
 //! (`wheelbase`, `rear_axle_distance`, `understeer_gain`, `substeps`, `v_max`, `delta_max`),
 //! plus `DIR/dataset.toml` with the full generator configuration.
-use crate::npz::{read_npz, write_npz, NpyArray};
-use anyhow::{bail, Context, Result};
+use crate::npz::{NpyArray, read_npz, write_npz};
+use anyhow::{Context, Result, bail};
 use sim::{Dataset, PlantConfig, Split};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -16,10 +16,16 @@ pub fn split_path(dir: &Path, split: Split) -> PathBuf {
     dir.join(format!("{}.npz", split.name()))
 }
 
-/// Writes one data set to `path` (atomically).
+/// Writes one data set to `path` (atomically), with the parameters of the plant that made it.
 pub fn write_dataset(path: &Path, data: &Dataset, seed: u64) -> Result<()> {
+    write_dataset_with(path, data, seed, true)
+}
+
+/// Writes one data set; `with_plant = false` leaves the plant parameters out (logged data of a
+/// real robot, whose parameters nobody knows).
+pub fn write_dataset_with(path: &Path, data: &Dataset, seed: u64, with_plant: bool) -> Result<()> {
     let p = &data.plant;
-    let scalars = [
+    let all_scalars = [
         ("dt", data.dt),
         ("wheelbase", p.params.wheelbase),
         ("rear_axle_distance", p.params.rear_axle_distance),
@@ -29,6 +35,10 @@ pub fn write_dataset(path: &Path, data: &Dataset, seed: u64) -> Result<()> {
         ("delta_max", p.limits.delta_max),
         ("seed", seed as f64),
     ];
+    let scalars: Vec<(&str, f64)> = all_scalars
+        .into_iter()
+        .filter(|(name, _)| with_plant || matches!(*name, "dt" | "seed"))
+        .collect();
     let x_shape = [data.n, data.steps + 1, 3];
     let u_shape = [data.n, data.steps, 2];
     let mut arrays: Vec<(&str, &[usize], &[f64])> =
@@ -143,18 +153,37 @@ mod tests {
         let back = read_dataset(&p).unwrap();
         assert_eq!(back, data);
 
-        write_npz(&p, &[("x", &[2, 3, 3], &[0.0; 18]), ("u", &[2, 3, 2], &[0.0; 12]), ("dt", &[], &[0.1])])
-            .unwrap();
+        write_npz(
+            &p,
+            &[
+                ("x", &[2, 3, 3], &[0.0; 18]),
+                ("u", &[2, 3, 2], &[0.0; 12]),
+                ("dt", &[], &[0.1]),
+            ],
+        )
+        .unwrap();
         let e = format!("{:#}", read_dataset(&p).unwrap_err());
         assert!(e.contains("`u`") && e.contains("d.npz"), "{e}");
 
         let mut x = vec![0.0; 18];
         x[4] = f64::NAN;
-        write_npz(&p, &[("x", &[2, 3, 3], &x), ("u", &[2, 2, 2], &[0.0; 8]), ("dt", &[], &[0.1])]).unwrap();
+        write_npz(
+            &p,
+            &[
+                ("x", &[2, 3, 3], &x),
+                ("u", &[2, 2, 2], &[0.0; 8]),
+                ("dt", &[], &[0.1]),
+            ],
+        )
+        .unwrap();
         let e = format!("{:#}", read_dataset(&p).unwrap_err());
         assert!(e.contains("non-finite"), "{e}");
 
-        write_npz(&p, &[("x", &[2, 3, 3], &[0.0; 18]), ("u", &[2, 2, 2], &[0.0; 8])]).unwrap();
+        write_npz(
+            &p,
+            &[("x", &[2, 3, 3], &[0.0; 18]), ("u", &[2, 2, 2], &[0.0; 8])],
+        )
+        .unwrap();
         let e = format!("{:#}", read_dataset(&p).unwrap_err());
         assert!(e.contains("`dt`"), "{e}");
     }

@@ -2,6 +2,7 @@
 use clap::{Parser, Subcommand};
 
 pub mod dataset;
+pub mod import;
 pub mod simulate;
 
 /// koopman-mpc: learn a lifted (Koopman) model of a wheeled robot from data and track a
@@ -21,6 +22,8 @@ pub enum Command {
     Dataset(dataset::DatasetArgs),
     /// Drive the simulated robot open loop with a reference's feed-forward input; write a CSV.
     Simulate(simulate::SimulateArgs),
+    /// Turn logs of your own robot (CSV of states and inputs) into a data set.
+    Import(import::ImportArgs),
 }
 
 /// Runs one parsed command line.
@@ -28,5 +31,6 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Dataset(args) => dataset::run(&args),
         Command::Simulate(args) => simulate::run(&args),
+        Command::Import(args) => import::run(&args),
     }
 }
