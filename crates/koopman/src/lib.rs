@@ -15,6 +15,7 @@
 
 pub mod edmd;
 mod error;
+pub mod eval;
 pub mod format;
 pub mod linearize;
 pub mod mlp;
