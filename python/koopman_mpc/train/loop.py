@@ -1,0 +1,624 @@
+"""The training loop: windows, losses (eqs. 14–18), Adam, validation, early stopping,
+checkpoints, the losses CSV and plot, and the export.
+
+Windows (paper §5.1): every epoch draws for each training trajectory a start offset
+``s ∈ [0, p]`` and cuts it into consecutive ``p``-step windows starting at ``s, s+p, …``
+(``x_k … x_{k+p}``, ``u_k … u_{k+p−1}``); the windows are shuffled into batches.
+
+Losses over a window (means over the batch and the ``p`` steps, squared 2-norms):
+
+* ``Lp = 1/p Σᵢ ‖x_{k+i} − dec(ẑ_{k+i})‖²`` with ``ẑ_{k+i} = 𝔉ⁱ Φ_k`` (eqs. 12, 14);
+* ``Ll = 1/p Σᵢ ‖z_{k+i} − ẑ_{k+i}‖²``, ``z = lift(x)`` (eq. 15); with ``linear_loss =
+  "relative"`` the encoder part is divided by the batch variance of the encoder outputs, so
+  shrinking the encoder cannot lower it (the collapse SPEC §2 warns of);
+* ``Lr = 1/p Σᵢ ‖x_{k+i} − dec(z_{k+i})‖²`` (eq. 16);
+* ``L2 = ‖φe‖² + ‖φd‖²`` over the weight matrices (eq. 17);
+* ``L = α Lp + β Ll + γ Lr + μ L2`` (eq. 18), plus ``w_ρ Σ (|λ| − ρ_max)²₊`` over the
+  eigenvalues of ``A`` when ``a_constraint = "penalty"``.
+
+With ``normalize_states`` the state errors are divided by the training standard deviation of
+each component (metres and radians would otherwise weigh X, Y far above θ).
+"""
+
+from __future__ import annotations
+
+import copy
+import csv
+import io
+import json
+import math
+import os
+import platform
+import sys
+import time
+from dataclasses import dataclass, field
+from typing import Any, Dict, List, Optional
+
+import numpy as np
+import torch
+
+from .. import data as data_mod
+from ..model_file import write_atomic
+from . import config as config_mod
+from .export import export_bytes
+from .net import DeepKoopman, count_parameters, init_seed, normalization_stats, spectral_penalty
+
+CHECKPOINT = "checkpoint.pt"
+LOSS_KEYS = ("loss", "lp", "ll", "lr", "l2", "rho_pen")
+
+
+class TrainError(RuntimeError):
+    """Training cannot start or continue (bad output path, incompatible checkpoint, …)."""
+
+
+@dataclass
+class RunPaths:
+    """Where a run writes: the model file and the run directory beside it."""
+
+    model: str
+    run_dir: str
+
+    @property
+    def checkpoint(self) -> str:
+        """The checkpoint, rewritten after every epoch."""
+        return os.path.join(self.run_dir, CHECKPOINT)
+
+    @property
+    def csv(self) -> str:
+        """Losses per epoch."""
+        return os.path.join(self.run_dir, "losses.csv")
+
+    @property
+    def png(self) -> str:
+        """Plot of the loss curves."""
+        return os.path.join(self.run_dir, "losses.png")
+
+    @property
+    def config(self) -> str:
+        """The resolved config of the run."""
+        return os.path.join(self.run_dir, "config.toml")
+
+
+def default_run_dir(model_path: str) -> str:
+    """``MODEL.run/`` beside the model file."""
+    return os.fspath(model_path) + ".run"
+
+
+def check_writable(paths: RunPaths) -> None:
+    """Fails early (before loading data) when the model or run directory cannot be written."""
+    model = os.path.abspath(paths.model)
+    if os.path.isdir(model):
+        raise TrainError(f"output `{paths.model}` is a directory; give a file name such as model.safetensors")
+    for directory in (os.path.dirname(model), os.path.abspath(paths.run_dir)):
+        try:
+            os.makedirs(directory, exist_ok=True)
+        except OSError as e:
+            raise TrainError(f"cannot create directory `{directory}`: {e.strerror or e}") from None
+        probe = os.path.join(directory, f".kmpc-write-test-{os.getpid()}")
+        try:
+            with open(probe, "wb") as f:
+                f.write(b"x")
+            os.remove(probe)
+        except OSError as e:
+            raise TrainError(f"cannot write to `{directory}`: {e.strerror or e}") from None
+
+
+def pick_device(name: str) -> torch.device:
+    """``auto``: CUDA when available, else CPU."""
+    if name == "cuda" and not torch.cuda.is_available():
+        raise TrainError("config: `device = \"cuda\"` but no CUDA device is available")
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    return torch.device(name)
+
+
+# -- windows -------------------------------------------------------------------------------------
+def draw_windows(rng: np.random.Generator, n: int, steps: int, p: int) -> np.ndarray:
+    """(trajectory, start) of every window of one epoch, shuffled: offsets ``s ∈ [0, p]``."""
+    offsets = rng.integers(0, p + 1, size=n)
+    j = np.arange(steps // p + 1)
+    starts = offsets[:, None] + p * j[None, :]
+    valid = starts + p <= steps
+    traj = np.broadcast_to(np.arange(n)[:, None], starts.shape)[valid]
+    pairs = np.stack([traj, starts[valid]], axis=1)
+    if len(pairs) == 0:  # every offset too late: fall back to the first window
+        pairs = np.stack([np.arange(n), np.zeros(n, dtype=np.int64)], axis=1)
+    return pairs[rng.permutation(len(pairs))]
+
+
+def fixed_windows(n: int, steps: int, p: int) -> np.ndarray:
+    """Deterministic windows for validation: starts ``0, p, 2p, …``."""
+    starts = np.arange(0, steps - p + 1, p)
+    return np.stack(np.meshgrid(np.arange(n), starts, indexing="ij"), axis=-1).reshape(-1, 2)
+
+
+def gather(x: torch.Tensor, u: torch.Tensor, pairs: torch.Tensor, p: int):
+    """Window tensors (b, p+1, 3) and (b, p, 2) for the (trajectory, start) pairs."""
+    ti = pairs[:, 0:1]
+    si = pairs[:, 1:2] + torch.arange(p + 1, device=pairs.device)[None, :]
+    return x[ti, si], u[ti, si[:, :p]]
+
+
+# -- losses --------------------------------------------------------------------------------------
+def window_losses(model: DeepKoopman, xw: torch.Tensor, uw: torch.Tensor, cfg: Dict) -> Dict[str, torch.Tensor]:
+    """The loss terms of eqs. 14–17 for a batch of windows."""
+    lc = cfg["loss"]
+    p = uw.shape[1]
+    z_true = model.lift(xw)
+    z_pred = model.rollout_lifted(z_true[:, 0], uw)
+    dec = model.decode(torch.cat([z_pred, z_true[:, 1:]], dim=1))
+    x_pred, x_rec = dec[:, :p], dec[:, p:]
+    target = xw[:, 1:]
+    scale = (1.0 / model.x_std) if lc["normalize_states"] else torch.ones_like(model.x_std)
+    lp = (((target - x_pred) * scale) ** 2).sum(-1).mean()
+    lr = (((target - x_rec) * scale) ** 2).sum(-1).mean()
+    dz = z_true[:, 1:] - z_pred
+    ll_x = ((dz[..., :3] * scale) ** 2).sum(-1).mean()
+    ll_e = (dz[..., 3:] ** 2).sum(-1).mean()
+    enc = z_true[..., 3:].reshape(-1, z_true.shape[-1] - 3)
+    enc_var = enc.var(dim=0).sum()
+    if lc["linear_loss"] == "relative":
+        ll_e = ll_e / (enc_var + 1e-8)
+    return {"lp": lp, "ll": ll_x + ll_e, "lr": lr, "enc_var": enc_var.detach()}
+
+
+def total_loss(terms: Dict[str, torch.Tensor], model: DeepKoopman, cfg: Dict, with_reg: bool = True) -> Dict[str, torch.Tensor]:
+    """``α Lp + β Ll + γ Lr (+ μ L2 + spectral penalty)``."""
+    lc, mc = cfg["loss"], cfg["model"]
+    loss = lc["alpha"] * terms["lp"] + lc["beta"] * terms["ll"] + lc["gamma"] * terms["lr"]
+    out = dict(terms)
+    zero = loss * 0.0
+    out["l2"] = model.l2() if with_reg and lc["mu"] > 0 else zero
+    out["rho_pen"] = zero
+    if with_reg:
+        loss = loss + lc["mu"] * out["l2"]
+        if mc["a_constraint"] == "penalty":
+            out["rho_pen"] = spectral_penalty(model.spectral_block(), mc["spectral_max"])
+            loss = loss + mc["spectral_weight"] * out["rho_pen"]
+    out["loss"] = loss
+    return out
+
+
+# -- validation ----------------------------------------------------------------------------------
+def wrap(a: torch.Tensor) -> torch.Tensor:
+    """Angles to (−π, π]."""
+    return torch.remainder(a + math.pi, 2 * math.pi) - math.pi
+
+
+@torch.no_grad()
+def rollout_metrics(model: DeepKoopman, x: torch.Tensor, u: torch.Tensor, horizon: int = 25, chunk: int = 1000) -> Dict[str, float]:
+    """Open-loop RMSE over whole trajectories from ``x₀`` (Table 3's metric: heading, also X, Y)
+    and over ``horizon``-step windows from the true state every ``horizon`` steps."""
+    sq = torch.zeros(3, dtype=torch.float64)
+    sq_h = torch.zeros(3, dtype=torch.float64)
+    count = 0
+    count_h = 0
+    steps = u.shape[1]
+    for i in range(0, x.shape[0], chunk):
+        xb, ub = x[i : i + chunk], u[i : i + chunk]
+        pred = model.predict(xb[:, 0], ub)
+        err = pred[:, 1:] - xb[:, 1:]
+        err = torch.cat([err[..., :2], wrap(err[..., 2:])], dim=-1)
+        sq += (err.double() ** 2).sum(dim=(0, 1)).cpu()
+        count += err.shape[0] * err.shape[1]
+        if steps >= horizon:
+            pairs = torch.as_tensor(fixed_windows(xb.shape[0], steps, horizon), device=x.device)
+            xw, uw = gather(xb, ub, pairs, horizon)
+            pw = model.predict(xw[:, 0], uw)
+            ew = pw[:, 1:] - xw[:, 1:]
+            ew = torch.cat([ew[..., :2], wrap(ew[..., 2:])], dim=-1)
+            sq_h += (ew.double() ** 2).sum(dim=(0, 1)).cpu()
+            count_h += ew.shape[0] * ew.shape[1]
+    rmse = (sq / max(count, 1)).sqrt()
+    out = {"rmse_x": float(rmse[0]), "rmse_y": float(rmse[1]), "rmse_heading": float(rmse[2])}
+    if count_h:
+        rh = (sq_h / count_h).sqrt()
+        out.update({"rmse_x_h": float(rh[0]), "rmse_y_h": float(rh[1]), "rmse_heading_h": float(rh[2])})
+    return out
+
+
+@torch.no_grad()
+def validate(model: DeepKoopman, val: Dict[str, torch.Tensor], cfg: Dict) -> Dict[str, float]:
+    """Validation loss on fixed windows and rollout RMSEs on the first trajectories."""
+    model.eval()
+    p = cfg["loss"]["horizon"]
+    pairs = val["pairs"]
+    sums = {k: 0.0 for k in ("loss", "lp", "ll", "lr")}
+    n = 0
+    bs = 4096
+    for i in range(0, pairs.shape[0], bs):
+        xw, uw = gather(val["x"], val["u"], pairs[i : i + bs], p)
+        t = total_loss(window_losses(model, xw, uw, cfg), model, cfg, with_reg=False)
+        b = xw.shape[0]
+        for k in sums:
+            sums[k] += float(t[k]) * b
+        n += b
+    out = {f"val_{k}": v / max(n, 1) for k, v in sums.items()}
+    vc = cfg["validation"]
+    k = vc["rollout_trajectories"]
+    if k > 0:
+        steps = vc["rollout_steps"] or val["u"].shape[1]
+        m = rollout_metrics(model, val["x"][:k, : steps + 1], val["u"][:k, :steps])
+        out.update({f"val_{a}": b for a, b in m.items()})
+    model.train()
+    return out
+
+
+# -- state -----------------------------------------------------------------------------------------
+@dataclass
+class State:
+    """What a checkpoint holds besides the model and optimizer."""
+
+    epoch: int = 0
+    history: List[Dict[str, float]] = field(default_factory=list)
+    best_value: float = math.inf
+    best_epoch: int = 0
+    best_state: Optional[Dict[str, torch.Tensor]] = None
+    bad_epochs: int = 0
+    lr_bad_epochs: int = 0
+    lr_best: float = math.inf
+    elapsed_s: float = 0.0
+    finished: bool = False
+
+
+def _atomic_torch_save(obj: Any, path: str) -> None:
+    buf = io.BytesIO()
+    torch.save(obj, buf)
+    write_atomic(path, buf.getvalue())
+
+
+def save_checkpoint(paths: RunPaths, model: DeepKoopman, opt: torch.optim.Optimizer, rng: np.random.Generator, state: State, cfg: Dict, stats: Dict, fingerprint: Dict) -> None:
+    """Writes the checkpoint atomically (a reader or a crash never sees half of it)."""
+    _atomic_torch_save(
+        {
+            "version": 1,
+            "config": cfg,
+            "stats": {k: np.asarray(v) for k, v in stats.items()},
+            "fingerprint": fingerprint,
+            "model": model.state_dict(),
+            "optimizer": opt.state_dict(),
+            "rng": rng.bit_generator.state,
+            "state": state.__dict__,
+        },
+        paths.checkpoint,
+    )
+
+
+def load_checkpoint(path: str) -> Dict[str, Any]:
+    """Reads a checkpoint written by :func:`save_checkpoint`."""
+    if not os.path.isfile(path):
+        raise TrainError(f"--resume: no checkpoint at `{path}`")
+    try:
+        ck = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as e:
+        raise TrainError(f"--resume: cannot read checkpoint `{path}`: {e}") from None
+    if not isinstance(ck, dict) or ck.get("version") != 1:
+        raise TrainError(f"--resume: `{path}` is not a koopman_mpc checkpoint")
+    return ck
+
+
+def write_csv(path: str, history: List[Dict[str, float]]) -> None:
+    """The losses per epoch (rewritten atomically every epoch)."""
+    if not history:
+        return
+    keys: List[str] = []
+    for row in history:
+        for k in row:
+            if k not in keys:
+                keys.append(k)
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=keys, lineterminator="\n")
+    w.writeheader()
+    for row in history:
+        w.writerow({k: (repr(v) if isinstance(v, float) else v) for k, v in row.items()})
+    write_atomic(path, buf.getvalue().encode())
+
+
+def plot_history(path: str, history: List[Dict[str, float]], title: str = "") -> bool:
+    """PNG of the loss curves (train and validation terms, validation heading RMSE)."""
+    if not history:
+        return False
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        return False
+    ep = [h["epoch"] for h in history]
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    ax = axes[0]
+    for k, style in (("train_loss", "-"), ("train_lp", "-"), ("train_ll", "-"), ("train_lr", "-"), ("val_loss", "--"), ("val_lp", "--")):
+        vals = [h.get(k, float("nan")) for h in history]
+        if any(v > 0 for v in vals if v == v):
+            ax.semilogy(ep, vals, style, label=k)
+    ax.set_xlabel("epoch")
+    ax.set_ylabel("loss")
+    ax.legend(fontsize=8)
+    ax.grid(True, which="both", alpha=0.3)
+    ax = axes[1]
+    for k in ("val_rmse_heading", "val_rmse_heading_h"):
+        vals = [h.get(k, float("nan")) for h in history]
+        if any(v == v for v in vals):
+            ax.semilogy(ep, vals, label=k)
+    ax2 = ax.twinx()
+    ax2.plot(ep, [h.get("spectral_radius", float("nan")) for h in history], "k:", label="ρ(A)")
+    ax2.set_ylabel("ρ(A)")
+    ax.set_xlabel("epoch")
+    ax.set_ylabel("heading RMSE (rad)")
+    ax.legend(loc="upper right", fontsize=8)
+    ax.grid(True, which="both", alpha=0.3)
+    fig.suptitle(title)
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    plt.close(fig)
+    write_atomic(path, buf.getvalue())
+    return True
+
+
+# -- the loop --------------------------------------------------------------------------------------
+@dataclass
+class Result:
+    """Outcome of :func:`train`."""
+
+    model_path: Optional[str]
+    run_dir: str
+    epochs: int
+    best_epoch: int
+    best: Dict[str, float]
+    history: List[Dict[str, float]]
+    train_time_s: float
+    spectral_radius: float
+    interrupted: bool = False
+    stop_reason: str = ""
+
+
+def _to_tensor(a: np.ndarray, device: torch.device, dtype: torch.dtype) -> torch.Tensor:
+    return torch.as_tensor(np.ascontiguousarray(a), dtype=dtype).to(device)
+
+
+def train(
+    cfg: Dict,
+    data_dir: Optional[str],
+    out: str,
+    *,
+    run_dir: Optional[str] = None,
+    resume: bool = False,
+    progress: bool = True,
+    splits: Optional[Dict[str, data_mod.Split]] = None,
+    log=print,
+) -> Result:
+    """Trains a deep Koopman model and writes it to ``out`` (see the module docs).
+
+    ``splits`` (``{"train": Split, "val": Split}``) replaces ``data_dir`` for in-memory data.
+    Raises :class:`TrainError`, :class:`~koopman_mpc.train.config.ConfigError` or
+    :class:`~koopman_mpc.data.DataError` before training when something is wrong;
+    ``KeyboardInterrupt`` after leaving the last epoch's checkpoint (no model is written).
+    """
+    paths = RunPaths(model=out, run_dir=run_dir or default_run_dir(out))
+    checkpoint = None
+    if resume:
+        checkpoint = load_checkpoint(paths.checkpoint)
+        diff = config_mod.differences(checkpoint["config"], cfg)
+        if diff:
+            raise TrainError(
+                f"--resume: the config differs from the checkpoint's in {', '.join(diff)} "
+                f"(only {', '.join(config_mod._key(s, k) for s, k in sorted(config_mod.RESUMABLE))} may change)"
+            )
+    check_writable(paths)
+    g = cfg[""]
+    p = cfg["loss"]["horizon"]
+    if splits is None:
+        if data_dir is None:
+            raise TrainError("no data: give --data DIR")
+        splits = data_mod.load_splits(data_dir, ("train", "val"), min_steps=p)
+    else:
+        for name in ("train", "val"):
+            if splits[name].steps < p:
+                raise data_mod.DataError(f"{name}: trajectories have {splits[name].steps} steps, fewer than the horizon {p}")
+    train_split, val_split = splits["train"], splits["val"]
+    if train_split.dt != val_split.dt:
+        raise data_mod.DataError(f"train and val splits have different dt ({train_split.dt}, {val_split.dt})")
+    max_n = cfg["optim"]["max_train_trajectories"]
+    x_train_np = train_split.x[:max_n] if max_n else train_split.x
+    u_train_np = train_split.u[:max_n] if max_n else train_split.u
+    fingerprint = {"train_shape": list(x_train_np.shape), "val_shape": list(val_split.x.shape), "dt": train_split.dt}
+    if checkpoint is not None and checkpoint["fingerprint"] != fingerprint:
+        raise TrainError(f"--resume: the data differ from the checkpoint's ({checkpoint['fingerprint']} vs {fingerprint})")
+
+    torch.set_flush_denormal(True)
+    torch.set_num_threads(g["threads"])
+    device = pick_device(g["device"])
+    dtype = torch.float64 if g["dtype"] == "float64" else torch.float32
+    if device.type == "cpu":
+        torch.use_deterministic_algorithms(True)
+    init_seed(g["seed"])
+    rng = np.random.default_rng(g["seed"])
+
+    stats = normalization_stats(x_train_np, cfg["model"]["encoder_input"]) if checkpoint is None else checkpoint["stats"]
+    model = DeepKoopman(cfg["model"], stats).to(dtype=dtype, device=device)
+    opt = torch.optim.Adam(model.parameters(), lr=cfg["optim"]["lr"])
+    state = State()
+    if checkpoint is not None:
+        model.load_state_dict(checkpoint["model"])
+        opt.load_state_dict(checkpoint["optimizer"])
+        rng.bit_generator.state = checkpoint["rng"]
+        state = State(**checkpoint["state"])
+        log(f"resuming from `{paths.checkpoint}` after epoch {state.epoch}")
+    else:
+        save_checkpoint(paths, model, opt, rng, state, cfg, stats, fingerprint)
+    write_atomic(paths.config, config_mod.to_toml(cfg).encode())
+
+    x_train = _to_tensor(x_train_np, device, dtype)
+    u_train = _to_tensor(u_train_np, device, dtype)
+    val = {
+        "x": _to_tensor(val_split.x, device, dtype),
+        "u": _to_tensor(val_split.u, device, dtype),
+        "pairs": torch.as_tensor(fixed_windows(val_split.n, val_split.steps, p), device=device),
+    }
+    oc = cfg["optim"]
+    monitor = oc["monitor"]
+    if monitor == "val_rmse_heading" and cfg["validation"]["rollout_trajectories"] == 0:
+        raise TrainError("config: `optim.monitor = \"val_rmse_heading\"` needs `validation.rollout_trajectories > 0`")
+    log(
+        f"training {cfg['model']['structure']} deep Koopman (preset {g['preset']}, L={cfg['model']['lifted_dim']}, "
+        f"{count_parameters(model)} parameters) on {device} ({dtype}, {g['threads']} threads): "
+        f"{x_train.shape[0]} train / {val['x'].shape[0]} val trajectories of {train_split.steps} steps, dt {train_split.dt}"
+    )
+    try:
+        from tqdm import tqdm
+    except ImportError:  # pragma: no cover
+        tqdm = None
+    interrupted = False
+    stop_reason = ""
+    t_start = time.perf_counter() - state.elapsed_s
+    try:
+        while state.epoch < oc["max_epochs"] and not state.finished:
+            epoch = state.epoch + 1
+            t0 = time.perf_counter()
+            pairs = torch.as_tensor(draw_windows(rng, x_train.shape[0], u_train.shape[1], p), device=device)
+            nb = math.ceil(pairs.shape[0] / oc["batch_size"])
+            sums = {k: 0.0 for k in LOSS_KEYS}
+            seen = 0
+            data_time = 0.0
+            bar = None
+            if progress and tqdm is not None:
+                bar = tqdm(total=nb, desc=f"epoch {epoch}", leave=False, dynamic_ncols=True, file=sys.stderr)
+            for bi in range(nb):
+                td = time.perf_counter()
+                xw, uw = gather(x_train, u_train, pairs[bi * oc["batch_size"] : (bi + 1) * oc["batch_size"]], p)
+                data_time += time.perf_counter() - td
+                terms = total_loss(window_losses(model, xw, uw, cfg), model, cfg)
+                opt.zero_grad(set_to_none=True)
+                terms["loss"].backward()
+                if oc["grad_clip"] > 0:
+                    torch.nn.utils.clip_grad_norm_(model.parameters(), oc["grad_clip"])
+                opt.step()
+                b = xw.shape[0]
+                for k in LOSS_KEYS:
+                    sums[k] += float(terms[k].detach()) * b
+                seen += b
+                if not math.isfinite(float(terms["loss"])):
+                    raise TrainError(
+                        f"epoch {epoch}: the loss became {float(terms['loss'])} (lower `optim.lr` or set `optim.grad_clip`)"
+                    )
+                if bar is not None:
+                    bar.update(1)
+                    if bi % 10 == 0 or bi == nb - 1:
+                        bar.set_postfix({k: f"{sums[k] / seen:.3g}" for k in ("loss", "lp", "ll", "lr")}, refresh=False)
+            if bar is not None:
+                bar.close()
+            train_time = time.perf_counter() - t0
+            row: Dict[str, float] = {"epoch": epoch, "lr": opt.param_groups[0]["lr"]}
+            row.update({f"train_{k}": v / max(seen, 1) for k, v in sums.items()})
+            tv = time.perf_counter()
+            row.update(validate(model, val, cfg))
+            row["spectral_radius"] = model.spectral_radius()
+            with torch.no_grad():
+                enc = model.encode(x_train[:256].reshape(-1, 3))
+                row["encoder_std"] = float(enc.std(dim=0).mean())
+            row["epoch_time_s"] = train_time
+            row["data_time_s"] = data_time
+            row["val_time_s"] = time.perf_counter() - tv
+            state.history.append(row)
+            state.epoch = epoch
+            value = row[monitor]
+            improved = value < state.best_value * (1.0 - oc["min_delta"]) if math.isfinite(state.best_value) else True
+            if improved:
+                state.best_value = value
+                state.best_epoch = epoch
+                state.best_state = {k: v.detach().clone().cpu() for k, v in model.state_dict().items()}
+                state.bad_epochs = 0
+            else:
+                state.bad_epochs += 1
+            # learning-rate decay on a plateau of the monitored value
+            if oc["lr_decay_factor"] < 1.0:
+                if value < state.lr_best:
+                    state.lr_best = value
+                    state.lr_bad_epochs = 0
+                else:
+                    state.lr_bad_epochs += 1
+                    if state.lr_bad_epochs > oc["lr_decay_patience"]:
+                        for grp in opt.param_groups:
+                            grp["lr"] = max(grp["lr"] * oc["lr_decay_factor"], oc["min_lr"])
+                        state.lr_bad_epochs = 0
+            state.elapsed_s = time.perf_counter() - t_start
+            if state.bad_epochs > oc["patience"]:
+                state.finished = True
+                stop_reason = f"early stop: no improvement of {monitor} for {state.bad_epochs} epochs"
+            elif oc["max_time_min"] > 0 and state.elapsed_s > 60 * oc["max_time_min"]:
+                state.finished = True
+                stop_reason = f"time budget of {oc['max_time_min']} min reached"
+            save_checkpoint(paths, model, opt, rng, state, cfg, stats, fingerprint)
+            write_csv(paths.csv, state.history)
+            msg = (
+                f"epoch {epoch:4d}  loss {row['train_loss']:.4g} (Lp {row['train_lp']:.3g} Ll {row['train_ll']:.3g} "
+                f"Lr {row['train_lr']:.3g} L2 {row['train_l2']:.3g})  val {row['val_loss']:.4g}"
+            )
+            if "val_rmse_heading" in row:
+                msg += f"  θ-RMSE {row['val_rmse_heading']:.4f}"
+            msg += f"  ρ(A) {row['spectral_radius']:.4f}  {train_time:.1f}s" + ("  *" if improved else "")
+            if bar is not None:
+                tqdm.write(msg, file=sys.stderr)
+            else:
+                log(msg)
+        if not stop_reason:
+            stop_reason = f"max_epochs ({oc['max_epochs']}) reached"
+    except KeyboardInterrupt:
+        interrupted = True
+    total_time = time.perf_counter() - t_start
+    write_csv(paths.csv, state.history)
+    plot_history(paths.png, state.history, title=f"deep Koopman ({g['preset']} preset)")
+    if interrupted:
+        log(
+            f"interrupted during epoch {state.epoch + 1}: checkpoint of epoch {state.epoch} kept at "
+            f"`{paths.checkpoint}`; no model written. Continue with --resume."
+        )
+        raise KeyboardInterrupt
+    if state.best_state is None:
+        raise TrainError("no epoch finished: nothing to export")
+    model.load_state_dict({k: v.to(device) for k, v in state.best_state.items()})
+    best = {k: v for k, v in state.history[state.best_epoch - 1].items()}
+    rho = model.spectral_radius()
+    provenance = {
+        "method": "deep-koopman",
+        "trainer": "koopman_mpc.train",
+        "preset": g["preset"],
+        "config": json.dumps(cfg[""] | {s: cfg[s] for s in cfg if s}),
+        "data": os.fspath(data_dir) if data_dir else "in-memory",
+        "epochs": state.epoch,
+        "best_epoch": state.best_epoch,
+        "val_rmse_heading": best.get("val_rmse_heading", float("nan")),
+        "val_loss": best.get("val_loss", float("nan")),
+        "spectral_radius": rho,
+        "train_time_s": round(total_time, 1),
+        "torch": torch.__version__,
+        "python": platform.python_version(),
+    }
+    model_cpu = copy.deepcopy(model).to("cpu")
+    write_atomic(paths.model, export_bytes(model_cpu, train_split.dt, provenance))
+    log(
+        f"{stop_reason}; best epoch {state.best_epoch} ({monitor} {state.best_value:.5g}), ρ(A) {rho:.5f}, "
+        f"{total_time:.0f} s; model written to `{paths.model}`"
+    )
+    return Result(
+        model_path=paths.model,
+        run_dir=paths.run_dir,
+        epochs=state.epoch,
+        best_epoch=state.best_epoch,
+        best=best,
+        history=state.history,
+        train_time_s=total_time,
+        spectral_radius=rho,
+        stop_reason=stop_reason,
+    )
+
+
+def load_trained(run_dir: str, which: str = "best") -> DeepKoopman:
+    """The PyTorch model of a run's checkpoint (``best`` or ``last``), in float64 on the CPU."""
+    ck = load_checkpoint(os.path.join(run_dir, CHECKPOINT))
+    model = DeepKoopman(ck["config"]["model"], ck["stats"]).to(torch.float64)
+    sd = ck["state"]["best_state"] if which == "best" and ck["state"]["best_state"] is not None else ck["model"]
+    model.load_state_dict({k: v.to(torch.float64) if v.is_floating_point() else v for k, v in sd.items()})
+    return model.eval()
