@@ -23,8 +23,8 @@ impl AtomicFile {
         temp_name.push(name);
         temp_name.push(format!(".tmp{}", std::process::id()));
         let temp = target.with_file_name(temp_name);
-        let file = File::create(&temp)
-            .with_context(|| format!("cannot write `{}`", target.display()))?;
+        let file =
+            File::create(&temp).with_context(|| format!("cannot write `{}`", target.display()))?;
         Ok(Self {
             target: target.to_path_buf(),
             temp,

@@ -5,7 +5,7 @@
 //! (uncompressed) zip entries. Read: `<f8`, `<f4`, `<i8`, `<i4`, `|u1`, `|b1` (converted to
 //! `f64`), C order, stored or deflated entries (`numpy.savez_compressed`).
 use crate::atomic_file::AtomicFile;
-use anyhow::{bail, Context, Result};
+use anyhow::{Context, Result, bail};
 use std::collections::BTreeMap;
 use std::io::{Read, Seek, Write};
 use std::path::Path;
@@ -45,12 +45,20 @@ pub fn write_npy<W: Write>(w: &mut W, shape: &[usize], data: &[f64]) -> std::io:
         1 => format!("({},)", shape[0]),
         _ => format!(
             "({})",
-            shape.iter().map(|s| s.to_string()).collect::<Vec<_>>().join(", ")
+            shape
+                .iter()
+                .map(|s| s.to_string())
+                .collect::<Vec<_>>()
+                .join(", ")
         ),
     };
     let mut header = format!("{{'descr': '<f8', 'fortran_order': False, 'shape': {shape_text}, }}");
     // magic (6) + version (2) + length (2 or 4) + header + '\n', padded to a multiple of 64
-    let (version, len_bytes) = if header.len() + 11 < 65_535 { (1u8, 2) } else { (2u8, 4) };
+    let (version, len_bytes) = if header.len() + 11 < 65_535 {
+        (1u8, 2)
+    } else {
+        (2u8, 4)
+    };
     let total = 6 + 2 + len_bytes + header.len() + 1;
     let pad = (64 - total % 64) % 64;
     header.push_str(&" ".repeat(pad));
@@ -199,7 +207,8 @@ pub fn write_npz(path: &Path, arrays: &[(&str, &[usize], &[f64])]) -> Result<()>
 
 /// Reads every array of the `.npz` file `path`.
 pub fn read_npz(path: &Path) -> Result<BTreeMap<String, NpyArray>> {
-    let file = std::fs::File::open(path).with_context(|| format!("cannot open `{}`", path.display()))?;
+    let file =
+        std::fs::File::open(path).with_context(|| format!("cannot open `{}`", path.display()))?;
     read_npz_from(std::io::BufReader::new(file))
         .with_context(|| format!("cannot read `{}`", path.display()))
 }
@@ -245,7 +254,11 @@ mod tests {
     fn npz_round_trip_and_truncation() {
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("a.npz");
-        write_npz(&p, &[("x", &[2, 2], &[1.0, 2.0, 3.0, 4.0]), ("dt", &[], &[0.02])]).unwrap();
+        write_npz(
+            &p,
+            &[("x", &[2, 2], &[1.0, 2.0, 3.0, 4.0]), ("dt", &[], &[0.02])],
+        )
+        .unwrap();
         let m = read_npz(&p).unwrap();
         assert_eq!(m["x"].data, vec![1.0, 2.0, 3.0, 4.0]);
         assert_eq!(m["dt"].as_scalar(), Some(0.02));

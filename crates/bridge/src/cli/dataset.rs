@@ -1,9 +1,9 @@
 //! `kmpc dataset`: the paper's data set (§5.1) as `.npz` files.
-use crate::dataset_files::{split_path, write_dataset, FAR_TEST_FILE};
-use anyhow::{bail, Context, Result};
+use crate::dataset_files::{FAR_TEST_FILE, split_path, write_dataset};
+use anyhow::{Context, Result, bail};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
-use sim::{dataset, DatasetConfig, FarTestConfig, Split};
+use sim::{DatasetConfig, FarTestConfig, Split, dataset};
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -121,12 +121,17 @@ pub fn run(args: &DatasetArgs) -> Result<()> {
     bar.set_message("writing");
     let splits = dataset::split(&data, &config);
     for split in Split::ALL {
-        write_dataset(&split_path(&args.out, split), splits.get(split), config.seed)?;
+        write_dataset(
+            &split_path(&args.out, split),
+            splits.get(split),
+            config.seed,
+        )?;
     }
     if let Some(f) = &far_data {
         write_dataset(&args.out.join(FAR_TEST_FILE), f, far.seed)?;
     }
-    let toml_text = toml::to_string_pretty(&config).context("cannot serialize the configuration")?;
+    let toml_text =
+        toml::to_string_pretty(&config).context("cannot serialize the configuration")?;
     crate::atomic_file::write_atomic(&args.out.join("dataset.toml"), toml_text.as_bytes())?;
     bar.finish_and_clear();
     let seconds = started.elapsed().as_secs_f64();

@@ -1,9 +1,9 @@
 //! `kmpc simulate`: the robot driven open loop by a reference's feed-forward input.
-use anyhow::{bail, Context, Result};
+use anyhow::{Context, Result, bail};
 use clap::Args;
 use sim::{
-    reference::parse_points_csv, wrap_angle, BicycleParams, DisturbanceConfig,
-    DisturbanceScenario, InputLimits, Plant, PlantConfig, ReferenceConfig, State,
+    BicycleParams, DisturbanceConfig, DisturbanceScenario, InputLimits, Plant, PlantConfig,
+    ReferenceConfig, State, reference::parse_points_csv, wrap_angle,
 };
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -73,10 +73,16 @@ pub fn disturbance_from_arg(arg: &str, seed: u64) -> Result<DisturbanceConfig> {
 /// Runs `kmpc simulate`.
 pub fn run(args: &SimulateArgs) -> Result<()> {
     if !(args.dt.is_finite() && args.dt > 0.0) {
-        bail!("--dt must be a positive number of seconds (got {})", args.dt);
+        bail!(
+            "--dt must be a positive number of seconds (got {})",
+            args.dt
+        );
     }
     if !(args.duration.is_finite() && args.duration > 0.0) {
-        bail!("--duration must be a positive number of seconds (got {})", args.duration);
+        bail!(
+            "--duration must be a positive number of seconds (got {})",
+            args.duration
+        );
     }
     let reference = reference_from_arg(&args.reference)?;
     let disturbance = disturbance_from_arg(&args.disturbance, args.seed)?.build()?;
@@ -106,7 +112,11 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
     }
     if let Some(parent) = args.out.parent().filter(|p| !p.as_os_str().is_empty()) {
         if !parent.is_dir() {
-            bail!("cannot write `{}`: directory `{}` does not exist", args.out.display(), parent.display());
+            bail!(
+                "cannot write `{}`: directory `{}` does not exist",
+                args.out.display(),
+                parent.display()
+            );
         }
     }
     crate::atomic_file::write_atomic(&args.out, csv.as_bytes())?;
