@@ -1,6 +1,6 @@
 //! Generation speed of the paper-sized data set (20,000 × 200 steps at 0.02 s).
-use criterion::{criterion_group, criterion_main, Criterion};
-use sim::{dataset, DatasetConfig};
+use criterion::{Criterion, criterion_group, criterion_main};
+use sim::{DatasetConfig, dataset};
 
 fn bench(c: &mut Criterion) {
     let config = DatasetConfig::default();

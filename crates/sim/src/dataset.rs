@@ -235,10 +235,18 @@ impl Dataset {
             ));
         }
         if let Some(p) = self.x.iter().position(|v| !v.is_finite()) {
-            return Err(SimError::invalid("x", format!("non-finite at flat index {p}"), "finite values"));
+            return Err(SimError::invalid(
+                "x",
+                format!("non-finite at flat index {p}"),
+                "finite values",
+            ));
         }
         if let Some(p) = self.u.iter().position(|v| !v.is_finite()) {
-            return Err(SimError::invalid("u", format!("non-finite at flat index {p}"), "finite values"));
+            return Err(SimError::invalid(
+                "u",
+                format!("non-finite at flat index {p}"),
+                "finite values",
+            ));
         }
         check_positive("dt", self.dt, 10.0)
     }
@@ -247,11 +255,18 @@ impl Dataset {
 /// Generates the paper's data set: every trajectory from the zero state.
 ///
 /// `progress` is called with the number of trajectories finished so far (from worker threads).
-pub fn generate(config: &DatasetConfig, progress: &(dyn Fn(usize) + Sync)) -> Result<Dataset, SimError> {
+pub fn generate(
+    config: &DatasetConfig,
+    progress: &(dyn Fn(usize) + Sync),
+) -> Result<Dataset, SimError> {
     config.validate()?;
-    Ok(generate_from(config, config.seed, config.trajectories, progress, |_| {
-        State::zeros()
-    }))
+    Ok(generate_from(
+        config,
+        config.seed,
+        config.trajectories,
+        progress,
+        |_| State::zeros(),
+    ))
 }
 
 /// Generates the far-from-origin test set with the inputs of `config` and start poses drawn
@@ -264,13 +279,19 @@ pub fn generate_far_test(
     config.validate()?;
     far.validate()?;
     let radius = far.radius;
-    Ok(generate_from(config, far.seed, far.trajectories, progress, move |rng| {
-        State::new(
-            rng.random_range(-radius..=radius),
-            rng.random_range(-radius..=radius),
-            rng.random_range(-PI..PI),
-        )
-    }))
+    Ok(generate_from(
+        config,
+        far.seed,
+        far.trajectories,
+        progress,
+        move |rng| {
+            State::new(
+                rng.random_range(-radius..=radius),
+                rng.random_range(-radius..=radius),
+                rng.random_range(-PI..PI),
+            )
+        },
+    ))
 }
 
 fn generate_from(
@@ -292,7 +313,11 @@ fn generate_from(
     let per = n.div_ceil(workers).max(1);
     let done = AtomicUsize::new(0);
     std::thread::scope(|scope| {
-        for (chunk, (xc, uc)) in x.chunks_mut(per * xs).zip(u.chunks_mut(per * us)).enumerate() {
+        for (chunk, (xc, uc)) in x
+            .chunks_mut(per * xs)
+            .zip(u.chunks_mut(per * us))
+            .enumerate()
+        {
             let start = &start;
             let done = &done;
             scope.spawn(move || {
@@ -333,7 +358,9 @@ fn simulate_one(
 ) {
     let limits = config.plant.limits;
     config.speed.sample_path(rng, config.dt, limits.v_max, v);
-    config.steering.sample_path(rng, config.dt, limits.delta_max, d);
+    config
+        .steering
+        .sample_path(rng, config.dt, limits.delta_max, d);
     let mut state = x0;
     xt[..3].copy_from_slice(state.as_slice());
     let zero = State::zeros();
@@ -397,9 +424,14 @@ mod tests {
             assert_eq!(data.state(i, 0), State::zeros());
         }
         let lim = cfg.plant.limits;
-        assert!(data.u.chunks(2).all(|u| u[0].abs() <= lim.v_max && u[1].abs() <= lim.delta_max));
+        assert!(
+            data.u
+                .chunks(2)
+                .all(|u| u[0].abs() <= lim.v_max && u[1].abs() <= lim.delta_max)
+        );
         // mostly forward speed
-        let forward = data.u.chunks(2).filter(|u| u[0] > 0.0).count() as f64 / (data.u.len() / 2) as f64;
+        let forward =
+            data.u.chunks(2).filter(|u| u[0] > 0.0).count() as f64 / (data.u.len() / 2) as f64;
         assert!(forward > 0.8, "forward fraction {forward}");
         let s = split(&data, &cfg);
         assert_eq!((s.train.n, s.val.n, s.test.n), (40, 5, 5));
@@ -420,10 +452,24 @@ mod tests {
         let a = generate(&cfg, &|_| {}).unwrap();
         let b = generate(&cfg, &|_| {}).unwrap();
         assert_eq!(a, b);
-        let other = generate(&DatasetConfig { seed: 1, ..cfg.clone() }, &|_| {}).unwrap();
+        let other = generate(
+            &DatasetConfig {
+                seed: 1,
+                ..cfg.clone()
+            },
+            &|_| {},
+        )
+        .unwrap();
         assert_ne!(a.u, other.u);
         // a smaller set gives the same first trajectories: trajectory i depends only on (seed, i)
-        let fewer = generate(&DatasetConfig { trajectories: 7, ..cfg.clone() }, &|_| {}).unwrap();
+        let fewer = generate(
+            &DatasetConfig {
+                trajectories: 7,
+                ..cfg.clone()
+            },
+            &|_| {},
+        )
+        .unwrap();
         assert_eq!(&a.x[..fewer.x.len()], &fewer.x[..]);
         assert_eq!(split(&a, &cfg), split(&b, &cfg));
     }
@@ -456,7 +502,11 @@ mod tests {
         };
         let d = generate_far_test(&cfg, &far, &|_| {}).unwrap();
         let starts: Vec<State> = (0..d.n).map(|i| d.state(i, 0)).collect();
-        assert!(starts.iter().all(|s| s[0].abs() <= 50.0 && s[1].abs() <= 50.0));
+        assert!(
+            starts
+                .iter()
+                .all(|s| s[0].abs() <= 50.0 && s[1].abs() <= 50.0)
+        );
         assert!(starts.iter().any(|s| s[0].abs() > 30.0));
         assert!(starts.iter().any(|s| s[2] > 2.5) && starts.iter().any(|s| s[2] < -2.5));
     }
@@ -465,12 +515,27 @@ mod tests {
     fn bad_config_is_named() {
         let mut cfg = small();
         cfg.dt = 0.0;
-        assert!(generate(&cfg, &|_| {}).unwrap_err().to_string().contains("dataset.dt"));
+        assert!(
+            generate(&cfg, &|_| {})
+                .unwrap_err()
+                .to_string()
+                .contains("dataset.dt")
+        );
         let mut cfg = small();
         cfg.trajectories = 0;
-        assert!(generate(&cfg, &|_| {}).unwrap_err().to_string().contains("dataset.trajectories"));
+        assert!(
+            generate(&cfg, &|_| {})
+                .unwrap_err()
+                .to_string()
+                .contains("dataset.trajectories")
+        );
         let mut cfg = small();
         cfg.val_fraction = 0.5;
-        assert!(generate(&cfg, &|_| {}).unwrap_err().to_string().contains("dataset.val_fraction"));
+        assert!(
+            generate(&cfg, &|_| {})
+                .unwrap_err()
+                .to_string()
+                .contains("dataset.val_fraction")
+        );
     }
 }

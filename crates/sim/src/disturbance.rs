@@ -63,10 +63,20 @@ impl DisturbanceConfig {
     /// Checks amplitudes in `[0, 10]` and `jump_time ∈ (0, 1e6]`.
     pub fn validate(&self) -> Result<(), SimError> {
         for (i, a) in self.state_amplitude.iter().enumerate() {
-            check_range(&format!("disturbance.state_amplitude[{i}]"), *a, -10.0, 10.0)?;
+            check_range(
+                &format!("disturbance.state_amplitude[{i}]"),
+                *a,
+                -10.0,
+                10.0,
+            )?;
         }
         for (i, a) in self.input_amplitude.iter().enumerate() {
-            check_range(&format!("disturbance.input_amplitude[{i}]"), *a, -10.0, 10.0)?;
+            check_range(
+                &format!("disturbance.input_amplitude[{i}]"),
+                *a,
+                -10.0,
+                10.0,
+            )?;
         }
         check_positive("disturbance.jump_time", self.jump_time, 1e6)
     }

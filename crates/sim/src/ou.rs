@@ -3,8 +3,8 @@
 //!
 //! Exact discretization of `dx = (μ − x)/τ dt + σ √(2/τ) dW` (stationary standard deviation `σ`):
 //! `x⁺ = μ + (x − μ) a + σ √(1 − a²) ξ`, `a = exp(−dt/τ)`, `ξ ~ N(0, 1)`.
-use crate::error::{check_positive, check_range};
 use crate::SimError;
+use crate::error::{check_positive, check_range};
 use rand::Rng;
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};

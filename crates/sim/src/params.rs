@@ -1,6 +1,6 @@
 //! Bicycle parameters: the simulated robot's and the controller's belief.
-use crate::error::{check_positive, check_range};
 use crate::SimError;
+use crate::error::{check_positive, check_range};
 use serde::{Deserialize, Serialize};
 
 /// Geometric and handling parameters of the kinematic bicycle of SPEC §1.

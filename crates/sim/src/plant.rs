@@ -142,7 +142,9 @@ impl Plant {
 
     /// The input the wheels actually see for the command `u` at time `t`.
     pub fn applied_input(&self, u: &Input, t: f64) -> Input {
-        self.config.limits.clamp(&(u + self.disturbance.input_at(t)))
+        self.config
+            .limits
+            .clamp(&(u + self.disturbance.input_at(t)))
     }
 }
 
@@ -217,7 +219,9 @@ mod tests {
         c.substeps = 0;
         let e = Plant::new(c, 0.05).unwrap_err().to_string();
         assert!(e.contains("plant.substeps"), "{e}");
-        let e = Plant::new(PlantConfig::default(), 0.0).unwrap_err().to_string();
+        let e = Plant::new(PlantConfig::default(), 0.0)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("`dt`"), "{e}");
     }
 }

@@ -15,10 +15,10 @@ mod paths;
 mod points;
 
 pub use paths::{Circle, DoubleLaneChange, FigureEight, Square};
-pub use points::{parse_points_csv, PointsPath};
+pub use points::{PointsPath, parse_points_csv};
 
 use crate::error::{check_positive, check_range};
-use crate::{unwrap_angle, BicycleParams, Input, InputLimits, SimError, State};
+use crate::{BicycleParams, Input, InputLimits, SimError, State, unwrap_angle};
 use nalgebra::Vector2;
 use serde::{Deserialize, Serialize};
 

@@ -1,8 +1,8 @@
 //! The analytic reference paths. The robot starts at the origin facing +X; every reference
 //! starts elsewhere, so that every run has a transient (paper §5.2).
 use super::{Path, PathSample};
-use crate::error::{check_positive, check_range};
 use crate::SimError;
+use crate::error::{check_positive, check_range};
 use nalgebra::Vector2;
 use serde::{Deserialize, Serialize};
 use std::f64::consts::{FRAC_PI_2, TAU};
@@ -161,7 +161,11 @@ impl Square {
         check_range("reference.corner[0]", self.corner[0], -1e6, 1e6)?;
         check_range("reference.corner[1]", self.corner[1], -1e6, 1e6)?;
         check_positive("reference.side", self.side, 1e4)?;
-        check_positive("reference.corner_radius", self.corner_radius, self.side / 2.0)?;
+        check_positive(
+            "reference.corner_radius",
+            self.corner_radius,
+            self.side / 2.0,
+        )?;
         check_positive("reference.speed", self.speed, 100.0)?;
         check_range(
             "reference.start_offset",
@@ -265,4 +269,3 @@ impl Path for FigureEight {
         }
     }
 }
-

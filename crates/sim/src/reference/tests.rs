@@ -80,7 +80,11 @@ fn lane_change_offsets_and_feed_forward() {
     assert!((end.state[1] - c.start[1]).abs() < 1e-3);
     assert!((end.state[0] - (c.start[0] + 20.0 * c.speed)).abs() < 1e-9);
     // the path speed stays within the speed limit, so u_r is not clipped
-    assert!(t.points.iter().all(|p| p.input[0] < InputLimits::default().v_max));
+    assert!(
+        t.points
+            .iter()
+            .all(|p| p.input[0] < InputLimits::default().v_max)
+    );
     feed_forward_check(&t, 100);
 }
 
@@ -137,7 +141,12 @@ fn points_path_interpolates_and_is_consistent() {
             [t, s.position.x, s.position.y]
         })
         .collect();
-    let t = traj(&ReferenceConfig::Points { points: pts.clone() }, 18.0);
+    let t = traj(
+        &ReferenceConfig::Points {
+            points: pts.clone(),
+        },
+        18.0,
+    );
     for p in &pts[..37] {
         let k = (p[0] / t.dt).round() as usize;
         let s = t.points[k].state;
@@ -156,11 +165,15 @@ fn points_path_interpolates_and_is_consistent() {
 fn csv_parsing_and_errors() {
     let ok = parse_points_csv("t,X,Y\n0,0,0\n# comment\n\n1,1,0\n2,2,1\n").unwrap();
     assert_eq!(ok.len(), 3);
-    let e = parse_points_csv("t,X,Y\n0,0,0\n1,abc,0\n").unwrap_err().to_string();
+    let e = parse_points_csv("t,X,Y\n0,0,0\n1,abc,0\n")
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("line 3"), "{e}");
     let e = parse_points_csv("0,0\n").unwrap_err().to_string();
     assert!(e.contains("3 columns"), "{e}");
-    let e = PointsPath::new(&[[0.0, 0.0, 0.0], [0.0, 1.0, 1.0]]).unwrap_err().to_string();
+    let e = PointsPath::new(&[[0.0, 0.0, 0.0], [0.0, 1.0, 1.0]])
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("does not increase"), "{e}");
     let e = PointsPath::new(&[[0.0, 0.0, 0.0]]).unwrap_err().to_string();
     assert!(e.contains("at least 2"), "{e}");
