@@ -6,7 +6,10 @@
 #![warn(missing_docs)]
 
 pub mod atomic_file;
+pub mod bus;
 pub mod cli;
+pub mod daemon;
 pub mod dataset_files;
+pub mod log;
 pub mod model_file;
 pub mod npz;

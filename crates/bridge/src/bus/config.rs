@@ -1,0 +1,134 @@
+//! The `[bus]` table: where the services live and how big their buffers are.
+use anyhow::{Result, bail};
+use serde::{Deserialize, Serialize};
+use std::path::PathBuf;
+
+/// Bus settings shared by the daemon, the plant and any test program.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct BusConfig {
+    /// Robot name: services are `<prefix>/<robot>/state`, …
+    pub robot: String,
+    /// First part of every service name.
+    pub prefix: String,
+    /// iceoryx2's `global.prefix`: shared memory is `/dev/shm/<iceoryx_prefix>*`. Programs with
+    /// different prefixes never see each other (tests use one each).
+    pub iceoryx_prefix: String,
+    /// iceoryx2's root directory for node and service files (its default `/tmp/iceoryx2/`
+    /// when absent).
+    pub root_path: Option<PathBuf>,
+    /// Samples each subscriber can queue (set by whoever creates a service; an opener asking
+    /// for more is refused).
+    pub subscriber_buffer: usize,
+    /// Publishers (and notifiers) per service.
+    pub max_publishers: usize,
+    /// Subscribers (and listeners) per service: the daemon or plant, loggers, viewers, tests.
+    pub max_subscribers: usize,
+}
+
+impl Default for BusConfig {
+    fn default() -> Self {
+        Self {
+            robot: "robot".into(),
+            prefix: "kmpc".into(),
+            iceoryx_prefix: "iox2_".into(),
+            root_path: None,
+            subscriber_buffer: 16,
+            max_publishers: 2,
+            max_subscribers: 8,
+        }
+    }
+}
+
+fn check_name(field: &str, value: &str, max: usize) -> Result<()> {
+    let ok = !value.is_empty()
+        && value.len() <= max
+        && value
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-');
+    if !ok {
+        bail!("invalid `{field}` = {value:?}: allowed 1 to {max} characters from A-Z a-z 0-9 _ -");
+    }
+    Ok(())
+}
+
+fn check_count(field: &str, value: usize, max: usize) -> Result<()> {
+    if !(1..=max).contains(&value) {
+        bail!("invalid `{field}` = {value}: allowed 1 ..= {max}");
+    }
+    Ok(())
+}
+
+impl BusConfig {
+    /// Checks every field, naming the bad one and the allowed range.
+    pub fn validate(&self) -> Result<()> {
+        check_name("bus.robot", &self.robot, 64)?;
+        check_name("bus.prefix", &self.prefix, 64)?;
+        check_name("bus.iceoryx_prefix", &self.iceoryx_prefix, 32)?;
+        if let Some(p) = &self.root_path {
+            if !p.is_absolute() || p.to_str().is_none() {
+                bail!(
+                    "invalid `bus.root_path` = {}: allowed an absolute UTF-8 path",
+                    p.display()
+                );
+            }
+        }
+        check_count("bus.subscriber_buffer", self.subscriber_buffer, 4096)?;
+        check_count("bus.max_publishers", self.max_publishers, 64)?;
+        check_count("bus.max_subscribers", self.max_subscribers, 64)?;
+        Ok(())
+    }
+
+    /// The service name of a topic, `<prefix>/<robot>/<topic>`.
+    pub fn service_name(&self, topic: &str) -> String {
+        format!("{}/{}/{}", self.prefix, self.robot, topic)
+    }
+
+    /// Node name of the plant process (the daemon watches it for dead-node detection).
+    pub fn plant_node_name(&self) -> String {
+        format!("kmpc-plant/{}", self.robot)
+    }
+
+    /// Node name of the daemon.
+    pub fn daemon_node_name(&self) -> String {
+        format!("kmpcd/{}", self.robot)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn default_is_valid_and_names_follow_the_prefix() {
+        let c = BusConfig::default();
+        c.validate().unwrap();
+        assert_eq!(c.service_name("state"), "kmpc/robot/state");
+    }
+
+    #[test]
+    fn bad_values_name_the_field() {
+        let mut c = BusConfig {
+            robot: "a/b".into(),
+            ..BusConfig::default()
+        };
+        assert!(c.validate().unwrap_err().to_string().contains("bus.robot"));
+        c.robot = "r".into();
+        c.subscriber_buffer = 0;
+        assert!(
+            c.validate()
+                .unwrap_err()
+                .to_string()
+                .contains("bus.subscriber_buffer")
+        );
+        c.subscriber_buffer = 4;
+        c.root_path = Some("relative".into());
+        assert!(
+            c.validate()
+                .unwrap_err()
+                .to_string()
+                .contains("bus.root_path")
+        );
+        assert!(toml::from_str::<BusConfig>("robbot = \"x\"").is_err());
+    }
+}

@@ -1,0 +1,245 @@
+//! The payloads on the bus (docs/bus.md has the byte layouts for C, C++ and Python).
+//!
+//! Every payload is `#[repr(C)]`, plain data, and made only of 8-byte fields (`u64`, `f64`):
+//! iceoryx2 compares only a payload's type name, size and alignment when a port connects, never
+//! its fields, so a layout without padding is the one that a `ctypes.Structure` or a C struct
+//! reproduces without surprises. Each type carries an explicit `#[type_name]`; a program in
+//! another language must use the same string.
+//!
+//! Times: `stamp_ns` is the plant's clock (nanoseconds since the plant started, `k · Ts` in
+//! lock-step mode); `time` is the same instant in seconds, exactly as the plant computed it, so
+//! that the controller sees the bits the closed-loop runner sees.
+use iceoryx2::prelude::ZeroCopySend;
+use serde::{Deserialize, Serialize};
+
+/// Bit of [`RobotState::flags`]: the plant's last sample of a run (it exits after the answer).
+pub const STATE_FLAG_LAST: u64 = 1;
+
+/// A measured robot state `x = [X, Y, θ]`, published by the plant on `<prefix>/<robot>/state`.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, ZeroCopySend)]
+#[repr(C)]
+#[type_name("kmpc::RobotState")]
+pub struct RobotState {
+    /// Plant clock (ns).
+    pub stamp_ns: u64,
+    /// Sample counter of the plant, from 0, increasing by one per sample.
+    pub sequence: u64,
+    /// The same instant in seconds (`k · Ts` in lock-step mode).
+    pub time: f64,
+    /// Position `X` (m).
+    pub x: f64,
+    /// Position `Y` (m).
+    pub y: f64,
+    /// Heading `θ` (rad, continuous: not wrapped).
+    pub theta: f64,
+    /// Speed applied during the previous sample (m/s), the wheels' `v`.
+    pub v: f64,
+    /// Steering applied during the previous sample (rad), the wheels' `δ`.
+    pub delta: f64,
+    /// [`STATE_FLAG_LAST`] or 0.
+    pub flags: u64,
+}
+
+/// What a [`Command`] is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+#[repr(u64)]
+pub enum CommandMode {
+    /// The controller's answer to the state `state_sequence`.
+    Control = 0,
+    /// No fresh state for a few periods: the last safe command, held.
+    Hold = 1,
+    /// Standstill: `v = 0, δ = 0` (stale state for too long, plant lost, shutdown).
+    Stop = 2,
+}
+
+impl CommandMode {
+    /// The mode for a wire value (unknown values read as `Stop`).
+    pub fn from_u64(v: u64) -> Self {
+        match v {
+            0 => CommandMode::Control,
+            1 => CommandMode::Hold,
+            _ => CommandMode::Stop,
+        }
+    }
+}
+
+/// Bit of [`Command::flags`]: the controller solved an optimization problem for this command.
+pub const COMMAND_FLAG_SOLVED: u64 = 1;
+/// Bit of [`Command::flags`]: the controller's input was outside the limits and was clamped.
+pub const COMMAND_FLAG_CLAMPED: u64 = 2;
+
+/// An input command `u = [v, δ]`, published by the daemon on `<prefix>/<robot>/command`.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, ZeroCopySend)]
+#[repr(C)]
+#[type_name("kmpc::Command")]
+pub struct Command {
+    /// Plant clock of the state it answers (ns); for hold and stop commands the last state's
+    /// stamp plus the time elapsed since it.
+    pub stamp_ns: u64,
+    /// Command counter of the daemon, from 0.
+    pub sequence: u64,
+    /// Sequence of the state this command answers (the last accepted one for hold/stop).
+    pub state_sequence: u64,
+    /// Speed `v` (m/s).
+    pub v: f64,
+    /// Steering `δ` (rad).
+    pub delta: f64,
+    /// [`CommandMode`] as `u64`: 0 control, 1 hold, 2 stop.
+    pub mode: u64,
+    /// [`COMMAND_FLAG_SOLVED`] | [`COMMAND_FLAG_CLAMPED`].
+    pub flags: u64,
+}
+
+/// One point of the reference the daemon tracks, published on `<prefix>/<robot>/reference`
+/// with every control step.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, ZeroCopySend)]
+#[repr(C)]
+#[type_name("kmpc::ReferencePoint")]
+pub struct ReferencePoint {
+    /// Plant clock of the step (ns).
+    pub stamp_ns: u64,
+    /// Reference index `k` (`t = k · Ts`).
+    pub sequence: u64,
+    /// Reference time (s).
+    pub time: f64,
+    /// `X_r` (m).
+    pub x: f64,
+    /// `Y_r` (m).
+    pub y: f64,
+    /// `θ_r` (rad, unwrapped).
+    pub theta: f64,
+    /// Feed-forward speed `v_r` (m/s).
+    pub v: f64,
+    /// Feed-forward steering `δ_r` (rad).
+    pub delta: f64,
+    /// Path curvature `κ` (1/m).
+    pub curvature: f64,
+}
+
+/// Solver outcome codes of [`ControllerStatus::solver_status`].
+pub mod solver_status {
+    /// No problem was solved on this step (the plan was applied open loop).
+    pub const NOT_SOLVED: u64 = 0;
+    /// Solved.
+    pub const SOLVED: u64 = 1;
+    /// Solved to reduced accuracy.
+    pub const ALMOST_SOLVED: u64 = 2;
+    /// Iteration cap reached.
+    pub const MAX_ITERATIONS: u64 = 3;
+    /// Time limit reached.
+    pub const MAX_TIME: u64 = 4;
+    /// Primal or dual infeasible.
+    pub const INFEASIBLE: u64 = 5;
+    /// A numerical error or another solver failure.
+    pub const NUMERICAL_ERROR: u64 = 6;
+    /// The problem data were not finite; no solve was attempted.
+    pub const NON_FINITE_INPUT: u64 = 7;
+    /// Anything else.
+    pub const OTHER: u64 = 255;
+
+    /// A readable name for a code.
+    pub fn name(code: u64) -> &'static str {
+        match code {
+            NOT_SOLVED => "not-solved",
+            SOLVED => "solved",
+            ALMOST_SOLVED => "almost-solved",
+            MAX_ITERATIONS => "max-iterations",
+            MAX_TIME => "max-time",
+            INFEASIBLE => "infeasible",
+            NUMERICAL_ERROR => "numerical-error",
+            NON_FINITE_INPUT => "non-finite-input",
+            _ => "other",
+        }
+    }
+}
+
+/// What the controller did on one step, published on `<prefix>/<robot>/status`.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, ZeroCopySend)]
+#[repr(C)]
+#[type_name("kmpc::ControllerStatus")]
+pub struct ControllerStatus {
+    /// Plant clock of the state (ns).
+    pub stamp_ns: u64,
+    /// Step counter of the controller since its (re)start.
+    pub sequence: u64,
+    /// Sequence of the state of this step.
+    pub state_sequence: u64,
+    /// 1 when a problem was solved (a trigger), else 0.
+    pub solved: u64,
+    /// Prediction horizon `N` in use (steps).
+    pub horizon: u64,
+    /// Interval to the next trigger (steps).
+    pub interval: u64,
+    /// Solver outcome, a [`solver_status`] code.
+    pub solver_status: u64,
+    /// Solver iterations (0 without a solve).
+    pub iterations: u64,
+    /// Solve time (ns; 0 without a solve).
+    pub solve_time_ns: u64,
+    /// Optimal cost (NaN without a solve).
+    pub cost: f64,
+    /// 0: the solution or plan was used; 1: the rest of the previous plan; 2: a safe stop.
+    pub fallback: u64,
+    /// ESO estimate `d̂` of the total disturbance, `X` component (0 without an observer).
+    pub estimate_x: f64,
+    /// `d̂`, `Y` component.
+    pub estimate_y: f64,
+    /// `d̂`, `θ` component.
+    pub estimate_theta: f64,
+    /// Faults counted by the daemon since it started.
+    pub faults: u64,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use iceoryx2::prelude::ZeroCopySend;
+
+    /// Size equals 8 bytes times the number of fields, i.e. no padding anywhere.
+    #[test]
+    fn layouts_have_no_padding_and_the_documented_sizes() {
+        assert_eq!(std::mem::size_of::<RobotState>(), 9 * 8);
+        assert_eq!(std::mem::size_of::<Command>(), 7 * 8);
+        assert_eq!(std::mem::size_of::<ReferencePoint>(), 9 * 8);
+        assert_eq!(std::mem::size_of::<ControllerStatus>(), 15 * 8);
+        for align in [
+            std::mem::align_of::<RobotState>(),
+            std::mem::align_of::<Command>(),
+            std::mem::align_of::<ReferencePoint>(),
+            std::mem::align_of::<ControllerStatus>(),
+        ] {
+            assert_eq!(align, 8);
+        }
+        // the JSON of a message has one key per field: the count above is the field count
+        for (json, n) in [
+            (serde_json::to_value(RobotState::default()).unwrap(), 9),
+            (serde_json::to_value(Command::default()).unwrap(), 7),
+            (serde_json::to_value(ReferencePoint::default()).unwrap(), 9),
+            (
+                serde_json::to_value(ControllerStatus::default()).unwrap(),
+                15,
+            ),
+        ] {
+            assert_eq!(json.as_object().unwrap().len(), n, "{json}");
+        }
+    }
+
+    #[test]
+    fn type_names_are_explicit() {
+        unsafe {
+            assert_eq!(RobotState::type_name(), "kmpc::RobotState");
+            assert_eq!(Command::type_name(), "kmpc::Command");
+            assert_eq!(ReferencePoint::type_name(), "kmpc::ReferencePoint");
+            assert_eq!(ControllerStatus::type_name(), "kmpc::ControllerStatus");
+        }
+    }
+
+    #[test]
+    fn command_modes_round_trip() {
+        for m in [CommandMode::Control, CommandMode::Hold, CommandMode::Stop] {
+            assert_eq!(CommandMode::from_u64(m as u64), m);
+        }
+        assert_eq!(CommandMode::from_u64(99), CommandMode::Stop);
+    }
+}

@@ -1,0 +1,426 @@
+//! `kmpcd.toml`: one file configures a whole run — the bus, the model, the controller, the
+//! reference, the safety behaviour, the log, and the simulated plant (`kmpc plant` reads the
+//! same file). Every table has defaults; unknown keys are errors.
+use crate::bus::BusConfig;
+use anyhow::{Context, Result, bail};
+use apst_mpc::ControllerConfig;
+use serde::{Deserialize, Serialize};
+use sim::{BicycleParams, DisturbanceConfig, PlantConfig, ReferenceConfig, ReferenceTrajectory};
+use std::path::{Path, PathBuf};
+
+/// Where the prediction model comes from.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ModelConfig {
+    /// A model file (docs/model-format.md), relative to the configuration file's directory.
+    pub path: Option<PathBuf>,
+    /// Without `path`: `"analytic"`, the analytic bilinear model of the nominal robot
+    /// (`apst_mpc::analytic::kinematic_bilinear`) with `harmonics` heading harmonics.
+    pub builtin: String,
+    /// Heading harmonics of the analytic model (5 gives the paper's `L = 13`).
+    pub harmonics: u32,
+}
+
+impl Default for ModelConfig {
+    fn default() -> Self {
+        Self {
+            path: None,
+            builtin: "analytic".into(),
+            harmonics: 5,
+        }
+    }
+}
+
+/// The reference the daemon tracks.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ReferenceSection {
+    /// The path (`kind = "circle"`, `"double-lane-change"`, `"square"`, `"figure-eight"`,
+    /// `"points"`), sampled at the controller's `Ts` with the nominal parameters.
+    pub path: ReferenceConfig,
+    /// Sampled duration (s); past the end the last point is held with zero input.
+    pub duration: f64,
+}
+
+impl Default for ReferenceSection {
+    fn default() -> Self {
+        Self {
+            path: ReferenceConfig::default(),
+            duration: 20.0,
+        }
+    }
+}
+
+impl ReferenceSection {
+    /// The sampled reference, `x_r, u_r` at `t = k Ts`.
+    pub fn trajectory(&self, controller: &ControllerConfig) -> Result<ReferenceTrajectory> {
+        Ok(self.path.build()?.sample(
+            controller.ts,
+            self.duration,
+            &BicycleParams::nominal(),
+            &controller.limits,
+        )?)
+    }
+}
+
+/// The daemon's safety behaviour (each fault is logged).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SafetyConfig {
+    /// Reject states with a non-finite `X, Y, θ` or time (answered with a hold command).
+    pub reject_non_finite: bool,
+    /// Reject states whose sequence or time does not increase (answered with a hold command).
+    pub reject_out_of_order: bool,
+    /// Without a state for this many periods `Ts`, the last safe command is held.
+    pub hold_after_periods: f64,
+    /// Without a state for this long (s), a stop is commanded.
+    pub stop_after: f64,
+    /// Watch the plant's iceoryx2 node: when it dies, command a stop and wait for it to return.
+    pub detect_plant_death: bool,
+    /// How often the plant's node is checked (s); also the watchdog's resolution.
+    pub check_period: f64,
+}
+
+impl Default for SafetyConfig {
+    fn default() -> Self {
+        Self {
+            reject_non_finite: true,
+            reject_out_of_order: true,
+            hold_after_periods: 3.0,
+            stop_after: 0.5,
+            detect_plant_death: true,
+            check_period: 0.02,
+        }
+    }
+}
+
+impl SafetyConfig {
+    /// Checks the ranges, naming the bad field.
+    pub fn validate(&self, ts: f64) -> Result<()> {
+        if !(self.hold_after_periods.is_finite()
+            && (1.0..=1000.0).contains(&self.hold_after_periods))
+        {
+            bail!(
+                "invalid `safety.hold_after_periods` = {}: allowed 1 ..= 1000",
+                self.hold_after_periods
+            );
+        }
+        let hold = self.hold_after_periods * ts;
+        if !(self.stop_after.is_finite() && self.stop_after >= hold && self.stop_after <= 3600.0) {
+            bail!(
+                "invalid `safety.stop_after` = {}: allowed hold_after_periods · Ts ({hold} s) ..= 3600 s",
+                self.stop_after
+            );
+        }
+        if !(self.check_period.is_finite() && (0.001..=1.0).contains(&self.check_period)) {
+            bail!(
+                "invalid `safety.check_period` = {}: allowed 0.001 ..= 1 s",
+                self.check_period
+            );
+        }
+        Ok(())
+    }
+
+    /// The hold timeout `hold_after_periods · Ts` (s).
+    pub fn hold_after(&self, ts: f64) -> f64 {
+        self.hold_after_periods * ts
+    }
+}
+
+/// Compression of the MCAP chunks.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum LogCompression {
+    /// LZ4 frames (fast; read by every MCAP reader).
+    Lz4,
+    /// Uncompressed chunks.
+    None,
+}
+
+/// The MCAP log.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LoggingConfig {
+    /// The log file, relative to the configuration file's directory; no log when absent.
+    pub path: Option<PathBuf>,
+    /// Records the queue between the control loop and the writer thread holds; when it is
+    /// full, records are dropped and counted (the loop never waits on the disk).
+    pub queue: usize,
+    /// A chunk is closed (and the file flushed) at least this often (s), so that a crash loses
+    /// at most this much.
+    pub chunk_period: f64,
+    /// A chunk is also closed when it reaches this many bytes.
+    pub chunk_size: u64,
+    /// Chunk compression.
+    pub compression: LogCompression,
+}
+
+impl Default for LoggingConfig {
+    fn default() -> Self {
+        Self {
+            path: None,
+            queue: 65_536,
+            chunk_period: 0.5,
+            chunk_size: 1 << 20,
+            compression: LogCompression::Lz4,
+        }
+    }
+}
+
+impl LoggingConfig {
+    /// Checks the ranges, naming the bad field.
+    pub fn validate(&self) -> Result<()> {
+        if !(16..=16_777_216).contains(&self.queue) {
+            bail!(
+                "invalid `logging.queue` = {}: allowed 16 ..= 16777216",
+                self.queue
+            );
+        }
+        if !(self.chunk_period.is_finite() && self.chunk_period > 0.0 && self.chunk_period <= 1.0) {
+            bail!(
+                "invalid `logging.chunk_period` = {}: allowed (0, 1] s",
+                self.chunk_period
+            );
+        }
+        if !(4096..=(1 << 30)).contains(&self.chunk_size) {
+            bail!(
+                "invalid `logging.chunk_size` = {}: allowed 4096 ..= 1073741824 bytes",
+                self.chunk_size
+            );
+        }
+        Ok(())
+    }
+}
+
+/// How the simulated plant advances.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PlantMode {
+    /// Paced at `Ts` by the wall clock; the latest command is applied at each tick.
+    RealTime,
+    /// Advances when the command answering the current state arrives (deterministic).
+    LockStep,
+}
+
+/// The simulated robot of `kmpc plant`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PlantSection {
+    /// Real-time or lock-step.
+    pub mode: PlantMode,
+    /// Run length (s): `round(duration / Ts)` states are published, the last one flagged.
+    pub duration: f64,
+    /// Initial state `[X, Y, θ]` (the paper starts at the origin, away from the reference).
+    pub initial_state: [f64; 3],
+    /// The robot's true parameters, limits and RK4 sub-steps.
+    pub sim: PlantConfig,
+    /// The disturbance scenario (crates/sim).
+    pub disturbance: DisturbanceConfig,
+    /// Lock-step: give up when no command answers a state for this long (s).
+    pub command_timeout: f64,
+    /// Wait this long (s) for a subscriber (the daemon) on the state service before the first
+    /// state; 0 starts at once.
+    pub wait_for_daemon: f64,
+}
+
+impl Default for PlantSection {
+    fn default() -> Self {
+        Self {
+            mode: PlantMode::LockStep,
+            duration: 20.0,
+            initial_state: [0.0; 3],
+            sim: PlantConfig::default(),
+            disturbance: DisturbanceConfig::default(),
+            command_timeout: 5.0,
+            wait_for_daemon: 10.0,
+        }
+    }
+}
+
+impl PlantSection {
+    /// Checks the ranges, naming the bad field.
+    pub fn validate(&self) -> Result<()> {
+        if !(self.duration.is_finite() && self.duration > 0.0 && self.duration <= 1e6) {
+            bail!(
+                "invalid `plant.duration` = {}: allowed (0, 1e6] s",
+                self.duration
+            );
+        }
+        if self.initial_state.iter().any(|v| !v.is_finite()) {
+            bail!(
+                "invalid `plant.initial_state` = {:?}: allowed finite numbers",
+                self.initial_state
+            );
+        }
+        self.sim.validate().context("invalid `plant.sim`")?;
+        self.disturbance
+            .validate()
+            .context("invalid `plant.disturbance`")?;
+        for (name, v) in [
+            ("plant.command_timeout", self.command_timeout),
+            ("plant.wait_for_daemon", self.wait_for_daemon),
+        ] {
+            if !(v.is_finite() && (0.0..=3600.0).contains(&v)) {
+                bail!("invalid `{name}` = {v}: allowed 0 ..= 3600 s");
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The whole of `kmpcd.toml`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct DaemonConfig {
+    /// Service names and QoS.
+    pub bus: BusConfig,
+    /// The prediction model.
+    pub model: ModelConfig,
+    /// The controller (apst_mpc), including `ts`.
+    pub controller: ControllerConfig,
+    /// The tracked reference.
+    pub reference: ReferenceSection,
+    /// Safety behaviour.
+    pub safety: SafetyConfig,
+    /// The MCAP log.
+    pub logging: LoggingConfig,
+    /// The simulated plant (`kmpc plant`).
+    pub plant: PlantSection,
+}
+
+impl DaemonConfig {
+    /// Parses a configuration; relative paths are resolved against `base` (the file's
+    /// directory).
+    pub fn from_toml(text: &str, base: &Path) -> Result<Self> {
+        let mut c: DaemonConfig = toml::from_str(text)?;
+        if let Some(p) = &mut c.model.path {
+            if p.is_relative() {
+                *p = base.join(&*p);
+            }
+        }
+        if let Some(p) = &mut c.logging.path {
+            if p.is_relative() {
+                *p = base.join(&*p);
+            }
+        }
+        c.validate()?;
+        Ok(c)
+    }
+
+    /// Reads and validates a configuration file; returns it with its text (logged as is).
+    pub fn load(path: &Path) -> Result<(Self, String)> {
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("cannot read the configuration `{}`", path.display()))?;
+        let base = path.parent().unwrap_or(Path::new("."));
+        let c = Self::from_toml(&text, base)
+            .with_context(|| format!("invalid configuration `{}`", path.display()))?;
+        Ok((c, text))
+    }
+
+    /// Checks every table, naming the first bad field and its allowed range.
+    pub fn validate(&self) -> Result<()> {
+        self.bus.validate()?;
+        if self.model.path.is_none() && self.model.builtin != "analytic" {
+            bail!(
+                "invalid `model.builtin` = {:?}: allowed \"analytic\" (or give `model.path`)",
+                self.model.builtin
+            );
+        }
+        if !(1..=32).contains(&self.model.harmonics) {
+            bail!(
+                "invalid `model.harmonics` = {}: allowed 1 ..= 32",
+                self.model.harmonics
+            );
+        }
+        self.controller
+            .validate()
+            .map_err(|e| anyhow::anyhow!("invalid `controller`: {e}"))?;
+        self.reference
+            .path
+            .validate()
+            .context("invalid `reference.path`")?;
+        if !(self.reference.duration.is_finite()
+            && self.reference.duration > 0.0
+            && self.reference.duration <= 1e6)
+        {
+            bail!(
+                "invalid `reference.duration` = {}: allowed (0, 1e6] s",
+                self.reference.duration
+            );
+        }
+        self.safety.validate(self.controller.ts)?;
+        self.logging.validate()?;
+        self.plant.validate()?;
+        Ok(())
+    }
+
+    /// Number of states the plant publishes: `round(duration / Ts)`.
+    pub fn plant_steps(&self) -> usize {
+        (self.plant.duration / self.controller.ts).round().max(1.0) as usize
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn default_is_valid_and_round_trips() {
+        let c = DaemonConfig::default();
+        c.validate().unwrap();
+        let text = toml::to_string(&c).unwrap();
+        let back = DaemonConfig::from_toml(&text, Path::new("/")).unwrap();
+        assert_eq!(back, c);
+    }
+
+    #[test]
+    fn partial_files_fill_in_defaults_and_resolve_paths() {
+        let c = DaemonConfig::from_toml(
+            "[bus]\nrobot = \"r2\"\n[logging]\npath = \"out/run.mcap\"\n[plant]\nmode = \"real-time\"\n",
+            Path::new("/cfg"),
+        )
+        .unwrap();
+        assert_eq!(c.bus.robot, "r2");
+        assert_eq!(
+            c.logging.path.as_deref(),
+            Some(Path::new("/cfg/out/run.mcap"))
+        );
+        assert_eq!(c.plant.mode, PlantMode::RealTime);
+        assert_eq!(c.plant_steps(), 400);
+    }
+
+    #[test]
+    fn bad_values_name_the_field() {
+        let cases = [
+            ("[safety]\nstop_after = 0.01\n", "safety.stop_after"),
+            (
+                "[safety]\nhold_after_periods = 0\n",
+                "safety.hold_after_periods",
+            ),
+            ("[safety]\ncheck_period = 5.0\n", "safety.check_period"),
+            ("[logging]\nchunk_period = 2.0\n", "logging.chunk_period"),
+            ("[logging]\nqueue = 1\n", "logging.queue"),
+            ("[plant]\nduration = -1.0\n", "plant.duration"),
+            (
+                "[plant]\ninitial_state = [0.0, nan, 0.0]\n",
+                "plant.initial_state",
+            ),
+            ("[model]\nbuiltin = \"magic\"\n", "model.builtin"),
+            ("[reference]\nduration = 0.0\n", "reference.duration"),
+            ("[controller]\nhorizon = 0\n", "horizon"),
+            ("[bus]\nrobot = \"\"\n", "bus.robot"),
+        ];
+        for (text, field) in cases {
+            let e = format!(
+                "{:#}",
+                DaemonConfig::from_toml(text, Path::new("/")).unwrap_err()
+            );
+            assert!(e.contains(field), "{text:?}: {e} should name {field}");
+        }
+        let e = format!(
+            "{:#}",
+            DaemonConfig::from_toml("[safety]\nstopp = 1\n", Path::new("/")).unwrap_err()
+        );
+        assert!(e.contains("stopp"), "{e}");
+    }
+}

@@ -1,0 +1,268 @@
+//! The daemon's event loop: a WaitSet with the state listener (with a deadline of
+//! `hold_after_periods · Ts`) and an interval of `safety.check_period` for the watchdog and the
+//! plant's liveness; no busy waiting. SIGINT and SIGTERM end the loop (iceoryx2's WaitSet
+//! reports them); the daemon then commands a stop and finishes the log.
+use super::config::DaemonConfig;
+use super::core::{Core, Output};
+use super::tracker::Tracker;
+use crate::bus::Bus;
+use crate::log::writer::wall_ns;
+use crate::log::{CONFIG_ATTACHMENT, LogHeader, LogRecord, LogStats, LogWriter, MODEL_ATTACHMENT};
+use anyhow::{Context, Result, anyhow, bail};
+use apst_mpc::Controller;
+use iceoryx2::prelude::*;
+use iceoryx2::waitset::WaitSetRunResult;
+use koopman::KoopmanModel;
+use sim::BicycleParams;
+use std::collections::BTreeMap;
+use std::time::{Duration, Instant};
+
+/// The model of a configuration and its file bytes (logged as an attachment).
+pub fn load_model(config: &DaemonConfig) -> Result<(KoopmanModel, Vec<u8>)> {
+    match &config.model.path {
+        Some(path) => {
+            let bytes = std::fs::read(path)
+                .with_context(|| format!("cannot read model file `{}`", path.display()))?;
+            let model = koopman::format::from_bytes(&bytes)
+                .with_context(|| format!("invalid model file `{}`", path.display()))?;
+            Ok((model, bytes))
+        }
+        None => {
+            let model = apst_mpc::analytic::kinematic_bilinear(
+                config.model.harmonics,
+                config.controller.ts,
+                &BicycleParams::nominal(),
+            );
+            let bytes = koopman::format::to_bytes(&model);
+            Ok((model, bytes))
+        }
+    }
+}
+
+/// The controller and reference of a configuration, on `model`.
+pub fn build_tracker(config: &DaemonConfig, model: KoopmanModel) -> Result<Tracker> {
+    let controller = Controller::new(config.controller.clone(), model)
+        .map_err(|e| anyhow!("cannot build the controller: {e}"))?;
+    let reference = config
+        .reference
+        .trajectory(&config.controller)
+        .context("cannot sample the reference")?;
+    Tracker::new(controller, reference)
+}
+
+/// What a daemon run did.
+#[derive(Debug, Clone, Copy, Default, serde::Serialize)]
+pub struct RunSummary {
+    /// States received.
+    pub states: u64,
+    /// Commands published.
+    pub commands: u64,
+    /// Faults.
+    pub faults: u64,
+    /// Log records written (0 without a log).
+    pub log_records: u64,
+    /// Log records dropped.
+    pub log_dropped: u64,
+    /// Bus sends that failed.
+    pub send_errors: u64,
+}
+
+/// Runs the daemon until SIGINT or SIGTERM. `config_text` is logged as an attachment.
+pub fn run(config: &DaemonConfig, config_text: &str) -> Result<RunSummary> {
+    let (model, model_bytes) = load_model(config)?;
+    let tracker = build_tracker(config, model)?;
+    let mut core = Core::new(tracker, config.safety);
+    let ts = config.controller.ts;
+
+    let bus = Bus::new(&config.bus, &config.bus.daemon_node_name())?;
+    let states = bus.state_receiver()?;
+    let commands = bus.command_sender()?;
+    let references = bus.reference_sender()?;
+    let statuses = bus.status_sender()?;
+
+    let log = match &config.logging.path {
+        Some(path) => {
+            let header = LogHeader {
+                attachments: vec![
+                    (
+                        CONFIG_ATTACHMENT.into(),
+                        "application/toml".into(),
+                        config_text.as_bytes().to_vec(),
+                    ),
+                    (
+                        MODEL_ATTACHMENT.into(),
+                        "application/octet-stream".into(),
+                        model_bytes,
+                    ),
+                ],
+                metadata: vec![(
+                    "kmpcd".into(),
+                    BTreeMap::from([
+                        ("version".to_string(), env!("CARGO_PKG_VERSION").to_string()),
+                        ("robot".to_string(), config.bus.robot.clone()),
+                        ("services".to_string(), config.bus.service_name("*")),
+                        (
+                            "iceoryx_prefix".to_string(),
+                            config.bus.iceoryx_prefix.clone(),
+                        ),
+                        ("ts".to_string(), ts.to_string()),
+                        (
+                            "model".to_string(),
+                            config
+                                .model
+                                .path
+                                .as_ref()
+                                .map(|p| p.display().to_string())
+                                .unwrap_or_else(|| format!("builtin:{}", config.model.builtin)),
+                        ),
+                    ]),
+                )],
+            };
+            Some(LogWriter::start(path, &config.logging, header)?)
+        }
+        None => None,
+    };
+
+    let waitset = WaitSetBuilder::new()
+        .create::<ipc::Service>()
+        .map_err(|e| anyhow!("cannot create a WaitSet: {e:?}"))?;
+    let deadline = Duration::from_secs_f64(config.safety.hold_after(ts));
+    let state_guard = waitset
+        .attach_deadline(states.listener(), deadline)
+        .map_err(|e| anyhow!("cannot attach the state listener: {e:?}"))?;
+    let tick_guard = waitset
+        .attach_interval(Duration::from_secs_f64(config.safety.check_period))
+        .map_err(|e| anyhow!("cannot attach the check interval: {e:?}"))?;
+    let plant_name = config.bus.plant_node_name();
+    let start = Instant::now();
+    let mut summary = RunSummary::default();
+    eprintln!(
+        "kmpcd: ready: states on {:?}, commands on {:?}{}",
+        config.bus.service_name(crate::bus::services::STATE),
+        config.bus.service_name(crate::bus::services::COMMAND),
+        log.as_ref()
+            .map(|l| format!(", log {}", l.path().display()))
+            .unwrap_or_default()
+    );
+
+    let mut sink = |o: Output| {
+        let log_ns = wall_ns();
+        let mut sent = Ok(());
+        match o {
+            Output::Command(c) => {
+                sent = commands.send(c);
+                if let Some(l) = &log {
+                    l.log(LogRecord::Command { log_ns, msg: c });
+                }
+            }
+            Output::State { msg, accepted } => {
+                summary.states += 1;
+                if let Some(l) = &log {
+                    l.log(LogRecord::State {
+                        log_ns,
+                        msg: *msg,
+                        accepted,
+                    });
+                }
+            }
+            Output::Step {
+                report,
+                reference,
+                status,
+            } => {
+                sent = references
+                    .send(reference)
+                    .and_then(|_| statuses.send(status));
+                if let Some(l) = &log {
+                    l.log(LogRecord::Step {
+                        log_ns,
+                        sequence: status.sequence,
+                        state_sequence: status.state_sequence,
+                        stamp_ns: status.stamp_ns,
+                        report: *report,
+                        reference,
+                    });
+                }
+            }
+            Output::Incident(i) => {
+                if i.kind.is_fault() {
+                    eprintln!(
+                        "kmpcd: fault {} (state {}, value {})",
+                        i.kind.name(),
+                        i.state_sequence,
+                        i.value
+                    );
+                }
+                if let Some(l) = &log {
+                    l.log(LogRecord::Incident {
+                        log_ns,
+                        incident: i,
+                    });
+                }
+            }
+        }
+        if let Err(e) = sent {
+            summary.send_errors += 1;
+            if summary.send_errors <= 3 {
+                eprintln!("kmpcd: {e:#}");
+            }
+        }
+    };
+
+    let mut failure: Option<anyhow::Error> = None;
+    loop {
+        let result = waitset.wait_and_process_once(|id| {
+            let now = start.elapsed().as_secs_f64();
+            if id.has_event_from(&state_guard) {
+                states.drain_notifications();
+                loop {
+                    match states.receive() {
+                        Ok(Some(s)) => core.on_state(now, &s, &mut sink),
+                        Ok(None) => break,
+                        Err(e) => {
+                            failure = Some(e);
+                            return CallbackProgression::Stop;
+                        }
+                    }
+                }
+            } else if id.has_missed_deadline(&state_guard) {
+                core.on_tick(now, &mut sink);
+            } else if id.has_event_from(&tick_guard) {
+                core.on_tick(now, &mut sink);
+                if config.safety.detect_plant_death {
+                    match bus.node_census(&plant_name, true) {
+                        Ok((_, dead)) if dead > 0 => {
+                            core.on_plant_dead(now, &mut sink);
+                            // samples the dead plant left behind are not used
+                            let _ = states.discard_all();
+                        }
+                        Ok(_) => {}
+                        Err(e) => eprintln!("kmpcd: {e:#}"),
+                    }
+                }
+            }
+            CallbackProgression::Continue
+        });
+        if let Some(e) = failure.take() {
+            return Err(e);
+        }
+        match result {
+            Ok(WaitSetRunResult::TerminationRequest) | Ok(WaitSetRunResult::Interrupt) => break,
+            Ok(_) => {}
+            Err(e) => bail!("the WaitSet failed: {e:?}"),
+        }
+    }
+    let now = start.elapsed().as_secs_f64();
+    core.on_shutdown(now, &mut sink);
+    summary.commands = core.commands();
+    summary.faults = core.faults();
+    drop(sink);
+    if let Some(l) = log {
+        let LogStats {
+            records, dropped, ..
+        } = l.finish()?;
+        summary.log_records = records;
+        summary.log_dropped = dropped;
+    }
+    Ok(summary)
+}

@@ -1,0 +1,133 @@
+//! The controller with its reference: one [`Tracker::step`] per accepted state. The daemon and
+//! `kmpc replay --verify` both step through this, so a replay reproduces what the daemon did.
+use crate::bus::messages::{ControllerStatus, ReferencePoint, solver_status};
+use anyhow::{Result, anyhow};
+use apst_mpc::{Controller, FallbackKind, SolveStatus, StepReport};
+use sim::{ReferenceTrajectory, State};
+
+/// The controller and the sampled reference it tracks.
+pub struct Tracker {
+    controller: Controller,
+    reference: ReferenceTrajectory,
+    window: Vec<sim::ReferencePoint>,
+    stepped: bool,
+}
+
+impl Tracker {
+    /// A tracker; the reference must be sampled at the controller's `Ts`.
+    pub fn new(controller: Controller, reference: ReferenceTrajectory) -> Result<Self> {
+        let ts = controller.config().ts;
+        if (reference.dt - ts).abs() > 1e-9 * ts || reference.is_empty() {
+            return Err(anyhow!(
+                "the reference must be sampled at the controller's Ts = {ts} s (got {} s, {} points)",
+                reference.dt,
+                reference.len()
+            ));
+        }
+        let window = Vec::with_capacity(controller.config().horizon + 1);
+        Ok(Self {
+            controller,
+            reference,
+            window,
+            stepped: false,
+        })
+    }
+
+    /// The controller.
+    pub fn controller(&self) -> &Controller {
+        &self.controller
+    }
+
+    /// The reference point `k` (held with zero input past the end).
+    pub fn reference_at(&self, k: usize) -> sim::ReferencePoint {
+        self.reference.at(k)
+    }
+
+    /// True once a step ran since the last reset.
+    pub fn has_stepped(&self) -> bool {
+        self.stepped
+    }
+
+    /// Forgets the plan, the observer and the schedule.
+    pub fn reset(&mut self) {
+        self.controller.reset();
+        self.stepped = false;
+    }
+
+    /// One control step at sample `k` from the measured state `x`, with the reference window
+    /// `(x_r, u_r)(k … k + N0)` exactly as the closed-loop runner builds it.
+    pub fn step(&mut self, k: usize, x: &State) -> Result<StepReport> {
+        let len = self.controller.config().horizon + 1;
+        self.window.clear();
+        for i in 0..len {
+            self.window.push(self.reference.at(k + i));
+        }
+        self.stepped = true;
+        self.controller
+            .step(k, x, &self.window)
+            .map_err(|e| anyhow!("controller step {k}: {e}"))
+    }
+}
+
+/// The bus code of a solver status.
+pub fn status_code(s: SolveStatus) -> u64 {
+    match s {
+        SolveStatus::NotRun => solver_status::NOT_SOLVED,
+        SolveStatus::Solved => solver_status::SOLVED,
+        SolveStatus::AlmostSolved => solver_status::ALMOST_SOLVED,
+        SolveStatus::MaxIterations => solver_status::MAX_ITERATIONS,
+        SolveStatus::MaxTime => solver_status::MAX_TIME,
+        SolveStatus::Infeasible | SolveStatus::DualInfeasible => solver_status::INFEASIBLE,
+        SolveStatus::NumericalError | SolveStatus::NonFiniteSolution | SolveStatus::SetupFailed => {
+            solver_status::NUMERICAL_ERROR
+        }
+        SolveStatus::NonFiniteData => solver_status::NON_FINITE_INPUT,
+    }
+}
+
+/// The bus message of a step report.
+pub fn status_message(
+    report: &StepReport,
+    stamp_ns: u64,
+    sequence: u64,
+    state_sequence: u64,
+    faults: u64,
+) -> ControllerStatus {
+    let d = report.disturbance.unwrap_or([0.0; 3]);
+    ControllerStatus {
+        stamp_ns,
+        sequence,
+        state_sequence,
+        solved: report.solved as u64,
+        horizon: report.horizon as u64,
+        interval: report.interval as u64,
+        solver_status: status_code(report.solver_status),
+        iterations: report.iterations as u64,
+        solve_time_ns: (report.solve_time * 1e9).round() as u64,
+        cost: report.cost.unwrap_or(f64::NAN),
+        fallback: match report.fallback.map(|f| f.kind) {
+            None => 0,
+            Some(FallbackKind::PreviousPlan) => 1,
+            Some(FallbackKind::SafeStop) => 2,
+        },
+        estimate_x: d[0],
+        estimate_y: d[1],
+        estimate_theta: d[2],
+        faults,
+    }
+}
+
+/// The bus message of reference point `k`.
+pub fn reference_message(p: &sim::ReferencePoint, k: usize, stamp_ns: u64) -> ReferencePoint {
+    ReferencePoint {
+        stamp_ns,
+        sequence: k as u64,
+        time: p.t,
+        x: p.state[0],
+        y: p.state[1],
+        theta: p.state[2],
+        v: p.input[0],
+        delta: p.input[1],
+        curvature: p.curvature,
+    }
+}

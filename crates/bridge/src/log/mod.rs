@@ -1,0 +1,16 @@
+//! The MCAP log of a daemon run: JSON messages with JSON Schemas (Foxglove reads them; the
+//! pose also as `foxglove.PoseInFrame`), the configuration and the model as attachments,
+//! written on its own thread ([`writer`]) and read back, also after a crash ([`reader`]).
+pub mod reader;
+pub mod record;
+pub mod schemas;
+pub mod writer;
+
+pub use reader::{LogContents, read};
+pub use record::LogRecord;
+pub use writer::{LogHeader, LogStats, LogWriter};
+
+/// Attachment name of the configuration file.
+pub const CONFIG_ATTACHMENT: &str = "kmpcd.toml";
+/// Attachment name of the model file.
+pub const MODEL_ATTACHMENT: &str = "model.safetensors";

@@ -1,0 +1,143 @@
+//! Reading a kmpcd log back, including one cut short by a crash: records are read in file
+//! order up to the first one that is incomplete or damaged (a chunk being written when the
+//! process died), and the reader says so in [`LogContents::truncated`].
+use super::record::{
+    LoggedState, LoggedStep, parse_command, parse_incident, parse_reference, parse_state,
+    parse_step,
+};
+use super::schemas;
+use crate::bus::messages::{Command, ReferencePoint};
+use crate::daemon::incident::Incident;
+use anyhow::{Context, Result};
+use mcap::read::{ChunkFlattener, Options};
+use mcap::records::Record;
+use std::collections::BTreeMap;
+use std::path::Path;
+
+/// Everything in a log, by channel.
+#[derive(Debug, Default, Clone)]
+pub struct LogContents {
+    /// States with their log times.
+    pub states: Vec<(u64, LoggedState)>,
+    /// Commands.
+    pub commands: Vec<(u64, Command)>,
+    /// Reference points.
+    pub references: Vec<(u64, ReferencePoint)>,
+    /// Controller steps.
+    pub steps: Vec<(u64, LoggedStep)>,
+    /// Faults and events, in order.
+    pub incidents: Vec<(u64, Incident)>,
+    /// Messages per topic (every channel, including the derived ones).
+    pub messages: BTreeMap<String, u64>,
+    /// Schema name of each topic.
+    pub schemas: BTreeMap<String, String>,
+    /// Attachments by name.
+    pub attachments: BTreeMap<String, Vec<u8>>,
+    /// Metadata records by name.
+    pub metadata: BTreeMap<String, BTreeMap<String, String>>,
+    /// First and last message log times (ns).
+    pub log_time_range: Option<(u64, u64)>,
+    /// Set when the file ended early or a record could not be read: what happened.
+    pub truncated: Option<String>,
+    /// Messages that could not be parsed (topic: error), at most a few.
+    pub parse_errors: Vec<String>,
+}
+
+impl LogContents {
+    /// The attachment `name` as text.
+    pub fn attachment_text(&self, name: &str) -> Option<String> {
+        self.attachments
+            .get(name)
+            .map(|b| String::from_utf8_lossy(b).into_owned())
+    }
+
+    /// Duration between the first and the last message (s).
+    pub fn duration(&self) -> f64 {
+        self.log_time_range
+            .map(|(a, b)| (b - a) as f64 * 1e-9)
+            .unwrap_or(0.0)
+    }
+}
+
+/// Reads a log file.
+pub fn read(path: &Path) -> Result<LogContents> {
+    let bytes =
+        std::fs::read(path).with_context(|| format!("cannot read the log `{}`", path.display()))?;
+    read_bytes(&bytes).with_context(|| format!("cannot read the log `{}`", path.display()))
+}
+
+/// Reads a log from memory.
+pub fn read_bytes(bytes: &[u8]) -> Result<LogContents> {
+    let mut out = LogContents::default();
+    let mut topics: BTreeMap<u16, String> = BTreeMap::new();
+    let mut schema_names: BTreeMap<u16, String> = BTreeMap::new();
+    let mut saw_end = false;
+    let reader = ChunkFlattener::new_with_options(
+        bytes,
+        Options::IgnoreEndMagic | Options::ValidateChunkCrcs,
+    )
+    .context("not an MCAP file")?;
+    for record in reader {
+        let record = match record {
+            Ok(r) => r,
+            Err(e) => {
+                out.truncated = Some(format!("stopped at a damaged or incomplete record ({e})"));
+                break;
+            }
+        };
+        match record {
+            Record::Schema { header, .. } => {
+                schema_names.insert(header.id, header.name.clone());
+            }
+            Record::Channel(c) => {
+                out.schemas.insert(
+                    c.topic.clone(),
+                    schema_names.get(&c.schema_id).cloned().unwrap_or_default(),
+                );
+                topics.insert(c.id, c.topic);
+            }
+            Record::Attachment { header, data, .. } => {
+                out.attachments.insert(header.name, data.into_owned());
+            }
+            Record::Metadata(m) => {
+                out.metadata.insert(m.name, m.metadata);
+            }
+            Record::Message { header, data } => {
+                let Some(topic) = topics.get(&header.channel_id) else {
+                    continue;
+                };
+                *out.messages.entry(topic.clone()).or_default() += 1;
+                let t = header.log_time;
+                out.log_time_range = Some(match out.log_time_range {
+                    None => (t, t),
+                    Some((a, b)) => (a.min(t), b.max(t)),
+                });
+                let parsed: Result<()> = (|| {
+                    let v: serde_json::Value = serde_json::from_slice(&data)?;
+                    match topic.as_str() {
+                        schemas::STATE => out.states.push((t, parse_state(&v)?)),
+                        schemas::COMMAND => out.commands.push((t, parse_command(&v)?)),
+                        schemas::REFERENCE => out.references.push((t, parse_reference(&v)?)),
+                        schemas::STEP => out.steps.push((t, parse_step(&v)?)),
+                        schemas::FAULTS | schemas::EVENTS => {
+                            out.incidents.push((t, parse_incident(&v)?))
+                        }
+                        _ => {}
+                    }
+                    Ok(())
+                })();
+                if let Err(e) = parsed {
+                    if out.parse_errors.len() < 10 {
+                        out.parse_errors.push(format!("{topic}: {e:#}"));
+                    }
+                }
+            }
+            Record::DataEnd(_) => saw_end = true,
+            _ => {}
+        }
+    }
+    if out.truncated.is_none() && !saw_end {
+        out.truncated = Some("the file ends without its data-end record".into());
+    }
+    Ok(out)
+}

@@ -1,0 +1,323 @@
+//! The channels of a kmpcd log and their JSON Schemas (`jsonschema` encoding, `json` messages,
+//! as Foxglove reads them). Non-finite numbers are written as `null`.
+use serde_json::{Value, json};
+
+/// A channel of the log: topic, schema name and schema.
+pub struct ChannelSpec {
+    /// MCAP topic.
+    pub topic: &'static str,
+    /// Schema name (`foxglove.PoseInFrame` is Foxglove's well-known name).
+    pub schema_name: &'static str,
+    /// What the channel holds.
+    pub description: &'static str,
+}
+
+/// Topic of received states.
+pub const STATE: &str = "/state";
+/// Topic of published commands.
+pub const COMMAND: &str = "/command";
+/// Topic of reference points.
+pub const REFERENCE: &str = "/reference";
+/// Topic of controller steps.
+pub const STEP: &str = "/controller/step";
+/// Topic of the ESO estimate.
+pub const ESTIMATE: &str = "/eso/estimate";
+/// Topic of faults.
+pub const FAULTS: &str = "/faults";
+/// Topic of lifecycle events.
+pub const EVENTS: &str = "/events";
+/// Topic of the robot pose (Foxglove).
+pub const POSE: &str = "/pose";
+/// Topic of the reference pose (Foxglove).
+pub const REFERENCE_POSE: &str = "/reference/pose";
+/// Topic of the writer's own counters.
+pub const LOG_STATS: &str = "/log/stats";
+
+/// Every channel, in the order they are registered.
+pub const CHANNELS: [ChannelSpec; 10] = [
+    ChannelSpec {
+        topic: STATE,
+        schema_name: "kmpc.RobotState",
+        description: "every state received; accepted=false when rejected",
+    },
+    ChannelSpec {
+        topic: COMMAND,
+        schema_name: "kmpc.Command",
+        description: "every command published",
+    },
+    ChannelSpec {
+        topic: REFERENCE,
+        schema_name: "kmpc.ReferencePoint",
+        description: "the reference point of each control step",
+    },
+    ChannelSpec {
+        topic: STEP,
+        schema_name: "kmpc.ControllerStep",
+        description: "the controller's report of each step (trigger, horizon, interval, solver status, iterations, solve time, cost)",
+    },
+    ChannelSpec {
+        topic: ESTIMATE,
+        schema_name: "kmpc.DisturbanceEstimate",
+        description: "the ESO's estimate of the total disturbance",
+    },
+    ChannelSpec {
+        topic: FAULTS,
+        schema_name: "kmpc.Incident",
+        description: "faults (rejected states, stale states, plant loss, clamped commands)",
+    },
+    ChannelSpec {
+        topic: EVENTS,
+        schema_name: "kmpc.Incident",
+        description: "lifecycle events (session start, plant finished, controller reset, shutdown)",
+    },
+    ChannelSpec {
+        topic: POSE,
+        schema_name: "foxglove.PoseInFrame",
+        description: "the robot's pose for Foxglove's 3D panel",
+    },
+    ChannelSpec {
+        topic: REFERENCE_POSE,
+        schema_name: "foxglove.PoseInFrame",
+        description: "the reference pose for Foxglove's 3D panel",
+    },
+    ChannelSpec {
+        topic: LOG_STATS,
+        schema_name: "kmpc.LogStats",
+        description: "the writer's counters, at every chunk",
+    },
+];
+
+fn num(description: &str) -> Value {
+    json!({"type": ["number", "null"], "description": description})
+}
+
+fn int(description: &str) -> Value {
+    json!({"type": "integer", "minimum": 0, "description": description})
+}
+
+fn object(title: &str, properties: Value) -> Value {
+    let required: Vec<String> = properties.as_object().unwrap().keys().cloned().collect();
+    json!({
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "title": title,
+        "type": "object",
+        "properties": properties,
+        "required": required,
+        "additionalProperties": false,
+    })
+}
+
+fn vector(n: usize, description: &str) -> Value {
+    json!({"type": "array", "items": {"type": ["number", "null"]}, "minItems": n, "maxItems": n, "description": description})
+}
+
+/// The JSON Schema of a schema name.
+pub fn schema(name: &str) -> Value {
+    match name {
+        "kmpc.RobotState" => object(
+            name,
+            json!({
+                "stamp_ns": int("plant clock (ns)"),
+                "sequence": int("plant sample counter"),
+                "time": num("plant time (s)"),
+                "x": num("X (m)"), "y": num("Y (m)"), "theta": num("heading (rad, unwrapped)"),
+                "v": num("speed applied in the previous sample (m/s)"),
+                "delta": num("steering applied in the previous sample (rad)"),
+                "flags": int("1: the plant's last sample"),
+                "accepted": {"type": "boolean", "description": "false when the daemon rejected it"},
+            }),
+        ),
+        "kmpc.Command" => object(
+            name,
+            json!({
+                "stamp_ns": int("plant clock of the answered state (ns)"),
+                "sequence": int("command counter"),
+                "state_sequence": int("the state it answers"),
+                "v": num("speed (m/s)"), "delta": num("steering (rad)"),
+                "mode": int("0 control, 1 hold, 2 stop"),
+                "flags": int("1 solved, 2 clamped"),
+            }),
+        ),
+        "kmpc.ReferencePoint" => object(
+            name,
+            json!({
+                "stamp_ns": int("plant clock of the step (ns)"),
+                "sequence": int("reference index k"),
+                "time": num("reference time (s)"),
+                "x": num("X_r (m)"), "y": num("Y_r (m)"), "theta": num("θ_r (rad)"),
+                "v": num("v_r (m/s)"), "delta": num("δ_r (rad)"), "curvature": num("κ (1/m)"),
+            }),
+        ),
+        "kmpc.ControllerStep" => object(
+            name,
+            json!({
+                "stamp_ns": int("plant clock (ns)"),
+                "sequence": int("step counter since the controller's (re)start"),
+                "state_sequence": int("the state of this step"),
+                "report": {
+                    "type": "object",
+                    "description": "apst_mpc::StepReport",
+                    "properties": {
+                        "k": int("step index k"),
+                        "u": vector(2, "command [v, δ]"),
+                        "w": vector(2, "model input"),
+                        "solved": {"type": "boolean"},
+                        "trigger": {"type": "string", "description": "why it solved (none, initial, periodic, scheduled, tube, retry, plan-exhausted)"},
+                        "horizon": int("horizon N"),
+                        "interval": int("interval I"),
+                        "solver_status": {"type": "string"},
+                        "iterations": int("interior-point iterations"),
+                        "solve_time": num("optimization time (s)"),
+                        "solver_time": num("Clarabel's solve time (s)"),
+                        "cost": num("optimal cost J*"),
+                        "terminal_slack": num("terminal slack"),
+                        "fallback": {"type": ["object", "null"]},
+                        "disturbance": {"type": ["array", "null"], "items": {"type": ["number", "null"]}},
+                        "compensation": vector(2, "(C B)† d̂"),
+                    },
+                    "required": ["k", "u", "solved", "horizon", "interval", "solver_status", "iterations", "solve_time"],
+                },
+            }),
+        ),
+        "kmpc.DisturbanceEstimate" => object(
+            name,
+            json!({
+                "stamp_ns": int("plant clock (ns)"),
+                "state_sequence": int("the state of this step"),
+                "x": num("d̂ X (m per step)"), "y": num("d̂ Y (m per step)"), "theta": num("d̂ θ (rad per step)"),
+            }),
+        ),
+        "kmpc.Incident" => object(
+            name,
+            json!({
+                "kind": {"type": "string", "description": "e.g. non-finite-state, out-of-order-state, stale-hold, stale-stop, plant-died, command-clamped, session-start, plant-finished, controller-reset, shutdown"},
+                "stamp_ns": int("plant clock (ns)"),
+                "state_sequence": int("the state concerned"),
+                "value": num("seconds without a state, or the offending value"),
+            }),
+        ),
+        "kmpc.LogStats" => object(
+            name,
+            json!({
+                "records": int("records written"),
+                "dropped": int("records dropped because the queue was full"),
+            }),
+        ),
+        "foxglove.PoseInFrame" => json!({
+            "$schema": "https://json-schema.org/draft/2020-12/schema",
+            "title": "foxglove.PoseInFrame",
+            "description": "A timestamped pose for an object or reference frame in 3D space",
+            "type": "object",
+            "properties": {
+                "timestamp": {
+                    "type": "object", "title": "time",
+                    "properties": {"sec": {"type": "integer", "minimum": 0}, "nsec": {"type": "integer", "minimum": 0, "maximum": 999_999_999}},
+                    "required": ["sec", "nsec"],
+                },
+                "frame_id": {"type": "string"},
+                "pose": {
+                    "type": "object", "title": "foxglove.Pose",
+                    "properties": {
+                        "position": {"type": "object", "title": "foxglove.Vector3", "properties": {"x": {"type": "number"}, "y": {"type": "number"}, "z": {"type": "number"}}, "required": ["x", "y", "z"]},
+                        "orientation": {"type": "object", "title": "foxglove.Quaternion", "properties": {"x": {"type": "number"}, "y": {"type": "number"}, "z": {"type": "number"}, "w": {"type": "number"}}, "required": ["x", "y", "z", "w"]},
+                    },
+                    "required": ["position", "orientation"],
+                },
+            },
+            "required": ["timestamp", "frame_id", "pose"],
+        }),
+        other => panic!("unknown schema {other}"),
+    }
+}
+
+/// A `foxglove.PoseInFrame` for a planar pose `(x, y, θ)` in the frame `world`.
+pub fn pose_in_frame(stamp_ns: u64, x: f64, y: f64, theta: f64) -> Value {
+    let (s, c) = (0.5 * theta).sin_cos();
+    json!({
+        "timestamp": {"sec": stamp_ns / 1_000_000_000, "nsec": stamp_ns % 1_000_000_000},
+        "frame_id": "world",
+        "pose": {
+            "position": {"x": x, "y": y, "z": 0.0},
+            "orientation": {"x": 0.0, "y": 0.0, "z": s, "w": c},
+        },
+    })
+}
+
+#[cfg(test)]
+pub(crate) mod check {
+    //! A small JSON Schema checker (type, properties, required, additionalProperties, items,
+    //! array bounds, integer minimum) for the tests.
+    use serde_json::Value;
+
+    fn type_ok(t: &str, v: &Value) -> bool {
+        match t {
+            "object" => v.is_object(),
+            "array" => v.is_array(),
+            "string" => v.is_string(),
+            "boolean" => v.is_boolean(),
+            "null" => v.is_null(),
+            "number" => v.is_number(),
+            "integer" => v.is_u64() || v.is_i64(),
+            _ => false,
+        }
+    }
+
+    /// Errors of `value` against `schema`, with JSON paths.
+    pub fn validate(schema: &Value, value: &Value, path: &str, errors: &mut Vec<String>) {
+        if let Some(t) = schema.get("type") {
+            let ok = match t {
+                Value::String(s) => type_ok(s, value),
+                Value::Array(ts) => ts.iter().any(|t| type_ok(t.as_str().unwrap(), value)),
+                _ => false,
+            };
+            if !ok {
+                errors.push(format!("{path}: {value} is not {t}"));
+                return;
+            }
+        }
+        if let (Some(min), Some(v)) = (
+            schema.get("minimum").and_then(Value::as_f64),
+            value.as_f64(),
+        ) {
+            if v < min {
+                errors.push(format!("{path}: {v} < {min}"));
+            }
+        }
+        if let Value::Object(map) = value {
+            let props = schema.get("properties").and_then(Value::as_object);
+            if let Some(req) = schema.get("required").and_then(Value::as_array) {
+                for r in req {
+                    if !map.contains_key(r.as_str().unwrap()) {
+                        errors.push(format!("{path}: missing {r}"));
+                    }
+                }
+            }
+            for (k, v) in map {
+                match props.and_then(|p| p.get(k)) {
+                    Some(s) => validate(s, v, &format!("{path}.{k}"), errors),
+                    None if schema.get("additionalProperties") == Some(&Value::Bool(false)) => {
+                        errors.push(format!("{path}: unexpected {k}"))
+                    }
+                    None => {}
+                }
+            }
+        }
+        if let Value::Array(items) = value {
+            if let Some(n) = schema.get("minItems").and_then(Value::as_u64) {
+                if (items.len() as u64) < n {
+                    errors.push(format!("{path}: fewer than {n} items"));
+                }
+            }
+            if let Some(n) = schema.get("maxItems").and_then(Value::as_u64) {
+                if (items.len() as u64) > n {
+                    errors.push(format!("{path}: more than {n} items"));
+                }
+            }
+            if let Some(s) = schema.get("items") {
+                for (i, v) in items.iter().enumerate() {
+                    validate(s, v, &format!("{path}[{i}]"), errors);
+                }
+            }
+        }
+    }
+}

@@ -1,0 +1,367 @@
+//! The MCAP writer thread. The control loop calls [`LogWriter::log`], which only tries to put
+//! a plain-data record on a bounded queue and counts a drop when the queue is full: the loop
+//! never waits on the disk. The thread turns records into JSON messages, closes a chunk (and
+//! flushes the file) at least every `chunk_period`, and finishes the file (summary, indexes,
+//! the drop count as metadata) on [`LogWriter::finish`].
+use super::record::{
+    LogRecord, command_json, estimate_json, incident_json, reference_json, state_json, step_json,
+};
+use super::schemas::{self, CHANNELS, pose_in_frame};
+use crate::daemon::config::{LogCompression, LoggingConfig};
+use anyhow::{Context, Result, anyhow};
+use mcap::records::{MessageHeader, Metadata};
+use mcap::{Attachment, Compression, WriteOptions, Writer};
+use serde_json::Value;
+use std::borrow::Cow;
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::mpsc::{RecvTimeoutError, SyncSender, TrySendError, sync_channel};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+/// Wall clock in ns since the UNIX epoch.
+pub fn wall_ns() -> u64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map(|d| d.as_nanos() as u64)
+        .unwrap_or(0)
+}
+
+/// What goes into the log besides the messages.
+#[derive(Debug, Clone, Default)]
+pub struct LogHeader {
+    /// Attachments: name, media type, bytes (the configuration, the model file).
+    pub attachments: Vec<(String, String, Vec<u8>)>,
+    /// Metadata records: name and key-value pairs.
+    pub metadata: Vec<(String, BTreeMap<String, String>)>,
+}
+
+/// Counters of a finished log.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct LogStats {
+    /// Records written.
+    pub records: u64,
+    /// Records dropped because the queue was full.
+    pub dropped: u64,
+    /// Chunks closed by the period.
+    pub flushes: u64,
+}
+
+/// Handle of the writer thread.
+pub struct LogWriter {
+    tx: Option<SyncSender<LogRecord>>,
+    dropped: Arc<AtomicU64>,
+    thread: Option<JoinHandle<Result<LogStats>>>,
+    path: PathBuf,
+}
+
+struct Channels {
+    ids: BTreeMap<&'static str, u16>,
+    sequence: u32,
+    buf: Vec<u8>,
+}
+
+impl Channels {
+    fn write(
+        &mut self,
+        w: &mut Writer<BufWriter<File>>,
+        topic: &str,
+        log_time: u64,
+        publish_time: u64,
+        value: &Value,
+    ) -> Result<()> {
+        self.buf.clear();
+        serde_json::to_writer(&mut self.buf, value)?;
+        self.sequence = self.sequence.wrapping_add(1);
+        w.write_to_known_channel(
+            &MessageHeader {
+                channel_id: self.ids[topic],
+                sequence: self.sequence,
+                log_time,
+                publish_time,
+            },
+            &self.buf,
+        )?;
+        Ok(())
+    }
+
+    fn record(&mut self, w: &mut Writer<BufWriter<File>>, r: &LogRecord) -> Result<()> {
+        match r {
+            LogRecord::State {
+                log_ns,
+                msg,
+                accepted,
+            } => {
+                self.write(
+                    w,
+                    schemas::STATE,
+                    *log_ns,
+                    msg.stamp_ns,
+                    &state_json(msg, *accepted),
+                )?;
+                if *accepted && [msg.x, msg.y, msg.theta].iter().all(|v| v.is_finite()) {
+                    let pose = pose_in_frame(msg.stamp_ns, msg.x, msg.y, msg.theta);
+                    self.write(w, schemas::POSE, *log_ns, msg.stamp_ns, &pose)?;
+                }
+            }
+            LogRecord::Command { log_ns, msg } => {
+                self.write(
+                    w,
+                    schemas::COMMAND,
+                    *log_ns,
+                    msg.stamp_ns,
+                    &command_json(msg),
+                )?;
+            }
+            LogRecord::Step {
+                log_ns,
+                sequence,
+                state_sequence,
+                stamp_ns,
+                report,
+                reference,
+            } => {
+                self.write(
+                    w,
+                    schemas::STEP,
+                    *log_ns,
+                    *stamp_ns,
+                    &step_json(*stamp_ns, *sequence, *state_sequence, report),
+                )?;
+                self.write(
+                    w,
+                    schemas::REFERENCE,
+                    *log_ns,
+                    *stamp_ns,
+                    &reference_json(reference),
+                )?;
+                let pose = pose_in_frame(*stamp_ns, reference.x, reference.y, reference.theta);
+                self.write(w, schemas::REFERENCE_POSE, *log_ns, *stamp_ns, &pose)?;
+                if let Some(d) = &report.disturbance {
+                    self.write(
+                        w,
+                        schemas::ESTIMATE,
+                        *log_ns,
+                        *stamp_ns,
+                        &estimate_json(*stamp_ns, *state_sequence, d),
+                    )?;
+                }
+            }
+            LogRecord::Incident { log_ns, incident } => {
+                let topic = if incident.kind.is_fault() {
+                    schemas::FAULTS
+                } else {
+                    schemas::EVENTS
+                };
+                self.write(
+                    w,
+                    topic,
+                    *log_ns,
+                    incident.stamp_ns,
+                    &incident_json(incident),
+                )?;
+            }
+        }
+        Ok(())
+    }
+}
+
+fn open(
+    path: &Path,
+    config: &LoggingConfig,
+    header: &LogHeader,
+) -> Result<(Writer<BufWriter<File>>, Channels)> {
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("cannot create `{}`", dir.display()))?;
+    }
+    let file = File::create(path)
+        .with_context(|| format!("cannot create the log `{}`", path.display()))?;
+    let compression = match config.compression {
+        LogCompression::Lz4 => Some(Compression::Lz4),
+        LogCompression::None => None,
+    };
+    let mut w = WriteOptions::new()
+        .compression(compression)
+        .chunk_size(Some(config.chunk_size))
+        .profile("")
+        .library(concat!("kmpcd ", env!("CARGO_PKG_VERSION")))
+        .create(BufWriter::new(file))?;
+    let now = wall_ns();
+    for (name, media_type, data) in &header.attachments {
+        w.attach(&Attachment {
+            log_time: now,
+            create_time: now,
+            name: name.clone(),
+            media_type: media_type.clone(),
+            data: Cow::Borrowed(data),
+        })?;
+    }
+    for (name, metadata) in &header.metadata {
+        w.write_metadata(&Metadata {
+            name: name.clone(),
+            metadata: metadata.clone(),
+        })?;
+    }
+    let mut ids = BTreeMap::new();
+    let mut schema_ids: BTreeMap<&str, u16> = BTreeMap::new();
+    for spec in &CHANNELS {
+        let schema_id = match schema_ids.get(spec.schema_name) {
+            Some(id) => *id,
+            None => {
+                let data = serde_json::to_vec(&schemas::schema(spec.schema_name))?;
+                let id = w.add_schema(spec.schema_name, "jsonschema", &data)?;
+                schema_ids.insert(spec.schema_name, id);
+                id
+            }
+        };
+        let meta = BTreeMap::from([("description".to_string(), spec.description.to_string())]);
+        ids.insert(
+            spec.topic,
+            w.add_channel(schema_id, spec.topic, "json", &meta)?,
+        );
+    }
+    // the file is readable (header, attachments, metadata, schemas) from the start
+    w.flush()?;
+    Ok((
+        w,
+        Channels {
+            ids,
+            sequence: 0,
+            buf: Vec::with_capacity(4096),
+        },
+    ))
+}
+
+impl LogWriter {
+    /// Creates the log file and starts the writer thread; errors opening the file are returned
+    /// here.
+    pub fn start(path: &Path, config: &LoggingConfig, header: LogHeader) -> Result<Self> {
+        config.validate()?;
+        let (tx, rx) = sync_channel::<LogRecord>(config.queue);
+        let (ready_tx, ready_rx) = sync_channel::<Result<()>>(1);
+        let dropped = Arc::new(AtomicU64::new(0));
+        let thread_dropped = dropped.clone();
+        let period = Duration::from_secs_f64(config.chunk_period);
+        let (path_buf, config) = (path.to_path_buf(), config.clone());
+        let thread = std::thread::Builder::new()
+            .name("kmpc-log".into())
+            .spawn(move || -> Result<LogStats> {
+                let (mut w, mut channels) = match open(&path_buf, &config, &header) {
+                    Ok(v) => {
+                        let _ = ready_tx.send(Ok(()));
+                        v
+                    }
+                    Err(e) => {
+                        let _ = ready_tx.send(Err(anyhow!("{e:#}")));
+                        return Err(e);
+                    }
+                };
+                let mut stats = LogStats::default();
+                let mut dirty = false;
+                let mut next_flush = Instant::now() + period;
+                let stats_message = |w: &mut Writer<BufWriter<File>>, channels: &mut Channels, stats: &LogStats| {
+                    let now = wall_ns();
+                    let v = serde_json::json!({"records": stats.records, "dropped": thread_dropped.load(Ordering::Relaxed)});
+                    channels.write(w, schemas::LOG_STATS, now, now, &v)
+                };
+                loop {
+                    let timeout = next_flush.saturating_duration_since(Instant::now());
+                    match rx.recv_timeout(timeout) {
+                        Ok(r) => {
+                            channels.record(&mut w, &r)?;
+                            stats.records += 1;
+                            dirty = true;
+                        }
+                        Err(RecvTimeoutError::Timeout) => {}
+                        Err(RecvTimeoutError::Disconnected) => break,
+                    }
+                    if Instant::now() >= next_flush {
+                        if dirty {
+                            stats_message(&mut w, &mut channels, &stats)?;
+                            w.flush()?;
+                            stats.flushes += 1;
+                            dirty = false;
+                        }
+                        next_flush = Instant::now() + period;
+                    }
+                }
+                stats.dropped = thread_dropped.load(Ordering::Relaxed);
+                stats_message(&mut w, &mut channels, &stats)?;
+                w.write_metadata(&Metadata {
+                    name: "kmpc.log_stats".into(),
+                    metadata: BTreeMap::from([
+                        ("records".to_string(), stats.records.to_string()),
+                        ("dropped".to_string(), stats.dropped.to_string()),
+                    ]),
+                })?;
+                w.finish()?;
+                Ok(stats)
+            })
+            .context("cannot start the log thread")?;
+        match ready_rx.recv() {
+            Ok(Ok(())) => {}
+            Ok(Err(e)) => {
+                let _ = thread.join();
+                return Err(e);
+            }
+            Err(_) => {
+                let r = thread.join();
+                return Err(anyhow!("the log thread ended early: {r:?}"));
+            }
+        }
+        Ok(Self {
+            tx: Some(tx),
+            dropped,
+            thread: Some(thread),
+            path: path.to_path_buf(),
+        })
+    }
+
+    /// Queues a record without waiting; a full queue counts a drop.
+    pub fn log(&self, record: LogRecord) {
+        if let Some(tx) = &self.tx {
+            match tx.try_send(record) {
+                Ok(()) => {}
+                Err(TrySendError::Full(_)) | Err(TrySendError::Disconnected(_)) => {
+                    self.dropped.fetch_add(1, Ordering::Relaxed);
+                }
+            }
+        }
+    }
+
+    /// Records dropped so far.
+    pub fn dropped(&self) -> u64 {
+        self.dropped.load(Ordering::Relaxed)
+    }
+
+    /// The log file.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Drains the queue, finishes the file and returns the counters.
+    pub fn finish(mut self) -> Result<LogStats> {
+        self.tx.take();
+        match self.thread.take() {
+            Some(t) => t
+                .join()
+                .map_err(|_| anyhow!("the log thread panicked"))?
+                .with_context(|| format!("writing the log `{}`", self.path.display())),
+            None => Ok(LogStats::default()),
+        }
+    }
+}
+
+impl Drop for LogWriter {
+    fn drop(&mut self) {
+        self.tx.take();
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
