@@ -1,0 +1,463 @@
+//! The controller's configuration: one TOML table per concern, each with a default and a
+//! `validate` that names the bad field and the allowed range.
+//!
+//! The same [`ControllerConfig`] describes the periodic MPC baseline (a solve every step at a
+//! fixed horizon), APST-MPC (self-triggered, adaptive horizon, paper §4.2) and either with the
+//! ESO (paper §3, SPEC §3). Presets: [`ControllerConfig::mpc`], [`ControllerConfig::apst`],
+//! [`ControllerConfig::eso_apst`] and [`ControllerConfig::paper`].
+use crate::MpcError;
+use crate::error::{check_positive, check_range};
+use serde::{Deserialize, Serialize};
+use sim::InputLimits;
+
+/// Weights of the cost, eq. 32 (diagonals).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Weights {
+    /// `τ1` on the tracking error `[x_e, y_e, θ_e]` of stages `0 … N−1`.
+    pub tracking: [f64; 3],
+    /// `τ2` on the input error `w − w_r` (model-input space: `[v, δ]`, or `[v, ω]` with the
+    /// input map of SPEC §2).
+    pub input: [f64; 2],
+    /// `τ3` on the terminal error `y_e(N)`.
+    pub terminal: [f64; 3],
+}
+
+impl Default for Weights {
+    /// The paper's §5.2: `τ1 = diag(0.6, 0.6, 1)`, `τ2 = diag(0.5, 0.5)`, `τ3 = 0.6 I`.
+    fn default() -> Self {
+        Self {
+            tracking: [0.6, 0.6, 1.0],
+            input: [0.5, 0.5],
+            terminal: [0.6, 0.6, 0.6],
+        }
+    }
+}
+
+/// How the terminal set `Ω = {‖P^{1/2} y_e(N)‖ ≤ Γ}` (eq. 40) enters the problem.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum TerminalMode {
+    /// `‖P^{1/2} y_e(N)‖ ≤ Γ + s`, `s ≥ 0`, with `slack_penalty · s` in the cost: always
+    /// feasible (default).
+    Soft,
+    /// `‖P^{1/2} y_e(N)‖ ≤ Γ`: the paper's; infeasible when `Ω` is out of reach.
+    Hard,
+    /// No terminal constraint (`Ω` still decides `N̂` of eq. 39).
+    Off,
+}
+
+/// The terminal set `Ω` and its constraint.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TerminalConfig {
+    /// Soft, hard or off.
+    pub mode: TerminalMode,
+    /// Radius `Γ` (in the `P`-norm: m for positions, rad for the heading).
+    pub radius: f64,
+    /// Diagonal of `P`.
+    pub weight: [f64; 3],
+    /// Linear cost per unit of slack `s` (soft mode).
+    pub slack_penalty: f64,
+}
+
+impl Default for TerminalConfig {
+    fn default() -> Self {
+        Self {
+            mode: TerminalMode::Soft,
+            radius: 0.1,
+            weight: [1.0, 1.0, 1.0],
+            slack_penalty: 10.0,
+        }
+    }
+}
+
+/// How a bilinear model `z⁺ = A z + B w + Σᵢ wᵢ Nᵢ z` becomes the linear prediction of eq. 31.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum BilinearPrediction {
+    /// Time-varying `B_i = B + [N₁ z̄_i, N₂ z̄_i]` along the nominal trajectory `z̄` of the
+    /// previous plan (SPEC §2; default). One pass.
+    AlongPlan,
+    /// `B(z₀)` at the measured state for every stage.
+    Frozen,
+}
+
+/// When problems are solved.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Schedule {
+    /// A solve every step at the fixed horizon `N0`: the baseline "MPC".
+    Periodic,
+    /// The self-trigger of eq. 37 with the adaptive horizon of eqs. 38–39: APST-MPC.
+    SelfTriggered,
+}
+
+/// The self-trigger (eq. 37) and its safeguards (SPEC §4).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TriggerConfig {
+    /// `ε = 1 − 1/η`, the tolerated performance loss, in `[0, 1)`; 0 solves every step.
+    pub epsilon: f64,
+    /// Normalization `G_ref` of the stage cost: the next interval is the largest `I` with
+    /// `I ≤ ε Σ_{i<I} G_i / G_ref`. The rule compares a count with a cost, so it is scale
+    /// dependent; `G_ref = 1` is the paper's raw rule.
+    pub g_ref: f64,
+    /// Smallest interval (steps).
+    pub min_interval: usize,
+    /// Largest interval (steps); the horizon bounds it too.
+    pub max_interval: usize,
+    /// Early trigger when the measured position leaves the plan's prediction by more than
+    /// this (m); 0 disables it.
+    pub tube: f64,
+}
+
+/// The stage-cost scale of a 2 cm position error under `τ1 = 0.6`: `0.6 · (0.02 m)²`.
+pub const STAGE_COST_2CM: f64 = 0.6 * 0.02 * 0.02;
+
+impl Default for TriggerConfig {
+    fn default() -> Self {
+        Self {
+            epsilon: 0.6,
+            g_ref: STAGE_COST_2CM,
+            min_interval: 1,
+            max_interval: 10,
+            tube: 0.03,
+        }
+    }
+}
+
+/// Which horizon update follows a trigger.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum HorizonRule {
+    /// Eqs. 38–39, and back to `N0` when the plan does not reach `Ω` (default).
+    Regrow,
+    /// Eqs. 38–39 only: the horizon never grows (the paper's).
+    Monotone,
+}
+
+/// The adaptive horizon (eqs. 38–39).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct HorizonConfig {
+    /// Regrowth or the paper's monotone rule.
+    pub rule: HorizonRule,
+    /// Smallest horizon `N_min`.
+    pub min: usize,
+}
+
+impl Default for HorizonConfig {
+    fn default() -> Self {
+        Self {
+            rule: HorizonRule::Regrow,
+            min: 10,
+        }
+    }
+}
+
+/// How the ESO's estimate `d̂` is used.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ObserverMode {
+    /// No observer.
+    Off,
+    /// `u = u_n − (C B_k)† d̂` (eqs. 29, 41), in model-input space.
+    Compensation,
+    /// `d̂` enters the prediction: every predicted step gets the disturbance (ours).
+    OffsetFree,
+}
+
+/// The extended state observer: how its estimate is used, and the observer itself (the eso
+/// crate's configuration: form, gains, feedback, pseudo-inverse tolerance).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ObserverConfig {
+    /// Off, input compensation or offset-free prediction.
+    pub mode: ObserverMode,
+    /// The observer (SPEC §3).
+    pub eso: eso::EsoConfig,
+}
+
+impl Default for ObserverConfig {
+    fn default() -> Self {
+        Self {
+            mode: ObserverMode::Off,
+            eso: eso::EsoConfig::default(),
+        }
+    }
+}
+
+/// Clarabel's limits.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SolverConfig {
+    /// Iteration cap.
+    pub max_iter: u32,
+    /// Time limit per solve (s).
+    pub time_limit: f64,
+    /// Absolute and relative duality-gap and feasibility tolerance.
+    pub tolerance: f64,
+    /// Iterative refinement of the KKT solves (Clarabel's default: on).
+    pub iterative_refinement: bool,
+}
+
+impl Default for SolverConfig {
+    fn default() -> Self {
+        Self {
+            max_iter: 100,
+            time_limit: 0.05,
+            tolerance: 1e-8,
+            iterative_refinement: true,
+        }
+    }
+}
+
+/// The whole controller.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ControllerConfig {
+    /// Sample time `Ts` (s); the model's `dt` must equal it.
+    pub ts: f64,
+    /// Initial (and, periodic, fixed) horizon `N0`.
+    pub horizon: usize,
+    /// Cost weights (eq. 32).
+    pub weights: Weights,
+    /// Physical input box `|v| ≤ v_max`, `|δ| ≤ δmax`. With the input map the speed must be
+    /// forward (`0 ≤ v`) and the steering limit becomes `|ω| ≤ v tan δmax / ℓ`.
+    pub limits: InputLimits,
+    /// Optional rate limits `|w(k+1) − w(k)| ≤ rate_limit` per step, model-input units.
+    pub rate_limit: Option<[f64; 2]>,
+    /// Terminal set and constraint.
+    pub terminal: TerminalConfig,
+    /// Linearization of a bilinear model.
+    pub prediction: BilinearPrediction,
+    /// Periodic or self-triggered.
+    pub schedule: Schedule,
+    /// Self-trigger parameters (self-triggered schedule only).
+    pub trigger: TriggerConfig,
+    /// Adaptive horizon (self-triggered schedule only).
+    pub adaptive_horizon: HorizonConfig,
+    /// Disturbance observer.
+    pub observer: ObserverConfig,
+    /// Solver limits.
+    pub solver: SolverConfig,
+    /// Below this speed (m/s) the steering is not observable from the input map's
+    /// `w = [v, ω]`: the previous steering is held.
+    pub speed_epsilon: f64,
+}
+
+impl Default for ControllerConfig {
+    /// The periodic MPC of the paper's §5.2: `Ts = 0.05 s`, `N0 = 25`.
+    fn default() -> Self {
+        Self {
+            ts: 0.05,
+            horizon: 25,
+            weights: Weights::default(),
+            limits: InputLimits::default(),
+            rate_limit: None,
+            terminal: TerminalConfig::default(),
+            prediction: BilinearPrediction::AlongPlan,
+            schedule: Schedule::Periodic,
+            trigger: TriggerConfig::default(),
+            adaptive_horizon: HorizonConfig::default(),
+            observer: ObserverConfig::default(),
+            solver: SolverConfig::default(),
+            speed_epsilon: 1e-3,
+        }
+    }
+}
+
+impl ControllerConfig {
+    /// The baseline: a solve every step at `N0 = 25`.
+    pub fn mpc() -> Self {
+        Self::default()
+    }
+
+    /// APST-MPC at the given `ε`, with our safeguards (SPEC §4).
+    pub fn apst(epsilon: f64) -> Self {
+        Self {
+            schedule: Schedule::SelfTriggered,
+            trigger: TriggerConfig {
+                epsilon,
+                ..TriggerConfig::default()
+            },
+            ..Self::default()
+        }
+    }
+
+    /// ESO-APST-MPC at the given `ε`: the observer with input compensation (eq. 41) and a
+    /// maximum interval of 5.
+    pub fn eso_apst(epsilon: f64) -> Self {
+        let mut c = Self::apst(epsilon);
+        c.observer.mode = ObserverMode::Compensation;
+        c.trigger.max_interval = 5;
+        c
+    }
+
+    /// The paper's reading of APST-MPC: the raw rule (`G_ref = 1`), intervals up to the
+    /// horizon, no tube, the monotone horizon down to 1, a hard terminal set and the paper's
+    /// observer form (when an observer is switched on).
+    pub fn paper(epsilon: f64) -> Self {
+        let mut c = Self::apst(epsilon);
+        c.trigger.g_ref = 1.0;
+        c.trigger.max_interval = c.horizon;
+        c.trigger.tube = 0.0;
+        c.adaptive_horizon = HorizonConfig {
+            rule: HorizonRule::Monotone,
+            min: 1,
+        };
+        c.terminal.mode = TerminalMode::Hard;
+        c.observer.eso = eso::EsoConfig::paper();
+        c
+    }
+
+    /// Checks every field, naming the first bad one and its allowed range.
+    pub fn validate(&self) -> Result<(), MpcError> {
+        check_positive("ts", self.ts, 10.0)?;
+        if !(1..=500).contains(&self.horizon) {
+            return Err(MpcError::invalid("horizon", self.horizon, "1 ..= 500"));
+        }
+        for (i, w) in self.weights.tracking.iter().enumerate() {
+            check_range(&format!("weights.tracking[{i}]"), *w, 0.0, 1e6)?;
+        }
+        for (i, w) in self.weights.input.iter().enumerate() {
+            // strictly positive: keeps the QP's Hessian positive definite
+            check_positive(&format!("weights.input[{i}]"), *w, 1e6)?;
+        }
+        for (i, w) in self.weights.terminal.iter().enumerate() {
+            check_range(&format!("weights.terminal[{i}]"), *w, 0.0, 1e6)?;
+        }
+        self.limits
+            .validate()
+            .map_err(|e| MpcError::invalid("limits", e, "v_max ∈ (0, 10], delta_max ∈ (0, 1.5]"))?;
+        if let Some(r) = self.rate_limit {
+            for (i, v) in r.iter().enumerate() {
+                check_positive(&format!("rate_limit[{i}]"), *v, 1e3)?;
+            }
+        }
+        check_positive("terminal.radius", self.terminal.radius, 1e3)?;
+        for (i, w) in self.terminal.weight.iter().enumerate() {
+            check_positive(&format!("terminal.weight[{i}]"), *w, 1e6)?;
+        }
+        check_positive("terminal.slack_penalty", self.terminal.slack_penalty, 1e9)?;
+        let t = &self.trigger;
+        if !(t.epsilon.is_finite() && (0.0..1.0).contains(&t.epsilon)) {
+            return Err(MpcError::invalid("trigger.epsilon", t.epsilon, "[0, 1)"));
+        }
+        check_positive("trigger.g_ref", t.g_ref, 1e9)?;
+        if t.min_interval < 1 || t.min_interval > self.horizon {
+            return Err(MpcError::invalid(
+                "trigger.min_interval",
+                t.min_interval,
+                format!("1 ..= horizon ({})", self.horizon),
+            ));
+        }
+        if t.max_interval < t.min_interval || t.max_interval > 10_000 {
+            return Err(MpcError::invalid(
+                "trigger.max_interval",
+                t.max_interval,
+                format!("trigger.min_interval ({}) ..= 10000", t.min_interval),
+            ));
+        }
+        check_range("trigger.tube", t.tube, 0.0, 1e3)?;
+        let h = &self.adaptive_horizon;
+        if h.min < 1 || h.min > self.horizon {
+            return Err(MpcError::invalid(
+                "adaptive_horizon.min",
+                h.min,
+                format!("1 ..= horizon ({})", self.horizon),
+            ));
+        }
+        self.observer
+            .eso
+            .validate()
+            .map_err(|e| MpcError::Observer(format!("observer.eso: {e}")))?;
+        if !(1..=100_000).contains(&self.solver.max_iter) {
+            return Err(MpcError::invalid(
+                "solver.max_iter",
+                self.solver.max_iter,
+                "1 ..= 100000",
+            ));
+        }
+        check_positive("solver.time_limit", self.solver.time_limit, 3600.0)?;
+        check_range("solver.tolerance", self.solver.tolerance, 1e-14, 1e-2)?;
+        check_positive("speed_epsilon", self.speed_epsilon, 1.0)?;
+        Ok(())
+    }
+
+    /// True for the self-triggered schedule.
+    pub fn is_self_triggered(&self) -> bool {
+        self.schedule == Schedule::SelfTriggered
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_and_presets_are_valid() {
+        for c in [
+            ControllerConfig::default(),
+            ControllerConfig::mpc(),
+            ControllerConfig::apst(0.3),
+            ControllerConfig::eso_apst(0.9),
+            ControllerConfig::paper(0.6),
+        ] {
+            c.validate().unwrap();
+        }
+    }
+
+    #[test]
+    fn bad_values_name_the_field() {
+        type Edit = Box<dyn Fn(&mut ControllerConfig)>;
+        let cases: Vec<(Edit, &str)> = vec![
+            (Box::new(|c| c.ts = 0.0), "`ts`"),
+            (Box::new(|c| c.horizon = 0), "`horizon`"),
+            (Box::new(|c| c.weights.input[1] = 0.0), "weights.input[1]"),
+            (
+                Box::new(|c| c.weights.tracking[2] = f64::NAN),
+                "weights.tracking[2]",
+            ),
+            (Box::new(|c| c.trigger.epsilon = 1.0), "trigger.epsilon"),
+            (
+                Box::new(|c| c.trigger.max_interval = 0),
+                "trigger.min_interval",
+            ),
+            (
+                Box::new(|c| c.adaptive_horizon.min = 26),
+                "adaptive_horizon.min",
+            ),
+            (
+                Box::new(|c| c.observer.eso = eso::EsoConfig::bandwidth(1.0)),
+                "observer.eso",
+            ),
+            (
+                Box::new(|c| c.rate_limit = Some([0.1, -1.0])),
+                "rate_limit[1]",
+            ),
+            (Box::new(|c| c.terminal.radius = -1.0), "terminal.radius"),
+            (Box::new(|c| c.solver.time_limit = 0.0), "solver.time_limit"),
+        ];
+        for (edit, field) in cases {
+            let mut c = ControllerConfig::default();
+            edit(&mut c);
+            let e = c.validate().unwrap_err().to_string();
+            assert!(e.contains(field), "{e} should name {field}");
+        }
+    }
+
+    #[test]
+    fn toml_round_trip_and_unknown_fields() {
+        let c = ControllerConfig::eso_apst(0.3);
+        let text = toml::to_string(&c).unwrap();
+        let back: ControllerConfig = toml::from_str(&text).unwrap();
+        assert_eq!(back, c);
+        let partial: ControllerConfig =
+            toml::from_str("schedule = \"self-triggered\"\n[trigger]\nepsilon = 0.9\n").unwrap();
+        assert_eq!(partial.trigger.epsilon, 0.9);
+        assert_eq!(partial.horizon, 25);
+        assert!(toml::from_str::<ControllerConfig>("[trigger]\nepsilonn = 0.9\n").is_err());
+    }
+}

@@ -1,0 +1,610 @@
+//! The controller: periodic MPC or APST-MPC (paper §4, Algorithm 2), either with the ESO.
+//!
+//! One [`Controller::step`] per sample `k`:
+//!
+//! 1. `d̂(k)` from the observer (if any).
+//! 2. Solve when due: always for the periodic schedule; for the self-triggered one at the
+//!    trigger time `k_{j+1} = k_j + I` (eq. 34), when the plan is used up, after a failed
+//!    solve, or early when the measured position leaves the tube around the plan.
+//!    After a solve at `k_j`, eq. 37 gives the interval `I` and eqs. 38–39 the next horizon.
+//! 3. The input: the plan's `w*(k|k_j)` (open loop between triggers); with input compensation
+//!    `w = w_n − (C B_k)† d̂` (eq. 41) every step; clamped to `𝕌`, mapped to `u = [v, δ]`.
+//! 4. The observer update with `y_n(k) = C(A φ(y(k)) + B(z_k) w(k))` for the applied `w(k)`.
+//!
+//! A failed solve (any status but `Solved`/`AlmostSolved`, non-finite data or solution) falls
+//! back to the rest of the previous plan, then to a safe stop (`v = 0`, steering held), and is
+//! reported; the next step solves again. Time enters only as the step index `k` (and the
+//! measured solve time, which nothing else depends on), so runs are reproducible bit for bit
+//! apart from the timing fields.
+use crate::config::{ControllerConfig, ObserverMode, Schedule, TerminalMode};
+use crate::prediction::Prediction;
+use crate::qp::{HorizonSolver, QpData, QpShape, SolveStatus, solver_settings};
+use crate::trigger::{
+    clamp_interval, first_entry_into_terminal_set, next_horizon, self_trigger_interval,
+};
+use crate::{InputSet, MpcError};
+use koopman::KoopmanModel;
+use koopman::model::ModelWorkspace;
+use nalgebra::{DMatrix, DVector, Vector2, Vector3};
+use serde::{Deserialize, Serialize};
+use sim::{Input, ReferencePoint, State};
+use std::f64::consts::TAU;
+use std::time::Instant;
+
+/// Why a step solved.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum TriggerReason {
+    /// No solve: the plan is applied open loop.
+    None,
+    /// No plan yet.
+    Initial,
+    /// Periodic MPC: every step.
+    Periodic,
+    /// The self-triggered time `k_{j+1} = k_j + I` (eq. 34).
+    Scheduled,
+    /// The measured position left the tube around the plan.
+    Tube,
+    /// The previous solve failed.
+    Retry,
+    /// The plan has no inputs left.
+    PlanExhausted,
+    /// The measured state is not finite: the attempt reports it and falls back.
+    InvalidState,
+}
+
+/// What the applied input came from when the step's solve failed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum FallbackKind {
+    /// The rest of the previous plan.
+    PreviousPlan,
+    /// No plan left: `v = 0`, the steering held.
+    SafeStop,
+}
+
+/// A fallback and its cause.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Fallback {
+    /// Previous plan or safe stop.
+    pub kind: FallbackKind,
+    /// The status of the failed solve.
+    pub cause: SolveStatus,
+}
+
+/// Everything one step did, for logs and metrics.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct StepReport {
+    /// Step index `k`.
+    pub k: usize,
+    /// The physical command `u = [v, δ]`: finite and within the limits.
+    pub u: [f64; 2],
+    /// The model input `w = g(u)` of the command.
+    pub w: [f64; 2],
+    /// True when this step solved and its plan is used.
+    pub solved: bool,
+    /// Why this step solved (or `None`).
+    pub trigger: TriggerReason,
+    /// Horizon of the plan in use (of this step's solve when it solved).
+    pub horizon: usize,
+    /// Interval `I` of the plan in use (1 for periodic MPC).
+    pub interval: usize,
+    /// Solver status (`NotRun` without a solve).
+    pub solver_status: SolveStatus,
+    /// Interior-point iterations.
+    pub iterations: u32,
+    /// Optimization time (s): building the condensed problem and solving it; 0 without a solve.
+    pub solve_time: f64,
+    /// Clarabel's own solve time (s).
+    pub solver_time: f64,
+    /// The optimal cost `J*` of eq. 32 (without the slack penalty), when this step solved.
+    pub cost: Option<f64>,
+    /// The terminal slack of a soft terminal set, when this step solved.
+    pub terminal_slack: Option<f64>,
+    /// Set when the solve failed and a fallback produced the input.
+    pub fallback: Option<Fallback>,
+    /// The observer's `d̂(k)` used this step (output space, per step).
+    pub disturbance: Option<[f64; 3]>,
+    /// The input compensation `(C B_k)† d̂` subtracted (model-input space).
+    pub compensation: [f64; 2],
+}
+
+impl StepReport {
+    /// The command as a [`sim::Input`].
+    pub fn input(&self) -> Input {
+        Input::new(self.u[0], self.u[1])
+    }
+}
+
+/// The optimal plan of the last successful solve.
+#[derive(Debug, Clone)]
+struct Plan {
+    valid: bool,
+    start: usize,
+    n: usize,
+    interval: usize,
+    /// `w*(k_j + i | k_j)`, `i < n`.
+    w: Vec<Vector2<f64>>,
+    /// Predicted positions and heading `y*(k_j + i | k_j)`, `i ≤ n` (`y[0]` measured).
+    y: Vec<State>,
+}
+
+/// Periodic MPC or APST-MPC on a lifted model, with an optional ESO (module docs).
+pub struct Controller {
+    config: ControllerConfig,
+    model: KoopmanModel,
+    set: InputSet,
+    ws: ModelWorkspace,
+    prediction: Prediction,
+    solvers: Vec<Option<HorizonSolver>>,
+    z0: DVector<f64>,
+    z_shift: DVector<f64>,
+    dz: DVector<f64>,
+    z_next: DVector<f64>,
+    b_at: DMatrix<f64>,
+    cb: DMatrix<f64>,
+    u_d: DVector<f64>,
+    y_ref: Vec<f64>,
+    w_ref: Vec<f64>,
+    nominal: Vec<Vector2<f64>>,
+    stage_costs: Vec<f64>,
+    errors: Vec<Vector3<f64>>,
+    plan: Plan,
+    eso: Option<eso::Eso>,
+    compensator: Option<eso::Compensator>,
+    last_w: Option<Vector2<f64>>,
+    last_delta: f64,
+    next_trigger: usize,
+    horizon: usize,
+    retry: bool,
+}
+
+impl std::fmt::Debug for Controller {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Controller")
+            .field("schedule", &self.config.schedule)
+            .field("horizon", &self.horizon)
+            .field("next_trigger", &self.next_trigger)
+            .finish()
+    }
+}
+
+/// `2π · round((θ − θ_r) / 2π)`: the whole turns that bring the reference heading next to the
+/// robot's, so that the heading error is wrapped to `(−π, π]` (SPEC §1).
+pub fn heading_shift(theta: f64, theta_ref: f64) -> f64 {
+    TAU * ((theta - theta_ref) / TAU).round()
+}
+
+impl Controller {
+    /// Builds the controller; refuses an invalid configuration, an invalid model, a model
+    /// whose `dt` is not `Ts`, or one whose output is not the 3-dimensional state.
+    pub fn new(config: ControllerConfig, model: KoopmanModel) -> Result<Self, MpcError> {
+        config.validate()?;
+        model.validate()?;
+        if (model.dt - config.ts).abs() > 1e-9 * config.ts.max(1.0) {
+            return Err(MpcError::SampleTimeMismatch {
+                model_dt: model.dt,
+                ts: config.ts,
+            });
+        }
+        let n0 = config.horizon;
+        let l = model.lifted_dim();
+        let set = InputSet::new(&config.limits, model.input_map);
+        let (eso, compensator) = match config.observer.mode {
+            ObserverMode::Off => (None, None),
+            mode => {
+                let e = eso::Eso::new(&config.observer.eso)
+                    .map_err(|e| MpcError::Observer(e.to_string()))?;
+                let c = if mode == ObserverMode::Compensation {
+                    Some(
+                        eso::Compensator::new(&model.cb(), config.observer.eso.pinv_tolerance)
+                            .map_err(|e| MpcError::Observer(e.to_string()))?,
+                    )
+                } else {
+                    None
+                };
+                (Some(e), c)
+            }
+        };
+        Ok(Self {
+            set,
+            ws: model.workspace(),
+            prediction: Prediction::new(&model, n0),
+            solvers: (0..=n0).map(|_| None).collect(),
+            z0: DVector::zeros(l),
+            z_shift: DVector::zeros(l),
+            dz: DVector::zeros(l),
+            z_next: DVector::zeros(l),
+            b_at: DMatrix::zeros(l, 2),
+            cb: DMatrix::zeros(3, 2),
+            u_d: DVector::zeros(2),
+            y_ref: vec![0.0; 3 * n0],
+            w_ref: vec![0.0; 2 * n0],
+            nominal: vec![Vector2::zeros(); n0],
+            stage_costs: vec![0.0; n0],
+            errors: vec![Vector3::zeros(); n0],
+            plan: Plan {
+                valid: false,
+                start: 0,
+                n: 0,
+                interval: 1,
+                w: vec![Vector2::zeros(); n0],
+                y: vec![State::zeros(); n0 + 1],
+            },
+            eso,
+            compensator,
+            last_w: None,
+            last_delta: 0.0,
+            next_trigger: 0,
+            horizon: n0,
+            retry: false,
+            config,
+            model,
+        })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &ControllerConfig {
+        &self.config
+    }
+
+    /// The prediction model.
+    pub fn model(&self) -> &KoopmanModel {
+        &self.model
+    }
+
+    /// The admissible input set.
+    pub fn input_set(&self) -> &InputSet {
+        &self.set
+    }
+
+    /// The horizon the next solve will use.
+    pub fn horizon(&self) -> usize {
+        self.horizon
+    }
+
+    /// Forgets the plan, the observer's state and the schedule (the solver caches stay).
+    pub fn reset(&mut self) {
+        self.plan.valid = false;
+        self.last_w = None;
+        self.last_delta = 0.0;
+        self.next_trigger = 0;
+        self.horizon = self.config.horizon;
+        self.retry = false;
+        if let Some(e) = &mut self.eso {
+            e.reset(&Vector3::from_element(f64::NAN)); // uninitialized until the next sample
+        }
+    }
+
+    /// One control step at sample `k` from the measured state `x` and the reference window
+    /// `reference[i] = (x_r, u_r)(k + i)`, `i = 0 … N0` (shorter windows hold the last point,
+    /// with zero input). See the module docs.
+    pub fn step(
+        &mut self,
+        k: usize,
+        x: &State,
+        reference: &[ReferencePoint],
+    ) -> Result<StepReport, MpcError> {
+        if reference.is_empty() {
+            return Err(MpcError::EmptyReference);
+        }
+        let finite = x.iter().all(|v| v.is_finite());
+        if let Some(e) = self.eso.as_mut().filter(|e| !e.is_initialized() && finite) {
+            e.reset(x);
+        }
+        let d_hat = self.eso.as_ref().map(|e| *e.disturbance());
+        if finite {
+            self.model.lift_into(x, &mut self.ws, &mut self.z0);
+        }
+        let plan_index = if self.plan.valid {
+            k.checked_sub(self.plan.start).filter(|i| *i < self.plan.n)
+        } else {
+            None
+        };
+        let trigger = if !self.plan.valid {
+            TriggerReason::Initial
+        } else if self.config.schedule == Schedule::Periodic {
+            TriggerReason::Periodic
+        } else if self.retry {
+            TriggerReason::Retry
+        } else if k >= self.next_trigger {
+            TriggerReason::Scheduled
+        } else if !finite {
+            TriggerReason::InvalidState
+        } else if plan_index.is_none() {
+            TriggerReason::PlanExhausted
+        } else if self.leaves_tube(x, plan_index) {
+            TriggerReason::Tube
+        } else {
+            TriggerReason::None
+        };
+
+        let mut report = StepReport {
+            k,
+            u: [0.0; 2],
+            w: [0.0; 2],
+            solved: false,
+            trigger,
+            horizon: self.plan.n,
+            interval: self.plan.interval,
+            solver_status: SolveStatus::NotRun,
+            iterations: 0,
+            solve_time: 0.0,
+            solver_time: 0.0,
+            cost: None,
+            terminal_slack: None,
+            fallback: None,
+            disturbance: d_hat.map(|d| [d[0], d[1], d[2]]),
+            compensation: [0.0; 2],
+        };
+
+        let w_nominal = if trigger != TriggerReason::None {
+            let n = match self.config.schedule {
+                Schedule::Periodic => self.config.horizon,
+                Schedule::SelfTriggered => self.horizon,
+            };
+            let started = Instant::now();
+            let status = if finite && d_hat.is_none_or(|d| d.iter().all(|v| v.is_finite())) {
+                self.solve(k, x, reference, n, d_hat.as_ref(), &mut report)
+            } else {
+                SolveStatus::NonFiniteData
+            };
+            report.solve_time = started.elapsed().as_secs_f64();
+            report.solver_status = status;
+            if status.is_usable() {
+                report.solved = true;
+                report.horizon = self.plan.n;
+                report.interval = self.plan.interval;
+                self.retry = false;
+                Some(self.plan.w[0])
+            } else {
+                self.retry = true;
+                match plan_index {
+                    Some(i) => {
+                        report.fallback = Some(Fallback {
+                            kind: FallbackKind::PreviousPlan,
+                            cause: status,
+                        });
+                        Some(self.plan.w[i])
+                    }
+                    None => {
+                        report.fallback = Some(Fallback {
+                            kind: FallbackKind::SafeStop,
+                            cause: status,
+                        });
+                        None
+                    }
+                }
+            }
+        } else {
+            plan_index.map(|i| self.plan.w[i])
+        };
+
+        // the applied input
+        let w = match w_nominal {
+            Some(mut w) => {
+                if let (Some(comp), Some(d), true) = (&mut self.compensator, d_hat, finite) {
+                    self.model.input_matrix_at(&self.z0, &mut self.b_at);
+                    self.cb.gemm(1.0, &self.model.c, &self.b_at, 0.0);
+                    // on a degenerate C B_k the previous pseudo-inverse is kept
+                    let _ = comp.update(&self.cb);
+                    if comp.compensation_into(&d, &mut self.u_d).is_ok()
+                        && self.u_d.iter().all(|v| v.is_finite())
+                    {
+                        report.compensation = [self.u_d[0], self.u_d[1]];
+                        w -= Vector2::new(self.u_d[0], self.u_d[1]);
+                    }
+                }
+                if let (Some(rate), Some(prev)) = (self.config.rate_limit, self.last_w) {
+                    for j in 0..2 {
+                        w[j] = w[j].clamp(prev[j] - rate[j], prev[j] + rate[j]);
+                    }
+                }
+                self.set.clamp(&w)
+            }
+            None => self.set.to_model(&Input::new(0.0, self.last_delta)),
+        };
+        let u = self
+            .set
+            .to_physical(&w, self.last_delta, self.config.speed_epsilon);
+        let w_applied = self.set.to_model(&u);
+        report.u = [u[0], u[1]];
+        report.w = [w_applied[0], w_applied[1]];
+        self.last_w = Some(w_applied);
+        self.last_delta = u[1];
+
+        // the observer sees the input actually applied
+        if let (Some(e), true) = (&mut self.eso, finite) {
+            self.model.step_into(&self.z0, &w_applied, &mut self.z_next);
+            let y_n = &self.model.c * &self.z_next;
+            let _ = e.update(x, &Vector3::new(y_n[0], y_n[1], y_n[2]));
+        }
+        Ok(report)
+    }
+
+    fn leaves_tube(&self, x: &State, plan_index: Option<usize>) -> bool {
+        let tube = self.config.trigger.tube;
+        match plan_index {
+            Some(i) if tube > 0.0 && x.iter().all(|v| v.is_finite()) => {
+                let p = &self.plan.y[i];
+                ((x[0] - p[0]).powi(2) + (x[1] - p[1]).powi(2)).sqrt() > tube
+            }
+            _ => false,
+        }
+    }
+
+    /// Builds and solves the problem at horizon `n`; on success replaces the plan and updates
+    /// the schedule (eqs. 37–39).
+    fn solve(
+        &mut self,
+        k: usize,
+        x: &State,
+        reference: &[ReferencePoint],
+        n: usize,
+        d_hat: Option<&Vector3<f64>>,
+        report: &mut StepReport,
+    ) -> SolveStatus {
+        let last = reference.len() - 1;
+        let at = |i: usize| -> ReferencePoint {
+            match reference.get(i) {
+                Some(p) => *p,
+                None => ReferencePoint {
+                    input: Input::zeros(),
+                    curvature: 0.0,
+                    ..reference[last]
+                },
+            }
+        };
+        let r0 = at(0);
+        let shift = heading_shift(x[2], r0.state[2]);
+        let e0 = x - (r0.state + Vector3::new(0.0, 0.0, shift));
+        for i in 0..n {
+            let r = at(i + 1);
+            self.y_ref[3 * i] = r.state[0];
+            self.y_ref[3 * i + 1] = r.state[1];
+            self.y_ref[3 * i + 2] = r.state[2] + shift;
+            let wr = self.set.to_model(&at(i).input);
+            self.w_ref[2 * i] = wr[0];
+            self.w_ref[2 * i + 1] = wr[1];
+        }
+        if self.y_ref[..3 * n]
+            .iter()
+            .chain(&self.w_ref[..2 * n])
+            .any(|v| !v.is_finite())
+        {
+            return SolveStatus::NonFiniteData;
+        }
+        // nominal inputs of the time-varying model: the rest of the previous plan, then w_r
+        for i in 0..n {
+            let from_plan = if self.plan.valid {
+                k.checked_sub(self.plan.start)
+                    .map(|s| s + i)
+                    .filter(|j| *j < self.plan.n)
+            } else {
+                None
+            };
+            self.nominal[i] = match from_plan {
+                Some(j) => self.plan.w[j],
+                None => Vector2::new(self.w_ref[2 * i], self.w_ref[2 * i + 1]),
+            };
+        }
+        let offset = match (self.config.observer.mode, d_hat) {
+            (ObserverMode::OffsetFree, Some(d)) => {
+                self.model
+                    .lift_into(&(x + d), &mut self.ws, &mut self.z_shift);
+                self.dz.copy_from(&self.z_shift);
+                self.dz -= &self.z0;
+                true
+            }
+            _ => false,
+        };
+        self.prediction.update(
+            &self.model,
+            &self.z0,
+            n,
+            &self.nominal[..n],
+            self.config.prediction,
+            offset.then_some(&self.dz),
+        );
+        let cfg = &self.config;
+        let solver = self.solvers[n].get_or_insert_with(|| {
+            let shape = QpShape {
+                n,
+                rate_limit: cfg.rate_limit,
+                terminal: cfg.terminal.mode,
+            };
+            HorizonSolver::new(
+                QpData::new(
+                    shape,
+                    &self.set,
+                    cfg.terminal.radius,
+                    cfg.terminal.slack_penalty,
+                ),
+                solver_settings(&cfg.solver),
+            )
+        });
+        solver.data.fill(
+            &self.prediction,
+            &self.y_ref,
+            &self.w_ref,
+            &e0,
+            self.last_w.as_ref(),
+            &cfg.weights,
+            &cfg.terminal.weight,
+        );
+        let info = solver.solve();
+        report.iterations = info.iterations;
+        report.solver_time = info.solver_time;
+        if !info.status.is_usable() {
+            return info.status;
+        }
+        let sol = solver.solution();
+        // the plan: inputs, predicted outputs Y* = F z₀ + o + M W*, stage costs G_i
+        let m = self.prediction.m(n);
+        let free = self.prediction.free(n);
+        self.plan.y[0] = *x;
+        let wt = &cfg.weights;
+        let mut cost = 0.0;
+        for i in 0..n {
+            self.plan.w[i] = Vector2::new(sol[2 * i], sol[2 * i + 1]);
+        }
+        for i in 0..n {
+            let mut y = Vector3::new(free[3 * i], free[3 * i + 1], free[3 * i + 2]);
+            for c in 0..2 * (i + 1) {
+                let wc = sol[c];
+                for r in 0..3 {
+                    y[r] += m[(3 * i + r, c)] * wc;
+                }
+            }
+            self.plan.y[i + 1] = y;
+            let e = y - Vector3::new(
+                self.y_ref[3 * i],
+                self.y_ref[3 * i + 1],
+                self.y_ref[3 * i + 2],
+            );
+            self.errors[i] = e;
+        }
+        for i in 0..n {
+            let e = if i == 0 { e0 } else { self.errors[i - 1] };
+            let du = self.plan.w[i] - Vector2::new(self.w_ref[2 * i], self.w_ref[2 * i + 1]);
+            let g: f64 = (0..3).map(|r| wt.tracking[r] * e[r] * e[r]).sum::<f64>()
+                + (0..2).map(|r| wt.input[r] * du[r] * du[r]).sum::<f64>();
+            self.stage_costs[i] = g;
+            cost += g;
+        }
+        let e_n = self.errors[n - 1];
+        cost += (0..3)
+            .map(|r| wt.terminal[r] * e_n[r] * e_n[r])
+            .sum::<f64>();
+        report.cost = Some(cost);
+        if cfg.terminal.mode == TerminalMode::Soft {
+            report.terminal_slack = Some(sol[2 * n]);
+        }
+        // the schedule (eqs. 37–39)
+        let (interval, next_n) = match cfg.schedule {
+            Schedule::Periodic => (1, cfg.horizon),
+            Schedule::SelfTriggered => {
+                let t = &cfg.trigger;
+                let raw = self_trigger_interval(&self.stage_costs[..n], t.epsilon, t.g_ref);
+                let interval = clamp_interval(raw, t.min_interval, t.max_interval, n);
+                let n_hat = first_entry_into_terminal_set(
+                    &self.errors[..n],
+                    &cfg.terminal.weight,
+                    cfg.terminal.radius,
+                );
+                let h = &cfg.adaptive_horizon;
+                (
+                    interval,
+                    next_horizon(n, interval, n_hat, h.rule, h.min, cfg.horizon),
+                )
+            }
+        };
+        self.plan.valid = true;
+        self.plan.start = k;
+        self.plan.n = n;
+        self.plan.interval = interval;
+        self.next_trigger = k + interval;
+        self.horizon = next_n;
+        info.status
+    }
+}

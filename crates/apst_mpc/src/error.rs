@@ -1,0 +1,70 @@
+use thiserror::Error;
+
+/// Errors of the apst_mpc crate: bad configuration or an unusable model. A solver outcome
+/// (infeasible, iteration or time limit) is never an error: it is a [`crate::SolveStatus`].
+#[derive(Debug, Error, Clone, PartialEq)]
+pub enum MpcError {
+    /// A configuration value is outside its allowed range.
+    #[error("invalid value for `{field}`: {value} (allowed: {allowed})")]
+    InvalidConfig {
+        /// The field, with its table path (e.g. `trigger.epsilon`).
+        field: String,
+        /// The rejected value, formatted.
+        value: String,
+        /// The allowed range in words.
+        allowed: String,
+    },
+    /// The model steps over another sample time than the controller's `Ts` (SPEC §4).
+    #[error(
+        "the model's sample time is {model_dt} s but the controller runs at Ts = {ts} s; \
+         a lifted model is tied to its step: fit it on data at Ts"
+    )]
+    SampleTimeMismatch {
+        /// The model's `dt` (s).
+        model_dt: f64,
+        /// The controller's `Ts` (s).
+        ts: f64,
+    },
+    /// The model failed its own checks.
+    #[error("model: {0}")]
+    Model(#[from] koopman::KoopmanError),
+    /// The observer could not be built.
+    #[error("observer: {0}")]
+    Observer(String),
+    /// The reference window passed to a step is empty.
+    #[error("the reference window is empty: pass at least the point at the current step")]
+    EmptyReference,
+}
+
+impl MpcError {
+    /// Shorthand for [`MpcError::InvalidConfig`].
+    pub fn invalid(
+        field: impl Into<String>,
+        value: impl std::fmt::Display,
+        allowed: impl Into<String>,
+    ) -> Self {
+        MpcError::InvalidConfig {
+            field: field.into(),
+            value: value.to_string(),
+            allowed: allowed.into(),
+        }
+    }
+}
+
+/// Checks `lo ≤ value ≤ hi` (and finiteness), naming `field` otherwise.
+pub(crate) fn check_range(field: &str, value: f64, lo: f64, hi: f64) -> Result<(), MpcError> {
+    if value.is_finite() && value >= lo && value <= hi {
+        Ok(())
+    } else {
+        Err(MpcError::invalid(field, value, format!("[{lo}, {hi}]")))
+    }
+}
+
+/// Checks `0 < value ≤ hi` (and finiteness), naming `field` otherwise.
+pub(crate) fn check_positive(field: &str, value: f64, hi: f64) -> Result<(), MpcError> {
+    if value.is_finite() && value > 0.0 && value <= hi {
+        Ok(())
+    } else {
+        Err(MpcError::invalid(field, value, format!("(0, {hi}]")))
+    }
+}

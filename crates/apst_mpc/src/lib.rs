@@ -1,0 +1,45 @@
+//! # apst_mpc — APST-MPC (paper §4, SPEC §4)
+//!
+//! A condensed tracking MPC on a lifted (Koopman) model, solved with Clarabel, with the
+//! self-triggered schedule and adaptive horizon of the paper's APST-MPC and an optional
+//! extended state observer:
+//!
+//! * [`prediction`]: `Y = F z₀ + M W (+ o)` (eq. 31) on the time-varying linear model a
+//!   bilinear model gives along the previous plan (SPEC §2), or the paper's input-linear one.
+//! * [`qp`]: the cost of eq. 32 and the constraints of eq. 40 (input set, optional rate
+//!   limits, the terminal set `Ω` as a second-order cone, soft or hard) as Clarabel data with
+//!   fixed sparsity patterns, one solver per horizon length updated in place.
+//! * [`trigger`]: the self-trigger of eq. 37 and the horizon update of eqs. 38–39.
+//! * [`controller`]: the [`Controller`] (periodic MPC, APST-MPC, either with the ESO), one
+//!   [`Controller::step`] per sample with a [`StepReport`].
+//! * [`closed_loop`]: a run on the simulated plant with the metrics of Tables 4 and 5.
+//! * [`analytic`]: an analytic bilinear lifted model for tests and benchmarks.
+//!
+//! The configuration is [`ControllerConfig`] (TOML).
+#![warn(missing_docs)]
+// index loops over stages and components mirror the equations (block rows 3i + r, columns 2j + m)
+#![allow(clippy::needless_range_loop)]
+
+pub mod analytic;
+pub mod closed_loop;
+pub mod config;
+pub mod controller;
+#[cfg(test)]
+mod controller_tests;
+mod error;
+mod input_set;
+pub mod prediction;
+pub mod qp;
+#[cfg(test)]
+mod qp_tests;
+pub mod trigger;
+
+pub use closed_loop::{ClosedLoopRun, Metrics, RunConfig, StepRecord, run_closed_loop};
+pub use config::{
+    BilinearPrediction, ControllerConfig, HorizonConfig, HorizonRule, ObserverConfig, ObserverMode,
+    Schedule, SolverConfig, TerminalConfig, TerminalMode, TriggerConfig, Weights,
+};
+pub use controller::{Controller, Fallback, FallbackKind, StepReport, TriggerReason};
+pub use error::MpcError;
+pub use input_set::InputSet;
+pub use qp::SolveStatus;

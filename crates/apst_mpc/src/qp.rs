@@ -1,0 +1,578 @@
+//! The condensed problem of eqs. 32 and 40 for one horizon length, as Clarabel data, and its
+//! solver.
+//!
+//! Decision variables `x = [W; s]`: the stacked model inputs `W` (`2N`) and, with a soft
+//! terminal set, a slack `s`. With `c = F z₀ + o − Y_r` (the free response's error),
+//! `Q̄ = blkdiag(τ1, …, τ1, τ3)` and `R̄ = blkdiag(τ2, …)`, the cost of eq. 32 is
+//!
+//! ```text
+//! J = ‖y_e(0)‖²_τ1 + (M W + c)ᵀ Q̄ (M W + c) + (W − W_r)ᵀ R̄ (W − W_r)  (+ ρ s)
+//!   = ½ Wᵀ P W + qᵀ W + const,   P = 2 (Mᵀ Q̄ M + R̄),   q = 2 (Mᵀ Q̄ c − R̄ W_r)
+//! ```
+//!
+//! Constraints `A x + s_c = b`, `s_c ∈ K` (Clarabel's form), rows in this order:
+//!
+//! | rows | meaning | cone |
+//! |---|---|---|
+//! | `4N` | `G w_i ≤ h` (the stage set 𝕌, see [`crate::InputSet`]) | nonnegative |
+//! | `4N` (optional) | `±(w_i − w_{i−1}) ≤ Δ`, `w_{−1}` the last applied input | nonnegative |
+//! | 1 (soft) | `−s ≤ 0` | nonnegative |
+//! | 4 | `(Γ + s, P^{1/2} y_e(N))`, i.e. `‖P^{1/2}(M_N W + c_N)‖ ≤ Γ + s` | second-order |
+//!
+//! The sparsity patterns are fixed per horizon length, explicit zeros included (built here,
+//! column by column, never through `CscMatrix::from(&dense)`, which drops zeros), so that a
+//! solver is created once per horizon and then updated in place with `update_P`, `update_q`,
+//! `update_A` and `update_b` (presolve off).
+use crate::InputSet;
+use crate::config::{SolverConfig, TerminalMode, Weights};
+use crate::prediction::Prediction;
+use clarabel::algebra::CscMatrix;
+use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
+use nalgebra::{DMatrix, DVector, Vector2};
+
+/// A right-hand side standing in for "no bound" (rate limit at the very first step).
+const UNBOUNDED: f64 = 1e6;
+
+/// What the problem contains, fixed per horizon length.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct QpShape {
+    /// Horizon `N`.
+    pub n: usize,
+    /// Rate limits `Δ` per step, if any.
+    pub rate_limit: Option<[f64; 2]>,
+    /// Terminal constraint mode.
+    pub terminal: TerminalMode,
+}
+
+impl QpShape {
+    /// Number of decision variables.
+    pub fn variables(&self) -> usize {
+        2 * self.n + usize::from(self.terminal == TerminalMode::Soft)
+    }
+
+    fn rate_rows(&self) -> usize {
+        if self.rate_limit.is_some() {
+            4 * self.n
+        } else {
+            0
+        }
+    }
+
+    /// Rows of the nonnegative cone.
+    pub fn nonneg_rows(&self) -> usize {
+        4 * self.n + self.rate_rows() + usize::from(self.terminal == TerminalMode::Soft)
+    }
+
+    /// Rows of the second-order cone (0 or 4).
+    pub fn soc_rows(&self) -> usize {
+        if self.terminal == TerminalMode::Off {
+            0
+        } else {
+            4
+        }
+    }
+
+    /// All constraint rows.
+    pub fn rows(&self) -> usize {
+        self.nonneg_rows() + self.soc_rows()
+    }
+}
+
+/// The per-instance data of eq. 32 that is not in Clarabel's form: the cost's constant and the
+/// error of the free response.
+#[derive(Debug, Clone)]
+pub struct QpData {
+    shape: QpShape,
+    /// `2 (Mᵀ Q̄ M + R̄)`, dense (`2N × 2N`).
+    pub hessian: DMatrix<f64>,
+    /// `2 (Mᵀ Q̄ c − R̄ W_r)` (`2N`).
+    pub gradient: DVector<f64>,
+    /// `J − (½ Wᵀ P W + qᵀ W)`.
+    pub constant: f64,
+    /// `c = F z₀ + o − Y_r` (`3N`).
+    pub free_error: DVector<f64>,
+    qm: DMatrix<f64>,
+    // Clarabel's data, fixed patterns
+    p_colptr: Vec<usize>,
+    p_rowval: Vec<usize>,
+    p_nz: Vec<f64>,
+    q: Vec<f64>,
+    a_colptr: Vec<usize>,
+    a_rowval: Vec<usize>,
+    a_nz: Vec<f64>,
+    /// Index in `a_nz` of the first SOC tail entry of each `W` column.
+    a_soc_tail: Vec<usize>,
+    b: Vec<f64>,
+    cones: Vec<SupportedConeT<f64>>,
+}
+
+impl QpData {
+    /// The fixed structure for `shape` and the stage set `set`.
+    pub fn new(shape: QpShape, set: &InputSet, radius: f64, slack_penalty: f64) -> Self {
+        let n = shape.n;
+        let nw = 2 * n;
+        let nv = shape.variables();
+        // P: dense upper triangle of the W block; no entries for the slack (linear cost)
+        let mut p_colptr = Vec::with_capacity(nv + 1);
+        let mut p_rowval = Vec::with_capacity(nw * (nw + 1) / 2);
+        p_colptr.push(0);
+        for col in 0..nv {
+            if col < nw {
+                p_rowval.extend(0..=col);
+            }
+            p_colptr.push(p_rowval.len());
+        }
+        let p_nz = vec![0.0; p_rowval.len()];
+        let mut q = vec![0.0; nv];
+        if shape.terminal == TerminalMode::Soft {
+            q[nw] = slack_penalty;
+        }
+        // A, column by column, rows increasing
+        let rate0 = 4 * n;
+        let slack_row = rate0 + shape.rate_rows();
+        let soc0 = shape.nonneg_rows();
+        let mut a_colptr = Vec::with_capacity(nv + 1);
+        let mut a_rowval = Vec::new();
+        let mut a_nz = Vec::new();
+        let mut a_soc_tail = Vec::with_capacity(nw);
+        a_colptr.push(0);
+        let g = set.g();
+        for col in 0..nw {
+            let (i, j) = (col / 2, col % 2);
+            for (r, g_row) in g.iter().enumerate() {
+                a_rowval.push(4 * i + r);
+                a_nz.push(g_row[j]);
+            }
+            if shape.rate_limit.is_some() {
+                for (row, v) in [
+                    (rate0 + 4 * i + 2 * j, 1.0),
+                    (rate0 + 4 * i + 2 * j + 1, -1.0),
+                ] {
+                    a_rowval.push(row);
+                    a_nz.push(v);
+                }
+                if i + 1 < n {
+                    let base = rate0 + 4 * (i + 1) + 2 * j;
+                    for (row, v) in [(base, -1.0), (base + 1, 1.0)] {
+                        a_rowval.push(row);
+                        a_nz.push(v);
+                    }
+                }
+            }
+            if shape.terminal != TerminalMode::Off {
+                a_soc_tail.push(a_nz.len());
+                for r in 0..3 {
+                    a_rowval.push(soc0 + 1 + r);
+                    a_nz.push(0.0); // filled per instance
+                }
+            }
+            a_colptr.push(a_rowval.len());
+        }
+        if shape.terminal == TerminalMode::Soft {
+            a_rowval.push(slack_row);
+            a_nz.push(-1.0);
+            a_rowval.push(soc0);
+            a_nz.push(-1.0);
+            a_colptr.push(a_rowval.len());
+        }
+        let mut b = vec![0.0; shape.rows()];
+        for i in 0..n {
+            b[4 * i..4 * i + 4].copy_from_slice(set.h());
+        }
+        if let Some(d) = shape.rate_limit {
+            for i in 0..n {
+                for j in 0..2 {
+                    b[rate0 + 4 * i + 2 * j] = d[j];
+                    b[rate0 + 4 * i + 2 * j + 1] = d[j];
+                }
+            }
+        }
+        if shape.terminal != TerminalMode::Off {
+            b[soc0] = radius;
+        }
+        let mut cones = vec![SupportedConeT::NonnegativeConeT(shape.nonneg_rows())];
+        if shape.terminal != TerminalMode::Off {
+            cones.push(SupportedConeT::SecondOrderConeT(4));
+        }
+        Self {
+            shape,
+            hessian: DMatrix::zeros(nw, nw),
+            gradient: DVector::zeros(nw),
+            constant: 0.0,
+            free_error: DVector::zeros(3 * n),
+            qm: DMatrix::zeros(3 * n, nw),
+            p_colptr,
+            p_rowval,
+            p_nz,
+            q,
+            a_colptr,
+            a_rowval,
+            a_nz,
+            a_soc_tail,
+            b,
+            cones,
+        }
+    }
+
+    /// The shape.
+    pub fn shape(&self) -> QpShape {
+        self.shape
+    }
+
+    /// Fills the instance: cost from the prediction `pred` (built for this horizon), the
+    /// reference outputs `y_ref = [y_r(1); …; y_r(N)]` (at least `3N`, heading already shifted
+    /// next to the robot's), the reference inputs `w_ref` (at least `2N`), the current error
+    /// `e0 = y₀ − y_r(0)`, the last applied input `w_prev` (for the rate limits) and the terminal
+    /// set's `P` diagonal.
+    #[allow(clippy::too_many_arguments)]
+    pub fn fill(
+        &mut self,
+        pred: &Prediction,
+        y_ref: &[f64],
+        w_ref: &[f64],
+        e0: &nalgebra::Vector3<f64>,
+        w_prev: Option<&Vector2<f64>>,
+        weights: &Weights,
+        terminal_weight: &[f64; 3],
+    ) {
+        let n = self.shape.n;
+        let nw = 2 * n;
+        let m = pred.m(n);
+        self.free_error.copy_from(&pred.free(n));
+        for (e, r) in self.free_error.iter_mut().zip(y_ref) {
+            *e -= r;
+        }
+        // Q̄ M and Q̄-weighted constant
+        self.qm.copy_from(&m);
+        let mut constant = 0.0;
+        for i in 0..n {
+            let tau = if i + 1 == n {
+                &weights.terminal
+            } else {
+                &weights.tracking
+            };
+            for r in 0..3 {
+                self.qm.row_mut(3 * i + r).scale_mut(tau[r]);
+                constant += tau[r] * self.free_error[3 * i + r].powi(2);
+            }
+        }
+        for r in 0..3 {
+            constant += weights.tracking[r] * e0[r] * e0[r];
+        }
+        self.hessian.gemm_tr(2.0, &m, &self.qm, 0.0);
+        self.gradient.gemv_tr(2.0, &self.qm, &self.free_error, 0.0);
+        for k in 0..nw {
+            let r = weights.input[k % 2];
+            self.hessian[(k, k)] += 2.0 * r;
+            self.gradient[k] -= 2.0 * r * w_ref[k];
+            constant += r * w_ref[k] * w_ref[k];
+        }
+        self.constant = constant;
+        // Clarabel's P (upper triangle, column-major) and q
+        let mut idx = 0;
+        for col in 0..nw {
+            for row in 0..=col {
+                self.p_nz[idx] = self.hessian[(row, col)];
+                idx += 1;
+            }
+        }
+        self.q[..nw].copy_from_slice(self.gradient.as_slice());
+        // rate limits at the first stage
+        if let Some(d) = self.shape.rate_limit {
+            let rate0 = 4 * n;
+            for j in 0..2 {
+                let (up, down) = match w_prev {
+                    Some(w) => (d[j] + w[j], d[j] - w[j]),
+                    None => (UNBOUNDED, UNBOUNDED),
+                };
+                self.b[rate0 + 2 * j] = up;
+                self.b[rate0 + 2 * j + 1] = down;
+            }
+        }
+        // terminal cone: s = b − A x = P^{1/2} (c_N + M_N W)
+        if self.shape.terminal != TerminalMode::Off {
+            let soc0 = self.shape.nonneg_rows();
+            let last = 3 * (n - 1);
+            for r in 0..3 {
+                let sp = terminal_weight[r].sqrt();
+                self.b[soc0 + 1 + r] = sp * self.free_error[last + r];
+                for col in 0..nw {
+                    self.a_nz[self.a_soc_tail[col] + r] = -sp * m[(last + r, col)];
+                }
+            }
+        }
+    }
+
+    /// True when every number of the instance is finite.
+    pub fn is_finite(&self) -> bool {
+        self.p_nz.iter().all(|v| v.is_finite())
+            && self.q.iter().all(|v| v.is_finite())
+            && self.a_nz.iter().all(|v| v.is_finite())
+            && self.b.iter().all(|v| v.is_finite())
+            && self.constant.is_finite()
+    }
+
+    /// Clarabel's `P` (upper triangle).
+    pub fn p_csc(&self) -> CscMatrix<f64> {
+        let nv = self.shape.variables();
+        CscMatrix::new(
+            nv,
+            nv,
+            self.p_colptr.clone(),
+            self.p_rowval.clone(),
+            self.p_nz.clone(),
+        )
+    }
+
+    /// Clarabel's `A`.
+    pub fn a_csc(&self) -> CscMatrix<f64> {
+        let nv = self.shape.variables();
+        CscMatrix::new(
+            self.shape.rows(),
+            nv,
+            self.a_colptr.clone(),
+            self.a_rowval.clone(),
+            self.a_nz.clone(),
+        )
+    }
+
+    /// `q`.
+    pub fn q(&self) -> &[f64] {
+        &self.q
+    }
+
+    /// `b`.
+    pub fn b(&self) -> &[f64] {
+        &self.b
+    }
+
+    /// The cones, in row order.
+    pub fn cones(&self) -> &[SupportedConeT<f64>] {
+        &self.cones
+    }
+
+    /// `A` as a dense matrix (tests).
+    pub fn a_dense(&self) -> DMatrix<f64> {
+        csc_to_dense(
+            self.shape.rows(),
+            self.shape.variables(),
+            &self.a_colptr,
+            &self.a_rowval,
+            &self.a_nz,
+        )
+    }
+
+    /// `P` as a dense symmetric matrix (tests).
+    pub fn p_dense(&self) -> DMatrix<f64> {
+        let nv = self.shape.variables();
+        let upper = csc_to_dense(nv, nv, &self.p_colptr, &self.p_rowval, &self.p_nz);
+        let mut full = &upper + upper.transpose();
+        for k in 0..nv {
+            full[(k, k)] = upper[(k, k)];
+        }
+        full
+    }
+}
+
+fn csc_to_dense(
+    m: usize,
+    n: usize,
+    colptr: &[usize],
+    rowval: &[usize],
+    nz: &[f64],
+) -> DMatrix<f64> {
+    let mut d = DMatrix::zeros(m, n);
+    for c in 0..n {
+        for k in colptr[c]..colptr[c + 1] {
+            d[(rowval[k], c)] += nz[k];
+        }
+    }
+    d
+}
+
+/// Outcome of one solve, as the controller reports it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SolveStatus {
+    /// No solve this step.
+    NotRun,
+    /// Clarabel: solved.
+    Solved,
+    /// Clarabel: solved to reduced accuracy.
+    AlmostSolved,
+    /// Clarabel: primal infeasible (e.g. a hard terminal set out of reach).
+    Infeasible,
+    /// Clarabel: dual infeasible.
+    DualInfeasible,
+    /// Clarabel: iteration cap.
+    MaxIterations,
+    /// Clarabel: time limit.
+    MaxTime,
+    /// Clarabel: numerical error or no progress.
+    NumericalError,
+    /// The data of the solve (state, reference, model, estimate) were not finite: not solved.
+    NonFiniteData,
+    /// Clarabel returned a non-finite solution.
+    NonFiniteSolution,
+    /// Clarabel refused the data (setup or update error).
+    SetupFailed,
+}
+
+impl SolveStatus {
+    /// True for the statuses whose plans are used.
+    pub fn is_usable(self) -> bool {
+        matches!(self, SolveStatus::Solved | SolveStatus::AlmostSolved)
+    }
+
+    fn from_clarabel(s: SolverStatus) -> Self {
+        match s {
+            SolverStatus::Solved => SolveStatus::Solved,
+            SolverStatus::AlmostSolved => SolveStatus::AlmostSolved,
+            SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => {
+                SolveStatus::Infeasible
+            }
+            SolverStatus::DualInfeasible | SolverStatus::AlmostDualInfeasible => {
+                SolveStatus::DualInfeasible
+            }
+            SolverStatus::MaxIterations => SolveStatus::MaxIterations,
+            SolverStatus::MaxTime => SolveStatus::MaxTime,
+            _ => SolveStatus::NumericalError,
+        }
+    }
+
+    /// Short name.
+    pub fn name(self) -> &'static str {
+        match self {
+            SolveStatus::NotRun => "not-run",
+            SolveStatus::Solved => "solved",
+            SolveStatus::AlmostSolved => "almost-solved",
+            SolveStatus::Infeasible => "infeasible",
+            SolveStatus::DualInfeasible => "dual-infeasible",
+            SolveStatus::MaxIterations => "max-iterations",
+            SolveStatus::MaxTime => "max-time",
+            SolveStatus::NumericalError => "numerical-error",
+            SolveStatus::NonFiniteData => "non-finite-data",
+            SolveStatus::NonFiniteSolution => "non-finite-solution",
+            SolveStatus::SetupFailed => "setup-failed",
+        }
+    }
+}
+
+/// A Clarabel solver for one horizon length, created on first use with that instance's data
+/// and updated in place afterwards.
+pub struct HorizonSolver {
+    /// The problem data.
+    pub data: QpData,
+    solver: Option<DefaultSolver<f64>>,
+    settings: DefaultSettings<f64>,
+}
+
+impl std::fmt::Debug for HorizonSolver {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("HorizonSolver")
+            .field("shape", &self.data.shape())
+            .field("created", &self.solver.is_some())
+            .finish()
+    }
+}
+
+/// Clarabel's settings for the controller: quiet, capped, presolve off (so that data can be
+/// updated in place), with the tolerances and refinement of `config`.
+pub fn solver_settings(config: &SolverConfig) -> DefaultSettings<f64> {
+    DefaultSettings {
+        verbose: false,
+        max_iter: config.max_iter,
+        time_limit: config.time_limit,
+        presolve_enable: false,
+        input_sparse_dropzeros: false,
+        tol_gap_abs: config.tolerance,
+        tol_gap_rel: config.tolerance,
+        tol_feas: config.tolerance,
+        iterative_refinement_enable: config.iterative_refinement,
+        ..DefaultSettings::default()
+    }
+}
+
+/// Result of [`HorizonSolver::solve`].
+#[derive(Debug, Clone, Copy)]
+pub struct SolveInfo {
+    /// Status.
+    pub status: SolveStatus,
+    /// Interior-point iterations.
+    pub iterations: u32,
+    /// Clarabel's own solve time (s).
+    pub solver_time: f64,
+}
+
+impl HorizonSolver {
+    /// A solver for `data`'s shape; Clarabel is set up at the first [`HorizonSolver::solve`].
+    pub fn new(data: QpData, settings: DefaultSettings<f64>) -> Self {
+        Self {
+            data,
+            solver: None,
+            settings,
+        }
+    }
+
+    /// True once Clarabel's solver exists.
+    pub fn is_created(&self) -> bool {
+        self.solver.is_some()
+    }
+
+    /// Solves the filled instance. The solution is in [`HorizonSolver::solution`].
+    pub fn solve(&mut self) -> SolveInfo {
+        let not_solved = |status| SolveInfo {
+            status,
+            iterations: 0,
+            solver_time: 0.0,
+        };
+        if !self.data.is_finite() {
+            return not_solved(SolveStatus::NonFiniteData);
+        }
+        match &mut self.solver {
+            None => {
+                let p = self.data.p_csc();
+                let a = self.data.a_csc();
+                match DefaultSolver::new(
+                    &p,
+                    &self.data.q,
+                    &a,
+                    &self.data.b,
+                    &self.data.cones,
+                    self.settings.clone(),
+                ) {
+                    Ok(s) => self.solver = Some(s),
+                    Err(_) => return not_solved(SolveStatus::SetupFailed),
+                }
+            }
+            Some(s) => {
+                let ok = s.update_P(&self.data.p_nz).is_ok()
+                    && s.update_q(&self.data.q).is_ok()
+                    && s.update_A(&self.data.a_nz).is_ok()
+                    && s.update_b(&self.data.b).is_ok();
+                if !ok {
+                    return not_solved(SolveStatus::SetupFailed);
+                }
+            }
+        }
+        let s = self.solver.as_mut().expect("created above");
+        s.solve();
+        let mut status = SolveStatus::from_clarabel(s.solution.status);
+        if status.is_usable() && s.solution.x.iter().any(|v| !v.is_finite()) {
+            status = SolveStatus::NonFiniteSolution;
+        }
+        SolveInfo {
+            status,
+            iterations: s.solution.iterations,
+            solver_time: s.solution.solve_time,
+        }
+    }
+
+    /// The last solution `x = [W; s]` (empty before the first solve).
+    pub fn solution(&self) -> &[f64] {
+        self.solver
+            .as_ref()
+            .map(|s| s.solution.x.as_slice())
+            .unwrap_or(&[])
+    }
+}

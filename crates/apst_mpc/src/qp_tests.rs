@@ -1,0 +1,376 @@
+//! Tests of the Clarabel data against a dense reference formulation built independently here
+//! (stage-by-stage rollout, explicit constraint rows), on random instances.
+use crate::InputSet;
+use crate::analytic::{TestRng, random_model};
+use crate::config::{BilinearPrediction, SolverConfig, TerminalMode, Weights};
+use crate::prediction::Prediction;
+use crate::qp::{HorizonSolver, QpData, QpShape, solver_settings};
+use koopman::{InputMap, KoopmanModel};
+use nalgebra::{DMatrix, DVector, Vector2, Vector3};
+use sim::InputLimits;
+
+struct Instance {
+    model: KoopmanModel,
+    n: usize,
+    z0: DVector<f64>,
+    nominal: Vec<Vector2<f64>>,
+    y_ref: Vec<f64>,
+    w_ref: Vec<f64>,
+    e0: Vector3<f64>,
+    w_prev: Vector2<f64>,
+    weights: Weights,
+    p_weight: [f64; 3],
+}
+
+fn instance(seed: u64, n: usize, bilinear: bool) -> Instance {
+    let mut rng = TestRng::new(seed);
+    let model = random_model(6, bilinear, seed);
+    Instance {
+        n,
+        z0: DVector::from_fn(6, |_, _| rng.next()),
+        nominal: (0..n)
+            .map(|_| Vector2::new(0.5 * rng.next(), 0.5 * rng.next()))
+            .collect(),
+        y_ref: (0..3 * n).map(|_| rng.next()).collect(),
+        w_ref: (0..2 * n).map(|_| 0.3 * rng.next()).collect(),
+        e0: Vector3::new(rng.next(), rng.next(), rng.next()) * 0.2,
+        w_prev: Vector2::new(0.2 * rng.next(), 0.2 * rng.next()),
+        weights: Weights {
+            tracking: [0.6 + 0.3 * rng.next(), 0.6, 1.0 + 0.5 * rng.next()],
+            input: [0.5, 0.5 + 0.2 * rng.next()],
+            terminal: [0.6, 0.6 + 0.3 * rng.next(), 0.6],
+        },
+        p_weight: [1.0, 2.0 + rng.next(), 0.5],
+        model,
+    }
+}
+
+/// `G` with `Y = y_free + G W`, from rollouts of unit inputs along the independently computed
+/// stage matrices `B_j = B + [N₁ z̄_j, N₂ z̄_j]`.
+fn dense_prediction(inst: &Instance) -> (DVector<f64>, DMatrix<f64>) {
+    let m = &inst.model;
+    let n = inst.n;
+    let mut zbar = inst.z0.clone();
+    let mut bs = Vec::new();
+    for j in 0..n {
+        let mut bj = m.b.clone();
+        for (i, ni) in m.n.iter().enumerate() {
+            let col = ni * &zbar;
+            for r in 0..bj.nrows() {
+                bj[(r, i)] += col[r];
+            }
+        }
+        zbar = &m.a * &zbar + &bj * inst.nominal[j];
+        bs.push(bj);
+    }
+    let simulate = |w: &DVector<f64>| {
+        let mut z = inst.z0.clone();
+        let mut y = DVector::zeros(3 * n);
+        for j in 0..n {
+            z = &m.a * &z + &bs[j] * Vector2::new(w[2 * j], w[2 * j + 1]);
+            y.rows_mut(3 * j, 3).copy_from(&(&m.c * &z));
+        }
+        y
+    };
+    let free = simulate(&DVector::zeros(2 * n));
+    let mut g = DMatrix::zeros(3 * n, 2 * n);
+    for c in 0..2 * n {
+        let mut e = DVector::zeros(2 * n);
+        e[c] = 1.0;
+        g.set_column(c, &(simulate(&e) - &free));
+    }
+    (free, g)
+}
+
+/// The cost of eq. 32 for inputs `w`, evaluated directly.
+fn direct_cost(inst: &Instance, free: &DVector<f64>, g: &DMatrix<f64>, w: &DVector<f64>) -> f64 {
+    let y = free + g * w;
+    let wt = &inst.weights;
+    let mut j: f64 = (0..3).map(|r| wt.tracking[r] * inst.e0[r].powi(2)).sum();
+    for i in 0..inst.n {
+        let tau = if i + 1 == inst.n {
+            &wt.terminal
+        } else {
+            &wt.tracking
+        };
+        for r in 0..3 {
+            j += tau[r] * (y[3 * i + r] - inst.y_ref[3 * i + r]).powi(2);
+        }
+        for r in 0..2 {
+            j += wt.input[r] * (w[2 * i + r] - inst.w_ref[2 * i + r]).powi(2);
+        }
+    }
+    j
+}
+
+fn build(inst: &Instance, shape: QpShape, set: &InputSet) -> QpData {
+    let mut pred = Prediction::new(&inst.model, inst.n + 3);
+    pred.update(
+        &inst.model,
+        &inst.z0,
+        inst.n,
+        &inst.nominal,
+        BilinearPrediction::AlongPlan,
+        None,
+    );
+    let mut data = QpData::new(shape, set, 0.2, 7.0);
+    data.fill(
+        &pred,
+        &inst.y_ref,
+        &inst.w_ref,
+        &inst.e0,
+        Some(&inst.w_prev),
+        &inst.weights,
+        &inst.p_weight,
+    );
+    data
+}
+
+#[test]
+fn qp_data_matches_a_dense_reference_formulation() {
+    let limits = InputLimits {
+        v_max: 1.2,
+        delta_max: 0.5,
+    };
+    for seed in 0..12u64 {
+        let n = 3 + (seed as usize % 5);
+        let inst = instance(seed, n, seed % 3 != 0);
+        let map = if seed % 2 == 0 {
+            InputMap::Identity
+        } else {
+            InputMap::SpeedYawRate { wheelbase: 0.5 }
+        };
+        let set = InputSet::new(&limits, map);
+        let terminal =
+            [TerminalMode::Soft, TerminalMode::Hard, TerminalMode::Off][seed as usize % 3];
+        let rate = [0.1, 0.3];
+        let shape = QpShape {
+            n,
+            rate_limit: (seed % 4 != 1).then_some(rate),
+            terminal,
+        };
+        let data = build(&inst, shape, &set);
+        let (free, g) = dense_prediction(&inst);
+        let nw = 2 * n;
+        // cost: for random W, ½ WᵀPW + qᵀW + const equals eq. 32 evaluated directly
+        let mut rng = TestRng::new(100 + seed);
+        let p = data.p_dense();
+        let q = DVector::from_column_slice(data.q());
+        for _ in 0..5 {
+            let mut x = DVector::from_fn(shape.variables(), |_, _| rng.next());
+            if terminal == TerminalMode::Soft {
+                x[nw] = 0.0;
+            }
+            let qp = 0.5 * x.dot(&(&p * &x)) + q.dot(&x) + data.constant;
+            let w = x.rows(0, nw).into_owned();
+            let direct = direct_cost(&inst, &free, &g, &w);
+            assert!(
+                (qp - direct).abs() < 1e-10 * direct.max(1.0),
+                "seed {seed}: {qp} vs {direct}"
+            );
+        }
+        if terminal == TerminalMode::Soft {
+            assert_eq!(q[nw], 7.0);
+            assert!(p.column(nw).iter().all(|v| *v == 0.0));
+        }
+        // constraints, row by row
+        let a = data.a_dense();
+        let b = data.b();
+        let mut a_ref = DMatrix::zeros(shape.rows(), shape.variables());
+        let mut b_ref = vec![0.0; shape.rows()];
+        let mut row = 0;
+        for i in 0..n {
+            for (r, gr) in set.g().iter().enumerate() {
+                a_ref[(row, 2 * i)] = gr[0];
+                a_ref[(row, 2 * i + 1)] = gr[1];
+                b_ref[row] = set.h()[r];
+                row += 1;
+            }
+        }
+        if shape.rate_limit.is_some() {
+            for i in 0..n {
+                for j in 0..2 {
+                    for sign in [1.0, -1.0] {
+                        a_ref[(row, 2 * i + j)] = sign;
+                        if i > 0 {
+                            a_ref[(row, 2 * (i - 1) + j)] = -sign;
+                            b_ref[row] = rate[j];
+                        } else {
+                            b_ref[row] = rate[j] + sign * inst.w_prev[j];
+                        }
+                        row += 1;
+                    }
+                }
+            }
+        }
+        if terminal == TerminalMode::Soft {
+            a_ref[(row, nw)] = -1.0;
+            row += 1;
+        }
+        if terminal != TerminalMode::Off {
+            b_ref[row] = 0.2;
+            if terminal == TerminalMode::Soft {
+                a_ref[(row, nw)] = -1.0;
+            }
+            row += 1;
+            for r in 0..3 {
+                let sp = inst.p_weight[r].sqrt();
+                let gi = 3 * (n - 1) + r;
+                for c in 0..nw {
+                    a_ref[(row, c)] = -sp * g[(gi, c)];
+                }
+                b_ref[row] = sp * (free[gi] - inst.y_ref[gi]);
+                row += 1;
+            }
+        }
+        assert_eq!(row, shape.rows());
+        assert!(
+            (&a - &a_ref).amax() < 1e-12,
+            "seed {seed}: A differs by {}",
+            (&a - &a_ref).amax()
+        );
+        let db = b
+            .iter()
+            .zip(&b_ref)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0, f64::max);
+        assert!(db < 1e-12, "seed {seed}: b differs by {db}");
+    }
+}
+
+#[test]
+fn unconstrained_solution_equals_the_least_squares_optimum() {
+    let wide = InputLimits {
+        v_max: 1e4,
+        delta_max: 1e4,
+    };
+    for seed in 0..8u64 {
+        let n = 4 + seed as usize;
+        let inst = instance(1000 + seed, n, seed % 2 == 0);
+        let set = InputSet::new(&wide, InputMap::Identity);
+        let shape = QpShape {
+            n,
+            rate_limit: None,
+            terminal: TerminalMode::Off,
+        };
+        let data = build(&inst, shape, &set);
+        let mut solver = HorizonSolver::new(data, solver_settings(&SolverConfig::default()));
+        let info = solver.solve();
+        assert!(info.status.is_usable());
+        // independent: stacked least squares [√Q̄ G; √R̄] W ≈ [−√Q̄ c; √R̄ W_r] by SVD
+        let (free, g) = dense_prediction(&inst);
+        let nw = 2 * n;
+        let mut stacked = DMatrix::zeros(3 * n + nw, nw);
+        let mut rhs = DVector::zeros(3 * n + nw);
+        for i in 0..n {
+            let tau = if i + 1 == n {
+                inst.weights.terminal
+            } else {
+                inst.weights.tracking
+            };
+            for r in 0..3 {
+                let row = 3 * i + r;
+                let s = tau[r].sqrt();
+                stacked.row_mut(row).copy_from(&(g.row(row) * s));
+                rhs[row] = -s * (free[row] - inst.y_ref[row]);
+            }
+        }
+        for k in 0..nw {
+            let s = inst.weights.input[k % 2].sqrt();
+            stacked[(3 * n + k, k)] = s;
+            rhs[3 * n + k] = s * inst.w_ref[k];
+        }
+        let w_ls = stacked.svd(true, true).solve(&rhs, 1e-14).unwrap();
+        let w = DVector::from_column_slice(&solver.solution()[..nw]);
+        let diff = (&w - &w_ls).amax();
+        assert!(diff < 1e-6, "seed {seed}: {diff}");
+    }
+}
+
+#[test]
+fn box_rate_and_terminal_cone_hold_at_the_solution() {
+    let limits = InputLimits {
+        v_max: 0.4,
+        delta_max: 0.2,
+    };
+    let mut active_box = 0;
+    let mut active_cone = 0;
+    for seed in 0..10u64 {
+        let n = 6 + seed as usize % 4;
+        let mut inst = instance(2000 + seed, n, true);
+        let map = if seed % 2 == 0 {
+            InputMap::Identity
+        } else {
+            InputMap::SpeedYawRate { wheelbase: 0.5 }
+        };
+        let set = InputSet::new(&limits, map);
+        // the last applied input lies in 𝕌 (the controller applies only such inputs)
+        inst.w_prev = set.clamp(&inst.w_prev);
+        let rate = [0.15, 0.1];
+        for terminal in [TerminalMode::Soft, TerminalMode::Hard] {
+            let shape = QpShape {
+                n,
+                rate_limit: Some(rate),
+                terminal,
+            };
+            let data = build(&inst, shape, &set);
+            let mut solver = HorizonSolver::new(data, solver_settings(&SolverConfig::default()));
+            let info = solver.solve();
+            if terminal == TerminalMode::Hard && !info.status.is_usable() {
+                continue; // out of reach: the fallback tests cover this
+            }
+            assert!(
+                info.status.is_usable(),
+                "seed {seed} {terminal:?}: {:?}",
+                info.status
+            );
+            let x = solver.solution();
+            let tol = 1e-7;
+            let mut prev = inst.w_prev;
+            for i in 0..n {
+                let w = Vector2::new(x[2 * i], x[2 * i + 1]);
+                assert!(
+                    set.violation(&w) < tol,
+                    "seed {seed}: stage {i} violates 𝕌 by {}",
+                    set.violation(&w)
+                );
+                if set.violation(&(w * 1.0001)) > 0.0 || set.violation(&(w * 0.9999)) > 0.0 {
+                    active_box += 1;
+                }
+                for j in 0..2 {
+                    assert!(
+                        (w[j] - prev[j]).abs() <= rate[j] + tol,
+                        "seed {seed}: rate at stage {i}"
+                    );
+                }
+                prev = w;
+            }
+            let (free, g) = dense_prediction(&inst);
+            let w = DVector::from_column_slice(&x[..2 * n]);
+            let y = &free + &g * &w;
+            let en: f64 = (0..3)
+                .map(|r| {
+                    inst.p_weight[r] * (y[3 * (n - 1) + r] - inst.y_ref[3 * (n - 1) + r]).powi(2)
+                })
+                .sum::<f64>()
+                .sqrt();
+            let slack = if terminal == TerminalMode::Soft {
+                x[2 * n]
+            } else {
+                0.0
+            };
+            assert!(slack >= -tol);
+            assert!(
+                en <= 0.2 + slack + 1e-6,
+                "seed {seed}: ‖P^½ y_e(N)‖ = {en} > Γ + s = {}",
+                0.2 + slack
+            );
+            if terminal == TerminalMode::Hard && en > 0.2 - 1e-4 {
+                active_cone += 1;
+            }
+        }
+    }
+    // the test must exercise the constraints, not just pass
+    assert!(active_box > 10, "only {active_box} active bounds");
+    assert!(active_cone > 0, "no binding terminal cone");
+}
