@@ -2,6 +2,7 @@
 use clap::{Parser, Subcommand};
 
 pub mod dataset;
+pub mod eso;
 pub mod import;
 pub mod simulate;
 
@@ -20,6 +21,8 @@ pub struct Cli {
 pub enum Command {
     /// Generate the paper's data set (train/val/test .npz files readable by numpy.load).
     Dataset(dataset::DatasetArgs),
+    /// Extended state observer: gains, stability and ISS bound for a model (`kmpc eso certify`).
+    Eso(eso::EsoArgs),
     /// Drive the simulated robot open loop with a reference's feed-forward input; write a CSV.
     Simulate(simulate::SimulateArgs),
     /// Turn logs of your own robot (CSV of states and inputs) into a data set.
@@ -30,6 +33,7 @@ pub enum Command {
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Dataset(args) => dataset::run(&args),
+        Command::Eso(args) => eso::run(&args),
         Command::Simulate(args) => simulate::run(&args),
         Command::Import(args) => import::run(&args),
     }
