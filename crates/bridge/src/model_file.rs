@@ -66,7 +66,10 @@ mod tests {
         let bytes = std::fs::read(&path).unwrap();
         std::fs::write(&path, &bytes[..bytes.len() - 1]).unwrap();
         let e = format!("{:#}", load(&path).unwrap_err());
-        assert!(e.contains("t.safetensors") && e.contains("`data`"), "{e}");
+        assert!(
+            e.contains("t.safetensors") && e.contains("truncated"),
+            "{e}"
+        );
 
         let mut bad = model();
         bad.b[(0, 0)] = f64::NAN;

@@ -2,10 +2,12 @@
 //! the same for the bilinear EDMD model, and an EDMD fit.
 //!
 //! `cargo bench -p koopman --bench koopman`
-use criterion::{criterion_group, criterion_main, Criterion};
+use criterion::{Criterion, criterion_group, criterion_main};
 use koopman::edmd::{self, EdmdConfig};
 use koopman::observables::EncoderInput;
-use koopman::{Activation, InputMap, KoopmanModel, Mlp, ModelKind, Observables, Provenance, Structure};
+use koopman::{
+    Activation, InputMap, KoopmanModel, Mlp, ModelKind, Observables, Provenance, Structure,
+};
 use nalgebra::{DMatrix, DVector, Vector2};
 use sim::State;
 use std::hint::black_box;
@@ -13,11 +15,19 @@ use std::hint::black_box;
 fn mlp(widths: &[usize], seed: u64) -> Mlp {
     let mut s = seed;
     let mut next = move || {
-        s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        s = s
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
         ((s >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 0.4
     };
-    let weights = widths.windows(2).map(|w| DMatrix::from_fn(w[1], w[0], |_, _| next())).collect();
-    let biases = widths[1..].iter().map(|&w| DVector::from_fn(w, |_, _| next())).collect();
+    let weights = widths
+        .windows(2)
+        .map(|w| DMatrix::from_fn(w[1], w[0], |_, _| next()))
+        .collect();
+    let biases = widths[1..]
+        .iter()
+        .map(|&w| DVector::from_fn(w, |_, _| next()))
+        .collect();
     Mlp::new(weights, biases, Activation::Relu, "net").unwrap()
 }
 
@@ -78,7 +88,10 @@ fn lift_and_step(c: &mut Criterion) {
     };
     let e = edmd::fit(&cfg, &data).unwrap();
     let mut ws = e.workspace();
-    let (mut z, mut zn) = (DVector::zeros(e.lifted_dim()), DVector::zeros(e.lifted_dim()));
+    let (mut z, mut zn) = (
+        DVector::zeros(e.lifted_dim()),
+        DVector::zeros(e.lifted_dim()),
+    );
     c.bench_function("bilinear EDMD L=7: lift + step", |b| {
         b.iter(|| {
             e.lift_into(black_box(&x), &mut ws, &mut z);
@@ -93,12 +106,17 @@ fn fit(c: &mut Criterion) {
     let data = small_dataset(1600);
     let mut g = c.benchmark_group("EDMD fit, 320k pairs");
     g.sample_size(10);
-    for (name, structure) in [("linear", Structure::Linear), ("bilinear", Structure::Bilinear)] {
+    for (name, structure) in [
+        ("linear", Structure::Linear),
+        ("bilinear", Structure::Bilinear),
+    ] {
         let cfg = EdmdConfig {
             structure,
             ..Default::default()
         };
-        g.bench_function(name, |b| b.iter(|| edmd::fit(black_box(&cfg), &data).unwrap()));
+        g.bench_function(name, |b| {
+            b.iter(|| edmd::fit(black_box(&cfg), &data).unwrap())
+        });
     }
     g.finish();
 }

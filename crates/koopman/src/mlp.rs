@@ -104,6 +104,18 @@ impl Mlp {
         })
     }
 
+    /// Checks that every weight and bias is finite (`name` prefixes the error: `name.l`).
+    pub fn check_finite(&self, name: &str) -> Result<(), KoopmanError> {
+        for (l, (w, b)) in self.weights.iter().zip(&self.biases).enumerate() {
+            if w.iter().chain(b.iter()).any(|v| !v.is_finite()) {
+                return Err(KoopmanError::NonFinite {
+                    what: format!("{name}.{l}"),
+                });
+            }
+        }
+        Ok(())
+    }
+
     /// Input width.
     pub fn input_dim(&self) -> usize {
         self.weights[0].ncols()

@@ -172,6 +172,7 @@ impl KoopmanModel {
                     format!("{} → {}", d.input_dim(), d.output_dim()),
                 ));
             }
+            d.check_finite("decoder")?;
         }
         let named = [("A", &self.a), ("B", &self.b), ("C", &self.c)];
         for (name, m) in named {
@@ -193,14 +194,14 @@ impl KoopmanModel {
                 allowed: "> 0".into(),
             });
         }
-        if let InputMap::SpeedYawRate { wheelbase } = self.input_map {
-            if !(wheelbase.is_finite() && wheelbase > 0.0) {
-                return Err(KoopmanError::InvalidConfig {
-                    field: "input_map.wheelbase".into(),
-                    value: wheelbase.to_string(),
-                    allowed: "> 0".into(),
-                });
-            }
+        if let InputMap::SpeedYawRate { wheelbase } = self.input_map
+            && !(wheelbase.is_finite() && wheelbase > 0.0)
+        {
+            return Err(KoopmanError::InvalidConfig {
+                field: "input_map.wheelbase".into(),
+                value: wheelbase.to_string(),
+                allowed: "> 0".into(),
+            });
         }
         Ok(())
     }

@@ -183,6 +183,7 @@ impl Observables {
                 input_std,
             } => {
                 let w = input.width();
+                net.check_finite("encoder")?;
                 if net.input_dim() != w {
                     return Err(KoopmanError::dimension("encoder input", w, net.input_dim()));
                 }

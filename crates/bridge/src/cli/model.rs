@@ -114,10 +114,10 @@ pub struct FitArgs {
     #[arg(long, value_enum)]
     pub output: Option<OutputArg>,
     /// Ridge λ ≥ 0 on the unit-scaled Gram matrix.
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
     pub ridge: f64,
     /// Relative singular-value cut-off of the pseudo-inverse.
-    #[arg(long, default_value_t = 1e-12)]
+    #[arg(long, default_value_t = 1e-12, allow_hyphen_values = true)]
     pub rcond: f64,
     /// Threads for the moments (the result does not depend on it).
     #[arg(long, default_value_t = 2)]
@@ -537,4 +537,171 @@ fn show(args: &ShowArgs) -> Result<()> {
         println!("provenance       {k} = {v}");
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::cli::{Cli, run};
+    use crate::dataset_files::{split_path, write_dataset};
+    use clap::Parser;
+    use sim::{DatasetConfig, Split, dataset};
+    use std::path::Path;
+
+    fn kmpc(args: &[&str]) -> anyhow::Result<()> {
+        let mut all = vec!["kmpc", "model"];
+        all.extend_from_slice(args);
+        run(Cli::try_parse_from(all)?)
+    }
+
+    fn small_data(dir: &Path, dt: f64) {
+        let cfg = DatasetConfig {
+            trajectories: 60,
+            steps: 30,
+            dt,
+            ..DatasetConfig::default()
+        };
+        let data = dataset::generate(&cfg, &|_| {}).unwrap();
+        let splits = dataset::split(&data, &cfg);
+        for s in Split::ALL {
+            write_dataset(&split_path(dir, s), splits.get(s), 0).unwrap();
+        }
+    }
+
+    fn err(args: &[&str]) -> String {
+        format!("{:#}", kmpc(args).unwrap_err())
+    }
+
+    #[test]
+    fn fit_eval_show_every_method() {
+        let dir = tempfile::tempdir().unwrap();
+        let d = dir.path().to_str().unwrap();
+        small_data(dir.path(), 0.05);
+        let mut models = Vec::new();
+        for (name, extra) in [
+            ("lin", vec!["--method", "linearized"]),
+            (
+                "lin-map",
+                vec!["--method", "linearized", "--input-map", "--x0", "1,-2,0.5"],
+            ),
+            (
+                "edmd",
+                vec!["--method", "edmd", "--harmonics", "3", "--ridge", "1e-9"],
+            ),
+            ("bil", vec!["--method", "bilinear-edmd", "--input-map"]),
+            (
+                "rbf",
+                vec![
+                    "--method",
+                    "edmd",
+                    "--dictionary",
+                    "heading,rbf,constant",
+                    "--rbf-count",
+                    "5",
+                    "--regressors",
+                    "all",
+                ],
+            ),
+            (
+                "mono",
+                vec![
+                    "--method",
+                    "edmd",
+                    "--dictionary",
+                    "monomials",
+                    "--regressors",
+                    "all",
+                    "--output",
+                    "least-squares",
+                ],
+            ),
+        ] {
+            let out = dir.path().join(format!("{name}.safetensors"));
+            let out = out.to_str().unwrap().to_string();
+            let mut args = vec!["fit", "--data", d, "--out", &out, "--json"];
+            args.extend(extra);
+            kmpc(&args).unwrap();
+            let m = crate::model_file::load(Path::new(&out)).unwrap();
+            assert_eq!(m.dt, 0.05);
+            kmpc(&["show", &out]).unwrap();
+            kmpc(&["show", &out, "--json"]).unwrap();
+            models.push(out);
+        }
+        let mut args = vec!["eval", "--data", d, "--horizon", "20"];
+        for m in &models {
+            args.extend(["--model", m.as_str()]);
+        }
+        kmpc(&args).unwrap();
+        args.push("--json");
+        kmpc(&args).unwrap();
+    }
+
+    #[test]
+    fn bad_input_gives_errors_naming_the_file_and_field() {
+        let dir = tempfile::tempdir().unwrap();
+        let d = dir.path().to_str().unwrap();
+        small_data(dir.path(), 0.05);
+        let out = dir.path().join("m.safetensors");
+        let m = out.to_str().unwrap();
+        // missing data set
+        let e = err(&[
+            "fit",
+            "--method",
+            "edmd",
+            "--data",
+            "/nonexistent/dir",
+            "--out",
+            m,
+        ]);
+        assert!(e.contains("/nonexistent/dir"), "{e}");
+        // linearized without data or dt
+        let e = err(&["fit", "--method", "linearized", "--out", m]);
+        assert!(e.contains("--dt"), "{e}");
+        // a bad --x0
+        let e = err(&[
+            "fit",
+            "--method",
+            "linearized",
+            "--data",
+            d,
+            "--x0",
+            "1,2",
+            "--out",
+            m,
+        ]);
+        assert!(e.contains("--x0"), "{e}");
+        // a negative ridge
+        let e = err(&[
+            "fit", "--method", "edmd", "--data", d, "--ridge", "-1", "--out", m,
+        ]);
+        assert!(e.contains("ridge"), "{e}");
+        // missing and corrupted model files
+        let e = err(&["eval", "--data", d, "--model", "/nonexistent/m.safetensors"]);
+        assert!(e.contains("/nonexistent/m.safetensors"), "{e}");
+        kmpc(&["fit", "--method", "edmd", "--data", d, "--out", m]).unwrap();
+        let mut bytes = std::fs::read(&out).unwrap();
+        bytes.truncate(bytes.len() - 8);
+        std::fs::write(&out, &bytes).unwrap();
+        let e = err(&["show", m]);
+        assert!(e.contains("m.safetensors") && e.contains("data"), "{e}");
+        // a model of another dt
+        let dir2 = tempfile::tempdir().unwrap();
+        small_data(dir2.path(), 0.02);
+        let d2 = dir2.path().to_str().unwrap();
+        kmpc(&["fit", "--method", "edmd", "--data", d, "--out", m]).unwrap();
+        let e = err(&["eval", "--data", d2, "--model", m]);
+        assert!(e.contains("m.safetensors") && e.contains("dt"), "{e}");
+        // a data set whose shapes do not match
+        let train = split_path(dir2.path(), Split::Train);
+        crate::npz::write_npz(
+            &train,
+            &[
+                ("x", &[2, 4, 3], &[0.0; 24]),
+                ("u", &[2, 2, 2], &[0.0; 8]),
+                ("dt", &[], &[0.02]),
+            ],
+        )
+        .unwrap();
+        let e = err(&["fit", "--method", "edmd", "--data", d2, "--out", m]);
+        assert!(e.contains("train.npz") && e.contains("`u`"), "{e}");
+    }
 }

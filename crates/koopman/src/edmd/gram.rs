@@ -45,6 +45,7 @@ impl Layout {
         self.next() + self.l
     }
     /// Length of `s`.
+    #[allow(clippy::len_without_is_empty)] // never empty: it always holds w and x
     pub fn len(&self) -> usize {
         self.x() + 3
     }

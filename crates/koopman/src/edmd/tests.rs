@@ -185,8 +185,8 @@ fn bilinear_edmd_recovers_a_bilinear_system() {
     let model = fit(&cfg, &data).unwrap();
     assert!((&model.a - &a).abs().max() < 1e-9);
     assert!((&model.b - &b).abs().max() < 1e-9);
-    for i in 0..2 {
-        assert!((&model.n[i] - &n[i]).abs().max() < 1e-9, "N{i}");
+    for (i, ni) in n.iter().enumerate() {
+        assert!((&model.n[i] - ni).abs().max() < 1e-9, "N{i}");
     }
     // the linear structure cannot represent it
     let lin = fit(

@@ -57,7 +57,7 @@ impl Container {
             offset = end;
         }
         let mut json = serde_json::to_vec(&Value::Object(header)).expect("JSON of strings");
-        while json.len() % 8 != 0 {
+        while !json.len().is_multiple_of(8) {
             json.push(b' ');
         }
         let mut out = Vec::with_capacity(8 + json.len() + offset);
