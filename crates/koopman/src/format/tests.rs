@@ -282,3 +282,63 @@ fn bad_files_give_errors_naming_the_field() {
         "encoder.3",
     );
 }
+
+mod properties {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn finite() -> impl Strategy<Value = f64> {
+        // every finite bit pattern: subnormals, −0.0, extremes
+        any::<u64>()
+            .prop_map(f64::from_bits)
+            .prop_filter("finite", |v| v.is_finite())
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(64))]
+
+        /// Any finite matrices, RBF parameters and dt survive the file bit for bit.
+        #[test]
+        fn round_trip_of_arbitrary_values(
+            l in 1usize..6,
+            values in proptest::collection::vec(finite(), 6 * 6 * 4),
+            center in proptest::array::uniform3(finite()),
+            width in (1e-300f64..1e300),
+            dt in (1e-9f64..10.0),
+            bilinear in any::<bool>(),
+        ) {
+            let mut features: Vec<Feature> = vec![Feature::Rbf { center, width }];
+            features.extend((0..l - 1).map(|k| Feature::SinHeading { harmonic: k as u32 + 1 }));
+            let take = |o: usize, r: usize, c: usize| DMatrix::from_row_slice(r, c, &values[o..o + r * c]);
+            let model = KoopmanModel {
+                kind: ModelKind::Edmd,
+                input_map: InputMap::SpeedYawRate { wheelbase: width },
+                observables: Observables::Dictionary(features),
+                a: take(0, l, l),
+                b: take(36, l, 2),
+                n: if bilinear { vec![take(48, l, l), take(84, l, l)] } else { Vec::new() },
+                c: take(120, 3, l),
+                decoder: None,
+                dt,
+                provenance: Provenance::new(),
+            };
+            let bytes = to_bytes(&model);
+            let back = from_bytes(&bytes).unwrap();
+            prop_assert_eq!(to_bytes(&back), bytes);
+            prop_assert_eq!(bits(&back.a), bits(&model.a));
+            prop_assert_eq!(back.observables, model.observables);
+            prop_assert_eq!(back.dt.to_bits(), dt.to_bits());
+        }
+
+        /// Random byte damage never panics the reader.
+        #[test]
+        fn damaged_files_never_panic(pos in 0usize..4000, byte in any::<u8>(), cut in 0usize..4000) {
+            let good = to_bytes(&sample_models()[2]);
+            let mut bad = good.clone();
+            let p = pos % bad.len();
+            bad[p] = byte;
+            let _ = from_bytes(&bad);
+            let _ = from_bytes(&good[..cut.min(good.len())]);
+        }
+    }
+}
