@@ -2,6 +2,7 @@
 use clap::Parser;
 
 fn main() -> std::process::ExitCode {
+    restore_default_sigpipe();
     let cli = bridge::cli::Cli::parse();
     match bridge::cli::run(cli) {
         Ok(()) => std::process::ExitCode::SUCCESS,
@@ -11,5 +12,15 @@ fn main() -> std::process::ExitCode {
             eprintln!("error: {}", chain.join(": "));
             std::process::ExitCode::FAILURE
         }
+    }
+}
+
+/// Rust ignores SIGPIPE, so `kmpc ... | head` would panic on the closed pipe; a command-line
+/// tool should just stop, as with the default disposition.
+fn restore_default_sigpipe() {
+    // SAFETY: setting a signal's disposition to its default at start-up, before any thread.
+    #[allow(unsafe_code)]
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
 }

@@ -102,13 +102,13 @@ fn read_runs(path: &PathBuf, runs: &mut BTreeMap<String, Run>) -> Result<()> {
             u: vec![],
         });
         let t = num(ct)?;
-        if let Some(&last) = run.t.last() {
-            if t <= last {
-                bail!(
-                    "`{file}` line {}: time {t} does not increase (previous {last})",
-                    i + 1
-                );
-            }
+        if let Some(&last) = run.t.last()
+            && t <= last
+        {
+            bail!(
+                "`{file}` line {}: time {t} does not increase (previous {last})",
+                i + 1
+            );
         }
         run.t.push(t);
         run.x.push([num(cx)?, num(cy)?, num(ch)?]);

@@ -110,14 +110,14 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
             x = plant.step(&x, &r.input, r.t);
         }
     }
-    if let Some(parent) = args.out.parent().filter(|p| !p.as_os_str().is_empty()) {
-        if !parent.is_dir() {
-            bail!(
-                "cannot write `{}`: directory `{}` does not exist",
-                args.out.display(),
-                parent.display()
-            );
-        }
+    if let Some(parent) = args.out.parent().filter(|p| !p.as_os_str().is_empty())
+        && !parent.is_dir()
+    {
+        bail!(
+            "cannot write `{}`: directory `{}` does not exist",
+            args.out.display(),
+            parent.display()
+        );
     }
     crate::atomic_file::write_atomic(&args.out, csv.as_bytes())?;
     if args.json {
