@@ -4,6 +4,7 @@ The native extension (``koopman_mpc._native``, Rust through pyo3) runs the same 
 ``kmpc`` command line and the daemon:
 
 * :mod:`koopman_mpc.sim` — the simulated robot, references and the paper's data set;
+* :mod:`koopman_mpc.eso` — the extended state observer and the ``(CB)†`` compensator;
 * :class:`KoopmanModel` — every lifted model kind (linearization, EDMD, bilinear EDMD, deep
   Koopman): lift, step, output, decode, rollout; load/save in the model file format
   (docs/model-format.md).
@@ -18,7 +19,29 @@ shape or dtype raise :class:`ValueError` naming the argument.
 
 from __future__ import annotations
 
-from . import sim
-from ._native import KmpcError, KoopmanModel, ModelError, SimError, __version__
+from . import eso, sim
+from ._native import (
+    KmpcError,
+    KoopmanModel,
+    ModelError,
+    SimError,
+    __version__,
+    default_edmd_config,
+    evaluate,
+    fit_edmd,
+    linearize,
+)
 
-__all__ = ["KmpcError", "KoopmanModel", "ModelError", "SimError", "__version__", "sim"]
+__all__ = [
+    "KmpcError",
+    "KoopmanModel",
+    "ModelError",
+    "SimError",
+    "__version__",
+    "default_edmd_config",
+    "evaluate",
+    "fit_edmd",
+    "linearize",
+    "eso",
+    "sim",
+]

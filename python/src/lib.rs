@@ -13,6 +13,8 @@
 mod arrays;
 mod config;
 mod errors;
+mod eso_py;
+mod fit_py;
 mod model_py;
 mod sim_py;
 
@@ -28,5 +30,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     sim_py::register(m)?;
     model_py::register(m)?;
+    fit_py::register(m)?;
+    eso_py::register(m)?;
     Ok(())
 }

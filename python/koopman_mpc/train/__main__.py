@@ -41,6 +41,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     ap.add_argument("--threads", type=int, help="torch CPU threads (overrides `threads`, default 2)")
     ap.add_argument("--device", choices=["auto", "cpu", "cuda"], help="overrides `device`")
     ap.add_argument("--max-epochs", type=int, help="overrides `optim.max_epochs`")
+    ap.add_argument("--max-time-min", type=float, help="overrides `optim.max_time_min` (wall-clock budget, 0 = none)")
     ap.add_argument("--seed", type=int, help="overrides `seed`")
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
     ap.add_argument("--no-verify", action="store_true", help="skip the Rust-vs-PyTorch check of the export")
@@ -54,16 +55,14 @@ def main(argv: Optional[List[str]] = None) -> int:
         cfg = load(args.config, args.preset) if args.config else resolve({}, args.preset or "default")
         overrides = {"threads": args.threads, "device": args.device, "seed": args.seed}
         user = {k: v for k, v in overrides.items() if v is not None}
-        if args.max_epochs is not None:
-            user["optim"] = {"max_epochs": args.max_epochs}
-        if user:
-            from .config import SCHEMA, _check
+        optim = {"max_epochs": args.max_epochs, "max_time_min": args.max_time_min}
+        from .config import SCHEMA, _check
 
-            for k, v in user.items():
-                if k == "optim":
-                    cfg["optim"]["max_epochs"] = _check("optim", "max_epochs", v["max_epochs"], SCHEMA["optim"]["max_epochs"])
-                else:
-                    cfg[""][k] = _check("", k, v, SCHEMA[""][k])
+        for k, v in user.items():
+            cfg[""][k] = _check("", k, v, SCHEMA[""][k])
+        for k, v in optim.items():
+            if v is not None:
+                cfg["optim"][k] = _check("optim", k, v, SCHEMA["optim"][k])
     except ConfigError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

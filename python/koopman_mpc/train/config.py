@@ -63,6 +63,8 @@ SCHEMA: Dict[str, Dict[str, Tuple[Any, ...]]] = {
         "mu": ("float", 0.0, 1e9, False),
         "normalize_states": ("bool",),
         "linear_loss": ("choice", ["absolute", "relative"]),
+        "windows": ("choice", ["all", "one"]),
+        "l2": ("choice", ["sum", "mean"]),
     },
     "optim": {
         "lr": ("float", 0.0, 1.0, True),
@@ -109,6 +111,8 @@ _PAPER: Dict[str, Dict[str, Any]] = {
         "mu": 1.0,
         "normalize_states": False,
         "linear_loss": "absolute",
+        "windows": "all",
+        "l2": "sum",
     },
     "optim": {
         "lr": 1e-4,
@@ -149,6 +153,7 @@ PRESETS: Dict[str, Dict[str, Dict[str, Any]]] = {
                 "decoder": "state",
                 "symmetric": True,
                 "a_constraint": "penalty",
+                "spectral_weight": 1000.0,
                 "activation": "tanh",
             },
             "loss": {"mu": 1e-6, "normalize_states": True, "linear_loss": "relative"},
@@ -333,4 +338,14 @@ def differences(a: Mapping[str, Mapping[str, Any]], b: Mapping[str, Mapping[str,
                 continue
             if a.get(section, {}).get(key) != b.get(section, {}).get(key):
                 out.append(_key(section, key))
+    return out
+
+
+def upgrade(old: Mapping[str, Mapping[str, Any]]) -> Dict[str, Dict[str, Any]]:
+    """A resolved config from an older checkpoint with the keys added since filled in from its
+    preset (their defaults then were the preset's)."""
+    preset = old.get("", {}).get("preset", "default")
+    out = copy.deepcopy(PRESETS.get(preset, PRESETS["default"]))
+    for section, values in old.items():
+        out.setdefault(section, {}).update(values)
     return out

@@ -12,7 +12,8 @@ Losses over a window (means over the batch and the ``p`` steps, squared 2-norms)
   "relative"`` the encoder part is divided by the batch variance of the encoder outputs, so
   shrinking the encoder cannot lower it (the collapse SPEC §2 warns of);
 * ``Lr = 1/p Σᵢ ‖x_{k+i} − dec(z_{k+i})‖²`` (eq. 16);
-* ``L2 = ‖φe‖² + ‖φd‖²`` over the weight matrices (eq. 17);
+* ``L2 = ‖φe‖² + ‖φd‖²`` over the weight matrices (eq. 17), or its per-weight mean
+  (``l2 = "mean"``);
 * ``L = α Lp + β Ll + γ Lr + μ L2`` (eq. 18), plus ``w_ρ Σ (|λ| − ρ_max)²₊`` over the
   eigenvalues of ``A`` when ``a_constraint = "penalty"``.
 
@@ -113,9 +114,14 @@ def pick_device(name: str) -> torch.device:
 
 
 # -- windows -------------------------------------------------------------------------------------
-def draw_windows(rng: np.random.Generator, n: int, steps: int, p: int) -> np.ndarray:
-    """(trajectory, start) of every window of one epoch, shuffled: offsets ``s ∈ [0, p]``."""
-    offsets = rng.integers(0, p + 1, size=n)
+def draw_windows(rng: np.random.Generator, n: int, steps: int, p: int, mode: str = "all") -> np.ndarray:
+    """(trajectory, start) of the windows of one epoch, shuffled: offsets ``s ∈ [0, p]``;
+    ``mode = "all"`` cuts every trajectory into the windows ``s, s+p, …``, ``"one"`` takes the
+    window at ``s`` only."""
+    offsets = rng.integers(0, min(p, steps - p) + 1, size=n)
+    if mode == "one":
+        pairs = np.stack([np.arange(n), offsets], axis=1)
+        return pairs[rng.permutation(n)]
     j = np.arange(steps // p + 1)
     starts = offsets[:, None] + p * j[None, :]
     valid = starts + p <= steps
@@ -168,7 +174,7 @@ def total_loss(terms: Dict[str, torch.Tensor], model: DeepKoopman, cfg: Dict, wi
     loss = lc["alpha"] * terms["lp"] + lc["beta"] * terms["ll"] + lc["gamma"] * terms["lr"]
     out = dict(terms)
     zero = loss * 0.0
-    out["l2"] = model.l2() if with_reg and lc["mu"] > 0 else zero
+    out["l2"] = model.l2(lc["l2"]) if with_reg and lc["mu"] > 0 else zero
     out["rho_pen"] = zero
     if with_reg:
         loss = loss + lc["mu"] * out["l2"]
@@ -180,15 +186,11 @@ def total_loss(terms: Dict[str, torch.Tensor], model: DeepKoopman, cfg: Dict, wi
 
 
 # -- validation ----------------------------------------------------------------------------------
-def wrap(a: torch.Tensor) -> torch.Tensor:
-    """Angles to (−π, π]."""
-    return torch.remainder(a + math.pi, 2 * math.pi) - math.pi
-
-
 @torch.no_grad()
 def rollout_metrics(model: DeepKoopman, x: torch.Tensor, u: torch.Tensor, horizon: int = 25, chunk: int = 1000) -> Dict[str, float]:
     """Open-loop RMSE over whole trajectories from ``x₀`` (Table 3's metric: heading, also X, Y)
-    and over ``horizon``-step windows from the true state every ``horizon`` steps."""
+    and over ``horizon``-step windows from the true state every ``horizon`` steps. The heading
+    error is not wrapped (as in ``koopman::eval``: the data's heading is continuous)."""
     sq = torch.zeros(3, dtype=torch.float64)
     sq_h = torch.zeros(3, dtype=torch.float64)
     count = 0
@@ -198,7 +200,6 @@ def rollout_metrics(model: DeepKoopman, x: torch.Tensor, u: torch.Tensor, horizo
         xb, ub = x[i : i + chunk], u[i : i + chunk]
         pred = model.predict(xb[:, 0], ub)
         err = pred[:, 1:] - xb[:, 1:]
-        err = torch.cat([err[..., :2], wrap(err[..., 2:])], dim=-1)
         sq += (err.double() ** 2).sum(dim=(0, 1)).cpu()
         count += err.shape[0] * err.shape[1]
         if steps >= horizon:
@@ -206,7 +207,6 @@ def rollout_metrics(model: DeepKoopman, x: torch.Tensor, u: torch.Tensor, horizo
             xw, uw = gather(xb, ub, pairs, horizon)
             pw = model.predict(xw[:, 0], uw)
             ew = pw[:, 1:] - xw[:, 1:]
-            ew = torch.cat([ew[..., :2], wrap(ew[..., 2:])], dim=-1)
             sq_h += (ew.double() ** 2).sum(dim=(0, 1)).cpu()
             count_h += ew.shape[0] * ew.shape[1]
     rmse = (sq / max(count, 1)).sqrt()
@@ -400,6 +400,7 @@ def train(
     checkpoint = None
     if resume:
         checkpoint = load_checkpoint(paths.checkpoint)
+        checkpoint["config"] = config_mod.upgrade(checkpoint["config"])
         diff = config_mod.differences(checkpoint["config"], cfg)
         if diff:
             raise TrainError(
@@ -477,7 +478,9 @@ def train(
         while state.epoch < oc["max_epochs"] and not state.finished:
             epoch = state.epoch + 1
             t0 = time.perf_counter()
-            pairs = torch.as_tensor(draw_windows(rng, x_train.shape[0], u_train.shape[1], p), device=device)
+            pairs = torch.as_tensor(
+                draw_windows(rng, x_train.shape[0], u_train.shape[1], p, cfg["loss"]["windows"]), device=device
+            )
             nb = math.ceil(pairs.shape[0] / oc["batch_size"])
             sums = {k: 0.0 for k in LOSS_KEYS}
             seen = 0
@@ -499,9 +502,9 @@ def train(
                 for k in LOSS_KEYS:
                     sums[k] += float(terms[k].detach()) * b
                 seen += b
-                if not math.isfinite(float(terms["loss"])):
+                if not math.isfinite(float(terms["loss"].detach())):
                     raise TrainError(
-                        f"epoch {epoch}: the loss became {float(terms['loss'])} (lower `optim.lr` or set `optim.grad_clip`)"
+                        f"epoch {epoch}: the loss became {float(terms['loss'].detach())} (lower `optim.lr` or set `optim.grad_clip`)"
                     )
                 if bar is not None:
                     bar.update(1)
@@ -618,7 +621,7 @@ def train(
 def load_trained(run_dir: str, which: str = "best") -> DeepKoopman:
     """The PyTorch model of a run's checkpoint (``best`` or ``last``), in float64 on the CPU."""
     ck = load_checkpoint(os.path.join(run_dir, CHECKPOINT))
-    model = DeepKoopman(ck["config"]["model"], ck["stats"]).to(torch.float64)
+    model = DeepKoopman(config_mod.upgrade(ck["config"])["model"], ck["stats"]).to(torch.float64)
     sd = ck["state"]["best_state"] if which == "best" and ck["state"]["best_state"] is not None else ck["model"]
     model.load_state_dict({k: v.to(torch.float64) if v.is_floating_point() else v for k, v in sd.items()})
     return model.eval()

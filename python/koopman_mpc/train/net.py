@@ -162,10 +162,14 @@ class DeepKoopman(nn.Module):
         zs = torch.cat([z0[:, None], self.rollout_lifted(z0, u)], dim=1)
         return self.decode(zs)
 
-    def l2(self) -> torch.Tensor:
-        """``‖φe‖² + ‖φd‖²`` (eq. 17), over the weight matrices."""
+    def l2(self, reduction: str = "sum") -> torch.Tensor:
+        """``‖φe‖² + ‖φd‖²`` (eq. 17) over the weight matrices; ``reduction = "mean"`` divides by
+        the number of weights (a per-weight average, so that ``μ = 1`` does not swamp the fit)."""
         ws = self.encoder.weights() + (self.decoder.weights() if self.decoder is not None else [])
-        return sum((w * w).sum() for w in ws)  # type: ignore[return-value]
+        total = sum((w * w).sum() for w in ws)
+        if reduction == "mean":
+            total = total / sum(w.numel() for w in ws)
+        return total  # type: ignore[return-value]
 
     @torch.no_grad()
     def spectral_radius(self) -> float:
