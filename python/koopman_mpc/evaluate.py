@@ -4,7 +4,7 @@ Figs. 4–6.
 Table 3: heading RMSE (eq. 49) of the open-loop prediction over each test trajectory (from its
 first state, under its recorded inputs, every step decoded; ``koopman::eval``), also X, Y and
 the RMSE over the first ``--short-horizon`` steps (the MPC's horizon). Rows: the local
-linearization of the nominal model at the origin, EDMD fitted on the training split (the
+linearization of the nominal model at the origin and the mean training input, EDMD fitted on the training split (the
 ``koopman`` crate's default dictionary, or ``--edmd-config``), and each ``--model NAME=PATH``.
 
 Figure: the double lane change (the paper's "double-shift"): the true plant and every model
@@ -93,34 +93,34 @@ def lane_change_figure(models: List[Tuple[str, KoopmanModel]], dt: float, durati
     truth = plant.rollout(x0, u)
     t = ref["t"]
     preds = {name: m.rollout(x0, u) for name, m in models}
-    fig, ax = plt.subplots(3, 1, figsize=(9, 10), sharex=True)
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    fig, ax = plt.subplots(4, 1, figsize=(9, 12), sharex=True)
     ax[0].plot(t, truth[:, 2], "k", lw=2, label="true (plant)")
-    for name, p in preds.items():
-        ax[0].plot(t, p[:, 2], "--", label=name)
-    ax[0].set_ylabel("heading θ (rad)")
-    ax[0].set_title("Fig. 4: heading, double lane change (open loop from the same state and inputs)")
-    ax[0].legend(fontsize=8)
-    ax[1].plot(t[:-1], u[:, 1], "k", label="steering δ (applied to all)")
-    ax[1].plot(t[:-1], plant_applied(plant, u), "k:", label="after saturation")
-    ax[1].set_ylabel("δ (rad)")
-    ax[1].set_title("Fig. 5: front wheel steering angle")
-    ax[1].legend(fontsize=8)
+    ax[1].plot(t[:-1], u[:, 1], "k", label="steering δ (the same for every model)")
     scores = {}
-    for name, p in preds.items():
+    for i, (name, p) in enumerate(preds.items()):
+        c = colors[i % len(colors)]
         e = p - truth
-        ax[2].plot(t, e[:, 2], label=f"{name} θ")
-        ax[2].plot(t, np.hypot(e[:, 0], e[:, 1]), ":", label=f"{name} |(X, Y)|")
+        ax[0].plot(t, p[:, 2], "--", color=c, label=name)
+        ax[2].plot(t, e[:, 2], color=c, label=name)
+        ax[3].semilogy(t[1:], np.maximum(np.hypot(e[1:, 0], e[1:, 1]), 1e-6), color=c, label=name)
         scores[name] = float(np.sqrt(np.mean(e[1:, 2] ** 2)))
-    ax[2].set_ylabel("error (rad, m)")
-    ax[2].set_xlabel("t (s)")
-    ax[2].set_title("Fig. 6: modelling errors")
-    ax[2].legend(fontsize=7, ncol=2)
+    ax[0].set_ylabel("heading θ (rad)")
+    ax[0].set_title(f"Fig. 4: heading over the double lane change (open loop, dt = {dt} s)")
+    ax[1].set_ylabel("δ (rad)")
+    ax[1].set_title("Fig. 5: front wheel steering angle (feed-forward of the reference)")
+    ax[2].set_ylabel("θ̂ − θ (rad)")
+    ax[2].set_title("Fig. 6: modelling errors, heading")
+    ax[3].set_ylabel("|(X̂, Ŷ) − (X, Y)| (m)")
+    ax[3].set_title("Fig. 6 (cont.): position error")
+    ax[3].set_xlabel("t (s)")
     for a in ax:
         a.grid(True, alpha=0.3)
+        a.legend(fontsize=8)
     fig.tight_layout()
     directory = os.path.dirname(os.path.abspath(path))
     os.makedirs(directory, exist_ok=True)
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=100)
     plt.close(fig)
     return scores
 
@@ -151,8 +151,9 @@ def main(argv: Optional[List[str]] = None) -> int:
         test = load_split(args.data, args.split)
         models: List[Tuple[str, KoopmanModel]] = []
         if not args.no_baselines:
-            models.append(("local linearization", linearize(dt=test.dt)))
             train = load_split(args.data, "train")
+            u0 = train.u.reshape(-1, 2).mean(axis=0)  # the mean training input, as `kmpc model fit`
+            models.append(("local linearization", linearize(u0=u0, dt=test.dt)))
             cfg = None
             if args.edmd_config:
                 with open(args.edmd_config) as f:

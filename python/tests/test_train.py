@@ -231,8 +231,10 @@ def test_cli_reports_bad_input_with_exit_status_2(tmp_path, small_dir):
 def test_ctrl_c_leaves_a_checkpoint_and_no_model_then_resume_finishes(tmp_path, small_dir):
     out = tmp_path / "m.safetensors"
     run = tmp_path / "m.safetensors.run"
-    args = ["--preset", "fast", "--data", small_dir, "--out", str(out), "--threads", "1", "--no-progress"]
-    p = subprocess.Popen([sys.executable, "-m", "koopman_mpc.train", *args, "--max-epochs", "400"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    conf = tmp_path / "long.toml"
+    conf.write_text('preset = "fast"\n[optim]\npatience = 100000\n')  # runs until interrupted
+    args = ["--config", str(conf), "--data", small_dir, "--out", str(out), "--threads", "1", "--no-progress"]
+    p = subprocess.Popen([sys.executable, "-m", "koopman_mpc.train", *args, "--max-epochs", "100000"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     deadline = time.time() + 120
     while time.time() < deadline and not (run / "losses.csv").exists():
         time.sleep(0.2)
