@@ -4,6 +4,8 @@ use clap::{Parser, Subcommand};
 pub mod dataset;
 pub mod eso;
 pub mod import;
+pub mod plant;
+pub mod replay;
 pub mod simulate;
 
 /// koopman-mpc: learn a lifted (Koopman) model of a wheeled robot from data and track a
@@ -25,6 +27,10 @@ pub enum Command {
     Eso(eso::EsoArgs),
     /// Drive the simulated robot open loop with a reference's feed-forward input; write a CSV.
     Simulate(simulate::SimulateArgs),
+    /// Run the simulated robot on the bus, beside kmpcd (real-time or lock-step).
+    Plant(plant::PlantArgs),
+    /// Summarize a kmpcd log (MCAP); export CSV, or re-run the controller to verify it.
+    Replay(replay::ReplayArgs),
     /// Turn logs of your own robot (CSV of states and inputs) into a data set.
     Import(import::ImportArgs),
 }
@@ -35,6 +41,8 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Dataset(args) => dataset::run(&args),
         Command::Eso(args) => eso::run(&args),
         Command::Simulate(args) => simulate::run(&args),
+        Command::Plant(args) => plant::run(&args),
+        Command::Replay(args) => replay::run(&args),
         Command::Import(args) => import::run(&args),
     }
 }

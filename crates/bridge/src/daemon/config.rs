@@ -5,8 +5,11 @@ use crate::bus::BusConfig;
 use anyhow::{Context, Result, bail};
 use apst_mpc::ControllerConfig;
 use serde::{Deserialize, Serialize};
-use sim::{BicycleParams, DisturbanceConfig, PlantConfig, ReferenceConfig, ReferenceTrajectory};
+use sim::{DisturbanceConfig, PlantConfig, ReferenceConfig, ReferenceTrajectory};
 use std::path::{Path, PathBuf};
+
+/// Names of the built-in models.
+pub const BUILTIN_MODELS: [&str; 3] = ["default", "paper-linear", "analytic"];
 
 /// Where the prediction model comes from.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -14,8 +17,10 @@ use std::path::{Path, PathBuf};
 pub struct ModelConfig {
     /// A model file (docs/model-format.md), relative to the configuration file's directory.
     pub path: Option<PathBuf>,
-    /// Without `path`: `"analytic"`, the analytic bilinear model of the nominal robot
-    /// (`apst_mpc::analytic::kinematic_bilinear`) with `harmonics` heading harmonics.
+    /// Without `path`, a model built into the binary: `"default"` (models/default.safetensors,
+    /// bilinear EDMD with the input map), `"paper-linear"` (models/paper-linear.safetensors,
+    /// the paper's input-linear model) or `"analytic"` (the analytic bilinear model of the
+    /// nominal robot, `apst_mpc::analytic::kinematic_bilinear`, with `harmonics` harmonics).
     pub builtin: String,
     /// Heading harmonics of the analytic model (5 gives the paper's `L = 13`).
     pub harmonics: u32,
@@ -25,7 +30,7 @@ impl Default for ModelConfig {
     fn default() -> Self {
         Self {
             path: None,
-            builtin: "analytic".into(),
+            builtin: "default".into(),
             harmonics: 5,
         }
     }
@@ -52,14 +57,10 @@ impl Default for ReferenceSection {
 }
 
 impl ReferenceSection {
-    /// The sampled reference, `x_r, u_r` at `t = k Ts`.
+    /// The sampled reference, `x_r, u_r` at `t = k Ts`, a horizon past `duration` — exactly
+    /// as `kmpc run` samples it, so that both runs track the same points.
     pub fn trajectory(&self, controller: &ControllerConfig) -> Result<ReferenceTrajectory> {
-        Ok(self.path.build()?.sample(
-            controller.ts,
-            self.duration,
-            &BicycleParams::nominal(),
-            &controller.limits,
-        )?)
+        crate::cli::run::reference_trajectory(&self.path, controller, self.duration)
     }
 }
 
@@ -320,9 +321,9 @@ impl DaemonConfig {
     /// Checks every table, naming the first bad field and its allowed range.
     pub fn validate(&self) -> Result<()> {
         self.bus.validate()?;
-        if self.model.path.is_none() && self.model.builtin != "analytic" {
+        if self.model.path.is_none() && !BUILTIN_MODELS.contains(&self.model.builtin.as_str()) {
             bail!(
-                "invalid `model.builtin` = {:?}: allowed \"analytic\" (or give `model.path`)",
+                "invalid `model.builtin` = {:?}: allowed {BUILTIN_MODELS:?} (or give `model.path`)",
                 self.model.builtin
             );
         }

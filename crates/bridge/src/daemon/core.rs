@@ -213,10 +213,7 @@ impl Core {
             self.command(CommandMode::Hold, u, s.stamp_ns, s.sequence, 0, out);
             return;
         }
-        out(Output::State {
-            msg: s,
-            accepted: true,
-        });
+        // logged before the state, so that a replay resets before stepping it
         if self.stale != Staleness::Fresh {
             let idle = now - self.last_state_at;
             self.incident(
@@ -229,6 +226,10 @@ impl Core {
             self.reset_tracker(s.stamp_ns, s.sequence, out);
             self.stale = Staleness::Fresh;
         }
+        out(Output::State {
+            msg: s,
+            accepted: true,
+        });
         self.last_sequence = Some(s.sequence);
         self.last_time = s.time;
         self.last_state_at = now;

@@ -27,6 +27,20 @@ pub fn load_model(config: &DaemonConfig) -> Result<(KoopmanModel, Vec<u8>)> {
                 .with_context(|| format!("invalid model file `{}`", path.display()))?;
             Ok((model, bytes))
         }
+        None if config.model.builtin == "default" => {
+            let bytes = include_bytes!("../../../../models/default.safetensors").to_vec();
+            Ok((
+                koopman::format::from_bytes(&bytes).context("built-in model `default`")?,
+                bytes,
+            ))
+        }
+        None if config.model.builtin == "paper-linear" => {
+            let bytes = include_bytes!("../../../../models/paper-linear.safetensors").to_vec();
+            Ok((
+                koopman::format::from_bytes(&bytes).context("built-in model `paper-linear`")?,
+                bytes,
+            ))
+        }
         None => {
             let model = apst_mpc::analytic::kinematic_bilinear(
                 config.model.harmonics,
@@ -212,33 +226,34 @@ pub fn run(config: &DaemonConfig, config_text: &str) -> Result<RunSummary> {
     let mut failure: Option<anyhow::Error> = None;
     loop {
         let result = waitset.wait_and_process_once(|id| {
-            let now = start.elapsed().as_secs_f64();
-            if id.has_event_from(&state_guard) {
+            let state_event = id.has_event_from(&state_guard);
+            if state_event {
                 states.drain_notifications();
-                loop {
-                    match states.receive() {
-                        Ok(Some(s)) => core.on_state(now, &s, &mut sink),
-                        Ok(None) => break,
-                        Err(e) => {
-                            failure = Some(e);
-                            return CallbackProgression::Stop;
-                        }
+            }
+            // states first, also on a tick: a slow step must not look like a silent plant
+            loop {
+                match states.receive() {
+                    Ok(Some(s)) => core.on_state(start.elapsed().as_secs_f64(), &s, &mut sink),
+                    Ok(None) => break,
+                    Err(e) => {
+                        failure = Some(e);
+                        return CallbackProgression::Stop;
                     }
                 }
-            } else if id.has_missed_deadline(&state_guard) {
-                core.on_tick(now, &mut sink);
-            } else if id.has_event_from(&tick_guard) {
-                core.on_tick(now, &mut sink);
-                if config.safety.detect_plant_death {
-                    match bus.node_census(&plant_name, true) {
-                        Ok((_, dead)) if dead > 0 => {
-                            core.on_plant_dead(now, &mut sink);
-                            // samples the dead plant left behind are not used
-                            let _ = states.discard_all();
-                        }
-                        Ok(_) => {}
-                        Err(e) => eprintln!("kmpcd: {e:#}"),
+            }
+            if state_event {
+                return CallbackProgression::Continue;
+            }
+            core.on_tick(start.elapsed().as_secs_f64(), &mut sink);
+            if id.has_event_from(&tick_guard) && config.safety.detect_plant_death {
+                match bus.node_census(&plant_name, true) {
+                    Ok((_, dead)) if dead > 0 => {
+                        core.on_plant_dead(start.elapsed().as_secs_f64(), &mut sink);
+                        // samples the dead plant left behind are not used
+                        let _ = states.discard_all();
                     }
+                    Ok(_) => {}
+                    Err(e) => eprintln!("kmpcd: {e:#}"),
                 }
             }
             CallbackProgression::Continue

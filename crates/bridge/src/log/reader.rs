@@ -14,19 +14,29 @@ use mcap::records::Record;
 use std::collections::BTreeMap;
 use std::path::Path;
 
+/// Where a message sits in the log: the writer's message counter (the order of writing) and
+/// the log time (wall clock, ns).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub struct Stamp {
+    /// MCAP message sequence: the writer numbers every message it writes.
+    pub seq: u32,
+    /// MCAP log time (ns since the UNIX epoch).
+    pub log_ns: u64,
+}
+
 /// Everything in a log, by channel.
 #[derive(Debug, Default, Clone)]
 pub struct LogContents {
     /// States with their log times.
-    pub states: Vec<(u64, LoggedState)>,
+    pub states: Vec<(Stamp, LoggedState)>,
     /// Commands.
-    pub commands: Vec<(u64, Command)>,
+    pub commands: Vec<(Stamp, Command)>,
     /// Reference points.
-    pub references: Vec<(u64, ReferencePoint)>,
+    pub references: Vec<(Stamp, ReferencePoint)>,
     /// Controller steps.
-    pub steps: Vec<(u64, LoggedStep)>,
+    pub steps: Vec<(Stamp, LoggedStep)>,
     /// Faults and events, in order.
-    pub incidents: Vec<(u64, Incident)>,
+    pub incidents: Vec<(Stamp, Incident)>,
     /// Messages per topic (every channel, including the derived ones).
     pub messages: BTreeMap<String, u64>,
     /// Schema name of each topic.
@@ -41,6 +51,8 @@ pub struct LogContents {
     pub truncated: Option<String>,
     /// Messages that could not be parsed (topic: error), at most a few.
     pub parse_errors: Vec<String>,
+    /// The last `/log/stats` message: `(records, dropped)`.
+    pub last_stats: Option<(u64, u64)>,
 }
 
 impl LogContents {
@@ -108,6 +120,10 @@ pub fn read_bytes(bytes: &[u8]) -> Result<LogContents> {
                 };
                 *out.messages.entry(topic.clone()).or_default() += 1;
                 let t = header.log_time;
+                let stamp = Stamp {
+                    seq: header.sequence,
+                    log_ns: t,
+                };
                 out.log_time_range = Some(match out.log_time_range {
                     None => (t, t),
                     Some((a, b)) => (a.min(t), b.max(t)),
@@ -115,12 +131,17 @@ pub fn read_bytes(bytes: &[u8]) -> Result<LogContents> {
                 let parsed: Result<()> = (|| {
                     let v: serde_json::Value = serde_json::from_slice(&data)?;
                     match topic.as_str() {
-                        schemas::STATE => out.states.push((t, parse_state(&v)?)),
-                        schemas::COMMAND => out.commands.push((t, parse_command(&v)?)),
-                        schemas::REFERENCE => out.references.push((t, parse_reference(&v)?)),
-                        schemas::STEP => out.steps.push((t, parse_step(&v)?)),
+                        schemas::STATE => out.states.push((stamp, parse_state(&v)?)),
+                        schemas::COMMAND => out.commands.push((stamp, parse_command(&v)?)),
+                        schemas::REFERENCE => out.references.push((stamp, parse_reference(&v)?)),
+                        schemas::STEP => out.steps.push((stamp, parse_step(&v)?)),
                         schemas::FAULTS | schemas::EVENTS => {
-                            out.incidents.push((t, parse_incident(&v)?))
+                            out.incidents.push((stamp, parse_incident(&v)?))
+                        }
+                        schemas::LOG_STATS => {
+                            let n =
+                                |k: &str| v.get(k).and_then(serde_json::Value::as_u64).unwrap_or(0);
+                            out.last_stats = Some((n("records"), n("dropped")));
                         }
                         _ => {}
                     }

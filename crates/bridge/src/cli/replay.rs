@@ -1,0 +1,522 @@
+//! `kmpc replay LOG.mcap`: what a daemon run did, from its log; CSV export, a plot, and
+//! `--verify`, which re-runs the controller on the logged states.
+use crate::bus::messages::CommandMode;
+use crate::daemon::config::DaemonConfig;
+use crate::daemon::incident::IncidentKind;
+use crate::daemon::run::build_tracker;
+use crate::log::reader::{LogContents, Stamp};
+use crate::log::{CONFIG_ATTACHMENT, MODEL_ATTACHMENT};
+use anyhow::{Context, Result, bail};
+use apst_mpc::closed_loop::{Metrics, StepRecord, metrics};
+use clap::Args;
+use serde::Serialize;
+use sim::{State, wrap_angle};
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+/// Options of `kmpc replay`.
+#[derive(Debug, Args)]
+#[command(
+    about = "Summarize a kmpcd log (MCAP); export CSV, plot, or re-run the controller to verify it",
+    long_about = "Reads an MCAP log written by kmpcd — also one cut short by a crash, up to its \
+                  last complete chunk (with a warning) — and prints the duration, the messages \
+                  per channel, the tracking error (world frame, like `kmpc run`), the solves \
+                  and their solve-time percentiles, and the faults. --verify rebuilds the \
+                  controller from the configuration and model attached to the log, feeds it \
+                  the logged states in order (with the logged controller resets) and checks \
+                  that every logged control command is reproduced bit for bit."
+)]
+pub struct ReplayArgs {
+    /// The log file.
+    pub log: PathBuf,
+    /// Print the summary as JSON.
+    #[arg(long)]
+    pub json: bool,
+    /// Write states.csv, commands.csv, steps.csv and incidents.csv into this directory.
+    #[arg(long)]
+    pub csv: Option<PathBuf>,
+    /// Plot the track, the position error, the solves and their horizon, and the solve times
+    /// to this PNG file.
+    #[arg(long)]
+    pub plot: Option<PathBuf>,
+    /// Re-run the controller on the logged states; fail unless every command is reproduced.
+    #[arg(long)]
+    pub verify: bool,
+    /// Metrics marked "settled" ignore t < this (s), like `kmpc run`.
+    #[arg(long, default_value_t = 5.0)]
+    pub settle_time: f64,
+}
+
+/// The result of `--verify`.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct Verification {
+    /// Control commands compared.
+    pub commands_checked: usize,
+    /// Controller steps whose report was compared (timing fields excluded).
+    pub steps_checked: usize,
+    /// Differences found (the first few are listed).
+    pub mismatches: usize,
+    /// The first differences.
+    pub first_mismatches: Vec<String>,
+    /// Controller resets replayed.
+    pub resets: usize,
+    /// True when every control command and step report was reproduced.
+    pub passed: bool,
+}
+
+/// The summary of a log.
+#[derive(Debug, Clone, Serialize)]
+pub struct ReplaySummary {
+    /// The file.
+    pub log: PathBuf,
+    /// First to last message (s).
+    pub duration: f64,
+    /// Messages per channel.
+    pub messages: BTreeMap<String, u64>,
+    /// Set when the log was cut short.
+    pub truncated: Option<String>,
+    /// Records the writer dropped (from the final metadata, else its last counter).
+    pub dropped: Option<u64>,
+    /// Tracking and solver metrics over the controlled states (as `kmpc run` computes them).
+    pub metrics: Metrics,
+    /// Commands by mode.
+    pub commands: BTreeMap<String, usize>,
+    /// Faults by kind.
+    pub faults: BTreeMap<String, usize>,
+    /// Events by kind.
+    pub events: BTreeMap<String, usize>,
+    /// `--verify`'s result.
+    pub verification: Option<Verification>,
+}
+
+/// Pairs each logged step with its state and reference: the records `kmpc run` would make.
+pub fn step_records(log: &LogContents) -> Vec<StepRecord> {
+    let mut records = Vec::with_capacity(log.steps.len());
+    let mut states = log.states.iter().filter(|(_, s)| s.accepted).peekable();
+    for ((stamp, step), (_, r)) in log.steps.iter().zip(&log.references) {
+        // the state of a step is the last accepted state with its sequence written before it
+        let mut state = None;
+        while let Some((s_stamp, s)) = states.peek() {
+            if s_stamp.seq > stamp.seq {
+                break;
+            }
+            if s.msg.sequence == step.state_sequence {
+                state = Some(s.msg);
+            }
+            states.next();
+        }
+        let Some(s) = state else { continue };
+        let (dx, dy) = (s.x - r.x, s.y - r.y);
+        let (sn, cs) = r.theta.sin_cos();
+        records.push(StepRecord {
+            t: s.time,
+            state: [s.x, s.y, s.theta],
+            reference: [r.x, r.y, r.theta],
+            error: [dx, dy, wrap_angle(s.theta - r.theta)],
+            cross_track: -sn * dx + cs * dy,
+            true_disturbance: [0.0; 3],
+            report: step.report,
+        });
+    }
+    records
+}
+
+/// Summarizes a log.
+pub fn summarize(path: &Path, log: &LogContents, settle_time: f64) -> ReplaySummary {
+    let mut commands = BTreeMap::new();
+    for (_, c) in &log.commands {
+        let mode = match CommandMode::from_u64(c.mode) {
+            CommandMode::Control => "control",
+            CommandMode::Hold => "hold",
+            CommandMode::Stop => "stop",
+        };
+        *commands.entry(mode.to_string()).or_insert(0) += 1;
+    }
+    let (mut faults, mut events) = (BTreeMap::new(), BTreeMap::new());
+    for (_, i) in &log.incidents {
+        let map = if i.kind.is_fault() {
+            &mut faults
+        } else {
+            &mut events
+        };
+        *map.entry(i.kind.name().to_string()).or_insert(0) += 1;
+    }
+    let dropped = log
+        .metadata
+        .get("kmpc.log_stats")
+        .and_then(|m| m.get("dropped"))
+        .and_then(|d| d.parse().ok())
+        .or(log.last_stats.map(|(_, d)| d));
+    ReplaySummary {
+        log: path.to_path_buf(),
+        duration: log.duration(),
+        messages: log.messages.clone(),
+        truncated: log.truncated.clone(),
+        dropped,
+        metrics: metrics(&step_records(log), settle_time),
+        commands,
+        faults,
+        events,
+        verification: None,
+    }
+}
+
+enum Item<'a> {
+    State(&'a crate::log::record::LoggedState),
+    Reset,
+    Command(&'a crate::bus::Command),
+    Step(&'a crate::log::record::LoggedStep),
+}
+
+/// Re-runs the controller of the log on its states (module docs).
+pub fn verify(log: &LogContents) -> Result<Verification> {
+    let text = log
+        .attachment_text(CONFIG_ATTACHMENT)
+        .context("the log has no configuration attachment")?;
+    let config =
+        DaemonConfig::from_toml(&text, Path::new("/")).context("the attached configuration")?;
+    let model_bytes = log
+        .attachments
+        .get(MODEL_ATTACHMENT)
+        .context("the log has no model attachment")?;
+    let model = koopman::format::from_bytes(model_bytes).context("the attached model")?;
+    let mut tracker = build_tracker(&config, model)?;
+    let limits = config.controller.limits;
+
+    let mut items: Vec<(Stamp, Item)> = Vec::new();
+    items.extend(
+        log.states
+            .iter()
+            .filter(|(_, s)| s.accepted)
+            .map(|(t, s)| (*t, Item::State(s))),
+    );
+    items.extend(
+        log.incidents
+            .iter()
+            .filter(|(_, i)| i.kind == IncidentKind::ControllerReset)
+            .map(|(t, _)| (*t, Item::Reset)),
+    );
+    items.extend(log.commands.iter().map(|(t, c)| (*t, Item::Command(c))));
+    items.extend(log.steps.iter().map(|(t, s)| (*t, Item::Step(s))));
+    items.sort_by_key(|(t, _)| t.seq);
+
+    let mut v = Verification::default();
+    let note = |v: &mut Verification, what: String| {
+        v.mismatches += 1;
+        if v.first_mismatches.len() < 5 {
+            v.first_mismatches.push(what);
+        }
+    };
+    let mut expected: Option<(u64, [f64; 2], apst_mpc::StepReport)> = None;
+    for (_, item) in &items {
+        match item {
+            Item::Reset => {
+                tracker.reset();
+                v.resets += 1;
+            }
+            Item::State(s) => {
+                let x = State::new(s.msg.x, s.msg.y, s.msg.theta);
+                let report = tracker.step(s.msg.sequence as usize, &x)?;
+                let c = limits.clamp(&sim::Input::new(report.u[0], report.u[1]));
+                expected = Some((s.msg.sequence, [c[0], c[1]], report));
+            }
+            Item::Command(c) if CommandMode::from_u64(c.mode) == CommandMode::Control => {
+                v.commands_checked += 1;
+                match expected {
+                    Some((seq, u, _)) if seq == c.state_sequence => {
+                        if u[0].to_bits() != c.v.to_bits() || u[1].to_bits() != c.delta.to_bits() {
+                            note(
+                                &mut v,
+                                format!(
+                                    "state {seq}: logged command ({:e}, {:e}), re-run gives ({:e}, {:e})",
+                                    c.v, c.delta, u[0], u[1]
+                                ),
+                            );
+                        }
+                    }
+                    _ => note(
+                        &mut v,
+                        format!(
+                            "command {} answers state {} that was not re-run",
+                            c.sequence, c.state_sequence
+                        ),
+                    ),
+                }
+            }
+            Item::Command(_) => {}
+            Item::Step(step) => {
+                v.steps_checked += 1;
+                match &expected {
+                    Some((seq, _, r)) if *seq == step.state_sequence => {
+                        let mut a = step.report;
+                        let mut b = *r;
+                        for x in [&mut a, &mut b] {
+                            x.solve_time = 0.0;
+                            x.solver_time = 0.0;
+                        }
+                        // compare through the log's text form: both sides as JSON values
+                        let (ja, jb) = (serde_json::to_value(a)?, serde_json::to_value(b)?);
+                        if ja != jb {
+                            note(
+                                &mut v,
+                                format!(
+                                    "state {seq}: logged step {ja} differs from the re-run {jb}"
+                                ),
+                            );
+                        }
+                    }
+                    _ => note(
+                        &mut v,
+                        format!(
+                            "step of state {} without a re-run state",
+                            step.state_sequence
+                        ),
+                    ),
+                }
+            }
+        }
+    }
+    v.passed = v.mismatches == 0 && v.commands_checked > 0;
+    Ok(v)
+}
+
+fn write_csv(dir: &Path, log: &LogContents) -> Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create `{}`", dir.display()))?;
+    let mut s = String::from("log_ns,stamp_ns,sequence,time,x,y,theta,v,delta,flags,accepted\n");
+    for (t, st) in &log.states {
+        let m = &st.msg;
+        let _ = writeln!(
+            s,
+            "{},{},{},{},{},{},{},{},{},{},{}",
+            t.log_ns,
+            m.stamp_ns,
+            m.sequence,
+            m.time,
+            m.x,
+            m.y,
+            m.theta,
+            m.v,
+            m.delta,
+            m.flags,
+            st.accepted
+        );
+    }
+    crate::atomic_file::write_atomic(&dir.join("states.csv"), s.as_bytes())?;
+    let mut s = String::from("log_ns,stamp_ns,sequence,state_sequence,v,delta,mode,flags\n");
+    for (t, c) in &log.commands {
+        let _ = writeln!(
+            s,
+            "{},{},{},{},{},{},{},{}",
+            t.log_ns, c.stamp_ns, c.sequence, c.state_sequence, c.v, c.delta, c.mode, c.flags
+        );
+    }
+    crate::atomic_file::write_atomic(&dir.join("commands.csv"), s.as_bytes())?;
+    let mut s = String::from(
+        "log_ns,stamp_ns,state_sequence,k,solved,trigger,horizon,interval,solver_status,iterations,solve_time,cost,fallback,x_ref,y_ref,theta_ref,d_x,d_y,d_theta\n",
+    );
+    for ((t, st), (_, r)) in log.steps.iter().zip(&log.references) {
+        let p = &st.report;
+        let d = p.disturbance.unwrap_or([f64::NAN; 3]);
+        let name = |v: serde_json::Value| v.as_str().map(str::to_string).unwrap_or_default();
+        let _ = writeln!(
+            s,
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            t.log_ns,
+            st.stamp_ns,
+            st.state_sequence,
+            p.k,
+            p.solved,
+            name(serde_json::to_value(p.trigger)?),
+            p.horizon,
+            p.interval,
+            name(serde_json::to_value(p.solver_status)?),
+            p.iterations,
+            p.solve_time,
+            p.cost.unwrap_or(f64::NAN),
+            p.fallback.is_some(),
+            r.x,
+            r.y,
+            r.theta,
+            d[0],
+            d[1],
+            d[2]
+        );
+    }
+    crate::atomic_file::write_atomic(&dir.join("steps.csv"), s.as_bytes())?;
+    let mut s = String::from("log_ns,kind,fault,stamp_ns,state_sequence,value\n");
+    for (t, i) in &log.incidents {
+        let _ = writeln!(
+            s,
+            "{},{},{},{},{},{}",
+            t.log_ns,
+            i.kind.name(),
+            i.kind.is_fault(),
+            i.stamp_ns,
+            i.state_sequence,
+            i.value
+        );
+    }
+    crate::atomic_file::write_atomic(&dir.join("incidents.csv"), s.as_bytes())?;
+    Ok(())
+}
+
+/// The figure of `kmpc run`, from the log: the reference is the logged one.
+fn plot(png: &Path, path: &Path, log: &LogContents, summary: &ReplaySummary) -> Result<()> {
+    use crate::cli::run::{error_panel, solve_time_panel, track_panel, trigger_panel};
+    let records = step_records(log);
+    let final_state = records.last().map(|r| r.state).unwrap_or([0.0; 3]);
+    let run = apst_mpc::ClosedLoopRun {
+        records,
+        final_state,
+        metrics: summary.metrics,
+    };
+    let reference = sim::ReferenceTrajectory {
+        dt: 0.0,
+        points: log
+            .references
+            .iter()
+            .map(|(_, r)| sim::ReferencePoint {
+                t: r.time,
+                state: State::new(r.x, r.y, r.theta),
+                input: sim::Input::new(r.v, r.delta),
+                curvature: r.curvature,
+            })
+            .collect(),
+    };
+    let runs = [("kmpcd", &run)];
+    let panels = [
+        track_panel("track", &reference, reference.points.len(), &runs),
+        error_panel("position error", &runs),
+        trigger_panel("solves (dots) and their horizon", &runs),
+        solve_time_panel("optimization time per solve", &runs),
+    ];
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    crate::plot::save(
+        png,
+        &format!("kmpc replay: {name}"),
+        &panels,
+        (2, 2),
+        (620, 440),
+    )
+}
+
+fn print_summary(s: &ReplaySummary) {
+    let m = &s.metrics;
+    println!("log        {}", s.log.display());
+    println!("duration   {:.3} s", s.duration);
+    println!(
+        "messages   {}",
+        s.messages
+            .iter()
+            .map(|(k, v)| format!("{k} {v}"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+    println!(
+        "commands   {}",
+        s.commands
+            .iter()
+            .map(|(k, v)| format!("{k} {v}"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+    println!(
+        "tracking   {} steps: max |x_e| {:.4} m, max |y_e| {:.4} m, RMSE {:.4} m (settled after {} s: {:.4} / {:.4} / {:.4} m)",
+        m.steps,
+        m.max_abs_xe,
+        m.max_abs_ye,
+        m.rmse_position,
+        m.settle_time,
+        m.max_abs_xe_settled,
+        m.max_abs_ye_settled,
+        m.rmse_position_settled
+    );
+    println!(
+        "solves     {} ({} attempts, {} fallbacks), total {:.1} ms, p50 {:.3} ms, p99 {:.3} ms, mean horizon {:.1}",
+        m.solves,
+        m.solve_attempts,
+        m.fallbacks,
+        m.total_solve_time * 1e3,
+        m.p50_solve_time * 1e3,
+        m.p99_solve_time * 1e3,
+        m.mean_horizon
+    );
+    let faults = if s.faults.is_empty() {
+        "none".to_string()
+    } else {
+        s.faults
+            .iter()
+            .map(|(k, v)| format!("{k} {v}"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    println!("faults     {faults}");
+    println!(
+        "events     {}",
+        s.events
+            .iter()
+            .map(|(k, v)| format!("{k} {v}"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+    match s.dropped {
+        Some(d) => println!("log drops  {d}"),
+        None => println!("log drops  unknown"),
+    }
+    if let Some(v) = &s.verification {
+        println!(
+            "verify     {}: {} commands and {} steps re-run ({} resets), {} mismatches",
+            if v.passed { "PASSED" } else { "FAILED" },
+            v.commands_checked,
+            v.steps_checked,
+            v.resets,
+            v.mismatches
+        );
+        for m in &v.first_mismatches {
+            println!("           {m}");
+        }
+    }
+}
+
+/// Runs `kmpc replay`.
+pub fn run(args: &ReplayArgs) -> Result<()> {
+    let log = crate::log::read(&args.log)?;
+    if let Some(t) = &log.truncated {
+        eprintln!(
+            "warning: {}: the log is truncated ({t}); read up to its last complete chunk",
+            args.log.display()
+        );
+    }
+    for e in &log.parse_errors {
+        eprintln!("warning: {}: unreadable message: {e}", args.log.display());
+    }
+    let mut summary = summarize(&args.log, &log, args.settle_time);
+    if args.verify {
+        summary.verification = Some(verify(&log)?);
+    }
+    if let Some(dir) = &args.csv {
+        write_csv(dir, &log)?;
+    }
+    if let Some(png) = &args.plot {
+        plot(png, &args.log, &log, &summary)?;
+    }
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&summary)?);
+    } else {
+        print_summary(&summary);
+    }
+    if let Some(v) = &summary.verification {
+        if !v.passed {
+            bail!(
+                "verification failed: {} mismatches in {} commands",
+                v.mismatches,
+                v.commands_checked
+            );
+        }
+    }
+    Ok(())
+}
