@@ -5,6 +5,7 @@ The native extension (``koopman_mpc._native``, Rust through pyo3) runs the same 
 
 * :mod:`koopman_mpc.sim` — the simulated robot, references and the paper's data set;
 * :mod:`koopman_mpc.eso` — the extended state observer and the ``(CB)†`` compensator;
+* :mod:`koopman_mpc.mpc` — the (APST-)MPC controller and its closed-loop runner;
 * :class:`KoopmanModel` — every lifted model kind (linearization, EDMD, bilinear EDMD, deep
   Koopman): lift, step, output, decode, rollout; load/save in the model file format
   (docs/model-format.md).
@@ -19,7 +20,7 @@ shape or dtype raise :class:`ValueError` naming the argument.
 
 from __future__ import annotations
 
-from . import eso, sim
+from . import eso, mpc, sim
 from ._native import (
     KmpcError,
     KoopmanModel,
@@ -43,5 +44,6 @@ __all__ = [
     "fit_edmd",
     "linearize",
     "eso",
+    "mpc",
     "sim",
 ]

@@ -163,3 +163,26 @@ class Compensator:
     def cancelled(self, d_hat: ArrayLike) -> npt.NDArray[np.float64]: ...
     @property
     def rank(self) -> int: ...
+
+class MpcError(KmpcError):
+    """An error of the ``apst_mpc`` crate."""
+
+class Controller:
+    """Periodic MPC or APST-MPC on a lifted model (``apst_mpc::Controller``)."""
+
+    def __init__(self, model: KoopmanModel, config: Config = None) -> None: ...
+    def step(self, k: int, x: ArrayLike, x_r: ArrayLike, u_r: ArrayLike) -> Dict[str, Any]: ...
+    def reset(self) -> None: ...
+    @property
+    def horizon(self) -> int: ...
+    @property
+    def config(self) -> Dict[str, Any]: ...
+
+def run_closed_loop(
+    model: KoopmanModel,
+    reference: Union[str, Mapping[str, Any], ArrayLike, None] = None,
+    config: Config = None,
+    run: Config = None,
+    plant: Config = None,
+    disturbance: Config = None,
+) -> Dict[str, Any]: ...

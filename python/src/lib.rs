@@ -16,6 +16,7 @@ mod errors;
 mod eso_py;
 mod fit_py;
 mod model_py;
+mod mpc_py;
 mod sim_py;
 
 use pyo3::prelude::*;
@@ -32,5 +33,6 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     model_py::register(m)?;
     fit_py::register(m)?;
     eso_py::register(m)?;
+    mpc_py::register(m)?;
     Ok(())
 }

@@ -210,6 +210,29 @@ fn reference_config(spec: &Bound<'_, PyAny>) -> PyResult<ReferenceConfig> {
     Ok(ReferenceConfig::Points { points })
 }
 
+/// A sampled reference from the arguments of [`reference`].
+pub fn reference_trajectory(
+    spec: &Bound<'_, PyAny>,
+    dt: f64,
+    duration: f64,
+    nominal: Option<&Bound<'_, PyAny>>,
+    limits: Option<&Bound<'_, PyAny>>,
+) -> PyResult<sim::ReferenceTrajectory> {
+    let config = reference_config(spec)?;
+    let nominal: BicycleParams = match nominal {
+        Some(n) if !n.is_none() => parse_config(n, "nominal")?,
+        _ => BicycleParams::nominal(),
+    };
+    nominal.validate("nominal").map_err(sim_err)?;
+    let limits: InputLimits = config_arg(limits, "limits")?;
+    limits.validate().map_err(sim_err)?;
+    config
+        .build()
+        .map_err(sim_err)?
+        .sample(dt, duration, &nominal, &limits)
+        .map_err(sim_err)
+}
+
 /// `reference(spec, dt, duration, nominal=None, limits=None)`: samples a reference at `dt`
 /// for `t ∈ [0, duration]`. `spec` is a name (`circle`, `double-lane-change`, `square`,
 /// `figure-eight`), `csv:PATH`, a `ReferenceConfig` dict (`kind = ...`) or points `(K, 3)` of
@@ -224,19 +247,7 @@ pub fn reference<'py>(
     nominal: Option<&Bound<'py, PyAny>>,
     limits: Option<&Bound<'py, PyAny>>,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let config = reference_config(spec)?;
-    let nominal: BicycleParams = match nominal {
-        Some(n) if !n.is_none() => parse_config(n, "nominal")?,
-        _ => BicycleParams::nominal(),
-    };
-    nominal.validate("nominal").map_err(sim_err)?;
-    let limits: InputLimits = config_arg(limits, "limits")?;
-    limits.validate().map_err(sim_err)?;
-    let trajectory = config
-        .build()
-        .map_err(sim_err)?
-        .sample(dt, duration, &nominal, &limits)
-        .map_err(sim_err)?;
+    let trajectory = reference_trajectory(spec, dt, duration, nominal, limits)?;
     let k = trajectory.points.len();
     let mut t = Vec::with_capacity(k);
     let mut x = Vec::with_capacity(3 * k);
