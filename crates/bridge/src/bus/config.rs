@@ -65,13 +65,13 @@ impl BusConfig {
         check_name("bus.robot", &self.robot, 64)?;
         check_name("bus.prefix", &self.prefix, 64)?;
         check_name("bus.iceoryx_prefix", &self.iceoryx_prefix, 32)?;
-        if let Some(p) = &self.root_path {
-            if !p.is_absolute() || p.to_str().is_none() {
-                bail!(
-                    "invalid `bus.root_path` = {}: allowed an absolute UTF-8 path",
-                    p.display()
-                );
-            }
+        if let Some(p) = &self.root_path
+            && (!p.is_absolute() || p.to_str().is_none())
+        {
+            bail!(
+                "invalid `bus.root_path` = {}: allowed an absolute UTF-8 path",
+                p.display()
+            );
         }
         check_count("bus.subscriber_buffer", self.subscriber_buffer, 4096)?;
         check_count("bus.max_publishers", self.max_publishers, 64)?;

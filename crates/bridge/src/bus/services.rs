@@ -259,12 +259,12 @@ impl Bus {
         self.receiver(STATUS)
     }
 
-    /// Number of subscribers currently connected to `topic` (0 when the service is absent).
-    pub fn subscriber_count(&self, topic: &str) -> Result<usize> {
+    /// Number of subscribers connected to the state service (the daemon is one).
+    pub fn state_subscriber_count(&self) -> Result<usize> {
         Ok(self
-            .pubsub::<RobotState>(topic)
-            .map(|f| f.dynamic_config().number_of_subscribers())
-            .unwrap_or(0))
+            .pubsub::<RobotState>(STATE)?
+            .dynamic_config()
+            .number_of_subscribers())
     }
 
     /// The state of the nodes named `name`: `(alive, dead)` counts. Dead ones are cleaned up
@@ -272,26 +272,15 @@ impl Bus {
     pub fn node_census(&self, name: &str, cleanup: bool) -> Result<(usize, usize)> {
         let (mut alive, mut dead) = (0, 0);
         Node::<ipc::Service>::list(&self.config, |state| {
+            let named = |d: &Option<iceoryx2::node::NodeDetails>| {
+                d.as_ref().is_some_and(|d| d.name().as_str() == name)
+            };
             match state {
-                NodeState::Alive(view) => {
-                    if view
-                        .details()
-                        .as_ref()
-                        .is_some_and(|d| d.name().as_str() == name)
-                    {
-                        alive += 1;
-                    }
-                }
-                NodeState::Dead(view) => {
-                    if view
-                        .details()
-                        .as_ref()
-                        .is_some_and(|d| d.name().as_str() == name)
-                    {
-                        dead += 1;
-                        if cleanup {
-                            let _ = view.try_remove_stale_resources();
-                        }
+                NodeState::Alive(view) if named(view.details()) => alive += 1,
+                NodeState::Dead(view) if named(view.details()) => {
+                    dead += 1;
+                    if cleanup {
+                        let _ = view.try_remove_stale_resources();
                     }
                 }
                 _ => {}

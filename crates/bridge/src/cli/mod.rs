@@ -1,6 +1,7 @@
 //! The `kmpc` subcommands, one module each.
 use clap::{Parser, Subcommand};
 
+pub mod bench_bus;
 pub mod dataset;
 pub mod eso;
 pub mod import;
@@ -31,6 +32,8 @@ pub enum Command {
     Plant(plant::PlantArgs),
     /// Summarize a kmpcd log (MCAP); export CSV, or re-run the controller to verify it.
     Replay(replay::ReplayArgs),
+    /// Benchmark the bus: kmpcd's state-to-command latency, MCAP logging at 1 kHz.
+    BenchBus(bench_bus::BenchBusArgs),
     /// Turn logs of your own robot (CSV of states and inputs) into a data set.
     Import(import::ImportArgs),
 }
@@ -43,6 +46,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Simulate(args) => simulate::run(&args),
         Command::Plant(args) => plant::run(&args),
         Command::Replay(args) => replay::run(&args),
+        Command::BenchBus(args) => bench_bus::run(&args),
         Command::Import(args) => import::run(&args),
     }
 }

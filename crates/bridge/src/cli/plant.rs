@@ -1,6 +1,5 @@
 //! `kmpc plant`: the simulated robot (crates/sim) as a process on the bus, beside `kmpcd`.
 use crate::bus::messages::{RobotState, STATE_FLAG_LAST};
-use crate::bus::services::STATE;
 use crate::bus::{Bus, Command, Receiver, Sender};
 use crate::daemon::config::{DaemonConfig, PlantMode};
 use anyhow::{Context, Result, anyhow, bail};
@@ -269,7 +268,7 @@ pub fn run(args: &PlantArgs) -> Result<()> {
     // wait (sleeping, signals honoured) for the daemon's subscriber: states sent before it
     // connects are lost (history 0)
     let wait_until = Instant::now() + Duration::from_secs_f64(config.plant.wait_for_daemon);
-    while bus.subscriber_count(STATE)? == 0 && Instant::now() < wait_until {
+    while bus.state_subscriber_count()? == 0 && Instant::now() < wait_until {
         if bus.node.wait(Duration::from_millis(10)).is_err() {
             return Ok(());
         }

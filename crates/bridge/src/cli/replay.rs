@@ -509,14 +509,135 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
     } else {
         print_summary(&summary);
     }
-    if let Some(v) = &summary.verification {
-        if !v.passed {
-            bail!(
-                "verification failed: {} mismatches in {} commands",
-                v.mismatches,
-                v.commands_checked
-            );
-        }
+    if let Some(v) = &summary.verification
+        && !v.passed
+    {
+        bail!(
+            "verification failed: {} mismatches in {} commands",
+            v.mismatches,
+            v.commands_checked
+        );
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::bus::messages::{RobotState, STATE_FLAG_LAST};
+    use crate::daemon::core::Core;
+    use crate::daemon::run::load_model;
+    use crate::log::{LogHeader, LogRecord, LogWriter};
+
+    /// A daemon run without the bus: the core on the simulated plant, logged like kmpcd logs.
+    fn logged_run(path: &Path, steps: usize) -> DaemonConfig {
+        let text = "[model]\nbuiltin = \"analytic\"\n[controller]\nschedule = \"self-triggered\"\n";
+        let config = DaemonConfig::from_toml(text, Path::new("/")).unwrap();
+        let (model, bytes) = load_model(&config).unwrap();
+        let mut core = Core::new(build_tracker(&config, model).unwrap(), config.safety);
+        let header = LogHeader {
+            attachments: vec![
+                (
+                    CONFIG_ATTACHMENT.into(),
+                    "application/toml".into(),
+                    text.as_bytes().to_vec(),
+                ),
+                (
+                    MODEL_ATTACHMENT.into(),
+                    "application/octet-stream".into(),
+                    bytes,
+                ),
+            ],
+            metadata: vec![],
+        };
+        let log = LogWriter::start(path, &config.logging, header).unwrap();
+        let plant = sim::Plant::new(config.plant.sim, config.controller.ts).unwrap();
+        let mut x = State::zeros();
+        let mut last_u = sim::Input::zeros();
+        for k in 0..steps {
+            let s = RobotState {
+                stamp_ns: k as u64 * 50_000_000,
+                sequence: k as u64,
+                time: k as f64 * 0.05,
+                x: x[0],
+                y: x[1],
+                theta: x[2],
+                flags: if k + 1 == steps { STATE_FLAG_LAST } else { 0 },
+                ..RobotState::default()
+            };
+            let mut sink = |o: crate::daemon::core::Output| {
+                if let crate::daemon::core::Output::Command(c) = o {
+                    last_u = sim::Input::new(c.v, c.delta);
+                }
+                log.log(LogRecord::from_output(&o, k as u64));
+            };
+            core.on_state(k as f64 * 0.05, &s, &mut sink);
+            if k == 10 {
+                core.on_tick(k as f64 * 0.05 + 0.2, &mut sink); // a stale episode: hold, reset
+            }
+            x = plant.step(&x, &last_u, k as f64 * 0.05);
+        }
+        log.finish().unwrap();
+        config
+    }
+
+    #[test]
+    fn verify_reproduces_a_run_and_catches_a_changed_command() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("run.mcap");
+        logged_run(&path, 40);
+        let log = crate::log::read(&path).unwrap();
+        let v = verify(&log).unwrap();
+        assert!(v.passed, "{v:?}");
+        assert_eq!((v.commands_checked, v.steps_checked, v.resets), (40, 40, 1));
+
+        let summary = summarize(&path, &log, 0.5);
+        assert_eq!(summary.metrics.steps, 40);
+        assert_eq!(summary.faults["stale-hold"], 1);
+        assert!(
+            summary.metrics.solves > 0 && summary.metrics.solves < 40,
+            "self-triggered"
+        );
+
+        let mut tampered = log.clone();
+        let i = tampered
+            .commands
+            .iter()
+            .position(|(_, c)| c.state_sequence == 20)
+            .unwrap();
+        tampered.commands[i].1.v = f64::from_bits(tampered.commands[i].1.v.to_bits() ^ 1);
+        let v = verify(&tampered).unwrap();
+        assert!(!v.passed);
+        assert_eq!(v.mismatches, 1, "{v:?}");
+        assert!(v.first_mismatches[0].contains("state 20"), "{v:?}");
+
+        let mut no_reset = log.clone();
+        no_reset
+            .incidents
+            .retain(|(_, i)| i.kind != IncidentKind::ControllerReset);
+        assert!(!verify(&no_reset).unwrap().passed, "the reset matters");
+    }
+
+    #[test]
+    fn csv_and_plot_are_written() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("run.mcap");
+        logged_run(&path, 30);
+        let args = ReplayArgs {
+            log: path.clone(),
+            json: true,
+            csv: Some(dir.path().join("csv")),
+            plot: Some(dir.path().join("run.png")),
+            verify: true,
+            settle_time: 0.5,
+        };
+        run(&args).unwrap();
+        let states = std::fs::read_to_string(dir.path().join("csv/states.csv")).unwrap();
+        assert_eq!(states.lines().count(), 31);
+        let steps = std::fs::read_to_string(dir.path().join("csv/steps.csv")).unwrap();
+        assert_eq!(steps.lines().count(), 31);
+        assert!(steps.lines().next().unwrap().contains("solve_time"));
+        let png = std::fs::read(dir.path().join("run.png")).unwrap();
+        assert_eq!(&png[1..4], b"PNG");
+    }
 }

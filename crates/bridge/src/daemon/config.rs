@@ -43,7 +43,8 @@ pub struct ReferenceSection {
     /// The path (`kind = "circle"`, `"double-lane-change"`, `"square"`, `"figure-eight"`,
     /// `"points"`), sampled at the controller's `Ts` with the nominal parameters.
     pub path: ReferenceConfig,
-    /// Sampled duration (s); past the end the last point is held with zero input.
+    /// Length of the run (s): the reference is sampled a horizon further (as `kmpc run` does);
+    /// past that the last point is held with zero input.
     pub duration: f64,
 }
 
@@ -294,12 +295,10 @@ impl DaemonConfig {
     /// directory).
     pub fn from_toml(text: &str, base: &Path) -> Result<Self> {
         let mut c: DaemonConfig = toml::from_str(text)?;
-        if let Some(p) = &mut c.model.path {
-            if p.is_relative() {
-                *p = base.join(&*p);
-            }
-        }
-        if let Some(p) = &mut c.logging.path {
+        for p in [&mut c.model.path, &mut c.logging.path]
+            .into_iter()
+            .flatten()
+        {
             if p.is_relative() {
                 *p = base.join(&*p);
             }

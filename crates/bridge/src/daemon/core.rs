@@ -195,9 +195,10 @@ impl Core {
                 .unwrap_or(f64::NAN);
             Some((IncidentKind::NonFiniteState, bad))
         } else if self.safety.reject_out_of_order
-            && self
-                .last_sequence
-                .is_some_and(|last| s.sequence <= last || !(s.time > self.last_time))
+            && self.last_sequence.is_some_and(|last| {
+                s.sequence <= last
+                    || s.time.partial_cmp(&self.last_time) != Some(std::cmp::Ordering::Greater)
+            })
         {
             Some((IncidentKind::OutOfOrderState, s.sequence as f64))
         } else {

@@ -160,44 +160,18 @@ pub fn run(config: &DaemonConfig, config_text: &str) -> Result<RunSummary> {
     );
 
     let mut sink = |o: Output| {
-        let log_ns = wall_ns();
-        let mut sent = Ok(());
-        match o {
-            Output::Command(c) => {
-                sent = commands.send(c);
-                if let Some(l) = &log {
-                    l.log(LogRecord::Command { log_ns, msg: c });
-                }
-            }
-            Output::State { msg, accepted } => {
+        // publish first (the command is what the plant waits for), then queue for the log
+        let sent = match o {
+            Output::Command(c) => commands.send(c),
+            Output::State { .. } => {
                 summary.states += 1;
-                if let Some(l) = &log {
-                    l.log(LogRecord::State {
-                        log_ns,
-                        msg: *msg,
-                        accepted,
-                    });
-                }
+                Ok(())
             }
             Output::Step {
-                report,
-                reference,
-                status,
-            } => {
-                sent = references
-                    .send(reference)
-                    .and_then(|_| statuses.send(status));
-                if let Some(l) = &log {
-                    l.log(LogRecord::Step {
-                        log_ns,
-                        sequence: status.sequence,
-                        state_sequence: status.state_sequence,
-                        stamp_ns: status.stamp_ns,
-                        report: *report,
-                        reference,
-                    });
-                }
-            }
+                reference, status, ..
+            } => references
+                .send(reference)
+                .and_then(|_| statuses.send(status)),
             Output::Incident(i) => {
                 if i.kind.is_fault() {
                     eprintln!(
@@ -207,13 +181,11 @@ pub fn run(config: &DaemonConfig, config_text: &str) -> Result<RunSummary> {
                         i.value
                     );
                 }
-                if let Some(l) = &log {
-                    l.log(LogRecord::Incident {
-                        log_ns,
-                        incident: i,
-                    });
-                }
+                Ok(())
             }
+        };
+        if let Some(l) = &log {
+            l.log(LogRecord::from_output(&o, wall_ns()));
         }
         if let Err(e) = sent {
             summary.send_errors += 1;
@@ -271,7 +243,6 @@ pub fn run(config: &DaemonConfig, config_text: &str) -> Result<RunSummary> {
     core.on_shutdown(now, &mut sink);
     summary.commands = core.commands();
     summary.faults = core.faults();
-    drop(sink);
     if let Some(l) = log {
         let LogStats {
             records, dropped, ..

@@ -147,10 +147,10 @@ pub fn read_bytes(bytes: &[u8]) -> Result<LogContents> {
                     }
                     Ok(())
                 })();
-                if let Err(e) = parsed {
-                    if out.parse_errors.len() < 10 {
-                        out.parse_errors.push(format!("{topic}: {e:#}"));
-                    }
+                if let Err(e) = parsed
+                    && out.parse_errors.len() < 10
+                {
+                    out.parse_errors.push(format!("{topic}: {e:#}"));
                 }
             }
             Record::DataEnd(_) => saw_end = true,
@@ -161,4 +161,161 @@ pub fn read_bytes(bytes: &[u8]) -> Result<LogContents> {
         out.truncated = Some("the file ends without its data-end record".into());
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::bus::messages::{Command, RobotState};
+    use crate::daemon::config::LoggingConfig;
+    use crate::daemon::incident::{Incident, IncidentKind};
+    use crate::log::{LogHeader, LogRecord, LogWriter};
+
+    fn write_log(path: &Path, n: u64, period: f64) -> LogWriter {
+        let config = LoggingConfig {
+            chunk_period: period,
+            ..LoggingConfig::default()
+        };
+        let header = LogHeader {
+            attachments: vec![(
+                "kmpcd.toml".into(),
+                "application/toml".into(),
+                b"[bus]\n".to_vec(),
+            )],
+            metadata: vec![(
+                "kmpcd".into(),
+                BTreeMap::from([("robot".to_string(), "r".to_string())]),
+            )],
+        };
+        let w = LogWriter::start(path, &config, header).unwrap();
+        for k in 0..n {
+            let msg = RobotState {
+                stamp_ns: k,
+                sequence: k,
+                time: k as f64,
+                x: k as f64,
+                ..RobotState::default()
+            };
+            w.log(LogRecord::State {
+                log_ns: 1000 + k,
+                msg,
+                accepted: k % 2 == 0,
+            });
+            w.log(LogRecord::Command {
+                log_ns: 1000 + k,
+                msg: Command {
+                    sequence: k,
+                    state_sequence: k,
+                    v: 0.1 * k as f64,
+                    ..Command::default()
+                },
+            });
+        }
+        w.log(LogRecord::Incident {
+            log_ns: 5000,
+            incident: Incident {
+                kind: IncidentKind::StaleHold,
+                stamp_ns: 1,
+                state_sequence: 2,
+                value: 0.2,
+            },
+        });
+        w
+    }
+
+    #[test]
+    fn a_finished_log_reads_back_completely() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("a.mcap");
+        let stats = write_log(&path, 100, 0.5).finish().unwrap();
+        assert_eq!((stats.records, stats.dropped), (201, 0));
+        let c = read(&path).unwrap();
+        assert!(c.truncated.is_none(), "{:?}", c.truncated);
+        assert_eq!(c.states.len(), 100);
+        assert_eq!(c.states.iter().filter(|(_, s)| s.accepted).count(), 50);
+        assert_eq!(c.commands[7].1.v, 0.1 * 7.0);
+        assert_eq!(c.incidents[0].1.kind, IncidentKind::StaleHold);
+        assert_eq!(c.messages["/pose"], 50, "a pose per accepted state");
+        assert_eq!(c.schemas["/pose"], "foxglove.PoseInFrame");
+        assert_eq!(c.attachment_text("kmpcd.toml").unwrap(), "[bus]\n");
+        assert_eq!(c.metadata["kmpc.log_stats"]["dropped"], "0");
+        assert!(c.parse_errors.is_empty());
+        // writer order is the message sequence
+        assert!(c.states.windows(2).all(|w| w[0].0.seq < w[1].0.seq));
+    }
+
+    #[test]
+    fn a_log_cut_anywhere_reads_up_to_its_last_complete_chunk() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("b.mcap");
+        let w = write_log(&path, 50, 0.02);
+        // let the writer close at least one chunk by the period, then more records
+        std::thread::sleep(std::time::Duration::from_millis(150));
+        for k in 50..60 {
+            w.log(LogRecord::State {
+                log_ns: 2000 + k,
+                msg: RobotState {
+                    sequence: k,
+                    ..RobotState::default()
+                },
+                accepted: true,
+            });
+        }
+        w.finish().unwrap();
+        let bytes = std::fs::read(&path).unwrap();
+        let full = read_bytes(&bytes).unwrap();
+        assert_eq!(full.states.len(), 60);
+        let mut last = usize::MAX;
+        for cut in (8..bytes.len()).step_by(97) {
+            let part = read_bytes(&bytes[..cut]).unwrap();
+            assert!(part.truncated.is_some(), "cut at {cut} of {}", bytes.len());
+            assert!(part.states.len() <= 60);
+            // a longer prefix never has fewer messages
+            if last != usize::MAX {
+                assert!(part.states.len() >= last);
+            }
+            last = part.states.len();
+        }
+        // the first 50 states were flushed in a chunk before the later ones
+        let flushed =
+            (8..bytes.len()).find(|&c| read_bytes(&bytes[..c]).unwrap().states.len() == 50);
+        assert!(
+            flushed.is_some(),
+            "the periodic chunk close makes the first records durable"
+        );
+    }
+
+    #[test]
+    fn a_full_queue_drops_and_counts() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("c.mcap");
+        let config = LoggingConfig {
+            queue: 16,
+            ..LoggingConfig::default()
+        };
+        let w = LogWriter::start(&path, &config, LogHeader::default()).unwrap();
+        for k in 0..20_000 {
+            w.log(LogRecord::Command {
+                log_ns: k,
+                msg: Command::default(),
+            });
+        }
+        let dropped = w.dropped();
+        let stats = w.finish().unwrap();
+        assert_eq!(stats.records + stats.dropped, 20_000);
+        assert_eq!(stats.dropped, dropped);
+        let c = read(&path).unwrap();
+        assert_eq!(c.commands.len() as u64, stats.records);
+        assert_eq!(c.metadata["kmpc.log_stats"]["dropped"], dropped.to_string());
+    }
+
+    #[test]
+    fn an_unwritable_log_is_an_error_at_start() {
+        let e = LogWriter::start(
+            Path::new("/proc/no/such/dir/x.mcap"),
+            &LoggingConfig::default(),
+            LogHeader::default(),
+        );
+        assert!(format!("{:#}", e.err().unwrap()).contains("/proc/no/such"));
+    }
 }

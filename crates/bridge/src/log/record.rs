@@ -49,6 +49,32 @@ pub enum LogRecord {
 }
 
 impl LogRecord {
+    /// The record of a daemon output, logged at `log_ns`.
+    pub fn from_output(o: &crate::daemon::core::Output, log_ns: u64) -> Self {
+        use crate::daemon::core::Output;
+        match *o {
+            Output::State { msg, accepted } => LogRecord::State {
+                log_ns,
+                msg: *msg,
+                accepted,
+            },
+            Output::Command(msg) => LogRecord::Command { log_ns, msg },
+            Output::Step {
+                report,
+                reference,
+                status,
+            } => LogRecord::Step {
+                log_ns,
+                sequence: status.sequence,
+                state_sequence: status.state_sequence,
+                stamp_ns: status.stamp_ns,
+                report: *report,
+                reference,
+            },
+            Output::Incident(incident) => LogRecord::Incident { log_ns, incident },
+        }
+    }
+
     /// The MCAP log time.
     pub fn log_ns(&self) -> u64 {
         match self {

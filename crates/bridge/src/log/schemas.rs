@@ -278,10 +278,9 @@ pub(crate) mod check {
         if let (Some(min), Some(v)) = (
             schema.get("minimum").and_then(Value::as_f64),
             value.as_f64(),
-        ) {
-            if v < min {
-                errors.push(format!("{path}: {v} < {min}"));
-            }
+        ) && v < min
+        {
+            errors.push(format!("{path}: {v} < {min}"));
         }
         if let Value::Object(map) = value {
             let props = schema.get("properties").and_then(Value::as_object);
@@ -303,15 +302,15 @@ pub(crate) mod check {
             }
         }
         if let Value::Array(items) = value {
-            if let Some(n) = schema.get("minItems").and_then(Value::as_u64) {
-                if (items.len() as u64) < n {
-                    errors.push(format!("{path}: fewer than {n} items"));
-                }
+            if let Some(n) = schema.get("minItems").and_then(Value::as_u64)
+                && (items.len() as u64) < n
+            {
+                errors.push(format!("{path}: fewer than {n} items"));
             }
-            if let Some(n) = schema.get("maxItems").and_then(Value::as_u64) {
-                if (items.len() as u64) > n {
-                    errors.push(format!("{path}: more than {n} items"));
-                }
+            if let Some(n) = schema.get("maxItems").and_then(Value::as_u64)
+                && (items.len() as u64) > n
+            {
+                errors.push(format!("{path}: more than {n} items"));
             }
             if let Some(s) = schema.get("items") {
                 for (i, v) in items.iter().enumerate() {

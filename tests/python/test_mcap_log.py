@@ -1,0 +1,136 @@
+"""A kmpcd log read with the `mcap` Python package alone (CRCs checked): every channel, schema,
+attachment and metadata record is there, and every JSON message has its schema's fields.
+
+Runs the real daemon and a lock-step plant for 2 s on a bus of its own (own iceoryx2 prefix and
+root directory; its shared memory is removed afterwards).
+"""
+import json
+import os
+import pathlib
+import signal
+import subprocess
+import time
+
+import pytest
+
+mcap_reader = pytest.importorskip("mcap.reader")
+from mcap.stream_reader import StreamReader  # noqa: E402
+from mcap.records import Attachment, Chunk, DataEnd, Footer, Metadata, Schema  # noqa: E402
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+
+CHANNELS = {
+    "/state": "kmpc.RobotState",
+    "/command": "kmpc.Command",
+    "/reference": "kmpc.ReferencePoint",
+    "/controller/step": "kmpc.ControllerStep",
+    "/eso/estimate": "kmpc.DisturbanceEstimate",
+    "/faults": "kmpc.Incident",
+    "/events": "kmpc.Incident",
+    "/pose": "foxglove.PoseInFrame",
+    "/reference/pose": "foxglove.PoseInFrame",
+    "/log/stats": "kmpc.LogStats",
+}
+
+
+def binary(name: str) -> str:
+    target = pathlib.Path(os.environ.get("CARGO_TARGET_DIR", ROOT / "target"))
+    for profile in ("debug", "release"):
+        candidate = target / profile / name
+        if candidate.exists():
+            return str(candidate)
+    pytest.skip(f"{name} is not built (cargo build -p bridge --bins)")
+
+
+@pytest.fixture(scope="module")
+def log(tmp_path_factory):
+    d = tmp_path_factory.mktemp("kmpcd")
+    prefix = f"kpy{os.getpid()}_"
+    path = d / "run.mcap"
+    config = d / "kmpcd.toml"
+    config.write_text(
+        f'[bus]\nrobot = "py"\niceoryx_prefix = "{prefix}"\nroot_path = "{d / "iceoryx2"}"\n'
+        '[controller]\nschedule = "self-triggered"\n[controller.observer]\nmode = "compensation"\n'
+        '[safety]\nhold_after_periods = 200.0\nstop_after = 20.0\n'
+        f'[logging]\npath = "{path}"\n[plant]\nmode = "lock-step"\nduration = 2.0\n'
+    )
+    daemon = subprocess.Popen([binary("kmpcd"), "--config", str(config)], stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.time() + 60
+        for line in daemon.stderr:
+            if "kmpcd: ready" in line:
+                break
+            assert time.time() < deadline, "kmpcd did not start"
+        subprocess.run([binary("kmpc"), "plant", "--config", str(config)], check=True, timeout=120)
+        daemon.send_signal(signal.SIGINT)
+        assert daemon.wait(timeout=30) == 0
+    finally:
+        if daemon.poll() is None:
+            daemon.kill()
+        for f in pathlib.Path("/dev/shm").glob(prefix + "*"):
+            f.unlink()
+    return path
+
+
+def test_every_record_reads_with_crcs_checked(log):
+    kinds = set()
+    with open(log, "rb") as f:
+        for record in StreamReader(f, validate_crcs=True, emit_chunks=False).records:
+            kinds.add(type(record))
+    assert {Schema, Attachment, Metadata, DataEnd, Footer} <= kinds
+
+
+def test_chunks_are_lz4_and_checked(log):
+    with open(log, "rb") as f:
+        chunks = [r for r in StreamReader(f, validate_crcs=True, emit_chunks=True).records if isinstance(r, Chunk)]
+    assert chunks and all(c.compression == "lz4" and c.uncompressed_crc != 0 for c in chunks)
+
+
+def test_every_channel_and_schema(log):
+    with open(log, "rb") as f:
+        reader = mcap_reader.make_reader(f, validate_crcs=True)
+        summary = reader.get_summary()
+        topics = {c.topic: summary.schemas[c.schema_id] for c in summary.channels.values()}
+        assert set(topics) == set(CHANNELS)
+        for topic, schema in topics.items():
+            assert schema.name == CHANNELS[topic], topic
+            assert schema.encoding == "jsonschema"
+            json.loads(schema.data)
+        assert all(c.message_encoding == "json" for c in summary.channels.values())
+
+        counts = {}
+        for schema, channel, message in reader.iter_messages():
+            body = json.loads(message.data)
+            spec = json.loads(schema.data)
+            missing = set(spec["required"]) - set(body)
+            assert not missing, (channel.topic, missing)
+            if spec.get("additionalProperties") is False:
+                assert set(body) <= set(spec["properties"]), channel.topic
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+        assert summary.statistics.message_count == sum(counts.values())
+        for topic in ["/state", "/command", "/reference", "/controller/step", "/pose", "/reference/pose", "/eso/estimate"]:
+            assert counts.get(topic, 0) >= 40, (topic, counts)
+
+
+def test_pose_is_foxglove_pose_in_frame(log):
+    with open(log, "rb") as f:
+        reader = mcap_reader.make_reader(f, validate_crcs=True)
+        poses = [json.loads(m.data) for _, _, m in reader.iter_messages(topics=["/pose"])]
+        states = [json.loads(m.data) for _, _, m in reader.iter_messages(topics=["/state"])]
+    p, s = poses[-1], states[-1]
+    assert p["frame_id"] == "world"
+    assert set(p["timestamp"]) == {"sec", "nsec"}
+    q = p["pose"]["orientation"]
+    assert abs(q["x"] ** 2 + q["y"] ** 2 + q["z"] ** 2 + q["w"] ** 2 - 1.0) < 1e-12
+    assert p["pose"]["position"]["x"] == s["x"] and p["pose"]["position"]["y"] == s["y"]
+
+
+def test_model_and_config_attached(log):
+    with open(log, "rb") as f:
+        reader = mcap_reader.make_reader(f, validate_crcs=True)
+        attachments = {a.name: a for a in reader.iter_attachments()}
+        metadata = {m.name: m.metadata for m in reader.iter_metadata()}
+    assert b"[logging]" in attachments["kmpcd.toml"].data
+    assert attachments["model.safetensors"].data[8:9] == b"{"  # safetensors: u64 length + JSON header
+    assert metadata["kmpcd"]["robot"] == "py"
+    assert metadata["kmpc.log_stats"]["dropped"] == "0"
