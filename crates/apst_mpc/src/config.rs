@@ -196,7 +196,7 @@ pub struct SolverConfig {
     pub max_iter: u32,
     /// Time limit per solve (s).
     pub time_limit: f64,
-    /// Absolute and relative duality-gap and feasibility tolerance.
+    /// Absolute and relative duality-gap and feasibility tolerance (Clarabel's default 1e-8).
     pub tolerance: f64,
     /// Iterative refinement of the KKT solves (Clarabel's default: on).
     pub iterative_refinement: bool,
@@ -207,8 +207,10 @@ impl Default for SolverConfig {
         Self {
             max_iter: 100,
             time_limit: 0.05,
-            tolerance: 1e-8,
-            iterative_refinement: true,
+            // measured (docs/benchmarks.md): the same closed loops to 1e-5 m, about 35 % less
+            // time per solve than Clarabel's defaults (1e-8, refinement on)
+            tolerance: 1e-6,
+            iterative_refinement: false,
         }
     }
 }

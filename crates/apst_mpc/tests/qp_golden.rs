@@ -101,7 +101,13 @@ fn solve(case: &Case, limits: InputLimits, terminal: TerminalMode) -> (Vec<f64>,
         &Weights::default(),
         &[1.0; 3],
     );
-    let mut solver = HorizonSolver::new(data, solver_settings(&SolverConfig::default()));
+    // a formulation check: solve tighter than the controller's default (1e-6, no refinement)
+    let tight = SolverConfig {
+        tolerance: 1e-9,
+        iterative_refinement: true,
+        ..SolverConfig::default()
+    };
+    let mut solver = HorizonSolver::new(data, solver_settings(&tight));
     let info = solver.solve();
     assert!(info.status.is_usable(), "{}: {:?}", case.name, info.status);
     let w = solver.solution()[..2 * n].to_vec();

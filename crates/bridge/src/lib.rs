@@ -13,3 +13,4 @@ pub mod dataset_files;
 pub mod log;
 pub mod model_file;
 pub mod npz;
+pub mod plot;

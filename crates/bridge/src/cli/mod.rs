@@ -1,12 +1,15 @@
 //! The `kmpc` subcommands, one module each.
 use clap::{Parser, Subcommand};
 
+pub mod bench;
 pub mod bench_bus;
 pub mod dataset;
 pub mod eso;
+pub mod experiment;
 pub mod import;
 pub mod plant;
 pub mod replay;
+pub mod run;
 pub mod simulate;
 
 /// koopman-mpc: learn a lifted (Koopman) model of a wheeled robot from data and track a
@@ -30,6 +33,13 @@ pub enum Command {
     Simulate(simulate::SimulateArgs),
     /// Run the simulated robot on the bus, beside kmpcd (real-time or lock-step).
     Plant(plant::PlantArgs),
+    /// Closed-loop tracking on the simulated robot: MPC, APST-MPC or ESO-APST-MPC.
+    Run(run::RunArgs),
+    /// Time the controller: one N = 25 solve, the 20 s periodic-MPC circle.
+    Bench(bench::BenchArgs),
+    /// Reproduce the paper's closed-loop study (§5.2, Tables 4–5): `kmpc experiment paper`.
+    #[command(subcommand)]
+    Experiment(experiment::ExperimentArgs),
     /// Summarize a kmpcd log (MCAP); export CSV, or re-run the controller to verify it.
     Replay(replay::ReplayArgs),
     /// Benchmark the bus: kmpcd's state-to-command latency, MCAP logging at 1 kHz.
@@ -47,6 +57,9 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Plant(args) => plant::run(&args),
         Command::Replay(args) => replay::run(&args),
         Command::BenchBus(args) => bench_bus::run(&args),
+        Command::Run(args) => run::run(&args),
+        Command::Experiment(args) => experiment::run(&args),
+        Command::Bench(args) => bench::run(&args),
         Command::Import(args) => import::run(&args),
     }
 }

@@ -1,0 +1,632 @@
+//! `kmpc run`: one closed loop in one process — the simulated plant (true parameters), a
+//! reference, the controller (periodic MPC, APST-MPC or ESO-APST-MPC) and a disturbance.
+//!
+//! Also the pieces `kmpc experiment` and `kmpc bench` share: model lookup, controller presets,
+//! the configuration overlay and the scenario runner.
+use crate::cli::simulate::{disturbance_from_arg, reference_from_arg};
+use crate::plot::{self, Panel, Series, Style};
+use anyhow::{Context, Result, bail};
+use apst_mpc::{
+    ClosedLoopRun, Controller, ControllerConfig, ObserverMode, RunConfig, Schedule, run_closed_loop,
+};
+use clap::{Args, ValueEnum};
+use koopman::{InputMap, KoopmanModel};
+use serde::Serialize;
+use sim::{
+    BicycleParams, DisturbanceConfig, InputLimits, Plant, PlantConfig, ReferenceConfig,
+    ReferenceTrajectory,
+};
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+/// The controller presets of the paper's §5.2.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ControllerKind {
+    /// Periodic MPC: a solve every step at N = 25 (the paper's baseline).
+    Mpc,
+    /// APST-MPC: self-triggered (eq. 37), adaptive horizon (eqs. 38–39).
+    Apst,
+    /// ESO-APST-MPC: APST-MPC with the extended state observer (input compensation, eq. 41).
+    EsoApst,
+}
+
+impl ControllerKind {
+    /// The preset, with `epsilon` for the self-triggered ones (default 0.6).
+    pub fn preset(self, epsilon: Option<f64>) -> ControllerConfig {
+        let eps = epsilon.unwrap_or(0.6);
+        match self {
+            ControllerKind::Mpc => ControllerConfig::mpc(),
+            ControllerKind::Apst => ControllerConfig::apst(eps),
+            ControllerKind::EsoApst => ControllerConfig::eso_apst(eps),
+        }
+    }
+
+    /// Name as on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            ControllerKind::Mpc => "mpc",
+            ControllerKind::Apst => "apst",
+            ControllerKind::EsoApst => "eso-apst",
+        }
+    }
+}
+
+/// Options of `kmpc run`.
+#[derive(Debug, Args)]
+#[command(
+    about = "Closed-loop tracking on the simulated robot: MPC, APST-MPC or ESO-APST-MPC",
+    long_about = "Closed-loop tracking in one process: the simulated robot (true parameters, hidden \
+                  from the controller) starts at --start (default the origin, away from the \
+                  reference, as in the paper's §5.2) and follows the reference with the chosen \
+                  controller and lifted model; prints the tracking errors (world frame, the \
+                  paper's x_e = X − X_r, y_e = Y − Y_r), the solves and the optimization times.\n\n\
+                  Models: --model default | paper-linear | analytic | PATH. The built-in names \
+                  resolve to NAME.safetensors in the model directory: $KMPC_MODEL_DIR if set, \
+                  else the first `models/` directory holding default.safetensors among the \
+                  executable's ancestors, else the repository's models/ (found from the build's \
+                  source path). `analytic` is the Euler-step bilinear model of the nominal robot \
+                  (L = 13). The model's dt must equal the controller's Ts (0.05 s).\n\n\
+                  --config FILE.toml overlays keys of apst_mpc::ControllerConfig on the preset \
+                  (e.g. `[trigger]\\nmax_interval = 8`); --epsilon is applied last."
+)]
+pub struct RunArgs {
+    /// circle, double-lane-change, square, figure-eight, or csv:PATH (rows t,X,Y).
+    #[arg(long)]
+    pub reference: String,
+    /// mpc (periodic), apst (self-triggered) or eso-apst (self-triggered with the ESO).
+    #[arg(long, value_enum, default_value = "apst")]
+    pub controller: ControllerKind,
+    /// ε of the self-trigger (eq. 37), in [0, 1); default 0.6.
+    #[arg(long, allow_hyphen_values = true)]
+    pub epsilon: Option<f64>,
+    /// none, or paper (a random constant on [Ẋ, Ẏ, θ̇] from t = 0 that jumps at t = 9 s).
+    #[arg(long, default_value = "none")]
+    pub disturbance: String,
+    /// Seed of the disturbance.
+    #[arg(long, default_value_t = 7)]
+    pub seed: u64,
+    /// default, paper-linear, analytic, or a model file.
+    #[arg(long)]
+    pub model: Option<String>,
+    /// Duration (s).
+    #[arg(long, default_value_t = 20.0, allow_hyphen_values = true)]
+    pub duration: f64,
+    /// Initial state "X,Y,θ".
+    #[arg(long, default_value = "0,0,0", allow_hyphen_values = true)]
+    pub start: String,
+    /// Metrics marked "settled" ignore t < this (s).
+    #[arg(long, default_value_t = 5.0, allow_hyphen_values = true)]
+    pub settle_time: f64,
+    /// TOML overlay on the preset's controller configuration.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Print the result as JSON.
+    #[arg(long)]
+    pub json: bool,
+    /// Write a figure: track, errors, triggers and horizon, solve times.
+    #[arg(long)]
+    pub plot: Option<PathBuf>,
+    /// Write the per-step records as CSV.
+    #[arg(long)]
+    pub csv: Option<PathBuf>,
+}
+
+/// The directory of the built-in models (see `kmpc run --help`).
+pub fn model_dir() -> Option<PathBuf> {
+    if let Some(dir) = std::env::var_os("KMPC_MODEL_DIR") {
+        return Some(PathBuf::from(dir));
+    }
+    if let Ok(exe) = std::env::current_exe() {
+        for a in exe.ancestors().skip(1) {
+            let d = a.join("models");
+            if d.join("default.safetensors").is_file() {
+                return Some(d);
+            }
+        }
+    }
+    let d = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models");
+    d.join("default.safetensors").is_file().then_some(d)
+}
+
+/// A model and a short description of it.
+#[derive(Debug, Clone)]
+pub struct NamedModel {
+    /// What was asked for (`default`, a path, …).
+    pub name: String,
+    /// Where it came from.
+    pub source: String,
+    /// The model.
+    pub model: KoopmanModel,
+}
+
+impl NamedModel {
+    /// One line: kind, structure, lifted dimension, input map.
+    pub fn describe(&self) -> String {
+        let m = &self.model;
+        let map = match m.input_map {
+            InputMap::Identity => "u = [v, δ]".to_string(),
+            InputMap::SpeedYawRate { wheelbase } => format!("w = [v, v tan δ / {wheelbase}]"),
+        };
+        format!(
+            "{} ({} {:?}, L = {}, {map}, dt = {} s)",
+            self.name,
+            m.kind.name(),
+            m.structure(),
+            m.lifted_dim(),
+            m.dt
+        )
+    }
+}
+
+/// Resolves `--model`: `default` (also when absent), `paper-linear`, `analytic` or a path.
+pub fn resolve_model(arg: Option<&str>, ts: f64) -> Result<NamedModel> {
+    let name = arg.unwrap_or("default");
+    match name {
+        "analytic" => Ok(NamedModel {
+            name: name.into(),
+            source: "apst_mpc::analytic::kinematic_bilinear(5)".into(),
+            model: apst_mpc::analytic::kinematic_bilinear(5, ts, &BicycleParams::nominal()),
+        }),
+        "default" | "paper-linear" => {
+            let dir = model_dir().with_context(|| {
+                format!(
+                    "cannot find the built-in model `{name}`: no models/ directory with \
+                     default.safetensors next to the executable or in the repository; set \
+                     KMPC_MODEL_DIR or pass --model PATH"
+                )
+            })?;
+            let path = dir.join(format!("{name}.safetensors"));
+            Ok(NamedModel {
+                name: name.into(),
+                source: path.display().to_string(),
+                model: crate::model_file::load(&path)?,
+            })
+        }
+        path => Ok(NamedModel {
+            name: path.into(),
+            source: path.into(),
+            model: crate::model_file::load(Path::new(path))?,
+        }),
+    }
+}
+
+fn merge(base: &mut toml::Value, overlay: toml::Value) {
+    match (base, overlay) {
+        (toml::Value::Table(b), toml::Value::Table(o)) => {
+            for (k, v) in o {
+                match b.get_mut(&k) {
+                    Some(slot) if slot.is_table() && v.is_table() => merge(slot, v),
+                    _ => {
+                        b.insert(k, v);
+                    }
+                }
+            }
+        }
+        (b, o) => *b = o,
+    }
+}
+
+/// `base` with the keys of the TOML file at `path` on top (tables merged key by key).
+pub fn overlay_config(base: &ControllerConfig, path: &Path) -> Result<ControllerConfig> {
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("cannot read controller configuration `{}`", path.display()))?;
+    let overlay: toml::Value =
+        toml::from_str(&text).with_context(|| format!("`{}` is not valid TOML", path.display()))?;
+    let mut value = toml::Value::try_from(base).context("serializing the preset")?;
+    merge(&mut value, overlay);
+    let config: ControllerConfig = value
+        .try_into()
+        .with_context(|| format!("controller configuration `{}`", path.display()))?;
+    config
+        .validate()
+        .with_context(|| format!("controller configuration `{}`", path.display()))?;
+    Ok(config)
+}
+
+/// Parses "X,Y,θ".
+pub fn parse_state(s: &str) -> Result<[f64; 3]> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|p| p.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .with_context(|| format!("--start `{s}`: expected three numbers X,Y,θ"))?;
+    match v.as_slice() {
+        [x, y, t] if v.iter().all(|c| c.is_finite()) => Ok([*x, *y, *t]),
+        _ => bail!("--start `{s}`: expected three finite numbers X,Y,θ"),
+    }
+}
+
+/// One closed-loop scenario.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Scenario {
+    /// The reference path.
+    pub reference: ReferenceConfig,
+    /// The disturbance.
+    pub disturbance: DisturbanceConfig,
+    /// Initial state.
+    pub start: [f64; 3],
+    /// Duration (s).
+    pub duration: f64,
+    /// Start of the "settled" metrics (s).
+    pub settle_time: f64,
+}
+
+/// The reference at the controller's `Ts`, sampled a horizon past the run's end so that the
+/// last steps see the path continue.
+pub fn reference_trajectory(
+    reference: &ReferenceConfig,
+    config: &ControllerConfig,
+    duration: f64,
+) -> Result<ReferenceTrajectory> {
+    let extra = (config.horizon + 1) as f64 * config.ts;
+    Ok(reference.build()?.sample(
+        config.ts,
+        duration + extra,
+        &BicycleParams::nominal(),
+        &InputLimits::default(),
+    )?)
+}
+
+/// Runs `scenario` with `config` and `model` on the plant with its true parameters.
+pub fn simulate(
+    scenario: &Scenario,
+    config: &ControllerConfig,
+    model: &KoopmanModel,
+) -> Result<(ReferenceTrajectory, ClosedLoopRun)> {
+    if !(scenario.duration.is_finite() && scenario.duration > 0.0 && scenario.duration <= 1e5) {
+        bail!(
+            "--duration must be in (0, 1e5] s (got {})",
+            scenario.duration
+        );
+    }
+    let trajectory = reference_trajectory(&scenario.reference, config, scenario.duration)?;
+    let plant = Plant::new(PlantConfig::default(), config.ts)?
+        .with_disturbance(scenario.disturbance.build()?);
+    let mut controller =
+        Controller::new(config.clone(), model.clone()).context("building the controller")?;
+    let run_config = RunConfig {
+        steps: (scenario.duration / config.ts).round() as usize,
+        initial_state: scenario.start,
+        settle_time: scenario.settle_time,
+    };
+    let run = run_closed_loop(&plant, &trajectory, &mut controller, &run_config)?;
+    Ok((trajectory, run))
+}
+
+/// A short description of a controller configuration.
+pub fn describe_controller(kind: &str, c: &ControllerConfig) -> String {
+    let mut s = String::from(kind);
+    if c.schedule == Schedule::SelfTriggered {
+        let _ = write!(
+            s,
+            " (ε = {}, G_ref = {:.3e}, interval {}–{}, tube {} m, N {}–{}, {:?} horizon",
+            c.trigger.epsilon,
+            c.trigger.g_ref,
+            c.trigger.min_interval,
+            c.trigger.max_interval,
+            c.trigger.tube,
+            c.adaptive_horizon.min,
+            c.horizon,
+            c.adaptive_horizon.rule
+        );
+    } else {
+        let _ = write!(s, " (N = {}", c.horizon);
+    }
+    match c.observer.mode {
+        ObserverMode::Off => {}
+        ObserverMode::Compensation => s.push_str(", ESO with input compensation"),
+        ObserverMode::OffsetFree => s.push_str(", ESO offset-free"),
+    }
+    let _ = write!(
+        s,
+        ", terminal {:?} Γ = {})",
+        c.terminal.mode, c.terminal.radius
+    );
+    s
+}
+
+/// The track panel: reference and runs.
+pub fn track_panel(
+    title: &str,
+    reference: &ReferenceTrajectory,
+    steps: usize,
+    runs: &[(&str, &ClosedLoopRun)],
+) -> Panel {
+    let mut series = vec![Series::new(
+        "reference",
+        reference
+            .points
+            .iter()
+            .take(steps)
+            .map(|p| (p.state[0], p.state[1]))
+            .collect(),
+        Style::Thin,
+        0,
+    )];
+    for (i, (name, run)) in runs.iter().enumerate() {
+        series.push(Series::new(
+            *name,
+            run.records
+                .iter()
+                .map(|r| (r.state[0], r.state[1]))
+                .collect(),
+            Style::Line,
+            i + 1,
+        ));
+    }
+    Panel {
+        title: title.into(),
+        x_label: "X (m)".into(),
+        y_label: "Y (m)".into(),
+        series,
+        equal_aspect: true,
+        y_range: None,
+    }
+}
+
+/// Position error `sqrt(x_e² + y_e²)` over time.
+pub fn error_panel(title: &str, runs: &[(&str, &ClosedLoopRun)]) -> Panel {
+    Panel {
+        title: title.into(),
+        x_label: "t (s)".into(),
+        y_label: "position error (m)".into(),
+        series: runs
+            .iter()
+            .enumerate()
+            .map(|(i, (name, run))| {
+                Series::new(
+                    *name,
+                    run.records
+                        .iter()
+                        .map(|r| (r.t, (r.error[0].powi(2) + r.error[1].powi(2)).sqrt()))
+                        .collect(),
+                    Style::Line,
+                    i + 1,
+                )
+            })
+            .collect(),
+        ..Panel::default()
+    }
+}
+
+/// Trigger times (dots at the solved horizon) over time (Fig. 11).
+pub fn trigger_panel(title: &str, runs: &[(&str, &ClosedLoopRun)]) -> Panel {
+    Panel {
+        title: title.into(),
+        x_label: "t (s)".into(),
+        y_label: "horizon at the trigger".into(),
+        series: runs
+            .iter()
+            .enumerate()
+            .map(|(i, (name, run))| {
+                // offset by run so that coinciding dots stay visible
+                let dy = 0.25 * i as f64;
+                Series::new(
+                    format!("{name} ({} solves)", run.metrics.solves),
+                    run.records
+                        .iter()
+                        .filter(|r| r.report.solved)
+                        .map(|r| (r.t, r.report.horizon as f64 + dy))
+                        .collect(),
+                    Style::Points,
+                    i + 1,
+                )
+            })
+            .collect(),
+        ..Panel::default()
+    }
+}
+
+/// Optimization time per solve over time (Fig. 13).
+pub fn solve_time_panel(title: &str, runs: &[(&str, &ClosedLoopRun)]) -> Panel {
+    Panel {
+        title: title.into(),
+        x_label: "t (s)".into(),
+        y_label: "optimization time (ms)".into(),
+        series: runs
+            .iter()
+            .enumerate()
+            .map(|(i, (name, run))| {
+                Series::new(
+                    format!(
+                        "{name} (total {:.0} ms)",
+                        run.metrics.total_solve_time * 1e3
+                    ),
+                    run.records
+                        .iter()
+                        .filter(|r| r.report.trigger != apst_mpc::TriggerReason::None)
+                        .map(|r| (r.t, r.report.solve_time * 1e3))
+                        .collect(),
+                    Style::Points,
+                    i + 1,
+                )
+            })
+            .collect(),
+        ..Panel::default()
+    }
+}
+
+fn records_csv(run: &ClosedLoopRun) -> String {
+    let mut s = String::from(
+        "t,X,Y,θ,X_r,Y_r,θ_r,x_e,y_e,θ_e,cross_track,v,δ,solved,trigger,horizon,interval,status,\
+         iterations,solve_time_s,cost,d_hat_X,d_hat_Y,d_hat_θ,d_true_X,d_true_Y,d_true_θ\n",
+    );
+    for r in &run.records {
+        let p = &r.report;
+        let d = p.disturbance.unwrap_or([f64::NAN; 3]);
+        let _ = writeln!(
+            s,
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{:?},{},{},{},{},{},{},{},{},{},{},{},{}",
+            r.t,
+            r.state[0],
+            r.state[1],
+            r.state[2],
+            r.reference[0],
+            r.reference[1],
+            r.reference[2],
+            r.error[0],
+            r.error[1],
+            r.error[2],
+            r.cross_track,
+            p.u[0],
+            p.u[1],
+            u8::from(p.solved),
+            p.trigger,
+            p.horizon,
+            p.interval,
+            p.solver_status.name(),
+            p.iterations,
+            p.solve_time,
+            p.cost.unwrap_or(f64::NAN),
+            d[0],
+            d[1],
+            d[2],
+            r.true_disturbance[0],
+            r.true_disturbance[1],
+            r.true_disturbance[2],
+        );
+    }
+    s
+}
+
+/// Runs `kmpc run`.
+pub fn run(args: &RunArgs) -> Result<()> {
+    let mut config = args.controller.preset(args.epsilon);
+    if let Some(path) = &args.config {
+        config = overlay_config(&config, path)?;
+    }
+    if let Some(e) = args.epsilon {
+        config.trigger.epsilon = e;
+    }
+    config.validate().context("controller configuration")?;
+    let model = resolve_model(args.model.as_deref(), config.ts)?;
+    let scenario = Scenario {
+        reference: reference_from_arg(&args.reference)?,
+        disturbance: disturbance_from_arg(&args.disturbance, args.seed)?,
+        start: parse_state(&args.start)?,
+        duration: args.duration,
+        settle_time: args.settle_time,
+    };
+    let (trajectory, result) = simulate(&scenario, &config, &model.model)?;
+    let m = &result.metrics;
+    if let Some(path) = &args.plot {
+        let name = args.controller.name();
+        let runs = [(name, &result)];
+        let panels = [
+            track_panel("track", &trajectory, m.steps, &runs),
+            error_panel("position error", &runs),
+            trigger_panel("solves (dots) and their horizon", &runs),
+            solve_time_panel("optimization time per solve", &runs),
+        ];
+        let title = format!("kmpc run: {}, {name}, model {}", args.reference, model.name);
+        plot::save(path, &title, &panels, (2, 2), (620, 440))?;
+    }
+    if let Some(path) = &args.csv {
+        crate::atomic_file::write_atomic(path, records_csv(&result).as_bytes())?;
+    }
+    if args.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&serde_json::json!({
+                "reference": args.reference,
+                "controller": args.controller,
+                "model": model.name,
+                "model_source": model.source,
+                "disturbance": args.disturbance,
+                "seed": args.seed,
+                "duration_s": args.duration,
+                "start": scenario.start,
+                "metrics": m,
+                "final_state": result.final_state,
+                "config": config,
+            }))?
+        );
+    } else {
+        println!(
+            "{} for {} s on `{}`, disturbance {}, start {:?}",
+            describe_controller(args.controller.name(), &config),
+            args.duration,
+            args.reference,
+            args.disturbance,
+            scenario.start
+        );
+        println!("model {}", model.describe());
+        println!(
+            "tracking (world frame):  max |x_e| {:.4} m, max |y_e| {:.4} m, position RMSE {:.4} m",
+            m.max_abs_xe, m.max_abs_ye, m.rmse_position
+        );
+        println!(
+            "after t = {} s:          max |x_e| {:.4} m, max |y_e| {:.4} m, position RMSE {:.4} m",
+            m.settle_time, m.max_abs_xe_settled, m.max_abs_ye_settled, m.rmse_position_settled
+        );
+        println!(
+            "solves {} of {} steps ({} attempts, {} fallbacks), mean horizon {:.1}",
+            m.solves, m.steps, m.solve_attempts, m.fallbacks, m.mean_horizon
+        );
+        println!(
+            "optimization time: total {:.1} ms, p50 {:.3} ms, p99 {:.3} ms, max {:.3} ms",
+            m.total_solve_time * 1e3,
+            m.p50_solve_time * 1e3,
+            m.p99_solve_time * 1e3,
+            m.max_solve_time * 1e3
+        );
+        if let Some(p) = &args.plot {
+            println!("figure: {}", p.display());
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn overlay_merges_tables_key_by_key() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("c.toml");
+        std::fs::write(
+            &path,
+            "[trigger]\nmax_interval = 8\n[observer]\nmode = \"offset-free\"\n",
+        )
+        .unwrap();
+        let base = ControllerConfig::eso_apst(0.3);
+        let c = overlay_config(&base, &path).unwrap();
+        assert_eq!(c.trigger.max_interval, 8);
+        assert_eq!(c.trigger.epsilon, 0.3, "kept from the preset");
+        assert_eq!(c.observer.mode, ObserverMode::OffsetFree);
+        assert_eq!(c.schedule, Schedule::SelfTriggered);
+        std::fs::write(&path, "[trigger]\nmax_intervall = 8\n").unwrap();
+        let e = format!("{:#}", overlay_config(&base, &path).unwrap_err());
+        assert!(e.contains("max_intervall"), "{e}");
+        std::fs::write(&path, "horizon = 0\n").unwrap();
+        let e = format!("{:#}", overlay_config(&base, &path).unwrap_err());
+        assert!(e.contains("horizon"), "{e}");
+    }
+
+    #[test]
+    fn start_state_parsing() {
+        assert_eq!(parse_state("0, -0.3,1.5").unwrap(), [0.0, -0.3, 1.5]);
+        assert!(parse_state("1,2").is_err());
+        assert!(parse_state("1,nan,2").is_err());
+    }
+
+    #[test]
+    fn the_analytic_model_runs_a_short_loop() {
+        let config = ControllerKind::Apst.preset(Some(0.3));
+        let model = resolve_model(Some("analytic"), config.ts).unwrap();
+        let scenario = Scenario {
+            reference: ReferenceConfig::by_name("circle").unwrap(),
+            disturbance: DisturbanceConfig::default(),
+            start: [0.0; 3],
+            duration: 2.0,
+            settle_time: 1.0,
+        };
+        let (_, run) = simulate(&scenario, &config, &model.model).unwrap();
+        assert_eq!(run.metrics.steps, 40);
+        assert!(run.metrics.solves >= 1 && run.metrics.solves < 40);
+        let csv = records_csv(&run);
+        assert_eq!(csv.lines().count(), 41);
+    }
+}
