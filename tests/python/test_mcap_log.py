@@ -53,6 +53,7 @@ def log(tmp_path_factory):
         '[controller]\nschedule = "self-triggered"\n[controller.observer]\nmode = "compensation"\n'
         '[safety]\nhold_after_periods = 200.0\nstop_after = 20.0\n'
         f'[logging]\npath = "{path}"\n[plant]\nmode = "lock-step"\nduration = 2.0\n'
+        '[plant.disturbance]\nscenario = "paper"\n'
     )
     daemon = subprocess.Popen([binary("kmpcd"), "--config", str(config)], stderr=subprocess.PIPE, text=True)
     try:

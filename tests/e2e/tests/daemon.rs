@@ -6,8 +6,12 @@ use serde_json::Value;
 use std::time::{Duration, Instant};
 
 /// Lock-step runs must not see watchdog faults because a shared CI machine stalls a step: the
-/// timeouts here are generous (the safety rules have their own tests below).
+/// timeouts here are generous (the safety rules have their own tests below). The solver's
+/// time limit is lifted for the same reason: a solve cut short by the wall clock (`max-time`)
+/// is the one outcome that a re-run cannot reproduce.
 const CIRCLE: &str = "\
+[controller.solver]
+time_limit = 60.0
 [safety]
 hold_after_periods = 200.0
 stop_after = 20.0
@@ -15,6 +19,14 @@ stop_after = 20.0
 mode = \"lock-step\"
 duration = 20.0
 ";
+
+/// The same controller for `kmpc run` (an overlay on its `mpc` preset).
+const RUN_OVERLAY: &str = "[solver]\ntime_limit = 60.0\n";
+
+fn run_config_time_limit(out: &str) -> f64 {
+    let v: Value = serde_json::from_str(out).unwrap();
+    v["config"]["solver"]["time_limit"].as_f64().unwrap()
+}
 
 fn next_command(
     rx: &Receiver<Command>,
@@ -117,6 +129,8 @@ fn lock_step_circle_reproduces_kmpc_run_verifies_and_repeats() {
     let first = lock_step_run(&mut sb, &config, "first.mcap", "TERM");
 
     // the same closed loop in one process
+    let overlay = sb.path("run-overlay.toml");
+    std::fs::write(&overlay, RUN_OVERLAY).unwrap();
     let (code, out, err) = kmpc(&[
         "run",
         "--reference",
@@ -127,9 +141,12 @@ fn lock_step_circle_reproduces_kmpc_run_verifies_and_repeats() {
         "default",
         "--duration",
         "20",
+        "--config",
+        overlay.to_str().unwrap(),
         "--json",
     ]);
     assert_eq!(code, 0, "kmpc run: {err}");
+    assert_eq!(run_config_time_limit(&out), 60.0, "the overlay applied");
     let run: Value = serde_json::from_str(&out).unwrap();
     let (summary, code, err) = replay_json(&first, &["--verify"]);
     assert_eq!(code, 0, "replay --verify failed: {err}\n{summary}");
