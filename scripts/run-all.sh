@@ -1,21 +1,106 @@
 #!/usr/bin/env bash
-# The main job on the built-in defaults: build, generate the paper's data set, and drive the
-# simulated robot along every reference. Results go to results/.
+# The main job: from a fresh clone to the paper's results on our plant, on the built-in default
+# models. Builds, generates the paper's data set, evaluates the models (Table 3), runs the
+# closed-loop experiments (Tables 4-5), runs the last case again as two processes over the bus
+# (kmpcd + kmpc plant, logged to MCAP), and writes results/REPORT.md with the figures.
+#
+#   scripts/run-all.sh            the full job (about 10 minutes on 2 cores, most of it the build)
+#   scripts/run-all.sh --quick    every stage on small sizes (CI)
+#   scripts/run-all.sh --train    also train a deep Koopman model (PyTorch; 10+ minutes more)
+#
+#   RESULTS=dir   where the results go (default results/)
 set -euo pipefail
 cd "$(dirname "$0")/.."
-export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$PWD/target}"
+ROOT=$PWD
+export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$ROOT/target}"
+QUICK=0
+TRAIN=0
+for arg in "$@"; do
+  case "$arg" in
+    --quick) QUICK=1 ;;
+    --train) TRAIN=1 ;;
+    -h|--help) sed -n '2,12p' "$0"; exit 0 ;;
+    *) echo "unknown option $arg (allowed: --quick, --train)" >&2; exit 2 ;;
+  esac
+done
 RESULTS="${RESULTS:-results}"
 mkdir -p "$RESULTS"
+RESULTS=$(cd "$RESULTS" && pwd)
+STAGE=0
+stage() { STAGE=$((STAGE + 1)); printf '\n==> [%d/7] %s  (%s)\n' "$STAGE" "$*" "$(date +%T)"; }
 
-echo "==> building (release)"
-cargo build --release -p bridge
-KMPC="$CARGO_TARGET_DIR/release/kmpc"
+stage "checking the tools"
+command -v cargo >/dev/null || { echo "cargo not found: install Rust with rustup" >&2; exit 1; }
+command -v python3 >/dev/null || { echo "python3 not found" >&2; exit 1; }
 
-echo "==> data set: 20,000 trajectories x 200 steps at 0.02 s (paper §5.1)"
-"$KMPC" dataset --out data/paper
+stage "building kmpc and kmpcd (release)"
+cargo build --release -p bridge --bins
+BIN="$CARGO_TARGET_DIR/release"
+KMPC="$BIN/kmpc"
+KMPCD="$BIN/kmpcd"
 
-for ref in circle double-lane-change square figure-eight; do
-  echo "==> open-loop feed-forward on the $ref reference"
-  "$KMPC" simulate --reference "$ref" --out "$RESULTS/simulate-$ref.csv"
+if [[ $QUICK == 1 ]]; then
+  DATA="$RESULTS/data-quick"; TRAJ=2000; DURATION=10
+else
+  DATA="data/paper"; TRAJ=20000; DURATION=20
+fi
+stage "data set: $TRAJ trajectories x 200 steps at 0.02 s (paper §5.1)"
+"$KMPC" dataset --out "$DATA" --trajectories "$TRAJ"
+
+stage "Table 3: local linearization, EDMD, bilinear EDMD (+ input map)"
+OUT="$RESULTS/table3"
+mkdir -p "$OUT"
+fit() { local name=$1; shift; "$KMPC" model fit --data "$DATA" --out "$OUT/$name.safetensors" "$@"; }
+fit linearized        --method linearized
+fit edmd              --method edmd
+fit bilinear-edmd     --method bilinear-edmd
+fit linearized-map    --method linearized --input-map
+fit edmd-map          --method edmd --input-map
+fit bilinear-edmd-map --method bilinear-edmd --input-map
+models=()
+for m in linearized edmd bilinear-edmd linearized-map edmd-map bilinear-edmd-map; do
+  models+=(--model "$OUT/$m.safetensors")
 done
-echo "==> done: data in data/paper, results in $RESULTS/"
+if [[ $TRAIN == 1 ]]; then
+  echo "training a deep Koopman model (python -m koopman_mpc.train, preset paper-tuned)"
+  VENV="$ROOT/python/.venv"
+  [[ -x "$VENV/bin/python" ]] || python3 -m venv "$VENV"
+  "$VENV/bin/pip" install --quiet "$ROOT/python[train]"
+  TRAIN_CONFIG=python/configs/paper-tuned.toml
+  [[ $QUICK == 1 ]] && TRAIN_CONFIG=python/configs/fast.toml
+  "$VENV/bin/python" -m koopman_mpc.train --config "$TRAIN_CONFIG" --data "$DATA" --out "$OUT/deep-koopman.safetensors"
+  models+=(--model "$OUT/deep-koopman.safetensors")
+fi
+"$KMPC" model eval --data "$DATA" "${models[@]}"
+"$KMPC" model eval --data "$DATA" "${models[@]}" --json > "$OUT/table3.json"
+
+stage "Tables 4-5: the closed-loop study of §5.2 (kmpc experiment paper)"
+"$KMPC" experiment paper --out "$RESULTS/experiment" --duration "$DURATION"
+
+stage "the last case over the bus: ESO-APST-MPC on the square under the paper's disturbance"
+B="$RESULTS/bus"
+rm -rf "$B"; mkdir -p "$B"
+echo "ESO-APST-MPC (ε = 0.6) on the square under the paper's disturbance, ${DURATION} s," > "$B/case.txt"
+"$KMPC" run --reference square --controller eso-apst --disturbance paper --duration "$DURATION" --json > "$B/run.json"
+{
+  printf '[bus]\nrobot = "report%s"\n\n[model]\nbuiltin = "default"\n\n' "$$"
+  python3 scripts/json_to_toml.py "$B/run.json" config controller
+  printf '[reference]\nduration = %s\n\n[reference.path]\nkind = "square"\n\n' "$DURATION"
+  printf '[logging]\npath = "run.mcap"\n\n'
+  printf '[plant]\nmode = "lock-step"\nduration = %s\n\n[plant.disturbance]\nscenario = "paper"\nseed = 7\n' "$DURATION"
+} > "$B/kmpcd.toml"
+"$KMPCD" --config "$B/kmpcd.toml" --json > "$B/daemon.json" &
+DAEMON=$!
+trap 'kill -TERM $DAEMON 2>/dev/null || true' EXIT
+"$KMPC" plant --config "$B/kmpcd.toml"
+kill -INT "$DAEMON"
+wait "$DAEMON"
+trap - EXIT
+"$KMPC" replay "$B/run.mcap" --verify --plot "$B/run.png"
+"$KMPC" replay "$B/run.mcap" --verify --json > "$B/replay.json"
+
+stage "report"
+REPORT_ARGS=("$RESULTS")
+[[ $QUICK == 1 ]] && REPORT_ARGS+=(--quick)
+python3 scripts/report.py "${REPORT_ARGS[@]}"
+echo "done: $RESULTS/REPORT.md"

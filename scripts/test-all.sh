@@ -12,8 +12,8 @@ if command -v rustup >/dev/null 2>&1; then
   rustup component add rustfmt clippy >/dev/null 2>&1 || true
 fi
 
-step "python test dependencies"
-python3 -m pip install --quiet --disable-pip-version-check numpy pytest
+step "python test dependencies (numpy, pytest, mcap for the tests in tests/python)"
+python3 -m pip install --quiet --disable-pip-version-check numpy pytest mcap lz4
 
 step "cargo fmt --check"
 cargo fmt --all --check
@@ -24,11 +24,14 @@ cargo clippy --workspace --all-targets -- -D warnings
 step "cargo test --workspace"
 cargo test --workspace
 
-step "cargo build -p bridge (kmpc for the Python tests)"
-cargo build -p bridge
+step "cargo build -p bridge --bins (kmpc and kmpcd for the Python tests)"
+cargo build -p bridge --bins
 
-step "pytest tests/python"
+step "pytest tests/python (data files, MCAP logs, the tutorial)"
 python3 -m pytest -q tests/python
+
+step "the Python package: pip install './python[train]' in a fresh venv, then pytest python/tests"
+bash python/ci.sh
 
 echo
 echo "all tests passed"
