@@ -180,7 +180,9 @@ fn real_time(
         .attach_interval(Duration::from_secs_f64(robot.ts))
         .map_err(|e| anyhow!("cannot attach the tick: {e:?}"))?;
     let mut summary = PlantSummary::default();
-    let mut latest = Command::default();
+    // the last command received (arrival order: a restarted daemon counts from 0 again);
+    // none yet: stand still
+    let mut latest: Option<Command> = None;
     let mut k = 0usize;
     robot.publish(0, steps == 1)?;
     summary.states += 1;
@@ -192,8 +194,7 @@ fn real_time(
                     commands.drain_notifications();
                     loop {
                         match commands.receive() {
-                            Ok(Some(c)) if c.sequence >= latest.sequence => latest = c,
-                            Ok(Some(_)) => {}
+                            Ok(Some(c)) => latest = Some(c),
                             Ok(None) => break,
                             Err(e) => {
                                 failure = Some(e);
@@ -202,10 +203,10 @@ fn real_time(
                         }
                     }
                 } else if id.has_event_from(&tick) {
-                    if latest.state_sequence != k as u64 {
+                    if latest.is_none_or(|c| c.state_sequence != k as u64) {
                         summary.late += 1;
                     }
-                    let c = latest;
+                    let c = latest.unwrap_or_default();
                     robot.advance(k, &c);
                     summary.commands += 1;
                     k += 1;
