@@ -83,7 +83,7 @@ rm -rf "$B"; mkdir -p "$B"
 echo "ESO-APST-MPC (ε = 0.6) on the square under the paper's disturbance, ${DURATION} s," > "$B/case.txt"
 "$KMPC" run --reference square --controller eso-apst --disturbance paper --duration "$DURATION" --json > "$B/run.json"
 {
-  printf '[bus]\nrobot = "report%s"\n\n[model]\nbuiltin = "default"\n\n' "$$"
+  printf '[bus]\nrobot = "report"\niceoryx_prefix = "kmpcreport%s_"\n\n[model]\nbuiltin = "default"\n\n' "$$"
   python3 scripts/json_to_toml.py "$B/run.json" config controller
   printf '[reference]\nduration = %s\n\n[reference.path]\nkind = "square"\n\n' "$DURATION"
   printf '[logging]\npath = "run.mcap"\n\n'
@@ -91,11 +91,12 @@ echo "ESO-APST-MPC (ε = 0.6) on the square under the paper's disturbance, ${DUR
 } > "$B/kmpcd.toml"
 "$KMPCD" --config "$B/kmpcd.toml" --json > "$B/daemon.json" &
 DAEMON=$!
-trap 'kill -TERM $DAEMON 2>/dev/null || true' EXIT
+trap 'kill -TERM $DAEMON 2>/dev/null || true; rm -f /dev/shm/kmpcreport$$_*' EXIT
 "$KMPC" plant --config "$B/kmpcd.toml"
 kill -INT "$DAEMON"
 wait "$DAEMON"
 trap - EXIT
+rm -f /dev/shm/kmpcreport$$_*
 "$KMPC" replay "$B/run.mcap" --verify --plot "$B/run.png"
 "$KMPC" replay "$B/run.mcap" --verify --json > "$B/replay.json"
 

@@ -24,8 +24,8 @@ cargo clippy --workspace --all-targets -- -D warnings
 step "cargo test --workspace"
 cargo test --workspace
 
-step "cargo build -p bridge --bins (kmpc and kmpcd for the Python tests)"
-cargo build -p bridge --bins
+step "kmpc and kmpcd for the Python tests (the test profile: already built by cargo test)"
+cargo build --profile test -p bridge --bins
 
 step "pytest tests/python (data files, MCAP logs, the tutorial)"
 python3 -m pytest -q tests/python

@@ -31,17 +31,25 @@ def blocks(kind: str):
 
 def test_tutorial_runs_as_written(tmp_path):
     assert blocks("sh"), "the tutorial has no shell blocks"
+    # the bus of this test only: its own iceoryx2 prefix, removed from /dev/shm afterwards
+    prefix = f"kmpctut{os.getpid()}_"
     for toml in blocks("toml"):
         first = toml.splitlines()[0]
         m = re.match(r"#\s*(\S+\.toml)", first)
         assert m, f"toml block without a file name comment: {first!r}"
-        (tmp_path / m.group(1)).write_text(toml)
+        (tmp_path / m.group(1)).write_text(
+            toml.replace("[bus]\n", f'[bus]\niceoryx_prefix = "{prefix}"\n', 1)
+        )
     script = "set -euo pipefail\n" + "\n".join(blocks("sh"))
     env = dict(os.environ, PATH=f"{bin_dir()}:{os.environ['PATH']}")
     env.pop("KMPC_MODEL_DIR", None)
-    result = subprocess.run(
-        ["bash", "-c", script], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600
-    )
+    try:
+        result = subprocess.run(
+            ["bash", "-c", script], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600
+        )
+    finally:
+        for leftover in pathlib.Path("/dev/shm").glob(prefix + "*"):
+            leftover.unlink()
     assert result.returncode == 0, f"stdout:\n{result.stdout}\nstderr:\n{result.stderr}"
     out = result.stdout
     # the steps did what the tutorial says they do
