@@ -141,6 +141,7 @@ pub struct Controller {
     z_shift: DVector<f64>,
     dz: DVector<f64>,
     z_next: DVector<f64>,
+    y_next: Vector3<f64>,
     b_at: DMatrix<f64>,
     cb: DMatrix<f64>,
     u_d: DVector<f64>,
@@ -215,6 +216,7 @@ impl Controller {
             z_shift: DVector::zeros(l),
             dz: DVector::zeros(l),
             z_next: DVector::zeros(l),
+            y_next: Vector3::zeros(),
             b_at: DMatrix::zeros(l, 2),
             cb: DMatrix::zeros(3, 2),
             u_d: DVector::zeros(2),
@@ -416,8 +418,8 @@ impl Controller {
         // the observer sees the input actually applied
         if let (Some(e), true) = (&mut self.eso, finite) {
             self.model.step_into(&self.z0, &w_applied, &mut self.z_next);
-            let y_n = &self.model.c * &self.z_next;
-            let _ = e.update(x, &Vector3::new(y_n[0], y_n[1], y_n[2]));
+            self.y_next.gemv(1.0, &self.model.c, &self.z_next, 0.0);
+            let _ = e.update(x, &self.y_next);
         }
         Ok(report)
     }

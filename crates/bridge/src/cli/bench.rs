@@ -132,7 +132,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     };
     analytic_totals.sort_by(f64::total_cmp);
     let mut circle = vec![CircleRun {
-        model: "analytic (L = 13)".into(),
+        model: "analytic".into(),
         lifted_dim: analytic.model.lifted_dim(),
         solves: 400,
         total_solve_time_s: quantile(&analytic_totals, 0.5),

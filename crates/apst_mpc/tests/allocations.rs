@@ -1,0 +1,143 @@
+//! The control loop allocates nothing of its own once every horizon's solver exists: a
+//! counting global allocator around steady-state steps of ESO-APST-MPC (solves at several
+//! horizons, the observer and the compensation every step). Clarabel 0.11's `solve` itself
+//! makes a small allocation per call; it is measured on a bare solver here and subtracted.
+#![allow(clippy::needless_range_loop)]
+use apst_mpc::analytic::kinematic_bilinear;
+use apst_mpc::{Controller, ControllerConfig, ObserverMode};
+use sim::{BicycleParams, InputLimits, Plant, PlantConfig, ReferenceConfig};
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+struct Counting;
+static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+/// Allocations of one `DefaultSolver::solve` after the first (Clarabel's own).
+fn clarabel_allocations_per_solve() -> usize {
+    use apst_mpc::prediction::Prediction;
+    use apst_mpc::qp::{HorizonSolver, QpData, QpShape, solver_settings};
+    use apst_mpc::{BilinearPrediction, InputSet, SolverConfig, TerminalMode, Weights};
+    use clarabel::solver::{DefaultSolver, IPSolver};
+    use nalgebra::{Vector2, Vector3};
+    let model = kinematic_bilinear(2, 0.05, &BicycleParams::nominal());
+    let mut pred = Prediction::new(&model, 10);
+    let z0 = model.lift(&sim::State::new(0.0, 0.5, 0.1));
+    pred.update(
+        &model,
+        &z0,
+        10,
+        &[Vector2::new(1.0, 0.2); 10],
+        BilinearPrediction::AlongPlan,
+        None,
+    );
+    let set = InputSet::new(&InputLimits::default(), model.input_map);
+    let shape = QpShape {
+        n: 10,
+        rate_limit: None,
+        terminal: TerminalMode::Soft,
+    };
+    let mut data = QpData::new(shape, &set, 0.1, 10.0);
+    data.fill(
+        &pred,
+        &[0.3; 30],
+        &[0.5; 20],
+        &Vector3::zeros(),
+        None,
+        &Weights::default(),
+        &[1.0; 3],
+    );
+    let settings = solver_settings(&SolverConfig::default());
+    let mut bare = DefaultSolver::new(
+        &data.p_csc(),
+        data.q(),
+        &data.a_csc(),
+        data.b(),
+        data.cones(),
+        settings.clone(),
+    )
+    .unwrap();
+    bare.solve();
+    let before = ALLOCATIONS.load(Ordering::Relaxed);
+    bare.solve();
+    let per_solve = ALLOCATIONS.load(Ordering::Relaxed) - before;
+    // and through our wrapper with in-place updates: the same count
+    let mut ours = HorizonSolver::new(data, settings);
+    ours.solve();
+    let before = ALLOCATIONS.load(Ordering::Relaxed);
+    ours.solve();
+    assert_eq!(
+        ALLOCATIONS.load(Ordering::Relaxed) - before,
+        per_solve,
+        "the in-place update allocates"
+    );
+    per_solve
+}
+
+#[test]
+fn steady_state_steps_do_not_allocate() {
+    let per_solve = clarabel_allocations_per_solve();
+    assert!(
+        per_solve <= 2,
+        "Clarabel allocates {per_solve} times per solve"
+    );
+    for mode in [ObserverMode::Compensation, ObserverMode::OffsetFree] {
+        let mut config = ControllerConfig::eso_apst(0.6);
+        config.observer.mode = mode;
+        let model = kinematic_bilinear(2, config.ts, &BicycleParams::nominal());
+        let reference = ReferenceConfig::by_name("circle")
+            .unwrap()
+            .build()
+            .unwrap()
+            .sample(
+                config.ts,
+                40.0,
+                &BicycleParams::nominal(),
+                &InputLimits::default(),
+            )
+            .unwrap();
+        let plant = Plant::new(PlantConfig::default(), config.ts).unwrap();
+        let mut c = Controller::new(config, model).unwrap();
+        let window: Vec<_> = (0..600)
+            .map(|k| (0..26).map(|i| reference.at(k + i)).collect::<Vec<_>>())
+            .collect();
+        let mut x = sim::State::zeros();
+        // warm-up: the transient visits the horizons 25 … 10 and creates their solvers
+        for k in 0..300 {
+            let r = c.step(k, &x, &window[k]).unwrap();
+            x = plant.step(&x, &r.input(), k as f64 * 0.05);
+        }
+        let before = ALLOCATIONS.load(Ordering::Relaxed);
+        let mut solves = 0;
+        let mut attempts = 0;
+        for k in 300..600 {
+            let r = c.step(k, &x, &window[k]).unwrap();
+            solves += usize::from(r.solved);
+            attempts += usize::from(r.trigger != apst_mpc::TriggerReason::None);
+            x = plant.step(&x, &r.input(), k as f64 * 0.05);
+        }
+        let count = ALLOCATIONS.load(Ordering::Relaxed) - before;
+        assert!(solves > 20, "{mode:?}: only {solves} solves");
+        assert_eq!(
+            count,
+            attempts * per_solve,
+            "{mode:?}: {count} allocations in 300 steps with {attempts} solves ({per_solve} each in Clarabel)"
+        );
+    }
+}
