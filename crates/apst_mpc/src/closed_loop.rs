@@ -102,7 +102,7 @@ pub struct ClosedLoopRun {
 }
 
 /// Runs `config.steps` steps of `controller` on `plant` following `reference` (sampled at the
-/// controller's `Ts`, like the plant).
+/// controller's `Ts`, like the plant), after [`Controller::prepare`] at the initial state.
 pub fn run_closed_loop(
     plant: &Plant,
     reference: &ReferenceTrajectory,
@@ -139,6 +139,9 @@ pub fn run_closed_loop(
     let mut window: Vec<ReferencePoint> = Vec::with_capacity(window_len);
     let mut records = Vec::with_capacity(config.steps);
     let mut x = State::from(config.initial_state);
+    // every horizon's solver is set up before the loop (not timed)
+    window.extend((0..window_len).map(|i| reference.at(i)));
+    controller.prepare(&x, &window)?;
     for k in 0..config.steps {
         let t = k as f64 * ts;
         window.clear();

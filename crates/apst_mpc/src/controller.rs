@@ -435,17 +435,56 @@ impl Controller {
         }
     }
 
-    /// Builds and solves the problem at horizon `n`; on success replaces the plan and updates
-    /// the schedule (eqs. 37–39).
-    fn solve(
+    /// Creates the Clarabel solver of every horizon the schedule can use (`N0` for periodic
+    /// MPC, `N_min … N0` for APST-MPC) from the problem at the state `x` and the reference
+    /// window, and solves it once, so that no solver is set up (and nothing allocated) inside
+    /// the control loop.
+    /// The plan and the schedule are not touched. Optional: without it each horizon's solver is
+    /// created at its first solve (a few milliseconds once). Returns how many were created.
+    pub fn prepare(&mut self, x: &State, reference: &[ReferencePoint]) -> Result<usize, MpcError> {
+        if reference.is_empty() {
+            return Err(MpcError::EmptyReference);
+        }
+        if !x.iter().all(|v| v.is_finite()) {
+            return Err(MpcError::invalid(
+                "prepare state",
+                format!("{x:?}"),
+                "finite",
+            ));
+        }
+        self.model.lift_into(x, &mut self.ws, &mut self.z0);
+        let n0 = self.config.horizon;
+        let lo = match self.config.schedule {
+            Schedule::Periodic => n0,
+            Schedule::SelfTriggered => self.config.adaptive_horizon.min,
+        };
+        let mut created = 0;
+        for n in lo..=n0 {
+            if self.solvers[n].as_ref().is_some_and(|s| s.is_created()) {
+                continue;
+            }
+            if self.build(self.plan.start, x, reference, n, None).is_ok()
+                && let Some(s) = self.solvers[n].as_mut()
+                && s.setup().is_ok()
+            {
+                // one throw-away solve: Clarabel allocates its timers at a solver's first solve
+                let _ = s.solve();
+                created += 1;
+            }
+        }
+        Ok(created)
+    }
+
+    /// Fills the prediction and the problem data of horizon `n` (creating its
+    /// [`HorizonSolver`] on first use); returns the current error `e0`.
+    fn build(
         &mut self,
         k: usize,
         x: &State,
         reference: &[ReferencePoint],
         n: usize,
         d_hat: Option<&Vector3<f64>>,
-        report: &mut StepReport,
-    ) -> SolveStatus {
+    ) -> Result<Vector3<f64>, SolveStatus> {
         let last = reference.len() - 1;
         let at = |i: usize| -> ReferencePoint {
             match reference.get(i) {
@@ -474,7 +513,7 @@ impl Controller {
             .chain(&self.w_ref[..2 * n])
             .any(|v| !v.is_finite())
         {
-            return SolveStatus::NonFiniteData;
+            return Err(SolveStatus::NonFiniteData);
         }
         // nominal inputs of the time-varying model: the rest of the previous plan, then w_r
         for i in 0..n {
@@ -534,6 +573,26 @@ impl Controller {
             &cfg.weights,
             &cfg.terminal.weight,
         );
+        Ok(e0)
+    }
+
+    /// Builds and solves the problem at horizon `n`; on success replaces the plan and updates
+    /// the schedule (eqs. 37–39).
+    fn solve(
+        &mut self,
+        k: usize,
+        x: &State,
+        reference: &[ReferencePoint],
+        n: usize,
+        d_hat: Option<&Vector3<f64>>,
+        report: &mut StepReport,
+    ) -> SolveStatus {
+        let e0 = match self.build(k, x, reference, n, d_hat) {
+            Ok(e0) => e0,
+            Err(status) => return status,
+        };
+        let cfg = &self.config;
+        let solver = self.solvers[n].as_mut().expect("built above");
         let info = solver.solve();
         report.iterations = info.iterations;
         report.solver_time = info.solver_time;

@@ -519,6 +519,33 @@ impl HorizonSolver {
         self.solver.is_some()
     }
 
+    /// Creates Clarabel's solver from the filled data (its equilibration is computed from
+    /// them) if it does not exist yet.
+    pub fn setup(&mut self) -> Result<(), SolveStatus> {
+        if self.solver.is_some() {
+            return Ok(());
+        }
+        if !self.data.is_finite() {
+            return Err(SolveStatus::NonFiniteData);
+        }
+        let p = self.data.p_csc();
+        let a = self.data.a_csc();
+        match DefaultSolver::new(
+            &p,
+            &self.data.q,
+            &a,
+            &self.data.b,
+            &self.data.cones,
+            self.settings.clone(),
+        ) {
+            Ok(s) => {
+                self.solver = Some(s);
+                Ok(())
+            }
+            Err(_) => Err(SolveStatus::SetupFailed),
+        }
+    }
+
     /// Solves the filled instance. The solution is in [`HorizonSolver::solution`].
     pub fn solve(&mut self) -> SolveInfo {
         let not_solved = |status| SolveInfo {
@@ -531,18 +558,8 @@ impl HorizonSolver {
         }
         match &mut self.solver {
             None => {
-                let p = self.data.p_csc();
-                let a = self.data.a_csc();
-                match DefaultSolver::new(
-                    &p,
-                    &self.data.q,
-                    &a,
-                    &self.data.b,
-                    &self.data.cones,
-                    self.settings.clone(),
-                ) {
-                    Ok(s) => self.solver = Some(s),
-                    Err(_) => return not_solved(SolveStatus::SetupFailed),
+                if let Err(status) = self.setup() {
+                    return not_solved(status);
                 }
             }
             Some(s) => {

@@ -1,6 +1,6 @@
-//! The control loop allocates nothing of its own once every horizon's solver exists: a
-//! counting global allocator around steady-state steps of ESO-APST-MPC (solves at several
-//! horizons, the observer and the compensation every step). Clarabel 0.11's `solve` itself
+//! The control loop allocates nothing of its own after `Controller::prepare`: a counting
+//! global allocator around 30 s of ESO-APST-MPC from the origin (the transient, solves at every
+//! horizon from 25 down to 10, the observer and the compensation every step). Clarabel 0.11's `solve` itself
 //! makes a small allocation per call; it is measured on a bare solver here and subtracted.
 #![allow(clippy::needless_range_loop)]
 use apst_mpc::analytic::kinematic_bilinear;
@@ -118,15 +118,13 @@ fn steady_state_steps_do_not_allocate() {
             .map(|k| (0..26).map(|i| reference.at(k + i)).collect::<Vec<_>>())
             .collect();
         let mut x = sim::State::zeros();
-        // warm-up: the transient visits the horizons 25 … 10 and creates their solvers
-        for k in 0..300 {
-            let r = c.step(k, &x, &window[k]).unwrap();
-            x = plant.step(&x, &r.input(), k as f64 * 0.05);
-        }
+        // every horizon's solver is set up here, before the loop
+        let created = c.prepare(&x, &window[0]).unwrap();
+        assert_eq!(created, 16, "N = 10 … 25");
         let before = ALLOCATIONS.load(Ordering::Relaxed);
         let mut solves = 0;
         let mut attempts = 0;
-        for k in 300..600 {
+        for k in 0..600 {
             let r = c.step(k, &x, &window[k]).unwrap();
             solves += usize::from(r.solved);
             attempts += usize::from(r.trigger != apst_mpc::TriggerReason::None);
@@ -137,7 +135,7 @@ fn steady_state_steps_do_not_allocate() {
         assert_eq!(
             count,
             attempts * per_solve,
-            "{mode:?}: {count} allocations in 300 steps with {attempts} solves ({per_solve} each in Clarabel)"
+            "{mode:?}: {count} allocations in 600 steps with {attempts} solves ({per_solve} each in Clarabel)"
         );
     }
 }
