@@ -299,7 +299,10 @@ impl ControllerConfig {
 
     /// The paper's reading of APST-MPC: the raw rule (`G_ref = 1`), intervals up to the
     /// horizon, no tube, the monotone horizon down to 1, a hard terminal set and the paper's
-    /// observer form (when an observer is switched on).
+    /// observer form (when an observer is switched on). From the paper's start (1 m off the
+    /// reference) the hard set with `Γ = 0.1` is out of reach and every solve is infeasible (the
+    /// controller then stays in its safe stop): combine it with `terminal.mode = Soft` to run
+    /// the paper's rules (docs/results.md, "Closed loop").
     pub fn paper(epsilon: f64) -> Self {
         let mut c = Self::apst(epsilon);
         c.trigger.g_ref = 1.0;

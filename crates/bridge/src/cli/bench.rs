@@ -11,7 +11,7 @@ use sim::{DisturbanceConfig, ReferenceConfig};
 /// Options of `kmpc bench`.
 #[derive(Debug, Args)]
 #[command(
-    long_about = "Times the controller on this machine. (1) Periodic MPC at N = 25 on the \
+    after_long_help = "Times the controller on this machine. (1) Periodic MPC at N = 25 on the \
                         analytic model with the paper's dimensions (L = 13, m = 2: 50 decision \
                         variables) tracking the 20 s circle from the origin, --repeats times: \
                         the distribution of the per-solve optimization time (building the \

@@ -26,7 +26,7 @@ pub enum ExperimentArgs {
 /// Options of `kmpc experiment paper`.
 #[derive(Debug, Args)]
 #[command(
-    long_about = "Runs the paper's §5.2 on the simulated robot: circle, double lane change \
+    after_long_help = "Runs the paper's §5.2 on the simulated robot: circle, double lane change \
                         and square, each without and with the paper's disturbance (seed --seed), \
                         with periodic MPC, APST-MPC at ε = 0.3, 0.6, 0.9 and ESO-APST-MPC (input \
                         compensation, and our offset-free variant); plus a 0.3 m start offset \

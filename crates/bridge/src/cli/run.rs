@@ -56,7 +56,7 @@ impl ControllerKind {
 #[derive(Debug, Args)]
 #[command(
     about = "Closed-loop tracking on the simulated robot: MPC, APST-MPC or ESO-APST-MPC",
-    long_about = "Closed-loop tracking in one process: the simulated robot (true parameters, hidden \
+    after_long_help = "Closed-loop tracking in one process: the simulated robot (true parameters, hidden \
                   from the controller) starts at --start (default the origin, away from the \
                   reference, as in the paper's §5.2) and follows the reference with the chosen \
                   controller and lifted model; prints the tracking errors (world frame, the \
@@ -68,7 +68,7 @@ impl ControllerKind {
                   source path). `analytic` is the Euler-step bilinear model of the nominal robot \
                   (L = 13). The model's dt must equal the controller's Ts (0.05 s).\n\n\
                   --config FILE.toml overlays keys of apst_mpc::ControllerConfig on the preset \
-                  (e.g. `[trigger]\\nmax_interval = 8`); --epsilon is applied last."
+                  (a table `[trigger]` with `max_interval = 8`, say); --epsilon is applied last."
 )]
 pub struct RunArgs {
     /// circle, double-lane-change, square, figure-eight, or csv:PATH (rows t,X,Y).
