@@ -101,10 +101,14 @@ def lane_change_figure(models: List[Tuple[str, KoopmanModel]], dt: float, durati
     for i, (name, p) in enumerate(preds.items()):
         c = colors[i % len(colors)]
         e = p - truth
-        ax[0].plot(t, p[:, 2], "--", color=c, label=name)
+        ax[0].plot(t, p[:, 2], "--", color=c, label=f"{name} (θ RMSE {np.sqrt(np.mean(e[1:, 2] ** 2)):.3g} rad)")
         ax[2].plot(t, e[:, 2], color=c, label=name)
         ax[3].semilogy(t[1:], np.maximum(np.hypot(e[1:, 0], e[1:, 1]), 1e-6), color=c, label=name)
         scores[name] = float(np.sqrt(np.mean(e[1:, 2] ** 2)))
+    lo, hi = float(truth[:, 2].min()), float(truth[:, 2].max())
+    pad = max(0.5 * (hi - lo), 0.2)
+    ax[0].set_ylim(lo - pad, hi + pad)  # a diverging model leaves the plot instead of hiding the rest
+    ax[2].set_ylim(-pad, pad)
     ax[0].set_ylabel("heading θ (rad)")
     ax[0].set_title(f"Fig. 4: heading over the double lane change (open loop, dt = {dt} s)")
     ax[1].set_ylabel("δ (rad)")
