@@ -215,8 +215,10 @@ mod tests {
 
     #[test]
     fn bad_config_names_the_field() {
-        let mut c = PlantConfig::default();
-        c.substeps = 0;
+        let c = PlantConfig {
+            substeps: 0,
+            ..PlantConfig::default()
+        };
         let e = Plant::new(c, 0.05).unwrap_err().to_string();
         assert!(e.contains("plant.substeps"), "{e}");
         let e = Plant::new(PlantConfig::default(), 0.0)

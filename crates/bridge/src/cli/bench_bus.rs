@@ -19,7 +19,7 @@ use std::time::{Duration, Instant};
 #[derive(Debug, Args)]
 #[command(
     about = "Benchmark the bus: state-to-command latency of kmpcd, and MCAP logging at 1 kHz",
-    long_about = "Starts kmpcd (from the directory of this executable) on a bus of its own with \
+    after_long_help = "Starts kmpcd (from the directory of this executable) on a bus of its own with \
                   APST-MPC on the built-in default model and the circle, and acts as the plant \
                   in lock-step: each state is published and the time until the command \
                   answering it arrives (woken by the command's event, no polling) is measured, \

@@ -12,7 +12,7 @@ use std::time::Instant;
 #[command(
     about = "Generate the paper's data set: train/val/test .npz files (80/10/10 by seed) and a \
              far-from-origin test set",
-    long_about = "Generate the paper's data set (§5.1): N trajectories of S steps at DT seconds \
+    after_long_help = "Generate the paper's data set (§5.1): N trajectories of S steps at DT seconds \
                   from the zero state, driven by smooth random inputs (clipped Ornstein-Uhlenbeck \
                   processes, mostly forward speed) through the simulated robot, split 80/10/10 by \
                   seed into DIR/train.npz, DIR/val.npz and DIR/test.npz, plus DIR/far_test.npz \

@@ -36,7 +36,7 @@ pub enum FormArg {
 /// Options of `kmpc eso certify`.
 #[derive(Debug, Args)]
 #[command(
-    long_about = "Design the extended state observer of the paper's §3 for a model by pole \
+    after_long_help = "Design the extended state observer of the paper's §3 for a model by pole \
                   placement (both poles of each output channel X, Y, θ at ω per sample) and \
                   certify it (Theorem 1): the error system's spectral radius, the solution S of \
                   the Lyapunov equation Φᵀ S Φ − S = −I (eq. 27) and its extreme eigenvalues, \

@@ -10,7 +10,7 @@ use std::path::PathBuf;
 #[derive(Debug, Args)]
 #[command(
     about = "Turn logs of your own robot (CSV of states and inputs) into a data set like `kmpc dataset`'s",
-    long_about = "Turn logs of your own robot into a data set that `kmpc model fit` and the Python \
+    after_long_help = "Turn logs of your own robot into a data set that `kmpc model fit` and the Python \
                   trainer read. Each CSV has a header with the columns t,X,Y,theta,v,delta (any \
                   order; θ and δ are accepted too) and optionally `trajectory` (an id: rows with \
                   the same id form one run, in time order). The input on row k is the one applied \

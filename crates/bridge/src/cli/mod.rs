@@ -7,6 +7,7 @@ pub mod dataset;
 pub mod eso;
 pub mod experiment;
 pub mod import;
+pub mod model;
 pub mod plant;
 pub mod replay;
 pub mod run;
@@ -46,6 +47,9 @@ pub enum Command {
     BenchBus(bench_bus::BenchBusArgs),
     /// Turn logs of your own robot (CSV of states and inputs) into a data set.
     Import(import::ImportArgs),
+    /// Fit, evaluate (Table 3) and inspect lifted models: `kmpc model fit|eval|show`.
+    #[command(subcommand)]
+    Model(model::ModelArgs),
 }
 
 /// Runs one parsed command line.
@@ -61,5 +65,6 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Experiment(args) => experiment::run(&args),
         Command::Bench(args) => bench::run(&args),
         Command::Import(args) => import::run(&args),
+        Command::Model(args) => model::run(&args),
     }
 }

@@ -68,7 +68,7 @@ pub enum OutputArg {
 /// Options of `kmpc model fit`.
 #[derive(Debug, Args)]
 #[command(
-    long_about = "Fit a lifted model on DIR/train.npz and write it as a model file \
+    after_long_help = "Fit a lifted model on DIR/train.npz and write it as a model file \
     (docs/model-format.md).\n\n\
     linearized: Jacobians of the nominal bicycle at --x0/--u0 (u0 defaults to the mean training \
     input), discretized exactly at the data's dt. edmd / bilinear-edmd: [A B (N)] = V Gᵀ (G Gᵀ)† \
@@ -139,7 +139,7 @@ pub struct FitArgs {
 /// Options of `kmpc model eval`.
 #[derive(Debug, Args)]
 #[command(
-    long_about = "Open-loop multi-step prediction on DIR/test.npz (and DIR/far_test.npz \
+    after_long_help = "Open-loop multi-step prediction on DIR/test.npz (and DIR/far_test.npz \
     when present): from each trajectory's first state the model is lifted once and rolled out \
     under the recorded inputs. Reports the RMSE of the heading (Table 3's metric, eq. 49) and of \
     X and Y over steps 1..=H and over the first --short-horizon steps, one row per model and set."

@@ -23,7 +23,7 @@ pub enum ModeArg {
 #[derive(Debug, Args)]
 #[command(
     about = "Run the simulated robot on the bus, beside kmpcd (real-time or lock-step)",
-    long_about = "Runs the simulated robot of crates/sim (true parameters, saturation, the \
+    after_long_help = "Runs the simulated robot of crates/sim (true parameters, saturation, the \
                   disturbance of [plant.disturbance]) as its own process on the iceoryx2 bus \
                   of [bus]. It publishes its state on <prefix>/<robot>/state and applies the \
                   commands of <prefix>/<robot>/command. In lock-step mode it advances only \

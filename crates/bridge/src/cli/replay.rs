@@ -19,7 +19,7 @@ use std::path::{Path, PathBuf};
 #[derive(Debug, Args)]
 #[command(
     about = "Summarize a kmpcd log (MCAP); export CSV, plot, or re-run the controller to verify it",
-    long_about = "Reads an MCAP log written by kmpcd — also one cut short by a crash, up to its \
+    after_long_help = "Reads an MCAP log written by kmpcd — also one cut short by a crash, up to its \
                   last complete chunk (with a warning) — and prints the duration, the messages \
                   per channel, the tracking error (world frame, like `kmpc run`), the solves \
                   and their solve-time percentiles, and the faults. --verify rebuilds the \

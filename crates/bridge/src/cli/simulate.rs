@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 #[derive(Debug, Args)]
 #[command(
     about = "Drive the simulated robot open loop with a reference's feed-forward input; write a CSV",
-    long_about = "Drive the simulated robot (true parameters, hidden from the controller) with the \
+    after_long_help = "Drive the simulated robot (true parameters, hidden from the controller) with the \
                   feed-forward input u_r(t) of a reference, computed from the nominal model, \
                   starting on the reference. The gap between the columns X,Y,θ and X_r,Y_r,θ_r \
                   shows the model mismatch (and the disturbance, if any) that feedback must \
