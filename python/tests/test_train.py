@@ -228,19 +228,28 @@ def test_cli_reports_bad_input_with_exit_status_2(tmp_path, small_dir):
     assert not (tmp_path / "m.safetensors").exists()
 
 
-def test_ctrl_c_leaves_a_checkpoint_and_no_model_then_resume_finishes(tmp_path, small_dir):
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_ctrl_c_leaves_a_checkpoint_and_no_model_then_resume_finishes(tmp_path, small_dir, sig):
     out = tmp_path / "m.safetensors"
     run = tmp_path / "m.safetensors.run"
     conf = tmp_path / "long.toml"
     conf.write_text('preset = "fast"\n[optim]\npatience = 100000\n')  # runs until interrupted
     args = ["--config", str(conf), "--data", small_dir, "--out", str(out), "--threads", "1", "--no-progress"]
-    p = subprocess.Popen([sys.executable, "-m", "koopman_mpc.train", *args, "--max-epochs", "100000"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    # SIGINT back to its default in the child: a runner started in the background (nohup … &)
+    # ignores it, and Python keeps an inherited "ignore"
+    p = subprocess.Popen(
+        [sys.executable, "-m", "koopman_mpc.train", *args, "--max-epochs", "100000"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
     deadline = time.time() + 120
     while time.time() < deadline and not (run / "losses.csv").exists():
         time.sleep(0.2)
     assert (run / "losses.csv").exists(), "no epoch finished"
     time.sleep(0.5)
-    p.send_signal(signal.SIGINT)
+    p.send_signal(sig)
     text, _ = p.communicate(timeout=60)
     assert p.returncode == 130, text
     assert "interrupted" in text and "--resume" in text

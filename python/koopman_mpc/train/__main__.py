@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import signal
 import sys
 from typing import List, Optional
 
@@ -23,7 +24,7 @@ Presets (the base values a config file overrides):
 
 The run directory (default MODEL.run/) holds checkpoint.pt (rewritten after every epoch:
 --resume continues from it), losses.csv, losses.png and config.toml. Ctrl-C keeps the last
-epoch's checkpoint and writes no model; the model file is written once, atomically, at the end.
+epoch's checkpoint and writes no model (SIGTERM too); the model file is written once, atomically, at the end.
 """
 
 
@@ -75,6 +76,10 @@ def main(argv: Optional[List[str]] = None) -> int:
     from ..data import DataError, load_splits
     from .loop import TrainError, train
 
+    def on_term(_sig, _frame):
+        raise KeyboardInterrupt  # SIGTERM ends like Ctrl-C: last checkpoint kept, no model
+
+    signal.signal(signal.SIGTERM, on_term)
     try:
         result = train(cfg, args.data, args.out, run_dir=args.run_dir, resume=args.resume, progress=not args.no_progress, log=log)
     except (ConfigError, DataError, TrainError) as e:
