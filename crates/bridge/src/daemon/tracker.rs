@@ -62,6 +62,13 @@ impl Tracker {
         for i in 0..len {
             self.window.push(self.reference.at(k + i));
         }
+        if !self.stepped {
+            // set up every horizon's solver as the closed-loop runner does before its loop:
+            // Clarabel scales the data when a solver is set up, so the same setup point gives
+            // the same bits as `kmpc run` (and keeps solver setup out of the loop). Optional: a
+            // failure leaves each solver to be set up at its first solve.
+            let _ = self.controller.prepare(x, &self.window);
+        }
         self.stepped = true;
         self.controller
             .step(k, x, &self.window)
