@@ -49,18 +49,7 @@ stage "data set: $TRAJ trajectories x 200 steps at 0.02 s (paper §5.1)"
 
 stage "Table 3: local linearization, EDMD, bilinear EDMD (+ input map)"
 OUT="$RESULTS/table3"
-mkdir -p "$OUT"
-fit() { local name=$1; shift; "$KMPC" model fit --data "$DATA" --out "$OUT/$name.safetensors" "$@"; }
-fit linearized        --method linearized
-fit edmd              --method edmd
-fit bilinear-edmd     --method bilinear-edmd
-fit linearized-map    --method linearized --input-map
-fit edmd-map          --method edmd --input-map
-fit bilinear-edmd-map --method bilinear-edmd --input-map
-models=()
-for m in linearized edmd bilinear-edmd linearized-map edmd-map bilinear-edmd-map; do
-  models+=(--model "$OUT/$m.safetensors")
-done
+EXTRA_MODELS=""
 if [[ $TRAIN == 1 ]]; then
   echo "training a deep Koopman model (python -m koopman_mpc.train, preset paper-tuned)"
   VENV="$ROOT/python/.venv"
@@ -68,11 +57,11 @@ if [[ $TRAIN == 1 ]]; then
   "$VENV/bin/pip" install --quiet "$ROOT/python[train]"
   TRAIN_CONFIG=python/configs/paper-tuned.toml
   [[ $QUICK == 1 ]] && TRAIN_CONFIG=python/configs/fast.toml
+  mkdir -p "$OUT"
   "$VENV/bin/python" -m koopman_mpc.train --config "$TRAIN_CONFIG" --data "$DATA" --out "$OUT/deep-koopman.safetensors"
-  models+=(--model "$OUT/deep-koopman.safetensors")
+  EXTRA_MODELS="$OUT/deep-koopman.safetensors"
 fi
-"$KMPC" model eval --data "$DATA" "${models[@]}"
-"$KMPC" model eval --data "$DATA" "${models[@]}" --json > "$OUT/table3.json"
+KMPC="$KMPC" DATA="$DATA" OUT="$OUT" EXTRA_MODELS="$EXTRA_MODELS" bash scripts/table3.sh
 
 stage "Tables 4-5: the closed-loop study of §5.2 (kmpc experiment paper)"
 "$KMPC" experiment paper --out "$RESULTS/experiment" --duration "$DURATION"

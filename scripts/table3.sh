@@ -3,15 +3,17 @@
 # open-loop prediction for local linearization, EDMD and bilinear EDMD, each with and without the
 # input map, on the test split and the far-from-origin test set. Models go to results/table3/.
 #
-#   scripts/table3.sh            (KMPC=path/to/kmpc to use a prebuilt binary)
+#   scripts/table3.sh            (KMPC=path/to/kmpc to use a prebuilt binary; DATA, OUT to
+#                                 change the data set and output directories; EXTRA_MODELS, a
+#                                 space-separated list of model files, adds rows)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 if [[ -z "${KMPC:-}" ]]; then
     cargo build --release -p bridge --bin kmpc
     KMPC="${CARGO_TARGET_DIR:-target}/release/kmpc"
 fi
-DATA=data/paper
-OUT=results/table3
+DATA=${DATA:-data/paper}
+OUT=${OUT:-results/table3}
 [[ -f "$DATA/train.npz" ]] || "$KMPC" dataset --out "$DATA"
 mkdir -p "$OUT"
 fit() { local name=$1; shift; "$KMPC" model fit --data "$DATA" --out "$OUT/$name.safetensors" "$@"; }
@@ -27,6 +29,9 @@ fit edmd-all-regressors     --method edmd --regressors all
 models=()
 for m in linearized linearized-map edmd edmd-map bilinear-edmd bilinear-edmd-map linearized-v1 edmd-all-regressors; do
     models+=(--model "$OUT/$m.safetensors")
+done
+for m in ${EXTRA_MODELS:-}; do
+    models+=(--model "$m")
 done
 "$KMPC" model eval --data "$DATA" "${models[@]}"
 "$KMPC" model eval --data "$DATA" "${models[@]}" --json > "$OUT/table3.json"
