@@ -198,6 +198,10 @@ pub struct SolverConfig {
     pub time_limit: f64,
     /// Absolute and relative duality-gap and feasibility tolerance (Clarabel's default 1e-8).
     pub tolerance: f64,
+    /// Clarabel's Ruiz equilibration of the problem data (Clarabel's default: on). The scaling
+    /// is computed once, from the first instance of each horizon, and kept by the in-place
+    /// updates, so it fits later instances only roughly.
+    pub equilibrate: bool,
     /// Iterative refinement of the KKT solves (Clarabel's default: on).
     pub iterative_refinement: bool,
 }
@@ -207,9 +211,14 @@ impl Default for SolverConfig {
         Self {
             max_iter: 100,
             time_limit: 0.05,
-            // measured (docs/benchmarks.md): the same closed loops to 1e-5 m, about 35 % less
-            // time per solve than Clarabel's defaults (1e-8, refinement on)
-            tolerance: 1e-6,
+            // measured (docs/benchmarks.md, "apst_mpc"): against Clarabel's defaults (1e-8,
+            // equilibration and refinement on), 7.5 → 5.4 interior-point iterations per N = 25
+            // solve; the 108 closed loops of `kmpc experiment paper` keep their solve counts,
+            // no fallbacks, position RMSE within 0.5 mm on the default model (5 mm on the
+            // paper's input-linear one). The plan is clamped to 𝕌 after the solve, so a
+            // feasibility error of this size never reaches the robot.
+            tolerance: 1e-4,
+            equilibrate: false,
             iterative_refinement: false,
         }
     }

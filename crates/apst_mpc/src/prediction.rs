@@ -29,8 +29,8 @@ pub struct Prediction {
     n_max: usize,
     linear: bool,
     linear_built: bool,
-    /// `C A^k`, `k = 0 … N_max`.
-    ca_pow: Vec<DMatrix<f64>>,
+    /// `Φ = [C; C A; …; C A^{N_max}]` (`3 (N_max + 1) × L`): block `k` is `C A^k`.
+    phi: DMatrix<f64>,
     /// `B_j`, `j = 0 … N_max − 1`.
     b_stage: Vec<DMatrix<f64>>,
     /// Nominal lifted trajectory `z̄_0 … z̄_{N_max}`.
@@ -39,30 +39,29 @@ pub struct Prediction {
     free: DVector<f64>,
     e: DVector<f64>,
     e_next: DVector<f64>,
-    block: DMatrix<f64>,
 }
 
 impl Prediction {
     /// Buffers for horizons up to `n_max` with `model`'s dimensions.
     pub fn new(model: &KoopmanModel, n_max: usize) -> Self {
         let l = model.lifted_dim();
-        let mut ca_pow = Vec::with_capacity(n_max + 1);
-        ca_pow.push(model.c.clone());
-        for k in 1..=n_max {
-            ca_pow.push(&ca_pow[k - 1] * &model.a);
+        let mut phi = DMatrix::zeros(3 * (n_max + 1), l);
+        let mut ca = model.c.clone();
+        for k in 0..=n_max {
+            phi.rows_mut(3 * k, 3).copy_from(&ca);
+            ca = &ca * &model.a;
         }
         Self {
             n_max,
             linear: model.structure() == Structure::Linear,
             linear_built: false,
-            ca_pow,
+            phi,
             b_stage: vec![model.b.clone(); n_max],
             zbar: vec![DVector::zeros(l); n_max + 1],
             m: DMatrix::zeros(3 * n_max, 2 * n_max),
             free: DVector::zeros(3 * n_max),
             e: DVector::zeros(l),
             e_next: DVector::zeros(l),
-            block: DMatrix::zeros(3, 2),
         }
     }
 
@@ -116,23 +115,24 @@ impl Prediction {
             }
         }
         if !(self.linear && self.linear_built) {
-            // the blocks of column j: M_{ij} = (C A^{i−j}) B_j, i ≥ j
+            // block column j below the diagonal: [M_{jj}; …; M_{n−1,j}] = Φ_{0…n−1−j} B_j
+            // (M_{ij} = C A^{i−j} B_j), one product per stage
             let rows = if self.linear { self.n_max } else { n };
             for j in 0..rows {
-                for i in j..rows {
-                    self.block
-                        .gemm(1.0, &self.ca_pow[i - j], &self.b_stage[j], 0.0);
-                    self.m
-                        .view_mut((3 * i, 2 * j), (3, 2))
-                        .copy_from(&self.block);
-                }
+                let height = 3 * (rows - j);
+                self.m.view_mut((3 * j, 2 * j), (height, 2)).gemm(
+                    1.0,
+                    &self.phi.rows(0, height),
+                    &self.b_stage[j],
+                    0.0,
+                );
             }
             self.linear_built = self.linear;
         }
-        for i in 0..n {
-            let mut y = self.free.rows_mut(3 * i, 3);
-            y.gemv(1.0, &self.ca_pow[i + 1], z0, 0.0);
-        }
+        // F z₀ = [C A; …; C A^n] z₀
+        self.free
+            .rows_mut(0, 3 * n)
+            .gemv(1.0, &self.phi.rows(3, 3 * n), z0, 0.0);
         if let Some(dz) = offset_step {
             self.e.copy_from(dz);
             for i in 0..n {

@@ -259,24 +259,32 @@ impl QpData {
         for r in 0..3 {
             constant += weights.tracking[r] * e0[r] * e0[r];
         }
-        self.hessian.gemm_tr(2.0, &m, &self.qm, 0.0);
-        self.gradient.gemv_tr(2.0, &self.qm, &self.free_error, 0.0);
-        for k in 0..nw {
-            let r = weights.input[k % 2];
-            self.hessian[(k, k)] += 2.0 * r;
-            self.gradient[k] -= 2.0 * r * w_ref[k];
-            constant += r * w_ref[k] * w_ref[k];
-        }
-        self.constant = constant;
-        // Clarabel's P (upper triangle, column-major) and q
+        // P = 2 (Mᵀ Q̄ M + R̄) and q = 2 (Mᵀ Q̄ c − R̄ W_r). Column `a` of M (input stage ⌊a/2⌋)
+        // is zero above row 3⌊a/2⌋ (causality), so for a ≤ b the sum starts at row 3⌊b/2⌋:
+        // about a sixth of the products of a dense Mᵀ (Q̄ M).
+        let rows = 3 * n;
         let mut idx = 0;
-        for col in 0..nw {
-            for row in 0..=col {
-                self.p_nz[idx] = self.hessian[(row, col)];
+        for b in 0..nw {
+            let r0 = 3 * (b / 2);
+            let qm_b = self.qm.view((r0, b), (rows - r0, 1));
+            for a in 0..=b {
+                let mut v = 2.0 * m.view((r0, a), (rows - r0, 1)).dot(&qm_b);
+                if a == b {
+                    v += 2.0 * weights.input[b % 2];
+                }
+                self.hessian[(a, b)] = v;
+                self.hessian[(b, a)] = v;
+                // Clarabel's P: upper triangle, column-major
+                self.p_nz[idx] = v;
                 idx += 1;
             }
+            let r = weights.input[b % 2];
+            let g = 2.0 * qm_b.dot(&self.free_error.rows(r0, rows - r0)) - 2.0 * r * w_ref[b];
+            self.gradient[b] = g;
+            self.q[b] = g;
+            constant += r * w_ref[b] * w_ref[b];
         }
-        self.q[..nw].copy_from_slice(self.gradient.as_slice());
+        self.constant = constant;
         // rate limits at the first stage
         if let Some(d) = self.shape.rate_limit {
             let rate0 = 4 * n;
@@ -477,7 +485,7 @@ impl std::fmt::Debug for HorizonSolver {
 }
 
 /// Clarabel's settings for the controller: quiet, capped, presolve off (so that data can be
-/// updated in place), with the tolerances and refinement of `config`.
+/// updated in place), with the tolerance, equilibration and refinement of `config`.
 pub fn solver_settings(config: &SolverConfig) -> DefaultSettings<f64> {
     DefaultSettings {
         verbose: false,
@@ -488,6 +496,7 @@ pub fn solver_settings(config: &SolverConfig) -> DefaultSettings<f64> {
         tol_gap_abs: config.tolerance,
         tol_gap_rel: config.tolerance,
         tol_feas: config.tolerance,
+        equilibrate_enable: config.equilibrate,
         iterative_refinement_enable: config.iterative_refinement,
         ..DefaultSettings::default()
     }

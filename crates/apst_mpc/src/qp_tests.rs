@@ -307,14 +307,33 @@ fn box_rate_and_terminal_cone_hold_at_the_solution() {
         // the last applied input lies in 𝕌 (the controller applies only such inputs)
         inst.w_prev = set.clamp(&inst.w_prev);
         let rate = [0.15, 0.1];
-        for terminal in [TerminalMode::Soft, TerminalMode::Hard] {
+        for (terminal, tight) in [
+            (TerminalMode::Soft, true),
+            (TerminalMode::Hard, true),
+            (TerminalMode::Soft, false),
+            (TerminalMode::Hard, false),
+        ] {
             let shape = QpShape {
                 n,
                 rate_limit: Some(rate),
                 terminal,
             };
             let data = build(&inst, shape, &set);
-            let mut solver = HorizonSolver::new(data, solver_settings(&SolverConfig::default()));
+            // the formulation at a tight tolerance; at the controller's default (1e-4) the
+            // interior-point solution may leave the constraints by a few 1e-5 (the controller
+            // clamps what it applies), checked with the looser bound
+            let (config, tol) = if tight {
+                (
+                    SolverConfig {
+                        tolerance: 1e-9,
+                        ..SolverConfig::default()
+                    },
+                    1e-7,
+                )
+            } else {
+                (SolverConfig::default(), 1e-3)
+            };
+            let mut solver = HorizonSolver::new(data, solver_settings(&config));
             let info = solver.solve();
             if terminal == TerminalMode::Hard && !info.status.is_usable() {
                 continue; // out of reach: the fallback tests cover this
@@ -325,7 +344,6 @@ fn box_rate_and_terminal_cone_hold_at_the_solution() {
                 info.status
             );
             let x = solver.solution();
-            let tol = 1e-7;
             let mut prev = inst.w_prev;
             for i in 0..n {
                 let w = Vector2::new(x[2 * i], x[2 * i + 1]);
@@ -340,7 +358,8 @@ fn box_rate_and_terminal_cone_hold_at_the_solution() {
                 for j in 0..2 {
                     assert!(
                         (w[j] - prev[j]).abs() <= rate[j] + tol,
-                        "seed {seed}: rate at stage {i}"
+                        "seed {seed}: rate at stage {i}: {}",
+                        (w[j] - prev[j]).abs() - rate[j]
                     );
                 }
                 prev = w;
@@ -361,7 +380,7 @@ fn box_rate_and_terminal_cone_hold_at_the_solution() {
             };
             assert!(slack >= -tol);
             assert!(
-                en <= 0.2 + slack + 1e-6,
+                en <= 0.2 + slack + tol.max(1e-6),
                 "seed {seed}: ‖P^½ y_e(N)‖ = {en} > Γ + s = {}",
                 0.2 + slack
             );

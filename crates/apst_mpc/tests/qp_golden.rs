@@ -101,9 +101,11 @@ fn solve(case: &Case, limits: InputLimits, terminal: TerminalMode) -> (Vec<f64>,
         &Weights::default(),
         &[1.0; 3],
     );
-    // a formulation check: solve tighter than the controller's default (1e-6, no refinement)
+    // a formulation check: solve tighter than the controller's default (1e-4, neither
+    // equilibration nor refinement)
     let tight = SolverConfig {
         tolerance: 1e-9,
+        equilibrate: true,
         iterative_refinement: true,
         ..SolverConfig::default()
     };
