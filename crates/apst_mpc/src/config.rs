@@ -59,6 +59,13 @@ pub struct TerminalConfig {
     pub weight: [f64; 3],
     /// Linear cost per unit of slack `s` (soft mode).
     pub slack_penalty: f64,
+    /// Screening of the terminal constraint (soft or hard mode): solve first without it and
+    /// keep that plan when it already ends in `Ω` — the optimum of a relaxation that is
+    /// feasible for the constrained problem is its optimum (with `s = 0` in the soft mode).
+    /// Otherwise, and while the constraint was binding at the last solve, the full problem is
+    /// solved. The same plans up to the solver's tolerance, in fewer interior-point
+    /// iterations while the robot tracks (docs/benchmarks.md).
+    pub screening: bool,
 }
 
 impl Default for TerminalConfig {
@@ -68,6 +75,7 @@ impl Default for TerminalConfig {
             radius: 0.1,
             weight: [1.0, 1.0, 1.0],
             slack_penalty: 10.0,
+            screening: true,
         }
     }
 }

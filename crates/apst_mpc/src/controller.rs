@@ -91,7 +91,11 @@ pub struct StepReport {
     pub interval: usize,
     /// Solver status (`NotRun` without a solve).
     pub solver_status: SolveStatus,
-    /// Interior-point iterations.
+    /// Clarabel solves this step: 0 without a solve, 1, or 2 when terminal screening solved
+    /// the relaxation and then the full problem.
+    #[serde(default)]
+    pub qp_solves: u32,
+    /// Interior-point iterations (of all the step's solves).
     pub iterations: u32,
     /// Optimization time (s): building the condensed problem and solving it; 0 without a solve.
     pub solve_time: f64,
@@ -136,7 +140,12 @@ pub struct Controller {
     set: InputSet,
     ws: ModelWorkspace,
     prediction: Prediction,
+    /// Per horizon: the problem with the configured terminal constraint.
     solvers: Vec<Option<HorizonSolver>>,
+    /// Per horizon: the problem without it (terminal screening).
+    relaxed: Vec<Option<HorizonSolver>>,
+    /// The terminal constraint was binding at the last solve: solve the full problem first.
+    terminal_binding: bool,
     z0: DVector<f64>,
     z_shift: DVector<f64>,
     dz: DVector<f64>,
@@ -212,6 +221,8 @@ impl Controller {
             ws: model.workspace(),
             prediction: Prediction::new(&model, n0),
             solvers: (0..=n0).map(|_| None).collect(),
+            relaxed: (0..=n0).map(|_| None).collect(),
+            terminal_binding: false,
             z0: DVector::zeros(l),
             z_shift: DVector::zeros(l),
             dz: DVector::zeros(l),
@@ -273,6 +284,7 @@ impl Controller {
         self.next_trigger = 0;
         self.horizon = self.config.horizon;
         self.retry = false;
+        self.terminal_binding = false;
         if let Some(e) = &mut self.eso {
             e.reset(&Vector3::from_element(f64::NAN)); // uninitialized until the next sample
         }
@@ -330,6 +342,7 @@ impl Controller {
             horizon: self.plan.n,
             interval: self.plan.interval,
             solver_status: SolveStatus::NotRun,
+            qp_solves: 0,
             iterations: 0,
             solve_time: 0.0,
             solver_time: 0.0,
@@ -460,23 +473,53 @@ impl Controller {
         };
         let mut created = 0;
         for n in lo..=n0 {
-            if self.solvers[n].as_ref().is_some_and(|s| s.is_created()) {
-                continue;
-            }
-            if self.build(self.plan.start, x, reference, n, None).is_ok()
-                && let Some(s) = self.solvers[n].as_mut()
-                && s.setup().is_ok()
-            {
-                // one throw-away solve: Clarabel allocates its timers at a solver's first solve
-                let _ = s.solve();
-                created += 1;
+            for relaxed in [false, true] {
+                if relaxed && !self.screens_terminal() {
+                    continue;
+                }
+                if self.cached(n, relaxed).is_some_and(|s| s.is_created()) {
+                    continue;
+                }
+                if let Ok(e0) = self.build(self.plan.start, x, reference, n, None) {
+                    self.fill(n, relaxed, &e0);
+                    if let Some(s) = self.cached_mut(n, relaxed)
+                        && s.setup().is_ok()
+                    {
+                        // one throw-away solve: Clarabel allocates its timers at a solver's
+                        // first solve
+                        let _ = s.solve();
+                        created += 1;
+                    }
+                }
             }
         }
         Ok(created)
     }
 
-    /// Fills the prediction and the problem data of horizon `n` (creating its
-    /// [`HorizonSolver`] on first use); returns the current error `e0`.
+    /// True when the terminal constraint is screened (module docs of
+    /// [`crate::config::TerminalConfig::screening`]).
+    fn screens_terminal(&self) -> bool {
+        self.config.terminal.screening && self.config.terminal.mode != TerminalMode::Off
+    }
+
+    fn cached(&self, n: usize, relaxed: bool) -> Option<&HorizonSolver> {
+        if relaxed {
+            self.relaxed[n].as_ref()
+        } else {
+            self.solvers[n].as_ref()
+        }
+    }
+
+    fn cached_mut(&mut self, n: usize, relaxed: bool) -> Option<&mut HorizonSolver> {
+        if relaxed {
+            self.relaxed[n].as_mut()
+        } else {
+            self.solvers[n].as_mut()
+        }
+    }
+
+    /// Fills the reference windows and the prediction of horizon `n`; returns the current
+    /// error `e0`. [`Controller::fill`] then writes a problem.
     fn build(
         &mut self,
         k: usize,
@@ -547,12 +590,28 @@ impl Controller {
             self.config.prediction,
             offset.then_some(&self.dz),
         );
+        Ok(e0)
+    }
+
+    /// Fills the problem of horizon `n` from the last [`Controller::build`], with the
+    /// configured terminal constraint or without it (`relaxed`), creating its
+    /// [`HorizonSolver`] on first use.
+    fn fill(&mut self, n: usize, relaxed: bool, e0: &Vector3<f64>) {
         let cfg = &self.config;
-        let solver = self.solvers[n].get_or_insert_with(|| {
+        let cache = if relaxed {
+            &mut self.relaxed[n]
+        } else {
+            &mut self.solvers[n]
+        };
+        let solver = cache.get_or_insert_with(|| {
             let shape = QpShape {
                 n,
                 rate_limit: cfg.rate_limit,
-                terminal: cfg.terminal.mode,
+                terminal: if relaxed {
+                    TerminalMode::Off
+                } else {
+                    cfg.terminal.mode
+                },
             };
             HorizonSolver::new(
                 QpData::new(
@@ -568,12 +627,33 @@ impl Controller {
             &self.prediction,
             &self.y_ref,
             &self.w_ref,
-            &e0,
+            e0,
             self.last_w.as_ref(),
             &cfg.weights,
             &cfg.terminal.weight,
         );
-        Ok(e0)
+    }
+
+    /// `‖P^{1/2} y_e(N)‖² / Γ²` at the solution of horizon `n`'s problem (the relaxed one or
+    /// the full one), with the prediction of the last [`Controller::build`].
+    fn terminal_ratio(&self, n: usize, relaxed: bool) -> f64 {
+        let w = self.cached(n, relaxed).map(|s| s.solution()).unwrap_or(&[]);
+        if w.len() < 2 * n {
+            return f64::INFINITY;
+        }
+        let m = self.prediction.m(n);
+        let free = self.prediction.free(n);
+        let last = 3 * (n - 1);
+        let t = &self.config.terminal;
+        let mut sum = 0.0;
+        for r in 0..3 {
+            let mut y = free[last + r] - self.y_ref[last + r];
+            for (c, wc) in w.iter().enumerate().take(2 * n) {
+                y += m[(last + r, c)] * wc;
+            }
+            sum += t.weight[r] * y * y;
+        }
+        sum / (t.radius * t.radius)
     }
 
     /// Builds and solves the problem at horizon `n`; on success replaces the plan and updates
@@ -591,14 +671,46 @@ impl Controller {
             Ok(e0) => e0,
             Err(status) => return status,
         };
-        let cfg = &self.config;
-        let solver = self.solvers[n].as_mut().expect("built above");
-        let info = solver.solve();
-        report.iterations = info.iterations;
-        report.solver_time = info.solver_time;
-        if !info.status.is_usable() {
-            return info.status;
+        // terminal screening: the relaxation first, kept when its plan ends in Ω
+        let mut status = None;
+        if self.screens_terminal() && !self.terminal_binding {
+            self.fill(n, true, &e0);
+            let solver = self.relaxed[n].as_mut().expect("filled above");
+            let info = solver.solve();
+            report.qp_solves += 1;
+            report.iterations += info.iterations;
+            report.solver_time += info.solver_time;
+            if info.status.is_usable() && self.terminal_ratio(n, true) <= 1.0 {
+                status = Some(info.status);
+            }
         }
+        let relaxed = status.is_some();
+        let status = match status {
+            Some(s) => s,
+            None => {
+                self.fill(n, false, &e0);
+                let solver = self.solvers[n].as_mut().expect("filled above");
+                let info = solver.solve();
+                report.qp_solves += 1;
+                report.iterations += info.iterations;
+                report.solver_time += info.solver_time;
+                info.status
+            }
+        };
+        if !status.is_usable() {
+            return status;
+        }
+        // binding: on the boundary of Ω (within 0.1 % of Γ²) or outside it (soft slack)
+        self.terminal_binding = !relaxed
+            && self.config.terminal.mode != TerminalMode::Off
+            && self.terminal_ratio(n, false) >= 1.0 - 1e-3;
+        let solver = if relaxed {
+            self.relaxed[n].as_ref()
+        } else {
+            self.solvers[n].as_ref()
+        }
+        .expect("solved above");
+        let cfg = &self.config;
         let sol = solver.solution();
         // the plan: inputs, predicted outputs Y* = F z₀ + o + M W*, stage costs G_i
         let m = self.prediction.m(n);
@@ -639,7 +751,7 @@ impl Controller {
             .sum::<f64>();
         report.cost = Some(cost);
         if cfg.terminal.mode == TerminalMode::Soft {
-            report.terminal_slack = Some(sol[2 * n]);
+            report.terminal_slack = Some(if relaxed { 0.0 } else { sol[2 * n] });
         }
         // the schedule (eqs. 37–39)
         let (interval, next_n) = match cfg.schedule {
@@ -666,6 +778,6 @@ impl Controller {
         self.plan.interval = interval;
         self.next_trigger = k + interval;
         self.horizon = next_n;
-        info.status
+        status
     }
 }

@@ -319,3 +319,68 @@ fn runs_are_bit_reproducible_apart_from_timing() {
         }
     }
 }
+
+/// Terminal screening solves the same problem: with and without it the closed loop applies the
+/// same inputs (to the solver's tolerance), soft and hard; and both of its branches are taken
+/// (soft, from the origin): the relaxation (slack exactly 0) while the robot tracks, the full
+/// problem in the transient.
+#[test]
+fn terminal_screening_gives_the_plans_of_the_full_problem() {
+    for mode in [TerminalMode::Soft, TerminalMode::Hard] {
+        let mut config = ControllerConfig::mpc();
+        config.terminal.mode = mode;
+        config.solver.tolerance = 1e-9;
+        let run = |screening: bool| {
+            let mut config = config.clone();
+            config.terminal.screening = screening;
+            let mut c = Controller::new(config, model()).unwrap();
+            let reference = circle(12.0);
+            // a hard Ω is out of reach from the origin: start next to the reference
+            let start = match mode {
+                TerminalMode::Hard => reference.at(0).state + State::new(0.0, 0.15, 0.1),
+                _ => State::zeros(),
+            };
+            run_closed_loop(
+                &nominal_plant(),
+                &reference,
+                &mut c,
+                &RunConfig {
+                    steps: 200,
+                    initial_state: [start[0], start[1], start[2]],
+                    ..RunConfig::default()
+                },
+            )
+            .unwrap()
+        };
+        let (screened, full) = (run(true), run(false));
+        let mut relaxed_steps = 0;
+        let mut full_steps = 0;
+        for (a, b) in screened.records.iter().zip(&full.records) {
+            assert!(
+                a.report.solved && b.report.solved,
+                "{mode:?} k {}",
+                a.report.k
+            );
+            for j in 0..2 {
+                assert!(
+                    (a.report.u[j] - b.report.u[j]).abs() < 1e-5,
+                    "{mode:?} k {}: {:?} vs {:?}",
+                    a.report.k,
+                    a.report.u,
+                    b.report.u
+                );
+            }
+            // soft: a plan of the relaxation reports the slack as exactly 0, the interior-point
+            // solution of the full problem a positive one
+            if a.report.terminal_slack == Some(0.0) {
+                relaxed_steps += 1;
+            } else {
+                full_steps += 1;
+            }
+        }
+        if mode == TerminalMode::Soft {
+            assert!(relaxed_steps > 100, "{relaxed_steps} relaxed solves");
+            assert!(full_steps > 0, "the full problem was never solved");
+        }
+    }
+}

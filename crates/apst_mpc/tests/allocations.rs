@@ -120,22 +120,31 @@ fn steady_state_steps_do_not_allocate() {
         let mut x = sim::State::zeros();
         // every horizon's solver is set up here, before the loop
         let created = c.prepare(&x, &window[0]).unwrap();
-        assert_eq!(created, 16, "N = 10 … 25");
+        assert_eq!(
+            created, 32,
+            "N = 10 … 25, with and without the terminal cone"
+        );
         let before = ALLOCATIONS.load(Ordering::Relaxed);
         let mut solves = 0;
         let mut attempts = 0;
+        let mut qp_solves = 0;
         for k in 0..600 {
             let r = c.step(k, &x, &window[k]).unwrap();
             solves += usize::from(r.solved);
             attempts += usize::from(r.trigger != apst_mpc::TriggerReason::None);
+            qp_solves += r.qp_solves as usize;
             x = plant.step(&x, &r.input(), k as f64 * 0.05);
         }
         let count = ALLOCATIONS.load(Ordering::Relaxed) - before;
         assert!(solves > 20, "{mode:?}: only {solves} solves");
+        assert!(
+            qp_solves >= attempts,
+            "{mode:?}: {qp_solves} QP solves, {attempts} attempts"
+        );
         assert_eq!(
             count,
-            attempts * per_solve,
-            "{mode:?}: {count} allocations in 600 steps with {attempts} solves ({per_solve} each in Clarabel)"
+            qp_solves * per_solve,
+            "{mode:?}: {count} allocations in 600 steps with {qp_solves} QP solves ({per_solve} each in Clarabel)"
         );
     }
 }

@@ -166,6 +166,7 @@ pub fn schema(name: &str) -> Value {
                         "horizon": int("horizon N"),
                         "interval": int("interval I"),
                         "solver_status": {"type": "string"},
+                        "qp_solves": int("Clarabel solves (2: terminal screening solved the relaxation, then the full problem)"),
                         "iterations": int("interior-point iterations"),
                         "solve_time": num("optimization time (s)"),
                         "solver_time": num("Clarabel's solve time (s)"),
