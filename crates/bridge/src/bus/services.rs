@@ -270,26 +270,32 @@ impl Bus {
     /// The state of the nodes named `name`: `(alive, dead)` counts. Dead ones are cleaned up
     /// (their stale ports removed) when `cleanup` is set.
     pub fn node_census(&self, name: &str, cleanup: bool) -> Result<(usize, usize)> {
-        let (mut alive, mut dead) = (0, 0);
-        Node::<ipc::Service>::list(&self.config, |state| {
-            let named = |d: &Option<iceoryx2::node::NodeDetails>| {
-                d.as_ref().is_some_and(|d| d.name().as_str() == name)
-            };
-            match state {
-                NodeState::Alive(view) if named(view.details()) => alive += 1,
-                NodeState::Dead(view) if named(view.details()) => {
-                    dead += 1;
-                    if cleanup {
-                        let _ = view.try_remove_stale_resources();
-                    }
-                }
-                _ => {}
-            }
-            CallbackProgression::Continue
-        })
-        .map_err(|e| anyhow!("cannot list the iceoryx2 nodes: {e:?}"))?;
-        Ok((alive, dead))
+        node_census(&self.config, name, cleanup)
     }
+}
+
+/// [`Bus::node_census`] on the bus of `config`, from any thread: reads every node's files
+/// (some 0.3 ms on a small bus), so the daemon runs it off its control loop.
+pub fn node_census(config: &Config, name: &str, cleanup: bool) -> Result<(usize, usize)> {
+    let (mut alive, mut dead) = (0, 0);
+    Node::<ipc::Service>::list(config, |state| {
+        let named = |d: &Option<iceoryx2::node::NodeDetails>| {
+            d.as_ref().is_some_and(|d| d.name().as_str() == name)
+        };
+        match state {
+            NodeState::Alive(view) if named(view.details()) => alive += 1,
+            NodeState::Dead(view) if named(view.details()) => {
+                dead += 1;
+                if cleanup {
+                    let _ = view.try_remove_stale_resources();
+                }
+            }
+            _ => {}
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|e| anyhow!("cannot list the iceoryx2 nodes: {e:?}"))?;
+    Ok((alive, dead))
 }
 
 /// Removes what a bus with `iceoryx_prefix` left in `/dev/shm` (after a test or a crash of every

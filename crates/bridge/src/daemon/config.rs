@@ -146,8 +146,20 @@ pub struct LoggingConfig {
     /// The log file, relative to the configuration file's directory; no log when absent.
     pub path: Option<PathBuf>,
     /// Records the queue between the control loop and the writer thread holds; when it is
-    /// full, records are dropped and counted (the loop never waits on the disk).
+    /// full, records are dropped and counted (the loop never waits on the disk). It must
+    /// cover what arrives while the writer sleeps (`drain_period`) and any time the writer is
+    /// kept off the CPU: a control step queues 3 to 6 records, so the default 65,536 holds
+    /// over 10 s of a 1 kHz loop (a 5-ms drain needs 30 of them), over 9 minutes at
+    /// Ts = 50 ms.
     pub queue: usize,
+    /// The writer thread sleeps this long (s) between drains of the queue, so that queueing a
+    /// record never wakes it (no system call in the control loop). At most `chunk_period`.
+    pub drain_period: f64,
+    /// Run the writer thread under `SCHED_IDLE` (Linux): any waking control loop or plant
+    /// preempts it at once, so its JSON and compression work never delays a command. On a
+    /// machine saturated by other normal-priority work it then runs late (the queue absorbs
+    /// the backlog; chunks close later than `chunk_period`); set false there.
+    pub background: bool,
     /// A chunk is closed (and the file flushed) at least this often (s), so that a crash loses
     /// at most this much.
     pub chunk_period: f64,
@@ -162,6 +174,8 @@ impl Default for LoggingConfig {
         Self {
             path: None,
             queue: 65_536,
+            drain_period: 0.005,
+            background: true,
             chunk_period: 0.5,
             chunk_size: 1 << 20,
             compression: LogCompression::Lz4,
@@ -181,6 +195,16 @@ impl LoggingConfig {
         if !(self.chunk_period.is_finite() && self.chunk_period > 0.0 && self.chunk_period <= 1.0) {
             bail!(
                 "invalid `logging.chunk_period` = {}: allowed (0, 1] s",
+                self.chunk_period
+            );
+        }
+        if !(self.drain_period.is_finite()
+            && (0.0001..=0.1).contains(&self.drain_period)
+            && self.drain_period <= self.chunk_period)
+        {
+            bail!(
+                "invalid `logging.drain_period` = {}: allowed 0.0001 ..= min(0.1, chunk_period = {}) s",
+                self.drain_period,
                 self.chunk_period
             );
         }
@@ -400,6 +424,11 @@ mod tests {
             ("[safety]\ncheck_period = 5.0\n", "safety.check_period"),
             ("[logging]\nchunk_period = 2.0\n", "logging.chunk_period"),
             ("[logging]\nqueue = 1\n", "logging.queue"),
+            ("[logging]\ndrain_period = 0.0\n", "logging.drain_period"),
+            (
+                "[logging]\nchunk_period = 0.01\ndrain_period = 0.02\n",
+                "logging.drain_period",
+            ),
             ("[plant]\nduration = -1.0\n", "plant.duration"),
             (
                 "[plant]\ninitial_state = [0.0, nan, 0.0]\n",

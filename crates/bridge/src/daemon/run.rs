@@ -1,10 +1,14 @@
 //! The daemon's event loop: a WaitSet with the state listener (with a deadline of
 //! `hold_after_periods · Ts`) and an interval of `safety.check_period` for the watchdog and the
-//! plant's liveness; no busy waiting. SIGINT and SIGTERM end the loop (iceoryx2's WaitSet
-//! reports them); the daemon then commands a stop and finishes the log.
+//! plant's liveness (found by the [`super::watch`] thread); no busy waiting. SIGINT and SIGTERM
+//! end the loop (iceoryx2's WaitSet reports them); the daemon then commands a stop and
+//! finishes the log. Per state the loop makes only the bus's system calls (the wait, draining
+//! the notification, notifying the command's listener): queueing log records makes none, and
+//! neither do the reference and status notifications while nobody listens to them.
 use super::config::DaemonConfig;
 use super::core::{Core, Output};
 use super::tracker::Tracker;
+use super::watch::PlantWatch;
 use crate::bus::Bus;
 use crate::log::writer::wall_ns;
 use crate::log::{CONFIG_ATTACHMENT, LogHeader, LogRecord, LogStats, LogWriter, MODEL_ATTACHMENT};
@@ -148,6 +152,15 @@ pub fn run(config: &DaemonConfig, config_text: &str) -> Result<RunSummary> {
         .attach_interval(Duration::from_secs_f64(config.safety.check_period))
         .map_err(|e| anyhow!("cannot attach the check interval: {e:?}"))?;
     let plant_name = config.bus.plant_node_name();
+    let watch = if config.safety.detect_plant_death {
+        Some(PlantWatch::start(
+            bus.config.clone(),
+            plant_name.clone(),
+            Duration::from_secs_f64(config.safety.check_period),
+        )?)
+    } else {
+        None
+    };
     let start = Instant::now();
     let mut summary = RunSummary::default();
     eprintln!(
@@ -217,16 +230,13 @@ pub fn run(config: &DaemonConfig, config_text: &str) -> Result<RunSummary> {
                 return CallbackProgression::Continue;
             }
             core.on_tick(start.elapsed().as_secs_f64(), &mut sink);
-            if id.has_event_from(&tick_guard) && config.safety.detect_plant_death {
-                match bus.node_census(&plant_name, true) {
-                    Ok((_, dead)) if dead > 0 => {
-                        core.on_plant_dead(start.elapsed().as_secs_f64(), &mut sink);
-                        // samples the dead plant left behind are not used
-                        let _ = states.discard_all();
-                    }
-                    Ok(_) => {}
-                    Err(e) => eprintln!("kmpcd: {e:#}"),
-                }
+            if let Some(w) = &watch
+                && id.has_event_from(&tick_guard)
+                && w.take_dead() > 0
+            {
+                core.on_plant_dead(start.elapsed().as_secs_f64(), &mut sink);
+                // samples the dead plant left behind are not used
+                let _ = states.discard_all();
             }
             CallbackProgression::Continue
         });

@@ -1,8 +1,13 @@
-//! The MCAP writer thread. The control loop calls [`LogWriter::log`], which only tries to put
-//! a plain-data record on a bounded queue and counts a drop when the queue is full: the loop
-//! never waits on the disk. The thread turns records into JSON messages, closes a chunk (and
-//! flushes the file) at least every `chunk_period`, and finishes the file (summary, indexes,
-//! the drop count as metadata) on [`LogWriter::finish`].
+//! The MCAP writer thread. The control loop calls [`LogWriter::log`], which only puts a
+//! plain-data record on a bounded queue and counts a drop when the queue is full: the loop
+//! never waits on the disk, and it makes no system call either. The thread does not block on
+//! the queue (a blocked receiver would be woken, a futex call and a context switch, for every
+//! record, several per control step); it sleeps `drain_period`, then drains what was queued,
+//! turns the records into JSON messages, closes a chunk (and flushes the file) at least every
+//! `chunk_period`, and finishes the file (summary, indexes, the drop count as metadata) on
+//! [`LogWriter::finish`]. With `background` set it runs under `SCHED_IDLE`
+//! ([`crate::daemon::sched`]), so that its bursts of work never hold a core the control loop
+//! or the plant is woken for.
 use super::record::{
     LogRecord, command_json, estimate_json, incident_json, reference_json, state_json, step_json,
 };
@@ -19,7 +24,7 @@ use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::mpsc::{RecvTimeoutError, SyncSender, TrySendError, sync_channel};
+use std::sync::mpsc::{Receiver, SyncSender, TryRecvError, TrySendError, sync_channel};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
@@ -237,6 +242,28 @@ fn open(
     ))
 }
 
+/// Writes every queued record with `write`, without blocking; returns false once the queue is
+/// empty and the sending side is gone. Records that keep arriving do not hold off the chunk
+/// close: it returns when `flush_at` has passed (checked every 64 records).
+fn drain(
+    rx: &Receiver<LogRecord>,
+    flush_at: Instant,
+    mut write: impl FnMut(&LogRecord) -> Result<()>,
+) -> Result<bool> {
+    let mut n = 0u32;
+    loop {
+        match rx.try_recv() {
+            Ok(r) => write(&r)?,
+            Err(TryRecvError::Empty) => return Ok(true),
+            Err(TryRecvError::Disconnected) => return Ok(false),
+        }
+        n += 1;
+        if n.is_multiple_of(64) && Instant::now() >= flush_at {
+            return Ok(true);
+        }
+    }
+}
+
 impl LogWriter {
     /// Creates the log file and starts the writer thread; errors opening the file are returned
     /// here.
@@ -247,6 +274,7 @@ impl LogWriter {
         let dropped = Arc::new(AtomicU64::new(0));
         let thread_dropped = dropped.clone();
         let period = Duration::from_secs_f64(config.chunk_period);
+        let drain_period = Duration::from_secs_f64(config.drain_period);
         let (path_buf, config) = (path.to_path_buf(), config.clone());
         let thread = std::thread::Builder::new()
             .name("kmpc-log".into())
@@ -261,6 +289,11 @@ impl LogWriter {
                         return Err(e);
                     }
                 };
+                if config.background
+                    && let Err(e) = crate::daemon::sched::idle_priority()
+                {
+                    eprintln!("kmpc-log: cannot lower the writer's priority: {e}");
+                }
                 let mut stats = LogStats::default();
                 let mut dirty = false;
                 let mut next_flush = Instant::now() + period;
@@ -270,16 +303,12 @@ impl LogWriter {
                     channels.write(w, schemas::LOG_STATS, now, now, &v)
                 };
                 loop {
-                    let timeout = next_flush.saturating_duration_since(Instant::now());
-                    match rx.recv_timeout(timeout) {
-                        Ok(r) => {
-                            channels.record(&mut w, &r)?;
-                            stats.records += 1;
-                            dirty = true;
-                        }
-                        Err(RecvTimeoutError::Timeout) => {}
-                        Err(RecvTimeoutError::Disconnected) => break,
-                    }
+                    let open = drain(&rx, next_flush, |r| {
+                        channels.record(&mut w, r)?;
+                        stats.records += 1;
+                        dirty = true;
+                        Ok(())
+                    })?;
                     if Instant::now() >= next_flush {
                         if dirty {
                             stats_message(&mut w, &mut channels, &stats)?;
@@ -289,6 +318,12 @@ impl LogWriter {
                         }
                         next_flush = Instant::now() + period;
                     }
+                    if !open {
+                        break;
+                    }
+                    // woken early by `finish`
+                    let wake = (Instant::now() + drain_period).min(next_flush);
+                    std::thread::park_timeout(wake.saturating_duration_since(Instant::now()));
                 }
                 stats.dropped = thread_dropped.load(Ordering::Relaxed);
                 stats_message(&mut w, &mut channels, &stats)?;
@@ -347,6 +382,9 @@ impl LogWriter {
     /// Drains the queue, finishes the file and returns the counters.
     pub fn finish(mut self) -> Result<LogStats> {
         self.tx.take();
+        if let Some(t) = &self.thread {
+            t.thread().unpark();
+        }
         match self.thread.take() {
             Some(t) => t
                 .join()
@@ -361,7 +399,124 @@ impl Drop for LogWriter {
     fn drop(&mut self) {
         self.tx.take();
         if let Some(t) = self.thread.take() {
+            t.thread().unpark();
             let _ = t.join();
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::bus::messages::{Command, RobotState};
+    use crate::log::reader::{read, read_bytes};
+
+    fn state(k: u64) -> LogRecord {
+        LogRecord::State {
+            log_ns: k,
+            msg: RobotState {
+                stamp_ns: k,
+                sequence: k,
+                time: k as f64,
+                ..RobotState::default()
+            },
+            accepted: true,
+        }
+    }
+
+    #[test]
+    fn records_at_a_high_rate_for_a_while_are_all_written() {
+        // 20 records every 0.5 ms for 0.4 s (40 kHz, 13× the 1 kHz loop's 3 records per
+        // step): the writer, asleep between drains, keeps up with the default queue
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("rate.mcap");
+        let w = LogWriter::start(&path, &LoggingConfig::default(), LogHeader::default()).unwrap();
+        let start = Instant::now();
+        let mut k = 0u64;
+        for tick in 0..800u32 {
+            if let Some(d) =
+                (start + Duration::from_micros(500) * tick).checked_duration_since(Instant::now())
+            {
+                std::thread::sleep(d);
+            }
+            for _ in 0..10 {
+                w.log(state(k));
+                w.log(LogRecord::Command {
+                    log_ns: k,
+                    msg: Command {
+                        sequence: k,
+                        state_sequence: k,
+                        ..Command::default()
+                    },
+                });
+                k += 1;
+            }
+        }
+        let stats = w.finish().unwrap();
+        assert_eq!((stats.records, stats.dropped), (2 * k, 0));
+        let c = read(&path).unwrap();
+        assert_eq!(c.states.len() as u64, k);
+        assert_eq!(c.commands.len() as u64, k);
+        assert!(
+            c.states
+                .iter()
+                .enumerate()
+                .all(|(i, (_, s))| s.msg.sequence == i as u64)
+        );
+    }
+
+    #[test]
+    fn a_chunk_is_closed_by_the_period_while_the_writer_runs() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("period.mcap");
+        let config = LoggingConfig {
+            chunk_period: 0.05,
+            ..LoggingConfig::default()
+        };
+        let w = LogWriter::start(&path, &config, LogHeader::default()).unwrap();
+        for k in 0..25 {
+            w.log(state(k));
+        }
+        // no more records and no finish: only the period closes the chunk (a generous bound,
+        // not a timing check: the file is read until the records are in it)
+        let until = Instant::now() + Duration::from_secs(10);
+        let mut seen = 0;
+        while Instant::now() < until {
+            seen = read_bytes(&std::fs::read(&path).unwrap())
+                .unwrap()
+                .states
+                .len();
+            if seen == 25 {
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        assert_eq!(
+            seen, 25,
+            "the records are durable before the log is finished"
+        );
+        let stats = w.finish().unwrap();
+        assert!(stats.flushes >= 1);
+        assert_eq!(stats.records, 25);
+    }
+
+    #[test]
+    fn finish_writes_what_is_still_queued() {
+        // a drain period far longer than the test: finish wakes the writer and it drains all
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("finish.mcap");
+        let config = LoggingConfig {
+            drain_period: 0.1,
+            chunk_period: 1.0,
+            background: false,
+            ..LoggingConfig::default()
+        };
+        let w = LogWriter::start(&path, &config, LogHeader::default()).unwrap();
+        for k in 0..1000 {
+            w.log(state(k));
+        }
+        let stats = w.finish().unwrap();
+        assert_eq!((stats.records, stats.dropped), (1000, 0));
+        assert_eq!(read(&path).unwrap().states.len(), 1000);
     }
 }
