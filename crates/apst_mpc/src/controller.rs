@@ -634,6 +634,23 @@ impl Controller {
         );
     }
 
+    /// Fills and solves horizon `n`'s problem (relaxed or full), adding to the report's solve
+    /// count, iterations and solver time.
+    fn fill_and_solve(
+        &mut self,
+        n: usize,
+        relaxed: bool,
+        e0: &Vector3<f64>,
+        report: &mut StepReport,
+    ) -> SolveStatus {
+        self.fill(n, relaxed, e0);
+        let info = self.cached_mut(n, relaxed).expect("filled above").solve();
+        report.qp_solves += 1;
+        report.iterations += info.iterations;
+        report.solver_time += info.solver_time;
+        info.status
+    }
+
     /// `‖P^{1/2} y_e(N)‖² / Γ²` at the solution of horizon `n`'s problem (the relaxed one or
     /// the full one), with the prediction of the last [`Controller::build`].
     fn terminal_ratio(&self, n: usize, relaxed: bool) -> f64 {
@@ -674,29 +691,13 @@ impl Controller {
         // terminal screening: the relaxation first, kept when its plan ends in Ω
         let mut status = None;
         if self.screens_terminal() && !self.terminal_binding {
-            self.fill(n, true, &e0);
-            let solver = self.relaxed[n].as_mut().expect("filled above");
-            let info = solver.solve();
-            report.qp_solves += 1;
-            report.iterations += info.iterations;
-            report.solver_time += info.solver_time;
-            if info.status.is_usable() && self.terminal_ratio(n, true) <= 1.0 {
-                status = Some(info.status);
+            let s = self.fill_and_solve(n, true, &e0, report);
+            if s.is_usable() && self.terminal_ratio(n, true) <= 1.0 {
+                status = Some(s);
             }
         }
         let relaxed = status.is_some();
-        let status = match status {
-            Some(s) => s,
-            None => {
-                self.fill(n, false, &e0);
-                let solver = self.solvers[n].as_mut().expect("filled above");
-                let info = solver.solve();
-                report.qp_solves += 1;
-                report.iterations += info.iterations;
-                report.solver_time += info.solver_time;
-                info.status
-            }
-        };
+        let status = status.unwrap_or_else(|| self.fill_and_solve(n, false, &e0, report));
         if !status.is_usable() {
             return status;
         }
