@@ -9,8 +9,18 @@
 //! Times: `stamp_ns` is the plant's clock (nanoseconds since the plant started, `k · Ts` in
 //! lock-step mode); `time` is the same instant in seconds, exactly as the plant computed it, so
 //! that the controller sees the bits the closed-loop runner sees.
+//!
+//! The MCAP log stores a message as its serde JSON: one key per field, named as the field, with
+//! a non-finite `f64` written as `null` and read back as NaN ([`null_as_nan`]).
 use iceoryx2::prelude::ZeroCopySend;
-use serde::{Deserialize, Serialize};
+use serde::{Deserialize, Deserializer, Serialize};
+
+/// Reads an `f64` field of a message's JSON (the MCAP log): JSON has no NaN or infinity, so
+/// serde_json writes a non-finite number as `null`, and `null` reads back as NaN. A missing
+/// field is still an error.
+pub fn null_as_nan<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
+}
 
 /// Bit of [`RobotState::flags`]: the plant's last sample of a run (it exits after the answer).
 pub const STATE_FLAG_LAST: u64 = 1;
@@ -25,16 +35,22 @@ pub struct RobotState {
     /// Sample counter of the plant, from 0, increasing by one per sample.
     pub sequence: u64,
     /// The same instant in seconds (`k · Ts` in lock-step mode).
+    #[serde(deserialize_with = "null_as_nan")]
     pub time: f64,
     /// Position `X` (m).
+    #[serde(deserialize_with = "null_as_nan")]
     pub x: f64,
     /// Position `Y` (m).
+    #[serde(deserialize_with = "null_as_nan")]
     pub y: f64,
     /// Heading `θ` (rad, continuous: not wrapped).
+    #[serde(deserialize_with = "null_as_nan")]
     pub theta: f64,
     /// Speed applied during the previous sample (m/s), the wheels' `v`.
+    #[serde(deserialize_with = "null_as_nan")]
     pub v: f64,
     /// Steering applied during the previous sample (rad), the wheels' `δ`.
+    #[serde(deserialize_with = "null_as_nan")]
     pub delta: f64,
     /// [`STATE_FLAG_LAST`] or 0.
     pub flags: u64,
@@ -82,8 +98,10 @@ pub struct Command {
     /// Sequence of the state this command answers (the last accepted one for hold/stop).
     pub state_sequence: u64,
     /// Speed `v` (m/s).
+    #[serde(deserialize_with = "null_as_nan")]
     pub v: f64,
     /// Steering `δ` (rad).
+    #[serde(deserialize_with = "null_as_nan")]
     pub delta: f64,
     /// [`CommandMode`] as `u64`: 0 control, 1 hold, 2 stop.
     pub mode: u64,
@@ -102,18 +120,25 @@ pub struct ReferencePoint {
     /// Reference index `k` (`t = k · Ts`).
     pub sequence: u64,
     /// Reference time (s).
+    #[serde(deserialize_with = "null_as_nan")]
     pub time: f64,
     /// `X_r` (m).
+    #[serde(deserialize_with = "null_as_nan")]
     pub x: f64,
     /// `Y_r` (m).
+    #[serde(deserialize_with = "null_as_nan")]
     pub y: f64,
     /// `θ_r` (rad, unwrapped).
+    #[serde(deserialize_with = "null_as_nan")]
     pub theta: f64,
     /// Feed-forward speed `v_r` (m/s).
+    #[serde(deserialize_with = "null_as_nan")]
     pub v: f64,
     /// Feed-forward steering `δ_r` (rad).
+    #[serde(deserialize_with = "null_as_nan")]
     pub delta: f64,
     /// Path curvature `κ` (1/m).
+    #[serde(deserialize_with = "null_as_nan")]
     pub curvature: f64,
 }
 

@@ -77,5 +77,6 @@ pub struct Incident {
     /// Sequence of the state concerned (the last accepted one when no state is involved).
     pub state_sequence: u64,
     /// Seconds since the last state (stale, plant died), or the offending value; else 0.
+    #[serde(deserialize_with = "crate::bus::messages::null_as_nan")]
     pub value: f64,
 }

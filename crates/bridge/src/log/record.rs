@@ -1,8 +1,9 @@
 //! What the control loop hands to the log writer, and the JSON of each channel (both ways).
 use crate::bus::messages::{Command, ReferencePoint, RobotState};
-use crate::daemon::incident::{Incident, IncidentKind};
+use crate::daemon::incident::Incident;
 use anyhow::{Context, Result, anyhow};
 use apst_mpc::StepReport;
+use serde::de::DeserializeOwned;
 use serde_json::{Value, json};
 
 /// One record for the log; plain data, so that queueing it never allocates.
@@ -108,43 +109,29 @@ pub struct LoggedStep {
     pub report: StepReport,
 }
 
-fn f(v: &Value, key: &str) -> Result<f64> {
-    match v.get(key) {
-        Some(Value::Null) => Ok(f64::NAN),
-        Some(x) => x.as_f64().ok_or_else(|| anyhow!("`{key}` is not a number")),
-        None => Err(anyhow!("`{key}` is missing")),
-    }
-}
-
 fn u(v: &Value, key: &str) -> Result<u64> {
     v.get(key)
         .and_then(Value::as_u64)
         .ok_or_else(|| anyhow!("`{key}` is missing or not an unsigned integer"))
 }
 
-/// JSON of a state.
+/// Parses a message from its serde JSON (the bus payloads and [`Incident`]: one key per field;
+/// `null` reads as NaN in an `f64` field, see [`crate::bus::messages::null_as_nan`]).
+fn parse_message<T: DeserializeOwned>(v: &Value) -> Result<T> {
+    Ok(T::deserialize(v)?)
+}
+
+/// JSON of a state: the message's fields and `accepted`.
 pub fn state_json(msg: &RobotState, accepted: bool) -> Value {
-    json!({
-        "stamp_ns": msg.stamp_ns, "sequence": msg.sequence, "time": msg.time,
-        "x": msg.x, "y": msg.y, "theta": msg.theta, "v": msg.v, "delta": msg.delta,
-        "flags": msg.flags, "accepted": accepted,
-    })
+    let mut v = json!(msg);
+    v["accepted"] = json!(accepted);
+    v
 }
 
 /// Parses a state.
 pub fn parse_state(v: &Value) -> Result<LoggedState> {
     Ok(LoggedState {
-        msg: RobotState {
-            stamp_ns: u(v, "stamp_ns")?,
-            sequence: u(v, "sequence")?,
-            time: f(v, "time")?,
-            x: f(v, "x")?,
-            y: f(v, "y")?,
-            theta: f(v, "theta")?,
-            v: f(v, "v")?,
-            delta: f(v, "delta")?,
-            flags: u(v, "flags")?,
-        },
+        msg: parse_message(v)?,
         accepted: v
             .get("accepted")
             .and_then(Value::as_bool)
@@ -154,46 +141,22 @@ pub fn parse_state(v: &Value) -> Result<LoggedState> {
 
 /// JSON of a command.
 pub fn command_json(c: &Command) -> Value {
-    json!({
-        "stamp_ns": c.stamp_ns, "sequence": c.sequence, "state_sequence": c.state_sequence,
-        "v": c.v, "delta": c.delta, "mode": c.mode, "flags": c.flags,
-    })
+    json!(c)
 }
 
 /// Parses a command.
 pub fn parse_command(v: &Value) -> Result<Command> {
-    Ok(Command {
-        stamp_ns: u(v, "stamp_ns")?,
-        sequence: u(v, "sequence")?,
-        state_sequence: u(v, "state_sequence")?,
-        v: f(v, "v")?,
-        delta: f(v, "delta")?,
-        mode: u(v, "mode")?,
-        flags: u(v, "flags")?,
-    })
+    parse_message(v)
 }
 
 /// JSON of a reference point.
 pub fn reference_json(r: &ReferencePoint) -> Value {
-    json!({
-        "stamp_ns": r.stamp_ns, "sequence": r.sequence, "time": r.time, "x": r.x, "y": r.y,
-        "theta": r.theta, "v": r.v, "delta": r.delta, "curvature": r.curvature,
-    })
+    json!(r)
 }
 
 /// Parses a reference point.
 pub fn parse_reference(v: &Value) -> Result<ReferencePoint> {
-    Ok(ReferencePoint {
-        stamp_ns: u(v, "stamp_ns")?,
-        sequence: u(v, "sequence")?,
-        time: f(v, "time")?,
-        x: f(v, "x")?,
-        y: f(v, "y")?,
-        theta: f(v, "theta")?,
-        v: f(v, "v")?,
-        delta: f(v, "delta")?,
-        curvature: f(v, "curvature")?,
-    })
+    parse_message(v)
 }
 
 /// JSON of a control step.
@@ -224,25 +187,18 @@ pub fn estimate_json(stamp_ns: u64, state_sequence: u64, d: &[f64; 3]) -> Value 
 
 /// JSON of an incident.
 pub fn incident_json(i: &Incident) -> Value {
-    json!({"kind": i.kind, "stamp_ns": i.stamp_ns, "state_sequence": i.state_sequence, "value": i.value})
+    json!(i)
 }
 
 /// Parses an incident.
 pub fn parse_incident(v: &Value) -> Result<Incident> {
-    let kind: IncidentKind =
-        serde_json::from_value(v.get("kind").cloned().context("`kind` is missing")?)
-            .context("`kind`")?;
-    Ok(Incident {
-        kind,
-        stamp_ns: u(v, "stamp_ns")?,
-        state_sequence: u(v, "state_sequence")?,
-        value: f(v, "value")?,
-    })
+    parse_message(v)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::daemon::incident::IncidentKind;
     use crate::log::schemas::{check::validate, pose_in_frame, schema};
 
     fn report() -> StepReport {
@@ -351,6 +307,51 @@ mod tests {
         assert!(j["x"].is_null());
         assert_valid("kmpc.RobotState", &j);
         assert!(parse_state(&j).unwrap().msg.x.is_nan());
+
+        let c = Command {
+            v: f64::INFINITY,
+            ..Command::default()
+        };
+        let j = command_json(&c);
+        assert!(j["v"].is_null());
+        assert_valid("kmpc.Command", &j);
+        assert!(parse_command(&j).unwrap().v.is_nan());
+
+        let r = ReferencePoint {
+            curvature: f64::NEG_INFINITY,
+            ..ReferencePoint::default()
+        };
+        let j = reference_json(&r);
+        assert!(j["curvature"].is_null());
+        assert!(parse_reference(&j).unwrap().curvature.is_nan());
+
+        let i = Incident {
+            kind: IncidentKind::NonFiniteState,
+            stamp_ns: 1,
+            state_sequence: 2,
+            value: f64::NAN,
+        };
+        let j = incident_json(&i);
+        assert!(j["value"].is_null());
+        assert_valid("kmpc.Incident", &j);
+        assert!(parse_incident(&j).unwrap().value.is_nan());
+    }
+
+    #[test]
+    fn a_missing_or_mistyped_field_is_an_error() {
+        let mut j = command_json(&Command::default());
+        j.as_object_mut().unwrap().remove("delta");
+        let e = parse_command(&j).unwrap_err().to_string();
+        assert!(e.contains("delta"), "{e}");
+        let mut j = reference_json(&ReferencePoint::default());
+        j["sequence"] = json!(-1);
+        assert!(parse_reference(&j).is_err());
+        let mut j = state_json(&RobotState::default(), true);
+        j["x"] = json!("1.0");
+        assert!(parse_state(&j).is_err());
+        j["x"] = json!(1.0);
+        j.as_object_mut().unwrap().remove("accepted");
+        assert!(parse_state(&j).is_err());
     }
 
     #[test]
