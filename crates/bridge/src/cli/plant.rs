@@ -5,7 +5,7 @@ use crate::daemon::config::{DaemonConfig, PlantMode};
 use anyhow::{Context, Result, anyhow, bail};
 use clap::{Args, ValueEnum};
 use iceoryx2::prelude::*;
-use iceoryx2::waitset::WaitSetRunResult;
+use iceoryx2::waitset::{WaitSetGuard, WaitSetRunResult};
 use sim::{Input, Plant, State};
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -100,6 +100,30 @@ fn is_signal(r: &WaitSetRunResult) -> bool {
     )
 }
 
+/// A WaitSet that wakes on the command listener, handed with its guard to `body` (the guard
+/// borrows the WaitSet, so both live in this frame).
+fn with_command_waitset<R>(
+    commands: &Receiver<Command>,
+    body: impl FnOnce(&WaitSet<ipc::Service>, &WaitSetGuard<'_, '_, ipc::Service>) -> Result<R>,
+) -> Result<R> {
+    let waitset = WaitSetBuilder::new()
+        .create::<ipc::Service>()
+        .map_err(|e| anyhow!("cannot create a WaitSet: {e:?}"))?;
+    let guard = waitset
+        .attach_notification(commands.listener())
+        .map_err(|e| anyhow!("cannot attach the command listener: {e:?}"))?;
+    body(&waitset, &guard)
+}
+
+/// Clears the listener's notifications and hands every queued command to `take`, oldest first.
+fn take_commands(commands: &Receiver<Command>, mut take: impl FnMut(Command)) -> Result<()> {
+    commands.drain_notifications();
+    while let Some(c) = commands.receive()? {
+        take(c);
+    }
+    Ok(())
+}
+
 /// Lock-step: state k out, wait for the command answering k, step.
 fn lock_step(
     robot: &mut Robot,
@@ -107,61 +131,54 @@ fn lock_step(
     steps: usize,
     timeout: f64,
 ) -> Result<PlantSummary> {
-    let waitset = WaitSetBuilder::new()
-        .create::<ipc::Service>()
-        .map_err(|e| anyhow!("cannot create a WaitSet: {e:?}"))?;
-    let guard = waitset
-        .attach_notification(commands.listener())
-        .map_err(|e| anyhow!("cannot attach the command listener: {e:?}"))?;
-    let mut summary = PlantSummary::default();
-    for k in 0..steps {
-        robot.publish(k, k + 1 == steps)?;
-        summary.states += 1;
-        let deadline = Instant::now() + Duration::from_secs_f64(timeout);
-        let mut answer: Option<Command> = None;
-        while answer.is_none() {
-            let left = deadline.saturating_duration_since(Instant::now());
-            if left.is_zero() {
-                bail!(
-                    "no command answered state {k} within {timeout} s (is kmpcd running on the same bus?)"
-                );
-            }
-            let mut failure = None;
-            let r = waitset
-                .wait_and_process_once_with_timeout(
-                    |id| {
-                        if id.has_event_from(&guard) {
-                            commands.drain_notifications();
-                            loop {
-                                match commands.receive() {
-                                    Ok(Some(c)) if c.state_sequence == k as u64 => answer = Some(c),
-                                    Ok(Some(_)) => {} // an older answer, a hold or stop of the watchdog
-                                    Ok(None) => break,
-                                    Err(e) => {
-                                        failure = Some(e);
-                                        break;
+    with_command_waitset(commands, |waitset, guard| {
+        let mut summary = PlantSummary::default();
+        for k in 0..steps {
+            robot.publish(k, k + 1 == steps)?;
+            summary.states += 1;
+            let deadline = Instant::now() + Duration::from_secs_f64(timeout);
+            let mut answer: Option<Command> = None;
+            while answer.is_none() {
+                let left = deadline.saturating_duration_since(Instant::now());
+                if left.is_zero() {
+                    bail!(
+                        "no command answered state {k} within {timeout} s (is kmpcd running on the same bus?)"
+                    );
+                }
+                let mut failure = None;
+                let r = waitset
+                    .wait_and_process_once_with_timeout(
+                        |id| {
+                            if id.has_event_from(guard) {
+                                // older answers, holds or stops of the watchdog are skipped
+                                let taken = take_commands(commands, |c| {
+                                    if c.state_sequence == k as u64 {
+                                        answer = Some(c);
                                     }
+                                });
+                                if let Err(e) = taken {
+                                    failure = Some(e);
                                 }
                             }
-                        }
-                        CallbackProgression::Continue
-                    },
-                    left,
-                )
-                .map_err(|e| anyhow!("the WaitSet failed: {e:?}"))?;
-            if let Some(e) = failure {
-                return Err(e);
+                            CallbackProgression::Continue
+                        },
+                        left,
+                    )
+                    .map_err(|e| anyhow!("the WaitSet failed: {e:?}"))?;
+                if let Some(e) = failure {
+                    return Err(e);
+                }
+                if is_signal(&r) {
+                    summary.interrupted = true;
+                    return Ok(summary);
+                }
             }
-            if is_signal(&r) {
-                summary.interrupted = true;
-                return Ok(summary);
-            }
+            let c = answer.expect("loop ends with an answer");
+            robot.advance(k, &c);
+            summary.commands += 1;
         }
-        let c = answer.expect("loop ends with an answer");
-        robot.advance(k, &c);
-        summary.commands += 1;
-    }
-    Ok(summary)
+        Ok(summary)
+    })
 }
 
 /// Real time: every Ts apply the latest command and publish the next state.
@@ -170,76 +187,64 @@ fn real_time(
     commands: &Receiver<Command>,
     steps: usize,
 ) -> Result<PlantSummary> {
-    let waitset = WaitSetBuilder::new()
-        .create::<ipc::Service>()
-        .map_err(|e| anyhow!("cannot create a WaitSet: {e:?}"))?;
-    let guard = waitset
-        .attach_notification(commands.listener())
-        .map_err(|e| anyhow!("cannot attach the command listener: {e:?}"))?;
-    let tick = waitset
-        .attach_interval(Duration::from_secs_f64(robot.ts))
-        .map_err(|e| anyhow!("cannot attach the tick: {e:?}"))?;
-    let mut summary = PlantSummary::default();
-    // the last command received (arrival order: a restarted daemon counts from 0 again);
-    // none yet: stand still
-    let mut latest: Option<Command> = None;
-    let mut k = 0usize;
-    robot.publish(0, steps == 1)?;
-    summary.states += 1;
-    let mut failure = None;
-    while k + 1 < steps {
-        let r = waitset
-            .wait_and_process_once(|id| {
-                if id.has_event_from(&guard) {
-                    commands.drain_notifications();
-                    loop {
-                        match commands.receive() {
-                            Ok(Some(c)) => latest = Some(c),
-                            Ok(None) => break,
-                            Err(e) => {
-                                failure = Some(e);
-                                break;
-                            }
+    with_command_waitset(commands, |waitset, guard| {
+        let tick = waitset
+            .attach_interval(Duration::from_secs_f64(robot.ts))
+            .map_err(|e| anyhow!("cannot attach the tick: {e:?}"))?;
+        let mut summary = PlantSummary::default();
+        // the last command received (arrival order: a restarted daemon counts from 0 again);
+        // none yet: stand still
+        let mut latest: Option<Command> = None;
+        let mut k = 0usize;
+        robot.publish(0, steps == 1)?;
+        summary.states += 1;
+        let mut failure = None;
+        while k + 1 < steps {
+            let r = waitset
+                .wait_and_process_once(|id| {
+                    if id.has_event_from(guard) {
+                        if let Err(e) = take_commands(commands, |c| latest = Some(c)) {
+                            failure = Some(e);
+                        }
+                    } else if id.has_event_from(&tick) {
+                        if latest.is_none_or(|c| c.state_sequence != k as u64) {
+                            summary.late += 1;
+                        }
+                        let c = latest.unwrap_or_default();
+                        robot.advance(k, &c);
+                        summary.commands += 1;
+                        k += 1;
+                        if let Err(e) = robot.publish(k, k + 1 == steps) {
+                            failure = Some(e);
+                        }
+                        summary.states += 1;
+                        if k + 1 >= steps {
+                            return CallbackProgression::Stop;
                         }
                     }
-                } else if id.has_event_from(&tick) {
-                    if latest.is_none_or(|c| c.state_sequence != k as u64) {
-                        summary.late += 1;
-                    }
-                    let c = latest.unwrap_or_default();
-                    robot.advance(k, &c);
-                    summary.commands += 1;
-                    k += 1;
-                    if let Err(e) = robot.publish(k, k + 1 == steps) {
-                        failure = Some(e);
-                    }
-                    summary.states += 1;
-                    if k + 1 >= steps {
-                        return CallbackProgression::Stop;
-                    }
-                }
+                    CallbackProgression::Continue
+                })
+                .map_err(|e| anyhow!("the WaitSet failed: {e:?}"))?;
+            if let Some(e) = failure.take() {
+                return Err(e);
+            }
+            if is_signal(&r) {
+                summary.interrupted = true;
+                break;
+            }
+        }
+        // give the daemon one period to take the last state before its sample goes away with
+        // this process
+        let _ = waitset.wait_and_process_once_with_timeout(
+            |_| {
+                commands.drain_notifications();
+                let _ = commands.discard_all();
                 CallbackProgression::Continue
-            })
-            .map_err(|e| anyhow!("the WaitSet failed: {e:?}"))?;
-        if let Some(e) = failure.take() {
-            return Err(e);
-        }
-        if is_signal(&r) {
-            summary.interrupted = true;
-            break;
-        }
-    }
-    // give the daemon one period to take the last state before its sample goes away with
-    // this process
-    let _ = waitset.wait_and_process_once_with_timeout(
-        |_| {
-            commands.drain_notifications();
-            let _ = commands.discard_all();
-            CallbackProgression::Continue
-        },
-        Duration::from_secs_f64(robot.ts),
-    );
-    Ok(summary)
+            },
+            Duration::from_secs_f64(robot.ts),
+        );
+        Ok(summary)
+    })
 }
 
 /// Runs `kmpc plant`.
