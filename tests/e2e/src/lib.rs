@@ -117,44 +117,40 @@ impl Sandbox {
     /// Starts `kmpcd --config CONFIG` and waits until it says it is ready; its stderr is
     /// forwarded to this test's stderr.
     pub fn start_daemon(&mut self, config: &Path) -> Proc {
-        let mut child = Command::new(bin("kmpcd"))
-            .arg("--config")
-            .arg(config)
-            .stdout(Stdio::null())
-            .stderr(Stdio::piped())
-            .spawn()
-            .expect("start kmpcd");
-        let stderr = child.stderr.take().expect("stderr");
-        let (tx, rx) = channel();
-        std::thread::spawn(move || {
-            for line in BufReader::new(stderr).lines().map_while(Result::ok) {
-                eprintln!("[kmpcd] {line}");
-                let _ = tx.send(line);
-            }
-        });
-        let pid = child.id();
-        self.children.push(child);
-        let mut p = Proc { pid, lines: rx };
+        let mut p = self.spawn(
+            Command::new(bin("kmpcd")).arg("--config").arg(config),
+            "kmpcd",
+        );
         p.wait_for_line("kmpcd: ready", Duration::from_secs(60));
         p
     }
 
     /// Starts `kmpc plant --config CONFIG EXTRA…` in the background.
     pub fn start_plant(&mut self, config: &Path, extra: &[&str]) -> Proc {
-        let mut child = Command::new(bin("kmpc"))
-            .arg("plant")
-            .arg("--config")
-            .arg(config)
-            .args(extra)
+        self.spawn(
+            Command::new(bin("kmpc"))
+                .arg("plant")
+                .arg("--config")
+                .arg(config)
+                .args(extra),
+            "plant",
+        )
+    }
+
+    /// Starts `cmd` (stdout discarded) as a child of the sandbox; each stderr line goes to this
+    /// test's stderr as `[TAG] line` and to the [`Proc`] for [`Proc::wait_for_line`].
+    fn spawn(&mut self, cmd: &mut Command, tag: &str) -> Proc {
+        let mut child = cmd
             .stdout(Stdio::null())
             .stderr(Stdio::piped())
             .spawn()
-            .expect("start kmpc plant");
+            .unwrap_or_else(|e| panic!("start {tag}: {e:?}"));
         let stderr = child.stderr.take().expect("stderr");
         let (tx, rx) = channel();
+        let tag = tag.to_string();
         std::thread::spawn(move || {
             for line in BufReader::new(stderr).lines().map_while(Result::ok) {
-                eprintln!("[plant] {line}");
+                eprintln!("[{tag}] {line}");
                 let _ = tx.send(line);
             }
         });

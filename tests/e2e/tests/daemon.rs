@@ -1,7 +1,7 @@
 //! kmpcd and kmpc plant as real processes on an iceoryx2 bus of their own.
 use bridge::bus::messages::{CommandMode, RobotState};
 use bridge::bus::{Bus, Command, Receiver};
-use e2e::{Sandbox, kmpc, replay_json, shm_files};
+use e2e::{Proc, Sandbox, kmpc, replay_json, shm_files};
 use serde_json::Value;
 use std::time::{Duration, Instant};
 
@@ -276,10 +276,19 @@ fn non_finite_out_of_order_and_stale_states_are_rejected() {
     assert_eq!(rejected, vec![1, 1]);
 }
 
-#[test]
-fn a_killed_plant_gets_a_stop_within_150_ms_and_may_come_back() {
-    let mut sb = Sandbox::new("plantkill");
-    let log = sb.path("plant-kill.mcap");
+/// A real-time run of 120 s for the kill tests: kmpcd logging to `log`, a node observing its
+/// commands, and the plant.
+struct RealTimeRun {
+    log: std::path::PathBuf,
+    config: std::path::PathBuf,
+    daemon: Proc,
+    plant: Proc,
+    _observer: Bus,
+    commands: Receiver<Command>,
+}
+
+fn start_real_time(sb: &mut Sandbox, log: &str) -> RealTimeRun {
+    let log = sb.path(log);
     let config = sb.write_config(
         "kmpcd.toml",
         &format!(
@@ -291,6 +300,27 @@ fn a_killed_plant_gets_a_stop_within_150_ms_and_may_come_back() {
     let observer = Bus::new(&sb.bus_config(), "e2e-observer").unwrap();
     let commands = observer.command_receiver().unwrap();
     let plant = sb.start_plant(&config, &[]);
+    RealTimeRun {
+        log,
+        config,
+        daemon,
+        plant,
+        _observer: observer,
+        commands,
+    }
+}
+
+#[test]
+fn a_killed_plant_gets_a_stop_within_150_ms_and_may_come_back() {
+    let mut sb = Sandbox::new("plantkill");
+    let RealTimeRun {
+        log,
+        config,
+        daemon,
+        plant,
+        _observer,
+        commands,
+    } = start_real_time(&mut sb, "plant-kill.mcap");
     let wait = Duration::from_secs(60);
     for _ in 0..20 {
         next_command(&commands, wait, |c| c.mode == CommandMode::Control as u64)
@@ -343,18 +373,14 @@ fn a_killed_plant_gets_a_stop_within_150_ms_and_may_come_back() {
 #[test]
 fn a_killed_daemon_leaves_a_log_readable_to_its_last_second() {
     let mut sb = Sandbox::new("daemonkill");
-    let log = sb.path("daemon-kill.mcap");
-    let config = sb.write_config(
-        "kmpcd.toml",
-        &format!(
-            "[logging]\npath = \"{}\"\n[plant]\nmode = \"real-time\"\nduration = 120.0\n",
-            log.display()
-        ),
-    );
-    let daemon = sb.start_daemon(&config);
-    let observer = Bus::new(&sb.bus_config(), "e2e-observer").unwrap();
-    let commands = observer.command_receiver().unwrap();
-    let plant = sb.start_plant(&config, &[]);
+    let RealTimeRun {
+        log,
+        daemon,
+        plant,
+        _observer,
+        commands,
+        ..
+    } = start_real_time(&mut sb, "daemon-kill.mcap");
     let mut last = Command::default();
     for _ in 0..50 {
         last = next_command(&commands, Duration::from_secs(60), |c| {
