@@ -68,21 +68,7 @@ pub fn array_arg(obj: &Bound<'_, PyAny>, name: &str, expected: &[Dim]) -> PyResu
             }
         }
     } else {
-        let np = obj.py().import("numpy")?;
-        let converted = np
-            .getattr("asarray")?
-            .call1((obj, np.getattr("float64")?))
-            .map_err(|e| {
-                PyValueError::new_err(format!(
-                    "argument `{name}`: expected a float64 array of shape {want}: {e}"
-                ))
-            })?;
-        let converted = converted.cast_into::<PyArrayDyn<f64>>().map_err(|_| {
-            PyValueError::new_err(format!(
-                "argument `{name}`: expected a float64 array of shape {want}"
-            ))
-        })?;
-        converted.readonly()
+        asarray_f64(obj, name, &format!("a float64 array of shape {want}"))?.readonly()
     };
     let shape = arr.shape().to_vec();
     let matches = shape.len() == expected.len()
@@ -104,6 +90,25 @@ pub fn array_arg(obj: &Bound<'_, PyAny>, name: &str, expected: &[Dim]) -> PyResu
         )));
     }
     Ok(Array { data, shape })
+}
+
+/// `numpy.asarray(obj, dtype=float64)` (lists, tuples, scalars); when that fails the error
+/// names the argument and says what it should be (`expected`, e.g. "a float or a float array").
+pub fn asarray_f64<'py>(
+    obj: &Bound<'py, PyAny>,
+    name: &str,
+    expected: &str,
+) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+    let np = obj.py().import("numpy")?;
+    let converted = np
+        .getattr("asarray")?
+        .call1((obj, np.getattr("float64")?))
+        .map_err(|e| {
+            PyValueError::new_err(format!("argument `{name}`: expected {expected}: {e}"))
+        })?;
+    converted
+        .cast_into::<PyArrayDyn<f64>>()
+        .map_err(|_| PyValueError::new_err(format!("argument `{name}`: expected {expected}")))
 }
 
 /// A numpy array of `shape` holding `data` (row-major).

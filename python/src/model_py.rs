@@ -43,6 +43,22 @@ fn batch_arg(obj: &Bound<'_, PyAny>, name: &str, width: usize) -> PyResult<(Arra
     }
 }
 
+/// Reads an argument of shape `dims`, with a leading `N` when the other argument was a batch
+/// of `N` ([`batch_arg`]'s `Some(N)`).
+fn batched_arg(
+    obj: &Bound<'_, PyAny>,
+    name: &str,
+    batch: Option<usize>,
+    dims: &[Dim],
+) -> PyResult<Array> {
+    let shape: Vec<Dim> = batch
+        .map(Dim::Is)
+        .into_iter()
+        .chain(dims.iter().copied())
+        .collect();
+    array_arg(obj, name, &shape)
+}
+
 fn matrix_to_numpy<'py>(
     py: Python<'py>,
     m: &DMatrix<f64>,
@@ -123,10 +139,7 @@ impl PyKoopmanModel {
     ) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
         let (x, batch) = batch_arg(x0, "x0", 3)?;
         let n = batch.unwrap_or(1);
-        let u = match batch {
-            Some(n) => array_arg(u, "u", &[Dim::Is(n), Dim::Any("S"), Dim::Is(2)])?,
-            None => array_arg(u, "u", &[Dim::Any("S"), Dim::Is(2)])?,
-        };
+        let u = batched_arg(u, "u", batch, &[Dim::Any("S"), Dim::Is(2)])?;
         let steps = u.shape[u.shape.len() - 2];
         let starts = self.states(&x, batch);
         let model = &self.model;
@@ -329,10 +342,7 @@ impl PyKoopmanModel {
     ) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
         let (zs, batch) = self.lifted(z, "z")?;
         let n = batch.unwrap_or(1);
-        let ua = match batch {
-            Some(n) => array_arg(u, "u", &[Dim::Is(n), Dim::Is(2)])?,
-            None => array_arg(u, "u", &[Dim::Is(2)])?,
-        };
+        let ua = batched_arg(u, "u", batch, &[Dim::Is(2)])?;
         let l = self.model.lifted_dim();
         let mut out = Vec::with_capacity(n * l);
         let mut next = DVector::zeros(l);

@@ -1,5 +1,5 @@
 //! `koopman_mpc.sim`: the plant, references and data sets of the `sim` crate.
-use crate::arrays::{Dim, array_arg, finite_arg, to_numpy};
+use crate::arrays::{Dim, array_arg, asarray_f64, finite_arg, to_numpy};
 use crate::config::{config_arg, parse_config, to_python};
 use crate::errors::{SimError, sim_err};
 use numpy::{PyArrayDyn, PyArrayMethods};
@@ -149,18 +149,7 @@ pub fn wrap_angle<'py>(py: Python<'py>, angle: &Bound<'py, PyAny>) -> PyResult<B
     if let Ok(a) = angle.extract::<f64>() {
         return Ok(sim::wrap_angle(a).into_pyobject(py)?.into_any());
     }
-    let np = py.import("numpy")?;
-    let arr = np
-        .getattr("asarray")?
-        .call1((angle, np.getattr("float64")?))
-        .map_err(|e| {
-            PyValueError::new_err(format!(
-                "argument `angle`: expected a float or a float array: {e}"
-            ))
-        })?;
-    let arr = arr.cast_into::<PyArrayDyn<f64>>().map_err(|_| {
-        PyValueError::new_err("argument `angle`: expected a float or a float array")
-    })?;
+    let arr = asarray_f64(angle, "angle", "a float or a float array")?;
     let out = arr.readonly().as_array().mapv(sim::wrap_angle);
     Ok(numpy::IntoPyArray::into_pyarray(out, py).into_any())
 }
