@@ -208,7 +208,9 @@ pub struct SolverConfig {
     pub tolerance: f64,
     /// Clarabel's Ruiz equilibration of the problem data (Clarabel's default: on). The scaling
     /// is computed once, from the first instance of each horizon, and kept by the in-place
-    /// updates, so it fits later instances only roughly.
+    /// updates, so it fits later instances only roughly; and it makes the run depend (in the
+    /// last bits) on the state at which the solvers were set up ([`crate::Controller::prepare`],
+    /// a reset keeps them). Off, a run does not depend on it.
     pub equilibrate: bool,
     /// Iterative refinement of the KKT solves (Clarabel's default: on).
     pub iterative_refinement: bool,

@@ -276,7 +276,8 @@ impl Controller {
         self.horizon
     }
 
-    /// Forgets the plan, the observer's state and the schedule (the solver caches stay).
+    /// Forgets the plan, the observer's state and the schedule. The solvers stay set up: without
+    /// equilibration (the default) the next run is then bit for bit that of a new controller.
     pub fn reset(&mut self) {
         self.plan.valid = false;
         self.last_w = None;
@@ -448,10 +449,11 @@ impl Controller {
         }
     }
 
-    /// Creates the Clarabel solver of every horizon the schedule can use (`N0` for periodic
-    /// MPC, `N_min … N0` for APST-MPC) from the problem at the state `x` and the reference
-    /// window, and solves it once, so that no solver is set up (and nothing allocated) inside
-    /// the control loop.
+    /// Creates the Clarabel solvers of every horizon the schedule can use (`N0` for periodic
+    /// MPC, `N_min … N0` for APST-MPC; with terminal screening, with and without the terminal
+    /// cone) from the problem at the state `x` and the reference window, and solves each once,
+    /// so that no solver is set up (and nothing allocated) inside the control loop. Without
+    /// equilibration (the default) where this runs does not change any later solve.
     /// The plan and the schedule are not touched. Optional: without it each horizon's solver is
     /// created at its first solve (a few milliseconds once). Returns how many were created.
     pub fn prepare(&mut self, x: &State, reference: &[ReferencePoint]) -> Result<usize, MpcError> {

@@ -384,3 +384,50 @@ fn terminal_screening_gives_the_plans_of_the_full_problem() {
         }
     }
 }
+
+/// Without equilibration (the default) a solver's setup does not depend on the instance it is
+/// set up from, so neither where `prepare` ran nor a reset (which keeps the solvers) changes a
+/// single bit of the run.
+#[test]
+fn the_setup_point_and_a_reset_do_not_change_the_run() {
+    let config = ControllerConfig::eso_apst(0.3);
+    let reference = circle(10.0);
+    let strip = |r: &crate::ClosedLoopRun| {
+        r.records
+            .iter()
+            .map(|s| {
+                let mut s = *s;
+                s.report.solve_time = 0.0;
+                s.report.solver_time = 0.0;
+                s
+            })
+            .collect::<Vec<_>>()
+    };
+    let run = |c: &mut Controller| {
+        run_closed_loop(
+            &nominal_plant(),
+            &reference,
+            c,
+            &RunConfig {
+                steps: 150,
+                ..RunConfig::default()
+            },
+        )
+        .unwrap()
+    };
+    let mut fresh = Controller::new(config.clone(), model()).unwrap();
+    let expected = strip(&run(&mut fresh));
+    // prepared elsewhere (the runner's own prepare then finds every solver set up)
+    let mut elsewhere = Controller::new(config.clone(), model()).unwrap();
+    let window = window(&reference, 57, 26);
+    assert!(
+        elsewhere
+            .prepare(&State::new(1.5, 2.0, 0.7), &window)
+            .unwrap()
+            > 0
+    );
+    assert_eq!(strip(&run(&mut elsewhere)), expected);
+    // and again after a reset
+    elsewhere.reset();
+    assert_eq!(strip(&run(&mut elsewhere)), expected);
+}

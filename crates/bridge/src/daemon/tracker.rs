@@ -24,13 +24,21 @@ impl Tracker {
                 reference.len()
             ));
         }
-        let window = Vec::with_capacity(controller.config().horizon + 1);
-        Ok(Self {
+        let len = controller.config().horizon + 1;
+        let mut tracker = Self {
             controller,
+            window: (0..len).map(|i| reference.at(i)).collect(),
             reference,
-            window,
             stepped: false,
-        })
+        };
+        // every horizon's solvers are set up now, at the reference's start, so that the first
+        // state does not wait for it (about 30 ms). With the default solver settings (no
+        // equilibration) a solver's setup does not depend on the instance, so this gives the
+        // bits of `kmpc run`, which prepares at the robot's initial state. Optional: a solver
+        // that fails here is set up at its first solve.
+        let start = tracker.reference.at(0).state;
+        let _ = tracker.controller.prepare(&start, &tracker.window);
+        Ok(tracker)
     }
 
     /// The controller.
@@ -61,13 +69,6 @@ impl Tracker {
         self.window.clear();
         for i in 0..len {
             self.window.push(self.reference.at(k + i));
-        }
-        if !self.stepped {
-            // set up every horizon's solver as the closed-loop runner does before its loop:
-            // Clarabel scales the data when a solver is set up, so the same setup point gives
-            // the same bits as `kmpc run` (and keeps solver setup out of the loop). Optional: a
-            // failure leaves each solver to be set up at its first solve.
-            let _ = self.controller.prepare(x, &self.window);
         }
         self.stepped = true;
         self.controller
