@@ -39,6 +39,19 @@ fn nominal_plant() -> Plant {
     Plant::new(config, 0.05).unwrap()
 }
 
+/// A run's records with the (wall-clock) timing fields zeroed: what must be reproducible.
+fn without_timing(run: &crate::ClosedLoopRun) -> Vec<crate::StepRecord> {
+    run.records
+        .iter()
+        .map(|s| {
+            let mut s = *s;
+            s.report.solve_time = 0.0;
+            s.report.solver_time = 0.0;
+            s
+        })
+        .collect()
+}
+
 fn assert_admissible(u: [f64; 2]) {
     let l = InputLimits::default();
     assert!(l.contains(&sim::Input::new(u[0], u[1]), 1e-12), "{u:?}");
@@ -285,18 +298,7 @@ fn runs_are_bit_reproducible_apart_from_timing() {
     };
     for mode in [ObserverMode::Compensation, ObserverMode::OffsetFree] {
         let (a, b) = (run(mode), run(mode));
-        let strip = |r: &crate::ClosedLoopRun| {
-            r.records
-                .iter()
-                .map(|s| {
-                    let mut s = *s;
-                    s.report.solve_time = 0.0;
-                    s.report.solver_time = 0.0;
-                    s
-                })
-                .collect::<Vec<_>>()
-        };
-        assert_eq!(strip(&a), strip(&b));
+        assert_eq!(without_timing(&a), without_timing(&b));
         assert_eq!(a.final_state, b.final_state);
         // the observer is in the loop
         assert!(
@@ -392,17 +394,6 @@ fn terminal_screening_gives_the_plans_of_the_full_problem() {
 fn the_setup_point_and_a_reset_do_not_change_the_run() {
     let config = ControllerConfig::eso_apst(0.3);
     let reference = circle(10.0);
-    let strip = |r: &crate::ClosedLoopRun| {
-        r.records
-            .iter()
-            .map(|s| {
-                let mut s = *s;
-                s.report.solve_time = 0.0;
-                s.report.solver_time = 0.0;
-                s
-            })
-            .collect::<Vec<_>>()
-    };
     let run = |c: &mut Controller| {
         run_closed_loop(
             &nominal_plant(),
@@ -416,7 +407,7 @@ fn the_setup_point_and_a_reset_do_not_change_the_run() {
         .unwrap()
     };
     let mut fresh = Controller::new(config.clone(), model()).unwrap();
-    let expected = strip(&run(&mut fresh));
+    let expected = without_timing(&run(&mut fresh));
     // prepared elsewhere (the runner's own prepare then finds every solver set up)
     let mut elsewhere = Controller::new(config.clone(), model()).unwrap();
     let window = window(&reference, 57, 26);
@@ -426,8 +417,8 @@ fn the_setup_point_and_a_reset_do_not_change_the_run() {
             .unwrap()
             > 0
     );
-    assert_eq!(strip(&run(&mut elsewhere)), expected);
+    assert_eq!(without_timing(&run(&mut elsewhere)), expected);
     // and again after a reset
     elsewhere.reset();
-    assert_eq!(strip(&run(&mut elsewhere)), expected);
+    assert_eq!(without_timing(&run(&mut elsewhere)), expected);
 }
