@@ -21,6 +21,7 @@ use crate::prediction::Prediction;
 use crate::qp::{HorizonSolver, QpData, QpShape, SolveStatus, solver_settings};
 use crate::trigger::{
     clamp_interval, first_entry_into_terminal_set, next_horizon, self_trigger_interval,
+    terminal_norm2,
 };
 use crate::{InputSet, MpcError};
 use koopman::KoopmanModel;
@@ -653,26 +654,25 @@ impl Controller {
         info.status
     }
 
-    /// `‖P^{1/2} y_e(N)‖² / Γ²` at the solution of horizon `n`'s problem (the relaxed one or
-    /// the full one), with the prediction of the last [`Controller::build`].
-    fn terminal_ratio(&self, n: usize, relaxed: bool) -> f64 {
-        let w = self.cached(n, relaxed).map(|s| s.solution()).unwrap_or(&[]);
+    /// True when the plan of horizon `n`'s relaxed problem ends in `Ω`: its `y_e(N)` from the
+    /// prediction of the last [`Controller::build`].
+    fn relaxed_plan_ends_in_terminal_set(&self, n: usize) -> bool {
+        let w = self.cached(n, true).map(|s| s.solution()).unwrap_or(&[]);
         if w.len() < 2 * n {
-            return f64::INFINITY;
+            return false;
         }
         let m = self.prediction.m(n);
         let free = self.prediction.free(n);
         let last = 3 * (n - 1);
-        let t = &self.config.terminal;
-        let mut sum = 0.0;
+        let mut e = Vector3::zeros();
         for r in 0..3 {
-            let mut y = free[last + r] - self.y_ref[last + r];
+            e[r] = free[last + r] - self.y_ref[last + r];
             for (c, wc) in w.iter().enumerate().take(2 * n) {
-                y += m[(last + r, c)] * wc;
+                e[r] += m[(last + r, c)] * wc;
             }
-            sum += t.weight[r] * y * y;
         }
-        sum / (t.radius * t.radius)
+        let t = &self.config.terminal;
+        terminal_norm2(&e, &t.weight) <= t.radius * t.radius
     }
 
     /// Builds and solves the problem at horizon `n`; on success replaces the plan and updates
@@ -694,7 +694,7 @@ impl Controller {
         let mut status = None;
         if self.screens_terminal() && !self.terminal_binding {
             let s = self.fill_and_solve(n, true, &e0, report);
-            if s.is_usable() && self.terminal_ratio(n, true) <= 1.0 {
+            if s.is_usable() && self.relaxed_plan_ends_in_terminal_set(n) {
                 status = Some(s);
             }
         }
@@ -703,10 +703,6 @@ impl Controller {
         if !status.is_usable() {
             return status;
         }
-        // binding: on the boundary of Ω (within 0.1 % of Γ²) or outside it (soft slack)
-        self.terminal_binding = !relaxed
-            && self.config.terminal.mode != TerminalMode::Off
-            && self.terminal_ratio(n, false) >= 1.0 - 1e-3;
         let solver = if relaxed {
             self.relaxed[n].as_ref()
         } else {
@@ -749,9 +745,12 @@ impl Controller {
             cost += g;
         }
         let e_n = self.errors[n - 1];
-        cost += (0..3)
-            .map(|r| wt.terminal[r] * e_n[r] * e_n[r])
-            .sum::<f64>();
+        cost += terminal_norm2(&e_n, &wt.terminal);
+        // binding: on the boundary of Ω (within 0.1 % of Γ²) or outside it (soft slack)
+        let t = &cfg.terminal;
+        self.terminal_binding = !relaxed
+            && t.mode != TerminalMode::Off
+            && terminal_norm2(&e_n, &t.weight) >= (1.0 - 1e-3) * t.radius * t.radius;
         report.cost = Some(cost);
         if cfg.terminal.mode == TerminalMode::Soft {
             report.terminal_slack = Some(if relaxed { 0.0 } else { sol[2 * n] });

@@ -26,6 +26,11 @@ pub fn clamp_interval(interval: usize, min: usize, max: usize, n: usize) -> usiz
     interval.clamp(min.min(hi).max(1), hi)
 }
 
+/// `‖P^{1/2} e‖²` with `P`'s diagonal `weight`: `e ∈ Ω` when it is at most `Γ²` (eq. 40).
+pub fn terminal_norm2(e: &Vector3<f64>, weight: &[f64; 3]) -> f64 {
+    (0..3).map(|r| weight[r] * e[r] * e[r]).sum()
+}
+
 /// `N̂ = min{i ≥ 1 : y_e*(k_j+i|k_j) ∈ Ω}` (eq. 39) over the predicted errors
 /// `errors[i−1] = y_e*(k_j+i|k_j)`, `i = 1 … N`, with `Ω = {‖P^{1/2} y_e‖ ≤ Γ}` and `P`'s
 /// diagonal `weight`; `None` when the plan never enters `Ω`.
@@ -36,10 +41,7 @@ pub fn first_entry_into_terminal_set(
 ) -> Option<usize> {
     errors
         .iter()
-        .position(|e| {
-            let d2: f64 = (0..3).map(|r| weight[r] * e[r] * e[r]).sum();
-            d2 <= radius * radius
-        })
+        .position(|e| terminal_norm2(e, weight) <= radius * radius)
         .map(|i| i + 1)
 }
 
