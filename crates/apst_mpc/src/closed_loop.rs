@@ -101,15 +101,58 @@ pub struct ClosedLoopRun {
     pub metrics: Metrics,
 }
 
+/// What a closed loop needs of a controller: the learned-model [`Controller`] and the physics
+/// baseline [`crate::nmpc::Nmpc`].
+pub trait TrackingController {
+    /// Sample time `Ts` (s).
+    fn ts(&self) -> f64;
+    /// Points of the reference window each step reads: `reference[i] = (x_r, u_r)(k + i)`,
+    /// `i = 0 … N0`.
+    fn window_len(&self) -> usize;
+    /// Sets up before the loop (not timed); see [`Controller::prepare`].
+    fn prepare(&mut self, x: &State, reference: &[ReferencePoint]) -> Result<usize, MpcError>;
+    /// One control step; see [`Controller::step`].
+    fn step(
+        &mut self,
+        k: usize,
+        x: &State,
+        reference: &[ReferencePoint],
+    ) -> Result<StepReport, MpcError>;
+}
+
+impl TrackingController for Controller {
+    fn ts(&self) -> f64 {
+        self.config().ts
+    }
+
+    fn window_len(&self) -> usize {
+        self.config().horizon + 1
+    }
+
+    fn prepare(&mut self, x: &State, reference: &[ReferencePoint]) -> Result<usize, MpcError> {
+        Controller::prepare(self, x, reference)
+    }
+
+    fn step(
+        &mut self,
+        k: usize,
+        x: &State,
+        reference: &[ReferencePoint],
+    ) -> Result<StepReport, MpcError> {
+        Controller::step(self, k, x, reference)
+    }
+}
+
 /// Runs `config.steps` steps of `controller` on `plant` following `reference` (sampled at the
-/// controller's `Ts`, like the plant), after [`Controller::prepare`] at the initial state.
-pub fn run_closed_loop(
+/// controller's `Ts`, like the plant), after [`TrackingController::prepare`] at the initial
+/// state.
+pub fn run_closed_loop<C: TrackingController + ?Sized>(
     plant: &Plant,
     reference: &ReferenceTrajectory,
-    controller: &mut Controller,
+    controller: &mut C,
     config: &RunConfig,
 ) -> Result<ClosedLoopRun, MpcError> {
-    let ts = controller.config().ts;
+    let ts = controller.ts();
     let same = |a: f64| (a - ts).abs() <= 1e-9 * ts;
     if !same(plant.dt()) {
         return Err(MpcError::invalid(
@@ -135,7 +178,7 @@ pub fn run_closed_loop(
             "finite",
         ));
     }
-    let window_len = controller.config().horizon + 1;
+    let window_len = controller.window_len();
     let mut window: Vec<ReferencePoint> = Vec::with_capacity(window_len);
     let mut records = Vec::with_capacity(config.steps);
     let mut x = State::from(config.initial_state);

@@ -10,26 +10,122 @@ use crate::error::{check_positive, check_range};
 use serde::{Deserialize, Serialize};
 use sim::InputLimits;
 
+/// Where the input weights `τ2` apply.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum InputSpace {
+    /// The robot's input `u = [v, δ]`, whatever the model's input map (eq. 32 as written;
+    /// default): [`crate::input_cost`].
+    Robot,
+    /// The model's input `w` (`[v, v tan δ / ℓ]` with the input map): the first build's
+    /// reading, which weighs the yaw rate and so the steering about 6× more at 1.2 m/s.
+    Model,
+}
+
 /// Weights of the cost, eq. 32 (diagonals).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Weights {
     /// `τ1` on the tracking error `[x_e, y_e, θ_e]` of stages `0 … N−1`.
     pub tracking: [f64; 3],
-    /// `τ2` on the input error `w − w_r` (model-input space: `[v, δ]`, or `[v, ω]` with the
-    /// input map of SPEC §2).
+    /// `τ2` on the input error `u − u_r` (robot units `[v, δ]`; with `input_space = "model"`
+    /// on `w − w_r`).
     pub input: [f64; 2],
     /// `τ3` on the terminal error `y_e(N)`.
     pub terminal: [f64; 3],
+    /// Beyond the paper: `τ2'` on the input's rate `u_i − u_{i−1}` (`u_{−1}` the input applied
+    /// last), in the same units as `τ2`; `[0, 0]` is the paper's cost.
+    pub input_rate: [f64; 2],
+    /// Robot or model units for `τ2` and `τ2'`.
+    pub input_space: InputSpace,
 }
 
-impl Default for Weights {
-    /// The paper's §5.2: `τ1 = diag(0.6, 0.6, 1)`, `τ2 = diag(0.5, 0.5)`, `τ3 = 0.6 I`.
-    fn default() -> Self {
+impl Weights {
+    /// The paper's §5.2: `τ1 = diag(0.6, 0.6, 1)`, `τ2 = diag(0.5, 0.5)` on `u − u_r`,
+    /// `τ3 = 0.6 I`, no rate term.
+    pub fn paper() -> Self {
         Self {
             tracking: [0.6, 0.6, 1.0],
             input: [0.5, 0.5],
             terminal: [0.6, 0.6, 0.6],
+            input_rate: [0.0, 0.0],
+            input_space: InputSpace::Robot,
+        }
+    }
+
+    /// Ours (the default): the paper's position weights, a heading weight of 0.1 (the steady
+    /// heading is the model's, and a sideways disturbance is rejected by a heading offset),
+    /// a small level weight and a rate weight on the robot's input (docs/results.md,
+    /// "Tracking").
+    pub fn tracking() -> Self {
+        Self {
+            tracking: [0.6, 0.6, 0.1],
+            input: [0.05, 0.01],
+            terminal: [0.6, 0.6, 0.1],
+            input_rate: [0.5, 0.5],
+            input_space: InputSpace::Robot,
+        }
+    }
+}
+
+impl Default for Weights {
+    /// [`Weights::tracking`].
+    fn default() -> Self {
+        Self::tracking()
+    }
+}
+
+/// Where the reference's feed-forward and steady heading come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Feedforward {
+    /// The reference's own `u_r` and `θ_r`, from the nominal bicycle (SPEC §1; the paper's).
+    Nominal,
+    /// From the prediction model: per step, the input that moves the model along the
+    /// reference's chord with its heading change, and the heading that this motion implies
+    /// (the model's crab angle): [`crate::targets`] (default).
+    Model,
+}
+
+/// How the plan is applied between triggers.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum FeedbackMode {
+    /// The plan's inputs open loop (the paper's).
+    Off,
+    /// `w = w*(k|k_j) − K_k (y(k) − y*(k|k_j))` with time-varying LQR gains from a Riccati
+    /// recursion along the plan: [`crate::feedback`].
+    Lqr,
+}
+
+/// Feedback between triggers (beyond the paper, which applies the plan open loop).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Feedback {
+    /// Off or LQR.
+    pub mode: FeedbackMode,
+    /// The LQR's weights on the deviation from the plan are the cost's `τ1`, `τ3` times this
+    /// factor (its input weights are `τ2 + τ2'`): a deviation from the optimal plan is corrected
+    /// harder than a tracking error is planned away (docs/results.md, "Feedback between
+    /// triggers").
+    pub tracking_scale: f64,
+}
+
+impl Default for Feedback {
+    fn default() -> Self {
+        Self {
+            mode: FeedbackMode::Lqr,
+            tracking_scale: 300.0,
+        }
+    }
+}
+
+impl Feedback {
+    /// Open loop between triggers (the paper's).
+    pub fn off() -> Self {
+        Self {
+            mode: FeedbackMode::Off,
+            ..Self::default()
         }
     }
 }
@@ -73,7 +169,9 @@ impl Default for TerminalConfig {
         Self {
             mode: TerminalMode::Soft,
             radius: 0.1,
-            weight: [1.0, 1.0, 1.0],
+            // the heading as in τ1: a terminal heading that the model's crab angle cannot reach
+            // at a curvature jump (the square's corners) otherwise asks for a sprint
+            weight: [1.0, 1.0, 0.1],
             slack_penalty: 10.0,
             screening: true,
         }
@@ -120,17 +218,22 @@ pub struct TriggerConfig {
     pub tube: f64,
 }
 
-/// The stage-cost scale of a 2 cm position error under `τ1 = 0.6`: `0.6 · (0.02 m)²`.
+/// The stage-cost scale of a 2 cm position error under `τ1 = 0.6`: `0.6 · (0.02 m)²` (the
+/// first build's `G_ref`, with a centimetre-level steady offset).
 pub const STAGE_COST_2CM: f64 = 0.6 * 0.02 * 0.02;
+
+/// The stage-cost scale of a 0.5 mm position error under `τ1 = 0.6`: `0.6 · (0.5 mm)²`, the
+/// default `G_ref` now that the robot tracks to about a millimetre.
+pub const STAGE_COST_HALF_MM: f64 = 0.6 * 0.5e-3 * 0.5e-3;
 
 impl Default for TriggerConfig {
     fn default() -> Self {
         Self {
             epsilon: 0.6,
-            g_ref: STAGE_COST_2CM,
+            g_ref: STAGE_COST_HALF_MM,
             min_interval: 1,
             max_interval: 10,
-            tube: 0.03,
+            tube: 0.01,
         }
     }
 }
@@ -159,7 +262,9 @@ impl Default for HorizonConfig {
     fn default() -> Self {
         Self {
             rule: HorizonRule::Regrow,
-            min: 10,
+            // a plan of at least twice the longest interval: shorter ones track worse between
+            // triggers (docs/results.md, "Tracking")
+            min: 20,
         }
     }
 }
@@ -188,7 +293,22 @@ pub struct ObserverConfig {
 }
 
 impl Default for ObserverConfig {
+    /// Offset-free prediction with the disturbance in the robot's frame (ours): no steady
+    /// offset on a turn despite model mismatch (docs/results.md, "Tracking").
     fn default() -> Self {
+        Self {
+            mode: ObserverMode::OffsetFree,
+            eso: eso::EsoConfig {
+                frame: eso::DisturbanceFrame::Body,
+                ..eso::EsoConfig::default()
+            },
+        }
+    }
+}
+
+impl ObserverConfig {
+    /// No observer.
+    pub fn off() -> Self {
         Self {
             mode: ObserverMode::Off,
             eso: eso::EsoConfig::default(),
@@ -266,6 +386,16 @@ pub struct ControllerConfig {
     /// Below this speed (m/s) the steering is not observable from the input map's
     /// `w = [v, ω]`: the previous steering is held.
     pub speed_epsilon: f64,
+    /// Where the feed-forward and the steady heading come from.
+    pub feedforward: Feedforward,
+    /// Feedback between triggers.
+    pub feedback: Feedback,
+    /// A second linearization pass when the previous plan is older than one step (or there
+    /// is none): the time-varying model of a bilinear model is built along the targets, the
+    /// problem solved, then built again along that solution and solved again (one step of
+    /// sequential quadratic programming). A plan that ran open loop for ten steps is a poor
+    /// nominal (docs/results.md, "Tracking").
+    pub relinearize: bool,
 }
 
 impl Default for ControllerConfig {
@@ -285,6 +415,9 @@ impl Default for ControllerConfig {
             observer: ObserverConfig::default(),
             solver: SolverConfig::default(),
             speed_epsilon: 1e-3,
+            feedforward: Feedforward::Model,
+            feedback: Feedback::default(),
+            relinearize: true,
         }
     }
 }
@@ -307,11 +440,31 @@ impl ControllerConfig {
         }
     }
 
-    /// ESO-APST-MPC at the given `ε`: the observer with input compensation (eq. 41) and a
-    /// maximum interval of 5.
+    /// The periodic MPC without the observer: the paper's baseline "MPC" of its −46 % claim.
+    pub fn mpc_without_observer() -> Self {
+        Self {
+            observer: ObserverConfig::off(),
+            ..Self::default()
+        }
+    }
+
+    /// APST-MPC without the observer.
+    pub fn apst_without_observer(epsilon: f64) -> Self {
+        Self {
+            observer: ObserverConfig::off(),
+            ..Self::apst(epsilon)
+        }
+    }
+
+    /// ESO-APST-MPC at the given `ε` in the paper's form: the observer with input compensation
+    /// (eq. 41, in the world frame) and a maximum interval of 5. Our default APST-MPC carries
+    /// the observer already, with offset-free prediction instead ([`ControllerConfig::apst`]).
     pub fn eso_apst(epsilon: f64) -> Self {
         let mut c = Self::apst(epsilon);
-        c.observer.mode = ObserverMode::Compensation;
+        c.observer = ObserverConfig {
+            mode: ObserverMode::Compensation,
+            eso: eso::EsoConfig::default(),
+        };
         c.trigger.max_interval = 5;
         c
     }
@@ -332,7 +485,13 @@ impl ControllerConfig {
             min: 1,
         };
         c.terminal.mode = TerminalMode::Hard;
+        c.terminal.weight = [1.0; 3];
+        c.observer = ObserverConfig::off();
         c.observer.eso = eso::EsoConfig::paper();
+        c.weights = Weights::paper();
+        c.feedforward = Feedforward::Nominal;
+        c.feedback = Feedback::off();
+        c.relinearize = false;
         c
     }
 
@@ -351,6 +510,9 @@ impl ControllerConfig {
         }
         for (i, w) in self.weights.terminal.iter().enumerate() {
             check_range(&format!("weights.terminal[{i}]"), *w, 0.0, 1e6)?;
+        }
+        for (i, w) in self.weights.input_rate.iter().enumerate() {
+            check_range(&format!("weights.input_rate[{i}]"), *w, 0.0, 1e6)?;
         }
         self.limits
             .validate()
@@ -407,6 +569,7 @@ impl ControllerConfig {
         check_positive("solver.time_limit", self.solver.time_limit, 3600.0)?;
         check_range("solver.tolerance", self.solver.tolerance, 1e-14, 1e-2)?;
         check_positive("speed_epsilon", self.speed_epsilon, 1.0)?;
+        check_positive("feedback.tracking_scale", self.feedback.tracking_scale, 1e6)?;
         Ok(())
     }
 

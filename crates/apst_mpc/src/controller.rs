@@ -16,14 +16,20 @@
 //! reported; the next step solves again. Time enters only as the step index `k` (and the
 //! measured solve time, which nothing else depends on), so runs are reproducible bit for bit
 //! apart from the timing fields.
-use crate::config::{ControllerConfig, ObserverMode, Schedule, TerminalMode};
+use crate::config::{
+    ControllerConfig, FeedbackMode, Feedforward, InputSpace, ObserverMode, Schedule, TerminalMode,
+};
+use crate::feedback::PlanFeedback;
+use crate::input_cost::{InputCost, StageMap, stage_input_costs};
 use crate::prediction::Prediction;
 use crate::qp::{HorizonSolver, QpData, QpShape, SolveStatus, solver_settings};
+use crate::targets::{ModelTargets, StepTarget};
 use crate::trigger::{
     clamp_interval, first_entry_into_terminal_set, next_horizon, self_trigger_interval,
     terminal_norm2,
 };
 use crate::{InputSet, MpcError};
+use eso::DisturbanceFrame;
 use koopman::KoopmanModel;
 use koopman::model::ModelWorkspace;
 use nalgebra::{DMatrix, DVector, Vector2, Vector3};
@@ -132,6 +138,8 @@ struct Plan {
     w: Vec<Vector2<f64>>,
     /// Predicted positions and heading `y*(k_j + i | k_j)`, `i ≤ n` (`y[0]` measured).
     y: Vec<State>,
+    /// The robot's inputs `u*(k_j + i | k_j)` of `w`.
+    u: Vec<Vector2<f64>>,
 }
 
 /// Periodic MPC or APST-MPC on a lifted model, with an optional ESO (module docs).
@@ -157,6 +165,20 @@ pub struct Controller {
     u_d: DVector<f64>,
     y_ref: Vec<f64>,
     w_ref: Vec<f64>,
+    /// The robot's reference inputs of the stages (or `w_ref` with the cost in model units).
+    u_ref: Vec<Vector2<f64>>,
+    /// The reference heading at the window's points `0 … n` (the model's, or the nominal).
+    ref_heading: Vec<f64>,
+    targets: Option<ModelTargets>,
+    step_targets: Vec<Option<StepTarget>>,
+    stage_maps: Vec<StageMap>,
+    input_cost: InputCost,
+    /// Offset-free prediction: `Δz_i` per stage.
+    dz_stage: Vec<DVector<f64>>,
+    z_base: DVector<f64>,
+    feedback: PlanFeedback,
+    /// The robot input applied last (model units with the cost in model units).
+    last_u: Option<Vector2<f64>>,
     nominal: Vec<Vector2<f64>>,
     stage_costs: Vec<f64>,
     errors: Vec<Vector3<f64>>,
@@ -217,8 +239,19 @@ impl Controller {
                 (Some(e), c)
             }
         };
+        let targets = (config.feedforward == Feedforward::Model).then(|| ModelTargets::new(&model));
         Ok(Self {
             set,
+            u_ref: vec![Vector2::zeros(); n0],
+            ref_heading: vec![0.0; n0 + 1],
+            targets,
+            step_targets: vec![None; n0],
+            stage_maps: vec![StageMap::identity(); n0],
+            input_cost: InputCost::new(n0),
+            dz_stage: vec![DVector::zeros(l); n0],
+            z_base: DVector::zeros(l),
+            feedback: PlanFeedback::new(&model, n0),
+            last_u: None,
             ws: model.workspace(),
             prediction: Prediction::new(&model, n0),
             solvers: (0..=n0).map(|_| None).collect(),
@@ -244,6 +277,7 @@ impl Controller {
                 interval: 1,
                 w: vec![Vector2::zeros(); n0],
                 y: vec![State::zeros(); n0 + 1],
+                u: vec![Vector2::zeros(); n0],
             },
             eso,
             compensator,
@@ -281,6 +315,8 @@ impl Controller {
     /// equilibration (the default) the next run is then bit for bit that of a new controller.
     pub fn reset(&mut self) {
         self.plan.valid = false;
+        self.feedback.clear();
+        self.last_u = None;
         self.last_w = None;
         self.last_delta = 0.0;
         self.next_trigger = 0;
@@ -308,7 +344,14 @@ impl Controller {
         if let Some(e) = self.eso.as_mut().filter(|e| !e.is_initialized() && finite) {
             e.reset(x);
         }
-        let d_hat = self.eso.as_ref().map(|e| *e.disturbance());
+        // d̂(k) in the world frame (a body-frame estimate turned to the measured heading)
+        let d_hat = self.eso.as_ref().map(|e| {
+            if finite {
+                e.disturbance_at(x[2])
+            } else {
+                *e.disturbance()
+            }
+        });
         if finite {
             self.model.lift_into(x, &mut self.ws, &mut self.z0);
         }
@@ -382,7 +425,7 @@ impl Controller {
                             kind: FallbackKind::PreviousPlan,
                             cause: status,
                         });
-                        Some(self.plan.w[i])
+                        Some(self.plan_input(i, x, finite))
                     }
                     None => {
                         report.fallback = Some(Fallback {
@@ -394,7 +437,7 @@ impl Controller {
                 }
             }
         } else {
-            plan_index.map(|i| self.plan.w[i])
+            plan_index.map(|i| self.plan_input(i, x, finite))
         };
 
         // the applied input
@@ -427,6 +470,10 @@ impl Controller {
         let w_applied = self.set.to_model(&u);
         report.u = [u[0], u[1]];
         report.w = [w_applied[0], w_applied[1]];
+        self.last_u = Some(match self.config.weights.input_space {
+            InputSpace::Robot => u,
+            InputSpace::Model => w_applied,
+        });
         self.last_w = Some(w_applied);
         self.last_delta = u[1];
 
@@ -437,6 +484,16 @@ impl Controller {
             let _ = e.update(x, &self.y_next);
         }
         Ok(report)
+    }
+
+    /// The plan's input at index `i`, with the feedback between triggers when it is on
+    /// ([`crate::feedback`]).
+    fn plan_input(&self, i: usize, x: &State, finite: bool) -> Vector2<f64> {
+        if finite && self.config.feedback.mode == FeedbackMode::Lqr {
+            self.feedback.input(i, &self.plan.w[i], x, &self.plan.y[i])
+        } else {
+            self.plan.w[i]
+        }
     }
 
     fn leaves_tube(&self, x: &State, plan_index: Option<usize>) -> bool {
@@ -483,7 +540,7 @@ impl Controller {
                 if self.cached(n, relaxed).is_some_and(|s| s.is_created()) {
                     continue;
                 }
-                if let Ok(e0) = self.build(self.plan.start, x, reference, n, None) {
+                if let Ok(e0) = self.build(self.plan.start, x, reference, n, None, false) {
                     self.fill(n, relaxed, &e0);
                     if let Some(s) = self.cached_mut(n, relaxed)
                         && s.setup().is_ok()
@@ -497,6 +554,12 @@ impl Controller {
             }
         }
         Ok(created)
+    }
+
+    /// True when the previous plan is a fresh nominal for a solve at `k`: valid and at most
+    /// one step old.
+    fn plan_is_fresh(&self, k: usize) -> bool {
+        self.plan.valid && k.checked_sub(self.plan.start).is_some_and(|age| age <= 1)
     }
 
     /// True when the terminal constraint is screened (module docs of
@@ -530,6 +593,7 @@ impl Controller {
         reference: &[ReferencePoint],
         n: usize,
         d_hat: Option<&Vector3<f64>>,
+        keep_nominal: bool,
     ) -> Result<Vector3<f64>, SolveStatus> {
         let last = reference.len() - 1;
         let at = |i: usize| -> ReferencePoint {
@@ -542,17 +606,64 @@ impl Controller {
                 },
             }
         };
+        // the model's targets per step (feed-forward and heading), else the reference's own
+        // offset-free: the targets of the model with the disturbance, in each step's frame
+        let d_frame = |heading: f64| -> Vector3<f64> {
+            match (self.config.observer.mode, d_hat) {
+                (ObserverMode::OffsetFree, Some(d)) => {
+                    let turn = match self.config.observer.eso.frame {
+                        DisturbanceFrame::World => heading,
+                        DisturbanceFrame::Body => x[2],
+                    };
+                    let (s, c) = turn.sin_cos();
+                    Vector3::new(c * d[0] + s * d[1], -s * d[0] + c * d[1], d[2])
+                }
+                _ => Vector3::zeros(),
+            }
+        };
+        for j in 0..n {
+            let (a, b) = (at(j), at(j + 1));
+            let d = d_frame(a.state[2]);
+            self.step_targets[j] = self
+                .targets
+                .as_mut()
+                .and_then(|t| t.step(&self.model, &a, &b, &d));
+        }
+        for p in 0..=n {
+            self.ref_heading[p] = match (self.step_targets.get(p).copied().flatten(), p) {
+                (Some(t), _) if p < n => t.heading,
+                (_, p) if p > 0 => match self.step_targets[p - 1] {
+                    Some(t) => t.heading + t.heading_change,
+                    None => at(p).state[2],
+                },
+                _ => at(p).state[2],
+            };
+        }
         let r0 = at(0);
-        let shift = heading_shift(x[2], r0.state[2]);
-        let e0 = x - (r0.state + Vector3::new(0.0, 0.0, shift));
+        let shift = heading_shift(x[2], self.ref_heading[0]);
+        let e0 = x - Vector3::new(r0.state[0], r0.state[1], self.ref_heading[0] + shift);
         for i in 0..n {
             let r = at(i + 1);
             self.y_ref[3 * i] = r.state[0];
             self.y_ref[3 * i + 1] = r.state[1];
-            self.y_ref[3 * i + 2] = r.state[2] + shift;
-            let wr = self.set.to_model(&at(i).input);
+            self.y_ref[3 * i + 2] = self.ref_heading[i + 1] + shift;
+            let ri = at(i);
+            let (wr, ur) = match self.step_targets[i] {
+                Some(t) => {
+                    let w = self.set.clamp(&t.w);
+                    let u = self
+                        .set
+                        .to_physical(&w, ri.input[1], self.config.speed_epsilon);
+                    (w, u)
+                }
+                None => (self.set.to_model(&ri.input), ri.input),
+            };
             self.w_ref[2 * i] = wr[0];
             self.w_ref[2 * i + 1] = wr[1];
+            self.u_ref[i] = match self.config.weights.input_space {
+                InputSpace::Robot => ur,
+                InputSpace::Model => wr,
+            };
         }
         if self.y_ref[..3 * n]
             .iter()
@@ -561,8 +672,10 @@ impl Controller {
         {
             return Err(SolveStatus::NonFiniteData);
         }
-        // nominal inputs of the time-varying model: the rest of the previous plan, then w_r
-        for i in 0..n {
+        // nominal inputs of the time-varying model: the rest of a fresh previous plan, then the
+        // targets w_r (a second linearization pass keeps the first pass's solution)
+        let fresh = self.plan_is_fresh(k);
+        for i in (0..n).filter(|_| !keep_nominal) {
             let from_plan = if self.plan.valid {
                 k.checked_sub(self.plan.start)
                     .map(|s| s + i)
@@ -570,6 +683,7 @@ impl Controller {
             } else {
                 None
             };
+            let from_plan = from_plan.filter(|_| !self.config.relinearize || fresh);
             self.nominal[i] = match from_plan {
                 Some(j) => self.plan.w[j],
                 None => Vector2::new(self.w_ref[2 * i], self.w_ref[2 * i + 1]),
@@ -577,10 +691,7 @@ impl Controller {
         }
         let offset = match (self.config.observer.mode, d_hat) {
             (ObserverMode::OffsetFree, Some(d)) => {
-                self.model
-                    .lift_into(&(x + d), &mut self.ws, &mut self.z_shift);
-                self.dz.copy_from(&self.z_shift);
-                self.dz -= &self.z0;
+                self.offset_steps(x, d, n);
                 true
             }
             _ => false,
@@ -591,9 +702,55 @@ impl Controller {
             n,
             &self.nominal[..n],
             self.config.prediction,
-            offset.then_some(&self.dz),
+            offset.then_some(&self.dz_stage[..n]),
+        );
+        // the input terms of the cost, expanded at the nominal inputs (robot units)
+        let wt = &self.config.weights;
+        for i in 0..n {
+            self.stage_maps[i] = match wt.input_space {
+                InputSpace::Robot => StageMap::linearize(&self.model.input_map, &self.nominal[i]),
+                InputSpace::Model => StageMap::identity(),
+            };
+        }
+        self.input_cost.build(
+            n,
+            &self.stage_maps[..n],
+            &self.u_ref[..n],
+            &wt.input,
+            &wt.input_rate,
+            self.last_u.as_ref(),
         );
         Ok(e0)
+    }
+
+    /// `Δz_i = φ(x_i + d̂_i) − φ(x_i)` of the offset-free prediction (SPEC §3, beyond the paper):
+    /// in the world frame `x_i = x`, `d̂_i = d̂`; in the body frame the position part of `d̂` and
+    /// the heading of `x_i` turn with the reference heading along the horizon.
+    fn offset_steps(&mut self, x: &State, d: &Vector3<f64>, n: usize) {
+        match self.config.observer.eso.frame {
+            DisturbanceFrame::World => {
+                self.model
+                    .lift_into(&(x + d), &mut self.ws, &mut self.z_shift);
+                self.dz.copy_from(&self.z_shift);
+                self.dz -= &self.z0;
+                for dz in &mut self.dz_stage[..n] {
+                    dz.copy_from(&self.dz);
+                }
+            }
+            DisturbanceFrame::Body => {
+                for i in 0..n {
+                    let turn = self.ref_heading[i] - self.ref_heading[0];
+                    let (s, c) = turn.sin_cos();
+                    let base = State::new(x[0], x[1], x[2] + turn);
+                    let di = Vector3::new(c * d[0] - s * d[1], s * d[0] + c * d[1], d[2]);
+                    self.model.lift_into(&base, &mut self.ws, &mut self.z_base);
+                    self.model
+                        .lift_into(&(base + di), &mut self.ws, &mut self.z_shift);
+                    self.dz_stage[i].copy_from(&self.z_shift);
+                    self.dz_stage[i] -= &self.z_base;
+                }
+            }
+        }
     }
 
     /// Fills the problem of horizon `n` from the last [`Controller::build`], with the
@@ -629,7 +786,7 @@ impl Controller {
         solver.data.fill(
             &self.prediction,
             &self.y_ref,
-            &self.w_ref,
+            &self.input_cost,
             e0,
             self.last_w.as_ref(),
             &cfg.weights,
@@ -686,22 +843,46 @@ impl Controller {
         d_hat: Option<&Vector3<f64>>,
         report: &mut StepReport,
     ) -> SolveStatus {
-        let e0 = match self.build(k, x, reference, n, d_hat) {
-            Ok(e0) => e0,
-            Err(status) => return status,
+        // a stale plan is a poor nominal: targets first, then along the first solution
+        let fresh = self.plan_is_fresh(k);
+        let passes = if self.config.relinearize && !fresh {
+            2
+        } else {
+            1
         };
-        // terminal screening: the relaxation first, kept when its plan ends in Ω
-        let mut status = None;
-        if self.screens_terminal() && !self.terminal_binding {
-            let s = self.fill_and_solve(n, true, &e0, report);
-            if s.is_usable() && self.relaxed_plan_ends_in_terminal_set(n) {
-                status = Some(s);
+        let mut e0 = Vector3::zeros();
+        let mut relaxed = false;
+        let mut status = SolveStatus::NotRun;
+        for pass in 0..passes {
+            e0 = match self.build(k, x, reference, n, d_hat, pass > 0) {
+                Ok(e0) => e0,
+                Err(status) => return status,
+            };
+            // terminal screening: the relaxation first, kept when its plan ends in Ω
+            let mut screened = None;
+            if self.screens_terminal() && !self.terminal_binding {
+                let s = self.fill_and_solve(n, true, &e0, report);
+                if s.is_usable() && self.relaxed_plan_ends_in_terminal_set(n) {
+                    screened = Some(s);
+                }
             }
-        }
-        let relaxed = status.is_some();
-        let status = status.unwrap_or_else(|| self.fill_and_solve(n, false, &e0, report));
-        if !status.is_usable() {
-            return status;
+            relaxed = screened.is_some();
+            status = screened.unwrap_or_else(|| self.fill_and_solve(n, false, &e0, report));
+            if !status.is_usable() {
+                return status;
+            }
+            if pass + 1 < passes {
+                // the next pass linearizes along this solution
+                let solver = if relaxed {
+                    &self.relaxed[n]
+                } else {
+                    &self.solvers[n]
+                };
+                let sol = solver.as_ref().expect("solved above").solution();
+                for (i, w) in self.nominal[..n].iter_mut().enumerate() {
+                    *w = Vector2::new(sol[2 * i], sol[2 * i + 1]);
+                }
+            }
         }
         let solver = if relaxed {
             self.relaxed[n].as_ref()
@@ -736,11 +917,31 @@ impl Controller {
             );
             self.errors[i] = e;
         }
+        // stage costs G_i of eq. 32: tracking, and the input terms exactly (robot units)
+        let mut prev_delta = self.last_delta;
+        for i in 0..n {
+            self.plan.u[i] = match wt.input_space {
+                InputSpace::Robot => {
+                    let u = self
+                        .set
+                        .to_physical(&self.plan.w[i], prev_delta, cfg.speed_epsilon);
+                    prev_delta = u[1];
+                    u
+                }
+                InputSpace::Model => self.plan.w[i],
+            };
+        }
+        stage_input_costs(
+            &self.plan.u[..n],
+            &self.u_ref[..n],
+            &wt.input,
+            &wt.input_rate,
+            self.last_u.as_ref(),
+            &mut self.stage_costs[..n],
+        );
         for i in 0..n {
             let e = if i == 0 { e0 } else { self.errors[i - 1] };
-            let du = self.plan.w[i] - Vector2::new(self.w_ref[2 * i], self.w_ref[2 * i + 1]);
-            let g: f64 = (0..3).map(|r| wt.tracking[r] * e[r] * e[r]).sum::<f64>()
-                + (0..2).map(|r| wt.input[r] * du[r] * du[r]).sum::<f64>();
+            let g = (0..3).map(|r| wt.tracking[r] * e[r] * e[r]).sum::<f64>() + self.stage_costs[i];
             self.stage_costs[i] = g;
             cost += g;
         }
@@ -778,6 +979,28 @@ impl Controller {
         self.plan.start = k;
         self.plan.n = n;
         self.plan.interval = interval;
+        // feedback gains along the new plan, when it runs for more than one step
+        self.feedback.clear();
+        if cfg.feedback.mode == FeedbackMode::Lqr && interval > 1 {
+            for i in 0..n {
+                self.stage_maps[i] = match wt.input_space {
+                    InputSpace::Robot => {
+                        StageMap::linearize(&self.model.input_map, &self.plan.w[i])
+                    }
+                    InputSpace::Model => StageMap::identity(),
+                };
+            }
+            self.feedback.compute(
+                &self.model,
+                &mut self.ws,
+                &self.plan.y,
+                &self.plan.w,
+                &self.stage_maps,
+                wt,
+                cfg.feedback.tracking_scale,
+                n,
+            );
+        }
         self.next_trigger = k + interval;
         self.horizon = next_n;
         status

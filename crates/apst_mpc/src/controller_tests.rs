@@ -197,6 +197,8 @@ fn previous_plan_fallback(x1: State, expected: SolveStatus) {
     config.terminal.mode = TerminalMode::Hard;
     config.terminal.radius = 0.1;
     config.trigger.min_interval = 3; // k = 1 is not a trigger time for the first controller
+    // the plan's inputs as they are (the feedback between triggers has its own tests)
+    config.feedback = crate::Feedback::off();
     let r = circle(5.0);
     let x0 = r.at(0).state;
     let mut a = Controller::new(config.clone(), model()).unwrap();

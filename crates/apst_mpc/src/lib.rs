@@ -27,17 +27,24 @@ pub mod controller;
 #[cfg(test)]
 mod controller_tests;
 mod error;
+pub mod feedback;
+pub mod input_cost;
 mod input_set;
+pub mod nmpc;
 pub mod prediction;
 pub mod qp;
 #[cfg(test)]
 mod qp_tests;
+pub mod targets;
 pub mod trigger;
 
-pub use closed_loop::{ClosedLoopRun, Metrics, RunConfig, StepRecord, run_closed_loop};
+pub use closed_loop::{
+    ClosedLoopRun, Metrics, RunConfig, StepRecord, TrackingController, run_closed_loop,
+};
 pub use config::{
-    BilinearPrediction, ControllerConfig, HorizonConfig, HorizonRule, ObserverConfig, ObserverMode,
-    Schedule, SolverConfig, TerminalConfig, TerminalMode, TriggerConfig, Weights,
+    BilinearPrediction, ControllerConfig, Feedback, FeedbackMode, Feedforward, HorizonConfig,
+    HorizonRule, InputSpace, ObserverConfig, ObserverMode, Schedule, SolverConfig, TerminalConfig,
+    TerminalMode, TriggerConfig, Weights,
 };
 pub use controller::{Controller, Fallback, FallbackKind, StepReport, TriggerReason};
 pub use error::MpcError;

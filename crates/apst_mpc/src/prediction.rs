@@ -14,8 +14,9 @@
 //! along a nominal trajectory `z̄` (SPEC §2): the previous plan's inputs from the measured lifted
 //! state, so the prediction is exact along that plan. The offset `o` carries the ESO's estimate
 //! `d̂` in the offset-free mode: the ESO's model adds `d̂` to every one-step output prediction,
-//! so with `Δz = φ(y₀ + d̂) − φ(y₀)` it accumulates as `e₁ = Δz`, `e_{i+1} = A e_i + Δz`,
-//! `o_i = C e_i`.
+//! so with `Δz_i = φ(y_i + d̂_i) − φ(y_i)` it accumulates as `e₁ = Δz_0`,
+//! `e_{i+1} = A e_i + Δz_i`, `o_i = C e_i` (`d̂_i = d̂` in the world frame; rotated with the
+//! heading in the body frame).
 //!
 //! Every buffer is sized for the largest horizon at construction; a horizon `N ≤ N_max` uses
 //! the leading rows and columns (the blocks of `M` do not depend on `N`).
@@ -73,8 +74,9 @@ impl Prediction {
     /// Builds `M` and `F z₀ + o` for horizon `n` from the lifted state `z0`.
     ///
     /// `nominal` (length ≥ `n`) are the inputs of the nominal trajectory (used by a bilinear
-    /// model with [`BilinearPrediction::AlongPlan`]); `offset_step` is `Δz` of the offset-free
-    /// mode, or `None`.
+    /// model with [`BilinearPrediction::AlongPlan`]); `offset_steps[i]` is `Δz_i` of the
+    /// offset-free mode at stage `i` (length ≥ `n`; the same at every stage when the
+    /// disturbance is held in the world frame), or `None`.
     pub fn update(
         &mut self,
         model: &KoopmanModel,
@@ -82,7 +84,7 @@ impl Prediction {
         n: usize,
         nominal: &[Vector2<f64>],
         mode: BilinearPrediction,
-        offset_step: Option<&DVector<f64>>,
+        offset_steps: Option<&[DVector<f64>]>,
     ) {
         assert!(
             n >= 1 && n <= self.n_max,
@@ -100,9 +102,14 @@ impl Prediction {
                     for j in 0..n {
                         model.input_matrix_at(&self.zbar[j], &mut self.b_stage[j]);
                         let (head, tail) = self.zbar.split_at_mut(j + 1);
-                        // z̄_{j+1} = A z̄_j + B(z̄_j) w̄_j
+                        // z̄_{j+1} = A z̄_j + B(z̄_j) w̄_j (+ Δz_j): the nominal trajectory is the
+                        // prediction itself, disturbance included, so that B_j is evaluated
+                        // where the robot is predicted to be
                         tail[0].gemv(1.0, &model.a, &head[j], 0.0);
                         tail[0].gemv(1.0, &self.b_stage[j], &nominal[j], 1.0);
+                        if let Some(dz) = offset_steps {
+                            tail[0] += &dz[j];
+                        }
                     }
                 }
                 BilinearPrediction::Frozen => {
@@ -133,14 +140,17 @@ impl Prediction {
         self.free
             .rows_mut(0, 3 * n)
             .gemv(1.0, &self.phi.rows(3, 3 * n), z0, 0.0);
-        if let Some(dz) = offset_step {
-            self.e.copy_from(dz);
+        if let Some(dz) = offset_steps {
+            assert!(dz.len() >= n, "offsets shorter than the horizon");
+            self.e.copy_from(&dz[0]);
             for i in 0..n {
                 let mut y = self.free.rows_mut(3 * i, 3);
                 y.gemv(1.0, &model.c, &self.e, 1.0);
-                self.e_next.gemv(1.0, &model.a, &self.e, 0.0);
-                self.e_next += dz;
-                std::mem::swap(&mut self.e, &mut self.e_next);
+                if i + 1 < n {
+                    self.e_next.gemv(1.0, &model.a, &self.e, 0.0);
+                    self.e_next += &dz[i + 1];
+                    std::mem::swap(&mut self.e, &mut self.e_next);
+                }
             }
         }
     }
@@ -253,7 +263,7 @@ mod tests {
             5,
             &[],
             BilinearPrediction::AlongPlan,
-            Some(&d),
+            Some(&vec![d.clone(); 5]),
         );
         for i in 0..5 {
             let expect = &d * (i as f64 + 1.0);

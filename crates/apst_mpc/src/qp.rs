@@ -3,12 +3,16 @@
 //!
 //! Decision variables `x = [W; s]`: the stacked model inputs `W` (`2N`) and, with a soft
 //! terminal set, a slack `s`. With `c = F z₀ + o − Y_r` (the free response's error),
-//! `Q̄ = blkdiag(τ1, …, τ1, τ3)` and `R̄ = blkdiag(τ2, …)`, the cost of eq. 32 is
+//! `Q̄ = blkdiag(τ1, …, τ1, τ3)` and the input terms `Wᵀ H W + 2 gᵀ W + c_u` (the robot's
+//! `u − u_r` under `τ2`, and optionally its rate: [`crate::input_cost`]), the cost of eq. 32 is
 //!
 //! ```text
-//! J = ‖y_e(0)‖²_τ1 + (M W + c)ᵀ Q̄ (M W + c) + (W − W_r)ᵀ R̄ (W − W_r)  (+ ρ s)
-//!   = ½ Wᵀ P W + qᵀ W + const,   P = 2 (Mᵀ Q̄ M + R̄),   q = 2 (Mᵀ Q̄ c − R̄ W_r)
+//! J = ‖y_e(0)‖²_τ1 + (M W + c)ᵀ Q̄ (M W + c) + Wᵀ H W + 2 gᵀ W + c_u  (+ ρ s)
+//!   = ½ Wᵀ P W + qᵀ W + const,   P = 2 (Mᵀ Q̄ M + H),   q = 2 (Mᵀ Q̄ c + g)
 //! ```
+//!
+//! With the cost in model units and no rate term, `H = R̄ = blkdiag(τ2, …)` and
+//! `g = −R̄ W_r`: the paper's eq. 32 on `w`.
 //!
 //! Constraints `A x + s_c = b`, `s_c ∈ K` (Clarabel's form), rows in this order:
 //!
@@ -25,10 +29,11 @@
 //! `update_A` and `update_b` (presolve off).
 use crate::InputSet;
 use crate::config::{SolverConfig, TerminalMode, Weights};
+use crate::input_cost::InputCost;
 use crate::prediction::Prediction;
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
-use nalgebra::{DMatrix, DVector, Vector2};
+use nalgebra::{DMatrix, DMatrixView, DVector, DVectorView, Vector2};
 
 /// A right-hand side standing in for "no bound" (rate limit at the very first step).
 const UNBOUNDED: f64 = 1e6;
@@ -219,17 +224,45 @@ impl QpData {
         self.shape
     }
 
-    /// Fills the instance: cost from the prediction `pred` (built for this horizon), the
-    /// reference outputs `y_ref = [y_r(1); …; y_r(N)]` (at least `3N`, heading already shifted
-    /// next to the robot's), the reference inputs `w_ref` (at least `2N`), the current error
-    /// `e0 = y₀ − y_r(0)`, the last applied input `w_prev` (for the rate limits) and the terminal
-    /// set's `P` diagonal.
+    /// Fills the instance from the prediction `pred` (built for this horizon); see
+    /// [`QpData::fill_condensed`].
     #[allow(clippy::too_many_arguments)]
     pub fn fill(
         &mut self,
         pred: &Prediction,
         y_ref: &[f64],
-        w_ref: &[f64],
+        input: &InputCost,
+        e0: &nalgebra::Vector3<f64>,
+        w_prev: Option<&Vector2<f64>>,
+        weights: &Weights,
+        terminal_weight: &[f64; 3],
+    ) {
+        let n = self.shape.n;
+        self.fill_condensed(
+            pred.m(n),
+            pred.free(n),
+            y_ref,
+            input,
+            e0,
+            w_prev,
+            weights,
+            terminal_weight,
+        );
+    }
+
+    /// Fills the instance: the condensed prediction `Y = free + M W` of this horizon, the
+    /// reference outputs `y_ref = [y_r(1); …; y_r(N)]` (at least `3N`, heading already shifted
+    /// next to the robot's), the input terms of the cost (built for this horizon, in the
+    /// robot's units: [`InputCost`]), the current error `e0 = y₀ − y_r(0)`, the last applied
+    /// input `w_prev` (for the rate limits), the tracking weights and the terminal set's `P`
+    /// diagonal.
+    #[allow(clippy::too_many_arguments)]
+    pub fn fill_condensed(
+        &mut self,
+        m: DMatrixView<'_, f64>,
+        free: DVectorView<'_, f64>,
+        y_ref: &[f64],
+        input: &InputCost,
         e0: &nalgebra::Vector3<f64>,
         w_prev: Option<&Vector2<f64>>,
         weights: &Weights,
@@ -237,8 +270,8 @@ impl QpData {
     ) {
         let n = self.shape.n;
         let nw = 2 * n;
-        let m = pred.m(n);
-        self.free_error.copy_from(&pred.free(n));
+        debug_assert_eq!(input.n(), n, "input cost built for another horizon");
+        self.free_error.copy_from(&free);
         for (e, r) in self.free_error.iter_mut().zip(y_ref) {
             *e -= r;
         }
@@ -268,23 +301,20 @@ impl QpData {
             let r0 = 3 * (b / 2);
             let qm_b = self.qm.view((r0, b), (rows - r0, 1));
             for a in 0..=b {
-                let mut v = 2.0 * m.view((r0, a), (rows - r0, 1)).dot(&qm_b);
-                if a == b {
-                    v += 2.0 * weights.input[b % 2];
-                }
+                let v = 2.0 * m.view((r0, a), (rows - r0, 1)).dot(&qm_b)
+                    + 2.0 * input.hessian_entry(a, b);
                 self.hessian[(a, b)] = v;
                 self.hessian[(b, a)] = v;
                 // Clarabel's P: upper triangle, column-major
                 self.p_nz[idx] = v;
                 idx += 1;
             }
-            let r = weights.input[b % 2];
-            let g = 2.0 * qm_b.dot(&self.free_error.rows(r0, rows - r0)) - 2.0 * r * w_ref[b];
+            let g =
+                2.0 * qm_b.dot(&self.free_error.rows(r0, rows - r0)) + 2.0 * input.gradient()[b];
             self.gradient[b] = g;
             self.q[b] = g;
-            constant += r * w_ref[b] * w_ref[b];
         }
-        self.constant = constant;
+        self.constant = constant + input.constant();
         // rate limits at the first stage
         if let Some(d) = self.shape.rate_limit {
             let rate0 = 4 * n;

@@ -3,6 +3,7 @@
 use crate::InputSet;
 use crate::analytic::{TestRng, random_model};
 use crate::config::{BilinearPrediction, SolverConfig, TerminalMode, Weights};
+use crate::input_cost::InputCost;
 use crate::prediction::Prediction;
 use crate::qp::{HorizonSolver, QpData, QpShape, solver_settings};
 use koopman::{InputMap, KoopmanModel};
@@ -39,6 +40,7 @@ fn instance(seed: u64, n: usize, bilinear: bool) -> Instance {
             tracking: [0.6 + 0.3 * rng.next(), 0.6, 1.0 + 0.5 * rng.next()],
             input: [0.5, 0.5 + 0.2 * rng.next()],
             terminal: [0.6, 0.6 + 0.3 * rng.next(), 0.6],
+            ..Weights::paper()
         },
         p_weight: [1.0, 2.0 + rng.next(), 0.5],
         model,
@@ -117,7 +119,7 @@ fn build(inst: &Instance, shape: QpShape, set: &InputSet) -> QpData {
     data.fill(
         &pred,
         &inst.y_ref,
-        &inst.w_ref,
+        &InputCost::model_space(inst.n, &inst.w_ref, &inst.weights.input),
         &inst.e0,
         Some(&inst.w_prev),
         &inst.weights,

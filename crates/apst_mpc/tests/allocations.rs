@@ -31,6 +31,7 @@ static GLOBAL: Counting = Counting;
 
 /// Allocations of one `DefaultSolver::solve` after the first (Clarabel's own).
 fn clarabel_allocations_per_solve() -> usize {
+    use apst_mpc::input_cost::InputCost;
     use apst_mpc::prediction::Prediction;
     use apst_mpc::qp::{HorizonSolver, QpData, QpShape, solver_settings};
     use apst_mpc::{BilinearPrediction, InputSet, SolverConfig, TerminalMode, Weights};
@@ -57,7 +58,7 @@ fn clarabel_allocations_per_solve() -> usize {
     data.fill(
         &pred,
         &[0.3; 30],
-        &[0.5; 20],
+        &InputCost::model_space(10, &[0.5; 20], &Weights::default().input),
         &Vector3::zeros(),
         None,
         &Weights::default(),
@@ -113,6 +114,7 @@ fn steady_state_steps_do_not_allocate() {
             )
             .unwrap();
         let plant = Plant::new(PlantConfig::default(), config.ts).unwrap();
+        let horizons = config.horizon - config.adaptive_horizon.min + 1;
         let mut c = Controller::new(config, model).unwrap();
         let window: Vec<_> = (0..600)
             .map(|k| (0..26).map(|i| reference.at(k + i)).collect::<Vec<_>>())
@@ -121,8 +123,9 @@ fn steady_state_steps_do_not_allocate() {
         // every horizon's solver is set up here, before the loop
         let created = c.prepare(&x, &window[0]).unwrap();
         assert_eq!(
-            created, 32,
-            "N = 10 … 25, with and without the terminal cone"
+            created,
+            2 * horizons,
+            "N = N_min … 25, with and without the terminal cone"
         );
         let before = ALLOCATIONS.load(Ordering::Relaxed);
         let mut solves = 0;

@@ -2,6 +2,7 @@
 //! `tests/golden/make_qp_golden.py`, which rolls the model out stage by stage and solves with
 //! `lstsq`, `lsq_linear` and SLSQP): no constraints, the input box, and box plus hard terminal
 //! ball.
+use apst_mpc::input_cost::InputCost;
 use apst_mpc::prediction::Prediction;
 use apst_mpc::qp::{HorizonSolver, QpData, QpShape, solver_settings};
 use apst_mpc::{BilinearPrediction, InputSet, SolverConfig, TerminalMode, Weights};
@@ -95,10 +96,11 @@ fn solve(case: &Case, limits: InputLimits, terminal: TerminalMode) -> (Vec<f64>,
     data.fill(
         &pred,
         &case.y_ref,
-        &case.w_ref,
+        &InputCost::model_space(n, &case.w_ref, &Weights::paper().input),
         &Vector3::from(case.e0),
         None,
-        &Weights::default(),
+        // the weights the golden values were exported with: the paper's
+        &Weights::paper(),
         &[1.0; 3],
     );
     // a formulation check: solve tighter than the controller's default (1e-4, neither

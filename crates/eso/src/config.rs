@@ -116,6 +116,21 @@ pub struct Gains {
     pub e2: Vector3<f64>,
 }
 
+/// The frame in which the disturbance estimate is integrated.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum DisturbanceFrame {
+    /// `d̂` in the world frame (the paper's; a constant push on `[Ẋ, Ẏ]` is estimated without
+    /// bias).
+    #[default]
+    World,
+    /// The position part of `d̂` in the robot's frame (heading of the measurement): a model
+    /// mismatch that turns with the robot (slip, wheelbase, understeer on a turn) is constant
+    /// there, and estimated without bias; in the world frame it rotates and the integrator lags
+    /// behind it (docs/design.md, "Observer").
+    Body,
+}
+
 /// Configuration of the extended state observer (one TOML table).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -129,6 +144,8 @@ pub struct EsoConfig {
     /// Relative tolerance of the pseudo-inverse `(CB)†`: singular values at or below
     /// `pinv_tolerance · σ_max` are treated as zero.
     pub pinv_tolerance: f64,
+    /// World or body frame of `d̂`'s position part.
+    pub frame: DisturbanceFrame,
 }
 
 impl Default for EsoConfig {
@@ -138,6 +155,7 @@ impl Default for EsoConfig {
             gains: GainDesign::default(),
             feedback: Feedback::Linear,
             pinv_tolerance: 1e-6,
+            frame: DisturbanceFrame::World,
         }
     }
 }

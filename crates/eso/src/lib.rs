@@ -45,7 +45,7 @@ pub mod observer;
 
 pub use certificate::{Certificate, CertificateRegion, DisturbanceInput};
 pub use compensator::Compensator;
-pub use config::{EsoConfig, EsoForm, Feedback, GainDesign, Gains};
+pub use config::{DisturbanceFrame, EsoConfig, EsoForm, Feedback, GainDesign, Gains};
 pub use error::EsoError;
 pub use lyapunov::{solve_discrete_lyapunov, spectral_radius};
 pub use observer::{Eso, EsoStatus, RejectReason};

@@ -44,7 +44,7 @@
 //! these error systems, the gain design and the certificate hold in that zone.
 use crate::EsoError;
 use crate::certificate::{Certificate, CertificateRegion, DisturbanceInput};
-use crate::config::{EsoConfig, EsoForm, Feedback, Gains};
+use crate::config::{DisturbanceFrame, EsoConfig, EsoForm, Feedback, Gains};
 use nalgebra::{DMatrix, Vector3};
 use std::fmt;
 
@@ -189,8 +189,11 @@ impl Eso {
             Feedback::Linear => e1,
             fb => e1.map(|e| fb.apply(e)),
         };
-        let y_next = y_nominal_next + self.d_hat - self.gains.e1.component_mul(&g);
-        let correction = self.gains.e2.component_mul(&g);
+        // the body frame: d̂ held in the frame of the measured heading θ(k)
+        let heading = y_measured[2];
+        let y_next = y_nominal_next + self.rotate_out(&self.d_hat, heading)
+            - self.gains.e1.component_mul(&g);
+        let correction = self.gains.e2.component_mul(&self.rotate_in(&g, heading));
         let d_next = match self.config.form {
             EsoForm::Integrating => self.d_hat - correction,
             EsoForm::Paper => -correction,
@@ -209,7 +212,31 @@ impl Eso {
         EsoStatus::Rejected { reason }
     }
 
-    /// `d̂`: the disturbance estimate for the next step. Two uses: input compensation
+    /// `R(θ)` applied to the position part of `v` in the body frame (identity in the world
+    /// frame).
+    fn rotate_out(&self, v: &Vector3<f64>, heading: f64) -> Vector3<f64> {
+        match self.config.frame {
+            DisturbanceFrame::World => *v,
+            DisturbanceFrame::Body => {
+                let (s, c) = heading.sin_cos();
+                Vector3::new(c * v[0] - s * v[1], s * v[0] + c * v[1], v[2])
+            }
+        }
+    }
+
+    /// `R(θ)ᵀ` applied to the position part of `v` in the body frame (identity in the world
+    /// frame).
+    fn rotate_in(&self, v: &Vector3<f64>, heading: f64) -> Vector3<f64> {
+        self.rotate_out(v, -heading)
+    }
+
+    /// `d̂` in the world frame for a robot at `heading`: [`Eso::disturbance`] itself in the
+    /// world frame; in the body frame its position part turned by `heading`.
+    pub fn disturbance_at(&self, heading: f64) -> Vector3<f64> {
+        self.rotate_out(&self.d_hat, heading)
+    }
+
+    /// `d̂`: the disturbance estimate for the next step (in the configured frame). Two uses: input compensation
     /// `u = u_n − (CB)† d̂` ([`crate::Compensator`], eq. 41) or offset-free prediction (the MPC adds
     /// `d̂` to its output predictions).
     pub fn disturbance(&self) -> &Vector3<f64> {

@@ -1,12 +1,16 @@
 //! `kmpc experiment paper`: every closed-loop run of the paper's §5.2 on our plant, with the
 //! paper's input-linear model and with ours, and a Markdown report with our Tables 4 and 5
-//! beside the paper's, plus figures like Figs. 7, 11, 13, 14 and 16.
+//! beside the paper's, plus figures like Figs. 7, 11, 13, 14 and 16. Beside the learned-model
+//! controllers, every case also runs the physics NMPC baseline (`apst_mpc::nmpc`) on the
+//! nominal bicycle and on the robot's true parameters (SPEC §4a's yardstick).
 use crate::cli::run::{
-    NamedModel, Scenario, describe_controller, error_panel, reference_trajectory, resolve_model,
-    simulate, solve_time_panel, track_panel, trigger_panel,
+    NamedModel, NmpcParams, Scenario, describe_controller, describe_nmpc, error_panel,
+    reference_trajectory, resolve_model, simulate, simulate_nmpc, solve_time_panel, track_panel,
+    trigger_panel,
 };
 use crate::plot::{self, Panel, Series, Style};
 use anyhow::{Context, Result};
+use apst_mpc::nmpc::NmpcConfig;
 use apst_mpc::{ClosedLoopRun, ControllerConfig, Metrics, ObserverMode};
 use clap::{Args, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -32,8 +36,10 @@ pub enum ExperimentArgs {
                         compensation, and our offset-free variant); plus a 0.3 m start offset \
                         and a slow 0.4 m/s circle, which separate the models. Everything runs \
                         with the paper's input-linear model (--paper-model) and with ours \
-                        (--model). Writes DIR/report.md, DIR/results.json and DIR/*.png. \
-                        Models resolve as in `kmpc run --help`."
+                        (--model); every case also runs the physics NMPC baseline (`kmpc run \
+                        --controller nmpc`) on the nominal bicycle and on the robot's true \
+                        parameters (model `physics` in the tables). Writes DIR/report.md, \
+                        DIR/results.json and DIR/*.png. Models resolve as in `kmpc run --help`."
 )]
 pub struct PaperArgs {
     /// Our model: default, paper-linear, analytic or a file.
@@ -107,6 +113,41 @@ fn controllers(eso_epsilon: f64) -> Vec<Ctrl> {
             config: offset_free,
         },
     ]
+}
+
+/// A physics NMPC baseline of the study (model-free: run once per case).
+#[derive(Debug, Clone)]
+struct NmpcCtrl {
+    id: &'static str,
+    label: &'static str,
+    params: NmpcParams,
+    config: NmpcConfig,
+}
+
+/// The model name of the physics NMPC runs in the tables.
+const PHYSICS: &str = "physics";
+
+fn nmpc_controllers() -> Vec<NmpcCtrl> {
+    [
+        (
+            "nmpc-nominal",
+            "physics NMPC, nominal bicycle",
+            NmpcParams::Nominal,
+        ),
+        (
+            "nmpc-plant",
+            "physics NMPC, the robot's true parameters (oracle)",
+            NmpcParams::Plant,
+        ),
+    ]
+    .into_iter()
+    .map(|(id, label, params)| NmpcCtrl {
+        id,
+        label,
+        params,
+        config: params.config(),
+    })
+    .collect()
 }
 
 /// The paper's reading of eqs. 37–39 (`ControllerConfig::paper`: `G_ref = 1`, intervals up to
@@ -288,10 +329,14 @@ fn table4(study: &Study, model: &str, case: &str, out: &mut String) {
     let _ = writeln!(out, "|---|---:|---:|---:|---:|---:|---:|---:|---:|");
     let rows = PAPER_TABLE4
         .iter()
-        .map(|(id, ms)| (*id, Some(*ms)))
-        .chain([("apst-raw-0.6", None)]);
-    for (id, paper_ms) in rows {
-        let Some(o) = study.get(model, case, id) else {
+        .map(|(id, ms)| (*id, Some(*ms), model))
+        .chain([("apst-raw-0.6", None, model)])
+        .chain([
+            ("nmpc-nominal", None, PHYSICS),
+            ("nmpc-plant", None, PHYSICS),
+        ]);
+    for (id, paper_ms, row_model) in rows {
+        let Some(o) = study.get(row_model, case, id) else {
             continue;
         };
         let (paper_ms, paper_ratio) = match paper_ms {
@@ -403,6 +448,58 @@ fn claims(study: &Study, model: &str, out: &mut String) {
                 if a < b { "yes" } else { "no" }
             );
         }
+    }
+}
+
+/// Every case: the learned periodic MPC of each model beside the two physics NMPCs.
+fn nmpc_table(study: &Study, models: &[String], case_ids: &[(String, String)], out: &mut String) {
+    let learned: Vec<String> = models.iter().map(|m| format!("MPC, model `{m}`")).collect();
+    let _ = writeln!(
+        out,
+        "| case | {} | NMPC nominal | NMPC true parameters | NMPC nominal: solves / QPs / total ms / p50 ms | NMPC true: solves / QPs / total ms / p50 ms |",
+        learned.join(" | ")
+    );
+    let _ = writeln!(
+        out,
+        "|---|{}---:|---:|---:|---:|",
+        "---:|".repeat(models.len())
+    );
+    let rmse = |model: &str, case: &str, c: &str| {
+        study
+            .get(model, case, c)
+            .map(|o| format!("{:.4}", o.metrics.rmse_position_settled))
+            .unwrap_or_else(|| "–".into())
+    };
+    let cost = |case: &str, c: &str| {
+        study
+            .get(PHYSICS, case, c)
+            .map(|o| {
+                let qps: u64 = o
+                    .run
+                    .records
+                    .iter()
+                    .map(|r| u64::from(r.report.qp_solves))
+                    .sum();
+                format!(
+                    "{} / {qps} / {:.1} / {:.3}",
+                    o.metrics.solves,
+                    o.metrics.total_solve_time * 1e3,
+                    o.metrics.p50_solve_time * 1e3
+                )
+            })
+            .unwrap_or_else(|| "–".into())
+    };
+    for (case, label) in case_ids {
+        let cells: Vec<String> = models.iter().map(|m| rmse(m, case, "mpc")).collect();
+        let _ = writeln!(
+            out,
+            "| {label} | {} | {} | {} | {} | {} |",
+            cells.join(" | "),
+            rmse(PHYSICS, case, "nmpc-nominal"),
+            rmse(PHYSICS, case, "nmpc-plant"),
+            cost(case, "nmpc-nominal"),
+            cost(case, "nmpc-plant"),
+        );
     }
 }
 
@@ -628,11 +725,13 @@ fn paper(args: &PaperArgs) -> Result<()> {
         resolve_model(Some(&args.model), ts).context("our model (--model)")?,
     ];
     let ctrls = controllers(args.eso_epsilon);
+    let nmpcs = nmpc_controllers();
     let ids: Vec<&'static str> = ctrls.iter().map(|c| c.id).collect();
     let cases = cases(args, &ids)?;
     let sweep_runs = 2 * SWEEP_G_REF.len() * SWEEP_EPSILON.len();
-    let total: usize =
-        (cases.iter().map(|c| c.controllers.len()).sum::<usize>() + sweep_runs) * models.len();
+    let total: usize = (cases.iter().map(|c| c.controllers.len()).sum::<usize>() + sweep_runs)
+        * models.len()
+        + cases.len() * nmpcs.len();
     let bar = ProgressBar::new(total as u64);
     bar.set_style(
         ProgressStyle::with_template("{msg:>40} [{bar:30}] {pos}/{len} runs ({eta})")
@@ -659,6 +758,23 @@ fn paper(args: &PaperArgs) -> Result<()> {
                 });
                 bar.inc(1);
             }
+        }
+    }
+    // the physics baselines: no learned model, so once per case
+    for case in &cases {
+        for n in &nmpcs {
+            bar.set_message(format!("{PHYSICS} {} {}", case.id, n.id));
+            let (_, run) = simulate_nmpc(&case.scenario, &n.config)
+                .with_context(|| format!("{PHYSICS} / {} / {}", case.id, n.id))?;
+            outcomes.push(Outcome {
+                model: PHYSICS.into(),
+                case: case.id.clone(),
+                case_label: case.label.clone(),
+                controller: n.id.into(),
+                metrics: run.metrics,
+                run,
+            });
+            bar.inc(1);
         }
     }
     let mut sweep = Vec::new();
@@ -727,6 +843,17 @@ fn paper(args: &PaperArgs) -> Result<()> {
             describe_controller("", &c.config).trim()
         );
     }
+    for n in &nmpcs {
+        let _ = writeln!(
+            md,
+            "- `{}` {} (model `{PHYSICS}`, `kmpc run --controller nmpc --nmpc-params {}`): {}; \
+             its reference is sampled for the bicycle it believes",
+            n.id,
+            n.label,
+            n.params.name(),
+            describe_nmpc("", &n.config)
+        );
+    }
     for m in &names {
         let _ = writeln!(md, "\n## Model `{m}`\n");
         let _ = writeln!(md, "### Table 4: total optimization time, circle\n");
@@ -788,6 +915,21 @@ fn paper(args: &PaperArgs) -> Result<()> {
             let _ = writeln!(md, "| {case} | {c} | {} |", cells.join(" | "));
         }
     }
+    let _ = writeln!(md, "\n## The physics NMPC baselines\n");
+    let _ = writeln!(
+        md,
+        "Settled position RMSE (m, t ≥ {} s) of the learned periodic MPC with each model beside \
+         the physics NMPC (SQP on the kinematic bicycle, the same Ts, horizon, box and weights) \
+         on the nominal bicycle and on the robot's true parameters (an oracle: SPEC §4a's \
+         tracking limit). Solves are the steps whose plan was used, QPs the Clarabel solves of \
+         the SQP iterations; optimization time = rollout, sensitivities, condensing and the QPs.\n",
+        args.settle_time
+    );
+    let case_ids: Vec<(String, String)> = cases
+        .iter()
+        .map(|c| (c.id.clone(), c.label.clone()))
+        .collect();
+    nmpc_table(&study, &names, &case_ids, &mut md);
     let _ = writeln!(md, "\n## Figures\n");
     for f in &figs {
         let _ = writeln!(md, "- [{f}]({f})");
@@ -801,6 +943,7 @@ fn paper(args: &PaperArgs) -> Result<()> {
         "settle_time_s": args.settle_time,
         "models": models.iter().map(|m| serde_json::json!({"name": m.name, "source": m.source, "description": m.describe()})).collect::<Vec<_>>(),
         "controllers": ctrls.iter().map(|c| serde_json::json!({"id": c.id, "label": c.label, "config": c.config})).collect::<Vec<_>>(),
+        "nmpc_controllers": nmpcs.iter().map(|n| serde_json::json!({"id": n.id, "label": n.label, "model": PHYSICS, "nmpc_params": n.params, "config": n.config})).collect::<Vec<_>>(),
         "runs": study.outcomes,
         "normalization_sweep": sweep,
     });

@@ -1,17 +1,20 @@
 //! `kmpc run`: one closed loop in one process — the simulated plant (true parameters), a
-//! reference, the controller (periodic MPC, APST-MPC or ESO-APST-MPC) and a disturbance.
+//! reference, the controller (periodic MPC, APST-MPC, ESO-APST-MPC, or the physics NMPC
+//! baseline) and a disturbance.
 //!
 //! Also the pieces `kmpc experiment` and `kmpc bench` share: model lookup, controller presets,
-//! the configuration overlay and the scenario runner.
+//! the configuration overlay and the scenario runners ([`simulate`], [`simulate_nmpc`]).
 use crate::cli::simulate::{disturbance_from_arg, reference_from_arg};
 use crate::plot::{self, Panel, Series, Style};
 use anyhow::{Context, Result, bail};
+use apst_mpc::nmpc::{Nmpc, NmpcConfig};
 use apst_mpc::{
     ClosedLoopRun, Controller, ControllerConfig, ObserverMode, RunConfig, Schedule, run_closed_loop,
 };
 use clap::{Args, ValueEnum};
 use koopman::{InputMap, KoopmanModel};
 use serde::Serialize;
+use serde::de::DeserializeOwned;
 use sim::{
     BicycleParams, DisturbanceConfig, InputLimits, Plant, PlantConfig, ReferenceConfig,
     ReferenceTrajectory,
@@ -29,16 +32,22 @@ pub enum ControllerKind {
     Apst,
     /// ESO-APST-MPC: APST-MPC with the extended state observer (input compensation, eq. 41).
     EsoApst,
+    /// The physics NMPC baseline (`apst_mpc::nmpc`): SQP on the kinematic bicycle itself, no
+    /// learned model; the nominal bicycle unless `--nmpc-params plant`.
+    Nmpc,
 }
 
 impl ControllerKind {
-    /// The preset, with `epsilon` for the self-triggered ones (default 0.6).
-    pub fn preset(self, epsilon: Option<f64>) -> ControllerConfig {
+    /// The learned-model controller's preset, with `epsilon` for the self-triggered ones
+    /// (default 0.6); `None` for [`ControllerKind::Nmpc`] (its configuration is
+    /// [`NmpcConfig`]: [`NmpcParams::config`]).
+    pub fn preset(self, epsilon: Option<f64>) -> Option<ControllerConfig> {
         let eps = epsilon.unwrap_or(0.6);
         match self {
-            ControllerKind::Mpc => ControllerConfig::mpc(),
-            ControllerKind::Apst => ControllerConfig::apst(eps),
-            ControllerKind::EsoApst => ControllerConfig::eso_apst(eps),
+            ControllerKind::Mpc => Some(ControllerConfig::mpc()),
+            ControllerKind::Apst => Some(ControllerConfig::apst(eps)),
+            ControllerKind::EsoApst => Some(ControllerConfig::eso_apst(eps)),
+            ControllerKind::Nmpc => None,
         }
     }
 
@@ -48,6 +57,42 @@ impl ControllerKind {
             ControllerKind::Mpc => "mpc",
             ControllerKind::Apst => "apst",
             ControllerKind::EsoApst => "eso-apst",
+            ControllerKind::Nmpc => "nmpc",
+        }
+    }
+}
+
+/// Which bicycle the physics NMPC believes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum NmpcParams {
+    /// `BicycleParams::nominal()` (ℓ = 0.50 m, ℓr = 0.25 m, K = 0): what the learned controller's
+    /// references assume.
+    Nominal,
+    /// `BicycleParams::plant()`, the simulated robot's true parameters (ℓ = 0.55 m, ℓr = 0.30 m,
+    /// K = 0.05): an oracle that only a simulation has.
+    Plant,
+}
+
+impl NmpcParams {
+    /// The parameters.
+    pub fn params(self) -> BicycleParams {
+        match self {
+            NmpcParams::Nominal => BicycleParams::nominal(),
+            NmpcParams::Plant => BicycleParams::plant(),
+        }
+    }
+
+    /// The default [`NmpcConfig`] on these parameters.
+    pub fn config(self) -> NmpcConfig {
+        NmpcConfig::with_params(self.params())
+    }
+
+    /// Name as on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            NmpcParams::Nominal => "nominal",
+            NmpcParams::Plant => "plant",
         }
     }
 }
@@ -55,7 +100,8 @@ impl ControllerKind {
 /// Options of `kmpc run`.
 #[derive(Debug, Args)]
 #[command(
-    about = "Closed-loop tracking on the simulated robot: MPC, APST-MPC or ESO-APST-MPC",
+    about = "Closed-loop tracking on the simulated robot: MPC, APST-MPC, ESO-APST-MPC or the \
+             physics NMPC",
     after_long_help = "Closed-loop tracking in one process: the simulated robot (true parameters, hidden \
                   from the controller) starts at --start (default the origin, away from the \
                   reference, as in the paper's §5.2) and follows the reference with the chosen \
@@ -68,15 +114,35 @@ impl ControllerKind {
                   source path). `analytic` is the Euler-step bilinear model of the nominal robot \
                   (L = 13). The model's dt must equal the controller's Ts (0.05 s).\n\n\
                   --config FILE.toml overlays keys of apst_mpc::ControllerConfig on the preset \
-                  (a table `[trigger]` with `max_interval = 8`, say); --epsilon is applied last."
+                  (a table `[trigger]` with `max_interval = 8`, say); --epsilon is applied last.\n\n\
+                  --controller nmpc is the physics baseline the learned controllers are compared \
+                  with: a nonlinear MPC (SQP, single shooting, exact RK4 sensitivities, up to 3 \
+                  QPs per step on Clarabel) on the kinematic bicycle itself, with the same Ts, \
+                  horizon N = 25, input box and cost weights as the learned controllers; no \
+                  --model. --nmpc-params nominal (default) gives it the nominal bicycle (ℓ = 0.50, \
+                  ℓr = 0.25, K = 0), what the learned controllers' references assume; \
+                  --nmpc-params plant gives it the simulated robot's true parameters (ℓ = 0.55, \
+                  ℓr = 0.30, K = 0.05), an oracle only a simulation has, and its reference \
+                  (feed-forward and heading) is then sampled for those parameters too. For nmpc \
+                  --config overlays keys of apst_mpc::nmpc::NmpcConfig (ts, horizon, iterations, \
+                  step_tolerance, substeps, [weights], [limits], [params], [solver]) on that \
+                  default; e.g. the paper's weights: `[weights]` with `tracking = [0.6, 0.6, 1.0]`, \
+                  `input = [0.5, 0.5]`, `terminal = [0.6, 0.6, 0.6]`, `input_rate = [0.0, 0.0]` \
+                  (with a heading weight of 0.1 instead of 1.0 it lands on SPEC §4a's external \
+                  IPOPT NMPC)."
 )]
 pub struct RunArgs {
     /// circle, double-lane-change, square, figure-eight, or csv:PATH (rows t,X,Y).
     #[arg(long)]
     pub reference: String,
-    /// mpc (periodic), apst (self-triggered) or eso-apst (self-triggered with the ESO).
+    /// mpc (periodic), apst (self-triggered), eso-apst (self-triggered with the ESO), or nmpc
+    /// (the physics NMPC baseline, no learned model).
     #[arg(long, value_enum, default_value = "apst")]
     pub controller: ControllerKind,
+    /// With --controller nmpc: the bicycle it believes, nominal or plant (the simulated robot's
+    /// true parameters, an oracle; the reference is then sampled for them too). Default nominal.
+    #[arg(long, value_enum)]
+    pub nmpc_params: Option<NmpcParams>,
     /// ε of the self-trigger (eq. 37), in [0, 1); default 0.6.
     #[arg(long, allow_hyphen_values = true)]
     pub epsilon: Option<f64>,
@@ -207,20 +273,35 @@ fn merge(base: &mut toml::Value, overlay: toml::Value) {
     }
 }
 
-/// `base` with the keys of the TOML file at `path` on top (tables merged key by key).
-pub fn overlay_config(base: &ControllerConfig, path: &Path) -> Result<ControllerConfig> {
+/// `base` with the keys of the TOML file at `path` on top (tables merged key by key), not yet
+/// validated.
+fn overlay<T: Serialize + DeserializeOwned>(base: &T, path: &Path) -> Result<T> {
     let text = std::fs::read_to_string(path)
         .with_context(|| format!("cannot read controller configuration `{}`", path.display()))?;
     let overlay: toml::Value =
         toml::from_str(&text).with_context(|| format!("`{}` is not valid TOML", path.display()))?;
     let mut value = toml::Value::try_from(base).context("serializing the preset")?;
     merge(&mut value, overlay);
-    let config: ControllerConfig = value
+    value
         .try_into()
-        .with_context(|| format!("controller configuration `{}`", path.display()))?;
+        .with_context(|| format!("controller configuration `{}`", path.display()))
+}
+
+/// `base` with the keys of the TOML file at `path` on top (tables merged key by key).
+pub fn overlay_config(base: &ControllerConfig, path: &Path) -> Result<ControllerConfig> {
+    let config = overlay(base, path)?;
     config
         .validate()
         .with_context(|| format!("controller configuration `{}`", path.display()))?;
+    Ok(config)
+}
+
+/// [`overlay_config`] for the physics NMPC's [`NmpcConfig`].
+pub fn overlay_nmpc_config(base: &NmpcConfig, path: &Path) -> Result<NmpcConfig> {
+    let config = overlay(base, path)?;
+    config
+        .validate()
+        .with_context(|| format!("NMPC configuration `{}`", path.display()))?;
     Ok(config)
 }
 
@@ -292,6 +373,55 @@ pub fn simulate(
     };
     let run = run_closed_loop(&plant, &trajectory, &mut controller, &run_config)?;
     Ok((trajectory, run))
+}
+
+/// The reference at the NMPC's `Ts`, sampled for the bicycle it believes (`config.params`:
+/// feed-forward and heading, SPEC §1 with the understeer) and its box, a horizon past the run's
+/// end.
+pub fn nmpc_reference_trajectory(
+    reference: &ReferenceConfig,
+    config: &NmpcConfig,
+    duration: f64,
+) -> Result<ReferenceTrajectory> {
+    let extra = (config.horizon + 1) as f64 * config.ts;
+    Ok(reference
+        .build()?
+        .sample(config.ts, duration + extra, &config.params, &config.limits)?)
+}
+
+/// Runs `scenario` with the physics NMPC of `config` on the plant with its true parameters.
+pub fn simulate_nmpc(
+    scenario: &Scenario,
+    config: &NmpcConfig,
+) -> Result<(ReferenceTrajectory, ClosedLoopRun)> {
+    if !(scenario.duration.is_finite() && scenario.duration > 0.0 && scenario.duration <= 1e5) {
+        bail!(
+            "--duration must be in (0, 1e5] s (got {})",
+            scenario.duration
+        );
+    }
+    let trajectory = nmpc_reference_trajectory(&scenario.reference, config, scenario.duration)?;
+    let plant = Plant::new(PlantConfig::default(), config.ts)?
+        .with_disturbance(scenario.disturbance.build()?);
+    let mut controller = Nmpc::new(*config).context("building the NMPC")?;
+    let run_config = RunConfig {
+        steps: (scenario.duration / config.ts).round() as usize,
+        initial_state: scenario.start,
+        settle_time: scenario.settle_time,
+    };
+    let run = run_closed_loop(&plant, &trajectory, &mut controller, &run_config)?;
+    Ok((trajectory, run))
+}
+
+/// A short description of a physics NMPC configuration.
+pub fn describe_nmpc(kind: &str, c: &NmpcConfig) -> String {
+    let p = &c.params;
+    format!(
+        "{kind} (N = {}, SQP ≤ {} QPs per step, bicycle ℓ = {} m, ℓr = {} m, K = {}, RK4 × {})",
+        c.horizon, c.iterations, p.wheelbase, p.rear_axle_distance, p.understeer_gain, c.substeps
+    )
+    .trim()
+    .to_string()
 }
 
 /// A short description of a controller configuration.
@@ -490,9 +620,37 @@ fn records_csv(run: &ClosedLoopRun) -> String {
     s
 }
 
+/// What `kmpc run` prints about the controller and its model.
+struct RunDescription {
+    /// One line: the controller and its configuration.
+    controller: String,
+    /// The model's name (`default`, …, or `physics-nominal` / `physics-plant`).
+    model: String,
+    /// Where it came from.
+    model_source: String,
+    /// One line about the model.
+    model_line: String,
+    /// The configuration, as JSON.
+    config: serde_json::Value,
+    /// `--nmpc-params`, for nmpc.
+    nmpc_params: Option<NmpcParams>,
+}
+
 /// Runs `kmpc run`.
 pub fn run(args: &RunArgs) -> Result<()> {
-    let mut config = args.controller.preset(args.epsilon);
+    let scenario = Scenario {
+        reference: reference_from_arg(&args.reference)?,
+        disturbance: disturbance_from_arg(&args.disturbance, args.seed)?,
+        start: parse_state(&args.start)?,
+        duration: args.duration,
+        settle_time: args.settle_time,
+    };
+    let Some(mut config) = args.controller.preset(args.epsilon) else {
+        return run_nmpc(args, &scenario);
+    };
+    if args.nmpc_params.is_some() {
+        bail!("--nmpc-params applies to --controller nmpc only");
+    }
     if let Some(path) = &args.config {
         config = overlay_config(&config, path)?;
     }
@@ -501,29 +659,80 @@ pub fn run(args: &RunArgs) -> Result<()> {
     }
     config.validate().context("controller configuration")?;
     let model = resolve_model(args.model.as_deref(), config.ts)?;
-    let scenario = Scenario {
-        reference: reference_from_arg(&args.reference)?,
-        disturbance: disturbance_from_arg(&args.disturbance, args.seed)?,
-        start: parse_state(&args.start)?,
-        duration: args.duration,
-        settle_time: args.settle_time,
-    };
     let (trajectory, result) = simulate(&scenario, &config, &model.model)?;
+    let description = RunDescription {
+        controller: describe_controller(args.controller.name(), &config),
+        model: model.name.clone(),
+        model_source: model.source.clone(),
+        model_line: model.describe(),
+        config: serde_json::to_value(&config)?,
+        nmpc_params: None,
+    };
+    print_run(args, &scenario, &trajectory, &result, &description)
+}
+
+/// `kmpc run --controller nmpc`.
+fn run_nmpc(args: &RunArgs, scenario: &Scenario) -> Result<()> {
+    if args.model.is_some() {
+        bail!("--model does not apply to --controller nmpc (it predicts with the bicycle itself)");
+    }
+    if args.epsilon.is_some() {
+        bail!("--epsilon does not apply to --controller nmpc (it solves every step)");
+    }
+    let which = args.nmpc_params.unwrap_or(NmpcParams::Nominal);
+    let mut config = which.config();
+    if let Some(path) = &args.config {
+        config = overlay_nmpc_config(&config, path)?;
+    }
+    config.validate().context("NMPC configuration")?;
+    let (trajectory, result) = simulate_nmpc(scenario, &config)?;
+    let p = &config.params;
+    let description = RunDescription {
+        controller: describe_nmpc(args.controller.name(), &config),
+        model: format!("physics-{}", which.name()),
+        model_source: format!("apst_mpc::nmpc on BicycleParams::{}()", which.name()),
+        model_line: format!(
+            "physics-{} (kinematic bicycle ℓ = {} m, ℓr = {} m, K = {}, RK4 × {}, dt = {} s; \
+             reference sampled for it)",
+            which.name(),
+            p.wheelbase,
+            p.rear_axle_distance,
+            p.understeer_gain,
+            config.substeps,
+            config.ts
+        ),
+        config: serde_json::to_value(config)?,
+        nmpc_params: Some(which),
+    };
+    print_run(args, scenario, &trajectory, &result, &description)
+}
+
+/// The outputs of `kmpc run`: figure, CSV, and the summary as text or JSON.
+fn print_run(
+    args: &RunArgs,
+    scenario: &Scenario,
+    trajectory: &ReferenceTrajectory,
+    result: &ClosedLoopRun,
+    description: &RunDescription,
+) -> Result<()> {
     let m = &result.metrics;
     if let Some(path) = &args.plot {
         let name = args.controller.name();
-        let runs = [(name, &result)];
+        let runs = [(name, result)];
         let panels = [
-            track_panel("track", &trajectory, m.steps, &runs),
+            track_panel("track", trajectory, m.steps, &runs),
             error_panel("position error", &runs),
             trigger_panel("solves (dots) and their horizon", &runs),
             solve_time_panel("optimization time per solve", &runs),
         ];
-        let title = format!("kmpc run: {}, {name}, model {}", args.reference, model.name);
+        let title = format!(
+            "kmpc run: {}, {name}, model {}",
+            args.reference, description.model
+        );
         plot::save(path, &title, &panels, (2, 2), (620, 440))?;
     }
     if let Some(path) = &args.csv {
-        crate::atomic_file::write_atomic(path, records_csv(&result).as_bytes())?;
+        crate::atomic_file::write_atomic(path, records_csv(result).as_bytes())?;
     }
     if args.json {
         println!(
@@ -531,27 +740,24 @@ pub fn run(args: &RunArgs) -> Result<()> {
             serde_json::to_string_pretty(&serde_json::json!({
                 "reference": args.reference,
                 "controller": args.controller,
-                "model": model.name,
-                "model_source": model.source,
+                "nmpc_params": description.nmpc_params,
+                "model": description.model,
+                "model_source": description.model_source,
                 "disturbance": args.disturbance,
                 "seed": args.seed,
                 "duration_s": args.duration,
                 "start": scenario.start,
                 "metrics": m,
                 "final_state": result.final_state,
-                "config": config,
+                "config": description.config,
             }))?
         );
     } else {
         println!(
             "{} for {} s on `{}`, disturbance {}, start {:?}",
-            describe_controller(args.controller.name(), &config),
-            args.duration,
-            args.reference,
-            args.disturbance,
-            scenario.start
+            description.controller, args.duration, args.reference, args.disturbance, scenario.start
         );
-        println!("model {}", model.describe());
+        println!("model {}", description.model_line);
         println!(
             "tracking (world frame):  max |x_e| {:.4} m, max |y_e| {:.4} m, position RMSE {:.4} m",
             m.max_abs_xe, m.max_abs_ye, m.rmse_position
@@ -614,7 +820,7 @@ mod tests {
 
     #[test]
     fn the_analytic_model_runs_a_short_loop() {
-        let config = ControllerKind::Apst.preset(Some(0.3));
+        let config = ControllerKind::Apst.preset(Some(0.3)).unwrap();
         let model = resolve_model(Some("analytic"), config.ts).unwrap();
         let scenario = Scenario {
             reference: ReferenceConfig::by_name("circle").unwrap(),
@@ -628,5 +834,55 @@ mod tests {
         assert!(run.metrics.solves >= 1 && run.metrics.solves < 40);
         let csv = records_csv(&run);
         assert_eq!(csv.lines().count(), 41);
+    }
+
+    #[test]
+    fn nmpc_runs_a_short_loop_and_its_overlay_is_checked() {
+        assert!(ControllerKind::Nmpc.preset(None).is_none());
+        let scenario = Scenario {
+            reference: ReferenceConfig::by_name("circle").unwrap(),
+            disturbance: DisturbanceConfig::default(),
+            start: [0.0; 3],
+            duration: 2.0,
+            settle_time: 1.0,
+        };
+        for which in [NmpcParams::Nominal, NmpcParams::Plant] {
+            let config = which.config();
+            assert_eq!(config.params, which.params());
+            let (trajectory, run) = simulate_nmpc(&scenario, &config).unwrap();
+            assert_eq!(run.metrics.steps, 40);
+            assert_eq!(run.metrics.solves, 40);
+            assert_eq!(run.metrics.fallbacks, 0);
+            assert_eq!(records_csv(&run).lines().count(), 41);
+            // the reference is sampled for the NMPC's bicycle
+            let expected = nmpc_reference_trajectory(&scenario.reference, &config, 2.0).unwrap();
+            assert_eq!(trajectory, expected);
+        }
+        let (plant_ref, _) = simulate_nmpc(&scenario, &NmpcParams::Plant.config()).unwrap();
+        let (nominal_ref, _) = simulate_nmpc(&scenario, &NmpcParams::Nominal.config()).unwrap();
+        assert_ne!(plant_ref.points[0].input[1], nominal_ref.points[0].input[1]);
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("n.toml");
+        std::fs::write(
+            &path,
+            "iterations = 1\n[weights]\ntracking = [0.6, 0.6, 1.0]\n",
+        )
+        .unwrap();
+        let c = overlay_nmpc_config(&NmpcParams::Plant.config(), &path).unwrap();
+        assert_eq!(c.iterations, 1);
+        assert_eq!(c.weights.tracking, [0.6, 0.6, 1.0]);
+        assert_eq!(c.params, BicycleParams::plant(), "kept from the base");
+        std::fs::write(&path, "substeps = 0\n").unwrap();
+        let e = format!(
+            "{:#}",
+            overlay_nmpc_config(&NmpcConfig::default(), &path).unwrap_err()
+        );
+        assert!(e.contains("substeps"), "{e}");
+        std::fs::write(&path, "[trigger]\nepsilon = 0.3\n").unwrap();
+        let e = format!(
+            "{:#}",
+            overlay_nmpc_config(&NmpcConfig::default(), &path).unwrap_err()
+        );
+        assert!(e.contains("trigger"), "{e}");
     }
 }

@@ -2,15 +2,19 @@
 //! `u_r(t)` (SPEC §1).
 //!
 //! Each reference is a smooth path `p(t) = (X(t), Y(t))` with known first and second
-//! derivatives ([`Path`]). From them, with the nominal parameters `ℓ, ℓr`:
+//! derivatives ([`Path`]). From them, with the parameters `ℓ, ℓr, K` the reference is sampled
+//! for (the nominal ones for the learned controller; `K = 0` there):
 //!
 //! ```text
-//! v_r = |ṗ|,   κ = (Ẋ Ÿ − Ẏ Ẍ) / |ṗ|³,   β_r = asin(ℓr κ),
-//! δ_r = atan(ℓ κ / cos β_r),   θ_r = atan2(Ẏ, Ẋ) − β_r   (unwrapped)
+//! v_r = |ṗ|,   κ = (Ẋ Ÿ − Ẏ Ẍ) / |ṗ|³,   g = 1 + K v_r²,   β_r = asin(ℓr κ g),
+//! δ_r = atan(ℓ κ g / cos β_r),   θ_r = atan2(Ẏ, Ẋ) − β_r   (unwrapped)
 //! ```
 //!
-//! These follow from the plant of SPEC §1 with `K = 0`: the velocity points along `θ + β`, and
-//! the path curvature is `θ̇ / v = cos β tan δ / ℓ`.
+//! These follow from the plant of SPEC §1: the velocity points along `θ + β`, and in a steady
+//! turn the path curvature is `θ̇ / v = cos β tan δ / (ℓ g)`, so `tan δ = ℓ κ g / cos β`; with
+//! `tan β = ℓr tan δ / ℓ` that is `tan β = ℓr κ g / cos β`, i.e. `sin β = ℓr κ g`. For `K = 0`
+//! (`g = 1` exactly) the numbers are bit for bit those of SPEC §1's `β_r = asin(ℓr κ)`,
+//! `δ_r = atan(ℓ κ / cos β_r)`.
 mod paths;
 mod points;
 
@@ -182,8 +186,10 @@ impl Reference {
         self.path.sample(t)
     }
 
-    /// Samples `x_r`, `u_r` at `t = k dt` for `t ∈ [0, duration]`, with the nominal model's
-    /// parameters, the steering clamped to the limits.
+    /// Samples `x_r`, `u_r` at `t = k dt` for `t ∈ [0, duration]`, consistent with the bicycle
+    /// of parameters `nominal` (module docs; the understeer gain `K` enters through
+    /// `g = 1 + K v_r²` at the commanded speed `v_r`), the speed and the steering clamped to
+    /// the limits.
     ///
     /// The heading is unwrapped against the previous point; at a standstill (`v_r ≈ 0`) the
     /// heading and steering of the previous point are held.
@@ -207,8 +213,13 @@ impl Reference {
             let (heading, delta, curvature) = if speed > 1e-9 {
                 let kappa = (s.velocity.x * s.acceleration.y - s.velocity.y * s.acceleration.x)
                     / speed.powi(3);
-                let beta = (nominal.rear_axle_distance * kappa).clamp(-1.0, 1.0).asin();
-                let delta = (nominal.wheelbase * kappa / beta.cos())
+                // understeer: g = 1 exactly for K = 0, so that x · g = x bit for bit
+                let v_r = speed.min(limits.v_max);
+                let g = 1.0 + nominal.understeer_gain * v_r * v_r;
+                let beta = (nominal.rear_axle_distance * kappa * g)
+                    .clamp(-1.0, 1.0)
+                    .asin();
+                let delta = (nominal.wheelbase * kappa * g / beta.cos())
                     .atan()
                     .clamp(-limits.delta_max, limits.delta_max);
                 let path_angle = s.velocity.y.atan2(s.velocity.x);

@@ -24,8 +24,16 @@ fn traj(cfg: &ReferenceConfig, duration: f64) -> ReferenceTrajectory {
 /// no more: that is what "consistent" means here. (Where `κ` is constant, as on the circle, the
 /// feed-forward is exact.)
 fn feed_forward_check(t: &ReferenceTrajectory, window: usize) {
-    let p = BicycleParams::nominal();
-    let beta = |k: usize| (p.rear_axle_distance * t.points[k].curvature).asin();
+    feed_forward_check_with(t, window, &BicycleParams::nominal());
+}
+
+/// [`feed_forward_check`] on the bicycle of parameters `p` (the reference sampled for them).
+fn feed_forward_check_with(t: &ReferenceTrajectory, window: usize, p: &BicycleParams) {
+    let p = *p;
+    let beta = |k: usize| {
+        let v = t.points[k].input[0];
+        (p.rear_axle_distance * t.points[k].curvature * (1.0 + p.understeer_gain * v * v)).asin()
+    };
     for start in (0..t.len().saturating_sub(window)).step_by(10) {
         let mut x = t.points[start].state;
         let (mut beta_change, mut distance) = (0.0f64, 0.0f64);
@@ -185,5 +193,84 @@ fn unknown_reference_name_is_an_error() {
     assert!(e.contains("spiral") && e.contains("circle"), "{e}");
     for name in ["circle", "double-lane-change", "square", "figure-eight"] {
         ReferenceConfig::by_name(name).unwrap().validate().unwrap();
+    }
+}
+
+/// The circle sampled for the plant's own parameters (`K > 0`), driven open loop on that plant
+/// with its `u_r` from `x_r(0)`, stays on the circle and on the reference's heading: the
+/// understeer is in the feed-forward. The nominal formula (`K` ignored) on the same geometry
+/// drifts.
+#[test]
+fn understeer_feed_forward_drives_the_plant_along_the_circle() {
+    let p = BicycleParams::plant();
+    assert!(p.understeer_gain > 0.0);
+    let c = Circle::default();
+    let reference = ReferenceConfig::Circle(c).build().unwrap();
+    let limits = InputLimits::default();
+    let t = reference.sample(0.05, 20.0, &p, &limits).unwrap();
+    let no_k = BicycleParams {
+        understeer_gain: 0.0,
+        ..p
+    };
+    let t_no_k = reference.sample(0.05, 20.0, &no_k, &limits).unwrap();
+    let drive = |t: &ReferenceTrajectory| {
+        let mut x = t.points[0].state;
+        let mut worst = (0.0f64, 0.0f64);
+        for k in 0..t.len() - 1 {
+            x = integrate(&p, &x, &t.points[k].input, &State::zeros(), t.dt, 4);
+            let r = t.points[k + 1].state;
+            let pos = ((x[0] - r[0]).powi(2) + (x[1] - r[1]).powi(2)).sqrt();
+            let radius =
+                ((x[0] - c.center[0]).powi(2) + (x[1] - c.center[1]).powi(2)).sqrt() - c.radius;
+            worst = (
+                worst.0.max(pos),
+                worst.1.max(wrap_angle(x[2] - r[2]).abs().max(radius.abs())),
+            );
+        }
+        worst
+    };
+    let (pos, other) = drive(&t);
+    assert!(
+        pos < 1e-6 && other < 1e-6,
+        "position {pos}, heading/radius {other}"
+    );
+    let (pos_no_k, _) = drive(&t_no_k);
+    assert!(pos_no_k > 0.1, "without K the plant drifts: {pos_no_k}");
+    // and the consistency check of the other paths holds for these parameters too
+    let eight = ReferenceConfig::FigureEight(FigureEight::default())
+        .build()
+        .unwrap()
+        .sample(0.01, 40.0, &p, &limits)
+        .unwrap();
+    feed_forward_check_with(&eight, 100, &p);
+}
+
+/// With `K = 0` the sampled reference is bit for bit that of SPEC §1's formula
+/// `β_r = asin(ℓr κ)`, `δ_r = atan(ℓ κ / cos β_r)`.
+#[test]
+fn zero_understeer_is_bit_identical_to_the_nominal_formula() {
+    let p = BicycleParams::nominal();
+    assert_eq!(p.understeer_gain, 0.0);
+    let limits = InputLimits::default();
+    for name in ["circle", "double-lane-change", "square", "figure-eight"] {
+        let t = ReferenceConfig::by_name(name)
+            .unwrap()
+            .build()
+            .unwrap()
+            .sample(0.05, 30.0, &p, &limits)
+            .unwrap();
+        for pt in &t.points {
+            let kappa = pt.curvature;
+            let beta = (p.rear_axle_distance * kappa).clamp(-1.0, 1.0).asin();
+            let delta = (p.wheelbase * kappa / beta.cos())
+                .atan()
+                .clamp(-limits.delta_max, limits.delta_max);
+            assert_eq!(
+                pt.input[1].to_bits(),
+                delta.to_bits(),
+                "{name} at t = {}",
+                pt.t
+            );
+        }
     }
 }
