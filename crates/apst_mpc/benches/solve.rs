@@ -1,9 +1,14 @@
-//! One periodic-MPC step (build the condensed problem and solve it with Clarabel) at N = 25 on
-//! a model of the paper's dimensions (L = 13, m = 2: 50 decision variables):
-//! `cargo bench -p apst_mpc`. The steps replay the states of a closed-loop run of the 20 s
-//! circle (true plant, from the origin), so the instances are the ones the controller meets.
+//! `cargo bench -p apst_mpc`, on a model of the paper's dimensions (L = 13, m = 2):
+//!
+//! * `mpc_step_n25_l13`: one periodic-MPC step (build the condensed problem and solve it with
+//!   Clarabel) at N = 25 (50 decision variables). The steps replay the states of a closed-loop
+//!   run of the 20 s circle (true plant, from the origin), so the instances are the ones the
+//!   controller meets.
+//! * `apst_step_without_solve_l13`: one APST-MPC step between triggers (the plan's input, the
+//!   feedback law, the observer's update), timed alone while the controller runs the closed
+//!   loop of the 20 s circle on the true plant (the steps that solve run but are not timed).
 use apst_mpc::analytic::kinematic_bilinear;
-use apst_mpc::{Controller, ControllerConfig, RunConfig, run_closed_loop};
+use apst_mpc::{Controller, ControllerConfig, RunConfig, TriggerReason, run_closed_loop};
 use criterion::{Criterion, criterion_group, criterion_main};
 use sim::{BicycleParams, InputLimits, Plant, PlantConfig, ReferenceConfig, State};
 use std::hint::black_box;
@@ -46,5 +51,52 @@ fn bench_solve(c: &mut Criterion) {
     });
 }
 
-criterion_group!(benches, bench_solve);
+fn bench_step_without_solve(c: &mut Criterion) {
+    let config = ControllerConfig::apst(0.6);
+    let model = kinematic_bilinear(5, config.ts, &BicycleParams::nominal());
+    let reference = ReferenceConfig::by_name("circle")
+        .unwrap()
+        .build()
+        .unwrap()
+        .sample(
+            config.ts,
+            30.0,
+            &BicycleParams::nominal(),
+            &InputLimits::default(),
+        )
+        .unwrap();
+    let plant = Plant::new(PlantConfig::default(), config.ts).unwrap();
+    let windows: Vec<Vec<_>> = (0..400)
+        .map(|k| (0..=config.horizon).map(|i| reference.at(k + i)).collect())
+        .collect();
+    let mut controller = Controller::new(config, model).unwrap();
+    controller.prepare(&State::zeros(), &windows[0]).unwrap();
+    let mut k = 0;
+    let mut x = State::zeros();
+    c.bench_function("apst_step_without_solve_l13", |b| {
+        b.iter_custom(|iters| {
+            let mut timed = std::time::Duration::ZERO;
+            let mut done = 0;
+            while done < iters {
+                if k == windows.len() {
+                    k = 0;
+                    x = State::zeros();
+                    controller.reset();
+                }
+                let started = std::time::Instant::now();
+                let r = controller.step(k, black_box(&x), &windows[k]).unwrap();
+                let spent = started.elapsed();
+                if r.trigger == TriggerReason::None {
+                    timed += spent;
+                    done += 1;
+                }
+                x = plant.step(&x, &r.input(), k as f64 * 0.05);
+                k += 1;
+            }
+            timed
+        })
+    });
+}
+
+criterion_group!(benches, bench_solve, bench_step_without_solve);
 criterion_main!(benches);

@@ -142,6 +142,21 @@ struct Plan {
     u: Vec<Vector2<f64>>,
 }
 
+/// The last plan, borrowed from the controller ([`Controller::plan`]).
+#[derive(Debug, Clone, Copy)]
+pub struct PlanView<'a> {
+    /// The step `k_j` it was solved at.
+    pub start: usize,
+    /// Its interval `I` (eq. 37).
+    pub interval: usize,
+    /// The model inputs `w*(k_j + i | k_j)`, `i < N`.
+    pub w: &'a [Vector2<f64>],
+    /// The robot's inputs `u* = g⁻¹(w*)` (model units with the cost in model units).
+    pub u: &'a [Vector2<f64>],
+    /// The predicted outputs `y*(k_j + i | k_j)`, `i ≤ N` (`y[0]` the measured state).
+    pub y: &'a [State],
+}
+
 /// Periodic MPC or APST-MPC on a lifted model, with an optional ESO (module docs).
 pub struct Controller {
     config: ControllerConfig,
@@ -309,6 +324,17 @@ impl Controller {
     /// The horizon the next solve will use.
     pub fn horizon(&self) -> usize {
         self.horizon
+    }
+
+    /// The plan of the last successful solve, if any: for logs, plots and tests.
+    pub fn plan(&self) -> Option<PlanView<'_>> {
+        self.plan.valid.then(|| PlanView {
+            start: self.plan.start,
+            interval: self.plan.interval,
+            w: &self.plan.w[..self.plan.n],
+            u: &self.plan.u[..self.plan.n],
+            y: &self.plan.y[..=self.plan.n],
+        })
     }
 
     /// Forgets the plan, the observer's state and the schedule. The solvers stay set up: without

@@ -46,7 +46,7 @@ pub use config::{
     HorizonRule, InputSpace, ObserverConfig, ObserverMode, Schedule, SolverConfig, TerminalConfig,
     TerminalMode, TriggerConfig, Weights,
 };
-pub use controller::{Controller, Fallback, FallbackKind, StepReport, TriggerReason};
+pub use controller::{Controller, Fallback, FallbackKind, PlanView, StepReport, TriggerReason};
 pub use error::MpcError;
 pub use input_set::InputSet;
 pub use qp::SolveStatus;

@@ -58,7 +58,14 @@ pub struct ModelTargets {
     z: DVector<f64>,
     az: DVector<f64>,
     b: DMatrix<f64>,
+    /// `(x_a, α, G)` of recent reference points: the window moves by one point per step, so
+    /// all but one of a step's linearizations were made at the step before.
+    cache: Vec<(State, Vector3<f64>, Matrix3x2<f64>)>,
+    cache_next: usize,
 }
+
+/// Entries of the linearization cache: two windows of the largest horizon the controllers use.
+const CACHE_ENTRIES: usize = 64;
 
 impl ModelTargets {
     /// Workspace for `model`'s targets.
@@ -71,7 +78,27 @@ impl ModelTargets {
             z: DVector::zeros(l),
             az: DVector::zeros(l),
             b: DMatrix::zeros(l, 2),
+            cache: Vec::with_capacity(CACHE_ENTRIES),
+            cache_next: 0,
         }
+    }
+
+    /// `α`, `G` at `x`, from the cache when `x` was seen recently (bit for bit the same
+    /// numbers either way).
+    fn linearize_cached(&mut self, model: &KoopmanModel, x: &State) {
+        if let Some((_, alpha, g)) = self.cache.iter().find(|(p, _, _)| p == x) {
+            self.alpha = *alpha;
+            self.g = *g;
+            return;
+        }
+        self.linearize_at(model, x);
+        let entry = (*x, self.alpha, self.g);
+        if self.cache.len() < CACHE_ENTRIES {
+            self.cache.push(entry);
+        } else {
+            self.cache[self.cache_next] = entry;
+        }
+        self.cache_next = (self.cache_next + 1) % CACHE_ENTRIES;
     }
 
     /// `α`, `G` of one step from `x`, rotated into the frame of `x`'s heading.
@@ -121,7 +148,7 @@ impl ModelTargets {
         if !(length > STANDSTILL_CHORD && length.is_finite() && dtheta.is_finite()) {
             return None;
         }
-        self.linearize_at(model, &a.state);
+        self.linearize_cached(model, &a.state);
         self.alpha += disturbance;
         // initial guess from the diagonal of G: speed and yaw rate
         let (gx, gth) = (self.g[(0, 0)], self.g[(2, 1)]);

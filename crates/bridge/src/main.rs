@@ -10,7 +10,12 @@ fn main() -> std::process::ExitCode {
             // one line: the error and its causes
             let chain: Vec<String> = e.chain().map(|c| c.to_string()).collect();
             eprintln!("error: {}", chain.join(": "));
-            std::process::ExitCode::FAILURE
+            if bridge::log::is_not_an_mcap_log(&e) {
+                // bad input, like a bad command line (clap's status)
+                std::process::ExitCode::from(2)
+            } else {
+                std::process::ExitCode::FAILURE
+            }
         }
     }
 }

@@ -1,6 +1,7 @@
 //! `kmpc experiment paper`: every closed-loop run of the paper's §5.2 on our plant, with the
-//! paper's input-linear model and with ours, and a Markdown report with our Tables 4 and 5
-//! beside the paper's, plus figures like Figs. 7, 11, 13, 14 and 16. Beside the learned-model
+//! paper's input-linear model and with ours, and a Markdown report that opens with every
+//! controller on every reference (our model; the product default first), then our Tables 4 and
+//! 5 beside the paper's, plus figures like Figs. 7, 11, 13, 14 and 16. Beside the learned-model
 //! controllers, every case also runs the physics NMPC baseline (`apst_mpc::nmpc`) on the
 //! nominal bicycle and on the robot's true parameters (SPEC §4a's yardstick).
 use crate::cli::run::{
@@ -10,11 +11,11 @@ use crate::cli::run::{
 };
 use crate::plot::{self, Panel, Series, Style};
 use anyhow::{Context, Result};
-use apst_mpc::nmpc::NmpcConfig;
-use apst_mpc::{ClosedLoopRun, ControllerConfig, Metrics, ObserverMode};
+use apst_mpc::config::{STAGE_COST_2CM, STAGE_COST_HALF_MM};
+use apst_mpc::{ClosedLoopRun, ControllerConfig, Metrics, TriggerReason};
 use clap::{Args, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
-use serde::Serialize;
+use serde::{Serialize, Serializer};
 use sim::reference::Circle;
 use sim::{DisturbanceConfig, ReferenceConfig};
 use std::fmt::Write as _;
@@ -30,16 +31,20 @@ pub enum ExperimentArgs {
 /// Options of `kmpc experiment paper`.
 #[derive(Debug, Args)]
 #[command(
-    after_long_help = "Runs the paper's §5.2 on the simulated robot: circle, double lane change \
-                        and square, each without and with the paper's disturbance (seed --seed), \
-                        with periodic MPC, APST-MPC at ε = 0.3, 0.6, 0.9 and ESO-APST-MPC (input \
-                        compensation, and our offset-free variant); plus a 0.3 m start offset \
-                        and a slow 0.4 m/s circle, which separate the models. Everything runs \
-                        with the paper's input-linear model (--paper-model) and with ours \
-                        (--model); every case also runs the physics NMPC baseline (`kmpc run \
-                        --controller nmpc`) on the nominal bicycle and on the robot's true \
-                        parameters (model `physics` in the tables). Writes DIR/report.md, \
-                        DIR/results.json and DIR/*.png. Models resolve as in `kmpc run --help`."
+    after_long_help = "Runs the paper's §5.2 on the simulated robot: circle, double lane change, \
+                        square and figure eight, each from the origin without and with the \
+                        paper's disturbance (seed --seed), with periodic MPC without an observer \
+                        (the paper's baseline), MPC with our offset-free observer, APST-MPC at \
+                        ε = 0.3, 0.6 (the product default), 0.9, APST-MPC with the paper's raw \
+                        rule, ESO-APST-MPC in the paper's input-compensation form (ε = \
+                        --eso-epsilon), and the physics NMPC (`kmpc run --controller nmpc`) on \
+                        the nominal bicycle and on the robot's true parameters (model `physics` \
+                        in the tables); plus a start on the reference, a 0.3 m start offset and a \
+                        slow 0.4 m/s circle, which separate the models. The learned controllers \
+                        run with our model (--model) and with the paper's input-linear model \
+                        (--paper-model). Writes DIR/report.md (opening with every controller on \
+                        every reference, our model), DIR/results.json and DIR/*.png. Models \
+                        resolve as in `kmpc run --help`."
 )]
 pub struct PaperArgs {
     /// Our model: default, paper-linear, analytic or a file.
@@ -60,108 +65,223 @@ pub struct PaperArgs {
     /// Start of the "settled" metrics (s).
     #[arg(long, default_value_t = 5.0)]
     pub settle_time: f64,
-    /// ε of the ESO-APST-MPC runs.
+    /// ε of the ESO-APST-MPC runs (the paper's compensation form).
     #[arg(long, default_value_t = 0.6)]
     pub eso_epsilon: f64,
 }
 
-/// One controller of the study.
-#[derive(Debug, Clone)]
-struct Ctrl {
-    id: &'static str,
-    label: &'static str,
-    config: ControllerConfig,
+/// One controller of the study: the learned-model presets and the two physics NMPCs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Ctrl {
+    /// `ControllerConfig::apst(0.6)`: the product's default controller.
+    Apst06,
+    /// `ControllerConfig::mpc()`: periodic, with the offset-free observer.
+    Mpc,
+    /// `ControllerConfig::apst(0.3)`.
+    Apst03,
+    /// `ControllerConfig::apst(0.9)`.
+    Apst09,
+    /// `ControllerConfig::eso_apst(--eso-epsilon)`: the paper's input compensation (eq. 41).
+    EsoApst,
+    /// [`raw_rule`]`(0.6)`: the paper's reading of eqs. 37–39 with the soft terminal set.
+    ApstRaw,
+    /// `ControllerConfig::mpc_without_observer()`: the paper's baseline "MPC".
+    MpcNoObserver,
+    /// The physics NMPC on the nominal bicycle.
+    NmpcNominal,
+    /// The physics NMPC on the robot's true parameters (an oracle).
+    NmpcPlant,
 }
 
-fn controllers(eso_epsilon: f64) -> Vec<Ctrl> {
-    let mut offset_free = ControllerConfig::eso_apst(eso_epsilon);
-    offset_free.observer.mode = ObserverMode::OffsetFree;
-    vec![
-        Ctrl {
-            id: "mpc",
-            label: "MPC",
-            config: ControllerConfig::mpc(),
-        },
-        Ctrl {
-            id: "apst-0.3",
-            label: "APST-MPC ε = 0.3",
-            config: ControllerConfig::apst(0.3),
-        },
-        Ctrl {
-            id: "apst-0.6",
-            label: "APST-MPC ε = 0.6",
-            config: ControllerConfig::apst(0.6),
-        },
-        Ctrl {
-            id: "apst-0.9",
-            label: "APST-MPC ε = 0.9",
-            config: ControllerConfig::apst(0.9),
-        },
-        Ctrl {
-            id: "apst-raw-0.6",
-            label: "APST-MPC, the paper's raw rule (soft Ω), ε = 0.6",
-            config: raw_rule(0.6),
-        },
-        Ctrl {
-            id: "eso-apst",
-            label: "ESO-APST-MPC",
-            config: ControllerConfig::eso_apst(eso_epsilon),
-        },
-        Ctrl {
-            id: "eso-apst-of",
-            label: "ESO-APST-MPC, offset-free (ours)",
-            config: offset_free,
-        },
-    ]
+impl Ctrl {
+    /// Every controller, in the order of the report's first table (the product default first).
+    const ALL: [Ctrl; 9] = [
+        Ctrl::Apst06,
+        Ctrl::Mpc,
+        Ctrl::Apst03,
+        Ctrl::Apst09,
+        Ctrl::EsoApst,
+        Ctrl::ApstRaw,
+        Ctrl::MpcNoObserver,
+        Ctrl::NmpcNominal,
+        Ctrl::NmpcPlant,
+    ];
+    /// The learned-model controllers (run with each model).
+    const LEARNED: [Ctrl; 7] = [
+        Ctrl::Apst06,
+        Ctrl::Mpc,
+        Ctrl::Apst03,
+        Ctrl::Apst09,
+        Ctrl::EsoApst,
+        Ctrl::ApstRaw,
+        Ctrl::MpcNoObserver,
+    ];
+    /// The physics baselines (model-free: run once per case).
+    const NMPC: [Ctrl; 2] = [Ctrl::NmpcNominal, Ctrl::NmpcPlant];
+    /// The controllers of the cases that separate the models.
+    const SEPARATING: [Ctrl; 4] = [Ctrl::MpcNoObserver, Ctrl::Mpc, Ctrl::Apst06, Ctrl::EsoApst];
+    /// The self-triggered APST-MPC variants (compared with [`Ctrl::Mpc`]).
+    const APST: [Ctrl; 4] = [Ctrl::Apst03, Ctrl::Apst06, Ctrl::Apst09, Ctrl::ApstRaw];
+
+    /// The id in the tables and in results.json.
+    fn id(self) -> &'static str {
+        match self {
+            Ctrl::Apst06 => "apst-0.6",
+            Ctrl::Mpc => "mpc",
+            Ctrl::Apst03 => "apst-0.3",
+            Ctrl::Apst09 => "apst-0.9",
+            Ctrl::EsoApst => "eso-apst",
+            Ctrl::ApstRaw => "apst-raw-0.6",
+            Ctrl::MpcNoObserver => "mpc-no-observer",
+            Ctrl::NmpcNominal => "nmpc-nominal",
+            Ctrl::NmpcPlant => "nmpc-plant",
+        }
+    }
+
+    /// What it is, in words.
+    fn label(self) -> &'static str {
+        match self {
+            Ctrl::Apst06 => "APST-MPC ε = 0.6 (ours, the product default)",
+            Ctrl::Mpc => "MPC (ours: offset-free observer)",
+            Ctrl::Apst03 => "APST-MPC ε = 0.3 (ours)",
+            Ctrl::Apst09 => "APST-MPC ε = 0.9 (ours)",
+            Ctrl::EsoApst => "ESO-APST-MPC, the paper's input compensation (eq. 41)",
+            Ctrl::ApstRaw => "APST-MPC, the paper's raw rule (soft Ω), ε = 0.6",
+            Ctrl::MpcNoObserver => "MPC without observer (the paper's baseline)",
+            Ctrl::NmpcNominal => "physics NMPC, nominal bicycle",
+            Ctrl::NmpcPlant => "physics NMPC, the robot's true parameters (oracle)",
+        }
+    }
+
+    /// A figure legend's entry.
+    fn legend(self) -> &'static str {
+        match self {
+            Ctrl::Apst06 => "APST-MPC ε = 0.6 (ours)",
+            Ctrl::Mpc => "MPC (ours)",
+            Ctrl::Apst03 => "APST-MPC ε = 0.3",
+            Ctrl::Apst09 => "APST-MPC ε = 0.9",
+            Ctrl::EsoApst => "ESO-APST-MPC (paper's form)",
+            Ctrl::ApstRaw => "APST-MPC raw rule",
+            Ctrl::MpcNoObserver => "MPC, no observer",
+            Ctrl::NmpcNominal => "NMPC nominal",
+            Ctrl::NmpcPlant => "NMPC true parameters",
+        }
+    }
+
+    /// The learned-model controller's configuration; `None` for the NMPCs.
+    fn config(self, eso_epsilon: f64) -> Option<ControllerConfig> {
+        Some(match self {
+            Ctrl::Apst06 => ControllerConfig::apst(0.6),
+            Ctrl::Mpc => ControllerConfig::mpc(),
+            Ctrl::Apst03 => ControllerConfig::apst(0.3),
+            Ctrl::Apst09 => ControllerConfig::apst(0.9),
+            Ctrl::EsoApst => ControllerConfig::eso_apst(eso_epsilon),
+            Ctrl::ApstRaw => raw_rule(0.6),
+            Ctrl::MpcNoObserver => ControllerConfig::mpc_without_observer(),
+            Ctrl::NmpcNominal | Ctrl::NmpcPlant => return None,
+        })
+    }
+
+    /// The NMPC's parameters; `None` for the learned-model controllers.
+    fn nmpc_params(self) -> Option<NmpcParams> {
+        match self {
+            Ctrl::NmpcNominal => Some(NmpcParams::Nominal),
+            Ctrl::NmpcPlant => Some(NmpcParams::Plant),
+            _ => None,
+        }
+    }
+
+    /// True for the self-triggered learned-model controllers.
+    fn is_self_triggered(self) -> bool {
+        self.config(0.6).is_some_and(|c| c.is_self_triggered())
+    }
+
+    fn is_nmpc(self) -> bool {
+        self.nmpc_params().is_some()
+    }
 }
 
-/// A physics NMPC baseline of the study (model-free: run once per case).
-#[derive(Debug, Clone)]
-struct NmpcCtrl {
-    id: &'static str,
-    label: &'static str,
-    params: NmpcParams,
-    config: NmpcConfig,
+impl Serialize for Ctrl {
+    fn serialize<S: Serializer>(&self, s: S) -> std::result::Result<S::Ok, S::Error> {
+        s.serialize_str(self.id())
+    }
 }
 
 /// The model name of the physics NMPC runs in the tables.
 const PHYSICS: &str = "physics";
 
-fn nmpc_controllers() -> Vec<NmpcCtrl> {
-    [
-        (
-            "nmpc-nominal",
-            "physics NMPC, nominal bicycle",
-            NmpcParams::Nominal,
-        ),
-        (
-            "nmpc-plant",
-            "physics NMPC, the robot's true parameters (oracle)",
-            NmpcParams::Plant,
-        ),
-    ]
-    .into_iter()
-    .map(|(id, label, params)| NmpcCtrl {
-        id,
-        label,
-        params,
-        config: params.config(),
-    })
-    .collect()
-}
-
 /// The paper's reading of eqs. 37–39 (`ControllerConfig::paper`: `G_ref = 1`, intervals up to
-/// the horizon, no tube, monotone horizon down to 1) with our soft terminal set: with the hard
-/// one, Ω (Γ = 0.1) is out of reach from the paper's start and no problem is ever feasible.
+/// the horizon, no tube, monotone horizon down to 1, the paper's weights and nominal
+/// feed-forward, no feedback) with our soft terminal set: with the hard one, Ω (Γ = 0.1) is
+/// out of reach from the paper's start and no problem is ever feasible.
 fn raw_rule(epsilon: f64) -> ControllerConfig {
     let mut c = ControllerConfig::paper(epsilon);
     c.terminal.mode = apst_mpc::TerminalMode::Soft;
     c
 }
 
-/// The normalizations `G_ref` of the self-trigger swept in the report.
-const SWEEP_G_REF: [f64; 4] = [2.4e-4, 2.4e-3, 1e-2, 1.0];
+/// The four references of the study, each run from the origin without and with the disturbance.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Track {
+    Circle,
+    DoubleLaneChange,
+    Square,
+    FigureEight,
+}
+
+impl Track {
+    const ALL: [Track; 4] = [
+        Track::Circle,
+        Track::DoubleLaneChange,
+        Track::Square,
+        Track::FigureEight,
+    ];
+    /// The paper's three (Tables 4–5 and its claims).
+    const PAPER: [Track; 3] = [Track::Circle, Track::DoubleLaneChange, Track::Square];
+
+    /// The reference's name on the command line.
+    fn name(self) -> &'static str {
+        match self {
+            Track::Circle => "circle",
+            Track::DoubleLaneChange => "double-lane-change",
+            Track::Square => "square",
+            Track::FigureEight => "figure-eight",
+        }
+    }
+
+    fn label(self) -> &'static str {
+        match self {
+            Track::Circle => "circle",
+            Track::DoubleLaneChange => "double lane change",
+            Track::Square => "square",
+            Track::FigureEight => "figure eight",
+        }
+    }
+
+    /// The case id: the name, `-disturbed` with the disturbance.
+    fn case(self, disturbed: bool) -> String {
+        format!(
+            "{}{}",
+            self.name(),
+            if disturbed { "-disturbed" } else { "" }
+        )
+    }
+
+    fn reference(self) -> Result<ReferenceConfig> {
+        Ok(ReferenceConfig::by_name(self.name())?)
+    }
+}
+
+/// The cases that separate the models (SPEC §2).
+const ON_REFERENCE: &str = "circle-on-reference";
+const OFFSET: &str = "circle-offset-0.3";
+const SLOW: &str = "circle-slow-0.4";
+
+/// The normalizations `G_ref` of the self-trigger swept in the report (the first is the
+/// default).
+const SWEEP_G_REF: [f64; 5] = [STAGE_COST_HALF_MM, STAGE_COST_2CM, 2.4e-3, 1e-2, 1.0];
 const SWEEP_EPSILON: [f64; 3] = [0.3, 0.6, 0.9];
+const SWEEP_PATHS: [Track; 2] = [Track::Circle, Track::DoubleLaneChange];
 
 /// One run of the normalization sweep.
 #[derive(Debug, Clone, Serialize)]
@@ -182,7 +302,8 @@ fn sweep_table(sweep: &[SweepOutcome], model: &str, out: &mut String) {
             .join(" | ")
     );
     let _ = writeln!(out, "|---|---:|{}", "---:|".repeat(SWEEP_EPSILON.len()));
-    for case in ["circle", "double-lane-change"] {
+    for path in SWEEP_PATHS {
+        let case = path.case(false);
         for g in SWEEP_G_REF {
             let cells: Vec<String> = SWEEP_EPSILON
                 .iter()
@@ -201,7 +322,12 @@ fn sweep_table(sweep: &[SweepOutcome], model: &str, out: &mut String) {
                         .unwrap_or_else(|| "–".into())
                 })
                 .collect();
-            let _ = writeln!(out, "| {case} | {g:.1e} | {} |", cells.join(" | "));
+            let mark = if g == STAGE_COST_HALF_MM {
+                " (default)"
+            } else {
+                ""
+            };
+            let _ = writeln!(out, "| {case} | {g:.1e}{mark} | {} |", cells.join(" | "));
         }
     }
 }
@@ -213,10 +339,11 @@ struct Case {
     /// Human-readable name.
     label: String,
     scenario: Scenario,
-    controllers: Vec<&'static str>,
+    /// The learned-model controllers it runs (every case runs both NMPCs).
+    controllers: Vec<Ctrl>,
 }
 
-fn cases(args: &PaperArgs, all: &[&'static str]) -> Result<Vec<Case>> {
+fn cases(args: &PaperArgs) -> Result<Vec<Case>> {
     let mut out = Vec::new();
     let base = |reference: ReferenceConfig, disturbed: bool, start: [f64; 3]| Scenario {
         reference,
@@ -229,50 +356,53 @@ fn cases(args: &PaperArgs, all: &[&'static str]) -> Result<Vec<Case>> {
         duration: args.duration,
         settle_time: args.settle_time,
     };
-    for (name, label) in [
-        ("circle", "circle"),
-        ("double-lane-change", "double lane change"),
-        ("square", "square"),
-    ] {
+    for path in Track::ALL {
         for disturbed in [false, true] {
             out.push(Case {
-                id: format!("{name}{}", if disturbed { "-disturbed" } else { "" }),
-                label: format!("{label}{}", if disturbed { ", disturbance" } else { "" }),
-                scenario: base(ReferenceConfig::by_name(name)?, disturbed, [0.0; 3]),
-                controllers: all.to_vec(),
+                id: path.case(disturbed),
+                label: format!(
+                    "{}{}",
+                    path.label(),
+                    if disturbed { ", disturbance" } else { "" }
+                ),
+                scenario: base(path.reference()?, disturbed, [0.0; 3]),
+                controllers: Ctrl::LEARNED.to_vec(),
             });
         }
     }
     // the cases that separate the models (SPEC §2): started on the reference, then a 0.3 m
     // offset, and a slow circle
-    let separating = vec!["mpc", "apst-0.6", "eso-apst", "eso-apst-of"];
-    let circle = ReferenceConfig::by_name("circle")?;
+    let circle = Track::Circle.reference()?;
     let r0 = reference_trajectory(&circle, &ControllerConfig::mpc(), 1.0)?.points[0].state;
     out.push(Case {
-        id: "circle-on-reference".into(),
+        id: ON_REFERENCE.into(),
         label: "circle, started on the reference".into(),
         scenario: base(circle.clone(), false, [r0[0], r0[1], r0[2]]),
-        controllers: separating.clone(),
+        controllers: Ctrl::SEPARATING.to_vec(),
     });
     // 0.3 m outwards (the circle starts at its lowest point)
     out.push(Case {
-        id: "circle-offset-0.3".into(),
+        id: OFFSET.into(),
         label: "circle, started 0.3 m off the reference".into(),
         scenario: base(circle, false, [r0[0], r0[1] - 0.3, r0[2]]),
-        controllers: separating.clone(),
+        controllers: Ctrl::SEPARATING.to_vec(),
     });
-    let slow = ReferenceConfig::Circle(Circle {
-        speed: 0.4,
-        ..Circle::default()
-    });
+    let slow = slow_circle();
     let s0 = reference_trajectory(&slow, &ControllerConfig::mpc(), 1.0)?.points[0].state;
     out.push(Case {
-        id: "circle-slow-0.4".into(),
+        id: SLOW.into(),
         label: "circle at 0.4 m/s, started on the reference".into(),
         scenario: base(slow, false, [s0[0], s0[1], s0[2]]),
-        controllers: separating,
+        controllers: Ctrl::SEPARATING.to_vec(),
     });
     Ok(out)
+}
+
+fn slow_circle() -> ReferenceConfig {
+    ReferenceConfig::Circle(Circle {
+        speed: 0.4,
+        ..Circle::default()
+    })
 }
 
 /// One finished run.
@@ -281,10 +411,28 @@ struct Outcome {
     model: String,
     case: String,
     case_label: String,
-    controller: String,
+    controller: Ctrl,
     metrics: Metrics,
+    /// Steps whose solve the tube (the early trigger) called.
+    tube_triggers: usize,
     #[serde(skip)]
     run: ClosedLoopRun,
+}
+
+/// The tube triggers of a self-triggered run, "–" for the others.
+fn tube_cell(c: Ctrl, o: &Outcome) -> String {
+    if c.is_self_triggered() {
+        o.tube_triggers.to_string()
+    } else {
+        "–".into()
+    }
+}
+
+fn tube_triggers(run: &ClosedLoopRun) -> usize {
+    run.records
+        .iter()
+        .filter(|r| r.report.trigger == TriggerReason::Tube)
+        .count()
 }
 
 struct Study {
@@ -292,25 +440,45 @@ struct Study {
 }
 
 impl Study {
-    fn get(&self, model: &str, case: &str, controller: &str) -> Option<&Outcome> {
+    /// The run of `controller` on `case` with `model` (the NMPCs' model is [`PHYSICS`],
+    /// whatever `model` says).
+    fn get(&self, model: &str, case: &str, controller: Ctrl) -> Option<&Outcome> {
+        let model = if controller.is_nmpc() { PHYSICS } else { model };
         self.outcomes
             .iter()
             .find(|o| o.model == model && o.case == case && o.controller == controller)
     }
+
+    /// The lower settled position RMSE of the two NMPCs on `case`.
+    fn best_nmpc(&self, case: &str) -> Option<f64> {
+        Ctrl::NMPC
+            .iter()
+            .filter_map(|c| self.get(PHYSICS, case, *c))
+            .map(|o| o.metrics.rmse_position_settled)
+            .min_by(f64::total_cmp)
+    }
 }
 
 /// The paper's Table 4 (ms) and Table 5 (max |x_e|, |y_e|, m).
-const PAPER_TABLE4: [(&str, f64); 4] = [
-    ("mpc", 31986.0),
-    ("apst-0.3", 2885.0),
-    ("apst-0.6", 1808.0),
-    ("apst-0.9", 1580.0),
+const PAPER_TABLE4: [(Ctrl, f64); 4] = [
+    (Ctrl::Mpc, 31986.0),
+    (Ctrl::Apst03, 2885.0),
+    (Ctrl::Apst06, 1808.0),
+    (Ctrl::Apst09, 1580.0),
 ];
-const PAPER_TABLE5: [(&str, [f64; 4]); 3] = [
-    ("circle", [0.1354, 0.1991, 0.0333, 0.0724]),
-    ("double-lane-change", [0.1339, 0.1775, 0.0251, 0.0958]),
-    ("square", [0.1349, 0.1508, 0.0602, 0.0914]),
+const PAPER_TABLE5: [(Track, Option<[f64; 4]>); 4] = [
+    (Track::Circle, Some([0.1354, 0.1991, 0.0333, 0.0724])),
+    (
+        Track::DoubleLaneChange,
+        Some([0.1339, 0.1775, 0.0251, 0.0958]),
+    ),
+    (Track::Square, Some([0.1349, 0.1508, 0.0602, 0.0914])),
+    (Track::FigureEight, None),
 ];
+/// The paper's tracking-error reduction of ESO-APST-MPC against MPC (abstract).
+const PAPER_ERROR_REDUCTION: f64 = 0.4603;
+/// The paper's least reduction of the triggers of APST-MPC against MPC (abstract).
+const PAPER_FEWER_TRIGGERS: f64 = 0.598;
 
 fn pct(a: f64, b: f64) -> String {
     if b == 0.0 {
@@ -320,23 +488,117 @@ fn pct(a: f64, b: f64) -> String {
     }
 }
 
-fn table4(study: &Study, model: &str, case: &str, out: &mut String) {
-    let mpc = study.get(model, case, "mpc");
+/// A length in millimetres to three significant digits.
+fn mm(x: f64) -> String {
+    let v = x * 1e3;
+    if !v.is_finite() {
+        "–".into()
+    } else if v >= 100.0 {
+        format!("{v:.0}")
+    } else if v >= 10.0 {
+        format!("{v:.1}")
+    } else if v >= 1.0 {
+        format!("{v:.2}")
+    } else if v >= 0.1 {
+        format!("{v:.3}")
+    } else {
+        format!("{v:.4}")
+    }
+}
+
+/// A ratio to two or three significant digits.
+fn ratio(r: f64) -> String {
+    if !r.is_finite() {
+        "–".into()
+    } else if r >= 10.0 {
+        format!("{r:.0}")
+    } else if r >= 1.0 {
+        format!("{r:.1}")
+    } else {
+        format!("{r:.2}")
+    }
+}
+
+/// The first table of the report: every controller on every reference, from the origin,
+/// without and with the disturbance, with `model` for the learned controllers.
+fn overview(study: &Study, model: &str, seed: u64, out: &mut String) {
     let _ = writeln!(
         out,
-        "| controller | solves | fewer solves than MPC | total optimization time (ms) | ratio to MPC | mean horizon | settled RMSE (m) | paper (ms) | paper ratio |"
+        "| controller | {} |",
+        Track::ALL.map(|p| p.label()).join(" | ")
     );
-    let _ = writeln!(out, "|---|---:|---:|---:|---:|---:|---:|---:|---:|");
-    let rows = PAPER_TABLE4
-        .iter()
-        .map(|(id, ms)| (*id, Some(*ms), model))
-        .chain([("apst-raw-0.6", None, model)])
-        .chain([
-            ("nmpc-nominal", None, PHYSICS),
-            ("nmpc-plant", None, PHYSICS),
-        ]);
-    for (id, paper_ms, row_model) in rows {
-        let Some(o) = study.get(row_model, case, id) else {
+    let _ = writeln!(out, "|---|{}", "---|".repeat(Track::ALL.len()));
+    for disturbed in [false, true] {
+        let _ = writeln!(
+            out,
+            "| **{}** |{}",
+            if disturbed {
+                format!("with the paper's disturbance (seed {seed})")
+            } else {
+                "no disturbance".into()
+            },
+            " |".repeat(Track::ALL.len())
+        );
+        for c in Ctrl::ALL {
+            let cells: Vec<String> = Track::ALL
+                .iter()
+                .map(|p| {
+                    let case = p.case(disturbed);
+                    let Some(o) = study.get(model, &case, c) else {
+                        return "–".into();
+                    };
+                    let m = &o.metrics;
+                    let rel = study
+                        .best_nmpc(&case)
+                        .map(|b| format!(" (× {})", ratio(m.rmse_position_settled / b)))
+                        .unwrap_or_default();
+                    let tube = if c.is_self_triggered() {
+                        format!(" ({} tube)", o.tube_triggers)
+                    } else {
+                        String::new()
+                    };
+                    let rmse = mm(m.rmse_position_settled);
+                    let rmse = if c == Ctrl::Apst06 {
+                        format!("**{rmse}**")
+                    } else {
+                        rmse
+                    };
+                    format!(
+                        "{rmse}{rel} · {}{tube} · {:.1} ms",
+                        m.solves,
+                        m.total_solve_time * 1e3
+                    )
+                })
+                .collect();
+            let label = if c == Ctrl::Apst06 {
+                format!("**★ {}**", c.label())
+            } else {
+                c.label().to_string()
+            };
+            let _ = writeln!(out, "| {label} `{}` | {} |", c.id(), cells.join(" | "));
+        }
+    }
+}
+
+fn table4(study: &Study, model: &str, case: &str, out: &mut String) {
+    let mpc = study.get(model, case, Ctrl::Mpc);
+    let _ = writeln!(
+        out,
+        "| controller | solves | tube triggers | fewer solves than MPC | total optimization time (ms) | ratio to MPC | mean horizon | settled RMSE (m) | paper (ms) | paper ratio |"
+    );
+    let _ = writeln!(out, "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
+    let rows = PAPER_TABLE4.iter().map(|(c, ms)| (*c, Some(*ms))).chain(
+        [
+            Ctrl::ApstRaw,
+            Ctrl::EsoApst,
+            Ctrl::MpcNoObserver,
+            Ctrl::NmpcNominal,
+            Ctrl::NmpcPlant,
+        ]
+        .map(|c| (c, None)),
+    );
+    for (c, paper_ms) in rows {
+        let Some(o) = study.get(model, case, c) else {
             continue;
         };
         let (paper_ms, paper_ratio) = match paper_ms {
@@ -356,9 +618,11 @@ fn table4(study: &Study, model: &str, case: &str, out: &mut String) {
         };
         let _ = writeln!(
             out,
-            "| {} | {} | {fewer} | {:.1} | {ratio} | {:.1} | {:.4} | {paper_ms} | {paper_ratio} |",
-            o.controller,
+            "| {} `{}` | {} | {} | {fewer} | {:.1} | {ratio} | {:.1} | {:.4} | {paper_ms} | {paper_ratio} |",
+            c.label(),
+            c.id(),
             m.solves,
+            tube_cell(c, o),
             m.total_solve_time * 1e3,
             m.mean_horizon,
             m.rmse_position_settled,
@@ -367,110 +631,174 @@ fn table4(study: &Study, model: &str, case: &str, out: &mut String) {
 }
 
 fn table5(study: &Study, model: &str, disturbed: bool, out: &mut String) {
-    let suffix = if disturbed { "-disturbed" } else { "" };
+    let cols = [Ctrl::MpcNoObserver, Ctrl::Apst06, Ctrl::EsoApst, Ctrl::Mpc];
     let _ = writeln!(
         out,
-        "| trajectory | MPC max \\|x_e\\| | MPC max \\|y_e\\| | ESO-APST max \\|x_e\\| | ESO-APST max \\|y_e\\| | offset-free max \\|x_e\\| | offset-free max \\|y_e\\| | paper MPC | paper ESO-APST |"
+        "| trajectory | {} | paper MPC | paper ESO-APST-MPC |",
+        cols.map(|c| format!("{} `{}`", c.legend(), c.id()))
+            .join(" | ")
     );
-    let _ = writeln!(out, "|---|---:|---:|---:|---:|---:|---:|---|---|");
-    for (case, p) in PAPER_TABLE5 {
-        let id = format!("{case}{suffix}");
-        let cell = |c: &str| {
-            study
-                .get(model, &id, c)
-                .map(|o| (o.metrics.max_abs_xe_settled, o.metrics.max_abs_ye_settled))
-                .map(|(x, y)| (format!("{x:.4}"), format!("{y:.4}")))
-                .unwrap_or(("–".into(), "–".into()))
+    let _ = writeln!(out, "|---|{}---|---|", "---:|".repeat(cols.len()));
+    for (path, p) in PAPER_TABLE5 {
+        let id = path.case(disturbed);
+        let cells: Vec<String> = cols
+            .iter()
+            .map(|c| {
+                study
+                    .get(model, &id, *c)
+                    .map(|o| {
+                        format!(
+                            "{:.4} / {:.4}",
+                            o.metrics.max_abs_xe_settled, o.metrics.max_abs_ye_settled
+                        )
+                    })
+                    .unwrap_or_else(|| "–".into())
+            })
+            .collect();
+        let (pm, pe) = match p {
+            Some(p) => (
+                format!("{:.4} / {:.4}", p[0], p[1]),
+                format!("{:.4} / {:.4}", p[2], p[3]),
+            ),
+            None => ("–".into(), "–".into()),
         };
-        let (a, b, c) = (cell("mpc"), cell("eso-apst"), cell("eso-apst-of"));
         let _ = writeln!(
             out,
-            "| {case} | {} | {} | {} | {} | {} | {} | {:.4} / {:.4} | {:.4} / {:.4} |",
-            a.0, a.1, b.0, b.1, c.0, c.1, p[0], p[1], p[2], p[3]
+            "| {} | {} | {pm} | {pe} |",
+            path.label(),
+            cells.join(" | ")
         );
     }
 }
 
 fn claims(study: &Study, model: &str, out: &mut String) {
-    let _ = writeln!(out, "| claim | case | measured | holds |");
+    let _ = writeln!(out, "| claim | cases | measured | holds |");
     let _ = writeln!(out, "|---|---|---|---|");
-    for case in [
-        "circle",
-        "double-lane-change",
-        "square",
-        "circle-disturbed",
-        "double-lane-change-disturbed",
-        "square-disturbed",
-    ] {
-        let Some(mpc) = study.get(model, case, "mpc") else {
-            continue;
-        };
-        for id in ["apst-0.3", "apst-0.6", "apst-0.9", "apst-raw-0.6"] {
-            let Some(o) = study.get(model, case, id) else {
+    for disturbed in [false, true] {
+        for c in Ctrl::APST {
+            let mut fewer = Vec::new();
+            let mut times = Vec::new();
+            let mut tubes = Vec::new();
+            for path in Track::ALL {
+                let case = path.case(disturbed);
+                let (Some(mpc), Some(o)) = (
+                    study.get(model, &case, Ctrl::Mpc),
+                    study.get(model, &case, c),
+                ) else {
+                    continue;
+                };
+                fewer.push(1.0 - o.metrics.solves as f64 / mpc.metrics.solves as f64);
+                times.push(o.metrics.total_solve_time / mpc.metrics.total_solve_time);
+                tubes.push(o.tube_triggers.to_string());
+            }
+            if fewer.is_empty() {
                 continue;
-            };
-            let fewer = 1.0 - o.metrics.solves as f64 / mpc.metrics.solves as f64;
-            let ratio = o.metrics.total_solve_time / mpc.metrics.total_solve_time;
+            }
             let _ = writeln!(
                 out,
-                "| {id}: ≥ 59.8 % fewer solves, time ≤ 1/10 | {case} | {:.1} % fewer, time × {ratio:.3} | {} / {} |",
-                100.0 * fewer,
-                if fewer >= 0.598 { "yes" } else { "no" },
-                if ratio <= 0.1 { "yes" } else { "no" }
+                "| `{}` vs `mpc`: ≥ 59.8 % fewer solves, time ≤ 1/10 | {}, {} | {} % fewer (tube triggers {}); time × {} | {} of {n} / {} of {n} |",
+                c.id(),
+                Track::ALL.map(|p| p.label()).join(" / "),
+                if disturbed {
+                    "disturbance"
+                } else {
+                    "no disturbance"
+                },
+                fewer
+                    .iter()
+                    .map(|f| format!("{:.1}", 100.0 * f))
+                    .collect::<Vec<_>>()
+                    .join(" / "),
+                tubes.join(" / "),
+                times
+                    .iter()
+                    .map(|t| format!("{t:.3}"))
+                    .collect::<Vec<_>>()
+                    .join(" / "),
+                fewer.iter().filter(|f| **f >= PAPER_FEWER_TRIGGERS).count(),
+                times.iter().filter(|t| **t <= 0.1).count(),
+                n = fewer.len(),
             );
         }
     }
-    for case in [
-        "circle-disturbed",
-        "double-lane-change-disturbed",
-        "square-disturbed",
-    ] {
-        let Some(mpc) = study.get(model, case, "mpc") else {
-            continue;
-        };
-        for id in ["eso-apst", "eso-apst-of"] {
-            let Some(o) = study.get(model, case, id) else {
+    for c in [Ctrl::Apst06, Ctrl::EsoApst] {
+        let mut changes = Vec::new();
+        for path in Track::ALL {
+            let case = path.case(true);
+            let (Some(base), Some(o)) = (
+                study.get(model, &case, Ctrl::MpcNoObserver),
+                study.get(model, &case, c),
+            ) else {
                 continue;
             };
             let (a, b) = (
                 o.metrics.rmse_position_settled,
-                mpc.metrics.rmse_position_settled,
+                base.metrics.rmse_position_settled,
             );
             let (am, bm) = (
                 o.metrics.max_position_error_settled,
-                mpc.metrics.max_position_error_settled,
+                base.metrics.max_position_error_settled,
             );
+            if Track::PAPER.contains(&path) {
+                changes.push(a / b - 1.0);
+            }
             let _ = writeln!(
                 out,
-                "| {id}: lower tracking error than MPC under the disturbance (paper −46 %) | {case} | RMSE {a:.4} vs {b:.4} m ({}); max {am:.4} vs {bm:.4} m ({}) | {} |",
+                "| `{}` vs `mpc-no-observer`: tracking error under the disturbance −46 % | {case} | RMSE {a:.4} vs {b:.4} m ({}); max {am:.4} vs {bm:.4} m ({}) | {} |",
+                c.id(),
                 pct(a, b),
                 pct(am, bm),
-                if a < b { "yes" } else { "no" }
+                holds_46(a / b - 1.0)
+            );
+        }
+        if changes.len() == Track::PAPER.len() {
+            let mean = changes.iter().sum::<f64>() / changes.len() as f64;
+            let _ = writeln!(
+                out,
+                "| `{}` vs `mpc-no-observer`: tracking error under the disturbance −46 % | mean over the paper's three | RMSE {:+.1} % | {} |",
+                c.id(),
+                100.0 * mean,
+                holds_46(mean)
             );
         }
     }
 }
 
-/// Every case: the learned periodic MPC of each model beside the two physics NMPCs.
+/// Whether a relative change of the tracking error is the paper's −46 % or better.
+fn holds_46(change: f64) -> &'static str {
+    if change <= -PAPER_ERROR_REDUCTION {
+        "yes"
+    } else if change < 0.0 {
+        "lower, by less"
+    } else {
+        "no"
+    }
+}
+
+/// Every case: the learned controllers of each model beside the two physics NMPCs.
 fn nmpc_table(study: &Study, models: &[String], case_ids: &[(String, String)], out: &mut String) {
-    let learned: Vec<String> = models.iter().map(|m| format!("MPC, model `{m}`")).collect();
+    let learned = [Ctrl::Apst06, Ctrl::Mpc];
+    let heads: Vec<String> = models
+        .iter()
+        .flat_map(|m| learned.map(|c| format!("{}, model `{m}`", c.legend())))
+        .collect();
     let _ = writeln!(
         out,
         "| case | {} | NMPC nominal | NMPC true parameters | NMPC nominal: solves / QPs / total ms / p50 ms | NMPC true: solves / QPs / total ms / p50 ms |",
-        learned.join(" | ")
+        heads.join(" | ")
     );
     let _ = writeln!(
         out,
         "|---|{}---:|---:|---:|---:|",
-        "---:|".repeat(models.len())
+        "---:|".repeat(heads.len())
     );
-    let rmse = |model: &str, case: &str, c: &str| {
+    let rmse = |model: &str, case: &str, c: Ctrl| {
         study
             .get(model, case, c)
             .map(|o| format!("{:.4}", o.metrics.rmse_position_settled))
             .unwrap_or_else(|| "–".into())
     };
-    let cost = |case: &str, c: &str| {
+    let cost = |case: &str, c: Ctrl| {
         study
             .get(PHYSICS, case, c)
             .map(|o| {
@@ -490,15 +818,18 @@ fn nmpc_table(study: &Study, models: &[String], case_ids: &[(String, String)], o
             .unwrap_or_else(|| "–".into())
     };
     for (case, label) in case_ids {
-        let cells: Vec<String> = models.iter().map(|m| rmse(m, case, "mpc")).collect();
+        let cells: Vec<String> = models
+            .iter()
+            .flat_map(|m| learned.map(|c| rmse(m, case, c)))
+            .collect();
         let _ = writeln!(
             out,
             "| {label} | {} | {} | {} | {} | {} |",
             cells.join(" | "),
-            rmse(PHYSICS, case, "nmpc-nominal"),
-            rmse(PHYSICS, case, "nmpc-plant"),
-            cost(case, "nmpc-nominal"),
-            cost(case, "nmpc-plant"),
+            rmse(PHYSICS, case, Ctrl::NmpcNominal),
+            rmse(PHYSICS, case, Ctrl::NmpcPlant),
+            cost(case, Ctrl::NmpcNominal),
+            cost(case, Ctrl::NmpcPlant),
         );
     }
 }
@@ -506,21 +837,22 @@ fn nmpc_table(study: &Study, models: &[String], case_ids: &[(String, String)], o
 fn all_runs(study: &Study, out: &mut String) {
     let _ = writeln!(
         out,
-        "| model | case | controller | solves | fallbacks | total ms | p50 ms | p99 ms | mean N | max \\|x_e\\| | max \\|y_e\\| | settled max \\|x_e\\| | settled max \\|y_e\\| | RMSE | settled RMSE |"
+        "| model | case | controller | solves | tube | fallbacks | total ms | p50 ms | p99 ms | mean N | max \\|x_e\\| | max \\|y_e\\| | settled max \\|x_e\\| | settled max \\|y_e\\| | RMSE | settled RMSE |"
     );
     let _ = writeln!(
         out,
-        "|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"
+        "|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"
     );
     for o in &study.outcomes {
         let m = &o.metrics;
         let _ = writeln!(
             out,
-            "| {} | {} | {} | {} | {} | {:.1} | {:.3} | {:.3} | {:.1} | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} |",
+            "| {} | {} | {} | {} | {} | {} | {:.1} | {:.3} | {:.3} | {:.1} | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} |",
             o.model,
             o.case_label,
-            o.controller,
+            o.controller.id(),
             m.solves,
+            tube_cell(o.controller, o),
             m.fallbacks,
             m.total_solve_time * 1e3,
             m.p50_solve_time * 1e3,
@@ -572,9 +904,21 @@ fn disturbance_panels(run: &ClosedLoopRun, ts: f64) -> Vec<Panel> {
         .collect()
 }
 
+/// The runs of `ctrls` on `case` (the learned ones with `model`), labelled for a legend.
+fn runs_of<'a>(
+    study: &'a Study,
+    model: &str,
+    case: &str,
+    ctrls: &[Ctrl],
+) -> Vec<(&'static str, &'a ClosedLoopRun)> {
+    ctrls
+        .iter()
+        .filter_map(|c| study.get(model, case, *c).map(|o| (c.legend(), &o.run)))
+        .collect()
+}
+
 fn figures(study: &Study, model: &str, dir: &Path, args: &PaperArgs) -> Result<Vec<String>> {
     let mut written = Vec::new();
-    let get = |case: &str, c: &str| study.get(model, case, c).map(|o| &o.run);
     let mpc_cfg = ControllerConfig::mpc();
     let steps = (args.duration / mpc_cfg.ts).round() as usize;
     let mut save = |name: &str, title: String, panels: &[Panel], grid, cell| -> Result<()> {
@@ -583,38 +927,48 @@ fn figures(study: &Study, model: &str, dir: &Path, args: &PaperArgs) -> Result<V
         written.push(path.file_name().unwrap().to_string_lossy().into_owned());
         Ok(())
     };
-    // Fig. 7: circle tracks, MPC vs APST-MPC
-    for (case, fig) in [
-        ("circle", "fig07-circle"),
-        ("double-lane-change", "fig08-lane-change"),
+    // Figs. 7 and 8: tracks, MPC vs APST-MPC, with the physics NMPC
+    for (path, fig) in [
+        (Track::Circle, "fig07-circle"),
+        (Track::DoubleLaneChange, "fig08-lane-change"),
     ] {
-        let reference =
-            reference_trajectory(&ReferenceConfig::by_name(case)?, &mpc_cfg, args.duration)?;
-        if let (Some(a), Some(b)) = (get(case, "mpc"), get(case, "apst-0.3")) {
-            let runs = [("MPC", a), ("APST-MPC ε = 0.3", b)];
-            save(
-                fig,
-                format!("{case}: MPC vs APST-MPC (model {model})"),
-                &[
-                    track_panel("track", &reference, steps, &runs),
-                    error_panel("position error", &runs),
-                ],
-                (1, 2),
-                (620, 480),
-            )?;
+        let reference = reference_trajectory(&path.reference()?, &mpc_cfg, args.duration)?;
+        let runs = runs_of(
+            study,
+            model,
+            &path.case(false),
+            &[
+                Ctrl::MpcNoObserver,
+                Ctrl::Mpc,
+                Ctrl::Apst06,
+                Ctrl::NmpcNominal,
+                Ctrl::NmpcPlant,
+            ],
+        );
+        if runs.is_empty() {
+            continue;
         }
+        save(
+            fig,
+            format!(
+                "{}: MPC vs APST-MPC and the physics NMPC (model {model})",
+                path.label()
+            ),
+            &[
+                track_panel("track", &reference, steps, &runs),
+                error_panel("position error", &runs),
+            ],
+            (1, 2),
+            (620, 480),
+        )?;
     }
-    // Fig. 11 and 13: trigger times and horizon; optimization times
-    let names = [
-        ("mpc", "MPC"),
-        ("apst-0.3", "ε = 0.3"),
-        ("apst-0.6", "ε = 0.6"),
-        ("apst-0.9", "ε = 0.9"),
-    ];
-    let runs: Vec<(&str, &ClosedLoopRun)> = names
-        .iter()
-        .filter_map(|(id, l)| get("circle", id).map(|r| (*l, r)))
-        .collect();
+    // Figs. 11 and 13: trigger times and horizon; optimization times
+    let runs = runs_of(
+        study,
+        model,
+        "circle",
+        &[Ctrl::Mpc, Ctrl::Apst03, Ctrl::Apst06, Ctrl::Apst09],
+    );
     save(
         "fig11-triggers",
         format!("circle: solves and horizon (model {model})"),
@@ -632,29 +986,28 @@ fn figures(study: &Study, model: &str, dir: &Path, args: &PaperArgs) -> Result<V
         (1, 1),
         (1000, 420),
     )?;
-    // Fig. 14/15: under the disturbance, APST vs ESO-APST
-    for (case, fig) in [
-        ("circle-disturbed", "fig14-circle-disturbed"),
-        (
-            "double-lane-change-disturbed",
-            "fig15-lane-change-disturbed",
-        ),
+    // Figs. 14 and 15: under the disturbance, the paper's baseline vs ours and the paper's
+    // ESO-APST-MPC, with the physics NMPC
+    for (path, fig) in [
+        (Track::Circle, "fig14-circle-disturbed"),
+        (Track::DoubleLaneChange, "fig15-lane-change-disturbed"),
     ] {
-        let base = case.trim_end_matches("-disturbed");
-        let reference =
-            reference_trajectory(&ReferenceConfig::by_name(base)?, &mpc_cfg, args.duration)?;
-        let runs: Vec<(&str, &ClosedLoopRun)> = [
-            ("mpc", "MPC"),
-            ("apst-0.6", "APST-MPC"),
-            ("eso-apst", "ESO-APST-MPC"),
-            ("eso-apst-of", "ESO offset-free"),
-        ]
-        .iter()
-        .filter_map(|(id, l)| get(case, id).map(|r| (*l, r)))
-        .collect();
+        let reference = reference_trajectory(&path.reference()?, &mpc_cfg, args.duration)?;
+        let runs = runs_of(
+            study,
+            model,
+            &path.case(true),
+            &[
+                Ctrl::MpcNoObserver,
+                Ctrl::Apst06,
+                Ctrl::EsoApst,
+                Ctrl::NmpcNominal,
+                Ctrl::NmpcPlant,
+            ],
+        );
         save(
             fig,
-            format!("{base} with the disturbance (model {model})"),
+            format!("{} with the disturbance (model {model})", path.label()),
             &[
                 track_panel("track", &reference, steps, &runs),
                 error_panel("position error", &runs),
@@ -663,12 +1016,12 @@ fn figures(study: &Study, model: &str, dir: &Path, args: &PaperArgs) -> Result<V
             (620, 480),
         )?;
     }
-    // Fig. 16: true vs estimated disturbance
-    if let Some(run) = get("circle-disturbed", "eso-apst") {
+    // Fig. 16: true vs estimated disturbance (the paper's form estimates it in the world frame)
+    if let Some(o) = study.get(model, "circle-disturbed", Ctrl::EsoApst) {
         save(
             "fig16-disturbance",
-            format!("circle: true disturbance vs ESO estimate (model {model})"),
-            &disturbance_panels(run, mpc_cfg.ts),
+            format!("circle: true disturbance vs ESO estimate, ESO-APST-MPC (model {model})"),
+            &disturbance_panels(&o.run, mpc_cfg.ts),
             (3, 1),
             (1000, 260),
         )?;
@@ -680,28 +1033,24 @@ fn model_figure(study: &Study, models: &[String], dir: &Path, args: &PaperArgs) 
     let mut panels = Vec::new();
     let cfg = ControllerConfig::mpc();
     let steps = (args.duration / cfg.ts).round() as usize;
+    let circle = Track::Circle.reference()?;
     for (case, reference) in [
-        ("circle-offset-0.3", ReferenceConfig::by_name("circle")?),
-        (
-            "circle-slow-0.4",
-            ReferenceConfig::Circle(Circle {
-                speed: 0.4,
-                ..Circle::default()
-            }),
-        ),
-        ("circle-disturbed", ReferenceConfig::by_name("circle")?),
+        (OFFSET, circle.clone()),
+        (SLOW, slow_circle()),
+        ("circle-disturbed", circle),
     ] {
         let traj = reference_trajectory(&reference, &cfg, args.duration)?;
-        let runs: Vec<(&str, &ClosedLoopRun)> = models
+        let mut runs: Vec<(&str, &ClosedLoopRun)> = models
             .iter()
-            .filter_map(|m| study.get(m, case, "mpc").map(|o| (m.as_str(), &o.run)))
+            .filter_map(|m| study.get(m, case, Ctrl::Mpc).map(|o| (m.as_str(), &o.run)))
             .collect();
+        runs.extend(runs_of(study, PHYSICS, case, &[Ctrl::NmpcNominal]));
         panels.push(track_panel(&format!("{case}, MPC"), &traj, steps, &runs));
     }
     let name = "models-mpc-tracks.png";
     plot::save(
         &dir.join(name),
-        "the two models under periodic MPC",
+        "the two models under periodic MPC (ours), and the physics NMPC",
         &panels,
         (1, 3),
         (520, 480),
@@ -720,18 +1069,17 @@ fn paper(args: &PaperArgs) -> Result<()> {
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("cannot create `{}`", args.out.display()))?;
     let ts = ControllerConfig::mpc().ts;
+    // ours first: the report leads with it
     let models: Vec<NamedModel> = vec![
-        resolve_model(Some(&args.paper_model), ts).context("the paper's model (--paper-model)")?,
         resolve_model(Some(&args.model), ts).context("our model (--model)")?,
+        resolve_model(Some(&args.paper_model), ts).context("the paper's model (--paper-model)")?,
     ];
-    let ctrls = controllers(args.eso_epsilon);
-    let nmpcs = nmpc_controllers();
-    let ids: Vec<&'static str> = ctrls.iter().map(|c| c.id).collect();
-    let cases = cases(args, &ids)?;
-    let sweep_runs = 2 * SWEEP_G_REF.len() * SWEEP_EPSILON.len();
+    let ours = models[0].name.clone();
+    let cases = cases(args)?;
+    let sweep_runs = SWEEP_PATHS.len() * SWEEP_G_REF.len() * SWEEP_EPSILON.len();
     let total: usize = (cases.iter().map(|c| c.controllers.len()).sum::<usize>() + sweep_runs)
         * models.len()
-        + cases.len() * nmpcs.len();
+        + cases.len() * Ctrl::NMPC.len();
     let bar = ProgressBar::new(total as u64);
     bar.set_style(
         ProgressStyle::with_template("{msg:>40} [{bar:30}] {pos}/{len} runs ({eta})")
@@ -740,20 +1088,20 @@ fn paper(args: &PaperArgs) -> Result<()> {
     let mut outcomes = Vec::with_capacity(total);
     for model in &models {
         for case in &cases {
-            for id in &case.controllers {
-                let ctrl = ctrls
-                    .iter()
-                    .find(|c| c.id == *id)
-                    .expect("known controller");
-                bar.set_message(format!("{} {} {}", model.name, case.id, ctrl.id));
-                let (_, run) = simulate(&case.scenario, &ctrl.config, &model.model)
-                    .with_context(|| format!("{} / {} / {}", model.name, case.id, ctrl.id))?;
+            for ctrl in &case.controllers {
+                let config = ctrl
+                    .config(args.eso_epsilon)
+                    .expect("a learned-model controller");
+                bar.set_message(format!("{} {} {}", model.name, case.id, ctrl.id()));
+                let (_, run) = simulate(&case.scenario, &config, &model.model)
+                    .with_context(|| format!("{} / {} / {}", model.name, case.id, ctrl.id()))?;
                 outcomes.push(Outcome {
                     model: model.name.clone(),
                     case: case.id.clone(),
                     case_label: case.label.clone(),
-                    controller: ctrl.id.into(),
+                    controller: *ctrl,
                     metrics: run.metrics,
+                    tube_triggers: tube_triggers(&run),
                     run,
                 });
                 bar.inc(1);
@@ -762,16 +1110,18 @@ fn paper(args: &PaperArgs) -> Result<()> {
     }
     // the physics baselines: no learned model, so once per case
     for case in &cases {
-        for n in &nmpcs {
-            bar.set_message(format!("{PHYSICS} {} {}", case.id, n.id));
-            let (_, run) = simulate_nmpc(&case.scenario, &n.config)
-                .with_context(|| format!("{PHYSICS} / {} / {}", case.id, n.id))?;
+        for n in Ctrl::NMPC {
+            let params = n.nmpc_params().expect("an NMPC");
+            bar.set_message(format!("{PHYSICS} {} {}", case.id, n.id()));
+            let (_, run) = simulate_nmpc(&case.scenario, &params.config())
+                .with_context(|| format!("{PHYSICS} / {} / {}", case.id, n.id()))?;
             outcomes.push(Outcome {
                 model: PHYSICS.into(),
                 case: case.id.clone(),
                 case_label: case.label.clone(),
-                controller: n.id.into(),
+                controller: n,
                 metrics: run.metrics,
+                tube_triggers: tube_triggers(&run),
                 run,
             });
             bar.inc(1);
@@ -779,10 +1129,11 @@ fn paper(args: &PaperArgs) -> Result<()> {
     }
     let mut sweep = Vec::new();
     for model in &models {
-        for case in cases
-            .iter()
-            .filter(|c| c.id == "circle" || c.id == "double-lane-change")
-        {
+        for path in SWEEP_PATHS {
+            let case = cases
+                .iter()
+                .find(|c| c.id == path.case(false))
+                .expect("the sweep's cases are in the study");
             for g_ref in SWEEP_G_REF {
                 for epsilon in SWEEP_EPSILON {
                     let mut config = ControllerConfig::apst(epsilon);
@@ -811,15 +1162,8 @@ fn paper(args: &PaperArgs) -> Result<()> {
     }
     figs.push(model_figure(&study, &names, &args.out, args)?);
 
-    let mut md = String::new();
-    let _ = writeln!(md, "# The paper's §5.2 on our plant\n");
-    let _ = writeln!(
-        md,
-        "Written by `kmpc experiment paper --model {} --paper-model {} --out {} --seed {} --duration {} --settle-time {} --eso-epsilon {}` (release build). \
-         Plant: the kinematic bicycle with the true parameters (ℓ = 0.55 m, ℓr = 0.30 m, K = 0.05), which the controller does not know; \
-         the robot starts at the origin unless noted, away from the reference (paper §5.2). \
-         Errors are in the world frame (the paper's x_e = X − X_r, y_e = Y − Y_r); \"settled\" ignores t < {} s (the initial transient). \
-         Optimization time = building the condensed problem + Clarabel, per solve, on this machine (wall clock).\n",
+    let command = format!(
+        "kmpc experiment paper --model {} --paper-model {} --out {} --seed {} --duration {} --settle-time {} --eso-epsilon {}",
         args.model,
         args.paper_model,
         args.out.display(),
@@ -827,6 +1171,34 @@ fn paper(args: &PaperArgs) -> Result<()> {
         args.duration,
         args.settle_time,
         args.eso_epsilon,
+    );
+    let mut md = String::new();
+    let _ = writeln!(md, "# The paper's §5.2 on our plant\n");
+    let _ = writeln!(
+        md,
+        "## Every controller on every reference (model `{ours}`)\n"
+    );
+    let _ = writeln!(
+        md,
+        "From the origin (the reference starts elsewhere, paper §5.2), {} s each, without and with \
+         the paper's disturbance; the learned-model controllers with model `{ours}`, the physics \
+         NMPCs on the bicycle itself. Each cell: **settled position RMSE (mm, t ≥ {} s)** (× the \
+         better of the two NMPCs' RMSE on that case) · solves (for the self-triggered \
+         controllers: how many of them the tube, the early trigger, called) · total \
+         optimization time (wall clock, this machine). ★ = the product's default controller \
+         (`ControllerConfig::apst(0.6)`, `kmpc run --controller apst`). `{command}` (release \
+         build).\n",
+        args.duration, args.settle_time
+    );
+    overview(&study, &ours, args.seed, &mut md);
+    let _ = writeln!(md, "\n## Setup\n");
+    let _ = writeln!(
+        md,
+        "Written by `{command}` (release build). \
+         Plant: the kinematic bicycle with the true parameters (ℓ = 0.55 m, ℓr = 0.30 m, K = 0.05), which the controller does not know; \
+         the robot starts at the origin unless noted, away from the reference (paper §5.2). \
+         Errors are in the world frame (the paper's x_e = X − X_r, y_e = Y − Y_r); \"settled\" ignores t < {} s (the initial transient). \
+         Optimization time = building the condensed problem + Clarabel, per solve, on this machine (wall clock).\n",
         args.settle_time
     );
     let _ = writeln!(md, "Models:\n");
@@ -834,48 +1206,72 @@ fn paper(args: &PaperArgs) -> Result<()> {
         let _ = writeln!(md, "- {} — `{}`", m.describe(), m.source);
     }
     let _ = writeln!(md, "\nControllers:\n");
-    for c in &ctrls {
-        let _ = writeln!(
-            md,
-            "- `{}` {}: {}",
-            c.id,
-            c.label,
-            describe_controller("", &c.config).trim()
-        );
+    for c in Ctrl::ALL {
+        if let Some(config) = c.config(args.eso_epsilon) {
+            let _ = writeln!(
+                md,
+                "- `{}` {}: {}",
+                c.id(),
+                c.label(),
+                describe_controller("", &config).trim()
+            );
+        } else if let Some(params) = c.nmpc_params() {
+            let _ = writeln!(
+                md,
+                "- `{}` {} (model `{PHYSICS}`, `kmpc run --controller nmpc --nmpc-params {}`): {}; \
+                 its reference is sampled for the bicycle it believes",
+                c.id(),
+                c.label(),
+                params.name(),
+                describe_nmpc("", &params.config())
+            );
+        }
     }
-    for n in &nmpcs {
-        let _ = writeln!(
-            md,
-            "- `{}` {} (model `{PHYSICS}`, `kmpc run --controller nmpc --nmpc-params {}`): {}; \
-             its reference is sampled for the bicycle it believes",
-            n.id,
-            n.label,
-            n.params.name(),
-            describe_nmpc("", &n.config)
-        );
-    }
+    let defaults = ControllerConfig::apst(0.6);
     for m in &names {
-        let _ = writeln!(md, "\n## Model `{m}`\n");
-        let _ = writeln!(md, "### Table 4: total optimization time, circle\n");
+        let whose = if *m == ours { "ours" } else { "the paper's" };
+        let _ = writeln!(md, "\n## Model `{m}` ({whose})\n");
+        let _ = writeln!(
+            md,
+            "### Table 4: total optimization time, circle\n\n\
+             Solves and time against `mpc` (the same controller, periodic); tube triggers = \
+             solves the early trigger called.\n"
+        );
         table4(&study, m, "circle", &mut md);
         let _ = writeln!(md, "\nDouble lane change:\n");
         table4(&study, m, "double-lane-change", &mut md);
         let _ = writeln!(
             md,
-            "\n### Table 5: maximum tracking errors after t = {} s (m)\n\nWith the disturbance:\n",
+            "\n### Table 5: maximum tracking errors after t = {} s (m)\n\n\
+             Each cell: max |x_e| / max |y_e|. The paper's MPC is `mpc-no-observer`, its \
+             ESO-APST-MPC `eso-apst`; ours carries the observer in `apst-0.6`.\n\n\
+             With the disturbance:\n",
             args.settle_time
         );
         table5(&study, m, true, &mut md);
         let _ = writeln!(md, "\nWithout it:\n");
         table5(&study, m, false, &mut md);
-        let _ = writeln!(md, "\n### The paper's claims\n");
+        let _ = writeln!(
+            md,
+            "\n### The paper's claims\n\n\
+             \"≥ 59.8 % fewer triggers\": APST-MPC against MPC (`mpc`, the same controller \
+             solving every step). \"−46 % tracking error\": ESO-APST-MPC against MPC without an \
+             observer under the disturbance — ours (`apst-0.6`, offset-free observer) and the \
+             paper's form (`eso-apst`); \"yes\" = at least 46 % lower.\n"
+        );
         claims(&study, m, &mut md);
         let _ = writeln!(
             md,
-            "\n### The self-trigger's normalization\n\nAPST-MPC (our safeguards: interval ≤ 10, tube 0.03 m, N ≥ 10, regrowth) \
-             with the rule `I ≤ ε Σ G_i / G_ref` at several `G_ref` (the default is {:.1e}, the stage cost of a 2 cm error under τ1 = 0.6; \
-             `G_ref = 1` is the paper's raw rule):\n",
-            apst_mpc::config::STAGE_COST_2CM
+            "\n### The self-trigger's normalization\n\nAPST-MPC (our safeguards: interval {}–{}, tube {} m, N ≥ {}, {:?} horizon) \
+             with the rule `I ≤ ε Σ G_i / G_ref` at several `G_ref` (the default is {:.1e}, the stage cost of a 0.5 mm error under τ1 = 0.6; \
+             {:.1e} is the first build's, of a 2 cm error; `G_ref = 1` is the paper's raw rule):\n",
+            defaults.trigger.min_interval,
+            defaults.trigger.max_interval,
+            defaults.trigger.tube,
+            defaults.adaptive_horizon.min,
+            defaults.adaptive_horizon.rule,
+            STAGE_COST_HALF_MM,
+            STAGE_COST_2CM,
         );
         sweep_table(&sweep, m, &mut md);
     }
@@ -890,13 +1286,8 @@ fn paper(args: &PaperArgs) -> Result<()> {
             .join(" | ")
     );
     let _ = writeln!(md, "|---|---|{}", "---:|".repeat(names.len()));
-    for case in [
-        "circle-on-reference",
-        "circle-offset-0.3",
-        "circle-slow-0.4",
-        "circle-disturbed",
-    ] {
-        for c in ["mpc", "apst-0.6", "eso-apst", "eso-apst-of"] {
+    for case in [ON_REFERENCE, OFFSET, SLOW, "circle-disturbed"] {
+        for c in Ctrl::SEPARATING {
             let cells: Vec<String> = names
                 .iter()
                 .map(|n| {
@@ -912,17 +1303,18 @@ fn paper(args: &PaperArgs) -> Result<()> {
                         .unwrap_or_else(|| "–".into())
                 })
                 .collect();
-            let _ = writeln!(md, "| {case} | {c} | {} |", cells.join(" | "));
+            let _ = writeln!(md, "| {case} | `{}` | {} |", c.id(), cells.join(" | "));
         }
     }
     let _ = writeln!(md, "\n## The physics NMPC baselines\n");
     let _ = writeln!(
         md,
-        "Settled position RMSE (m, t ≥ {} s) of the learned periodic MPC with each model beside \
-         the physics NMPC (SQP on the kinematic bicycle, the same Ts, horizon, box and weights) \
-         on the nominal bicycle and on the robot's true parameters (an oracle: SPEC §4a's \
-         tracking limit). Solves are the steps whose plan was used, QPs the Clarabel solves of \
-         the SQP iterations; optimization time = rollout, sensitivities, condensing and the QPs.\n",
+        "Settled position RMSE (m, t ≥ {} s) of the learned APST-MPC (the product default) and \
+         periodic MPC with each model beside the physics NMPC (SQP on the kinematic bicycle, the \
+         same Ts, horizon, box and weights) on the nominal bicycle and on the robot's true \
+         parameters (an oracle: SPEC §4a's tracking limit). Solves are the steps whose plan was \
+         used, QPs the Clarabel solves of the SQP iterations; optimization time = rollout, \
+         sensitivities, condensing and the QPs.\n",
         args.settle_time
     );
     let case_ids: Vec<(String, String)> = cases
@@ -938,12 +1330,17 @@ fn paper(args: &PaperArgs) -> Result<()> {
     all_runs(&study, &mut md);
     crate::atomic_file::write_atomic(&args.out.join("report.md"), md.as_bytes())?;
     let json = serde_json::json!({
+        "command": command,
         "seed": args.seed,
         "duration_s": args.duration,
         "settle_time_s": args.settle_time,
-        "models": models.iter().map(|m| serde_json::json!({"name": m.name, "source": m.source, "description": m.describe()})).collect::<Vec<_>>(),
-        "controllers": ctrls.iter().map(|c| serde_json::json!({"id": c.id, "label": c.label, "config": c.config})).collect::<Vec<_>>(),
-        "nmpc_controllers": nmpcs.iter().map(|n| serde_json::json!({"id": n.id, "label": n.label, "model": PHYSICS, "nmpc_params": n.params, "config": n.config})).collect::<Vec<_>>(),
+        "models": models.iter().enumerate().map(|(i, m)| serde_json::json!({"name": m.name, "role": if i == 0 { "ours" } else { "paper" }, "source": m.source, "description": m.describe()})).collect::<Vec<_>>(),
+        "product_default": Ctrl::Apst06,
+        "controllers": Ctrl::LEARNED.iter().map(|c| serde_json::json!({"id": c, "label": c.label(), "config": c.config(args.eso_epsilon)})).collect::<Vec<_>>(),
+        "nmpc_controllers": Ctrl::NMPC.iter().map(|c| {
+            let params = c.nmpc_params().expect("an NMPC");
+            serde_json::json!({"id": c, "label": c.label(), "model": PHYSICS, "nmpc_params": params, "config": params.config()})
+        }).collect::<Vec<_>>(),
         "runs": study.outcomes,
         "normalization_sweep": sweep,
     });

@@ -5,7 +5,7 @@ use crate::daemon::config::DaemonConfig;
 use crate::daemon::incident::IncidentKind;
 use crate::daemon::run::build_tracker;
 use crate::log::reader::{LogContents, Stamp};
-use crate::log::{CONFIG_ATTACHMENT, MODEL_ATTACHMENT};
+use crate::log::{BUILD_METADATA, BuildIdentity, CONFIG_ATTACHMENT, MODEL_ATTACHMENT};
 use anyhow::{Context, Result, bail};
 use apst_mpc::closed_loop::{Metrics, StepRecord, metrics};
 use clap::Args;
@@ -25,7 +25,11 @@ use std::path::{Path, PathBuf};
                   and their solve-time percentiles, and the faults. --verify rebuilds the \
                   controller from the configuration and model attached to the log, feeds it \
                   the logged states in order (with the logged controller resets) and checks \
-                  that every logged control command is reproduced bit for bit."
+                  that every logged control command is reproduced bit for bit; it first \
+                  compares the log's kmpcd version and controller fingerprint with this \
+                  program's, since a log written by another controller cannot reproduce bit \
+                  for bit.\n\nExit status: 0 (also for a log cut short), 1 on an error or a \
+                  failed --verify, 2 for a file that is not an MCAP log."
 )]
 pub struct ReplayArgs {
     /// The log file.
@@ -48,9 +52,150 @@ pub struct ReplayArgs {
     pub settle_time: f64,
 }
 
+/// Who wrote the log against who re-runs it: the first thing `--verify` says, since only the
+/// controller that wrote a log can reproduce its commands bit for bit.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct Provenance {
+    /// The log's kmpcd version: from its `kmpc.build` record, else its `kmpcd` metadata, else
+    /// its MCAP header's `library`; `None` when it records none.
+    pub log_version: Option<String>,
+    /// The log's build identity (logs before the `kmpc.build` record have none).
+    pub log_build: Option<String>,
+    /// The log's controller fingerprint (logs before the `kmpc.build` record have none).
+    pub log_controller: Option<String>,
+    /// This program's version.
+    pub version: String,
+    /// This program's build identity.
+    pub build: String,
+    /// This program's controller fingerprint.
+    pub controller: String,
+    /// Whether the versions are equal (`None`: the log records no version).
+    pub same_version: Option<bool>,
+    /// Whether the controllers are the same (`None`: the log records no fingerprint).
+    pub same_controller: Option<bool>,
+    /// All of it in a sentence.
+    pub notice: String,
+}
+
+/// Compares the log's writer with this program ([`Provenance`]).
+pub fn provenance(log: &LogContents) -> Provenance {
+    let here = BuildIdentity::current();
+    let recorded = log
+        .metadata
+        .get(BUILD_METADATA)
+        .and_then(BuildIdentity::from_metadata);
+    let log_version = recorded
+        .as_ref()
+        .map(|b| b.version.clone())
+        .or_else(|| {
+            log.metadata
+                .get("kmpcd")
+                .and_then(|m| m.get("version"))
+                .cloned()
+        })
+        .or_else(|| {
+            log.library
+                .as_deref()
+                .and_then(|l| l.strip_prefix("kmpcd "))
+                .map(str::to_string)
+        });
+    let same_version = log_version.as_ref().map(|v| *v == here.version);
+    let same_controller = recorded.as_ref().map(|b| b.controller == here.controller);
+    let writer = match &log_version {
+        Some(v) => format!("kmpcd {v}"),
+        None => "a program that recorded no kmpcd version".to_string(),
+    };
+    let this = format!("kmpc {} (controller {})", here.version, here.controller);
+    let notice = match (&recorded, same_controller) {
+        (Some(_), Some(true)) => format!(
+            "the log was written by {writer} with the same controller as this {this}{}: its \
+             commands should reproduce bit for bit",
+            if same_version == Some(false) {
+                " (another version)"
+            } else {
+                ""
+            }
+        ),
+        (Some(b), _) => {
+            let mut why = Vec::new();
+            if b.controller_defaults != here.controller_defaults {
+                why.push("its default configuration differs");
+            }
+            if b.controller_behaviour != here.controller_behaviour {
+                why.push("it computes differently");
+            }
+            format!(
+                "the log was written by {writer}{} with another controller (controller {}; \
+                 this is {this}{}): its commands are not expected to reproduce bit for bit",
+                if same_version == Some(true) {
+                    ", the same version as this one,"
+                } else {
+                    ""
+                },
+                b.controller,
+                if why.is_empty() {
+                    String::new()
+                } else {
+                    format!(", and {}", why.join(" and "))
+                }
+            )
+        }
+        (None, _) => format!(
+            "the log was written by {writer}, which recorded no controller fingerprint (this \
+             is {this}){}: probably an older controller, whose commands are not expected to \
+             reproduce bit for bit",
+            if same_version == Some(true) {
+                "; the version is the same, but before fingerprints the controller changed \
+                 within a version"
+            } else {
+                ""
+            }
+        ),
+    };
+    Provenance {
+        log_build: recorded.as_ref().map(|b| b.build.clone()),
+        log_controller: recorded.as_ref().map(|b| b.controller.clone()),
+        log_version,
+        version: here.version.clone(),
+        build: here.build.clone(),
+        controller: here.controller.clone(),
+        same_version,
+        same_controller,
+        notice,
+    }
+}
+
+/// What mismatches mean, given who wrote the log.
+fn explain_mismatches(p: &Provenance) -> String {
+    match (p.same_controller, p.same_version) {
+        (Some(true), _) => format!(
+            "the log was written by the same controller (kmpcd {}, controller {}): the \
+             mismatches are not explained by a controller change; the controller is not \
+             deterministic here, or the machine rounds differently",
+            p.log_version.as_deref().unwrap_or("?"),
+            p.controller
+        ),
+        (Some(false), _) => "the log was written by another controller: the mismatches are \
+                             expected; re-record the run with this kmpcd to verify it"
+            .to_string(),
+        (None, Some(true)) => format!(
+            "the versions are equal ({}), but the log records no controller fingerprint: the \
+             mismatches are likely a controller change within that version; re-record the run \
+             with this kmpcd to verify it",
+            p.version
+        ),
+        (None, _) => "the log was written by an older kmpcd (no controller fingerprint): the \
+                      mismatches are likely its older controller; re-record the run with this \
+                      kmpcd to verify it"
+            .to_string(),
+    }
+}
+
 /// The result of `--verify`.
 #[derive(Debug, Clone, Default, Serialize)]
 pub struct Verification {
+    /// Who wrote the log against this program; said before the mismatches.
+    pub provenance: Provenance,
     /// Control commands compared.
     pub commands_checked: usize,
     /// Controller steps whose report was compared (timing fields excluded).
@@ -63,6 +208,8 @@ pub struct Verification {
     pub resets: usize,
     /// True when every control command and step report was reproduced.
     pub passed: bool,
+    /// With mismatches: what they mean given [`Verification::provenance`].
+    pub explanation: Option<String>,
 }
 
 /// The summary of a log.
@@ -201,7 +348,10 @@ pub fn verify(log: &LogContents) -> Result<Verification> {
     items.extend(log.steps.iter().map(|(t, s)| (*t, Item::Step(s))));
     items.sort_by_key(|(t, _)| t.seq);
 
-    let mut v = Verification::default();
+    let mut v = Verification {
+        provenance: provenance(log),
+        ..Verification::default()
+    };
     let note = |v: &mut Verification, what: String| {
         v.mismatches += 1;
         if v.first_mismatches.len() < 5 {
@@ -278,6 +428,9 @@ pub fn verify(log: &LogContents) -> Result<Verification> {
         }
     }
     v.passed = v.mismatches == 0 && v.commands_checked > 0;
+    if v.mismatches > 0 {
+        v.explanation = Some(explain_mismatches(&v.provenance));
+    }
     Ok(v)
 }
 
@@ -468,6 +621,7 @@ fn print_summary(s: &ReplaySummary) {
         None => println!("log drops  unknown"),
     }
     if let Some(v) = &s.verification {
+        println!("written by {}", v.provenance.notice);
         println!(
             "verify     {}: {} commands and {} steps re-run ({} resets), {} mismatches",
             if v.passed { "PASSED" } else { "FAILED" },
@@ -479,12 +633,23 @@ fn print_summary(s: &ReplaySummary) {
         for m in &v.first_mismatches {
             println!("           {m}");
         }
+        if let Some(e) = &v.explanation {
+            println!("           {e}");
+        }
     }
 }
 
 /// Runs `kmpc replay`.
 pub fn run(args: &ReplayArgs) -> Result<()> {
     let log = crate::log::read(&args.log)?;
+    if let Some(lib) = &log.library
+        && !lib.starts_with("kmpcd")
+    {
+        eprintln!(
+            "warning: {}: an MCAP file written by `{lib}`, not by kmpcd",
+            args.log.display()
+        );
+    }
     if let Some(t) = &log.truncated {
         eprintln!(
             "warning: {}: the log is truncated ({t}); read up to its last complete chunk",
@@ -513,9 +678,11 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
         && !v.passed
     {
         bail!(
-            "verification failed: {} mismatches in {} commands",
+            "verification failed: {} mismatches in {} commands ({}); {}",
             v.mismatches,
-            v.commands_checked
+            v.commands_checked,
+            v.provenance.notice,
+            v.explanation.as_deref().unwrap_or("no control command was logged")
         );
     }
     Ok(())

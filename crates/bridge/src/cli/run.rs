@@ -22,16 +22,22 @@ use sim::{
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-/// The controller presets of the paper's §5.2.
+/// The controller presets: ours, the paper's baselines, and the physics NMPC.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, Serialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum ControllerKind {
-    /// Periodic MPC: a solve every step at N = 25 (the paper's baseline).
+    /// Periodic MPC: a solve every step at N = 25, with the offset-free observer (ours).
     Mpc,
-    /// APST-MPC: self-triggered (eq. 37), adaptive horizon (eqs. 38–39).
+    /// APST-MPC: self-triggered (eq. 37), adaptive horizon (eqs. 38–39), with the offset-free
+    /// observer and feedback between triggers (ours; the default).
     Apst,
-    /// ESO-APST-MPC: APST-MPC with the extended state observer (input compensation, eq. 41).
+    /// ESO-APST-MPC in the paper's form: APST-MPC with the observer's input compensation
+    /// (eq. 41).
     EsoApst,
+    /// Periodic MPC without the observer: the paper's baseline "MPC".
+    MpcNoObserver,
+    /// APST-MPC without the observer.
+    ApstNoObserver,
     /// The physics NMPC baseline (`apst_mpc::nmpc`): SQP on the kinematic bicycle itself, no
     /// learned model; the nominal bicycle unless `--nmpc-params plant`.
     Nmpc,
@@ -47,6 +53,8 @@ impl ControllerKind {
             ControllerKind::Mpc => Some(ControllerConfig::mpc()),
             ControllerKind::Apst => Some(ControllerConfig::apst(eps)),
             ControllerKind::EsoApst => Some(ControllerConfig::eso_apst(eps)),
+            ControllerKind::MpcNoObserver => Some(ControllerConfig::mpc_without_observer()),
+            ControllerKind::ApstNoObserver => Some(ControllerConfig::apst_without_observer(eps)),
             ControllerKind::Nmpc => None,
         }
     }
@@ -57,6 +65,8 @@ impl ControllerKind {
             ControllerKind::Mpc => "mpc",
             ControllerKind::Apst => "apst",
             ControllerKind::EsoApst => "eso-apst",
+            ControllerKind::MpcNoObserver => "mpc-no-observer",
+            ControllerKind::ApstNoObserver => "apst-no-observer",
             ControllerKind::Nmpc => "nmpc",
         }
     }
@@ -107,6 +117,11 @@ impl NmpcParams {
                   reference, as in the paper's §5.2) and follows the reference with the chosen \
                   controller and lifted model; prints the tracking errors (world frame, the \
                   paper's x_e = X − X_r, y_e = Y − Y_r), the solves and the optimization times.\n\n\
+                  The learned-model controllers (mpc, apst) weigh the robot's input [v, δ] and its \
+                  rate, take their feed-forward and steady heading from the model, estimate the \
+                  model's mismatch and the disturbance with the observer (offset-free prediction, \
+                  body frame) and, between triggers, follow the plan with LQR feedback \
+                  (docs/results.md, \"Tracking\").\n\n\
                   Models: --model default | paper-linear | analytic | PATH. The built-in names \
                   resolve to NAME.safetensors in the model directory: $KMPC_MODEL_DIR if set, \
                   else the first `models/` directory holding default.safetensors among the \
@@ -135,8 +150,10 @@ pub struct RunArgs {
     /// circle, double-lane-change, square, figure-eight, or csv:PATH (rows t,X,Y).
     #[arg(long)]
     pub reference: String,
-    /// mpc (periodic), apst (self-triggered), eso-apst (self-triggered with the ESO), or nmpc
-    /// (the physics NMPC baseline, no learned model).
+    /// apst (self-triggered, the default), mpc (periodic), both with the offset-free observer;
+    /// eso-apst (the paper's input compensation, eq. 41); mpc-no-observer and
+    /// apst-no-observer (without the observer: the paper's baselines); or nmpc (the physics
+    /// NMPC baseline, no learned model).
     #[arg(long, value_enum, default_value = "apst")]
     pub controller: ControllerKind,
     /// With --controller nmpc: the bicycle it believes, nominal or plant (the simulated robot's

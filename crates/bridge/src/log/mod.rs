@@ -6,9 +6,9 @@ pub mod record;
 pub mod schemas;
 pub mod writer;
 
-pub use reader::{LogContents, read};
+pub use reader::{LogContents, NotAnMcapLog, is_not_an_mcap_log, read};
 pub use record::LogRecord;
-pub use writer::{LogHeader, LogStats, LogWriter};
+pub use writer::{BUILD_METADATA, BuildIdentity, LogHeader, LogStats, LogWriter};
 
 /// Attachment name of the configuration file.
 pub const CONFIG_ATTACHMENT: &str = "kmpcd.toml";

@@ -1,6 +1,8 @@
 //! Reading a kmpcd log back, including one cut short by a crash: records are read in file
 //! order up to the first one that is incomplete or damaged (a chunk being written when the
-//! process died), and the reader says so in [`LogContents::truncated`].
+//! process died), and the reader says so in [`LogContents::truncated`]. A file that does not
+//! begin with MCAP's magic bytes is not a log at all: [`read`] refuses it with a
+//! [`NotAnMcapLog`] error (the command line exits with status 2 for it).
 use super::record::{
     LoggedState, LoggedStep, parse_command, parse_incident, parse_reference, parse_state,
     parse_step,
@@ -10,6 +12,7 @@ use crate::bus::messages::{Command, ReferencePoint};
 use crate::daemon::incident::Incident;
 use anyhow::{Context, Result};
 use mcap::read::{ChunkFlattener, Options};
+use mcap::MAGIC;
 use mcap::records::Record;
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -53,6 +56,59 @@ pub struct LogContents {
     pub parse_errors: Vec<String>,
     /// The last `/log/stats` message: `(records, dropped)`.
     pub last_stats: Option<(u64, u64)>,
+    /// The MCAP header's `library` (kmpcd writes `kmpcd <version>`); `None` when the file is
+    /// cut before its header record.
+    pub library: Option<String>,
+}
+
+/// The error of a file that is not an MCAP log (no MCAP magic at its start: random bytes, a
+/// model file, an empty file). A real log cut short is not this error: it reads up to its last
+/// complete chunk. Find it in an error's chain to tell bad input from other failures.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct NotAnMcapLog {
+    /// The file's length in bytes.
+    pub len: usize,
+    /// Its first bytes (at most 8).
+    pub head: Vec<u8>,
+}
+
+impl NotAnMcapLog {
+    fn of(bytes: &[u8]) -> Self {
+        Self {
+            len: bytes.len(),
+            head: bytes[..bytes.len().min(MAGIC.len())].to_vec(),
+        }
+    }
+}
+
+impl std::fmt::Display for NotAnMcapLog {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        if self.len == 0 {
+            write!(f, "not an MCAP log: the file is empty")
+        } else if self.len < MAGIC.len() && MAGIC.starts_with(&self.head) {
+            write!(
+                f,
+                "not an MCAP log: the file is {} bytes, shorter than MCAP's {}-byte magic",
+                self.len,
+                MAGIC.len()
+            )
+        } else {
+            let hex: Vec<String> = self.head.iter().map(|b| format!("{b:02x}")).collect();
+            write!(
+                f,
+                "not an MCAP log: the file ({} bytes) begins with {} instead of MCAP's magic 89 4d 43 41 50 30 0d 0a",
+                self.len,
+                hex.join(" ")
+            )
+        }
+    }
+}
+
+impl std::error::Error for NotAnMcapLog {}
+
+/// True when `e`, or an error in its chain, is a [`NotAnMcapLog`].
+pub fn is_not_an_mcap_log(e: &anyhow::Error) -> bool {
+    e.chain().any(|c| c.is::<NotAnMcapLog>())
 }
 
 impl LogContents {
@@ -78,8 +134,12 @@ pub fn read(path: &Path) -> Result<LogContents> {
     read_bytes(&bytes).with_context(|| format!("cannot read the log `{}`", path.display()))
 }
 
-/// Reads a log from memory.
+/// Reads a log from memory; bytes without MCAP's magic at the start are a [`NotAnMcapLog`]
+/// error, a log cut anywhere after it reads up to its last complete chunk.
 pub fn read_bytes(bytes: &[u8]) -> Result<LogContents> {
+    if !bytes.starts_with(MAGIC) {
+        return Err(NotAnMcapLog::of(bytes).into());
+    }
     let mut out = LogContents::default();
     let mut topics: BTreeMap<u16, String> = BTreeMap::new();
     let mut schema_names: BTreeMap<u16, String> = BTreeMap::new();
@@ -98,6 +158,7 @@ pub fn read_bytes(bytes: &[u8]) -> Result<LogContents> {
             }
         };
         match record {
+            Record::Header(h) => out.library = Some(h.library),
             Record::Schema { header, .. } => {
                 schema_names.insert(header.id, header.name.clone());
             }
