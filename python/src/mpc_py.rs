@@ -24,7 +24,8 @@ fn mpc_err(e: apst_mpc::MpcError) -> PyErr {
 }
 
 /// A configuration: `None` (periodic MPC), a preset name (`"mpc"`, `"apst:EPS"`,
-/// `"eso-apst:EPS"`, `"paper:EPS"`), a dict or TOML text of `ControllerConfig`.
+/// `"eso-apst:EPS"`, `"mpc-no-observer"`, `"apst-no-observer:EPS"`, `"paper:EPS"`), a dict or
+/// TOML text of `ControllerConfig`.
 fn controller_config(obj: Option<&Bound<'_, PyAny>>) -> PyResult<ControllerConfig> {
     if let Some(o) = obj.filter(|o| !o.is_none())
         && let Ok(text) = o.extract::<String>()
@@ -46,9 +47,11 @@ fn controller_config(obj: Option<&Bound<'_, PyAny>>) -> PyResult<ControllerConfi
             "mpc" => Ok(ControllerConfig::mpc()),
             "apst" => Ok(ControllerConfig::apst(eps)),
             "eso-apst" => Ok(ControllerConfig::eso_apst(eps)),
+            "mpc-no-observer" => Ok(ControllerConfig::mpc_without_observer()),
+            "apst-no-observer" => Ok(ControllerConfig::apst_without_observer(eps)),
             "paper" => Ok(ControllerConfig::paper(eps)),
             other => Err(PyValueError::new_err(format!(
-                "argument `config`: unknown preset `{other}` (allowed: mpc, apst:EPS, eso-apst:EPS, paper:EPS, or a dict / TOML text)"
+                "argument `config`: unknown preset `{other}` (allowed: mpc, apst:EPS, eso-apst:EPS, mpc-no-observer, apst-no-observer:EPS, paper:EPS, or a dict / TOML text)"
             ))),
         };
     }

@@ -399,7 +399,9 @@ pub struct ControllerConfig {
 }
 
 impl Default for ControllerConfig {
-    /// The periodic MPC of the paper's §5.2: `Ts = 0.05 s`, `N0 = 25`.
+    /// Ours: the periodic MPC at the paper's `Ts = 0.05 s`, `N0 = 25`, with the cost in the robot's
+    /// units and a rate term, the model's targets, the offset-free observer in the body frame
+    /// and feedback between triggers (docs/design.md).
     fn default() -> Self {
         Self {
             ts: 0.05,
@@ -423,7 +425,7 @@ impl Default for ControllerConfig {
 }
 
 impl ControllerConfig {
-    /// The baseline: a solve every step at `N0 = 25`.
+    /// Periodic MPC (ours): a solve every step at `N0 = 25` ([`ControllerConfig::default`]).
     pub fn mpc() -> Self {
         Self::default()
     }

@@ -12,8 +12,18 @@
 //! * [`trigger`]: the self-trigger of eq. 37 and the horizon update of eqs. 38–39.
 //! * [`controller`]: the [`Controller`] (periodic MPC, APST-MPC, either with the ESO), one
 //!   [`Controller::step`] per sample with a [`StepReport`].
-//! * [`closed_loop`]: a run on the simulated plant with the metrics of Tables 4 and 5.
+//! * [`input_cost`]: the input terms of eq. 32 in the robot's units (`u − u_r` and its rate),
+//!   expanded through the inverse input map.
+//! * [`targets`]: the feed-forward and the steady heading from the model itself, with the
+//!   observer's disturbance (the steady-state target of offset-free tracking).
+//! * [`feedback`]: time-varying LQR gains along the plan, applied between triggers.
+//! * [`closed_loop`]: a run on the simulated plant with the metrics of Tables 4 and 5, for any
+//!   [`TrackingController`].
+//! * [`nmpc`]: the physics baseline, a nonlinear MPC on the kinematic bicycle (SQP over the same
+//!   condensed QP).
 //! * [`analytic`]: an analytic bilinear lifted model for tests and benchmarks.
+//!
+//! docs/design.md states the formulation, docs/results.md what it measures.
 //!
 //! The configuration is [`ControllerConfig`] (TOML).
 #![warn(missing_docs)]

@@ -3,6 +3,8 @@
 //! analytic bilinear model of the *nominal* bicycle (ℓ = 0.50 m, ℓr = 0.25 m, K = 0, Euler
 //! steps), the plant the simulated robot with its true parameters (ℓ = 0.55 m, ℓr = 0.30 m,
 //! K = 0.05, RK4): a mismatch of wheelbase, slip and understeer.
+// stage loops mirror eq. 32
+#![allow(clippy::needless_range_loop)]
 use apst_mpc::analytic::kinematic_bilinear;
 use apst_mpc::{
     ClosedLoopRun, Controller, ControllerConfig, Feedback, Feedforward, InputSpace, RunConfig,
@@ -24,7 +26,12 @@ fn reference(name: &str, duration: f64) -> ReferenceTrajectory {
         .unwrap()
         .build()
         .unwrap()
-        .sample(TS, duration, &BicycleParams::nominal(), &InputLimits::default())
+        .sample(
+            TS,
+            duration,
+            &BicycleParams::nominal(),
+            &InputLimits::default(),
+        )
         .unwrap()
 }
 
@@ -41,7 +48,10 @@ fn run(
 ) -> ClosedLoopRun {
     let mut c = Controller::new(config, model()).unwrap();
     let steps = (duration / TS).round() as usize;
-    assert!(reference.len() > steps + 26, "the reference ends within the horizon");
+    assert!(
+        reference.len() > steps + 26,
+        "the reference ends within the horizon"
+    );
     run_closed_loop(
         &true_plant(),
         reference,
@@ -78,7 +88,12 @@ fn offset_free_tracking_leaves_no_steady_error_on_a_circle_despite_mismatch() {
         assert!(steady < 1e-3, "{name}: steady-state error {steady} m");
     }
     // without the observer the mismatch leaves centimetres: the test can fail
-    let open = run(ControllerConfig::mpc_without_observer(), &circle, start, 40.0);
+    let open = run(
+        ControllerConfig::mpc_without_observer(),
+        &circle,
+        start,
+        40.0,
+    );
     let steady = max_error_after(&open, 30.0);
     assert!(steady > 5e-3, "without the observer: {steady} m");
 }
@@ -133,12 +148,18 @@ fn the_input_cost_is_the_papers_cost_in_the_robots_units() {
     let cost = report.cost.unwrap();
     assert!((cost - paper).abs() < 1e-9 * paper, "{cost} vs {paper}");
     // the first build's cost on w − w_r is another number on the same plan
-    assert!((model_units - paper).abs() > 1e-3 * paper, "{model_units} vs {paper}");
+    assert!(
+        (model_units - paper).abs() > 1e-3 * paper,
+        "{model_units} vs {paper}"
+    );
     // and with the cost in model units the controller reports that one
     let mut model_config = config.clone();
     model_config.weights.input_space = InputSpace::Model;
-    let mut m = Controller::new(model_config, kinematic_bilinear(5, TS, &BicycleParams::nominal()))
-        .unwrap();
+    let mut m = Controller::new(
+        model_config,
+        kinematic_bilinear(5, TS, &BicycleParams::nominal()),
+    )
+    .unwrap();
     assert!(m.step(0, &x, &window).unwrap().solved);
 }
 
@@ -155,10 +176,18 @@ fn feedback_between_triggers_lowers_the_error_at_an_unchanged_solve_count() {
         let b = run(without, &r, [0.0; 3], 20.0);
         assert_eq!(a.metrics.solves, b.metrics.solves, "{name}");
         assert!(
-            a.records.iter().all(|s| s.report.trigger != TriggerReason::Tube),
+            a.records
+                .iter()
+                .all(|s| s.report.trigger != TriggerReason::Tube),
             "{name}: no tube without a tube"
         );
-        let (ea, eb) = (a.metrics.rmse_position_settled, b.metrics.rmse_position_settled);
-        assert!(ea < 0.8 * eb, "{name}: with feedback {ea} m, open loop {eb} m");
+        let (ea, eb) = (
+            a.metrics.rmse_position_settled,
+            b.metrics.rmse_position_settled,
+        );
+        assert!(
+            ea < 0.8 * eb,
+            "{name}: with feedback {ea} m, open loop {eb} m"
+        );
     }
 }

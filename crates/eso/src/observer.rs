@@ -407,4 +407,50 @@ mod tests {
         assert_eq!(phi.iter().filter(|v| **v != 0.0).count(), 12);
         assert!((eso.spectral_radius() - 0.7).abs() < 1e-7);
     }
+
+    /// A robot turning at a constant rate with a disturbance fixed in its own frame (a model
+    /// mismatch on a turn): the body-frame observer estimates it without bias, the world-frame
+    /// one lags behind the rotating vector.
+    #[test]
+    fn a_body_fixed_disturbance_on_a_turn_is_estimated_without_bias_in_the_body_frame() {
+        let d_body = Vector3::new(0.004, -0.002, 0.001);
+        let rate = 0.03; // rad per step
+        let estimate = |frame| {
+            let mut eso = Eso::new(&EsoConfig {
+                frame,
+                ..EsoConfig::default()
+            })
+            .unwrap();
+            let mut y: Vector3<f64> = Vector3::zeros();
+            let mut worst: f64 = 0.0;
+            for k in 0..600 {
+                let (s, c) = y[2].sin_cos();
+                let d = Vector3::new(
+                    c * d_body[0] - s * d_body[1],
+                    s * d_body[0] + c * d_body[1],
+                    d_body[2],
+                );
+                // the model's prediction: straight on at 5 cm per step, turning at `rate`
+                let nominal = y + Vector3::new(0.05 * c, 0.05 * s, rate);
+                assert!(eso.update(&y, &nominal).is_accepted());
+                y = nominal + d;
+                if k > 300 {
+                    worst = worst.max((eso.disturbance_at(y[2]) - d_next(&y, &d_body)).norm());
+                }
+            }
+            worst
+        };
+        fn d_next(y: &Vector3<f64>, d_body: &Vector3<f64>) -> Vector3<f64> {
+            let (s, c) = y[2].sin_cos();
+            Vector3::new(
+                c * d_body[0] - s * d_body[1],
+                s * d_body[0] + c * d_body[1],
+                d_body[2],
+            )
+        }
+        let body = estimate(DisturbanceFrame::Body);
+        let world = estimate(DisturbanceFrame::World);
+        assert!(body < 1e-12, "body frame: {body}");
+        assert!(world > 1e-5, "world frame: {world}");
+    }
 }
