@@ -7,6 +7,11 @@ paper's (SPEC §5). Standard library only.
 Reads RESULTS_DIR/table3/table3.json (`kmpc model eval --json`), RESULTS_DIR/experiment/
 (`kmpc experiment paper`: report.md, results.json, figures) and RESULTS_DIR/bus/ (run.json from
 `kmpc run --json`, replay.json from `kmpc replay --json --verify`, the daemon's summary).
+
+REPORT.md opens with the experiment's first table (every controller on every reference, the
+product's default first), then the closed loop with our model (Tables 4-5, the paper's claims),
+the physics NMPC baselines, the paper's model, Table 3, the bus run, and the study's setup,
+figures and every run.
 """
 import json
 import pathlib
@@ -66,18 +71,40 @@ def table3(results, out):
     out.append("")
 
 
-def experiment(results, out):
-    d = results / "experiment"
-    md = d / "report.md"
+def experiment_sections(results):
+    """The sections (`## ` headings) of the experiment's report.md as (heading, body) pairs, its
+    figure links pointed at their directory; None when the experiment was not run."""
+    md = results / "experiment" / "report.md"
     if not md.exists():
-        out.append("The closed-loop experiments were not run.\n")
-        return
-    text = md.read_text()
-    # nest its headings under ours and point its figures at their directory
-    text = re.sub(r"^(#+)", lambda m: "#" + m.group(1), text, flags=re.M)
-    text = re.sub(r"\]\((?!https?:)([^)]+\.png)\)", r"](experiment/\1)", text)
-    out.append(text.strip() + "\n")
+        return None
+    text = re.sub(r"\]\((?!https?:)([^)]+\.png)\)", r"](experiment/\1)", md.read_text())
+    sections = []
+    for chunk in re.split(r"^## ", text, flags=re.M)[1:]:
+        heading, _, body = chunk.partition("\n")
+        sections.append((heading.strip(), body.strip()))
+    return sections
 
+
+def take(sections, prefix):
+    """Removes and returns the first section whose heading starts with `prefix`."""
+    for i, (heading, body) in enumerate(sections):
+        if heading.startswith(prefix):
+            del sections[i]
+            return heading, body
+    return None
+
+
+def model_roles(results):
+    """The names of our model and the paper's, from results.json."""
+    path = results / "experiment" / "results.json"
+    ours, paper = None, None
+    if path.exists():
+        for m in load(path).get("models", []):
+            if m.get("role") == "ours":
+                ours = m["name"]
+            elif m.get("role") == "paper":
+                paper = m["name"]
+    return ours, paper
 
 def bus(results, out):
     d = results / "bus"
@@ -126,21 +153,53 @@ def main():
         sys.exit(__doc__)
     results = pathlib.Path(sys.argv[1])
     quick = "--quick" in sys.argv
-    out = ["# koopman-mpc: the paper's results on our plant", ""]
+    out = ["# koopman-mpc: tracking on our plant, and the paper's results", ""]
     if quick:
         out.append("**Quick run** (`--quick`): small data set and short runs; the numbers exercise every stage but are not the ones in docs/results.md.\n")
-    out.append(
-        "Made by `scripts/run-all.sh`. The paper: Tang et al., deep Koopman + ESO + APST-MPC "
-        "(Tables 3–5). Our plant is the kinematic bicycle with slip and understeer of SPEC §1; "
-        "where the paper's claims do not hold on it, the numbers below say so. docs/results.md "
-        "explains each table.\n"
+    intro = (
+        "Made by `scripts/run-all.sh`. The product's default controller is APST-MPC at ε = 0.6 "
+        "(`kmpc run --controller apst`: self-triggered, the offset-free observer in the body frame, "
+        "the cost in the robot's units, model-consistent targets, LQR feedback between triggers), "
+        "with the built-in bilinear EDMD model; the first table compares it with every other "
+        "controller of the study and with a physics NMPC on the bicycle itself. After it come the "
+        "paper's tables: Tang et al., deep Koopman + ESO + APST-MPC (Tables 3–5), first with our "
+        "model, then with the paper's input-linear one. Our plant is the kinematic bicycle with "
+        "slip and understeer of SPEC §1; where the paper's claims do not hold on it, the numbers "
+        "below say so. docs/results.md explains each table.\n"
     )
+    sections = experiment_sections(results)
+    ours, paper = model_roles(results)
+
+    def emit(section, heading=None):
+        if section is None:
+            return
+        h, body = section
+        out.append(f"## {heading or h}\n")
+        out.append(body + "\n")
+
+    if sections is None:
+        out.append("## Closed loop (`kmpc experiment paper`)\n")
+        out.append("The closed-loop experiments were not run.\n")
+        out.append(intro)
+    else:
+        emit(take(sections, "Every controller"))
+        out.append("## About this report\n")
+        out.append(intro)
+        ours_section = take(sections, f"Model `{ours}`") if ours else None
+        emit(ours_section, f"Closed loop with our model `{ours}`: Tables 4–5 and the paper's claims")
+        emit(take(sections, "The physics NMPC"))
+        paper_section = take(sections, f"Model `{paper}`") if paper else None
+        emit(paper_section, f"The paper's model `{paper}` in the same closed loops")
+        emit(take(sections, "Cases that separate"))
     out.append("## Table 3: model accuracy\n")
     table3(results, out)
-    out.append("## Tables 4–5: closed loop (`kmpc experiment paper`)\n")
-    experiment(results, out)
     out.append("## The last run over the bus (`kmpcd` + `kmpc plant`)\n")
     bus(results, out)
+    if sections is not None:
+        emit(take(sections, "Setup"), "Setup of the closed-loop study (`kmpc experiment paper`)")
+        # whatever is left (figures, every run, sections added later) in its own order
+        for section in list(sections):
+            emit(section)
     (results / "REPORT.md").write_text("\n".join(out))
     print(f"wrote {results / 'REPORT.md'}")
 

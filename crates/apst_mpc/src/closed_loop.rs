@@ -118,6 +118,11 @@ pub trait TrackingController {
         x: &State,
         reference: &[ReferencePoint],
     ) -> Result<StepReport, MpcError>;
+
+    /// Simulation only: the plant's true disturbance on `[Ẋ, Ẏ, θ̇]` at this step, told before
+    /// [`TrackingController::step`]. Only an oracle baseline uses it
+    /// ([`crate::nmpc::NmpcConfig::oracle_disturbance`]); the default ignores it.
+    fn observe_true_disturbance(&mut self, _d: &State) {}
 }
 
 impl TrackingController for Controller {
@@ -189,6 +194,7 @@ pub fn run_closed_loop<C: TrackingController + ?Sized>(
         let t = k as f64 * ts;
         window.clear();
         window.extend((0..window_len).map(|i| reference.at(k + i)));
+        controller.observe_true_disturbance(&plant.disturbance().state_at(t));
         let report = controller.step(k, &x, &window)?;
         let r = window[0].state;
         let (dx, dy) = (x[0] - r[0], x[1] - r[1]);

@@ -96,6 +96,11 @@ pub struct NmpcConfig {
     pub step_tolerance: f64,
     /// Clarabel's limits.
     pub solver: SolverConfig,
+    /// Simulation only: the prediction adds the plant's true disturbance on `[Ẋ, Ẏ, θ̇]` at
+    /// the current step, held over the horizon (its jumps are not known in advance), as the
+    /// closed-loop runner reports it ([`TrackingController::observe_true_disturbance`]): the
+    /// yardstick of disturbance rejection.
+    pub oracle_disturbance: bool,
 }
 
 impl Default for NmpcConfig {
@@ -113,6 +118,7 @@ impl Default for NmpcConfig {
             iterations: 3,
             step_tolerance: 1e-3,
             solver: SolverConfig::default(),
+            oracle_disturbance: false,
         }
     }
 }
@@ -183,9 +189,17 @@ impl NmpcConfig {
 }
 
 /// One sample `Φ(x, u)` of the prediction model: `substeps` RK4 steps of the bicycle over
-/// `dt`, the input held (bit for bit [`sim::plant::integrate`] without disturbance).
-pub fn model_step(params: &BicycleParams, x: &State, u: &Input, dt: f64, substeps: usize) -> State {
-    sim::plant::integrate(params, x, u, &State::zeros(), dt, substeps)
+/// `dt`, the input and the additive disturbance `d` on `[Ẋ, Ẏ, θ̇]` held (bit for bit
+/// [`sim::plant::integrate`]).
+pub fn model_step(
+    params: &BicycleParams,
+    x: &State,
+    u: &Input,
+    d: &State,
+    dt: f64,
+    substeps: usize,
+) -> State {
+    sim::plant::integrate(params, x, u, d, dt, substeps)
 }
 
 /// [`model_step`] with its exact sensitivities `(Φ(x, u), ∂Φ/∂x, ∂Φ/∂u)`: the chain rule
@@ -194,6 +208,7 @@ pub fn model_step_with_sensitivities(
     params: &BicycleParams,
     x: &State,
     u: &Input,
+    d: &State,
     dt: f64,
     substeps: usize,
 ) -> (State, Matrix3<f64>, Matrix3x2<f64>) {
@@ -205,18 +220,18 @@ pub fn model_step_with_sensitivities(
     for _ in 0..substeps {
         let x0 = state;
         let j1 = jacobians(params, &x0, u);
-        let k1 = j1.f0;
+        let k1 = j1.f0 + d;
         let (k1x, k1u) = (j1.fx, j1.fu);
         let j2 = jacobians(params, &(x0 + k1 * (0.5 * h)), u);
-        let k2 = j2.f0;
+        let k2 = j2.f0 + d;
         let k2x = j2.fx * (eye + k1x * (0.5 * h));
         let k2u = j2.fx * k1u * (0.5 * h) + j2.fu;
         let j3 = jacobians(params, &(x0 + k2 * (0.5 * h)), u);
-        let k3 = j3.f0;
+        let k3 = j3.f0 + d;
         let k3x = j3.fx * (eye + k2x * (0.5 * h));
         let k3u = j3.fx * k2u * (0.5 * h) + j3.fu;
         let j4 = jacobians(params, &(x0 + k3 * h), u);
-        let k4 = j4.f0;
+        let k4 = j4.f0 + d;
         let k4x = j4.fx * (eye + k3x * h);
         let k4u = j4.fx * k3u * h + j4.fu;
         // the same expression as sim::plant::rk4_step
@@ -258,6 +273,8 @@ pub struct Nmpc {
     plan_start: usize,
     last_u: Option<Vector2<f64>>,
     last_delta: f64,
+    /// The plant's disturbance told by the runner (oracle mode), else zero.
+    known_disturbance: State,
 }
 
 impl std::fmt::Debug for Nmpc {
@@ -306,6 +323,7 @@ impl Nmpc {
             plan_start: 0,
             last_u: None,
             last_delta: 0.0,
+            known_disturbance: State::zeros(),
             config,
         })
     }
@@ -508,6 +526,7 @@ impl Nmpc {
                     &c.params,
                     &self.x_bar[i],
                     &self.u_bar[i],
+                    &self.known_disturbance,
                     c.ts,
                     c.substeps,
                 );
@@ -515,8 +534,14 @@ impl Nmpc {
                 self.a[i] = a;
                 self.b[i] = b;
             } else {
-                self.x_bar[i + 1] =
-                    model_step(&c.params, &self.x_bar[i], &self.u_bar[i], c.ts, c.substeps);
+                self.x_bar[i + 1] = model_step(
+                    &c.params,
+                    &self.x_bar[i],
+                    &self.u_bar[i],
+                    &self.known_disturbance,
+                    c.ts,
+                    c.substeps,
+                );
             }
         }
         self.x_bar.iter().all(|s| s.iter().all(|v| v.is_finite()))
@@ -693,6 +718,12 @@ impl TrackingController for Nmpc {
         reference: &[ReferencePoint],
     ) -> Result<StepReport, MpcError> {
         Nmpc::step(self, k, x, reference)
+    }
+
+    fn observe_true_disturbance(&mut self, d: &State) {
+        if self.config.oracle_disturbance && d.iter().all(|v| v.is_finite()) {
+            self.known_disturbance = *d;
+        }
     }
 }
 

@@ -38,46 +38,50 @@ fn matched_run(name: &str, config: NmpcConfig, start: Option<[f64; 3]>) -> Close
 #[test]
 fn analytic_sensitivities_equal_central_differences() {
     let eps = 1e-6;
-    for params in [BicycleParams::nominal(), BicycleParams::plant()] {
-        for (x, u) in [
-            (State::new(0.3, -0.2, 0.4), Input::new(1.2, 0.3)),
-            (State::new(-1.0, 2.0, -2.5), Input::new(0.4, -0.55)),
-            (State::new(0.0, 0.0, 0.0), Input::new(1.5, 0.0)),
-            (State::new(5.0, 1.0, 7.0), Input::new(-0.8, 0.2)),
-        ] {
-            for substeps in [1, 4] {
-                let (next, a, b) = model_step_with_sensitivities(&params, &x, &u, 0.05, substeps);
-                // the value is the plant's integration, bit for bit
-                let plain = sim::plant::integrate(&params, &x, &u, &State::zeros(), 0.05, substeps);
-                assert_eq!(next, plain);
-                for c in 0..3 {
-                    let mut d = State::zeros();
-                    d[c] = eps;
-                    let fd = (model_step(&params, &(x + d), &u, 0.05, substeps)
-                        - model_step(&params, &(x - d), &u, 0.05, substeps))
-                        / (2.0 * eps);
-                    for r in 0..3 {
-                        assert!(
-                            (a[(r, c)] - fd[r]).abs() < 1e-6,
-                            "A[{r},{c}] = {} vs {} at {x:?}, {u:?}",
-                            a[(r, c)],
-                            fd[r]
-                        );
+    // with an additive disturbance on [Ẋ, Ẏ, θ̇] (the oracle NMPC's), which the plant adds too
+    for dist in [State::zeros(), State::new(0.07, -0.05, 0.04)] {
+        for params in [BicycleParams::nominal(), BicycleParams::plant()] {
+            for (x, u) in [
+                (State::new(0.3, -0.2, 0.4), Input::new(1.2, 0.3)),
+                (State::new(-1.0, 2.0, -2.5), Input::new(0.4, -0.55)),
+                (State::new(0.0, 0.0, 0.0), Input::new(1.5, 0.0)),
+                (State::new(5.0, 1.0, 7.0), Input::new(-0.8, 0.2)),
+            ] {
+                for substeps in [1, 4] {
+                    let (next, a, b) =
+                        model_step_with_sensitivities(&params, &x, &u, &dist, 0.05, substeps);
+                    // the value is the plant's integration, bit for bit
+                    let plain = sim::plant::integrate(&params, &x, &u, &dist, 0.05, substeps);
+                    assert_eq!(next, plain);
+                    for c in 0..3 {
+                        let mut d = State::zeros();
+                        d[c] = eps;
+                        let fd = (model_step(&params, &(x + d), &u, &dist, 0.05, substeps)
+                            - model_step(&params, &(x - d), &u, &dist, 0.05, substeps))
+                            / (2.0 * eps);
+                        for r in 0..3 {
+                            assert!(
+                                (a[(r, c)] - fd[r]).abs() < 1e-6,
+                                "A[{r},{c}] = {} vs {} at {x:?}, {u:?}",
+                                a[(r, c)],
+                                fd[r]
+                            );
+                        }
                     }
-                }
-                for c in 0..2 {
-                    let mut d = Input::zeros();
-                    d[c] = eps;
-                    let fd = (model_step(&params, &x, &(u + d), 0.05, substeps)
-                        - model_step(&params, &x, &(u - d), 0.05, substeps))
-                        / (2.0 * eps);
-                    for r in 0..3 {
-                        assert!(
-                            (b[(r, c)] - fd[r]).abs() < 1e-6,
-                            "B[{r},{c}] = {} vs {} at {x:?}, {u:?}",
-                            b[(r, c)],
-                            fd[r]
-                        );
+                    for c in 0..2 {
+                        let mut d = Input::zeros();
+                        d[c] = eps;
+                        let fd = (model_step(&params, &x, &(u + d), &dist, 0.05, substeps)
+                            - model_step(&params, &x, &(u - d), &dist, 0.05, substeps))
+                            / (2.0 * eps);
+                        for r in 0..3 {
+                            assert!(
+                                (b[(r, c)] - fd[r]).abs() < 1e-6,
+                                "B[{r},{c}] = {} vs {} at {x:?}, {u:?}",
+                                b[(r, c)],
+                                fd[r]
+                            );
+                        }
                     }
                 }
             }

@@ -91,11 +91,14 @@ enum Ctrl {
     NmpcNominal,
     /// The physics NMPC on the robot's true parameters (an oracle).
     NmpcPlant,
+    /// The same, also told the plant's true disturbance at each step (held over the horizon):
+    /// the yardstick of disturbance rejection (the same as [`Ctrl::NmpcPlant`] without one).
+    NmpcOracle,
 }
 
 impl Ctrl {
     /// Every controller, in the order of the report's first table (the product default first).
-    const ALL: [Ctrl; 9] = [
+    const ALL: [Ctrl; 10] = [
         Ctrl::Apst06,
         Ctrl::Mpc,
         Ctrl::Apst03,
@@ -105,6 +108,7 @@ impl Ctrl {
         Ctrl::MpcNoObserver,
         Ctrl::NmpcNominal,
         Ctrl::NmpcPlant,
+        Ctrl::NmpcOracle,
     ];
     /// The learned-model controllers (run with each model).
     const LEARNED: [Ctrl; 7] = [
@@ -117,7 +121,7 @@ impl Ctrl {
         Ctrl::MpcNoObserver,
     ];
     /// The physics baselines (model-free: run once per case).
-    const NMPC: [Ctrl; 2] = [Ctrl::NmpcNominal, Ctrl::NmpcPlant];
+    const NMPC: [Ctrl; 3] = [Ctrl::NmpcNominal, Ctrl::NmpcPlant, Ctrl::NmpcOracle];
     /// The controllers of the cases that separate the models.
     const SEPARATING: [Ctrl; 4] = [Ctrl::MpcNoObserver, Ctrl::Mpc, Ctrl::Apst06, Ctrl::EsoApst];
     /// The self-triggered APST-MPC variants (compared with [`Ctrl::Mpc`]).
@@ -135,6 +139,7 @@ impl Ctrl {
             Ctrl::MpcNoObserver => "mpc-no-observer",
             Ctrl::NmpcNominal => "nmpc-nominal",
             Ctrl::NmpcPlant => "nmpc-plant",
+            Ctrl::NmpcOracle => "nmpc-oracle",
         }
     }
 
@@ -150,6 +155,9 @@ impl Ctrl {
             Ctrl::MpcNoObserver => "MPC without observer (the paper's baseline)",
             Ctrl::NmpcNominal => "physics NMPC, nominal bicycle",
             Ctrl::NmpcPlant => "physics NMPC, the robot's true parameters (oracle)",
+            Ctrl::NmpcOracle => {
+                "physics NMPC, true parameters and told the true disturbance (oracle)"
+            }
         }
     }
 
@@ -165,6 +173,7 @@ impl Ctrl {
             Ctrl::MpcNoObserver => "MPC, no observer",
             Ctrl::NmpcNominal => "NMPC nominal",
             Ctrl::NmpcPlant => "NMPC true parameters",
+            Ctrl::NmpcOracle => "NMPC told the disturbance",
         }
     }
 
@@ -178,7 +187,7 @@ impl Ctrl {
             Ctrl::EsoApst => ControllerConfig::eso_apst(eso_epsilon),
             Ctrl::ApstRaw => raw_rule(0.6),
             Ctrl::MpcNoObserver => ControllerConfig::mpc_without_observer(),
-            Ctrl::NmpcNominal | Ctrl::NmpcPlant => return None,
+            Ctrl::NmpcNominal | Ctrl::NmpcPlant | Ctrl::NmpcOracle => return None,
         })
     }
 
@@ -186,9 +195,16 @@ impl Ctrl {
     fn nmpc_params(self) -> Option<NmpcParams> {
         match self {
             Ctrl::NmpcNominal => Some(NmpcParams::Nominal),
-            Ctrl::NmpcPlant => Some(NmpcParams::Plant),
+            Ctrl::NmpcPlant | Ctrl::NmpcOracle => Some(NmpcParams::Plant),
             _ => None,
         }
+    }
+
+    /// The NMPC's configuration; `None` for the learned-model controllers.
+    fn nmpc_config(self) -> Option<apst_mpc::nmpc::NmpcConfig> {
+        let mut config = self.nmpc_params()?.config();
+        config.oracle_disturbance = self == Ctrl::NmpcOracle;
+        Some(config)
     }
 
     /// True for the self-triggered learned-model controllers.
@@ -449,7 +465,8 @@ impl Study {
             .find(|o| o.model == model && o.case == case && o.controller == controller)
     }
 
-    /// The lower settled position RMSE of the two NMPCs on `case`.
+    /// The lowest settled position RMSE of the physics NMPCs on `case` (with a disturbance, the
+    /// one told it).
     fn best_nmpc(&self, case: &str) -> Option<f64> {
         Ctrl::NMPC
             .iter()
@@ -1111,9 +1128,8 @@ fn paper(args: &PaperArgs) -> Result<()> {
     // the physics baselines: no learned model, so once per case
     for case in &cases {
         for n in Ctrl::NMPC {
-            let params = n.nmpc_params().expect("an NMPC");
             bar.set_message(format!("{PHYSICS} {} {}", case.id, n.id()));
-            let (_, run) = simulate_nmpc(&case.scenario, &params.config())
+            let (_, run) = simulate_nmpc(&case.scenario, &n.nmpc_config().expect("an NMPC"))
                 .with_context(|| format!("{PHYSICS} / {} / {}", case.id, n.id()))?;
             outcomes.push(Outcome {
                 model: PHYSICS.into(),
@@ -1183,7 +1199,8 @@ fn paper(args: &PaperArgs) -> Result<()> {
         "From the origin (the reference starts elsewhere, paper §5.2), {} s each, without and with \
          the paper's disturbance; the learned-model controllers with model `{ours}`, the physics \
          NMPCs on the bicycle itself. Each cell: **settled position RMSE (mm, t ≥ {} s)** (× the \
-         better of the two NMPCs' RMSE on that case) · solves (for the self-triggered \
+         best physics NMPC's RMSE on that case; under the disturbance that is the one told the \
+         true disturbance) · solves (for the self-triggered \
          controllers: how many of them the tube, the early trigger, called) · total \
          optimization time (wall clock, this machine). ★ = the product's default controller \
          (`ControllerConfig::apst(0.6)`, `kmpc run --controller apst`). `{command}` (release \
@@ -1339,7 +1356,7 @@ fn paper(args: &PaperArgs) -> Result<()> {
         "controllers": Ctrl::LEARNED.iter().map(|c| serde_json::json!({"id": c, "label": c.label(), "config": c.config(args.eso_epsilon)})).collect::<Vec<_>>(),
         "nmpc_controllers": Ctrl::NMPC.iter().map(|c| {
             let params = c.nmpc_params().expect("an NMPC");
-            serde_json::json!({"id": c, "label": c.label(), "model": PHYSICS, "nmpc_params": params, "config": params.config()})
+            serde_json::json!({"id": c, "label": c.label(), "model": PHYSICS, "nmpc_params": params, "config": c.nmpc_config()})
         }).collect::<Vec<_>>(),
         "runs": study.outcomes,
         "normalization_sweep": sweep,

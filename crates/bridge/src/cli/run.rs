@@ -160,6 +160,11 @@ pub struct RunArgs {
     /// true parameters, an oracle; the reference is then sampled for them too). Default nominal.
     #[arg(long, value_enum)]
     pub nmpc_params: Option<NmpcParams>,
+    /// With --controller nmpc, in simulation only: tell the NMPC the plant's true disturbance at
+    /// each step (held over its horizon; the jump at 9 s is not known in advance): the
+    /// yardstick of disturbance rejection.
+    #[arg(long)]
+    pub nmpc_oracle_disturbance: bool,
     /// ε of the self-trigger (eq. 37), in [0, 1); default 0.6.
     #[arg(long, allow_hyphen_values = true)]
     pub epsilon: Option<f64>,
@@ -665,8 +670,8 @@ pub fn run(args: &RunArgs) -> Result<()> {
     let Some(mut config) = args.controller.preset(args.epsilon) else {
         return run_nmpc(args, &scenario);
     };
-    if args.nmpc_params.is_some() {
-        bail!("--nmpc-params applies to --controller nmpc only");
+    if args.nmpc_params.is_some() || args.nmpc_oracle_disturbance {
+        bail!("--nmpc-params and --nmpc-oracle-disturbance apply to --controller nmpc only");
     }
     if let Some(path) = &args.config {
         config = overlay_config(&config, path)?;
@@ -701,6 +706,7 @@ fn run_nmpc(args: &RunArgs, scenario: &Scenario) -> Result<()> {
     if let Some(path) = &args.config {
         config = overlay_nmpc_config(&config, path)?;
     }
+    config.oracle_disturbance |= args.nmpc_oracle_disturbance;
     config.validate().context("NMPC configuration")?;
     let (trajectory, result) = simulate_nmpc(scenario, &config)?;
     let p = &config.params;
