@@ -198,6 +198,20 @@ impl PyKoopmanModel {
         Ok(Self { model })
     }
 
+    /// A built-in model, the same registry as `kmpc run --model` and `kmpcd`'s
+    /// `[model] builtin`: `"default"`, `"paper-linear"`, `"deep-koopman"` or `"analytic"`
+    /// (built at sample time `ts` with `harmonics` heading harmonics).
+    #[staticmethod]
+    #[pyo3(signature = (name, ts = 0.05, harmonics = koopman::builtin::DEFAULT_HARMONICS))]
+    fn builtin(name: &str, ts: f64, harmonics: u32) -> PyResult<Self> {
+        let which = koopman::BuiltinModel::from_name(name)
+            .map_err(|e| PyValueError::new_err(format!("argument `name`: {e}")))?;
+        let model = which
+            .load(ts, harmonics)
+            .map_err(|e| PyValueError::new_err(format!("built-in model `{name}`: {e}")))?;
+        Ok(Self { model })
+    }
+
     /// Parses the bytes of a model file.
     #[staticmethod]
     fn from_bytes(data: &[u8]) -> PyResult<Self> {

@@ -206,3 +206,22 @@ def test_model_errors(tmp_path):
         km.fit_edmd(sim.generate_dataset({"trajectories": 3, "steps": 4}), {"ridge": -1.0})
     with pytest.raises(km.ModelError, match="dt"):
         km.evaluate(m, sim.generate_dataset({"trajectories": 3, "steps": 4}))
+
+
+def test_builtin_models_are_the_files_of_the_repository():
+    """One registry: ``KoopmanModel.builtin`` gives what ``kmpc run --model`` and kmpcd run."""
+    import pathlib
+
+    models = pathlib.Path(__file__).resolve().parents[2] / "models"
+    for name in ("default", "paper-linear", "deep-koopman"):
+        m = km.KoopmanModel.builtin(name)
+        assert m.dt == 0.05
+        f = models / f"{name}.safetensors"
+        if f.exists():
+            assert m.to_bytes() == km.KoopmanModel.load(f).to_bytes(), name
+    analytic = km.KoopmanModel.builtin("analytic", ts=0.05, harmonics=5)
+    assert analytic.lifted_dim == 13 and analytic.structure == "bilinear"
+    with pytest.raises(ValueError, match="paper-linear"):
+        km.KoopmanModel.builtin("magic")
+    with pytest.raises(ValueError, match="harmonics"):
+        km.KoopmanModel.builtin("analytic", harmonics=0)

@@ -13,6 +13,8 @@
 //! `w = [v, v tan δ / ℓ]` of SPEC §2.
 #![warn(missing_docs)]
 
+pub mod analytic;
+pub mod builtin;
 pub mod edmd;
 mod error;
 pub mod eval;
@@ -22,6 +24,7 @@ pub mod mlp;
 pub mod model;
 pub mod observables;
 
+pub use builtin::BuiltinModel;
 pub use error::KoopmanError;
 pub use mlp::{Activation, Mlp};
 pub use model::{InputMap, KoopmanModel, ModelKind, Provenance, Structure};

@@ -122,12 +122,11 @@ impl NmpcParams {
                   model's mismatch and the disturbance with the observer (offset-free prediction, \
                   body frame) and, between triggers, follow the plan with LQR feedback \
                   (docs/results.md, \"Tracking\").\n\n\
-                  Models: --model default | paper-linear | analytic | PATH. The built-in names \
-                  resolve to NAME.safetensors in the model directory: $KMPC_MODEL_DIR if set, \
-                  else the first `models/` directory holding default.safetensors among the \
-                  executable's ancestors, else the repository's models/ (found from the build's \
-                  source path). `analytic` is the Euler-step bilinear model of the nominal robot \
-                  (L = 13). The model's dt must equal the controller's Ts (0.05 s).\n\n\
+                  Models: --model default | paper-linear | deep-koopman | analytic | PATH. The \
+                  built-in names are the files of the repository's models/ directory, built into \
+                  the binary (kmpcd has the same ones: koopman::BuiltinModel); `analytic` is the \
+                  Euler-step bilinear model of the nominal robot (L = 13). The model's dt must \
+                  equal the controller's Ts (0.05 s).\n\n\
                   --config FILE.toml overlays keys of apst_mpc::ControllerConfig on the preset \
                   (a table `[trigger]` with `max_interval = 8`, say); --epsilon is applied last.\n\n\
                   --controller nmpc is the physics baseline the learned controllers are compared \
@@ -174,7 +173,7 @@ pub struct RunArgs {
     /// Seed of the disturbance.
     #[arg(long, default_value_t = 7)]
     pub seed: u64,
-    /// default, paper-linear, analytic, or a model file.
+    /// default, paper-linear, deep-koopman, analytic, or a model file.
     #[arg(long)]
     pub model: Option<String>,
     /// Duration (s).
@@ -198,23 +197,6 @@ pub struct RunArgs {
     /// Write the per-step records as CSV.
     #[arg(long)]
     pub csv: Option<PathBuf>,
-}
-
-/// The directory of the built-in models (see `kmpc run --help`).
-pub fn model_dir() -> Option<PathBuf> {
-    if let Some(dir) = std::env::var_os("KMPC_MODEL_DIR") {
-        return Some(PathBuf::from(dir));
-    }
-    if let Ok(exe) = std::env::current_exe() {
-        for a in exe.ancestors().skip(1) {
-            let d = a.join("models");
-            if d.join("default.safetensors").is_file() {
-                return Some(d);
-            }
-        }
-    }
-    let d = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models");
-    d.join("default.safetensors").is_file().then_some(d)
 }
 
 /// A model and a short description of it.
@@ -247,34 +229,25 @@ impl NamedModel {
     }
 }
 
-/// Resolves `--model`: `default` (also when absent), `paper-linear`, `analytic` or a path.
+/// Resolves `--model`: a built-in model (`koopman::BuiltinModel`: `default`, also when absent,
+/// `paper-linear`, `deep-koopman`, `analytic`) or a model file.
 pub fn resolve_model(arg: Option<&str>, ts: f64) -> Result<NamedModel> {
     let name = arg.unwrap_or("default");
-    match name {
-        "analytic" => Ok(NamedModel {
-            name: name.into(),
-            source: "apst_mpc::analytic::kinematic_bilinear(5)".into(),
-            model: apst_mpc::analytic::kinematic_bilinear(5, ts, &BicycleParams::nominal()),
-        }),
-        "default" | "paper-linear" => {
-            let dir = model_dir().with_context(|| {
-                format!(
-                    "cannot find the built-in model `{name}`: no models/ directory with \
-                     default.safetensors next to the executable or in the repository; set \
-                     KMPC_MODEL_DIR or pass --model PATH"
-                )
-            })?;
-            let path = dir.join(format!("{name}.safetensors"));
+    match koopman::BuiltinModel::from_name(name) {
+        Ok(builtin) => {
+            let harmonics = koopman::builtin::DEFAULT_HARMONICS;
             Ok(NamedModel {
                 name: name.into(),
-                source: path.display().to_string(),
-                model: crate::model_file::load(&path)?,
+                source: builtin.source(harmonics),
+                model: builtin
+                    .load(ts, harmonics)
+                    .with_context(|| format!("built-in model `{name}`"))?,
             })
         }
-        path => Ok(NamedModel {
-            name: path.into(),
-            source: path.into(),
-            model: crate::model_file::load(Path::new(path))?,
+        Err(_) => Ok(NamedModel {
+            name: name.into(),
+            source: name.into(),
+            model: crate::model_file::load(Path::new(name))?,
         }),
     }
 }
@@ -810,6 +783,38 @@ fn print_run(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// One registry: `kmpc run --model NAME` and kmpcd's `[model] builtin = NAME` load the same
+    /// bits (the first build's two registries could disagree after a model was regenerated).
+    #[test]
+    fn kmpc_and_kmpcd_resolve_the_same_builtin_models() {
+        for builtin in koopman::BuiltinModel::ALL {
+            let name = builtin.name();
+            let cli = resolve_model(Some(name), 0.05).unwrap().model;
+            let mut daemon_config = crate::daemon::config::DaemonConfig::default();
+            daemon_config.model.builtin = name.into();
+            daemon_config.validate().unwrap();
+            let (daemon, bytes) = crate::daemon::run::load_model(&daemon_config).unwrap();
+            assert_eq!(
+                koopman::format::to_bytes(&cli),
+                koopman::format::to_bytes(&daemon),
+                "{name}"
+            );
+            assert_eq!(
+                koopman::format::from_bytes(&bytes).unwrap(),
+                daemon,
+                "{name}"
+            );
+        }
+        assert!(resolve_model(None, 0.05).unwrap().name == "default");
+        let mut bad = crate::daemon::config::DaemonConfig::default();
+        bad.model.builtin = "magic".into();
+        let e = bad.validate().unwrap_err().to_string();
+        assert!(
+            e.contains("model.builtin") && e.contains("deep-koopman"),
+            "{e}"
+        );
+    }
 
     #[test]
     fn overlay_merges_tables_key_by_key() {

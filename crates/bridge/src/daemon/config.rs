@@ -8,19 +8,17 @@ use serde::{Deserialize, Serialize};
 use sim::{DisturbanceConfig, PlantConfig, ReferenceConfig, ReferenceTrajectory};
 use std::path::{Path, PathBuf};
 
-/// Names of the built-in models.
-pub const BUILTIN_MODELS: [&str; 3] = ["default", "paper-linear", "analytic"];
-
 /// Where the prediction model comes from.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ModelConfig {
     /// A model file (docs/model-format.md), relative to the configuration file's directory.
     pub path: Option<PathBuf>,
-    /// Without `path`, a model built into the binary: `"default"` (models/default.safetensors,
-    /// bilinear EDMD with the input map), `"paper-linear"` (models/paper-linear.safetensors,
-    /// the paper's input-linear model) or `"analytic"` (the analytic bilinear model of the
-    /// nominal robot, `apst_mpc::analytic::kinematic_bilinear`, with `harmonics` harmonics).
+    /// Without `path`, a built-in model (`koopman::BuiltinModel`, the same registry as
+    /// `kmpc run --model`): `"default"` (models/default.safetensors, bilinear EDMD with the
+    /// input map), `"paper-linear"` (the paper's input-linear model), `"deep-koopman"` or
+    /// `"analytic"` (the analytic bilinear model of the nominal robot,
+    /// `koopman::analytic::kinematic_bilinear`, with `harmonics` harmonics).
     pub builtin: String,
     /// Heading harmonics of the analytic model (5 gives the paper's `L = 13`).
     pub harmonics: u32,
@@ -31,7 +29,7 @@ impl Default for ModelConfig {
         Self {
             path: None,
             builtin: "default".into(),
-            harmonics: 5,
+            harmonics: koopman::builtin::DEFAULT_HARMONICS,
         }
     }
 }
@@ -344,11 +342,10 @@ impl DaemonConfig {
     /// Checks every table, naming the first bad field and its allowed range.
     pub fn validate(&self) -> Result<()> {
         self.bus.validate()?;
-        if self.model.path.is_none() && !BUILTIN_MODELS.contains(&self.model.builtin.as_str()) {
-            bail!(
-                "invalid `model.builtin` = {:?}: allowed {BUILTIN_MODELS:?} (or give `model.path`)",
-                self.model.builtin
-            );
+        if self.model.path.is_none()
+            && let Err(e) = koopman::BuiltinModel::from_name(&self.model.builtin)
+        {
+            bail!("invalid `model.builtin`: {e} (or give `model.path`)");
         }
         if !(1..=32).contains(&self.model.harmonics) {
             bail!(

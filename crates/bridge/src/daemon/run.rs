@@ -17,7 +17,6 @@ use apst_mpc::Controller;
 use iceoryx2::prelude::*;
 use iceoryx2::waitset::WaitSetRunResult;
 use koopman::KoopmanModel;
-use sim::BicycleParams;
 use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
 
@@ -31,27 +30,16 @@ pub fn load_model(config: &DaemonConfig) -> Result<(KoopmanModel, Vec<u8>)> {
                 .with_context(|| format!("invalid model file `{}`", path.display()))?;
             Ok((model, bytes))
         }
-        None if config.model.builtin == "default" => {
-            let bytes = include_bytes!("../../../../models/default.safetensors").to_vec();
-            Ok((
-                koopman::format::from_bytes(&bytes).context("built-in model `default`")?,
-                bytes,
-            ))
-        }
-        None if config.model.builtin == "paper-linear" => {
-            let bytes = include_bytes!("../../../../models/paper-linear.safetensors").to_vec();
-            Ok((
-                koopman::format::from_bytes(&bytes).context("built-in model `paper-linear`")?,
-                bytes,
-            ))
-        }
         None => {
-            let model = apst_mpc::analytic::kinematic_bilinear(
-                config.model.harmonics,
-                config.controller.ts,
-                &BicycleParams::nominal(),
-            );
-            let bytes = koopman::format::to_bytes(&model);
+            let builtin =
+                koopman::BuiltinModel::from_name(&config.model.builtin).context("model.builtin")?;
+            let model = builtin
+                .load(config.controller.ts, config.model.harmonics)
+                .with_context(|| format!("built-in model `{}`", builtin.name()))?;
+            let bytes = match builtin.file_bytes() {
+                Some(bytes) => bytes.to_vec(),
+                None => koopman::format::to_bytes(&model),
+            };
             Ok((model, bytes))
         }
     }
