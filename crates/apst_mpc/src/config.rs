@@ -557,10 +557,7 @@ impl ControllerConfig {
                 format!("1 ..= horizon ({})", self.horizon),
             ));
         }
-        self.observer
-            .eso
-            .validate()
-            .map_err(|e| MpcError::Observer(format!("observer.eso: {e}")))?;
+        self.observer.eso.validate().map_err(MpcError::Observer)?;
         if !(1..=100_000).contains(&self.solver.max_iter) {
             return Err(MpcError::invalid(
                 "solver.max_iter",

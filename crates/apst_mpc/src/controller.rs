@@ -241,12 +241,11 @@ impl Controller {
         let (eso, compensator) = match config.observer.mode {
             ObserverMode::Off => (None, None),
             mode => {
-                let e = eso::Eso::new(&config.observer.eso)
-                    .map_err(|e| MpcError::Observer(e.to_string()))?;
+                let e = eso::Eso::new(&config.observer.eso).map_err(MpcError::Observer)?;
                 let c = if mode == ObserverMode::Compensation {
                     Some(
                         eso::Compensator::new(&model.cb(), config.observer.eso.pinv_tolerance)
-                            .map_err(|e| MpcError::Observer(e.to_string()))?,
+                            .map_err(MpcError::Observer)?,
                     )
                 } else {
                     None

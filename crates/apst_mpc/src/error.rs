@@ -28,9 +28,9 @@ pub enum MpcError {
     /// The model failed its own checks.
     #[error("model: {0}")]
     Model(#[from] koopman::KoopmanError),
-    /// The observer could not be built.
-    #[error("observer: {0}")]
-    Observer(String),
+    /// The observer's configuration (`observer.eso`) is invalid or its gains are unstable.
+    #[error("observer.eso: {0}")]
+    Observer(#[from] eso::EsoError),
     /// The reference window passed to a step is empty.
     #[error("the reference window is empty: pass at least the point at the current step")]
     EmptyReference,
