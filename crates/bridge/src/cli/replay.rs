@@ -101,17 +101,25 @@ pub fn provenance(log: &LogContents) -> Provenance {
         });
     let same_version = log_version.as_ref().map(|v| *v == here.version);
     let same_controller = recorded.as_ref().map(|b| b.controller == here.controller);
-    let writer = match &log_version {
-        Some(v) => format!("kmpcd {v}"),
-        None => "a program that recorded no kmpcd version".to_string(),
+    let writer = match (&log_version, &recorded) {
+        (Some(v), Some(b)) => format!(
+            "the log was written by kmpcd {v} (controller {})",
+            b.controller
+        ),
+        (Some(v), None) => {
+            format!("the log was written by kmpcd {v} (no controller fingerprint recorded)")
+        }
+        (None, _) => "the log records no kmpcd version".to_string(),
     };
-    let this = format!("kmpc {} (controller {})", here.version, here.controller);
-    let notice = match (&recorded, same_controller) {
+    let this = format!(
+        "this is kmpc {} (controller {})",
+        here.version, here.controller
+    );
+    let verdict = match (&recorded, same_controller) {
         (Some(_), Some(true)) => format!(
-            "the log was written by {writer} with the same controller as this {this}{}: its \
-             commands should reproduce bit for bit",
+            "the same controller{}: its commands should reproduce bit for bit",
             if same_version == Some(false) {
-                " (another version)"
+                ", another version"
             } else {
                 ""
             }
@@ -119,39 +127,37 @@ pub fn provenance(log: &LogContents) -> Provenance {
         (Some(b), _) => {
             let mut why = Vec::new();
             if b.controller_defaults != here.controller_defaults {
-                why.push("its default configuration differs");
+                why.push("its defaults differ");
             }
             if b.controller_behaviour != here.controller_behaviour {
                 why.push("it computes differently");
             }
             format!(
-                "the log was written by {writer}{} with another controller (controller {}; \
-                 this is {this}{}): its commands are not expected to reproduce bit for bit",
+                "another controller{}{}: its commands are not expected to reproduce bit for bit",
                 if same_version == Some(true) {
-                    ", the same version as this one,"
+                    " at the same version"
                 } else {
                     ""
                 },
-                b.controller,
                 if why.is_empty() {
                     String::new()
                 } else {
-                    format!(", and {}", why.join(" and "))
+                    format!(" ({})", why.join("; "))
                 }
             )
         }
         (None, _) => format!(
-            "the log was written by {writer}, which recorded no controller fingerprint (this \
-             is {this}){}: probably an older controller, whose commands are not expected to \
-             reproduce bit for bit",
+            "probably an older controller{}: its commands are not expected to reproduce bit for \
+             bit",
             if same_version == Some(true) {
-                "; the version is the same, but before fingerprints the controller changed \
-                 within a version"
+                " (the same version number, but before fingerprints were recorded the \
+                 controller changed within a version)"
             } else {
                 ""
             }
         ),
     };
+    let notice = format!("{writer}; {this}: {verdict}");
     Provenance {
         log_build: recorded.as_ref().map(|b| b.build.clone()),
         log_controller: recorded.as_ref().map(|b| b.controller.clone()),
@@ -621,7 +627,7 @@ fn print_summary(s: &ReplaySummary) {
         None => println!("log drops  unknown"),
     }
     if let Some(v) = &s.verification {
-        println!("written by {}", v.provenance.notice);
+        println!("provenance {}", v.provenance.notice);
         println!(
             "verify     {}: {} commands and {} steps re-run ({} resets), {} mismatches",
             if v.passed { "PASSED" } else { "FAILED" },
@@ -682,7 +688,9 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
             v.mismatches,
             v.commands_checked,
             v.provenance.notice,
-            v.explanation.as_deref().unwrap_or("no control command was logged")
+            v.explanation
+                .as_deref()
+                .unwrap_or("no control command was logged")
         );
     }
     Ok(())
@@ -698,10 +706,27 @@ mod tests {
 
     /// A daemon run without the bus: the core on the simulated plant, logged like kmpcd logs.
     fn logged_run(path: &Path, steps: usize) -> DaemonConfig {
-        let text = "[model]\nbuiltin = \"analytic\"\n[controller]\nschedule = \"self-triggered\"\n";
+        logged_run_with(path, steps, "", "", vec![])
+    }
+
+    /// [`logged_run`] with more configuration (`extra`, TOML, also attached), controller
+    /// options the log does not show (`hidden`, TOML keys of `[controller]`: another
+    /// controller's behaviour), and header metadata.
+    fn logged_run_with(
+        path: &Path,
+        steps: usize,
+        extra: &str,
+        hidden: &str,
+        metadata: Vec<(String, BTreeMap<String, String>)>,
+    ) -> DaemonConfig {
+        let head = "[model]\nbuiltin = \"analytic\"\n[controller]\nschedule = \"self-triggered\"\n";
+        let text = format!("{head}{extra}");
+        let text = text.as_str();
         let config = DaemonConfig::from_toml(text, Path::new("/")).unwrap();
+        let running =
+            DaemonConfig::from_toml(&format!("{head}{hidden}{extra}"), Path::new("/")).unwrap();
         let (model, bytes) = load_model(&config).unwrap();
-        let mut core = Core::new(build_tracker(&config, model).unwrap(), config.safety);
+        let mut core = Core::new(build_tracker(&running, model).unwrap(), config.safety);
         let header = LogHeader {
             attachments: vec![
                 (
@@ -715,7 +740,7 @@ mod tests {
                     bytes,
                 ),
             ],
-            metadata: vec![],
+            metadata,
         };
         let log = LogWriter::start(path, &config.logging, header).unwrap();
         let plant = sim::Plant::new(config.plant.sim, config.controller.ts).unwrap();
@@ -806,5 +831,218 @@ mod tests {
         assert!(steps.lines().next().unwrap().contains("solve_time"));
         let png = std::fs::read(dir.path().join("run.png")).unwrap();
         assert_eq!(&png[1..4], b"PNG");
+    }
+
+    /// The log's `kmpc.build` record replaced: a log written by another kmpcd.
+    fn written_by(log: &LogContents, version: &str, controller: &str) -> LogContents {
+        let mut old = log.clone();
+        let build = old.metadata.get_mut(BUILD_METADATA).unwrap();
+        build.insert("version".into(), version.into());
+        build.insert("controller".into(), controller.into());
+        build.insert("controller_behaviour".into(), "0000000000000000".into());
+        old
+    }
+
+    fn tamper(log: &mut LogContents, state_sequence: u64) {
+        let i = log
+            .commands
+            .iter()
+            .position(|(_, c)| c.state_sequence == state_sequence)
+            .unwrap();
+        log.commands[i].1.v = f64::from_bits(log.commands[i].1.v.to_bits() ^ 1);
+    }
+
+    #[test]
+    fn verify_names_the_logs_version_and_controller_against_this_one() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("run.mcap");
+        logged_run(&path, 20);
+        let log = crate::log::read(&path).unwrap();
+        let here = BuildIdentity::current();
+        assert!(!here.controller_behaviour.starts_with("error"), "{here:?}");
+        assert_eq!(log.metadata[BUILD_METADATA], here.to_metadata());
+        assert_eq!(
+            log.library.as_deref(),
+            Some(concat!("kmpcd ", env!("CARGO_PKG_VERSION")))
+        );
+
+        // this controller: reproduced; a mismatch is said not to come from a controller change
+        let v = verify(&log).unwrap();
+        assert!(v.passed, "{v:?}");
+        let p = &v.provenance;
+        assert_eq!(
+            (p.same_version, p.same_controller),
+            (Some(true), Some(true))
+        );
+        assert!(p.notice.contains("the same controller"), "{}", p.notice);
+        assert!(v.explanation.is_none());
+        let mut changed = log.clone();
+        tamper(&mut changed, 7);
+        let v = verify(&changed).unwrap();
+        assert!(!v.passed);
+        let e = v.explanation.unwrap();
+        assert!(e.contains("not explained by a controller change"), "{e}");
+
+        // an older kmpcd: its version and controller are named, then the mismatches
+        let mut old = written_by(&log, "0.0.9", "00000000deadbeef");
+        tamper(&mut old, 7);
+        let v = verify(&old).unwrap();
+        assert!(!v.passed);
+        let p = &v.provenance;
+        assert_eq!(p.log_version.as_deref(), Some("0.0.9"));
+        assert_eq!(
+            (p.same_version, p.same_controller),
+            (Some(false), Some(false))
+        );
+        assert!(p.notice.contains("kmpcd 0.0.9"), "{}", p.notice);
+        assert!(
+            p.notice.contains(&format!("kmpc {}", here.version)),
+            "{}",
+            p.notice
+        );
+        assert!(p.notice.contains("another controller"), "{}", p.notice);
+        assert!(p.notice.contains("computes differently"), "{}", p.notice);
+        assert!(
+            p.notice.contains("not expected to reproduce"),
+            "{}",
+            p.notice
+        );
+        assert!(v.explanation.unwrap().contains("expected"));
+
+        // the same version, another controller (a development build): said so too
+        let p = provenance(&written_by(&log, &here.version, "00000000deadbeef"));
+        assert_eq!(
+            (p.same_version, p.same_controller),
+            (Some(true), Some(false))
+        );
+        assert!(p.notice.contains("at the same version"), "{}", p.notice);
+
+        // a log from before the fingerprint: only the daemon's metadata has the version
+        let mut before = log.clone();
+        before.metadata.remove(BUILD_METADATA);
+        before.metadata.insert(
+            "kmpcd".into(),
+            BTreeMap::from([("version".to_string(), here.version.clone())]),
+        );
+        tamper(&mut before, 7);
+        let v = verify(&before).unwrap();
+        let p = &v.provenance;
+        assert_eq!((p.same_version, p.same_controller), (Some(true), None));
+        assert!(
+            p.notice.contains("no controller fingerprint"),
+            "{}",
+            p.notice
+        );
+        let e = v.explanation.unwrap();
+        assert!(e.contains("the versions are equal"), "{e}");
+        // and without even that, the MCAP header's library still names the version
+        before.metadata.clear();
+        let p = provenance(&before);
+        assert_eq!(p.log_version.as_deref(), Some(env!("CARGO_PKG_VERSION")));
+    }
+
+    /// The record an older writer would have left (a header record of the same name is written
+    /// after the writer's own, so it is the one read back).
+    fn old_build_record(version: &str) -> Vec<(String, BTreeMap<String, String>)> {
+        let mut build = BuildIdentity::current().to_metadata();
+        build.insert("version".into(), version.into());
+        build.insert("controller".into(), "0123456789abcdef".into());
+        vec![(BUILD_METADATA.into(), build)]
+    }
+
+    #[test]
+    fn replay_verify_of_a_log_written_by_an_older_controller_fails_naming_it() {
+        // an older controller: without the relinearization its commands differ
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("old.mcap");
+        logged_run_with(
+            &path,
+            20,
+            "",
+            "relinearize = false\n",
+            old_build_record("0.0.1"),
+        );
+        let log = crate::log::read(&path).unwrap();
+        let v = verify(&log).unwrap();
+        assert!(!v.passed && v.mismatches > 0, "{v:?}");
+        assert_eq!(v.provenance.log_version.as_deref(), Some("0.0.1"));
+        assert_eq!(v.provenance.same_controller, Some(false));
+        let args = ReplayArgs {
+            log: path.clone(),
+            json: false,
+            csv: None,
+            plot: None,
+            verify: true,
+            settle_time: 0.5,
+        };
+        let e = format!("{:#}", run(&args).unwrap_err());
+        assert!(e.contains("verification failed"), "{e}");
+        assert!(e.contains("kmpcd 0.0.1"), "{e}");
+        assert!(e.contains("another controller"), "{e}");
+        assert!(!crate::log::is_not_an_mcap_log(&run(&args).unwrap_err()));
+
+        // only the record is old, the commands are this controller's: reproduced, and said
+        let path = dir.path().join("relabelled.mcap");
+        logged_run_with(&path, 20, "", "", old_build_record("0.0.1"));
+        let v = verify(&crate::log::read(&path).unwrap()).unwrap();
+        assert!(v.passed, "{v:?}");
+        assert!(v.provenance.notice.contains("kmpcd 0.0.1"));
+    }
+
+    #[test]
+    fn a_file_that_is_not_a_log_is_refused_and_a_cut_log_verifies_what_is_there() {
+        let dir = tempfile::tempdir().unwrap();
+        let model = dir.path().join("model.mcap");
+        std::fs::write(
+            &model,
+            koopman::format::to_bytes(&apst_mpc::analytic::kinematic_bilinear(
+                2,
+                0.05,
+                &sim::BicycleParams::nominal(),
+            )),
+        )
+        .unwrap();
+        for verify in [false, true] {
+            let args = ReplayArgs {
+                log: model.clone(),
+                json: false,
+                csv: Some(dir.path().join("csv")),
+                plot: None,
+                verify,
+                settle_time: 0.5,
+            };
+            let e = run(&args).unwrap_err();
+            assert!(crate::log::is_not_an_mcap_log(&e), "{e:#}");
+            assert!(format!("{e:#}").contains("not an MCAP log"), "{e:#}");
+        }
+        assert!(
+            !dir.path().join("csv").exists(),
+            "nothing written for a bad file"
+        );
+
+        // a log in chunks of 4 KiB, cut: each prefix verifies what it holds
+        let path = dir.path().join("run.mcap");
+        logged_run_with(&path, 30, "[logging]\nchunk_size = 4096\n", "", vec![]);
+        let bytes = std::fs::read(&path).unwrap();
+        let mut seen = std::collections::BTreeSet::new();
+        for cut in (0..bytes.len()).step_by(61) {
+            let Ok(part) = crate::log::reader::read_bytes(&bytes[..cut]) else {
+                assert!(cut < 8);
+                continue;
+            };
+            if part.commands.is_empty() || !seen.insert(part.commands.len()) {
+                continue;
+            }
+            assert!(part.truncated.is_some());
+            let v = verify(&part).unwrap();
+            assert!(v.passed, "cut at {cut}: {v:?}");
+            let control = part
+                .commands
+                .iter()
+                .filter(|(_, c)| CommandMode::from_u64(c.mode) == CommandMode::Control)
+                .count();
+            assert_eq!(v.commands_checked, control);
+        }
+        assert!(seen.len() >= 3, "{seen:?}");
     }
 }

@@ -11,9 +11,10 @@ use super::schemas;
 use crate::bus::messages::{Command, ReferencePoint};
 use crate::daemon::incident::Incident;
 use anyhow::{Context, Result};
-use mcap::read::{ChunkFlattener, Options};
 use mcap::MAGIC;
+use mcap::read::parse_record;
 use mcap::records::Record;
+use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
 use std::collections::BTreeMap;
 use std::path::Path;
 
@@ -134,40 +135,88 @@ pub fn read(path: &Path) -> Result<LogContents> {
     read_bytes(&bytes).with_context(|| format!("cannot read the log `{}`", path.display()))
 }
 
+/// The largest record or decompressed chunk [`read_bytes`] accepts: LZ4 packs at most 255
+/// bytes into one, and kmpcd's chunks are at most `logging.chunk_size` (1 GiB) and a message;
+/// a damaged length field beyond it is an error, not an allocation that aborts.
+fn record_length_limit(file_len: usize) -> usize {
+    file_len
+        .saturating_mul(256)
+        .clamp(1 << 20, (1 << 30) + (64 << 20))
+}
+
 /// Reads a log from memory; bytes without MCAP's magic at the start are a [`NotAnMcapLog`]
 /// error, a log cut anywhere after it reads up to its last complete chunk.
+///
+/// Chunks are taken whole: their CRC is checked before any of their records is read, so a
+/// chunk that the cut (or damage) is in contributes nothing (the MCAP crate's flattening
+/// reader would hand out its first records before the check).
 pub fn read_bytes(bytes: &[u8]) -> Result<LogContents> {
     if !bytes.starts_with(MAGIC) {
         return Err(NotAnMcapLog::of(bytes).into());
     }
-    let mut out = LogContents::default();
-    let mut topics: BTreeMap<u16, String> = BTreeMap::new();
-    let mut schema_names: BTreeMap<u16, String> = BTreeMap::new();
-    let mut saw_end = false;
-    let reader = ChunkFlattener::new_with_options(
-        bytes,
-        Options::IgnoreEndMagic | Options::ValidateChunkCrcs,
-    )
-    .context("not an MCAP file")?;
-    for record in reader {
-        let record = match record {
-            Ok(r) => r,
+    let mut acc = Accumulator::default();
+    let mut reader = LinearReader::new_with_options(
+        LinearReaderOptions::default()
+            .with_skip_end_magic(true)
+            .with_prevalidate_chunk_crcs(true)
+            .with_record_length_limit(record_length_limit(bytes.len())),
+    );
+    let mut rest = bytes;
+    while let Some(event) = reader.next_event() {
+        match event {
+            Ok(LinearReadEvent::ReadRequest(need)) => {
+                let n = need.min(rest.len());
+                reader.insert(n).copy_from_slice(&rest[..n]);
+                reader.notify_read(n);
+                rest = &rest[n..];
+            }
+            Ok(LinearReadEvent::Record { data, opcode }) => match parse_record(opcode, data) {
+                Ok(record) => acc.record(record),
+                Err(e) => {
+                    acc.out.truncated = Some(format!("stopped at a damaged record ({e})"));
+                    break;
+                }
+            },
             Err(e) => {
-                out.truncated = Some(format!("stopped at a damaged or incomplete record ({e})"));
+                acc.out.truncated =
+                    Some(format!("stopped at a damaged or incomplete record ({e})"));
                 break;
             }
-        };
+        }
+    }
+    let mut out = acc.out;
+    if out.truncated.is_none() && !acc.saw_end {
+        out.truncated = Some("the file ends without its data-end record".into());
+    }
+    Ok(out)
+}
+
+/// The records read so far.
+#[derive(Default)]
+struct Accumulator {
+    out: LogContents,
+    topics: BTreeMap<u16, String>,
+    schema_names: BTreeMap<u16, String>,
+    saw_end: bool,
+}
+
+impl Accumulator {
+    fn record(&mut self, record: Record) {
+        let out = &mut self.out;
         match record {
             Record::Header(h) => out.library = Some(h.library),
             Record::Schema { header, .. } => {
-                schema_names.insert(header.id, header.name.clone());
+                self.schema_names.insert(header.id, header.name.clone());
             }
             Record::Channel(c) => {
                 out.schemas.insert(
                     c.topic.clone(),
-                    schema_names.get(&c.schema_id).cloned().unwrap_or_default(),
+                    self.schema_names
+                        .get(&c.schema_id)
+                        .cloned()
+                        .unwrap_or_default(),
                 );
-                topics.insert(c.id, c.topic);
+                self.topics.insert(c.id, c.topic);
             }
             Record::Attachment { header, data, .. } => {
                 out.attachments.insert(header.name, data.into_owned());
@@ -176,8 +225,8 @@ pub fn read_bytes(bytes: &[u8]) -> Result<LogContents> {
                 out.metadata.insert(m.name, m.metadata);
             }
             Record::Message { header, data } => {
-                let Some(topic) = topics.get(&header.channel_id) else {
-                    continue;
+                let Some(topic) = self.topics.get(&header.channel_id) else {
+                    return;
                 };
                 *out.messages.entry(topic.clone()).or_default() += 1;
                 let t = header.log_time;
@@ -214,14 +263,10 @@ pub fn read_bytes(bytes: &[u8]) -> Result<LogContents> {
                     out.parse_errors.push(format!("{topic}: {e:#}"));
                 }
             }
-            Record::DataEnd(_) => saw_end = true,
+            Record::DataEnd(_) => self.saw_end = true,
             _ => {}
         }
     }
-    if out.truncated.is_none() && !saw_end {
-        out.truncated = Some("the file ends without its data-end record".into());
-    }
-    Ok(out)
 }
 
 #[cfg(test)]
@@ -306,7 +351,7 @@ mod tests {
     }
 
     #[test]
-    fn a_log_cut_anywhere_reads_up_to_its_last_complete_chunk() {
+    fn the_periodic_chunk_close_makes_the_first_records_durable() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("b.mcap");
         let w = write_log(&path, 50, 0.02);
@@ -323,20 +368,9 @@ mod tests {
             });
         }
         w.finish().unwrap();
+        // every byte offset of a log: tests/log_cuts.rs
         let bytes = std::fs::read(&path).unwrap();
-        let full = read_bytes(&bytes).unwrap();
-        assert_eq!(full.states.len(), 60);
-        let mut last = usize::MAX;
-        for cut in (8..bytes.len()).step_by(97) {
-            let part = read_bytes(&bytes[..cut]).unwrap();
-            assert!(part.truncated.is_some(), "cut at {cut} of {}", bytes.len());
-            assert!(part.states.len() <= 60);
-            // a longer prefix never has fewer messages
-            if last != usize::MAX {
-                assert!(part.states.len() >= last);
-            }
-            last = part.states.len();
-        }
+        assert_eq!(read_bytes(&bytes).unwrap().states.len(), 60);
         // the first 50 states were flushed in a chunk before the later ones
         let flushed =
             (8..bytes.len()).find(|&c| read_bytes(&bytes[..c]).unwrap().states.len() == 50);

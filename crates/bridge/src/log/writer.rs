@@ -573,6 +573,31 @@ mod tests {
     }
 
     #[test]
+    fn the_build_identity_is_recorded_and_its_probe_is_deterministic() {
+        let t = Instant::now();
+        let id = BuildIdentity::current();
+        eprintln!("{id:?} in {:?}", t.elapsed());
+        assert!(!id.controller_behaviour.starts_with("error"), "{id:?}");
+        assert_eq!(
+            format!("{:016x}", controller_probe().unwrap()),
+            id.controller_behaviour
+        );
+        assert_eq!(
+            BuildIdentity::from_metadata(&id.to_metadata()).as_ref(),
+            Some(id)
+        );
+        assert_eq!(BuildIdentity::from_metadata(&BTreeMap::new()), None);
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("id.mcap");
+        let w = LogWriter::start(&path, &LoggingConfig::default(), LogHeader::default()).unwrap();
+        w.finish().unwrap();
+        assert_eq!(
+            read(&path).unwrap().metadata[BUILD_METADATA],
+            id.to_metadata()
+        );
+    }
+
+    #[test]
     fn records_at_a_high_rate_for_a_while_are_all_written() {
         // 20 records every 0.5 ms for 0.4 s (40 kHz, 13× the 1 kHz loop's 3 records per
         // step): the writer, asleep between drains, keeps up with the default queue
