@@ -191,6 +191,9 @@ pub struct Controller {
     /// Offset-free prediction: `Δz_i` per stage.
     dz_stage: Vec<DVector<f64>>,
     z_base: DVector<f64>,
+    /// The observer's `d̂(k)`: world part and body part.
+    d_world: Vector3<f64>,
+    d_body: Vector2<f64>,
     feedback: PlanFeedback,
     /// The robot input applied last (model units with the cost in model units).
     last_u: Option<Vector2<f64>>,
@@ -264,6 +267,8 @@ impl Controller {
             input_cost: InputCost::new(n0),
             dz_stage: vec![DVector::zeros(l); n0],
             z_base: DVector::zeros(l),
+            d_world: Vector3::zeros(),
+            d_body: Vector2::zeros(),
             feedback: PlanFeedback::new(&model, n0),
             last_u: None,
             ws: model.workspace(),
@@ -369,7 +374,11 @@ impl Controller {
         if let Some(e) = self.eso.as_mut().filter(|e| !e.is_initialized() && finite) {
             e.reset(x);
         }
-        // d̂(k) in the world frame (a body-frame estimate turned to the measured heading)
+        // d̂(k) in the world frame (a body-frame estimate turned to the measured heading), and
+        // its two parts for the prediction and the targets
+        if let Some(e) = &self.eso {
+            (self.d_world, self.d_body) = e.disturbance_parts();
+        }
         let d_hat = self.eso.as_ref().map(|e| {
             if finite {
                 e.disturbance_at(x[2])
@@ -633,15 +642,18 @@ impl Controller {
         };
         // the model's targets per step (feed-forward and heading), else the reference's own
         // offset-free: the targets of the model with the disturbance, in each step's frame
+        // (the world part turned into the step's frame; the body part, which turns with the
+        // robot, is the same in every step's frame)
+        let (dw, db) = (self.d_world, self.d_body);
         let d_frame = |heading: f64| -> Vector3<f64> {
             match (self.config.observer.mode, d_hat) {
-                (ObserverMode::OffsetFree, Some(d)) => {
-                    let turn = match self.config.observer.eso.frame {
-                        DisturbanceFrame::World => heading,
-                        DisturbanceFrame::Body => x[2],
-                    };
-                    let (s, c) = turn.sin_cos();
-                    Vector3::new(c * d[0] + s * d[1], -s * d[0] + c * d[1], d[2])
+                (ObserverMode::OffsetFree, Some(_)) => {
+                    let (s, c) = heading.sin_cos();
+                    Vector3::new(
+                        c * dw[0] + s * dw[1] + db[0],
+                        -s * dw[0] + c * dw[1] + db[1],
+                        dw[2],
+                    )
                 }
                 _ => Vector3::zeros(),
             }
@@ -752,6 +764,7 @@ impl Controller {
     /// in the world frame `x_i = x`, `d̂_i = d̂`; in the body frame the position part of `d̂` and
     /// the heading of `x_i` turn with the reference heading along the horizon.
     fn offset_steps(&mut self, x: &State, d: &Vector3<f64>, n: usize) {
+        debug_assert!(d.iter().all(|v| v.is_finite()));
         match self.config.observer.eso.frame {
             DisturbanceFrame::World => {
                 self.model
@@ -763,11 +776,13 @@ impl Controller {
                 }
             }
             DisturbanceFrame::Body => {
+                let (w, b) = (self.d_world, self.d_body);
                 for i in 0..n {
                     let turn = self.ref_heading[i] - self.ref_heading[0];
-                    let (s, c) = turn.sin_cos();
+                    let (s, c) = (x[2] + turn).sin_cos();
                     let base = State::new(x[0], x[1], x[2] + turn);
-                    let di = Vector3::new(c * d[0] - s * d[1], s * d[0] + c * d[1], d[2]);
+                    let di =
+                        Vector3::new(w[0] + c * b[0] - s * b[1], w[1] + s * b[0] + c * b[1], w[2]);
                     self.model.lift_into(&base, &mut self.ws, &mut self.z_base);
                     self.model
                         .lift_into(&(base + di), &mut self.ws, &mut self.z_shift);

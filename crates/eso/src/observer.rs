@@ -45,7 +45,7 @@
 use crate::EsoError;
 use crate::certificate::{Certificate, CertificateRegion, DisturbanceInput};
 use crate::config::{DisturbanceFrame, EsoConfig, EsoForm, Feedback, Gains};
-use nalgebra::{DMatrix, Vector3};
+use nalgebra::{DMatrix, Vector2, Vector3};
 use std::fmt;
 
 /// Why a sample was not used.
@@ -95,7 +95,10 @@ pub struct Eso {
     gains: Gains,
     channel_radius: [f64; 3],
     y_hat: Vector3<f64>,
+    /// `d̂`'s world-frame part (X, Y, θ); the position part is zero in the body frame.
     d_hat: Vector3<f64>,
+    /// `d̂`'s body-frame position part (zero in the world frame).
+    d_body: Vector2<f64>,
     initialized: bool,
     rejected: u64,
 }
@@ -142,6 +145,7 @@ impl Eso {
             channel_radius,
             y_hat: Vector3::zeros(),
             d_hat: Vector3::zeros(),
+            d_body: Vector2::zeros(),
             initialized: false,
             rejected: 0,
         })
@@ -151,6 +155,7 @@ impl Eso {
     /// next accepted update initializes it).
     pub fn reset(&mut self, y0: &Vector3<f64>) {
         self.d_hat = Vector3::zeros();
+        self.d_body = Vector2::zeros();
         if y0.iter().all(|v| v.is_finite()) {
             self.y_hat = *y0;
             self.initialized = true;
@@ -189,20 +194,37 @@ impl Eso {
             Feedback::Linear => e1,
             fb => e1.map(|e| fb.apply(e)),
         };
-        // the body frame: d̂ held in the frame of the measured heading θ(k)
+        // the frames: the body part is held in the frame of the measured heading θ(k)
         let heading = y_measured[2];
-        let y_next = y_nominal_next + self.rotate_out(&self.d_hat, heading)
-            - self.gains.e1.component_mul(&g);
-        let correction = self.gains.e2.component_mul(&self.rotate_in(&g, heading));
-        let d_next = match self.config.form {
-            EsoForm::Integrating => self.d_hat - correction,
-            EsoForm::Paper => -correction,
+        let y_next =
+            y_nominal_next + self.disturbance_at(heading) - self.gains.e1.component_mul(&g);
+        let correction = self.gains.e2.component_mul(&g);
+        // the position part's correction, split between the frames
+        let (s, c) = heading.sin_cos();
+        let cx = Vector2::new(correction[0], correction[1]);
+        let c_body = Vector2::new(c * cx[0] + s * cx[1], -s * cx[0] + c * cx[1]);
+        let (world_share, body_share) = match self.config.frame {
+            DisturbanceFrame::World => (1.0, 0.0),
+            DisturbanceFrame::Body => (0.0, 1.0),
         };
-        if !(y_next.iter().all(|v| v.is_finite()) && d_next.iter().all(|v| v.is_finite())) {
+        let c_world = Vector3::new(
+            world_share * correction[0],
+            world_share * correction[1],
+            correction[2],
+        );
+        let (d_next, body_next) = match self.config.form {
+            EsoForm::Integrating => (self.d_hat - c_world, self.d_body - c_body * body_share),
+            EsoForm::Paper => (-c_world, -c_body * body_share),
+        };
+        if !(y_next.iter().all(|v| v.is_finite())
+            && d_next.iter().all(|v| v.is_finite())
+            && body_next.iter().all(|v| v.is_finite()))
+        {
             return self.reject(RejectReason::NonFiniteEstimate);
         }
         self.y_hat = y_next;
         self.d_hat = d_next;
+        self.d_body = body_next;
         self.initialized = true;
         EsoStatus::Accepted
     }
@@ -212,33 +234,24 @@ impl Eso {
         EsoStatus::Rejected { reason }
     }
 
-    /// `R(θ)` applied to the position part of `v` in the body frame (identity in the world
-    /// frame).
-    fn rotate_out(&self, v: &Vector3<f64>, heading: f64) -> Vector3<f64> {
-        match self.config.frame {
-            DisturbanceFrame::World => *v,
-            DisturbanceFrame::Body => {
-                let (s, c) = heading.sin_cos();
-                Vector3::new(c * v[0] - s * v[1], s * v[0] + c * v[1], v[2])
-            }
-        }
-    }
-
-    /// `R(θ)ᵀ` applied to the position part of `v` in the body frame (identity in the world
-    /// frame).
-    fn rotate_in(&self, v: &Vector3<f64>, heading: f64) -> Vector3<f64> {
-        self.rotate_out(v, -heading)
-    }
-
-    /// `d̂` in the world frame for a robot at `heading`: [`Eso::disturbance`] itself in the
-    /// world frame; in the body frame its position part turned by `heading`.
+    /// `d̂` in the world frame for a robot at `heading`: the world part plus the body part
+    /// turned by `heading`.
     pub fn disturbance_at(&self, heading: f64) -> Vector3<f64> {
-        self.rotate_out(&self.d_hat, heading)
+        let (s, c) = heading.sin_cos();
+        let b = &self.d_body;
+        self.d_hat + Vector3::new(c * b[0] - s * b[1], s * b[0] + c * b[1], 0.0)
     }
 
-    /// `d̂`: the disturbance estimate for the next step (in the configured frame). Two uses: input compensation
-    /// `u = u_n − (CB)† d̂` ([`crate::Compensator`], eq. 41) or offset-free prediction (the MPC adds
-    /// `d̂` to its output predictions).
+    /// `d̂`'s two parts: in the world frame (X, Y, θ) and the body frame's position part (the
+    /// first's position part is zero in the body frame, the second is zero in the world frame).
+    pub fn disturbance_parts(&self) -> (Vector3<f64>, Vector2<f64>) {
+        (self.d_hat, self.d_body)
+    }
+
+    /// `d̂`'s world-frame part: the disturbance estimate for the next step in the world frame
+    /// (all of it there; with a body part use [`Eso::disturbance_at`]). Two uses: input
+    /// compensation `u = u_n − (CB)† d̂` ([`crate::Compensator`], eq. 41) or offset-free
+    /// prediction (the MPC adds `d̂` to its output predictions).
     pub fn disturbance(&self) -> &Vector3<f64> {
         &self.d_hat
     }
