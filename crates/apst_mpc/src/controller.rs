@@ -25,8 +25,8 @@ use crate::prediction::Prediction;
 use crate::qp::{HorizonSolver, QpData, QpShape, SolveStatus, solver_settings};
 use crate::targets::{ModelTargets, StepTarget};
 use crate::trigger::{
-    clamp_interval, first_entry_into_terminal_set, next_horizon, self_trigger_interval,
-    terminal_norm2,
+    TriggerState, clamp_interval, decide_trigger, first_entry_into_terminal_set, next_horizon,
+    self_trigger_interval, terminal_norm2,
 };
 use crate::{InputSet, MpcError};
 use eso::DisturbanceFrame;
@@ -371,47 +371,21 @@ impl Controller {
             return Err(MpcError::EmptyReference);
         }
         let finite = x.iter().all(|v| v.is_finite());
-        if let Some(e) = self.eso.as_mut().filter(|e| !e.is_initialized() && finite) {
-            e.reset(x);
-        }
-        // d̂(k) in the world frame (a body-frame estimate turned to the measured heading), and
-        // its two parts for the prediction and the targets
-        if let Some(e) = &self.eso {
-            (self.d_world, self.d_body) = e.disturbance_parts();
-        }
-        let d_hat = self.eso.as_ref().map(|e| {
-            if finite {
-                e.disturbance_at(x[2])
-            } else {
-                *e.disturbance()
-            }
-        });
-        if finite {
-            self.model.lift_into(x, &mut self.ws, &mut self.z0);
-        }
+        let d_hat = self.observe(x, finite);
         let plan_index = if self.plan.valid {
             k.checked_sub(self.plan.start).filter(|i| *i < self.plan.n)
         } else {
             None
         };
-        let trigger = if !self.plan.valid {
-            TriggerReason::Initial
-        } else if self.config.schedule == Schedule::Periodic {
-            TriggerReason::Periodic
-        } else if self.retry {
-            TriggerReason::Retry
-        } else if k >= self.next_trigger {
-            TriggerReason::Scheduled
-        } else if !finite {
-            TriggerReason::InvalidState
-        } else if plan_index.is_none() {
-            TriggerReason::PlanExhausted
-        } else if self.leaves_tube(x, plan_index) {
-            TriggerReason::Tube
-        } else {
-            TriggerReason::None
-        };
-
+        let trigger = decide_trigger(&TriggerState {
+            has_plan: self.plan.valid,
+            schedule: self.config.schedule,
+            retry: self.retry,
+            due: k >= self.next_trigger,
+            finite,
+            plan_left: plan_index.is_some(),
+            leaves_tube: self.leaves_tube(x, plan_index),
+        });
         let mut report = StepReport {
             k,
             u: [0.0; 2],
@@ -431,50 +405,98 @@ impl Controller {
             disturbance: d_hat.map(|d| [d[0], d[1], d[2]]),
             compensation: [0.0; 2],
         };
-
-        let w_nominal = if trigger != TriggerReason::None {
-            let n = match self.config.schedule {
-                Schedule::Periodic => self.config.horizon,
-                Schedule::SelfTriggered => self.horizon,
-            };
-            let started = Instant::now();
-            let status = if finite && d_hat.is_none_or(|d| d.iter().all(|v| v.is_finite())) {
-                self.solve(k, x, reference, n, d_hat.as_ref(), &mut report)
-            } else {
-                SolveStatus::NonFiniteData
-            };
-            report.solve_time = started.elapsed().as_secs_f64();
-            report.solver_status = status;
-            if status.is_usable() {
-                report.solved = true;
-                report.horizon = self.plan.n;
-                report.interval = self.plan.interval;
-                self.retry = false;
-                Some(self.plan.w[0])
-            } else {
-                self.retry = true;
-                match plan_index {
-                    Some(i) => {
-                        report.fallback = Some(Fallback {
-                            kind: FallbackKind::PreviousPlan,
-                            cause: status,
-                        });
-                        Some(self.plan_input(i, x, finite))
-                    }
-                    None => {
-                        report.fallback = Some(Fallback {
-                            kind: FallbackKind::SafeStop,
-                            cause: status,
-                        });
-                        None
-                    }
-                }
-            }
-        } else {
+        let w_nominal = if trigger == TriggerReason::None {
             plan_index.map(|i| self.plan_input(i, x, finite))
+        } else {
+            self.solve_or_fall_back(k, x, reference, finite, d_hat, plan_index, &mut report)
         };
+        let w_applied = self.apply_input(w_nominal, d_hat, finite, &mut report);
+        self.update_observer(x, finite, &w_applied);
+        Ok(report)
+    }
 
-        // the applied input
+    /// Algorithm 2's first step: `d̂(k)` in the world frame (a body-frame estimate turned to
+    /// the measured heading; its parts kept for the prediction and the targets) and the lifted
+    /// state `z₀ = φ(x)`. The observer starts at the first finite state.
+    fn observe(&mut self, x: &State, finite: bool) -> Option<Vector3<f64>> {
+        if let Some(e) = self.eso.as_mut().filter(|e| !e.is_initialized() && finite) {
+            e.reset(x);
+        }
+        if let Some(e) = &self.eso {
+            (self.d_world, self.d_body) = e.disturbance_parts();
+        }
+        let d_hat = self.eso.as_ref().map(|e| {
+            if finite {
+                e.disturbance_at(x[2])
+            } else {
+                *e.disturbance()
+            }
+        });
+        if finite {
+            self.model.lift_into(x, &mut self.ws, &mut self.z0);
+        }
+        d_hat
+    }
+
+    /// A triggered step: solve at the scheduled horizon (eqs. 37–39 update the schedule), or,
+    /// when the solve fails, fall back to the rest of the previous plan, then to a safe stop
+    /// (`None`). Returns the model input of the plan in use.
+    #[allow(clippy::too_many_arguments)]
+    fn solve_or_fall_back(
+        &mut self,
+        k: usize,
+        x: &State,
+        reference: &[ReferencePoint],
+        finite: bool,
+        d_hat: Option<Vector3<f64>>,
+        plan_index: Option<usize>,
+        report: &mut StepReport,
+    ) -> Option<Vector2<f64>> {
+        let n = match self.config.schedule {
+            Schedule::Periodic => self.config.horizon,
+            Schedule::SelfTriggered => self.horizon,
+        };
+        let started = Instant::now();
+        let status = if finite && d_hat.is_none_or(|d| d.iter().all(|v| v.is_finite())) {
+            self.solve(k, x, reference, n, d_hat.as_ref(), report)
+        } else {
+            SolveStatus::NonFiniteData
+        };
+        report.solve_time = started.elapsed().as_secs_f64();
+        report.solver_status = status;
+        if status.is_usable() {
+            report.solved = true;
+            report.horizon = self.plan.n;
+            report.interval = self.plan.interval;
+            self.retry = false;
+            return Some(self.plan.w[0]);
+        }
+        self.retry = true;
+        let (kind, w) = match plan_index {
+            Some(i) => (
+                FallbackKind::PreviousPlan,
+                Some(self.plan_input(i, x, finite)),
+            ),
+            None => (FallbackKind::SafeStop, None),
+        };
+        report.fallback = Some(Fallback {
+            kind,
+            cause: status,
+        });
+        w
+    }
+
+    /// The applied input: the plan's `w` with the input compensation `w − (C B_k)† d̂`
+    /// (eq. 41) when configured, rate-limited, clamped to `𝕌` and mapped to the robot's
+    /// `u = g⁻¹(w)`; a safe stop (`v = 0`, the steering held) without a plan. Returns the model
+    /// input of the command actually sent.
+    fn apply_input(
+        &mut self,
+        w_nominal: Option<Vector2<f64>>,
+        d_hat: Option<Vector3<f64>>,
+        finite: bool,
+        report: &mut StepReport,
+    ) -> Vector2<f64> {
         let w = match w_nominal {
             Some(mut w) => {
                 if let (Some(comp), Some(d), true) = (&mut self.compensator, d_hat, finite) {
@@ -510,14 +532,17 @@ impl Controller {
         });
         self.last_w = Some(w_applied);
         self.last_delta = u[1];
+        w_applied
+    }
 
-        // the observer sees the input actually applied
+    /// The observer's update (eqs. 21–23) with `y_n(k) = C(A φ(y(k)) + B(z_k) w(k))` for the
+    /// input actually applied.
+    fn update_observer(&mut self, x: &State, finite: bool, w_applied: &Vector2<f64>) {
         if let (Some(e), true) = (&mut self.eso, finite) {
-            self.model.step_into(&self.z0, &w_applied, &mut self.z_next);
+            self.model.step_into(&self.z0, w_applied, &mut self.z_next);
             self.y_next.gemv(1.0, &self.model.c, &self.z_next, 0.0);
             let _ = e.update(x, &self.y_next);
         }
-        Ok(report)
     }
 
     /// The plan's input at index `i`, with the feedback between triggers when it is on

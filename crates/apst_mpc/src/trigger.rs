@@ -1,7 +1,50 @@
 //! The self-trigger (eq. 37) and the adaptive horizon (eqs. 38–39), as pure functions of the
 //! optimal plan.
-use crate::config::HorizonRule;
+use crate::config::{HorizonRule, Schedule};
+use crate::controller::TriggerReason;
 use nalgebra::Vector3;
+
+/// What decides whether step `k` solves (Algorithm 2's trigger test).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct TriggerState {
+    /// A plan exists.
+    pub has_plan: bool,
+    /// Periodic or self-triggered.
+    pub schedule: Schedule,
+    /// The last solve failed.
+    pub retry: bool,
+    /// `k ≥ k_{j+1} = k_j + I` (eq. 34).
+    pub due: bool,
+    /// The measured state is finite.
+    pub finite: bool,
+    /// The plan has an input for step `k`.
+    pub plan_left: bool,
+    /// The measured position left the tube around the plan.
+    pub leaves_tube: bool,
+}
+
+/// Why step `k` solves, or [`TriggerReason::None`]: in this order, no plan yet, periodic MPC,
+/// a failed last solve, the self-triggered time (eq. 34), a non-finite state (the attempt
+/// reports it and falls back), a used-up plan, the tube.
+pub fn decide_trigger(s: &TriggerState) -> TriggerReason {
+    if !s.has_plan {
+        TriggerReason::Initial
+    } else if s.schedule == Schedule::Periodic {
+        TriggerReason::Periodic
+    } else if s.retry {
+        TriggerReason::Retry
+    } else if s.due {
+        TriggerReason::Scheduled
+    } else if !s.finite {
+        TriggerReason::InvalidState
+    } else if !s.plan_left {
+        TriggerReason::PlanExhausted
+    } else if s.leaves_tube {
+        TriggerReason::Tube
+    } else {
+        TriggerReason::None
+    }
+}
 
 /// Eq. 37: the largest `I ∈ [1, n]` with `I ≤ (ε / G_ref) Σ_{i<I} G_i`, where `G_i` are the
 /// predicted stage costs of the optimal plan and `n = stage_costs.len()` its horizon. When no
@@ -71,6 +114,53 @@ pub fn next_horizon(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_trigger_rules_in_their_order() {
+        let between = TriggerState {
+            has_plan: true,
+            schedule: Schedule::SelfTriggered,
+            retry: false,
+            due: false,
+            finite: true,
+            plan_left: true,
+            leaves_tube: false,
+        };
+        assert_eq!(decide_trigger(&between), TriggerReason::None);
+        let with = |edit: fn(&mut TriggerState)| {
+            let mut s = between;
+            edit(&mut s);
+            decide_trigger(&s)
+        };
+        assert_eq!(with(|s| s.has_plan = false), TriggerReason::Initial);
+        assert_eq!(
+            with(|s| s.schedule = Schedule::Periodic),
+            TriggerReason::Periodic
+        );
+        assert_eq!(with(|s| s.retry = true), TriggerReason::Retry);
+        assert_eq!(with(|s| s.due = true), TriggerReason::Scheduled);
+        assert_eq!(with(|s| s.finite = false), TriggerReason::InvalidState);
+        assert_eq!(with(|s| s.plan_left = false), TriggerReason::PlanExhausted);
+        assert_eq!(with(|s| s.leaves_tube = true), TriggerReason::Tube);
+        // the earlier rule wins: a due step of a plan without inputs left is scheduled
+        assert_eq!(
+            with(|s| {
+                s.due = true;
+                s.plan_left = false;
+                s.leaves_tube = true;
+            }),
+            TriggerReason::Scheduled
+        );
+        // a failed solve retries before anything else of the schedule
+        assert_eq!(
+            with(|s| {
+                s.retry = true;
+                s.finite = false;
+            }),
+            TriggerReason::Retry
+        );
+    }
+
     use proptest::prelude::*;
 
     #[test]
