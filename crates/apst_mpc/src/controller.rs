@@ -654,17 +654,7 @@ impl Controller {
         d_hat: Option<&Vector3<f64>>,
         keep_nominal: bool,
     ) -> Result<Vector3<f64>, SolveStatus> {
-        let last = reference.len() - 1;
-        let at = |i: usize| -> ReferencePoint {
-            match reference.get(i) {
-                Some(p) => *p,
-                None => ReferencePoint {
-                    input: Input::zeros(),
-                    curvature: 0.0,
-                    ..reference[last]
-                },
-            }
-        };
+        let at = |i: usize| sim::window_point(reference, i);
         // the model's targets per step (feed-forward and heading), else the reference's own
         // offset-free: the targets of the model with the disturbance, in each step's frame
         // (the world part turned into the step's frame; the body part, which turns with the

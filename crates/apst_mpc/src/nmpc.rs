@@ -484,17 +484,7 @@ impl Nmpc {
         reference: &[ReferencePoint],
     ) -> Result<Vector3<f64>, SolveStatus> {
         let n = self.config.horizon;
-        let last = reference.len() - 1;
-        let at = |i: usize| -> ReferencePoint {
-            match reference.get(i) {
-                Some(p) => *p,
-                None => ReferencePoint {
-                    input: Input::zeros(),
-                    curvature: 0.0,
-                    ..reference[last]
-                },
-            }
-        };
+        let at = |i: usize| sim::window_point(reference, i);
         let r0 = at(0);
         let shift = heading_shift(x[2], r0.state[2]);
         let e0 = x - Vector3::new(r0.state[0], r0.state[1], r0.state[2] + shift);

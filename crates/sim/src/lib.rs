@@ -32,7 +32,9 @@ pub use error::SimError;
 pub use limits::InputLimits;
 pub use params::BicycleParams;
 pub use plant::{Plant, PlantConfig};
-pub use reference::{Reference, ReferenceConfig, ReferencePoint, ReferenceTrajectory};
+pub use reference::{
+    Reference, ReferenceConfig, ReferencePoint, ReferenceTrajectory, window_point,
+};
 
 /// Physical state `x = [X, Y, θ]` (m, m, rad).
 pub type State = nalgebra::Vector3<f64>;

@@ -56,6 +56,28 @@ pub struct ReferencePoint {
     pub curvature: f64,
 }
 
+impl ReferencePoint {
+    /// The point held after the reference ends: the same pose, zero speed, steering and
+    /// curvature (time unchanged).
+    pub fn held(&self) -> Self {
+        Self {
+            input: Input::zeros(),
+            curvature: 0.0,
+            ..*self
+        }
+    }
+}
+
+/// Point `i` of a controller's reference window, or past its end the last point held
+/// ([`ReferencePoint::held`]): what every controller and the trajectory itself read beyond the
+/// end. `window` must not be empty.
+pub fn window_point(window: &[ReferencePoint], i: usize) -> ReferencePoint {
+    match window.get(i) {
+        Some(p) => *p,
+        None => window[window.len() - 1].held(),
+    }
+}
+
 /// A reference sampled at a fixed step, ready for a controller.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ReferenceTrajectory {
@@ -70,15 +92,10 @@ impl ReferenceTrajectory {
     pub fn at(&self, k: usize) -> ReferencePoint {
         match self.points.get(k) {
             Some(p) => *p,
-            None => {
-                let last = self.points[self.points.len() - 1];
-                ReferencePoint {
-                    t: k as f64 * self.dt,
-                    input: Input::zeros(),
-                    curvature: 0.0,
-                    ..last
-                }
-            }
+            None => ReferencePoint {
+                t: k as f64 * self.dt,
+                ..window_point(&self.points, k)
+            },
         }
     }
 
