@@ -350,13 +350,30 @@ mod tests {
         assert!(c.states.windows(2).all(|w| w[0].0.seq < w[1].0.seq));
     }
 
+    /// The states readable from the log file as it is now (while it is being written).
+    fn read_states_on_disk(path: &std::path::Path) -> usize {
+        std::fs::read(path)
+            .ok()
+            .and_then(|b| read_bytes(&b).ok())
+            .map_or(0, |c| c.states.len())
+    }
+
     #[test]
     fn the_periodic_chunk_close_makes_the_first_records_durable() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("b.mcap");
         let w = write_log(&path, 50, 0.02);
-        // let the writer close at least one chunk by the period, then more records
-        std::thread::sleep(std::time::Duration::from_millis(150));
+        // wait until the writer (a background thread at idle priority) has closed a chunk by
+        // its period and the first 50 states are on disk, then log more records: on a loaded
+        // machine that can take a while, so poll instead of sleeping a fixed time
+        let started = std::time::Instant::now();
+        while read_states_on_disk(&path) < 50 {
+            assert!(
+                started.elapsed() < std::time::Duration::from_secs(30),
+                "the writer closed no chunk within 30 s"
+            );
+            std::thread::sleep(std::time::Duration::from_millis(20));
+        }
         for k in 50..60 {
             w.log(LogRecord::State {
                 log_ns: 2000 + k,
