@@ -1,6 +1,7 @@
-//! The control loop allocates nothing of its own after `Controller::prepare`: a counting
-//! global allocator around 30 s of ESO-APST-MPC from the origin (the transient, solves at every
-//! horizon from 25 down to 10, the observer and the compensation every step). Clarabel 0.11's `solve` itself
+//! The control loop allocates nothing of its own after `prepare`, for the learned-model
+//! controller and the physics NMPC: a counting global allocator around 30 s of ESO-APST-MPC
+//! from the origin (the transient, solves at every
+//! horizon from 25 down to `N_min`, the observer and the compensation every step). Clarabel 0.11's `solve` itself
 //! makes a small allocation per call; it is measured on a bare solver here and subtracted.
 #![allow(clippy::needless_range_loop)]
 use apst_mpc::analytic::kinematic_bilinear;
@@ -150,4 +151,38 @@ fn steady_state_steps_do_not_allocate() {
             "{mode:?}: {count} allocations in 600 steps with {qp_solves} QP solves ({per_solve} each in Clarabel)"
         );
     }
+    // the physics NMPC too (in the same test: the counter is global), on the figure eight
+    let config = apst_mpc::nmpc::NmpcConfig::default();
+    let reference = ReferenceConfig::by_name("figure-eight")
+        .unwrap()
+        .build()
+        .unwrap()
+        .sample(
+            config.ts,
+            40.0,
+            &BicycleParams::nominal(),
+            &InputLimits::default(),
+        )
+        .unwrap();
+    let plant = Plant::new(PlantConfig::default(), config.ts).unwrap();
+    let window: Vec<_> = (0..600)
+        .map(|k| (0..26).map(|i| reference.at(k + i)).collect::<Vec<_>>())
+        .collect();
+    let mut nmpc = apst_mpc::nmpc::Nmpc::new(config).unwrap();
+    let mut x = sim::State::zeros();
+    nmpc.prepare(&x, &window[0]).unwrap();
+    let before = ALLOCATIONS.load(Ordering::Relaxed);
+    let mut qp_solves = 0;
+    for k in 0..600 {
+        let r = nmpc.step(k, &x, &window[k]).unwrap();
+        assert!(r.solved, "step {k}: {:?}", r.solver_status);
+        qp_solves += r.qp_solves as usize;
+        x = plant.step(&x, &r.input(), k as f64 * 0.05);
+    }
+    let count = ALLOCATIONS.load(Ordering::Relaxed) - before;
+    assert_eq!(
+        count,
+        qp_solves * per_solve,
+        "NMPC: {count} allocations in 600 steps with {qp_solves} QP solves"
+    );
 }
