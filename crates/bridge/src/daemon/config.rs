@@ -71,6 +71,11 @@ pub struct SafetyConfig {
     pub reject_non_finite: bool,
     /// Reject states whose sequence or time does not increase (answered with a hold command).
     pub reject_out_of_order: bool,
+    /// Reject a state whose time, or whose sequence times `Ts`, runs ahead of the last accepted
+    /// state's by more than the daemon's own clock did plus this (s): a jump that far is a
+    /// fault (a foreign publisher, a corrupted clock), not a new session (answered with a hold
+    /// command). A plant that pauses and resumes advances both clocks alike.
+    pub max_jump: f64,
     /// Without a state for this many periods `Ts`, the last safe command is held.
     pub hold_after_periods: f64,
     /// Without a state for this long (s), a stop is commanded.
@@ -86,6 +91,7 @@ impl Default for SafetyConfig {
         Self {
             reject_non_finite: true,
             reject_out_of_order: true,
+            max_jump: 5.0,
             hold_after_periods: 3.0,
             stop_after: 0.5,
             detect_plant_death: true,
@@ -103,6 +109,12 @@ impl SafetyConfig {
             bail!(
                 "invalid `safety.hold_after_periods` = {}: allowed 1 ..= 1000",
                 self.hold_after_periods
+            );
+        }
+        if !(self.max_jump.is_finite() && self.max_jump >= ts && self.max_jump <= 1e6) {
+            bail!(
+                "invalid `safety.max_jump` = {}: allowed Ts ({ts} s) ..= 1e6 s",
+                self.max_jump
             );
         }
         let hold = self.hold_after_periods * ts;

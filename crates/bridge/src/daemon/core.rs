@@ -57,6 +57,7 @@ pub struct Core {
     tracker: Tracker,
     safety: SafetyConfig,
     hold_after: f64,
+    ts: f64,
     limits: InputLimits,
     running: bool,
     last_sequence: Option<u64>,
@@ -78,6 +79,7 @@ impl Core {
         Self {
             tracker,
             hold_after: safety.hold_after(ts),
+            ts,
             safety,
             limits,
             running: false,
@@ -175,6 +177,18 @@ impl Core {
         }
     }
 
+    /// How far (s) the state's time, or its sequence times `Ts`, runs ahead of the last
+    /// accepted state's beyond the daemon's own clock, when that is more than
+    /// `safety.max_jump`.
+    fn jump_ahead(&self, now: f64, s: &RobotState) -> Option<f64> {
+        let last = self.last_sequence?;
+        let elapsed = (now - self.last_state_at).max(0.0);
+        let by_time = s.time - self.last_time - elapsed;
+        let by_sequence = s.sequence.saturating_sub(last) as f64 * self.ts - elapsed;
+        let ahead = by_time.max(by_sequence);
+        (ahead > self.safety.max_jump).then_some(ahead)
+    }
+
     /// A state sample arrived at `now` (s, monotonic).
     pub fn on_state(&mut self, now: f64, s: &RobotState, out: &mut impl FnMut(Output)) {
         if !self.running {
@@ -201,6 +215,8 @@ impl Core {
             })
         {
             Some((IncidentKind::OutOfOrderState, s.sequence as f64))
+        } else if let Some(ahead) = self.jump_ahead(now, s) {
+            Some((IncidentKind::ImplausibleJump, ahead))
         } else {
             None
         };

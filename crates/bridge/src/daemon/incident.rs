@@ -9,6 +9,10 @@ pub enum IncidentKind {
     NonFiniteState,
     /// Fault: a state whose sequence or time did not increase was rejected.
     OutOfOrderState,
+    /// Fault: a state whose sequence or time ran ahead of the daemon's clock by more than
+    /// `safety.max_jump` was rejected (a foreign publisher or a corrupted clock, not a new
+    /// session).
+    ImplausibleJump,
     /// Fault: no state for `hold_after_periods · Ts`; the last safe command is held.
     StaleHold,
     /// Fault: no state for `stop_after`; a stop was commanded.
@@ -52,6 +56,7 @@ impl IncidentKind {
         match self {
             IncidentKind::NonFiniteState => "non-finite-state",
             IncidentKind::OutOfOrderState => "out-of-order-state",
+            IncidentKind::ImplausibleJump => "implausible-jump",
             IncidentKind::StaleHold => "stale-hold",
             IncidentKind::StaleStop => "stale-stop",
             IncidentKind::PlantDied => "plant-died",

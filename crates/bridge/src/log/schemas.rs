@@ -191,7 +191,7 @@ pub fn schema(name: &str) -> Value {
         "kmpc.Incident" => object(
             name,
             json!({
-                "kind": {"type": "string", "description": "e.g. non-finite-state, out-of-order-state, stale-hold, stale-stop, plant-died, command-clamped, session-start, plant-finished, controller-reset, shutdown"},
+                "kind": {"type": "string", "description": "e.g. non-finite-state, out-of-order-state, implausible-jump, stale-hold, stale-stop, plant-died, command-clamped, session-start, plant-finished, controller-reset, shutdown"},
                 "stamp_ns": int("plant clock (ns)"),
                 "state_sequence": int("the state concerned"),
                 "value": num("seconds without a state, or the offending value"),

@@ -126,6 +126,40 @@ fn out_of_order_and_repeated_states_are_rejected() {
 }
 
 #[test]
+fn a_state_far_ahead_is_a_fault_not_a_new_session() {
+    let mut c = core();
+    let mut seen = Seen::default();
+    c.on_state(0.0, &state(0), &mut seen.sink());
+    c.on_state(0.05, &state(1), &mut seen.sink());
+    // an intruder's state: sequence 10⁹ ahead, then one whose time alone jumps 6 s
+    let mut intruder = state(1_000_000_000);
+    intruder.x = 5.0;
+    c.on_state(0.07, &intruder, &mut seen.sink());
+    let mut clock = state(2);
+    clock.time += 6.0;
+    c.on_state(0.08, &clock, &mut seen.sink());
+    assert_eq!(seen.kinds()[1..], [K::ImplausibleJump; 2]);
+    assert_eq!(seen.steps, 2, "the controller never saw them");
+    assert!(!seen.states[2].1 && !seen.states[3].1);
+    // the real plant's next state is accepted: control stays with it
+    c.on_state(0.10, &state(2), &mut seen.sink());
+    assert_eq!(seen.steps, 3);
+    // a plant that paused for 10 s (both clocks advanced alike) resumes without a fault
+    let mut resumed = state(202);
+    resumed.time = 10.1;
+    c.on_state(10.1, &resumed, &mut seen.sink());
+    assert!(!seen.kinds().contains(&K::OutOfOrderState));
+    assert_eq!(
+        seen.kinds()
+            .iter()
+            .filter(|k| **k == K::ImplausibleJump)
+            .count(),
+        2
+    );
+    assert_eq!(seen.steps, 4);
+}
+
+#[test]
 fn stale_states_hold_after_three_periods_and_stop_after_half_a_second() {
     let mut c = core();
     let mut seen = Seen::default();
