@@ -215,10 +215,9 @@ impl Core {
             })
         {
             Some((IncidentKind::OutOfOrderState, s.sequence as f64))
-        } else if let Some(ahead) = self.jump_ahead(now, s) {
-            Some((IncidentKind::ImplausibleJump, ahead))
         } else {
-            None
+            self.jump_ahead(now, s)
+                .map(|ahead| (IncidentKind::ImplausibleJump, ahead))
         };
         if let Some((kind, value)) = rejected {
             out(Output::State {
