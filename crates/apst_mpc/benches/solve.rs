@@ -10,23 +10,13 @@
 use apst_mpc::analytic::kinematic_bilinear;
 use apst_mpc::{Controller, ControllerConfig, RunConfig, TriggerReason, run_closed_loop};
 use criterion::{Criterion, criterion_group, criterion_main};
-use sim::{BicycleParams, InputLimits, Plant, PlantConfig, ReferenceConfig, State};
+use sim::{BicycleParams, Plant, PlantConfig, ReferenceConfig, State};
 use std::hint::black_box;
 
 fn bench_solve(c: &mut Criterion) {
     let config = ControllerConfig::mpc();
     let model = kinematic_bilinear(5, config.ts, &BicycleParams::nominal());
-    let reference = ReferenceConfig::by_name("circle")
-        .unwrap()
-        .build()
-        .unwrap()
-        .sample(
-            config.ts,
-            30.0,
-            &BicycleParams::nominal(),
-            &InputLimits::default(),
-        )
-        .unwrap();
+    let reference = ReferenceConfig::nominal_trajectory("circle", config.ts, 30.0).unwrap();
     let plant = Plant::new(PlantConfig::default(), config.ts).unwrap();
     let mut controller = Controller::new(config.clone(), model).unwrap();
     let run = run_closed_loop(&plant, &reference, &mut controller, &RunConfig::default()).unwrap();
@@ -54,17 +44,7 @@ fn bench_solve(c: &mut Criterion) {
 fn bench_step_without_solve(c: &mut Criterion) {
     let config = ControllerConfig::apst(0.6);
     let model = kinematic_bilinear(5, config.ts, &BicycleParams::nominal());
-    let reference = ReferenceConfig::by_name("circle")
-        .unwrap()
-        .build()
-        .unwrap()
-        .sample(
-            config.ts,
-            30.0,
-            &BicycleParams::nominal(),
-            &InputLimits::default(),
-        )
-        .unwrap();
+    let reference = ReferenceConfig::nominal_trajectory("circle", config.ts, 30.0).unwrap();
     let plant = Plant::new(PlantConfig::default(), config.ts).unwrap();
     let windows: Vec<Vec<_>> = (0..400)
         .map(|k| (0..=config.horizon).map(|i| reference.at(k + i)).collect())

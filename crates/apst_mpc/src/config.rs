@@ -68,6 +68,33 @@ impl Weights {
     }
 }
 
+impl Weights {
+    /// Checks every weight, naming the bad one (`weights.…`) and its range.
+    pub fn validate(&self) -> Result<(), MpcError> {
+        for (i, w) in self.tracking.iter().enumerate() {
+            check_range(&format!("weights.tracking[{i}]"), *w, 0.0, 1e6)?;
+        }
+        for (i, w) in self.input.iter().enumerate() {
+            // strictly positive: keeps the QP's Hessian positive definite
+            check_positive(&format!("weights.input[{i}]"), *w, 1e6)?;
+        }
+        for (i, w) in self.terminal.iter().enumerate() {
+            check_range(&format!("weights.terminal[{i}]"), *w, 0.0, 1e6)?;
+        }
+        for (i, w) in self.input_rate.iter().enumerate() {
+            check_range(&format!("weights.input_rate[{i}]"), *w, 0.0, 1e6)?;
+        }
+        Ok(())
+    }
+}
+
+/// Checks the input box, as the field `limits`.
+pub(crate) fn validate_limits(limits: &InputLimits) -> Result<(), MpcError> {
+    limits
+        .validate()
+        .map_err(|e| MpcError::invalid("limits", e, "v_max ∈ (0, 10], delta_max ∈ (0, 1.5]"))
+}
+
 impl Default for Weights {
     /// [`Weights::tracking`].
     fn default() -> Self {
@@ -354,6 +381,21 @@ impl Default for SolverConfig {
     }
 }
 
+impl SolverConfig {
+    /// Checks the limits, naming the bad field (`solver.…`) and its range.
+    pub fn validate(&self) -> Result<(), MpcError> {
+        if !(1..=100_000).contains(&self.max_iter) {
+            return Err(MpcError::invalid(
+                "solver.max_iter",
+                self.max_iter,
+                "1 ..= 100000",
+            ));
+        }
+        check_positive("solver.time_limit", self.time_limit, 3600.0)?;
+        check_range("solver.tolerance", self.tolerance, 1e-14, 1e-2)
+    }
+}
+
 /// The whole controller.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -503,22 +545,8 @@ impl ControllerConfig {
         if !(1..=500).contains(&self.horizon) {
             return Err(MpcError::invalid("horizon", self.horizon, "1 ..= 500"));
         }
-        for (i, w) in self.weights.tracking.iter().enumerate() {
-            check_range(&format!("weights.tracking[{i}]"), *w, 0.0, 1e6)?;
-        }
-        for (i, w) in self.weights.input.iter().enumerate() {
-            // strictly positive: keeps the QP's Hessian positive definite
-            check_positive(&format!("weights.input[{i}]"), *w, 1e6)?;
-        }
-        for (i, w) in self.weights.terminal.iter().enumerate() {
-            check_range(&format!("weights.terminal[{i}]"), *w, 0.0, 1e6)?;
-        }
-        for (i, w) in self.weights.input_rate.iter().enumerate() {
-            check_range(&format!("weights.input_rate[{i}]"), *w, 0.0, 1e6)?;
-        }
-        self.limits
-            .validate()
-            .map_err(|e| MpcError::invalid("limits", e, "v_max ∈ (0, 10], delta_max ∈ (0, 1.5]"))?;
+        self.weights.validate()?;
+        validate_limits(&self.limits)?;
         if let Some(r) = self.rate_limit {
             for (i, v) in r.iter().enumerate() {
                 check_positive(&format!("rate_limit[{i}]"), *v, 1e3)?;
@@ -558,15 +586,7 @@ impl ControllerConfig {
             ));
         }
         self.observer.eso.validate().map_err(MpcError::Observer)?;
-        if !(1..=100_000).contains(&self.solver.max_iter) {
-            return Err(MpcError::invalid(
-                "solver.max_iter",
-                self.solver.max_iter,
-                "1 ..= 100000",
-            ));
-        }
-        check_positive("solver.time_limit", self.solver.time_limit, 3600.0)?;
-        check_range("solver.tolerance", self.solver.tolerance, 1e-14, 1e-2)?;
+        self.solver.validate()?;
         check_positive("speed_epsilon", self.speed_epsilon, 1.0)?;
         check_positive("feedback.tracking_scale", self.feedback.tracking_scale, 1e6)?;
         Ok(())

@@ -14,17 +14,7 @@ fn model() -> koopman::KoopmanModel {
 }
 
 fn circle(duration: f64) -> ReferenceTrajectory {
-    ReferenceConfig::by_name("circle")
-        .unwrap()
-        .build()
-        .unwrap()
-        .sample(
-            0.05,
-            duration,
-            &BicycleParams::nominal(),
-            &InputLimits::default(),
-        )
-        .unwrap()
+    ReferenceConfig::nominal_trajectory("circle", 0.05, duration).unwrap()
 }
 
 fn window(r: &ReferenceTrajectory, k: usize, len: usize) -> Vec<ReferencePoint> {

@@ -139,23 +139,8 @@ impl NmpcConfig {
         if !(1..=500).contains(&self.horizon) {
             return Err(MpcError::invalid("horizon", self.horizon, "1 ..= 500"));
         }
-        let w = &self.weights;
-        for (i, v) in w.tracking.iter().enumerate() {
-            check_range(&format!("weights.tracking[{i}]"), *v, 0.0, 1e6)?;
-        }
-        for (i, v) in w.input.iter().enumerate() {
-            // strictly positive: keeps the QP's Hessian positive definite
-            check_positive(&format!("weights.input[{i}]"), *v, 1e6)?;
-        }
-        for (i, v) in w.terminal.iter().enumerate() {
-            check_range(&format!("weights.terminal[{i}]"), *v, 0.0, 1e6)?;
-        }
-        for (i, v) in w.input_rate.iter().enumerate() {
-            check_range(&format!("weights.input_rate[{i}]"), *v, 0.0, 1e6)?;
-        }
-        self.limits
-            .validate()
-            .map_err(|e| MpcError::invalid("limits", e, "v_max ∈ (0, 10], delta_max ∈ (0, 1.5]"))?;
+        self.weights.validate()?;
+        crate::config::validate_limits(&self.limits)?;
         self.params.validate("params").map_err(|e| {
             MpcError::invalid(
                 "params",
@@ -175,16 +160,7 @@ impl NmpcConfig {
             ));
         }
         check_range("step_tolerance", self.step_tolerance, 0.0, 10.0)?;
-        if !(1..=100_000).contains(&self.solver.max_iter) {
-            return Err(MpcError::invalid(
-                "solver.max_iter",
-                self.solver.max_iter,
-                "1 ..= 100000",
-            ));
-        }
-        check_positive("solver.time_limit", self.solver.time_limit, 3600.0)?;
-        check_range("solver.tolerance", self.solver.tolerance, 1e-14, 1e-2)?;
-        Ok(())
+        self.solver.validate()
     }
 }
 

@@ -193,23 +193,13 @@ impl ModelTargets {
 mod tests {
     use super::*;
     use crate::analytic::kinematic_bilinear;
-    use sim::{BicycleParams, InputLimits, ReferenceConfig};
+    use sim::{BicycleParams, ReferenceConfig};
 
     #[test]
     fn targets_reproduce_the_reference_step_under_the_model() {
         let model = kinematic_bilinear(5, 0.05, &BicycleParams::nominal());
         let mut targets = ModelTargets::new(&model);
-        let reference = ReferenceConfig::by_name("figure-eight")
-            .unwrap()
-            .build()
-            .unwrap()
-            .sample(
-                0.05,
-                10.0,
-                &BicycleParams::nominal(),
-                &InputLimits::default(),
-            )
-            .unwrap();
+        let reference = ReferenceConfig::nominal_trajectory("figure-eight", 0.05, 10.0).unwrap();
         for k in (0..190).step_by(7) {
             let (a, b) = (reference.points[k], reference.points[k + 1]);
             let t = targets

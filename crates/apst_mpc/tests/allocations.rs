@@ -103,17 +103,7 @@ fn steady_state_steps_do_not_allocate() {
         let mut config = ControllerConfig::eso_apst(0.6);
         config.observer.mode = mode;
         let model = kinematic_bilinear(2, config.ts, &BicycleParams::nominal());
-        let reference = ReferenceConfig::by_name("circle")
-            .unwrap()
-            .build()
-            .unwrap()
-            .sample(
-                config.ts,
-                40.0,
-                &BicycleParams::nominal(),
-                &InputLimits::default(),
-            )
-            .unwrap();
+        let reference = ReferenceConfig::nominal_trajectory("circle", config.ts, 40.0).unwrap();
         let plant = Plant::new(PlantConfig::default(), config.ts).unwrap();
         let horizons = config.horizon - config.adaptive_horizon.min + 1;
         let mut c = Controller::new(config, model).unwrap();
@@ -153,17 +143,7 @@ fn steady_state_steps_do_not_allocate() {
     }
     // the physics NMPC too (in the same test: the counter is global), on the figure eight
     let config = apst_mpc::nmpc::NmpcConfig::default();
-    let reference = ReferenceConfig::by_name("figure-eight")
-        .unwrap()
-        .build()
-        .unwrap()
-        .sample(
-            config.ts,
-            40.0,
-            &BicycleParams::nominal(),
-            &InputLimits::default(),
-        )
-        .unwrap();
+    let reference = ReferenceConfig::nominal_trajectory("figure-eight", config.ts, 40.0).unwrap();
     let plant = Plant::new(PlantConfig::default(), config.ts).unwrap();
     let window: Vec<_> = (0..600)
         .map(|k| (0..26).map(|i| reference.at(k + i)).collect::<Vec<_>>())

@@ -11,8 +11,7 @@ use apst_mpc::{
     TriggerReason, run_closed_loop,
 };
 use sim::{
-    BicycleParams, InputLimits, Plant, PlantConfig, ReferenceConfig, ReferenceTrajectory, State,
-    wrap_angle,
+    BicycleParams, Plant, PlantConfig, ReferenceConfig, ReferenceTrajectory, State, wrap_angle,
 };
 
 const TS: f64 = 0.05;
@@ -22,17 +21,7 @@ fn model() -> koopman::KoopmanModel {
 }
 
 fn reference(name: &str, duration: f64) -> ReferenceTrajectory {
-    ReferenceConfig::by_name(name)
-        .unwrap()
-        .build()
-        .unwrap()
-        .sample(
-            TS,
-            duration,
-            &BicycleParams::nominal(),
-            &InputLimits::default(),
-        )
-        .unwrap()
+    ReferenceConfig::nominal_trajectory(name, TS, duration).unwrap()
 }
 
 fn true_plant() -> Plant {

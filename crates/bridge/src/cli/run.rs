@@ -9,7 +9,8 @@ use crate::plot::{self, Panel, Series, Style};
 use anyhow::{Context, Result, bail};
 use apst_mpc::nmpc::{Nmpc, NmpcConfig};
 use apst_mpc::{
-    ClosedLoopRun, Controller, ControllerConfig, ObserverMode, RunConfig, Schedule, run_closed_loop,
+    ClosedLoopRun, Controller, ControllerConfig, ObserverMode, RunConfig, Schedule,
+    TrackingController, run_closed_loop,
 };
 use clap::{Args, ValueEnum};
 use koopman::{InputMap, KoopmanModel};
@@ -350,24 +351,46 @@ pub fn simulate(
     config: &ControllerConfig,
     model: &KoopmanModel,
 ) -> Result<(ReferenceTrajectory, ClosedLoopRun)> {
+    check_duration(scenario)?;
+    let trajectory = reference_trajectory(&scenario.reference, config, scenario.duration)?;
+    let mut controller =
+        Controller::new(config.clone(), model.clone()).context("building the controller")?;
+    let run = run_scenario(scenario, &trajectory, &mut controller)?;
+    Ok((trajectory, run))
+}
+
+/// `--duration` in `(0, 1e5]` s.
+fn check_duration(scenario: &Scenario) -> Result<()> {
     if !(scenario.duration.is_finite() && scenario.duration > 0.0 && scenario.duration <= 1e5) {
         bail!(
             "--duration must be in (0, 1e5] s (got {})",
             scenario.duration
         );
     }
-    let trajectory = reference_trajectory(&scenario.reference, config, scenario.duration)?;
-    let plant = Plant::new(PlantConfig::default(), config.ts)?
-        .with_disturbance(scenario.disturbance.build()?);
-    let mut controller =
-        Controller::new(config.clone(), model.clone()).context("building the controller")?;
+    Ok(())
+}
+
+/// The closed loop of `scenario` with `controller` following `trajectory`, on the plant with
+/// its true parameters and the scenario's disturbance.
+fn run_scenario<C: TrackingController>(
+    scenario: &Scenario,
+    trajectory: &ReferenceTrajectory,
+    controller: &mut C,
+) -> Result<ClosedLoopRun> {
+    let ts = controller.ts();
+    let plant =
+        Plant::new(PlantConfig::default(), ts)?.with_disturbance(scenario.disturbance.build()?);
     let run_config = RunConfig {
-        steps: (scenario.duration / config.ts).round() as usize,
+        steps: (scenario.duration / ts).round() as usize,
         initial_state: scenario.start,
         settle_time: scenario.settle_time,
     };
-    let run = run_closed_loop(&plant, &trajectory, &mut controller, &run_config)?;
-    Ok((trajectory, run))
+    Ok(run_closed_loop(
+        &plant,
+        trajectory,
+        controller,
+        &run_config,
+    )?)
 }
 
 /// The reference at the NMPC's `Ts`, sampled for the bicycle it believes (`config.params`:
@@ -389,22 +412,10 @@ pub fn simulate_nmpc(
     scenario: &Scenario,
     config: &NmpcConfig,
 ) -> Result<(ReferenceTrajectory, ClosedLoopRun)> {
-    if !(scenario.duration.is_finite() && scenario.duration > 0.0 && scenario.duration <= 1e5) {
-        bail!(
-            "--duration must be in (0, 1e5] s (got {})",
-            scenario.duration
-        );
-    }
+    check_duration(scenario)?;
     let trajectory = nmpc_reference_trajectory(&scenario.reference, config, scenario.duration)?;
-    let plant = Plant::new(PlantConfig::default(), config.ts)?
-        .with_disturbance(scenario.disturbance.build()?);
     let mut controller = Nmpc::new(*config).context("building the NMPC")?;
-    let run_config = RunConfig {
-        steps: (scenario.duration / config.ts).round() as usize,
-        initial_state: scenario.start,
-        settle_time: scenario.settle_time,
-    };
-    let run = run_closed_loop(&plant, &trajectory, &mut controller, &run_config)?;
+    let run = run_scenario(scenario, &trajectory, &mut controller)?;
     Ok((trajectory, run))
 }
 

@@ -156,6 +156,22 @@ impl ReferenceConfig {
         })
     }
 
+    /// The reference `name` ([`ReferenceConfig::by_name`]) sampled at `dt` for `duration` with
+    /// the nominal parameters and the default limits: what the controllers' tests and benchmarks
+    /// follow.
+    pub fn nominal_trajectory(
+        name: &str,
+        dt: f64,
+        duration: f64,
+    ) -> Result<ReferenceTrajectory, SimError> {
+        Self::by_name(name)?.build()?.sample(
+            dt,
+            duration,
+            &BicycleParams::nominal(),
+            &InputLimits::default(),
+        )
+    }
+
     /// Checks the geometry.
     pub fn validate(&self) -> Result<(), SimError> {
         self.build().map(|_| ())
