@@ -2,7 +2,7 @@
 //! `x` `(N, S+1, 3)`, `u` `(N, S, 2)`, the scalar `dt` and the plant's parameters
 //! (`wheelbase`, `rear_axle_distance`, `understeer_gain`, `substeps`, `v_max`, `delta_max`),
 //! plus `DIR/dataset.toml` with the full generator configuration.
-use crate::npz::{NpyArray, read_npz, write_npz};
+use crate::npz::{NpyArray, read_npz, read_npz_from, write_npz};
 use anyhow::{Context, Result, bail};
 use sim::{Dataset, PlantConfig, Split};
 use std::collections::BTreeMap;
@@ -66,7 +66,18 @@ fn scalar(arrays: &BTreeMap<String, NpyArray>, name: &str, file: &Path) -> Resul
 
 /// Reads a data set file, checking shapes and values; errors name the file and the field.
 pub fn read_dataset(path: &Path) -> Result<Dataset> {
-    let arrays = read_npz(path)?;
+    dataset_from_arrays(&read_npz(path)?, path)
+}
+
+/// [`read_dataset`] on the bytes of a data set file; `path` (where they came from) is named in
+/// errors.
+pub fn read_dataset_from_bytes(bytes: &[u8], path: &Path) -> Result<Dataset> {
+    let arrays = read_npz_from(std::io::Cursor::new(bytes))
+        .with_context(|| format!("cannot read `{}`", path.display()))?;
+    dataset_from_arrays(&arrays, path)
+}
+
+fn dataset_from_arrays(arrays: &BTreeMap<String, NpyArray>, path: &Path) -> Result<Dataset> {
     let field = |name: &str| {
         arrays
             .get(name)
@@ -90,25 +101,25 @@ pub fn read_dataset(path: &Path) -> Result<Dataset> {
             u.shape
         );
     }
-    let dt = scalar(&arrays, "dt", path)?
+    let dt = scalar(arrays, "dt", path)?
         .with_context(|| format!("`{}`: missing scalar `dt`", path.display()))?;
     let mut plant = PlantConfig::default();
-    if let Some(v) = scalar(&arrays, "wheelbase", path)? {
+    if let Some(v) = scalar(arrays, "wheelbase", path)? {
         plant.params.wheelbase = v;
     }
-    if let Some(v) = scalar(&arrays, "rear_axle_distance", path)? {
+    if let Some(v) = scalar(arrays, "rear_axle_distance", path)? {
         plant.params.rear_axle_distance = v;
     }
-    if let Some(v) = scalar(&arrays, "understeer_gain", path)? {
+    if let Some(v) = scalar(arrays, "understeer_gain", path)? {
         plant.params.understeer_gain = v;
     }
-    if let Some(v) = scalar(&arrays, "substeps", path)? {
+    if let Some(v) = scalar(arrays, "substeps", path)? {
         plant.substeps = v.max(1.0) as usize;
     }
-    if let Some(v) = scalar(&arrays, "v_max", path)? {
+    if let Some(v) = scalar(arrays, "v_max", path)? {
         plant.limits.v_max = v;
     }
-    if let Some(v) = scalar(&arrays, "delta_max", path)? {
+    if let Some(v) = scalar(arrays, "delta_max", path)? {
         plant.limits.delta_max = v;
     }
     let data = Dataset {

@@ -121,7 +121,6 @@ pub fn read_npy(bytes: &[u8]) -> Result<NpyArray> {
         .map(|s| s.trim_end_matches('L').parse::<usize>())
         .collect::<Result<_, _>>()
         .with_context(|| format!("bad shape {shape_text}"))?;
-    let count: usize = shape.iter().product();
     let body = &bytes[start + header_len..];
     let item = match descr {
         "<f8" | "<i8" | "<u8" => 8,
@@ -129,15 +128,19 @@ pub fn read_npy(bytes: &[u8]) -> Result<NpyArray> {
         "|u1" | "|b1" | "|i1" => 1,
         other => bail!("unsupported dtype {other} (use float64)"),
     };
-    if body.len() < count * item {
+    // a damaged shape can claim more elements than a usize counts: an error, not an overflow
+    let size = shape
+        .iter()
+        .try_fold(item, |acc: usize, &d| acc.checked_mul(d))
+        .with_context(|| format!("shape {shape:?} of {descr} overflows the address space"))?;
+    if body.len() < size {
         bail!(
-            "truncated array data: {} bytes for shape {:?} of {descr}, expected {}",
+            "truncated array data: {} bytes for shape {:?} of {descr}, expected {size}",
             body.len(),
             shape,
-            count * item
         );
     }
-    let body = &body[..count * item];
+    let body = &body[..size];
     let data: Vec<f64> = match descr {
         "<f8" => body
             .chunks_exact(8)
@@ -220,7 +223,9 @@ pub fn read_npz_from<R: Read + Seek>(reader: R) -> Result<BTreeMap<String, NpyAr
     for i in 0..archive.len() {
         let mut entry = archive.by_index(i).context("corrupt .npz entry")?;
         let name = entry.name().context("corrupt .npz entry name")?.to_string();
-        let mut bytes = Vec::with_capacity(entry.size() as usize);
+        // the entry's size is only a hint (a damaged archive can claim any): at most 64 MiB
+        // up front, the rest as the data arrives
+        let mut bytes = Vec::with_capacity(entry.size().min(64 << 20) as usize);
         entry
             .read_to_end(&mut bytes)
             .with_context(|| format!("corrupt .npz entry `{name}`"))?;
