@@ -2,7 +2,7 @@
 # Regenerates the built-in control models (Ts = 0.05 s, the MPC's sample time):
 #   models/paper-linear.safetensors  the paper's input-linear EDMD (z⁺ = A z + B u, no input map)
 #   models/default.safetensors       bilinear EDMD with the input map w = [v, v tan δ / ℓ]
-# Both use the default dictionary [X, Y, θ, sin θ, cos θ, sin 2θ, cos 2θ] (SPEC §2's symmetry).
+# Both use the default dictionary [X, Y, θ, sin θ, cos θ, sin 2θ, cos 2θ] (docs/design.md#symmetry).
 # The data set is generated if missing (seed 0); the result is bit-reproducible.
 #
 #   scripts/make-models.sh            (KMPC=path/to/kmpc to use a prebuilt binary)

@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
 """Writes results/REPORT.md from what scripts/run-all.sh produced, each of our numbers beside the
-paper's (SPEC §5). Standard library only.
+paper's (docs/design.md#paper-figures). Standard library only.
 
     report.py RESULTS_DIR [--quick]
 
@@ -164,8 +164,8 @@ def main():
         "controller of the study and with a physics NMPC on the bicycle itself. After it come the "
         "paper's tables: Tang et al., deep Koopman + ESO + APST-MPC (Tables 3–5), first with our "
         "model, then with the paper's input-linear one. Our plant is the kinematic bicycle with "
-        "slip and understeer of SPEC §1; where the paper's claims do not hold on it, the numbers "
-        "below say so. docs/results.md explains each table.\n"
+        "slip and understeer of docs/design.md#plant; where the paper's claims do not hold on it, "
+        "the numbers below say so. docs/results.md explains each table.\n"
     )
     sections = experiment_sections(results)
     ours, paper = model_roles(results)

@@ -12,8 +12,8 @@ if command -v rustup >/dev/null 2>&1; then
   rustup component add rustfmt clippy >/dev/null 2>&1 || true
 fi
 
-step "python test dependencies (numpy, pytest, mcap for the tests in tests/python)"
-python3 -m pip install --quiet --disable-pip-version-check numpy pytest mcap lz4
+step "python test dependencies (numpy, pytest, mcap for tests/python; iceoryx2 for the intruder of tests/e2e)"
+python3 -m pip install --quiet --disable-pip-version-check numpy pytest mcap lz4 iceoryx2==0.10.0
 
 step "cargo fmt --check"
 cargo fmt --all --check
@@ -32,6 +32,11 @@ python3 -m pytest -q tests/python
 
 step "the Python package: pip install './python[train]' in a fresh venv, then pytest python/tests"
 bash python/ci.sh
+
+step "kmpc soak: 60 s of the real-time plant and kmpcd at 20 Hz, logging, no hogs (fails on a missed deadline)"
+"$CARGO_TARGET_DIR/debug/kmpc" soak --duration 60 --hogs 0
+
+if rustup run nightly rustc --version >/dev/null 2>&1; then step "fuzz targets, a few seconds each (nightly; scripts/fuzz.sh)"; bash scripts/fuzz.sh --smoke; fi
 
 echo
 echo "all tests passed"

@@ -1,5 +1,5 @@
-"""The tracking controller (paper §4, SPEC §4) from the Rust ``apst_mpc`` crate: periodic MPC,
-APST-MPC (self-triggered, adaptive horizon) and either with the ESO.
+"""The tracking controller (paper §4, docs/design.md#mpc) from the Rust ``apst_mpc`` crate: periodic
+MPC, APST-MPC (self-triggered, adaptive horizon) and either with the ESO.
 
 ``config`` is ``None`` (periodic MPC at Ts = 0.05 s, N0 = 25, with the offset-free observer:
 docs/design.md), a preset name (``"mpc"``, ``"apst:0.6"``, ``"eso-apst:0.6"`` (the paper's input

@@ -1,5 +1,5 @@
-//! `koopman_mpc.eso`: the extended state observer of the `eso` crate (paper §3, SPEC §3) and
-//! the input compensator `u_d = (CB)† d̂` (eq. 29).
+//! `koopman_mpc.eso`: the extended state observer of the `eso` crate (paper §3,
+//! docs/design.md#observer) and the input compensator `u_d = (CB)† d̂` (eq. 29).
 use crate::arrays::{Dim, array_arg, finite_arg, to_numpy};
 use crate::config::{config_arg, to_python};
 use crate::errors::KmpcError;

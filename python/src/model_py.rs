@@ -500,10 +500,7 @@ impl PyKoopmanModel {
     /// `"linear"` or `"bilinear"`.
     #[getter]
     fn structure(&self) -> &'static str {
-        match self.model.structure() {
-            koopman::Structure::Linear => "linear",
-            koopman::Structure::Bilinear => "bilinear",
-        }
+        self.model.structure().name()
     }
 
     /// Lifted dimension `L`.

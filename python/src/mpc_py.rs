@@ -1,5 +1,5 @@
-//! `koopman_mpc.mpc`: the APST-MPC controller of the `apst_mpc` crate (paper §4, SPEC §4) and
-//! its closed-loop runner on the simulated plant.
+//! `koopman_mpc.mpc`: the APST-MPC controller of the `apst_mpc` crate (paper §4,
+//! docs/design.md#mpc) and its closed-loop runner on the simulated plant.
 use crate::arrays::{Dim, array_arg, to_numpy};
 use crate::config::{config_arg, to_python};
 use crate::errors::KmpcError;

@@ -42,7 +42,7 @@ def long_dir(tmp_path_factory, long_splits):
 
 
 def bicycle_rk4(params, x, u, dt, substeps=4):
-    """An independent numpy implementation of SPEC §1's plant (RK4, zero-order hold)."""
+    """An independent numpy implementation of the plant of docs/design.md#plant (RK4, ZOH)."""
     l, lr, k = params["wheelbase"], params["rear_axle_distance"], params["understeer_gain"]
     v, d = u
     beta = np.arctan(lr * np.tan(d) / l)

@@ -121,7 +121,7 @@ def test_python_sequences_are_accepted():
 
 
 def test_rust_errors_arrive_with_their_message():
-    with pytest.raises(km.SimError, match=r"invalid value for `dt`: 0 \(allowed: \(0, 10\]\)"):
+    with pytest.raises(km.SimError, match=r"invalid `dt` = 0: allowed \(0, 10\]"):
         sim.Plant(0.0)
     with pytest.raises(km.SimError, match="plant.substeps"):
         sim.Plant(0.05, {"substeps": 0})

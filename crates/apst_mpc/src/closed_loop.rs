@@ -51,6 +51,50 @@ pub struct StepRecord {
     pub report: StepReport,
 }
 
+impl StepRecord {
+    /// The record of the step at `t`: the measured state `x`, the reference state `r` of the
+    /// same sample, the plant's true disturbance (zero where it is not known: a log) and the
+    /// report. The tracking error is `x − r` in the world frame with the heading wrapped; the
+    /// cross-track error is its component along the reference's left normal
+    /// `(−sin θ_r, cos θ_r)`. `kmpc run`, `kmpc replay` and the Python package all build
+    /// their records here.
+    pub fn new(
+        t: f64,
+        x: [f64; 3],
+        r: [f64; 3],
+        true_disturbance: [f64; 3],
+        report: StepReport,
+    ) -> Self {
+        let (dx, dy) = (x[0] - r[0], x[1] - r[1]);
+        let (s, c) = r[2].sin_cos();
+        Self {
+            t,
+            state: x,
+            reference: r,
+            error: [dx, dy, wrap_angle(x[2] - r[2])],
+            cross_track: -s * dx + c * dy,
+            true_disturbance,
+            report,
+        }
+    }
+}
+
+/// The reference window that the controller reads at step `k`: `(x_r, u_r)(k + i)` for
+/// `i = 0 … len − 1`, refilled in place (no allocation once `window` has `len` of capacity).
+/// Past the reference's end the last point is held with zero input, moving on in time
+/// ([`ReferenceTrajectory::at`]). The closed loop, the daemon's tracker and `kmpc replay
+/// --verify` (through the tracker) read their windows here.
+pub fn fill_window(
+    window: &mut Vec<ReferencePoint>,
+    reference: &ReferenceTrajectory,
+    k: usize,
+    len: usize,
+) {
+    window.clear();
+    // a step index near `usize::MAX` (a plant's sequence of any value) holds the last point
+    window.extend((0..len).map(|i| reference.at(k.saturating_add(i))));
+}
+
 /// Summary metrics of a run.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Metrics {
@@ -188,27 +232,22 @@ pub fn run_closed_loop<C: TrackingController + ?Sized>(
     let mut records = Vec::with_capacity(config.steps);
     let mut x = State::from(config.initial_state);
     // every horizon's solver is set up before the loop (not timed)
-    window.extend((0..window_len).map(|i| reference.at(i)));
+    fill_window(&mut window, reference, 0, window_len);
     controller.prepare(&x, &window)?;
     for k in 0..config.steps {
         let t = k as f64 * ts;
-        window.clear();
-        window.extend((0..window_len).map(|i| reference.at(k + i)));
+        fill_window(&mut window, reference, k, window_len);
         controller.observe_true_disturbance(&plant.disturbance().state_at(t));
         let report = controller.step(k, &x, &window)?;
         let r = window[0].state;
-        let (dx, dy) = (x[0] - r[0], x[1] - r[1]);
-        let (s, c) = r[2].sin_cos();
         let d = plant.disturbance().state_at(t);
-        records.push(StepRecord {
+        records.push(StepRecord::new(
             t,
-            state: [x[0], x[1], x[2]],
-            reference: [r[0], r[1], r[2]],
-            error: [dx, dy, wrap_angle(x[2] - r[2])],
-            cross_track: -s * dx + c * dy,
-            true_disturbance: [d[0], d[1], d[2]],
+            [x[0], x[1], x[2]],
+            [r[0], r[1], r[2]],
+            [d[0], d[1], d[2]],
             report,
-        });
+        ));
         x = plant.step(&x, &report.input(), t);
     }
     let metrics = metrics(&records, config.settle_time);
@@ -293,4 +332,79 @@ pub fn metrics(records: &[StepRecord], settle_time: f64) -> Metrics {
         m.mean_horizon = horizon_sum as f64 / m.solves as f64;
     }
     m
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use sim::{BicycleParams, InputLimits, ReferenceConfig};
+
+    #[test]
+    fn a_record_measures_the_error_in_the_world_frame_and_across_the_reference() {
+        let report = StepReport {
+            k: 10,
+            u: [1.0, 0.1],
+            w: [1.0, 0.2],
+            solved: true,
+            trigger: crate::TriggerReason::None,
+            horizon: 25,
+            interval: 1,
+            solver_status: crate::SolveStatus::Solved,
+            qp_solves: 1,
+            iterations: 8,
+            solve_time: 0.0,
+            solver_time: 0.0,
+            cost: None,
+            terminal_slack: None,
+            fallback: None,
+            disturbance: None,
+            compensation: [0.0; 2],
+        };
+        // the reference heads north (θ_r = π/2); the robot is 1 m east of it, turned by 2π − 0.1
+        let r = StepRecord::new(
+            0.5,
+            [
+                1.0,
+                2.0,
+                std::f64::consts::FRAC_PI_2 - 0.1 + std::f64::consts::TAU,
+            ],
+            [0.0, 2.0, std::f64::consts::FRAC_PI_2],
+            [0.1, 0.0, 0.0],
+            report,
+        );
+        assert_eq!(r.error[0], 1.0);
+        assert_eq!(r.error[1], 0.0);
+        assert!((r.error[2] + 0.1).abs() < 1e-12, "wrapped: {}", r.error[2]);
+        // east of a northbound path is its right: negative cross-track
+        assert!((r.cross_track + 1.0).abs() < 1e-12);
+        assert_eq!(r.true_disturbance, [0.1, 0.0, 0.0]);
+    }
+
+    #[test]
+    fn the_window_is_refilled_in_place_and_holds_the_end() {
+        let reference = ReferenceConfig::by_name("circle")
+            .unwrap()
+            .build()
+            .unwrap()
+            .sample(
+                0.05,
+                1.0,
+                &BicycleParams::nominal(),
+                &InputLimits::default(),
+            )
+            .unwrap();
+        let n = reference.len();
+        let mut window = Vec::with_capacity(26);
+        fill_window(&mut window, &reference, 3, 26);
+        assert_eq!(window.len(), 26);
+        assert_eq!(window[0], reference.at(3));
+        let capacity = window.capacity();
+        fill_window(&mut window, &reference, n - 2, 26);
+        assert_eq!(window.capacity(), capacity, "no reallocation");
+        assert_eq!(window[1], reference.at(n - 1));
+        // past the end: the last state, zero input, time moving on
+        assert_eq!(window[5].state, reference.at(n - 1).state);
+        assert_eq!(window[5].input, sim::Input::zeros());
+        assert!(window[5].t > window[4].t);
+    }
 }

@@ -3,8 +3,8 @@
 //!
 //! The same [`ControllerConfig`] describes the periodic MPC baseline (a solve every step at a
 //! fixed horizon), APST-MPC (self-triggered, adaptive horizon, paper §4.2) and either with the
-//! ESO (paper §3, SPEC §3). Presets: [`ControllerConfig::mpc`], [`ControllerConfig::apst`],
-//! [`ControllerConfig::eso_apst`] and [`ControllerConfig::paper`].
+//! ESO (paper §3, docs/design.md#observer). Presets: [`ControllerConfig::mpc`],
+//! [`ControllerConfig::apst`], [`ControllerConfig::eso_apst`] and [`ControllerConfig::paper`].
 use crate::MpcError;
 use crate::error::{check_positive, check_range};
 use serde::{Deserialize, Serialize};
@@ -106,7 +106,8 @@ impl Default for Weights {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Feedforward {
-    /// The reference's own `u_r` and `θ_r`, from the nominal bicycle (SPEC §1; the paper's).
+    /// The reference's own `u_r` and `θ_r`, from the nominal bicycle (docs/design.md#references;
+    /// the paper's).
     Nominal,
     /// From the prediction model: per step, the input that moves the model along the
     /// reference's chord with its heading change, and the heading that this motion implies
@@ -210,7 +211,7 @@ impl Default for TerminalConfig {
 #[serde(rename_all = "kebab-case")]
 pub enum BilinearPrediction {
     /// Time-varying `B_i = B + [N₁ z̄_i, N₂ z̄_i]` along the nominal trajectory `z̄` of the
-    /// previous plan (SPEC §2; default). One pass.
+    /// previous plan (docs/design.md#bilinear; default). One pass.
     AlongPlan,
     /// `B(z₀)` at the measured state for every stage.
     Frozen,
@@ -226,7 +227,7 @@ pub enum Schedule {
     SelfTriggered,
 }
 
-/// The self-trigger (eq. 37) and its safeguards (SPEC §4).
+/// The self-trigger (eq. 37) and its safeguards (docs/design.md#trigger).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TriggerConfig {
@@ -315,7 +316,7 @@ pub enum ObserverMode {
 pub struct ObserverConfig {
     /// Off, input compensation or offset-free prediction.
     pub mode: ObserverMode,
-    /// The observer (SPEC §3).
+    /// The observer (docs/design.md#observer).
     pub eso: eso::EsoConfig,
 }
 
@@ -472,7 +473,7 @@ impl ControllerConfig {
         Self::default()
     }
 
-    /// APST-MPC at the given `ε`, with our safeguards (SPEC §4).
+    /// APST-MPC at the given `ε`, with our safeguards (docs/design.md#trigger).
     pub fn apst(epsilon: f64) -> Self {
         Self {
             schedule: Schedule::SelfTriggered,

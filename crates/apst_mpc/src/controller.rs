@@ -221,7 +221,7 @@ impl std::fmt::Debug for Controller {
 }
 
 /// `2π · round((θ − θ_r) / 2π)`: the whole turns that bring the reference heading next to the
-/// robot's, so that the heading error is wrapped to `(−π, π]` (SPEC §1).
+/// robot's, so that the heading error is wrapped to `(−π, π]` (docs/design.md#references).
 pub fn heading_shift(theta: f64, theta_ref: f64) -> f64 {
     TAU * ((theta - theta_ref) / TAU).round()
 }
@@ -775,9 +775,9 @@ impl Controller {
         Ok(e0)
     }
 
-    /// `Δz_i = φ(x_i + d̂_i) − φ(x_i)` of the offset-free prediction (SPEC §3, beyond the paper):
-    /// in the world frame `x_i = x`, `d̂_i = d̂`; in the body frame the position part of `d̂` and
-    /// the heading of `x_i` turn with the reference heading along the horizon.
+    /// `Δz_i = φ(x_i + d̂_i) − φ(x_i)` of the offset-free prediction (docs/design.md#prediction,
+    /// beyond the paper): in the world frame `x_i = x`, `d̂_i = d̂`; in the body frame the position
+    /// part of `d̂` and the heading of `x_i` turn with the reference heading along the horizon.
     fn offset_steps(&mut self, x: &State, d: &Vector3<f64>, n: usize) {
         debug_assert!(d.iter().all(|v| v.is_finite()));
         match self.config.observer.eso.frame {
@@ -1056,7 +1056,7 @@ impl Controller {
                 n,
             );
         }
-        self.next_trigger = k + interval;
+        self.next_trigger = k.saturating_add(interval);
         self.horizon = next_n;
         status
     }

@@ -5,7 +5,7 @@ use thiserror::Error;
 #[derive(Debug, Error, Clone, PartialEq)]
 pub enum MpcError {
     /// A configuration value is outside its allowed range.
-    #[error("invalid value for `{field}`: {value} (allowed: {allowed})")]
+    #[error("invalid `{field}` = {value}: allowed {allowed}")]
     InvalidConfig {
         /// The field, with its table path (e.g. `trigger.epsilon`).
         field: String,
@@ -14,7 +14,8 @@ pub enum MpcError {
         /// The allowed range in words.
         allowed: String,
     },
-    /// The model steps over another sample time than the controller's `Ts` (SPEC §4).
+    /// The model steps over another sample time than the controller's `Ts`
+    /// (docs/design.md#sample-time).
     #[error(
         "the model's sample time is {model_dt} s but the controller runs at Ts = {ts} s; \
          a lifted model is tied to its step: fit it on data at Ts"
@@ -53,18 +54,20 @@ impl MpcError {
 
 /// Checks `lo ≤ value ≤ hi` (and finiteness), naming `field` otherwise.
 pub(crate) fn check_range(field: &str, value: f64, lo: f64, hi: f64) -> Result<(), MpcError> {
-    if value.is_finite() && value >= lo && value <= hi {
-        Ok(())
-    } else {
-        Err(MpcError::invalid(field, value, format!("[{lo}, {hi}]")))
-    }
+    Ok(sim::invalid::check_range(field, value, lo, hi)?)
 }
 
 /// Checks `0 < value ≤ hi` (and finiteness), naming `field` otherwise.
 pub(crate) fn check_positive(field: &str, value: f64, hi: f64) -> Result<(), MpcError> {
-    if value.is_finite() && value > 0.0 && value <= hi {
-        Ok(())
-    } else {
-        Err(MpcError::invalid(field, value, format!("(0, {hi}]")))
+    Ok(sim::invalid::check_positive(field, value, hi)?)
+}
+
+impl From<sim::invalid::InvalidValue> for MpcError {
+    fn from(e: sim::invalid::InvalidValue) -> Self {
+        MpcError::InvalidConfig {
+            field: e.field,
+            value: e.value,
+            allowed: e.allowed,
+        }
     }
 }

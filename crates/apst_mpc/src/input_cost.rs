@@ -1,9 +1,9 @@
 //! The input terms of the cost of eq. 32 in the robot's units.
 //!
 //! The paper's `τ2` weighs `u − u_r = [v − v_r, δ − δ_r]`, the robot's input. The QP's
-//! variables are the model inputs `w` (with the input map of SPEC §2, `w = [v, v tan δ / ℓ]`),
-//! so each stage uses the first-order expansion of the inverse map at the stage's nominal input
-//! `w̄_i` (the previous plan, else the reference):
+//! variables are the model inputs `w` (with the input map `w = [v, v tan δ / ℓ]` of
+//! docs/design.md#input-map), so each stage uses the first-order expansion of the inverse map at
+//! the stage's nominal input `w̄_i` (the previous plan, else the reference):
 //!
 //! ```text
 //! u_i ≈ J_i w_i + c_i,   J_i = ∂g⁻¹/∂w (w̄_i),   c_i = g⁻¹(w̄_i) − J_i w̄_i

@@ -2,7 +2,7 @@
 //! inequalities `G w ≤ h`.
 //!
 //! * Without an input map (`w = u = [v, δ]`): the box `|v| ≤ v_max`, `|δ| ≤ δmax`.
-//! * With the input map `w = [v, v tan δ / ℓ]` (SPEC §2): `0 ≤ v ≤ v_max` and
+//! * With the input map `w = [v, v tan δ / ℓ]` (docs/design.md#input-map): `0 ≤ v ≤ v_max` and
 //!   `|ω| ≤ v tan δmax / ℓ`, i.e. `−k v ± ω ≤ 0` with `k = tan δmax / ℓ`. The steering limit is
 //!   linear only for forward speed, so the map restricts the robot to driving forward.
 use koopman::InputMap;

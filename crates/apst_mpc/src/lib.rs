@@ -1,11 +1,12 @@
-//! # apst_mpc — APST-MPC (paper §4, SPEC §4)
+//! # apst_mpc — APST-MPC (paper §4, docs/design.md#mpc)
 //!
 //! A condensed tracking MPC on a lifted (Koopman) model, solved with Clarabel, with the
 //! self-triggered schedule and adaptive horizon of the paper's APST-MPC and an optional
 //! extended state observer:
 //!
 //! * [`prediction`]: `Y = F z₀ + M W (+ o)` (eq. 31) on the time-varying linear model a
-//!   bilinear model gives along the previous plan (SPEC §2), or the paper's input-linear one.
+//!   bilinear model gives along the previous plan (docs/design.md#bilinear), or the paper's
+//!   input-linear one.
 //! * [`qp`]: the cost of eq. 32 and the constraints of eq. 40 (input set, optional rate
 //!   limits, the terminal set `Ω` as a second-order cone, soft or hard) as Clarabel data with
 //!   fixed sparsity patterns, one solver per horizon length updated in place.

@@ -1,7 +1,7 @@
 //! A physics NMPC baseline: the same cost, horizon, sample time and input box as the
-//! learned-model [`crate::Controller`], on the kinematic bicycle itself (SPEC §1, §4a), solved
-//! by sequential quadratic programming (SQP) with single shooting over the condensed QP of
-//! [`crate::qp`].
+//! learned-model [`crate::Controller`], on the kinematic bicycle itself (docs/design.md#plant,
+//! docs/design.md#yardsticks), solved by sequential quadratic programming (SQP) with single
+//! shooting over the condensed QP of [`crate::qp`].
 //!
 //! # Model
 //!

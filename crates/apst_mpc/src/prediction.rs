@@ -11,10 +11,10 @@
 //!
 //! With the paper's input-linear model `B_j = B` and `M` is the block-Toeplitz matrix of
 //! eq. 31. With a bilinear model `z⁺ = A z + B w + Σ_m w_m N_m z`, `B_j = B + [N₁ z̄_j, N₂ z̄_j]`
-//! along a nominal trajectory `z̄` (SPEC §2): the previous plan's inputs from the measured lifted
-//! state, so the prediction is exact along that plan. The offset `o` carries the ESO's estimate
-//! `d̂` in the offset-free mode: the ESO's model adds `d̂` to every one-step output prediction,
-//! so with `Δz_i = φ(y_i + d̂_i) − φ(y_i)` it accumulates as `e₁ = Δz_0`,
+//! along a nominal trajectory `z̄` (docs/design.md#bilinear): the previous plan's inputs from the
+//! measured lifted state, so the prediction is exact along that plan. The offset `o` carries the
+//! ESO's estimate `d̂` in the offset-free mode: the ESO's model adds `d̂` to every one-step output
+//! prediction, so with `Δz_i = φ(y_i + d̂_i) − φ(y_i)` it accumulates as `e₁ = Δz_0`,
 //! `e_{i+1} = A e_i + Δz_i`, `o_i = C e_i` (`d̂_i = d̂` in the world frame; rotated with the
 //! heading in the body frame).
 //!

@@ -1,8 +1,8 @@
 //! References consistent with the prediction model: the feed-forward input and the steady
 //! heading (the crab angle) that the model itself needs to follow the reference.
 //!
-//! The reference's own `u_r` and `θ_r` come from the nominal bicycle (SPEC §1). A learned
-//! model of a robot whose wheelbase, slip and understeer differ needs another input for the
+//! The reference's own `u_r` and `θ_r` come from the nominal bicycle (docs/design.md#references). A
+//! learned model of a robot whose wheelbase, slip and understeer differ needs another input for the
 //! same turn, and drives it at another angle to the path; a controller that tracks the nominal
 //! `θ_r` and is pulled towards the nominal `u_r` then trades centimetres of position error for
 //! them (docs/design.md, "Targets").

@@ -1,8 +1,8 @@
 //! Input compensation `u_d = (CB)† d̂` (eqs. 20, 29, 41).
 //!
 //! The paper writes `(CB)⁻¹`, but `CB` is `3 × m` (`m = 2` inputs for three outputs), so the
-//! Moore–Penrose pseudo-inverse is used (SPEC §3). `CB u_d = P d̂` with `P` the orthogonal
-//! projector onto `range(CB)`: the part of `d̂` in the range is cancelled exactly by
+//! Moore–Penrose pseudo-inverse is used (docs/design.md#eso-compensation). `CB u_d = P d̂` with `P`
+//! the orthogonal projector onto `range(CB)`: the part of `d̂` in the range is cancelled exactly by
 //! `u = u_n − u_d`, the orthogonal part (at most one direction for `m = 2`, e.g. sideways for a
 //! car-like robot) is left — to the feedback, or to the MPC's offset-free prediction.
 //!

@@ -1,11 +1,11 @@
-//! Observer configuration: form, gain design, feedback nonlinearity (SPEC §3).
+//! Observer configuration: form, gain design, feedback nonlinearity (docs/design.md#eso-gains).
 //!
 //! # Gain design by pole placement
 //!
 //! Per channel the linear error system (see [`crate::observer`]) is `e⁺ = Φ e + ξ` with
 //!
 //! ```text
-//! integrating (SPEC §3):  Φ = [[−E1, 1], [−E2, 1]],  det(λI − Φ) = λ² − (1 − E1) λ + (E2 − E1)
+//! integrating (ours):     Φ = [[−E1, 1], [−E2, 1]],  det(λI − Φ) = λ² − (1 − E1) λ + (E2 − E1)
 //! paper (eq. 23, 24):     Φ = [[−E1, 1], [−E2, 0]],  det(λI − Φ) = λ² + E1 λ + E2
 //! ```
 //!
@@ -29,8 +29,8 @@ use serde::{Deserialize, Serialize};
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "kebab-case")]
 pub enum EsoForm {
-    /// SPEC §3 (default): `d̂(k+1) = d̂(k) − E2 g(e1(k))`; holds a constant disturbance with zero
-    /// error.
+    /// Ours (docs/design.md#observer, default): `d̂(k+1) = d̂(k) − E2 g(e1(k))`; holds a constant
+    /// disturbance with zero error.
     #[default]
     Integrating,
     /// The paper's eq. 23: `d̂(k+1) = −E2 g(e1(k))`; a constant disturbance is estimated with the
@@ -135,7 +135,7 @@ pub enum DisturbanceFrame {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct EsoConfig {
-    /// The disturbance update: integrating (SPEC §3) or the paper's eq. 23.
+    /// The disturbance update: integrating (docs/design.md#observer) or the paper's eq. 23.
     pub form: EsoForm,
     /// Gains by pole placement or given directly.
     pub gains: GainDesign,

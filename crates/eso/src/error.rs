@@ -5,8 +5,9 @@ use thiserror::Error;
 /// compensator. A rejected sample is not an error: see [`crate::EsoStatus`].
 #[derive(Debug, Clone, PartialEq, Error)]
 pub enum EsoError {
-    /// A configuration value outside its allowed range.
-    #[error("invalid ESO configuration: `{field}` = {value}, allowed {allowed}")]
+    /// A configuration value outside its allowed range (the workspace's one wording,
+    /// `sim::invalid::InvalidValue`'s; this crate does not depend on `sim`).
+    #[error("invalid `{field}` = {value}: allowed {allowed}")]
     InvalidConfig {
         /// The field, as named in the configuration file.
         field: String,

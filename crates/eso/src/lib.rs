@@ -1,4 +1,4 @@
-//! # eso — extended state observer (paper §3, SPEC §3)
+//! # eso — extended state observer (paper §3, docs/design.md#observer)
 //!
 //! The robot's model predicts the next output `y_n(k) = C(A φ(y(k)) + B(z) w(k))`; whatever it
 //! misses — parameter error, friction, external pushes — is the *total disturbance*

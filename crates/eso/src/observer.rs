@@ -1,4 +1,5 @@
-//! The discrete extended state observer in output space (SPEC §3, paper eqs. 21–24).
+//! The discrete extended state observer in output space (docs/design.md#observer, paper eqs.
+//! 21–24).
 //!
 //! # Model and observer
 //!
@@ -8,12 +9,12 @@
 //! y(k+1) = y_n(k) + d(k),     y_n(k) = C (A z(k) + B(z(k)) w(k)),   z(k) = φ(y(k))
 //! ```
 //!
-//! with the *measured* lift `z(k) = φ(y(k))` (SPEC §3); `y_n` is computed by the caller for the
-//! input actually applied. With `e1(k) = ŷ(k) − y(k)`:
+//! with the *measured* lift `z(k) = φ(y(k))` (docs/design.md#observer); `y_n` is computed by the
+//! caller for the input actually applied. With `e1(k) = ŷ(k) − y(k)`:
 //!
 //! ```text
 //! ŷ(k+1) = y_n(k) + d̂(k) − E1 g(e1(k))
-//! d̂(k+1) = d̂(k) − E2 g(e1(k))          integrating form (SPEC §3, default)
+//! d̂(k+1) = d̂(k) − E2 g(e1(k))          integrating form (docs/design.md#observer, default)
 //! d̂(k+1) =      − E2 g(e1(k))          paper form (eq. 23)
 //! ```
 //!

@@ -106,15 +106,12 @@ fn fit(c: &mut Criterion) {
     let data = small_dataset(1600);
     let mut g = c.benchmark_group("EDMD fit, 320k pairs");
     g.sample_size(10);
-    for (name, structure) in [
-        ("linear", Structure::Linear),
-        ("bilinear", Structure::Bilinear),
-    ] {
+    for structure in Structure::ALL {
         let cfg = EdmdConfig {
             structure,
             ..Default::default()
         };
-        g.bench_function(name, |b| {
+        g.bench_function(structure.name(), |b| {
             b.iter(|| edmd::fit(black_box(&cfg), &data).unwrap())
         });
     }

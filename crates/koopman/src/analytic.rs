@@ -2,10 +2,11 @@
 //! ([`crate::builtin`]), and the model of tests and benchmarks that must not depend on a fitted
 //! model file.
 //!
-//! With the input map `w = [v, ω]` (speed and nominal yaw rate `ω = v tan δ / ℓ`, SPEC §2) and
-//! the lift `z = [X, Y, θ, cos θ, sin θ, …, cos Kθ, sin Kθ]`, one explicit Euler step of the
-//! bicycle of SPEC §1 with slip `β = atan(ℓr tan δ / ℓ) ≈ ℓr ω / v` (so `v β ≈ ℓr ω`, and
-//! `cos(θ + β) ≈ cos θ − β sin θ`) and yaw rate `≈ ω` is bilinear in `(z, w)`:
+//! With the input map `w = [v, ω]` (speed and nominal yaw rate `ω = v tan δ / ℓ`,
+//! docs/design.md#input-map) and the lift `z = [X, Y, θ, cos θ, sin θ, …, cos Kθ, sin Kθ]`, one
+//! explicit Euler step of the bicycle of docs/design.md#plant with slip
+//! `β = atan(ℓr tan δ / ℓ) ≈ ℓr ω / v` (so `v β ≈ ℓr ω`, and `cos(θ + β) ≈ cos θ − β sin θ`) and
+//! yaw rate `≈ ω` is bilinear in `(z, w)`:
 //!
 //! ```text
 //! X⁺ = X + Ts (v cos θ − ℓr ω sin θ),   Y⁺ = Y + Ts (v sin θ + ℓr ω cos θ),   θ⁺ = θ + Ts ω

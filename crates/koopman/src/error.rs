@@ -20,7 +20,7 @@ pub enum KoopmanError {
         what: String,
     },
     /// A configuration value is outside its allowed range.
-    #[error("invalid value for `{field}`: {value} (allowed: {allowed})")]
+    #[error("invalid `{field}` = {value}: allowed {allowed}")]
     InvalidConfig {
         /// The field.
         field: String,
@@ -50,6 +50,16 @@ impl KoopmanError {
             what: what.into(),
             expected: expected.to_string(),
             found: found.to_string(),
+        }
+    }
+}
+
+impl From<sim::invalid::InvalidValue> for KoopmanError {
+    fn from(e: sim::invalid::InvalidValue) -> Self {
+        KoopmanError::InvalidConfig {
+            field: e.field,
+            value: e.value,
+            allowed: e.allowed,
         }
     }
 }

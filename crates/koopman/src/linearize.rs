@@ -1,6 +1,6 @@
 //! Local linearization of the nominal bicycle (Table 3's first row).
 //!
-//! Continuous dynamics (SPEC §1) `ẋ = f(x, u)`, `β = atan(ℓr tan δ / ℓ)`:
+//! Continuous dynamics (docs/design.md#plant) `ẋ = f(x, u)`, `β = atan(ℓr tan δ / ℓ)`:
 //! `Ẋ = v cos(θ+β)`, `Ẏ = v sin(θ+β)`, `θ̇ = v cos β tan δ / (ℓ (1 + K v²))`.
 //! At an operating point `(x₀, u₀)`: `ẋ ≈ f₀ + F (x − x₀) + G (u − u₀)` with the analytic
 //! Jacobians `F = ∂f/∂x`, `G = ∂f/∂u`. With the lift `z = [X, Y, θ, 1]` the affine term becomes

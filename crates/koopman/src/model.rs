@@ -35,8 +35,50 @@ impl ModelKind {
 pub enum Structure {
     /// `z⁺ = A z + B w` (the paper's).
     Linear,
-    /// `z⁺ = A z + B w + Σᵢ wᵢ Nᵢ z` (SPEC §2, ours).
+    /// `z⁺ = A z + B w + Σᵢ wᵢ Nᵢ z` (docs/design.md#bilinear, ours).
     Bilinear,
+}
+
+impl Structure {
+    /// Every structure, in the order the tools list them.
+    pub const ALL: [Structure; 2] = [Structure::Linear, Structure::Bilinear];
+
+    /// The one spelling of the structure: in model files (`__metadata__.structure`), in serde
+    /// (the same kebab-case names), on the command line and in Python (`"linear"`, `"bilinear"`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Structure::Linear => "linear",
+            Structure::Bilinear => "bilinear",
+        }
+    }
+
+    /// The accepted names in words, for error messages: `linear or bilinear`.
+    pub fn expected() -> String {
+        Self::ALL.map(Self::name).join(" or ")
+    }
+}
+
+impl std::fmt::Display for Structure {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for Structure {
+    type Err = KoopmanError;
+
+    /// The inverse of [`Structure::name`]; anything else is an [`KoopmanError::InvalidConfig`]
+    /// of the field `structure`.
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Self::ALL
+            .into_iter()
+            .find(|st| st.name() == s)
+            .ok_or_else(|| KoopmanError::InvalidConfig {
+                field: "structure".into(),
+                value: format!("`{s}`"),
+                allowed: Self::expected(),
+            })
+    }
 }
 
 /// The model's input `w` as a function of the physical input `u = [v, δ]`.
@@ -45,7 +87,7 @@ pub enum Structure {
 pub enum InputMap {
     /// `w = u`.
     Identity,
-    /// `w = [v, v tan δ / ℓ]`: speed and nominal yaw rate (SPEC §2).
+    /// `w = [v, v tan δ / ℓ]`: speed and nominal yaw rate (docs/design.md#input-map).
     SpeedYawRate {
         /// The nominal wheelbase `ℓ` (m).
         wheelbase: f64,

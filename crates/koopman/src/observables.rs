@@ -96,7 +96,7 @@ impl Feature {
 pub enum EncoderInput {
     /// The full state `[X, Y, θ]` (the paper's encoder).
     FullState,
-    /// `[sin θ, cos θ]` only (SPEC §2, symmetry: our default).
+    /// `[sin θ, cos θ]` only (docs/design.md#symmetry: our default).
     Heading,
 }
 

@@ -28,7 +28,7 @@ pub struct DatasetConfig {
     /// The simulated robot.
     pub plant: PlantConfig,
     /// Speed process. Its mean is mostly forward: a symmetric speed distribution leaves a fitted
-    /// model with almost no steering authority (SPEC §1).
+    /// model with almost no steering authority (docs/design.md#ou-process).
     pub speed: OuProcess,
     /// Steering process.
     pub steering: OuProcess,

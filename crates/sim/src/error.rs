@@ -4,7 +4,7 @@ use thiserror::Error;
 #[derive(Debug, Error, Clone, PartialEq)]
 pub enum SimError {
     /// A configuration value is outside its allowed range.
-    #[error("invalid value for `{field}`: {value} (allowed: {allowed})")]
+    #[error("invalid `{field}` = {value}: allowed {allowed}")]
     InvalidConfig {
         /// Dotted path of the field, e.g. `plant.dt`.
         field: String,
@@ -36,18 +36,20 @@ impl SimError {
 
 /// Checks that `value` is finite and inside `[lo, hi]`.
 pub(crate) fn check_range(field: &str, value: f64, lo: f64, hi: f64) -> Result<(), SimError> {
-    if value.is_finite() && value >= lo && value <= hi {
-        Ok(())
-    } else {
-        Err(SimError::invalid(field, value, &format!("[{lo}, {hi}]")))
-    }
+    Ok(crate::invalid::check_range(field, value, lo, hi)?)
 }
 
 /// Checks that `value` is finite and strictly positive (and at most `hi`).
 pub(crate) fn check_positive(field: &str, value: f64, hi: f64) -> Result<(), SimError> {
-    if value.is_finite() && value > 0.0 && value <= hi {
-        Ok(())
-    } else {
-        Err(SimError::invalid(field, value, &format!("(0, {hi}]")))
+    Ok(crate::invalid::check_positive(field, value, hi)?)
+}
+
+impl From<crate::invalid::InvalidValue> for SimError {
+    fn from(e: crate::invalid::InvalidValue) -> Self {
+        SimError::InvalidConfig {
+            field: e.field,
+            value: e.value,
+            allowed: e.allowed,
+        }
     }
 }

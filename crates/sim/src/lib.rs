@@ -1,9 +1,9 @@
 //! # sim — the plant, its references and the paper's dataset
 //!
-//! * [`plant`]: the kinematic bicycle of SPEC §1 with slip angle `β = atan(ℓr tan δ / ℓ)` and an
-//!   understeer gain `K`, integrated with RK4 and sub-steps. The parameters of the simulated robot
-//!   ([`BicycleParams::plant`]) differ from those the controller believes
-//!   ([`BicycleParams::nominal`]).
+//! * [`plant`]: the kinematic bicycle of docs/design.md#plant with slip angle
+//!   `β = atan(ℓr tan δ / ℓ)` and an understeer gain `K`, integrated with RK4 and sub-steps.
+//!   The parameters of the simulated robot ([`BicycleParams::plant`]) differ from those the
+//!   controller believes ([`BicycleParams::nominal`]).
 //! * [`disturbance`]: seeded additive disturbances on the state derivatives and on the inputs,
 //!   among them the paper's scenario (§5.2): a random constant from t = 0 that jumps at t = 9 s.
 //! * [`reference`]: circle, double lane change, square, figure eight and a path through points
@@ -19,6 +19,7 @@ pub mod angle;
 pub mod dataset;
 pub mod disturbance;
 mod error;
+pub mod invalid;
 pub mod limits;
 pub mod ou;
 pub mod params;
@@ -29,6 +30,7 @@ pub use angle::{unwrap_angle, wrap_angle};
 pub use dataset::{Dataset, DatasetConfig, FarTestConfig, Split, Splits};
 pub use disturbance::{Disturbance, DisturbanceConfig, DisturbanceScenario};
 pub use error::SimError;
+pub use invalid::InvalidValue;
 pub use limits::InputLimits;
 pub use params::BicycleParams;
 pub use plant::{Plant, PlantConfig};

@@ -1,4 +1,5 @@
-//! Input limits of the robot (SPEC §1: `|v| ≤ 1.5 m/s`, `|δ| ≤ δmax ≈ 0.6 rad`).
+//! Input limits of the robot, `|v| ≤ 1.5 m/s`, `|δ| ≤ δmax ≈ 0.6 rad`
+//! (docs/design.md#input-limits).
 use crate::error::check_positive;
 use crate::{Input, SimError};
 use serde::{Deserialize, Serialize};

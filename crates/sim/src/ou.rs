@@ -1,5 +1,5 @@
 //! Ornstein–Uhlenbeck input processes, clipped to the input box: random inputs that are smooth
-//! enough to look like driving (SPEC §1).
+//! enough to look like driving (docs/design.md#ou-process).
 //!
 //! Exact discretization of `dx = (μ − x)/τ dt + σ √(2/τ) dW` (stationary standard deviation `σ`):
 //! `x⁺ = μ + (x − μ) a + σ √(1 − a²) ξ`, `a = exp(−dt/τ)`, `ξ ~ N(0, 1)`.

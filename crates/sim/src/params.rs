@@ -3,7 +3,7 @@ use crate::SimError;
 use crate::error::{check_positive, check_range};
 use serde::{Deserialize, Serialize};
 
-/// Geometric and handling parameters of the kinematic bicycle of SPEC §1.
+/// Geometric and handling parameters of the kinematic bicycle of docs/design.md#plant-parameters.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct BicycleParams {

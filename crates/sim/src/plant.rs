@@ -1,4 +1,4 @@
-//! The kinematic bicycle of SPEC §1 and its RK4 integration.
+//! The kinematic bicycle of docs/design.md#plant and its RK4 integration.
 //!
 //! Continuous dynamics, with slip `β = atan(ℓr tan δ / ℓ)`:
 //!

@@ -18,8 +18,9 @@ loss α Lp + β Ll + γ Lr + μ L2 over p-step windows, Adam) on a data set writ
 Presets (the base values a config file overrides):
   paper    Table 2: lr 1e-4, batch 128, L 13, p 43, α=β=γ=μ=1, full-state encoder, MLP decoder,
            input-linear model, A unconstrained
-  default  SPEC §2: encoder reads (sin θ, cos θ), X, Y, θ only as the identity part of z,
-           spectral radius of A kept ≤ 1 (penalty), lr 1e-3 with decay, relative Ll
+  default  ours (docs/design.md#symmetry): encoder reads (sin θ, cos θ), X, Y, θ only as the
+           identity part of z, spectral radius of A kept ≤ 1 (penalty), lr 1e-3 with decay,
+           relative Ll
   fast     a small network for tests
 
 The run directory (default MODEL.run/) holds checkpoint.pt (rewritten after every epoch:

@@ -142,8 +142,8 @@ def _derive(base: Dict[str, Dict[str, Any]], changes: Dict[str, Dict[str, Any]])
 PRESETS: Dict[str, Dict[str, Dict[str, Any]]] = {
     # Table 2 of the paper, its full-state encoder, MLP decoder and input-linear model.
     "paper": _PAPER,
-    # SPEC §2: the encoder reads (sin θ, cos θ) only, X, Y, θ enter as the identity part of z,
-    # A's spectral radius is kept ≤ 1, lr 1e-3 (the paper's 1e-4 needs about an hour).
+    # docs/design.md#symmetry: the encoder reads (sin θ, cos θ) only, X, Y, θ enter as the identity
+    # part of z, A's spectral radius is kept ≤ 1, lr 1e-3 (the paper's 1e-4 needs about an hour).
     "default": _derive(
         _PAPER,
         {

@@ -10,7 +10,7 @@ Losses over a window (means over the batch and the ``p`` steps, squared 2-norms)
 * ``Lp = 1/p Σᵢ ‖x_{k+i} − dec(ẑ_{k+i})‖²`` with ``ẑ_{k+i} = 𝔉ⁱ Φ_k`` (eqs. 12, 14);
 * ``Ll = 1/p Σᵢ ‖z_{k+i} − ẑ_{k+i}‖²``, ``z = lift(x)`` (eq. 15); with ``linear_loss =
   "relative"`` the encoder part is divided by the batch variance of the encoder outputs, so
-  shrinking the encoder cannot lower it (the collapse SPEC §2 warns of);
+  shrinking the encoder cannot lower it (the collapse of docs/design.md#training);
 * ``Lr = 1/p Σᵢ ‖x_{k+i} − dec(z_{k+i})‖²`` (eq. 16);
 * ``L2 = ‖φe‖² + ‖φd‖²`` over the weight matrices (eq. 17), or its per-weight mean
   (``l2 = "mean"``);
@@ -378,6 +378,38 @@ def _to_tensor(a: np.ndarray, device: torch.device, dtype: torch.dtype) -> torch
     return torch.as_tensor(np.ascontiguousarray(a), dtype=dtype).to(device)
 
 
+@dataclass
+class _Run:
+    """Everything one training run holds between its steps (built by :func:`_set_up`)."""
+
+    cfg: Dict
+    data_dir: Optional[str]
+    paths: RunPaths
+    train_split: data_mod.Split
+    fingerprint: Dict[str, Any]
+    stats: Dict
+    device: torch.device
+    dtype: torch.dtype
+    rng: np.random.Generator
+    model: DeepKoopman
+    opt: torch.optim.Optimizer
+    state: State
+    x_train: torch.Tensor
+    u_train: torch.Tensor
+    val: Dict[str, torch.Tensor]
+
+
+@dataclass
+class _EpochTrain:
+    """What one pass over the training windows measured (:func:`_train_epoch`)."""
+
+    sums: Dict[str, float]
+    seen: int
+    data_time: float
+    train_time: float
+    bar: Any
+
+
 def train(
     cfg: Dict,
     data_dir: Optional[str],
@@ -395,7 +427,59 @@ def train(
     Raises :class:`TrainError`, :class:`~koopman_mpc.train.config.ConfigError` or
     :class:`~koopman_mpc.data.DataError` before training when something is wrong;
     ``KeyboardInterrupt`` after leaving the last epoch's checkpoint (no model is written).
+
+    The steps: :func:`_set_up` (checks, data, model, optimizer, or the checkpoint to resume
+    from), per epoch :func:`_train_epoch` (Adam over the shuffled windows), :func:`_validate_epoch`
+    (the validation losses and rollouts) and :func:`_end_epoch` (best model, learning-rate decay,
+    early stopping, checkpoint), then :func:`_export` (the best epoch's model file).
     """
+    run = _set_up(cfg, data_dir, out, run_dir=run_dir, resume=resume, splits=splits, log=log)
+    try:
+        from tqdm import tqdm
+    except ImportError:  # pragma: no cover
+        tqdm = None
+    oc = cfg["optim"]
+    state = run.state
+    interrupted = False
+    stop_reason = ""
+    t_start = time.perf_counter() - state.elapsed_s
+    try:
+        while state.epoch < oc["max_epochs"] and not state.finished:
+            epoch = state.epoch + 1
+            ep = _train_epoch(run, epoch, tqdm if progress else None)
+            row = _validate_epoch(run, epoch, ep)
+            improved, reason = _end_epoch(run, epoch, row, t_start)
+            stop_reason = reason or stop_reason
+            _log_epoch(row, ep, improved, tqdm, log)
+        if not stop_reason:
+            stop_reason = f"max_epochs ({oc['max_epochs']}) reached"
+    except KeyboardInterrupt:
+        interrupted = True
+    total_time = time.perf_counter() - t_start
+    write_csv(run.paths.csv, state.history)
+    plot_history(run.paths.png, state.history, title=f"deep Koopman ({cfg['']['preset']} preset)")
+    if interrupted:
+        log(
+            f"interrupted during epoch {state.epoch + 1}: checkpoint of epoch {state.epoch} kept at "
+            f"`{run.paths.checkpoint}`; no model written. Continue with --resume."
+        )
+        raise KeyboardInterrupt
+    return _export(run, total_time, stop_reason, log)
+
+
+def _set_up(
+    cfg: Dict,
+    data_dir: Optional[str],
+    out: str,
+    *,
+    run_dir: Optional[str],
+    resume: bool,
+    splits: Optional[Dict[str, data_mod.Split]],
+    log,
+) -> _Run:
+    """Checks the config, the output and the data, then builds the model and the optimizer
+    (fresh, seeded, with a first checkpoint; or from the checkpoint when resuming). Everything
+    that can be refused is refused here, before the first epoch."""
     paths = RunPaths(model=out, run_dir=run_dir or default_run_dir(out))
     checkpoint = None
     if resume:
@@ -458,130 +542,158 @@ def train(
         "u": _to_tensor(val_split.u, device, dtype),
         "pairs": torch.as_tensor(fixed_windows(val_split.n, val_split.steps, p), device=device),
     }
-    oc = cfg["optim"]
-    monitor = oc["monitor"]
-    if monitor == "val_rmse_heading" and cfg["validation"]["rollout_trajectories"] == 0:
+    if cfg["optim"]["monitor"] == "val_rmse_heading" and cfg["validation"]["rollout_trajectories"] == 0:
         raise TrainError("config: `optim.monitor = \"val_rmse_heading\"` needs `validation.rollout_trajectories > 0`")
     log(
         f"training {cfg['model']['structure']} deep Koopman (preset {g['preset']}, L={cfg['model']['lifted_dim']}, "
         f"{count_parameters(model)} parameters) on {device} ({dtype}, {g['threads']} threads): "
         f"{x_train.shape[0]} train / {val['x'].shape[0]} val trajectories of {train_split.steps} steps, dt {train_split.dt}"
     )
-    try:
-        from tqdm import tqdm
-    except ImportError:  # pragma: no cover
-        tqdm = None
-    interrupted = False
+    return _Run(
+        cfg=cfg,
+        data_dir=data_dir,
+        paths=paths,
+        train_split=train_split,
+        fingerprint=fingerprint,
+        stats=stats,
+        device=device,
+        dtype=dtype,
+        rng=rng,
+        model=model,
+        opt=opt,
+        state=state,
+        x_train=x_train,
+        u_train=u_train,
+        val=val,
+    )
+
+
+def _train_epoch(run: _Run, epoch: int, tqdm) -> _EpochTrain:
+    """One pass of Adam over this epoch's windows (drawn from ``run.rng``), in batches; the
+    mean loss terms over the windows. ``tqdm``: the progress bar's class, or ``None``."""
+    cfg, oc, p = run.cfg, run.cfg["optim"], run.cfg["loss"]["horizon"]
+    model, opt = run.model, run.opt
+    t0 = time.perf_counter()
+    pairs = torch.as_tensor(
+        draw_windows(run.rng, run.x_train.shape[0], run.u_train.shape[1], p, cfg["loss"]["windows"]), device=run.device
+    )
+    nb = math.ceil(pairs.shape[0] / oc["batch_size"])
+    sums = {k: 0.0 for k in LOSS_KEYS}
+    seen = 0
+    data_time = 0.0
+    bar = None
+    if tqdm is not None:
+        bar = tqdm(total=nb, desc=f"epoch {epoch}", leave=False, dynamic_ncols=True, file=sys.stderr)
+    for bi in range(nb):
+        td = time.perf_counter()
+        xw, uw = gather(run.x_train, run.u_train, pairs[bi * oc["batch_size"] : (bi + 1) * oc["batch_size"]], p)
+        data_time += time.perf_counter() - td
+        terms = total_loss(window_losses(model, xw, uw, cfg), model, cfg)
+        opt.zero_grad(set_to_none=True)
+        terms["loss"].backward()
+        if oc["grad_clip"] > 0:
+            torch.nn.utils.clip_grad_norm_(model.parameters(), oc["grad_clip"])
+        opt.step()
+        b = xw.shape[0]
+        for k in LOSS_KEYS:
+            sums[k] += float(terms[k].detach()) * b
+        seen += b
+        if not math.isfinite(float(terms["loss"].detach())):
+            raise TrainError(
+                f"epoch {epoch}: the loss became {float(terms['loss'].detach())} (lower `optim.lr` or set `optim.grad_clip`)"
+            )
+        if bar is not None:
+            bar.update(1)
+            if bi % 10 == 0 or bi == nb - 1:
+                bar.set_postfix({k: f"{sums[k] / seen:.3g}" for k in ("loss", "lp", "ll", "lr")}, refresh=False)
+    if bar is not None:
+        bar.close()
+    return _EpochTrain(sums=sums, seen=seen, data_time=data_time, train_time=time.perf_counter() - t0, bar=bar)
+
+
+def _validate_epoch(run: _Run, epoch: int, ep: _EpochTrain) -> Dict[str, float]:
+    """The epoch's row of the history: the training means, the validation losses and rollout
+    RMSEs, ``ρ(A)``, the spread of the encoder's outputs (a collapse shows here) and the
+    times."""
+    model = run.model
+    row: Dict[str, float] = {"epoch": epoch, "lr": run.opt.param_groups[0]["lr"]}
+    row.update({f"train_{k}": v / max(ep.seen, 1) for k, v in ep.sums.items()})
+    tv = time.perf_counter()
+    row.update(validate(model, run.val, run.cfg))
+    row["spectral_radius"] = model.spectral_radius()
+    with torch.no_grad():
+        enc = model.encode(run.x_train[:256].reshape(-1, 3))
+        row["encoder_std"] = float(enc.std(dim=0).mean())
+    row["epoch_time_s"] = ep.train_time
+    row["data_time_s"] = ep.data_time
+    row["val_time_s"] = time.perf_counter() - tv
+    return row
+
+
+def _end_epoch(run: _Run, epoch: int, row: Dict[str, float], t_start: float):
+    """Records the epoch: keeps the best weights by the monitored value, decays the learning
+    rate on a plateau, decides on early stopping or the time budget, and writes the checkpoint
+    and the losses CSV. Returns (improved, the stop reason or "")."""
+    oc, state, model, opt = run.cfg["optim"], run.state, run.model, run.opt
+    monitor = oc["monitor"]
     stop_reason = ""
-    t_start = time.perf_counter() - state.elapsed_s
-    try:
-        while state.epoch < oc["max_epochs"] and not state.finished:
-            epoch = state.epoch + 1
-            t0 = time.perf_counter()
-            pairs = torch.as_tensor(
-                draw_windows(rng, x_train.shape[0], u_train.shape[1], p, cfg["loss"]["windows"]), device=device
-            )
-            nb = math.ceil(pairs.shape[0] / oc["batch_size"])
-            sums = {k: 0.0 for k in LOSS_KEYS}
-            seen = 0
-            data_time = 0.0
-            bar = None
-            if progress and tqdm is not None:
-                bar = tqdm(total=nb, desc=f"epoch {epoch}", leave=False, dynamic_ncols=True, file=sys.stderr)
-            for bi in range(nb):
-                td = time.perf_counter()
-                xw, uw = gather(x_train, u_train, pairs[bi * oc["batch_size"] : (bi + 1) * oc["batch_size"]], p)
-                data_time += time.perf_counter() - td
-                terms = total_loss(window_losses(model, xw, uw, cfg), model, cfg)
-                opt.zero_grad(set_to_none=True)
-                terms["loss"].backward()
-                if oc["grad_clip"] > 0:
-                    torch.nn.utils.clip_grad_norm_(model.parameters(), oc["grad_clip"])
-                opt.step()
-                b = xw.shape[0]
-                for k in LOSS_KEYS:
-                    sums[k] += float(terms[k].detach()) * b
-                seen += b
-                if not math.isfinite(float(terms["loss"].detach())):
-                    raise TrainError(
-                        f"epoch {epoch}: the loss became {float(terms['loss'].detach())} (lower `optim.lr` or set `optim.grad_clip`)"
-                    )
-                if bar is not None:
-                    bar.update(1)
-                    if bi % 10 == 0 or bi == nb - 1:
-                        bar.set_postfix({k: f"{sums[k] / seen:.3g}" for k in ("loss", "lp", "ll", "lr")}, refresh=False)
-            if bar is not None:
-                bar.close()
-            train_time = time.perf_counter() - t0
-            row: Dict[str, float] = {"epoch": epoch, "lr": opt.param_groups[0]["lr"]}
-            row.update({f"train_{k}": v / max(seen, 1) for k, v in sums.items()})
-            tv = time.perf_counter()
-            row.update(validate(model, val, cfg))
-            row["spectral_radius"] = model.spectral_radius()
-            with torch.no_grad():
-                enc = model.encode(x_train[:256].reshape(-1, 3))
-                row["encoder_std"] = float(enc.std(dim=0).mean())
-            row["epoch_time_s"] = train_time
-            row["data_time_s"] = data_time
-            row["val_time_s"] = time.perf_counter() - tv
-            state.history.append(row)
-            state.epoch = epoch
-            value = row[monitor]
-            improved = value < state.best_value * (1.0 - oc["min_delta"]) if math.isfinite(state.best_value) else True
-            if improved:
-                state.best_value = value
-                state.best_epoch = epoch
-                state.best_state = {k: v.detach().clone().cpu() for k, v in model.state_dict().items()}
-                state.bad_epochs = 0
-            else:
-                state.bad_epochs += 1
-            # learning-rate decay on a plateau of the monitored value
-            if oc["lr_decay_factor"] < 1.0:
-                if value < state.lr_best:
-                    state.lr_best = value
-                    state.lr_bad_epochs = 0
-                else:
-                    state.lr_bad_epochs += 1
-                    if state.lr_bad_epochs > oc["lr_decay_patience"]:
-                        for grp in opt.param_groups:
-                            grp["lr"] = max(grp["lr"] * oc["lr_decay_factor"], oc["min_lr"])
-                        state.lr_bad_epochs = 0
-            state.elapsed_s = time.perf_counter() - t_start
-            if state.bad_epochs > oc["patience"]:
-                state.finished = True
-                stop_reason = f"early stop: no improvement of {monitor} for {state.bad_epochs} epochs"
-            elif oc["max_time_min"] > 0 and state.elapsed_s > 60 * oc["max_time_min"]:
-                state.finished = True
-                stop_reason = f"time budget of {oc['max_time_min']} min reached"
-            save_checkpoint(paths, model, opt, rng, state, cfg, stats, fingerprint)
-            write_csv(paths.csv, state.history)
-            msg = (
-                f"epoch {epoch:4d}  loss {row['train_loss']:.4g} (Lp {row['train_lp']:.3g} Ll {row['train_ll']:.3g} "
-                f"Lr {row['train_lr']:.3g} L2 {row['train_l2']:.3g})  val {row['val_loss']:.4g}"
-            )
-            if "val_rmse_heading" in row:
-                msg += f"  θ-RMSE {row['val_rmse_heading']:.4f}"
-            msg += f"  ρ(A) {row['spectral_radius']:.4f}  {train_time:.1f}s" + ("  *" if improved else "")
-            if bar is not None:
-                tqdm.write(msg, file=sys.stderr)
-            else:
-                log(msg)
-        if not stop_reason:
-            stop_reason = f"max_epochs ({oc['max_epochs']}) reached"
-    except KeyboardInterrupt:
-        interrupted = True
-    total_time = time.perf_counter() - t_start
-    write_csv(paths.csv, state.history)
-    plot_history(paths.png, state.history, title=f"deep Koopman ({g['preset']} preset)")
-    if interrupted:
-        log(
-            f"interrupted during epoch {state.epoch + 1}: checkpoint of epoch {state.epoch} kept at "
-            f"`{paths.checkpoint}`; no model written. Continue with --resume."
-        )
-        raise KeyboardInterrupt
+    state.history.append(row)
+    state.epoch = epoch
+    value = row[monitor]
+    improved = value < state.best_value * (1.0 - oc["min_delta"]) if math.isfinite(state.best_value) else True
+    if improved:
+        state.best_value = value
+        state.best_epoch = epoch
+        state.best_state = {k: v.detach().clone().cpu() for k, v in model.state_dict().items()}
+        state.bad_epochs = 0
+    else:
+        state.bad_epochs += 1
+    # learning-rate decay on a plateau of the monitored value
+    if oc["lr_decay_factor"] < 1.0:
+        if value < state.lr_best:
+            state.lr_best = value
+            state.lr_bad_epochs = 0
+        else:
+            state.lr_bad_epochs += 1
+            if state.lr_bad_epochs > oc["lr_decay_patience"]:
+                for grp in opt.param_groups:
+                    grp["lr"] = max(grp["lr"] * oc["lr_decay_factor"], oc["min_lr"])
+                state.lr_bad_epochs = 0
+    state.elapsed_s = time.perf_counter() - t_start
+    if state.bad_epochs > oc["patience"]:
+        state.finished = True
+        stop_reason = f"early stop: no improvement of {monitor} for {state.bad_epochs} epochs"
+    elif oc["max_time_min"] > 0 and state.elapsed_s > 60 * oc["max_time_min"]:
+        state.finished = True
+        stop_reason = f"time budget of {oc['max_time_min']} min reached"
+    save_checkpoint(run.paths, model, opt, run.rng, state, run.cfg, run.stats, run.fingerprint)
+    write_csv(run.paths.csv, state.history)
+    return improved, stop_reason
+
+
+def _log_epoch(row: Dict[str, float], ep: _EpochTrain, improved: bool, tqdm, log) -> None:
+    """One line per epoch: through tqdm while a bar is shown, else ``log``."""
+    msg = (
+        f"epoch {int(row['epoch']):4d}  loss {row['train_loss']:.4g} (Lp {row['train_lp']:.3g} Ll {row['train_ll']:.3g} "
+        f"Lr {row['train_lr']:.3g} L2 {row['train_l2']:.3g})  val {row['val_loss']:.4g}"
+    )
+    if "val_rmse_heading" in row:
+        msg += f"  θ-RMSE {row['val_rmse_heading']:.4f}"
+    msg += f"  ρ(A) {row['spectral_radius']:.4f}  {ep.train_time:.1f}s" + ("  *" if improved else "")
+    if ep.bar is not None:
+        tqdm.write(msg, file=sys.stderr)
+    else:
+        log(msg)
+
+
+def _export(run: _Run, total_time: float, stop_reason: str, log) -> Result:
+    """Loads the best epoch's weights and writes the model file (atomically) with its
+    provenance; the :class:`Result` of the run."""
+    cfg, state, model, paths = run.cfg, run.state, run.model, run.paths
+    g = cfg[""]
     if state.best_state is None:
         raise TrainError("no epoch finished: nothing to export")
-    model.load_state_dict({k: v.to(device) for k, v in state.best_state.items()})
+    model.load_state_dict({k: v.to(run.device) for k, v in state.best_state.items()})
     best = {k: v for k, v in state.history[state.best_epoch - 1].items()}
     rho = model.spectral_radius()
     provenance = {
@@ -589,7 +701,7 @@ def train(
         "trainer": "koopman_mpc.train",
         "preset": g["preset"],
         "config": json.dumps(cfg[""] | {s: cfg[s] for s in cfg if s}),
-        "data": os.fspath(data_dir) if data_dir else "in-memory",
+        "data": os.fspath(run.data_dir) if run.data_dir else "in-memory",
         "epochs": state.epoch,
         "best_epoch": state.best_epoch,
         "val_rmse_heading": best.get("val_rmse_heading", float("nan")),
@@ -600,9 +712,9 @@ def train(
         "python": platform.python_version(),
     }
     model_cpu = copy.deepcopy(model).to("cpu")
-    write_atomic(paths.model, export_bytes(model_cpu, train_split.dt, provenance))
+    write_atomic(paths.model, export_bytes(model_cpu, run.train_split.dt, provenance))
     log(
-        f"{stop_reason}; best epoch {state.best_epoch} ({monitor} {state.best_value:.5g}), ρ(A) {rho:.5f}, "
+        f"{stop_reason}; best epoch {state.best_epoch} ({cfg['optim']['monitor']} {state.best_value:.5g}), ρ(A) {rho:.5f}, "
         f"{total_time:.0f} s; model written to `{paths.model}`"
     )
     return Result(

@@ -1,7 +1,8 @@
 """The deep EDMD model of the paper's §2.2 in PyTorch.
 
 * lift (eq. 11): ``z = [x ; enc((g(x) − m) / s)]`` with ``g(x) = x`` (the paper's full-state
-  encoder) or ``g(x) = (sin θ, cos θ)`` (SPEC §2, symmetry); encoder widths ``[w 64 128 64 L−3]``;
+  encoder) or ``g(x) = (sin θ, cos θ)`` (docs/design.md#symmetry); encoder widths
+  ``[w 64 128 64 L−3]``;
 * linear evolution (eqs. 12, 19): ``z⁺ = A z + B w`` with ``w = u`` or the input map
   ``w = [v, v tan δ / ℓ]``; bilinear option ``z⁺ = A z + B w + Σᵢ wᵢ Nᵢ z``;
 * decoder (eq. 13): an MLP ``[L 128 64 64 3]`` on normalized ``z`` with de-normalized output, or
@@ -9,7 +10,7 @@
 
 With ``symmetric = true`` the first three columns of ``A`` are fixed to the identity and those
 of ``Nᵢ`` to zero: ``X, Y, θ`` drive only themselves, so predictions do not depend on where the
-robot is (SPEC §2), and ``ρ(A) = max(1, ρ(A[3:, 3:]))``.
+robot is (docs/design.md#symmetry), and ``ρ(A) = max(1, ρ(A[3:, 3:]))``.
 """
 
 from __future__ import annotations

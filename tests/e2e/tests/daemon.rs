@@ -115,7 +115,8 @@ fn contents(log: &std::path::Path) -> Value {
         .collect();
     serde_json::json!({
         "states": c.states.iter().map(|(_, s)| bridge::log::record::state_json(&s.msg, s.accepted)).collect::<Vec<_>>(),
-        "commands": c.commands.iter().map(|(_, m)| bridge::log::record::command_json(m)).collect::<Vec<_>>(),
+        // the session is the daemon instance's id: another run, another session
+        "commands": c.commands.iter().map(|(_, m)| bridge::log::record::command_json(&bridge::bus::Command { session: 0, ..*m })).collect::<Vec<_>>(),
         "references": c.references.iter().map(|(_, r)| bridge::log::record::reference_json(r)).collect::<Vec<_>>(),
         "steps": steps,
         "incidents": c.incidents.iter().map(|(_, i)| bridge::log::record::incident_json(i)).collect::<Vec<_>>(),
@@ -158,7 +159,9 @@ fn lock_step_circle_reproduces_kmpc_run_verifies_and_repeats() {
     assert_eq!(summary["metrics"]["steps"], 400);
     let v = &summary["verification"];
     assert_eq!(v["passed"], true, "{v}");
-    assert_eq!(v["commands_checked"], 400);
+    // every command is checked through the daemon's core: 400 control commands and the stop
+    // at the shutdown
+    assert_eq!(v["commands_checked"], 401);
     assert_eq!(v["steps_checked"], 400);
     assert_eq!(v["mismatches"], 0);
     assert!(

@@ -54,12 +54,17 @@ fn run(args: &Args) -> Result<()> {
         println!("{}", serde_json::to_string(&summary)?);
     } else {
         eprintln!(
-            "kmpcd: stopped: {} states, {} commands, {} faults, {} log records ({} dropped)",
+            "kmpcd: stopped: {} states, {} commands, {} faults, {} log records ({} dropped){}",
             summary.states,
             summary.commands,
             summary.faults,
             summary.log_records,
-            summary.log_dropped
+            summary.log_dropped,
+            if summary.log_failed {
+                "; writing the log failed: it ends at its last complete chunk"
+            } else {
+                ""
+            }
         );
     }
     Ok(())

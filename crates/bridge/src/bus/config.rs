@@ -3,6 +3,16 @@ use anyhow::{Result, bail};
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
 
+/// Publishers (and notifiers) per service: one, so that the single writer of each topic (the
+/// plant for the state, the daemon for everything else) holds the only slot and nobody else
+/// can publish beside it (docs/bus.md, "Trust model").
+pub const PUBLISHERS_PER_SERVICE: usize = 1;
+
+/// Nodes per service: the publisher's, the subscribers' and the daemon's bus watch.
+pub fn max_nodes(max_subscribers: usize) -> usize {
+    PUBLISHERS_PER_SERVICE + max_subscribers + 1
+}
+
 /// Bus settings shared by the daemon, the plant and any test program.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -20,9 +30,8 @@ pub struct BusConfig {
     /// Samples each subscriber can queue (set by whoever creates a service; an opener asking
     /// for more is refused).
     pub subscriber_buffer: usize,
-    /// Publishers (and notifiers) per service.
-    pub max_publishers: usize,
     /// Subscribers (and listeners) per service: the daemon or plant, loggers, viewers, tests.
+    /// (Publishers are not configurable: one per service, [`PUBLISHERS_PER_SERVICE`].)
     pub max_subscribers: usize,
 }
 
@@ -34,7 +43,6 @@ impl Default for BusConfig {
             iceoryx_prefix: "iox2_".into(),
             root_path: None,
             subscriber_buffer: 16,
-            max_publishers: 2,
             max_subscribers: 8,
         }
     }
@@ -53,10 +61,7 @@ fn check_name(field: &str, value: &str, max: usize) -> Result<()> {
 }
 
 fn check_count(field: &str, value: usize, max: usize) -> Result<()> {
-    if !(1..=max).contains(&value) {
-        bail!("invalid `{field}` = {value}: allowed 1 ..= {max}");
-    }
-    Ok(())
+    Ok(sim::invalid::check_count(field, value, 1, max)?)
 }
 
 impl BusConfig {
@@ -74,7 +79,6 @@ impl BusConfig {
             );
         }
         check_count("bus.subscriber_buffer", self.subscriber_buffer, 4096)?;
-        check_count("bus.max_publishers", self.max_publishers, 64)?;
         check_count("bus.max_subscribers", self.max_subscribers, 64)?;
         Ok(())
     }
@@ -92,6 +96,12 @@ impl BusConfig {
     /// Node name of the daemon.
     pub fn daemon_node_name(&self) -> String {
         format!("kmpcd/{}", self.robot)
+    }
+
+    /// Node name of the daemon's bus watch (a thread of the daemon that looks for dead and
+    /// foreign nodes on the services).
+    pub fn watch_node_name(&self) -> String {
+        format!("kmpcd-watch/{}", self.robot)
     }
 }
 
@@ -130,5 +140,7 @@ mod tests {
                 .contains("bus.root_path")
         );
         assert!(toml::from_str::<BusConfig>("robbot = \"x\"").is_err());
+        // publishers per service are fixed at one: the old key is refused, not ignored
+        assert!(toml::from_str::<BusConfig>("max_publishers = 2").is_err());
     }
 }

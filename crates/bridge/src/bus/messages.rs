@@ -107,6 +107,12 @@ pub struct Command {
     pub mode: u64,
     /// [`COMMAND_FLAG_SOLVED`] | [`COMMAND_FLAG_CLAMPED`].
     pub flags: u64,
+    /// The daemon instance that sent it: the daemon's start time on `CLOCK_BOOTTIME` (ns), so
+    /// that a restarted daemon's session is greater than the one before it (0: unknown, a log
+    /// written before the field existed). A plant applies no command of an older session once
+    /// it has received one of a newer session.
+    #[serde(default)]
+    pub session: u64,
 }
 
 /// One point of the reference the daemon tracks, published on `<prefix>/<robot>/reference`
@@ -214,6 +220,23 @@ pub struct ControllerStatus {
     pub estimate_theta: f64,
     /// Faults counted by the daemon since it started.
     pub faults: u64,
+    /// The MCAP log: a [`log_state`] code (0 off, 1 writing, 2 failed: writing stopped).
+    #[serde(default)]
+    pub log: u64,
+    /// Log records dropped so far (a full queue, or everything after a failure).
+    #[serde(default)]
+    pub log_dropped: u64,
+}
+
+/// Codes of [`ControllerStatus::log`].
+pub mod log_state {
+    /// No log configured.
+    pub const OFF: u64 = 0;
+    /// The log is being written.
+    pub const WRITING: u64 = 1;
+    /// Writing failed (disk full, file too large, I/O error): the log ends at its last
+    /// complete chunk; the control goes on.
+    pub const FAILED: u64 = 2;
 }
 
 #[cfg(test)]
@@ -225,9 +248,9 @@ mod tests {
     #[test]
     fn layouts_have_no_padding_and_the_documented_sizes() {
         assert_eq!(std::mem::size_of::<RobotState>(), 9 * 8);
-        assert_eq!(std::mem::size_of::<Command>(), 7 * 8);
+        assert_eq!(std::mem::size_of::<Command>(), 8 * 8);
         assert_eq!(std::mem::size_of::<ReferencePoint>(), 9 * 8);
-        assert_eq!(std::mem::size_of::<ControllerStatus>(), 15 * 8);
+        assert_eq!(std::mem::size_of::<ControllerStatus>(), 17 * 8);
         for align in [
             std::mem::align_of::<RobotState>(),
             std::mem::align_of::<Command>(),
@@ -239,11 +262,11 @@ mod tests {
         // the JSON of a message has one key per field: the count above is the field count
         for (json, n) in [
             (serde_json::to_value(RobotState::default()).unwrap(), 9),
-            (serde_json::to_value(Command::default()).unwrap(), 7),
+            (serde_json::to_value(Command::default()).unwrap(), 8),
             (serde_json::to_value(ReferencePoint::default()).unwrap(), 9),
             (
                 serde_json::to_value(ControllerStatus::default()).unwrap(),
-                15,
+                17,
             ),
         ] {
             assert_eq!(json.as_object().unwrap().len(), n, "{json}");

@@ -5,9 +5,15 @@
 //! WaitSet (a subscriber cannot be waited on) and, when woken, drains the notifications and
 //! the samples. Whoever comes first creates a service with these QoS values; later openers ask
 //! for the same, which is accepted (they are minimums).
-use super::config::BusConfig;
+//!
+//! Each service has **one** publisher slot ([`PUBLISHERS_PER_SERVICE`]): a [`Sender`] is
+//! refused, naming the node that holds the slot, when somebody else publishes there already,
+//! also on a service that a foreign process created with more slots. A [`Receiver`] tells
+//! whose publisher each sample came from ([`Receiver::receive_from`], [`Receiver::owner_of`]),
+//! so that the daemon takes states from the plant's node only.
+use super::config::{BusConfig, PUBLISHERS_PER_SERVICE, max_nodes};
 use super::messages::{Command, ControllerStatus, ReferencePoint, RobotState};
-use anyhow::{Context, Result, anyhow};
+use anyhow::{Context, Result, anyhow, bail};
 use iceoryx2::config::Config;
 use iceoryx2::node::NodeView;
 use iceoryx2::port::listener::Listener;
@@ -15,6 +21,7 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
+use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
 use std::fmt::Debug;
 
 /// Topic of the robot state.
@@ -78,8 +85,86 @@ impl<T: ZeroCopySend + Debug + Copy + 'static> Sender<T> {
 
 /// Receives samples of one topic; its listener goes on a WaitSet.
 pub struct Receiver<T: ZeroCopySend + Debug + Copy + 'static> {
+    service: PubSubFactory<ipc::Service, T, ()>,
     subscriber: Subscriber<ipc::Service, T, ()>,
     listener: Listener<ipc::Service>,
+}
+
+/// The node behind a port: who publishes (or tried to) on a service.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct PortOwner {
+    /// iceoryx2's unique id of the node.
+    pub node_id: u128,
+    /// The node's name (empty when the node gave none or its details cannot be read).
+    pub name: String,
+    /// The process id of the node (0 when unknown).
+    pub pid: i32,
+    /// False when the node's process is gone without cleaning up (a dead node).
+    pub alive: bool,
+}
+
+impl std::fmt::Display for PortOwner {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "node {:?} (pid {}", self.name, self.pid)?;
+        if !self.alive {
+            write!(f, ", dead")?;
+        }
+        write!(f, ")")
+    }
+}
+
+/// The owners of the nodes registered at a service, by node id, read from their node files
+/// (some 0.1 ms per node).
+fn owners_of<F: iceoryx2::service::port_factory::PortFactory<Service = ipc::Service>>(
+    factory: &F,
+) -> Vec<PortOwner> {
+    let mut owners = Vec::new();
+    let _ = factory.nodes(|state| {
+        let (id, details, alive) = match &state {
+            NodeState::Alive(v) => (*v.id(), v.details().clone(), true),
+            NodeState::Dead(v) => (*v.id(), v.details().clone(), false),
+            NodeState::Inaccessible(id) | NodeState::Undefined(id) => (*id, None, true),
+        };
+        owners.push(PortOwner {
+            node_id: id.value(),
+            name: details
+                .map(|d| d.name().as_str().to_string())
+                .unwrap_or_default(),
+            pid: id.pid::<ipc::Service>().map(|p| p.value()).unwrap_or(0),
+            alive,
+        });
+        CallbackProgression::Continue
+    });
+    owners
+}
+
+/// The owners of the publishers on `service` (empty when nobody publishes).
+fn publisher_owners<T: ZeroCopySend + Debug + Copy + 'static>(
+    service: &PubSubFactory<ipc::Service, T, ()>,
+) -> Vec<PortOwner> {
+    let mut ids = Vec::new();
+    service.dynamic_config().list_publishers(|p| {
+        ids.push(p.node_id.value());
+        CallbackProgression::Continue
+    });
+    if ids.is_empty() {
+        return Vec::new();
+    }
+    let owners = owners_of(service);
+    ids.iter()
+        .map(|id| {
+            owners
+                .iter()
+                .find(|o| o.node_id == *id)
+                .cloned()
+                .unwrap_or(PortOwner {
+                    node_id: *id,
+                    name: String::new(),
+                    pid: 0,
+                    alive: false,
+                })
+        })
+        .collect()
 }
 
 impl<T: ZeroCopySend + Debug + Copy + 'static> Receiver<T> {
@@ -95,11 +180,39 @@ impl<T: ZeroCopySend + Debug + Copy + 'static> Receiver<T> {
 
     /// The next queued sample, copied out of shared memory.
     pub fn receive(&self) -> Result<Option<T>> {
+        Ok(self.receive_from()?.map(|(msg, _)| msg))
+    }
+
+    /// The next queued sample and the unique id of the publisher that sent it (iceoryx2's
+    /// `UniquePublisherId`, as a number for [`Receiver::owner_of`]).
+    pub fn receive_from(&self) -> Result<Option<(T, u128)>> {
         match self.subscriber.receive() {
-            Ok(Some(sample)) => Ok(Some(*sample.payload())),
+            Ok(Some(sample)) => Ok(Some((*sample.payload(), sample.origin().value()))),
             Ok(None) => Ok(None),
             Err(e) => Err(anyhow!("cannot receive: {e:?}")),
         }
+    }
+
+    /// The node of the publisher `publisher_id` on this service, if it still publishes there
+    /// (reads the service's port list in shared memory and the node files: some 0.1–0.5 ms).
+    pub fn owner_of(&self, publisher_id: u128) -> Option<PortOwner> {
+        let mut node = None;
+        self.service.dynamic_config().list_publishers(|p| {
+            if p.publisher_id.value() == publisher_id {
+                node = Some(p.node_id.value());
+                return CallbackProgression::Stop;
+            }
+            CallbackProgression::Continue
+        });
+        let node = node?;
+        owners_of(&self.service)
+            .into_iter()
+            .find(|o| o.node_id == node)
+    }
+
+    /// The owners of the publishers on this service now.
+    pub fn publishers(&self) -> Vec<PortOwner> {
+        publisher_owners(&self.service)
     }
 
     /// Discards every queued sample; returns how many there were.
@@ -142,16 +255,17 @@ impl Bus {
     ) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>>
     {
         let s = &self.settings;
-        self.node
+        let service = self
+            .node
             .service_builder(&self.service_name(topic)?)
             .publish_subscribe::<T>()
             .subscriber_max_buffer_size(s.subscriber_buffer)
             .subscriber_max_borrowed_samples(2)
             .history_size(0)
             .enable_safe_overflow(true)
-            .max_publishers(s.max_publishers)
+            .max_publishers(PUBLISHERS_PER_SERVICE)
             .max_subscribers(s.max_subscribers)
-            .max_nodes(s.max_publishers + s.max_subscribers)
+            .max_nodes(max_nodes(s.max_subscribers))
             .open_or_create()
             .map_err(|e| anyhow!("{e:?}"))
             .with_context(|| {
@@ -159,7 +273,19 @@ impl Bus {
                     "cannot open or create the publish-subscribe service {:?}",
                     s.service_name(topic)
                 )
-            })
+            })?;
+        // an opener's QoS are minimums: a service that another process created with more
+        // publisher slots opens fine, and would let a second writer in beside ours
+        let slots = service.static_config().max_publishers();
+        if slots > PUBLISHERS_PER_SERVICE {
+            bail!(
+                "the service {:?} was created with {slots} publisher slots, not \
+                 {PUBLISHERS_PER_SERVICE}: a process with an old or foreign configuration \
+                 created it (docs/bus.md, \"Trust model\"); stop it, then remove the service",
+                s.service_name(topic)
+            );
+        }
+        Ok(service)
     }
 
     fn event(
@@ -170,9 +296,9 @@ impl Bus {
         self.node
             .service_builder(&self.service_name(topic)?)
             .event()
-            .max_notifiers(s.max_publishers)
+            .max_notifiers(PUBLISHERS_PER_SERVICE)
             .max_listeners(s.max_subscribers)
-            .max_nodes(s.max_publishers + s.max_subscribers)
+            .max_nodes(max_nodes(s.max_subscribers))
             .open_or_create()
             .map_err(|e| anyhow!("{e:?}"))
             .with_context(|| {
@@ -183,13 +309,29 @@ impl Bus {
             })
     }
 
-    /// A sender on `topic`.
+    /// A sender on `topic`: refused when somebody publishes there already (one writer per
+    /// topic), with the name and pid of the node that holds the slot.
     pub fn sender<T: ZeroCopySend + Debug + Copy + 'static>(
         &self,
         topic: &str,
     ) -> Result<Sender<T>> {
-        let publisher = self
-            .pubsub::<T>(topic)?
+        let service = self.pubsub::<T>(topic)?;
+        let mut held = publisher_owners(&service);
+        if !held.is_empty() && held.iter().all(|o| !o.alive) {
+            // a crashed predecessor (a restarted plant): free its slot first
+            let _ = service.try_cleanup_dead_nodes();
+            held = publisher_owners(&service);
+        }
+        if !held.is_empty() {
+            let holders: Vec<String> = held.iter().map(|o| o.to_string()).collect();
+            bail!(
+                "cannot publish on {:?}: it already has a publisher, of {}; each topic has one \
+                 writer (docs/bus.md, \"Trust model\")",
+                self.settings.service_name(topic),
+                holders.join(", ")
+            );
+        }
+        let publisher = service
             .publisher_builder()
             .create()
             .map_err(|e| anyhow!("cannot create a publisher on {topic:?}: {e:?}"))?;
@@ -209,8 +351,8 @@ impl Bus {
         &self,
         topic: &str,
     ) -> Result<Receiver<T>> {
-        let subscriber = self
-            .pubsub::<T>(topic)?
+        let service = self.pubsub::<T>(topic)?;
+        let subscriber = service
             .subscriber_builder()
             .buffer_size(self.settings.subscriber_buffer)
             .create()
@@ -221,6 +363,7 @@ impl Bus {
             .create()
             .map_err(|e| anyhow!("cannot create a listener on {topic:?}: {e:?}"))?;
         Ok(Receiver {
+            service,
             subscriber,
             listener,
         })
@@ -259,6 +402,17 @@ impl Bus {
         self.receiver(STATUS)
     }
 
+    /// The census of the publish-subscribe service of `topic`, for [`ServiceCensus::portless`].
+    pub fn census<T: ZeroCopySend + Debug + Copy + 'static>(
+        &self,
+        topic: &str,
+    ) -> Result<ServiceCensus<T>> {
+        Ok(ServiceCensus {
+            service: self.pubsub::<T>(topic)?,
+            own_node: self.node.id().value(),
+        })
+    }
+
     /// Number of subscribers connected to the state service (the daemon is one).
     pub fn state_subscriber_count(&self) -> Result<usize> {
         Ok(self
@@ -271,6 +425,34 @@ impl Bus {
     /// (their stale ports removed) when `cleanup` is set.
     pub fn node_census(&self, name: &str, cleanup: bool) -> Result<(usize, usize)> {
         node_census(&self.config, name, cleanup)
+    }
+}
+
+/// Who is registered at one publish-subscribe service, for the daemon's bus watch.
+pub struct ServiceCensus<T: ZeroCopySend + Debug + Copy + 'static> {
+    service: PubSubFactory<ipc::Service, T, ()>,
+    own_node: u128,
+}
+
+impl<T: ZeroCopySend + Debug + Copy + 'static> ServiceCensus<T> {
+    /// The live nodes registered at the service that hold neither a publisher nor a
+    /// subscriber there, but the census's own node: a process that opened the service and
+    /// whose publisher was refused (or one between opening and creating its port).
+    pub fn portless(&self) -> Vec<PortOwner> {
+        let mut with_ports = Vec::new();
+        let dynamic = self.service.dynamic_config();
+        dynamic.list_publishers(|p| {
+            with_ports.push(p.node_id.value());
+            CallbackProgression::Continue
+        });
+        dynamic.list_subscribers(|p| {
+            with_ports.push(p.node_id.value());
+            CallbackProgression::Continue
+        });
+        owners_of(&self.service)
+            .into_iter()
+            .filter(|o| o.alive && o.node_id != self.own_node && !with_ports.contains(&o.node_id))
+            .collect()
     }
 }
 

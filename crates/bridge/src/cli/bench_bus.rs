@@ -43,7 +43,7 @@ pub struct BenchBusArgs {
 }
 
 /// Latency percentiles (µs).
-#[derive(Debug, Clone, Copy, Default, Serialize)]
+#[derive(Debug, Clone, Copy, Default, Serialize, serde::Deserialize)]
 pub struct Latency {
     /// Samples.
     pub n: usize,
@@ -55,7 +55,8 @@ pub struct Latency {
     pub max_us: f64,
 }
 
-fn latency(mut v: Vec<f64>) -> Latency {
+/// Percentiles of `v` (µs); all zero when it is empty.
+pub fn latency(mut v: Vec<f64>) -> Latency {
     if v.is_empty() {
         return Latency::default();
     }

@@ -27,7 +27,8 @@ pub enum EsoCommand {
 /// The observer form on the command line.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum FormArg {
-    /// d̂(k+1) = d̂(k) − E2 e1 (SPEC §3): a constant disturbance is estimated exactly.
+    /// d̂(k+1) = d̂(k) − E2 e1 (docs/design.md#observer): a constant disturbance is estimated
+    /// exactly.
     Integrating,
     /// d̂(k+1) = −E2 e1 (the paper's eq. 23): biased by ω²/(1 − ω)² for a constant disturbance.
     Paper,
@@ -284,10 +285,7 @@ pub fn certify(args: &CertifyArgs) -> Result<CertifyReport> {
     Ok(CertifyReport {
         model: args.model.clone(),
         kind: model.kind.name(),
-        structure: match model.structure() {
-            Structure::Linear => "linear",
-            Structure::Bilinear => "bilinear",
-        },
+        structure: model.structure().name(),
         input_map: match model.input_map {
             InputMap::Identity => "identity (w = [v, δ])",
             InputMap::SpeedYawRate { .. } => "speed-yaw-rate (w = [v, v tan δ / ℓ])",
@@ -348,7 +346,7 @@ fn print_text(r: &CertifyReport) {
         r.input_map
     );
     let form = match r.form {
-        "integrating" => "integrating form d̂⁺ = d̂ − E2 e1 (SPEC §3)",
+        "integrating" => "integrating form d̂⁺ = d̂ − E2 e1 (docs/design.md#observer)",
         _ => "paper form d̂⁺ = −E2 e1 (eq. 23)",
     };
     println!("observer  {form}, linear feedback, both poles of each channel at ω");

@@ -12,6 +12,8 @@ pub mod plant;
 pub mod replay;
 pub mod run;
 pub mod simulate;
+pub mod soak;
+pub mod verify;
 
 /// koopman-mpc: learn a lifted (Koopman) model of a wheeled robot from data and track a
 /// trajectory with it (ESO + self-triggered adaptive-horizon MPC).
@@ -45,6 +47,8 @@ pub enum Command {
     Replay(replay::ReplayArgs),
     /// Benchmark the bus: kmpcd's state-to-command latency, MCAP logging at 1 kHz.
     BenchBus(bench_bus::BenchBusArgs),
+    /// Soak: the real-time plant and kmpcd with logging under CPU hogs; missed deadlines.
+    Soak(soak::SoakArgs),
     /// Turn logs of your own robot (CSV of states and inputs) into a data set.
     Import(import::ImportArgs),
     /// Fit, evaluate (Table 3) and inspect lifted models: `kmpc model fit|eval|show`.
@@ -61,6 +65,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Plant(args) => plant::run(&args),
         Command::Replay(args) => replay::run(&args),
         Command::BenchBus(args) => bench_bus::run(&args),
+        Command::Soak(args) => soak::run(&args),
         Command::Run(args) => run::run(&args),
         Command::Experiment(args) => experiment::run(&args),
         Command::Bench(args) => bench::run(&args),

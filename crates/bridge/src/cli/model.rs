@@ -30,14 +30,14 @@ pub enum Method {
     Linearized,
     /// EDMD, z⁺ = A z + B w (paper eqs. 5–8).
     Edmd,
-    /// Bilinear EDMD, z⁺ = A z + B w + Σ wᵢ Nᵢ z (SPEC §2).
+    /// Bilinear EDMD, z⁺ = A z + B w + Σ wᵢ Nᵢ z (docs/design.md#bilinear).
     BilinearEdmd,
 }
 
 /// Parts of the EDMD dictionary after X, Y, θ.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum DictionaryPart {
-    /// sin kθ, cos kθ for k = 1..=--harmonics (the default: heading only, SPEC §2's symmetry).
+    /// sin kθ, cos kθ for k = 1..=--harmonics (the default: heading only, docs/design.md#symmetry).
     Heading,
     /// The constant 1.
     Constant,
@@ -342,7 +342,7 @@ fn fit(args: &FitArgs) -> Result<()> {
             "out": args.out,
             "method": method,
             "lifted_dim": model.lifted_dim(),
-            "structure": structure_name(&model),
+            "structure": model.structure().name(),
             "input_map": args.input_map,
             "dt": model.dt,
             "spectral_radius": rho,
@@ -355,7 +355,7 @@ fn fit(args: &FitArgs) -> Result<()> {
             "wrote {} ({method}, L = {}, {}, input map {}, dt = {} s, ρ(A) = {:.6}) in {:.2} s",
             args.out.display(),
             model.lifted_dim(),
-            structure_name(&model),
+            model.structure().name(),
             if args.input_map {
                 "w = [v, v tan δ/ℓ]"
             } else {
@@ -367,13 +367,6 @@ fn fit(args: &FitArgs) -> Result<()> {
         );
     }
     Ok(())
-}
-
-fn structure_name(m: &KoopmanModel) -> &'static str {
-    match m.structure() {
-        Structure::Linear => "linear",
-        Structure::Bilinear => "bilinear",
-    }
 }
 
 fn input_map_name(m: &KoopmanModel) -> String {
@@ -501,7 +494,7 @@ fn show(args: &ShowArgs) -> Result<()> {
         let s = serde_json::json!({
             "model": args.model,
             "kind": m.kind.name(),
-            "structure": structure_name(&m),
+            "structure": m.structure().name(),
             "lifted_dim": m.lifted_dim(),
             "state_dim": 3,
             "input_dim": m.input_dim(),
@@ -517,7 +510,7 @@ fn show(args: &ShowArgs) -> Result<()> {
     }
     println!("model            {}", args.model.display());
     println!("kind             {}", m.kind.name());
-    println!("structure        {}", structure_name(&m));
+    println!("structure        {}", m.structure().name());
     println!(
         "dimensions       n = 3, m = {}, L = {}",
         m.input_dim(),

@@ -45,17 +45,73 @@ pub struct PlantArgs {
     /// Print the summary as JSON.
     #[arg(long)]
     pub json: bool,
+    /// Write every applied command to this CSV at the end of the run (`k,session,sequence,
+    /// state_sequence,mode,v,delta`: the command applied from state k to k + 1; a session of 0
+    /// and an empty sequence: none received yet, standing still).
+    #[arg(long)]
+    pub trace: Option<PathBuf>,
+}
+
+/// Commands of one daemon instance at a time ([`Command::session`]): once a command of a
+/// newer session (a restarted daemon) has arrived, commands of older sessions (a dead
+/// daemon's samples still queued, a daemon that was frozen) are refused, never applied.
+#[derive(Debug, Clone, Copy, Default)]
+struct SessionGate {
+    current: u64,
+    sessions: u64,
+    refused: u64,
+}
+
+impl SessionGate {
+    /// True when `c` may be applied; switches to a newer session.
+    fn admit(&mut self, c: &Command) -> bool {
+        if c.session < self.current {
+            self.refused += 1;
+            if self.refused <= 3 {
+                eprintln!(
+                    "kmpc plant: refused command {} of daemon session {} (the current one is {})",
+                    c.sequence, c.session, self.current
+                );
+            }
+            return false;
+        }
+        if c.session > self.current || self.sessions == 0 {
+            if self.sessions > 0 {
+                eprintln!(
+                    "kmpc plant: commands from a new daemon session {} (was {})",
+                    c.session, self.current
+                );
+            }
+            self.current = c.session;
+            self.sessions += 1;
+        }
+        true
+    }
 }
 
 /// What a plant run did.
-#[derive(Debug, Clone, Copy, Default, serde::Serialize)]
+#[derive(Debug, Clone, Copy, Default, serde::Serialize, serde::Deserialize)]
 pub struct PlantSummary {
     /// States published.
     pub states: u64,
     /// Commands applied.
     pub commands: u64,
-    /// Real-time ticks whose command did not answer the previous state.
+    /// Real-time ticks whose command did not answer the previous state: missed deadlines (a
+    /// command later than the plant's next tick).
     pub late: u64,
+    /// Real time: from publishing a state to receiving the first command that answers it, for
+    /// the states answered before the tick after the next one (later answers are not
+    /// measured; they are `late` anyway).
+    pub latency: crate::cli::bench_bus::Latency,
+    /// Real time: the longest time between two ticks (µs; `Ts` when the plant keeps time).
+    pub max_tick_gap_us: f64,
+    /// Real time: ticks that came more than `Ts / 2` after their due time (`Ts` after the
+    /// previous tick): the plant itself was held up (its state went out late).
+    pub late_ticks: u64,
+    /// Daemon sessions whose commands were applied ([`Command::session`]).
+    pub sessions: u64,
+    /// Commands refused because a newer daemon session had already commanded.
+    pub stale_session: u64,
     /// The final state.
     pub final_state: [f64; 3],
     /// True when a signal ended the run early.
@@ -68,6 +124,9 @@ struct Robot {
     x: State,
     applied: Input,
     sender: Sender<RobotState>,
+    gate: SessionGate,
+    /// The applied commands, with `--trace`.
+    trace: Option<Vec<(usize, Option<Command>)>>,
 }
 
 impl Robot {
@@ -85,7 +144,11 @@ impl Robot {
         })
     }
 
-    fn advance(&mut self, k: usize, c: &Command) {
+    fn advance(&mut self, k: usize, c: Option<&Command>) {
+        if let Some(trace) = &mut self.trace {
+            trace.push((k, c.copied()));
+        }
+        let c = c.copied().unwrap_or_default();
         let t = k as f64 * self.ts;
         let u = Input::new(c.v, c.delta);
         self.applied = self.plant.applied_input(&u, t);
@@ -151,8 +214,9 @@ fn lock_step(
                         |id| {
                             if id.has_event_from(guard) {
                                 // older answers, holds or stops of the watchdog are skipped
+                                let gate = &mut robot.gate;
                                 let taken = take_commands(commands, |c| {
-                                    if c.state_sequence == k as u64 {
+                                    if gate.admit(&c) && c.state_sequence == k as u64 {
                                         answer = Some(c);
                                     }
                                 });
@@ -174,7 +238,7 @@ fn lock_step(
                 }
             }
             let c = answer.expect("loop ends with an answer");
-            robot.advance(k, &c);
+            robot.advance(k, Some(&c));
             summary.commands += 1;
         }
         Ok(summary)
@@ -197,26 +261,51 @@ fn real_time(
         let mut latest: Option<Command> = None;
         let mut k = 0usize;
         robot.publish(0, steps == 1)?;
+        // the current state and the previous one: (sequence, published at, answered)
+        let mut pending = [
+            (0u64, Instant::now(), false),
+            (u64::MAX, Instant::now(), true),
+        ];
+        let mut latencies: Vec<f64> = Vec::with_capacity(steps.min(1 << 20));
+        let mut last_tick = Instant::now();
         summary.states += 1;
         let mut failure = None;
         while k + 1 < steps {
             let r = waitset
                 .wait_and_process_once(|id| {
                     if id.has_event_from(guard) {
-                        if let Err(e) = take_commands(commands, |c| latest = Some(c)) {
+                        let gate = &mut robot.gate;
+                        let taken = take_commands(commands, |c| {
+                            if gate.admit(&c) {
+                                if let Some(p) =
+                                    pending.iter_mut().find(|p| p.0 == c.state_sequence && !p.2)
+                                {
+                                    latencies.push(p.1.elapsed().as_secs_f64() * 1e6);
+                                    p.2 = true;
+                                }
+                                latest = Some(c);
+                            }
+                        });
+                        if let Err(e) = taken {
                             failure = Some(e);
                         }
                     } else if id.has_event_from(&tick) {
+                        let gap = last_tick.elapsed().as_secs_f64();
+                        last_tick = Instant::now();
+                        summary.max_tick_gap_us = summary.max_tick_gap_us.max(gap * 1e6);
+                        if gap > 1.5 * robot.ts {
+                            summary.late_ticks += 1;
+                        }
                         if latest.is_none_or(|c| c.state_sequence != k as u64) {
                             summary.late += 1;
                         }
-                        let c = latest.unwrap_or_default();
-                        robot.advance(k, &c);
+                        robot.advance(k, latest.as_ref());
                         summary.commands += 1;
                         k += 1;
                         if let Err(e) = robot.publish(k, k + 1 == steps) {
                             failure = Some(e);
                         }
+                        pending = [(k as u64, Instant::now(), false), pending[0]];
                         summary.states += 1;
                         if k + 1 >= steps {
                             return CallbackProgression::Stop;
@@ -243,8 +332,25 @@ fn real_time(
             },
             Duration::from_secs_f64(robot.ts),
         );
+        summary.latency = crate::cli::bench_bus::latency(latencies);
         Ok(summary)
     })
+}
+
+/// The `--trace` CSV of the applied commands.
+fn write_trace(path: &std::path::Path, trace: &[(usize, Option<Command>)]) -> Result<()> {
+    let mut text = String::from("k,session,sequence,state_sequence,mode,v,delta\n");
+    for (k, c) in trace {
+        match c {
+            Some(c) => text.push_str(&format!(
+                "{k},{},{},{},{},{:e},{:e}\n",
+                c.session, c.sequence, c.state_sequence, c.mode, c.v, c.delta
+            )),
+            None => text.push_str(&format!("{k},0,,,,0,0\n")),
+        }
+    }
+    crate::atomic_file::write_atomic(path, text.as_bytes())
+        .with_context(|| format!("cannot write the trace `{}`", path.display()))
 }
 
 /// Runs `kmpc plant`.
@@ -286,6 +392,8 @@ pub fn run(args: &PlantArgs) -> Result<()> {
         x: State::from(config.plant.initial_state),
         applied: Input::zeros(),
         sender,
+        gate: SessionGate::default(),
+        trace: args.trace.as_ref().map(|_| Vec::new()),
     };
     let summary = match config.plant.mode {
         PlantMode::LockStep => {
@@ -295,8 +403,13 @@ pub fn run(args: &PlantArgs) -> Result<()> {
     };
     let summary = PlantSummary {
         final_state: [robot.x[0], robot.x[1], robot.x[2]],
+        sessions: robot.gate.sessions,
+        stale_session: robot.gate.refused,
         ..summary
     };
+    if let (Some(path), Some(trace)) = (&args.trace, &robot.trace) {
+        write_trace(path, trace)?;
+    }
     if args.json {
         println!("{}", serde_json::to_string(&summary)?);
     } else {
@@ -316,4 +429,39 @@ pub fn run(args: &PlantArgs) -> Result<()> {
         );
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn command(session: u64, sequence: u64) -> Command {
+        Command {
+            session,
+            sequence,
+            ..Command::default()
+        }
+    }
+
+    #[test]
+    fn the_gate_follows_a_newer_session_and_never_goes_back() {
+        let mut gate = SessionGate::default();
+        assert!(gate.admit(&command(5, 0)));
+        assert!(gate.admit(&command(5, 1)));
+        // a restarted daemon counts from 0 again, with a greater session
+        assert!(gate.admit(&command(9, 0)));
+        // the old daemon's commands (a stale sample, a frozen process) and unknown ones
+        assert!(!gate.admit(&command(5, 2)));
+        assert!(!gate.admit(&command(0, 3)));
+        assert!(gate.admit(&command(9, 1)));
+        assert_eq!((gate.sessions, gate.refused, gate.current), (2, 2, 9));
+    }
+
+    #[test]
+    fn a_daemon_without_sessions_is_followed() {
+        let mut gate = SessionGate::default();
+        assert!(gate.admit(&command(0, 0)));
+        assert!(gate.admit(&command(0, 1)));
+        assert_eq!((gate.sessions, gate.refused), (1, 0));
+    }
 }

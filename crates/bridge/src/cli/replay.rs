@@ -1,19 +1,18 @@
 //! `kmpc replay LOG.mcap`: what a daemon run did, from its log; CSV export, a plot, and
-//! `--verify`, which re-runs the controller on the logged states.
+//! `--verify` ([`super::verify`]), which re-runs the daemon's core on the logged states.
 use crate::bus::messages::CommandMode;
-use crate::daemon::config::DaemonConfig;
-use crate::daemon::incident::IncidentKind;
-use crate::daemon::run::build_tracker;
-use crate::log::reader::{LogContents, Stamp};
-use crate::log::{BUILD_METADATA, BuildIdentity, CONFIG_ATTACHMENT, MODEL_ATTACHMENT};
+use crate::log::reader::LogContents;
+use crate::log::{BUILD_METADATA, BuildIdentity};
 use anyhow::{Context, Result, bail};
 use apst_mpc::closed_loop::{Metrics, StepRecord, metrics};
 use clap::Args;
 use serde::Serialize;
-use sim::{State, wrap_angle};
+use sim::State;
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
+
+pub use super::verify::verify;
 
 /// Options of `kmpc replay`.
 #[derive(Debug, Args)]
@@ -23,9 +22,11 @@ use std::path::{Path, PathBuf};
                   last complete chunk (with a warning) — and prints the duration, the messages \
                   per channel, the tracking error (world frame, like `kmpc run`), the solves \
                   and their solve-time percentiles, and the faults. --verify rebuilds the \
-                  controller from the configuration and model attached to the log, feeds it \
-                  the logged states in order (with the logged controller resets) and checks \
-                  that every logged control command is reproduced bit for bit; it first \
+                  daemon's core (controller and safety rules) from the configuration and model \
+                  attached to the log, feeds it the logged states and the instants of the \
+                  logged stale, plant and shutdown events, and checks that every command, \
+                  state verdict, controller step and incident it emits is the log's, bit for \
+                  bit (idle times and estimated stamps within 1 ms); it first \
                   compares the log's kmpcd version and controller fingerprint with this \
                   program's, since a log written by another controller cannot reproduce bit \
                   for bit.\n\nExit status: 0 (also for a log cut short), 1 on an error or a \
@@ -172,7 +173,7 @@ pub fn provenance(log: &LogContents) -> Provenance {
 }
 
 /// What mismatches mean, given who wrote the log.
-fn explain_mismatches(p: &Provenance) -> String {
+pub(crate) fn explain_mismatches(p: &Provenance) -> String {
     match (p.same_controller, p.same_version) {
         (Some(true), _) => format!(
             "the log was written by the same controller (kmpcd {}, controller {}): the \
@@ -260,17 +261,13 @@ pub fn step_records(log: &LogContents) -> Vec<StepRecord> {
             states.next();
         }
         let Some(s) = state else { continue };
-        let (dx, dy) = (s.x - r.x, s.y - r.y);
-        let (sn, cs) = r.theta.sin_cos();
-        records.push(StepRecord {
-            t: s.time,
-            state: [s.x, s.y, s.theta],
-            reference: [r.x, r.y, r.theta],
-            error: [dx, dy, wrap_angle(s.theta - r.theta)],
-            cross_track: -sn * dx + cs * dy,
-            true_disturbance: [0.0; 3],
-            report: step.report,
-        });
+        records.push(StepRecord::new(
+            s.time,
+            [s.x, s.y, s.theta],
+            [r.x, r.y, r.theta],
+            [0.0; 3],
+            step.report,
+        ));
     }
     records
 }
@@ -313,131 +310,6 @@ pub fn summarize(path: &Path, log: &LogContents, settle_time: f64) -> ReplaySumm
         events,
         verification: None,
     }
-}
-
-enum Item<'a> {
-    State(&'a crate::log::record::LoggedState),
-    Reset,
-    Command(&'a crate::bus::Command),
-    Step(&'a crate::log::record::LoggedStep),
-}
-
-/// Re-runs the controller of the log on its states (module docs).
-pub fn verify(log: &LogContents) -> Result<Verification> {
-    let text = log
-        .attachment_text(CONFIG_ATTACHMENT)
-        .context("the log has no configuration attachment")?;
-    let config =
-        DaemonConfig::from_toml(&text, Path::new("/")).context("the attached configuration")?;
-    let model_bytes = log
-        .attachments
-        .get(MODEL_ATTACHMENT)
-        .context("the log has no model attachment")?;
-    let model = koopman::format::from_bytes(model_bytes).context("the attached model")?;
-    let mut tracker = build_tracker(&config, model)?;
-    let limits = config.controller.limits;
-
-    let mut items: Vec<(Stamp, Item)> = Vec::new();
-    items.extend(
-        log.states
-            .iter()
-            .filter(|(_, s)| s.accepted)
-            .map(|(t, s)| (*t, Item::State(s))),
-    );
-    items.extend(
-        log.incidents
-            .iter()
-            .filter(|(_, i)| i.kind == IncidentKind::ControllerReset)
-            .map(|(t, _)| (*t, Item::Reset)),
-    );
-    items.extend(log.commands.iter().map(|(t, c)| (*t, Item::Command(c))));
-    items.extend(log.steps.iter().map(|(t, s)| (*t, Item::Step(s))));
-    items.sort_by_key(|(t, _)| t.seq);
-
-    let mut v = Verification {
-        provenance: provenance(log),
-        ..Verification::default()
-    };
-    let note = |v: &mut Verification, what: String| {
-        v.mismatches += 1;
-        if v.first_mismatches.len() < 5 {
-            v.first_mismatches.push(what);
-        }
-    };
-    let mut expected: Option<(u64, [f64; 2], apst_mpc::StepReport)> = None;
-    for (_, item) in &items {
-        match item {
-            Item::Reset => {
-                tracker.reset();
-                v.resets += 1;
-            }
-            Item::State(s) => {
-                let x = State::new(s.msg.x, s.msg.y, s.msg.theta);
-                let report = tracker.step(s.msg.sequence as usize, &x)?;
-                let c = limits.clamp(&sim::Input::new(report.u[0], report.u[1]));
-                expected = Some((s.msg.sequence, [c[0], c[1]], report));
-            }
-            Item::Command(c) if CommandMode::from_u64(c.mode) == CommandMode::Control => {
-                v.commands_checked += 1;
-                match expected {
-                    Some((seq, u, _)) if seq == c.state_sequence => {
-                        if u[0].to_bits() != c.v.to_bits() || u[1].to_bits() != c.delta.to_bits() {
-                            note(
-                                &mut v,
-                                format!(
-                                    "state {seq}: logged command ({:e}, {:e}), re-run gives ({:e}, {:e})",
-                                    c.v, c.delta, u[0], u[1]
-                                ),
-                            );
-                        }
-                    }
-                    _ => note(
-                        &mut v,
-                        format!(
-                            "command {} answers state {} that was not re-run",
-                            c.sequence, c.state_sequence
-                        ),
-                    ),
-                }
-            }
-            Item::Command(_) => {}
-            Item::Step(step) => {
-                v.steps_checked += 1;
-                match &expected {
-                    Some((seq, _, r)) if *seq == step.state_sequence => {
-                        let mut a = step.report;
-                        let mut b = *r;
-                        for x in [&mut a, &mut b] {
-                            x.solve_time = 0.0;
-                            x.solver_time = 0.0;
-                        }
-                        // compare through the log's text form: both sides as JSON values
-                        let (ja, jb) = (serde_json::to_value(a)?, serde_json::to_value(b)?);
-                        if ja != jb {
-                            note(
-                                &mut v,
-                                format!(
-                                    "state {seq}: logged step {ja} differs from the re-run {jb}"
-                                ),
-                            );
-                        }
-                    }
-                    _ => note(
-                        &mut v,
-                        format!(
-                            "step of state {} without a re-run state",
-                            step.state_sequence
-                        ),
-                    ),
-                }
-            }
-        }
-    }
-    v.passed = v.mismatches == 0 && v.commands_checked > 0;
-    if v.mismatches > 0 {
-        v.explanation = Some(explain_mismatches(&v.provenance));
-    }
-    Ok(v)
 }
 
 fn write_csv(dir: &Path, log: &LogContents) -> Result<()> {
@@ -700,8 +572,12 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
 mod tests {
     use super::*;
     use crate::bus::messages::{RobotState, STATE_FLAG_LAST};
+    use crate::daemon::config::DaemonConfig;
     use crate::daemon::core::Core;
+    use crate::daemon::incident::IncidentKind;
+    use crate::daemon::run::build_tracker;
     use crate::daemon::run::load_model;
+    use crate::log::{CONFIG_ATTACHMENT, MODEL_ATTACHMENT};
     use crate::log::{LogHeader, LogRecord, LogWriter};
 
     /// A daemon run without the bus: the core on the simulated plant, logged like kmpcd logs.
@@ -781,7 +657,8 @@ mod tests {
         let log = crate::log::read(&path).unwrap();
         let v = verify(&log).unwrap();
         assert!(v.passed, "{v:?}");
-        assert_eq!((v.commands_checked, v.steps_checked, v.resets), (40, 40, 1));
+        // every command is checked: the 40 control commands and the stale episode's hold
+        assert_eq!((v.commands_checked, v.steps_checked, v.resets), (41, 40, 1));
 
         let summary = summarize(&path, &log, 0.5);
         assert_eq!(summary.metrics.steps, 40);
@@ -802,6 +679,21 @@ mod tests {
         assert!(!v.passed);
         assert_eq!(v.mismatches, 1, "{v:?}");
         assert!(v.first_mismatches[0].contains("state 20"), "{v:?}");
+
+        // the daemon's own safety logic is what is checked: a changed hold is caught too, and
+        // so is a state whose verdict was changed
+        let mut hold_changed = log.clone();
+        let i = hold_changed
+            .commands
+            .iter()
+            .position(|(_, c)| CommandMode::from_u64(c.mode) == CommandMode::Hold)
+            .unwrap();
+        hold_changed.commands[i].1.delta += 1e-3;
+        let v = verify(&hold_changed).unwrap();
+        assert_eq!(v.mismatches, 1, "{v:?}");
+        let mut verdict_changed = log.clone();
+        verdict_changed.states[5].1.accepted = false;
+        assert!(!verify(&verdict_changed).unwrap().passed);
 
         let mut no_reset = log.clone();
         no_reset
@@ -1036,12 +928,7 @@ mod tests {
             assert!(part.truncated.is_some());
             let v = verify(&part).unwrap();
             assert!(v.passed, "cut at {cut}: {v:?}");
-            let control = part
-                .commands
-                .iter()
-                .filter(|(_, c)| CommandMode::from_u64(c.mode) == CommandMode::Control)
-                .count();
-            assert_eq!(v.commands_checked, control);
+            assert_eq!(v.commands_checked, part.commands.len());
         }
         assert!(seen.len() >= 3, "{seen:?}");
     }

@@ -143,8 +143,8 @@ impl NmpcParams {
                   step_tolerance, substeps, [weights], [limits], [params], [solver]) on that \
                   default; e.g. the paper's weights: `[weights]` with `tracking = [0.6, 0.6, 1.0]`, \
                   `input = [0.5, 0.5]`, `terminal = [0.6, 0.6, 0.6]`, `input_rate = [0.0, 0.0]` \
-                  (with a heading weight of 0.1 instead of 1.0 it lands on SPEC §4a's external \
-                  IPOPT NMPC)."
+                  (with a heading weight of 0.1 instead of 1.0 it lands on the external \
+                  IPOPT NMPC of docs/design.md#yardsticks)."
 )]
 pub struct RunArgs {
     /// circle, double-lane-change, square, figure-eight, or csv:PATH (rows t,X,Y).
@@ -269,35 +269,52 @@ fn merge(base: &mut toml::Value, overlay: toml::Value) {
     }
 }
 
-/// `base` with the keys of the TOML file at `path` on top (tables merged key by key), not yet
-/// validated.
-fn overlay<T: Serialize + DeserializeOwned>(base: &T, path: &Path) -> Result<T> {
-    let text = std::fs::read_to_string(path)
-        .with_context(|| format!("cannot read controller configuration `{}`", path.display()))?;
+/// `base` with the keys of the TOML text `text` (the file `name`) on top (tables merged key
+/// by key), not yet validated.
+fn overlay<T: Serialize + DeserializeOwned>(base: &T, text: &str, name: &str) -> Result<T> {
     let overlay: toml::Value =
-        toml::from_str(&text).with_context(|| format!("`{}` is not valid TOML", path.display()))?;
+        toml::from_str(text).with_context(|| format!("`{name}` is not valid TOML"))?;
     let mut value = toml::Value::try_from(base).context("serializing the preset")?;
     merge(&mut value, overlay);
     value
         .try_into()
-        .with_context(|| format!("controller configuration `{}`", path.display()))
+        .with_context(|| format!("controller configuration `{name}`"))
+}
+
+fn read_overlay(path: &Path) -> Result<String> {
+    std::fs::read_to_string(path)
+        .with_context(|| format!("cannot read controller configuration `{}`", path.display()))
 }
 
 /// `base` with the keys of the TOML file at `path` on top (tables merged key by key).
 pub fn overlay_config(base: &ControllerConfig, path: &Path) -> Result<ControllerConfig> {
-    let config = overlay(base, path)?;
+    overlay_config_str(base, &read_overlay(path)?, &path.display().to_string())
+}
+
+/// [`overlay_config`] on the text of an overlay file; `name` (the file) is named in errors.
+pub fn overlay_config_str(
+    base: &ControllerConfig,
+    text: &str,
+    name: &str,
+) -> Result<ControllerConfig> {
+    let config = overlay(base, text, name)?;
     config
         .validate()
-        .with_context(|| format!("controller configuration `{}`", path.display()))?;
+        .with_context(|| format!("controller configuration `{name}`"))?;
     Ok(config)
 }
 
 /// [`overlay_config`] for the physics NMPC's [`NmpcConfig`].
 pub fn overlay_nmpc_config(base: &NmpcConfig, path: &Path) -> Result<NmpcConfig> {
-    let config = overlay(base, path)?;
+    overlay_nmpc_config_str(base, &read_overlay(path)?, &path.display().to_string())
+}
+
+/// [`overlay_nmpc_config`] on the text of an overlay file; `name` is named in errors.
+pub fn overlay_nmpc_config_str(base: &NmpcConfig, text: &str, name: &str) -> Result<NmpcConfig> {
+    let config = overlay(base, text, name)?;
     config
         .validate()
-        .with_context(|| format!("NMPC configuration `{}`", path.display()))?;
+        .with_context(|| format!("NMPC configuration `{name}`"))?;
     Ok(config)
 }
 
@@ -394,8 +411,8 @@ fn run_scenario<C: TrackingController>(
 }
 
 /// The reference at the NMPC's `Ts`, sampled for the bicycle it believes (`config.params`:
-/// feed-forward and heading, SPEC §1 with the understeer) and its box, a horizon past the run's
-/// end.
+/// feed-forward and heading, docs/design.md#references with the understeer) and its box, a horizon
+/// past the run's end.
 pub fn nmpc_reference_trajectory(
     reference: &ReferenceConfig,
     config: &NmpcConfig,

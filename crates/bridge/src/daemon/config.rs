@@ -228,6 +228,70 @@ impl LoggingConfig {
     }
 }
 
+/// Scheduling policy of the control loop (Linux `sched(7)`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SchedPolicy {
+    /// The normal scheduler (`SCHED_OTHER`): nothing is changed.
+    Other,
+    /// `SCHED_FIFO`: runs before every normal thread, as soon as it wakes.
+    Fifo,
+    /// `SCHED_RR`: as `fifo`, with a time slice among threads of the same priority.
+    Rr,
+}
+
+/// Real-time scheduling and core pinning of the control loop's thread (the state → command
+/// path), set before the loop starts; the helper threads (the log writer, the plant watch)
+/// keep the normal policy, so a loop under `fifo` or `rr` preempts them at once. Setting
+/// `fifo` or `rr` needs root, `CAP_SYS_NICE` or an `RLIMIT_RTPRIO` of at least `priority`;
+/// without it the daemon refuses to start.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RealtimeConfig {
+    /// `"other"` (default), `"fifo"` or `"rr"`.
+    pub policy: SchedPolicy,
+    /// Priority under `fifo` or `rr`, 1 ..= 99 (ignored under `other`).
+    pub priority: u32,
+    /// Pin the control loop to this CPU (0-based; it must be one the process may run on).
+    pub cpu: Option<usize>,
+}
+
+impl Default for RealtimeConfig {
+    fn default() -> Self {
+        Self {
+            policy: SchedPolicy::Other,
+            priority: 50,
+            cpu: None,
+        }
+    }
+}
+
+impl RealtimeConfig {
+    /// Checks the ranges, naming the bad field.
+    pub fn validate(&self) -> Result<()> {
+        if self.policy != SchedPolicy::Other && !(1..=99).contains(&self.priority) {
+            bail!(
+                "invalid `realtime.priority` = {}: allowed 1 ..= 99",
+                self.priority
+            );
+        }
+        if let Some(cpu) = self.cpu
+            && cpu >= libc::CPU_SETSIZE as usize
+        {
+            bail!(
+                "invalid `realtime.cpu` = {cpu}: allowed 0 ..= {}",
+                libc::CPU_SETSIZE - 1
+            );
+        }
+        Ok(())
+    }
+
+    /// True under `fifo` or `rr`.
+    pub fn is_realtime(&self) -> bool {
+        self.policy != SchedPolicy::Other
+    }
+}
+
 /// How the simulated plant advances.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -320,6 +384,8 @@ pub struct DaemonConfig {
     pub safety: SafetyConfig,
     /// The MCAP log.
     pub logging: LoggingConfig,
+    /// Real-time scheduling and pinning of the control loop.
+    pub realtime: RealtimeConfig,
     /// The simulated plant (`kmpc plant`).
     pub plant: PlantSection,
 }
@@ -383,6 +449,7 @@ impl DaemonConfig {
         }
         self.safety.validate(self.controller.ts)?;
         self.logging.validate()?;
+        self.realtime.validate()?;
         self.plant.validate()?;
         Ok(())
     }
@@ -447,6 +514,11 @@ mod tests {
             ("[reference]\nduration = 0.0\n", "reference.duration"),
             ("[controller]\nhorizon = 0\n", "horizon"),
             ("[bus]\nrobot = \"\"\n", "bus.robot"),
+            (
+                "[realtime]\npolicy = \"fifo\"\npriority = 0\n",
+                "realtime.priority",
+            ),
+            ("[realtime]\ncpu = 5000\n", "realtime.cpu"),
         ];
         for (text, field) in cases {
             let e = format!(

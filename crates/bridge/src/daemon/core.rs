@@ -69,6 +69,8 @@ pub struct Core {
     command_sequence: u64,
     step_sequence: u64,
     faults: u64,
+    session: u64,
+    last_error: Option<String>,
 }
 
 impl Core {
@@ -92,7 +94,34 @@ impl Core {
             command_sequence: 0,
             step_sequence: 0,
             faults: 0,
+            session: 0,
+            last_error: None,
         }
+    }
+
+    /// Sets the daemon instance written into every command ([`Command::session`]).
+    pub fn set_session(&mut self, session: u64) {
+        self.session = session;
+    }
+
+    /// A fault found outside the control step (the log failed): counted and reported at the
+    /// last state's stamp, without a command.
+    pub fn report_fault(
+        &mut self,
+        kind: IncidentKind,
+        now: f64,
+        value: f64,
+        out: &mut impl FnMut(Output),
+    ) {
+        let stamp = self.estimated_stamp(now);
+        let seq = self.last_sequence.unwrap_or(0);
+        self.incident(kind, stamp, seq, value, out);
+    }
+
+    /// The message of the last `controller-error` fault, once (for the loop to print: the
+    /// core does no I/O).
+    pub fn take_error(&mut self) -> Option<String> {
+        self.last_error.take()
     }
 
     /// Faults so far.
@@ -152,6 +181,7 @@ impl Core {
             delta: u[1],
             mode: mode as u64,
             flags,
+            session: self.session,
         }));
         self.command_sequence += 1;
     }
@@ -305,7 +335,8 @@ impl Core {
                 });
             }
             Err(e) => {
-                eprintln!("kmpcd: {e:#}");
+                // the message is for the loop's stderr (Core::take_error); the fault is logged
+                self.last_error = Some(format!("{e:#}"));
                 self.incident(
                     IncidentKind::ControllerError,
                     s.stamp_ns,
@@ -363,6 +394,33 @@ impl Core {
         self.incident(IncidentKind::PlantDied, stamp, seq, idle, out);
         let u = self.stop_input();
         self.command(CommandMode::Stop, u, stamp, seq, 0, out);
+    }
+
+    /// A state from a publisher whose node is not the plant's (a foreign process on the state
+    /// service, docs/bus.md "Trust model"), whose process id is `pid`: it is logged as
+    /// rejected with a `foreign-publisher` fault and answered with nothing (a hold would reach
+    /// the real plant). The session, the sequence check and the watchdog never see it.
+    pub fn on_foreign_state(&mut self, s: &RobotState, pid: i32, out: &mut impl FnMut(Output)) {
+        out(Output::State {
+            msg: s,
+            accepted: false,
+        });
+        self.incident(
+            IncidentKind::ForeignPublisher,
+            s.stamp_ns,
+            s.sequence,
+            f64::from(pid),
+            out,
+        );
+    }
+
+    /// The bus watch found a node at `now` that is neither the plant nor the daemon holding a
+    /// service of the robot without a port on it (a publisher that iceoryx2 refused, since the
+    /// single slot is taken); `pid` is its process: a `foreign-node` fault, nothing else.
+    pub fn on_foreign_node(&mut self, now: f64, pid: i32, out: &mut impl FnMut(Output)) {
+        let stamp = self.estimated_stamp(now);
+        let seq = self.last_sequence.unwrap_or(0);
+        self.incident(IncidentKind::ForeignNode, stamp, seq, f64::from(pid), out);
     }
 
     /// The daemon is shutting down: a last stop.

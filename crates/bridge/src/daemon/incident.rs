@@ -13,6 +13,13 @@ pub enum IncidentKind {
     /// `safety.max_jump` was rejected (a foreign publisher or a corrupted clock, not a new
     /// session).
     ImplausibleJump,
+    /// Fault: a state from a publisher whose node is not the configured plant node was
+    /// rejected (nothing is commanded in answer); `value` is the publisher's process id.
+    ForeignPublisher,
+    /// Fault: a node that is neither the plant nor the daemon holds the state or command
+    /// service without a port on it (a publisher refused because the one slot is taken);
+    /// `value` is its process id. Reported once per node.
+    ForeignNode,
     /// Fault: no state for `hold_after_periods · Ts`; the last safe command is held.
     StaleHold,
     /// Fault: no state for `stop_after`; a stop was commanded.
@@ -25,6 +32,9 @@ pub enum IncidentKind {
     CommandClamped,
     /// Fault: the controller returned an error; a stop was commanded.
     ControllerError,
+    /// Fault: writing the MCAP log failed (disk full, file too large, I/O error): the log ends
+    /// at its last complete chunk, the control goes on (`value`: records dropped so far).
+    LogFailed,
     /// Event: a new run of states began (first state, or after the plant finished or died).
     SessionStart,
     /// Event: the plant flagged its last state.
@@ -57,12 +67,15 @@ impl IncidentKind {
             IncidentKind::NonFiniteState => "non-finite-state",
             IncidentKind::OutOfOrderState => "out-of-order-state",
             IncidentKind::ImplausibleJump => "implausible-jump",
+            IncidentKind::ForeignPublisher => "foreign-publisher",
+            IncidentKind::ForeignNode => "foreign-node",
             IncidentKind::StaleHold => "stale-hold",
             IncidentKind::StaleStop => "stale-stop",
             IncidentKind::PlantDied => "plant-died",
             IncidentKind::NonFiniteCommand => "non-finite-command",
             IncidentKind::CommandClamped => "command-clamped",
             IncidentKind::ControllerError => "controller-error",
+            IncidentKind::LogFailed => "log-failed",
             IncidentKind::SessionStart => "session-start",
             IncidentKind::PlantFinished => "plant-finished",
             IncidentKind::ControllerReset => "controller-reset",

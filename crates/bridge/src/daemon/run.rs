@@ -5,11 +5,14 @@
 //! finishes the log. Per state the loop makes only the bus's system calls (the wait, draining
 //! the notification, notifying the command's listener): queueing log records makes none, and
 //! neither do the reference and status notifications while nobody listens to them.
-use super::config::DaemonConfig;
+use super::config::{DaemonConfig, LoggingConfig};
 use super::core::{Core, Output};
+use super::incident::IncidentKind;
+use super::sources::{Origin, StateSources};
 use super::tracker::Tracker;
-use super::watch::PlantWatch;
+use super::watch::BusWatch;
 use crate::bus::Bus;
+use crate::bus::messages::{ControllerStatus, log_state};
 use crate::log::writer::wall_ns;
 use crate::log::{CONFIG_ATTACHMENT, LogHeader, LogRecord, LogStats, LogWriter, MODEL_ATTACHMENT};
 use anyhow::{Context, Result, anyhow, bail};
@@ -56,8 +59,48 @@ pub fn build_tracker(config: &DaemonConfig, model: KoopmanModel) -> Result<Track
     Tracker::new(controller, reference)
 }
 
+/// Refuses to start beside a foreign publisher of states: one whose node is not the plant's
+/// (docs/bus.md, "Trust model").
+fn refuse_foreign_state_publishers(
+    publishers: &[crate::bus::services::PortOwner],
+    plant: &str,
+    bus: &crate::bus::BusConfig,
+) -> Result<()> {
+    let foreign: Vec<String> = publishers
+        .iter()
+        .filter(|o| o.name != plant)
+        .map(|o| o.to_string())
+        .collect();
+    if !foreign.is_empty() {
+        bail!(
+            "refusing to start: {:?} has a publisher that is not the plant {plant:?}: {}",
+            bus.service_name(crate::bus::services::STATE),
+            foreign.join(", ")
+        );
+    }
+    Ok(())
+}
+
+/// Says on stderr who published a rejected state (once per publisher).
+fn report_foreign_publisher(
+    owner: Option<&crate::bus::services::PortOwner>,
+    bus: &crate::bus::BusConfig,
+) {
+    match owner {
+        Some(o) => eprintln!(
+            "kmpcd: fault foreign-publisher: states from {o} on {:?} are rejected (the plant \
+             is {:?})",
+            bus.service_name(crate::bus::services::STATE),
+            bus.plant_node_name()
+        ),
+        None => eprintln!(
+            "kmpcd: fault foreign-publisher: a state from a publisher that is gone was rejected"
+        ),
+    }
+}
+
 /// What a daemon run did.
-#[derive(Debug, Clone, Copy, Default, serde::Serialize)]
+#[derive(Debug, Clone, Copy, Default, serde::Serialize, serde::Deserialize)]
 pub struct RunSummary {
     /// States received.
     pub states: u64,
@@ -71,6 +114,29 @@ pub struct RunSummary {
     pub log_dropped: u64,
     /// Bus sends that failed.
     pub send_errors: u64,
+    /// True when writing the log failed during the run (it ends at its last complete chunk).
+    pub log_failed: bool,
+    /// The daemon instance in every command ([`session_id`]).
+    pub session: u64,
+}
+
+/// An id of this daemon instance for [`crate::bus::Command::session`]: now on
+/// `CLOCK_BOOTTIME` (ns since boot, suspend included, never set back), so that a daemon
+/// restarted on the same machine, where the bus is, has a greater id than the one before.
+pub fn session_id() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `ts` is a valid timespec to write to.
+    if unsafe { libc::clock_gettime(libc::CLOCK_BOOTTIME, &mut ts) } != 0 {
+        // not on this kernel: the wall clock still orders restarts in practice
+        return wall_ns().max(1);
+    }
+    (ts.tv_sec as u64)
+        .saturating_mul(1_000_000_000)
+        .saturating_add(ts.tv_nsec as u64)
+        .max(1)
 }
 
 /// Runs the daemon until SIGINT or SIGTERM. `config_text` is logged as an attachment.
@@ -78,10 +144,15 @@ pub fn run(config: &DaemonConfig, config_text: &str) -> Result<RunSummary> {
     let (model, model_bytes) = load_model(config)?;
     let tracker = build_tracker(config, model)?;
     let mut core = Core::new(tracker, config.safety);
+    let session = session_id();
+    core.set_session(session);
     let ts = config.controller.ts;
 
     let bus = Bus::new(&config.bus, &config.bus.daemon_node_name())?;
     let states = bus.state_receiver()?;
+    let plant_name = config.bus.plant_node_name();
+    refuse_foreign_state_publishers(&states.publishers(), &plant_name, &config.bus)?;
+    // each of these is refused, naming the holder, when another process publishes there
     let commands = bus.command_sender()?;
     let references = bus.reference_sender()?;
     let statuses = bus.status_sender()?;
@@ -112,6 +183,7 @@ pub fn run(config: &DaemonConfig, config_text: &str) -> Result<RunSummary> {
                             config.bus.iceoryx_prefix.clone(),
                         ),
                         ("ts".to_string(), ts.to_string()),
+                        ("session".to_string(), session.to_string()),
                         (
                             "model".to_string(),
                             config
@@ -124,10 +196,30 @@ pub fn run(config: &DaemonConfig, config_text: &str) -> Result<RunSummary> {
                     ]),
                 )],
             };
-            Some(LogWriter::start(path, &config.logging, header)?)
+            // past a file-size limit (RLIMIT_FSIZE) a write must fail with EFBIG, a log fault,
+            // instead of SIGXFSZ ending the daemon (its default action)
+            // SAFETY: setting a signal's disposition to SIG_IGN installs no handler.
+            unsafe { libc::signal(libc::SIGXFSZ, libc::SIG_IGN) };
+            // under a real-time loop the writer keeps the normal policy (the loop preempts it
+            // at once anyway): under SCHED_IDLE it would starve on a machine whose cores are
+            // busy with normal work
+            let logging = LoggingConfig {
+                background: config.logging.background && !config.realtime.is_realtime(),
+                ..config.logging.clone()
+            };
+            let writer = LogWriter::start(path, &logging, header)?;
+            if let Some(kept) = writer.kept() {
+                eprintln!(
+                    "kmpcd: the previous log at {} is kept as {}",
+                    path.display(),
+                    kept.display()
+                );
+            }
+            Some(writer)
         }
         None => None,
     };
+    let mut log_fault_reported = false;
 
     let waitset = WaitSetBuilder::new()
         .create::<ipc::Service>()
@@ -139,16 +231,14 @@ pub fn run(config: &DaemonConfig, config_text: &str) -> Result<RunSummary> {
     let tick_guard = waitset
         .attach_interval(Duration::from_secs_f64(config.safety.check_period))
         .map_err(|e| anyhow!("cannot attach the check interval: {e:?}"))?;
-    let plant_name = config.bus.plant_node_name();
-    let watch = if config.safety.detect_plant_death {
-        Some(PlantWatch::start(
-            bus.config.clone(),
-            plant_name.clone(),
-            Duration::from_secs_f64(config.safety.check_period),
-        )?)
-    } else {
-        None
-    };
+    let watch = BusWatch::start(
+        &config.bus,
+        config.safety.detect_plant_death,
+        Duration::from_secs_f64(config.safety.check_period),
+    )?;
+    let mut sources = StateSources::new(plant_name);
+    // the loop's thread only: the helper threads are started (they keep the normal policy)
+    super::sched::apply_realtime(&config.realtime)?;
     let start = Instant::now();
     let mut summary = RunSummary::default();
     eprintln!(
@@ -170,9 +260,20 @@ pub fn run(config: &DaemonConfig, config_text: &str) -> Result<RunSummary> {
             }
             Output::Step {
                 reference, status, ..
-            } => references
-                .send(reference)
-                .and_then(|_| statuses.send(status)),
+            } => {
+                let (log_state, log_dropped) = match &log {
+                    None => (log_state::OFF, 0),
+                    Some(l) if l.failure().is_some() => (log_state::FAILED, l.dropped()),
+                    Some(l) => (log_state::WRITING, l.dropped()),
+                };
+                references.send(reference).and_then(|_| {
+                    statuses.send(ControllerStatus {
+                        log: log_state,
+                        log_dropped,
+                        ..status
+                    })
+                })
+            }
             Output::Incident(i) => {
                 if i.kind.is_fault() {
                     eprintln!(
@@ -205,8 +306,23 @@ pub fn run(config: &DaemonConfig, config_text: &str) -> Result<RunSummary> {
             }
             // states first, also on a tick: a slow step must not look like a silent plant
             loop {
-                match states.receive() {
-                    Ok(Some(s)) => core.on_state(start.elapsed().as_secs_f64(), &s, &mut sink),
+                match states.receive_from() {
+                    Ok(Some((s, publisher))) => {
+                        match sources.classify(publisher, |id| states.owner_of(id)) {
+                            Origin::Plant => {
+                                core.on_state(start.elapsed().as_secs_f64(), &s, &mut sink);
+                                if let Some(e) = core.take_error() {
+                                    eprintln!("kmpcd: controller error: {e}");
+                                }
+                            }
+                            origin => {
+                                if let Origin::Foreign { owner, first: true } = &origin {
+                                    report_foreign_publisher(owner.as_ref(), &config.bus);
+                                }
+                                core.on_foreign_state(&s, StateSources::pid(&origin), &mut sink)
+                            }
+                        }
+                    }
                     Ok(None) => break,
                     Err(e) => {
                         failure = Some(e);
@@ -218,10 +334,36 @@ pub fn run(config: &DaemonConfig, config_text: &str) -> Result<RunSummary> {
                 return CallbackProgression::Continue;
             }
             core.on_tick(start.elapsed().as_secs_f64(), &mut sink);
-            if let Some(w) = &watch
-                && id.has_event_from(&tick_guard)
-                && w.take_dead() > 0
+            // a failed log: a fault, once; the control goes on without it
+            if !log_fault_reported
+                && let Some(l) = &log
+                && let Some(why) = l.failure()
             {
+                log_fault_reported = true;
+                eprintln!(
+                    "kmpcd: {why}; the log ends at its last complete chunk, the control goes on"
+                );
+                let dropped = l.dropped() as f64;
+                core.report_fault(
+                    IncidentKind::LogFailed,
+                    start.elapsed().as_secs_f64(),
+                    dropped,
+                    &mut sink,
+                );
+            }
+            if !id.has_event_from(&tick_guard) {
+                return CallbackProgression::Continue;
+            }
+            while let Some(owner) = watch.take_foreign() {
+                eprintln!(
+                    "kmpcd: fault foreign-node: {owner} holds {:?} or {:?} without a port \
+                     (its publisher was refused: the slot is taken)",
+                    config.bus.service_name(crate::bus::services::STATE),
+                    config.bus.service_name(crate::bus::services::COMMAND),
+                );
+                core.on_foreign_node(start.elapsed().as_secs_f64(), owner.pid, &mut sink);
+            }
+            if watch.take_dead() > 0 {
                 core.on_plant_dead(start.elapsed().as_secs_f64(), &mut sink);
                 // samples the dead plant left behind are not used
                 let _ = states.discard_all();
@@ -241,12 +383,17 @@ pub fn run(config: &DaemonConfig, config_text: &str) -> Result<RunSummary> {
     core.on_shutdown(now, &mut sink);
     summary.commands = core.commands();
     summary.faults = core.faults();
+    summary.session = session;
     if let Some(l) = log {
         let LogStats {
-            records, dropped, ..
+            records,
+            dropped,
+            failed,
+            ..
         } = l.finish()?;
         summary.log_records = records;
         summary.log_dropped = dropped;
+        summary.log_failed = failed;
     }
     Ok(summary)
 }

@@ -2,6 +2,7 @@
 //! `kmpc replay --verify` both step through this, so a replay reproduces what the daemon did.
 use crate::bus::messages::{ControllerStatus, ReferencePoint, solver_status};
 use anyhow::{Result, anyhow};
+use apst_mpc::closed_loop::{TrackingController, fill_window};
 use apst_mpc::{Controller, FallbackKind, SolveStatus, StepReport};
 use sim::{ReferenceTrajectory, State};
 
@@ -24,10 +25,12 @@ impl Tracker {
                 reference.len()
             ));
         }
-        let len = controller.config().horizon + 1;
+        let len = controller.window_len();
+        let mut window = Vec::with_capacity(len);
+        fill_window(&mut window, &reference, 0, len);
         let mut tracker = Self {
             controller,
-            window: (0..len).map(|i| reference.at(i)).collect(),
+            window,
             reference,
             stepped: false,
         };
@@ -65,11 +68,8 @@ impl Tracker {
     /// One control step at sample `k` from the measured state `x`, with the reference window
     /// `(x_r, u_r)(k … k + N0)` exactly as the closed-loop runner builds it.
     pub fn step(&mut self, k: usize, x: &State) -> Result<StepReport> {
-        let len = self.controller.config().horizon + 1;
-        self.window.clear();
-        for i in 0..len {
-            self.window.push(self.reference.at(k + i));
-        }
+        let len = self.controller.window_len();
+        fill_window(&mut self.window, &self.reference, k, len);
         self.stepped = true;
         self.controller
             .step(k, x, &self.window)
@@ -122,6 +122,8 @@ pub fn status_message(
         estimate_y: d[1],
         estimate_theta: d[2],
         faults,
+        log: 0,
+        log_dropped: 0,
     }
 }
 

@@ -161,7 +161,10 @@ pub fn read_bytes(bytes: &[u8]) -> Result<LogContents> {
             .with_prevalidate_chunk_crcs(true)
             .with_record_length_limit(record_length_limit(bytes.len())),
     );
-    let mut rest = bytes;
+    // an uncompressed chunk whose records overrun it makes the MCAP crate's reader underflow
+    // (a panic with overflow checks, garbage without): read up to that chunk only
+    let damaged = damaged_chunk(bytes);
+    let mut rest = &bytes[..damaged.unwrap_or(bytes.len())];
     while let Some(event) = reader.next_event() {
         match event {
             Ok(LinearReadEvent::ReadRequest(need)) => {
@@ -185,10 +188,103 @@ pub fn read_bytes(bytes: &[u8]) -> Result<LogContents> {
         }
     }
     let mut out = acc.out;
+    if let Some(at) = damaged
+        && out.truncated.is_none()
+    {
+        out.truncated = Some(format!(
+            "stopped at a damaged chunk at byte {at} (a record in it runs past its end)"
+        ));
+    }
     if out.truncated.is_none() && !acc.saw_end {
         out.truncated = Some("the file ends without its data-end record".into());
     }
     Ok(out)
+}
+
+/// The offset of the first chunk whose fields, or (uncompressed) records, run past its
+/// declared length, walking the file's top-level records after the magic. A file cut inside
+/// a chunk is checked as far as it goes (the MCAP crate reads an uncompressed chunk's records
+/// before the chunk is complete); the walk ends at the end of the bytes or at a record longer
+/// than the address space (which the reader refuses itself).
+fn damaged_chunk(bytes: &[u8]) -> Option<usize> {
+    const CHUNK: u8 = 0x06;
+    let mut at = MAGIC.len();
+    loop {
+        let opcode = *bytes.get(at)?;
+        let len = usize::try_from(le_u64(bytes, at + 1)?).ok()?;
+        let start = at + 9;
+        let end = start.checked_add(len)?;
+        if opcode == CHUNK && !chunk_fits(&bytes[start.min(bytes.len())..end.min(bytes.len())], len)
+        {
+            return Some(at);
+        }
+        if end >= bytes.len() {
+            return None;
+        }
+        at = end;
+    }
+}
+
+/// The little-endian integer of `N` bytes at `at`, when they are there.
+fn le_uint<const N: usize>(b: &[u8], at: usize) -> Option<u64> {
+    let bytes: [u8; N] = b.get(at..at.checked_add(N)?)?.try_into().ok()?;
+    let mut wide = [0u8; 8];
+    wide[..N].copy_from_slice(&bytes);
+    Some(u64::from_le_bytes(wide))
+}
+
+fn le_u64(b: &[u8], at: usize) -> Option<u64> {
+    le_uint::<8>(b, at)
+}
+
+/// Whether a chunk record of declared length `len` (of which `body` is what the file holds)
+/// keeps its fields and its uncompressed records inside `len`; bytes missing at the end of a
+/// cut file are not damage.
+fn chunk_fits(body: &[u8], len: usize) -> bool {
+    // start and end time, uncompressed size and CRC: 28 bytes, then the compression's name
+    let Some(name_len) = le_uint::<4>(body, 28) else {
+        return true;
+    };
+    let Some(name_end) = usize::try_from(name_len)
+        .ok()
+        .and_then(|n| n.checked_add(32))
+    else {
+        return false;
+    };
+    if name_end.saturating_add(8) > len {
+        return false;
+    }
+    let (Some(compression), Some(records_len)) = (body.get(32..name_end), le_u64(body, name_end))
+    else {
+        return true;
+    };
+    let records_start = name_end + 8;
+    let Some(records_len) = usize::try_from(records_len)
+        .ok()
+        .filter(|r| r.checked_add(records_start).is_some_and(|e| e <= len))
+    else {
+        return false;
+    };
+    if !compression.is_empty() {
+        return true;
+    }
+    let mut r = 0usize;
+    while r < records_len {
+        if r + 9 > records_len {
+            return false;
+        }
+        let Some(inner) = le_u64(body, records_start + r + 1) else {
+            return true;
+        };
+        match usize::try_from(inner)
+            .ok()
+            .and_then(|i| (r + 9).checked_add(i))
+        {
+            Some(next) if next <= records_len => r = next,
+            _ => return false,
+        }
+    }
+    true
 }
 
 /// The records read so far.

@@ -248,6 +248,7 @@ mod tests {
             delta: -1e-300,
             mode: 1,
             flags: 3,
+            session: 9,
         };
         let j = command_json(&c);
         assert_valid("kmpc.Command", &j);

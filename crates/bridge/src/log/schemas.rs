@@ -136,6 +136,7 @@ pub fn schema(name: &str) -> Value {
                 "v": num("speed (m/s)"), "delta": num("steering (rad)"),
                 "mode": int("0 control, 1 hold, 2 stop"),
                 "flags": int("1 solved, 2 clamped"),
+                "session": int("the daemon instance (its start on CLOCK_BOOTTIME, ns; 0 unknown)"),
             }),
         ),
         "kmpc.ReferencePoint" => object(

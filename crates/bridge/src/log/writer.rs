@@ -9,6 +9,15 @@
 //! ([`crate::daemon::sched`]), so that its bursts of work never hold a core the control loop
 //! or the plant is woken for.
 //!
+//! A write that fails (a full disk, `EFBIG` past a file-size limit, an I/O error) ends the
+//! writing, not the daemon: the writer stops at once, without touching the file again (what
+//! is buffered is discarded), so the file ends after its last complete chunk, which
+//! [`crate::log::reader`] and `kmpc replay` read as a cut log. The failure is published
+//! through [`LogWriter::failure`] (read without a lock); every record queued after it counts
+//! as dropped. A file already at the path (the log of a daemon that crashed and was
+//! restarted with the same configuration) is kept: it is renamed to `<stem>.<n>.<ext>`, the
+//! first free `n` from 1, before the new log is created.
+//!
 //! Every log also records who wrote it ([`BuildIdentity`], the metadata record
 //! [`BUILD_METADATA`]): the package version, a git-free build identity and a fingerprint of
 //! the controller, so that `kmpc replay --verify` can tell a log written by another controller
@@ -27,9 +36,9 @@ use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::mpsc::{Receiver, SyncSender, TryRecvError, TrySendError, sync_channel};
+use std::sync::{Arc, OnceLock};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
@@ -198,6 +207,8 @@ pub struct LogStats {
     pub dropped: u64,
     /// Chunks closed by the period.
     pub flushes: u64,
+    /// True when writing failed (the file ends at its last complete chunk).
+    pub failed: bool,
 }
 
 /// Handle of the writer thread.
@@ -206,6 +217,29 @@ pub struct LogWriter {
     dropped: Arc<AtomicU64>,
     thread: Option<JoinHandle<Result<LogStats>>>,
     path: PathBuf,
+    failure: Arc<OnceLock<String>>,
+    kept: Option<PathBuf>,
+}
+
+/// Where the file already at `path` is kept: `<stem>.<n>.<ext>` (`<name>.<n>` without an
+/// extension), the first free `n` from 1.
+pub fn kept_path(path: &Path) -> PathBuf {
+    let stem = path
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let ext = path
+        .extension()
+        .map(|e| format!(".{}", e.to_string_lossy()))
+        .unwrap_or_default();
+    let mut n = 1u64;
+    loop {
+        let candidate = path.with_file_name(format!("{stem}.{n}{ext}"));
+        if std::fs::symlink_metadata(&candidate).is_err() {
+            return candidate;
+        }
+        n += 1;
+    }
 }
 
 struct Channels {
@@ -319,15 +353,32 @@ impl Channels {
     }
 }
 
+/// Renames a file already at `path` to [`kept_path`]; returns where it went.
+fn keep_previous(path: &Path) -> Result<Option<PathBuf>> {
+    if std::fs::symlink_metadata(path).is_err() {
+        return Ok(None);
+    }
+    let kept = kept_path(path);
+    std::fs::rename(path, &kept).with_context(|| {
+        format!(
+            "cannot keep the previous log `{}` as `{}`",
+            path.display(),
+            kept.display()
+        )
+    })?;
+    Ok(Some(kept))
+}
+
 fn open(
     path: &Path,
     config: &LoggingConfig,
     header: &LogHeader,
-) -> Result<(Writer<BufWriter<File>>, Channels)> {
+) -> Result<(Writer<BufWriter<File>>, Channels, Option<PathBuf>)> {
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir)
             .with_context(|| format!("cannot create `{}`", dir.display()))?;
     }
+    let kept = keep_previous(path)?;
     let file = File::create(path)
         .with_context(|| format!("cannot create the log `{}`", path.display()))?;
     let compression = match config.compression {
@@ -387,7 +438,32 @@ fn open(
             sequence: 0,
             buf: Vec::with_capacity(4096),
         },
+        kept,
     ))
+}
+
+/// After a failure: every record queued from now on is counted as dropped, until the sending
+/// side is gone (the queue stays open so that none is lost uncounted).
+fn discard(rx: &Receiver<LogRecord>, dropped: &AtomicU64, period: Duration) {
+    loop {
+        loop {
+            match rx.try_recv() {
+                Ok(_) => {
+                    dropped.fetch_add(1, Ordering::Relaxed);
+                }
+                Err(TryRecvError::Empty) => break,
+                Err(TryRecvError::Disconnected) => return,
+            }
+        }
+        std::thread::park_timeout(period);
+    }
+}
+
+/// Ends a writer after a failed write without writing anything more: the mcap writer is in
+/// its failed state (its `finish` on drop writes nothing) and the file buffer is discarded,
+/// not flushed, so the file keeps what was written up to the failure.
+fn abandon(w: Writer<BufWriter<File>>) {
+    let (_file, _unwritten) = w.into_inner().into_parts();
 }
 
 /// Writes every queued record with `write`, without blocking; returns false once the queue is
@@ -418,9 +494,11 @@ impl LogWriter {
     pub fn start(path: &Path, config: &LoggingConfig, header: LogHeader) -> Result<Self> {
         config.validate()?;
         let (tx, rx) = sync_channel::<LogRecord>(config.queue);
-        let (ready_tx, ready_rx) = sync_channel::<Result<()>>(1);
+        let (ready_tx, ready_rx) = sync_channel::<Result<Option<PathBuf>>>(1);
         let dropped = Arc::new(AtomicU64::new(0));
         let thread_dropped = dropped.clone();
+        let failure = Arc::new(OnceLock::new());
+        let thread_failure = failure.clone();
         let period = Duration::from_secs_f64(config.chunk_period);
         let drain_period = Duration::from_secs_f64(config.drain_period);
         let (path_buf, config) = (path.to_path_buf(), config.clone());
@@ -428,9 +506,9 @@ impl LogWriter {
             .name("kmpc-log".into())
             .spawn(move || -> Result<LogStats> {
                 let (mut w, mut channels) = match open(&path_buf, &config, &header) {
-                    Ok(v) => {
-                        let _ = ready_tx.send(Ok(()));
-                        v
+                    Ok((w, channels, kept)) => {
+                        let _ = ready_tx.send(Ok(kept));
+                        (w, channels)
                     }
                     Err(e) => {
                         let _ = ready_tx.send(Err(anyhow!("{e:#}")));
@@ -444,6 +522,23 @@ impl LogWriter {
                 }
                 let mut stats = LogStats::default();
                 let mut dirty = false;
+                // a write that fails ends the writing, not the daemon (module docs)
+                macro_rules! attempt {
+                    ($e:expr) => {
+                        if let Err(e) = $e {
+                            let message = format!(
+                                "writing the log `{}` failed: {e:#}",
+                                path_buf.display()
+                            );
+                            let _ = thread_failure.set(message);
+                            abandon(w);
+                            discard(&rx, &thread_dropped, drain_period);
+                            stats.failed = true;
+                            stats.dropped = thread_dropped.load(Ordering::Relaxed);
+                            return Ok(stats);
+                        }
+                    };
+                }
                 let mut next_flush = Instant::now() + period;
                 let stats_message = |w: &mut Writer<BufWriter<File>>, channels: &mut Channels, stats: &LogStats| {
                     let now = wall_ns();
@@ -451,16 +546,18 @@ impl LogWriter {
                     channels.write(w, schemas::LOG_STATS, now, now, &v)
                 };
                 loop {
-                    let open = drain(&rx, next_flush, |r| {
+                    let drained = drain(&rx, next_flush, |r| {
                         channels.record(&mut w, r)?;
                         stats.records += 1;
                         dirty = true;
                         Ok(())
-                    })?;
+                    });
+                    attempt!(&drained);
+                    let open = drained.unwrap_or(false);
                     if Instant::now() >= next_flush {
                         if dirty {
-                            stats_message(&mut w, &mut channels, &stats)?;
-                            w.flush()?;
+                            attempt!(stats_message(&mut w, &mut channels, &stats));
+                            attempt!(w.flush());
                             stats.flushes += 1;
                             dirty = false;
                         }
@@ -474,20 +571,20 @@ impl LogWriter {
                     std::thread::park_timeout(wake.saturating_duration_since(Instant::now()));
                 }
                 stats.dropped = thread_dropped.load(Ordering::Relaxed);
-                stats_message(&mut w, &mut channels, &stats)?;
-                w.write_metadata(&Metadata {
+                attempt!(stats_message(&mut w, &mut channels, &stats));
+                attempt!(w.write_metadata(&Metadata {
                     name: "kmpc.log_stats".into(),
                     metadata: BTreeMap::from([
                         ("records".to_string(), stats.records.to_string()),
                         ("dropped".to_string(), stats.dropped.to_string()),
                     ]),
-                })?;
-                w.finish()?;
+                }));
+                attempt!(w.finish());
                 Ok(stats)
             })
             .context("cannot start the log thread")?;
-        match ready_rx.recv() {
-            Ok(Ok(())) => {}
+        let kept = match ready_rx.recv() {
+            Ok(Ok(kept)) => kept,
             Ok(Err(e)) => {
                 let _ = thread.join();
                 return Err(e);
@@ -496,17 +593,33 @@ impl LogWriter {
                 let r = thread.join();
                 return Err(anyhow!("the log thread ended early: {r:?}"));
             }
-        }
+        };
         Ok(Self {
             tx: Some(tx),
             dropped,
             thread: Some(thread),
             path: path.to_path_buf(),
+            failure,
+            kept,
         })
     }
 
-    /// Queues a record without waiting; a full queue counts a drop.
+    /// Why writing failed, once it has (read without a lock: the control loop may poll it).
+    pub fn failure(&self) -> Option<&str> {
+        self.failure.get().map(String::as_str)
+    }
+
+    /// Where a file that was already at the path was kept ([`kept_path`]).
+    pub fn kept(&self) -> Option<&Path> {
+        self.kept.as_deref()
+    }
+
+    /// Queues a record without waiting; a full queue, or a writer that failed, counts a drop.
     pub fn log(&self, record: LogRecord) {
+        if self.failure.get().is_some() {
+            self.dropped.fetch_add(1, Ordering::Relaxed);
+            return;
+        }
         if let Some(tx) = &self.tx {
             match tx.try_send(record) {
                 Ok(()) => {}
@@ -671,6 +784,30 @@ mod tests {
         let stats = w.finish().unwrap();
         assert!(stats.flushes >= 1);
         assert_eq!(stats.records, 25);
+    }
+
+    #[test]
+    fn a_log_already_at_the_path_is_kept_not_overwritten() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("run.mcap");
+        for n in 0..3u64 {
+            let w =
+                LogWriter::start(&path, &LoggingConfig::default(), LogHeader::default()).unwrap();
+            for k in 0..=n {
+                w.log(state(k));
+            }
+            let kept = w.kept().map(Path::to_path_buf);
+            w.finish().unwrap();
+            let want = (n > 0).then(|| dir.path().join(format!("run.{n}.mcap")));
+            assert_eq!(kept, want);
+        }
+        // the newest at the path, the older ones numbered in order
+        assert_eq!(read(&path).unwrap().states.len(), 3);
+        for n in 1..3 {
+            let kept = dir.path().join(format!("run.{n}.mcap"));
+            assert_eq!(read(&kept).unwrap().states.len(), n);
+        }
+        assert_eq!(kept_path(&dir.path().join("log")), dir.path().join("log.1"));
     }
 
     #[test]

@@ -1,4 +1,4 @@
-//! Dictionaries `φ(x)` for EDMD (SPEC §2).
+//! Dictionaries `φ(x)` for EDMD (docs/design.md#edmd).
 //!
 //! Every dictionary starts with the identity part `X, Y, θ` (features 0, 1, 2). The default adds
 //! functions of the heading only, `sin kθ, cos kθ` for `k = 1..K`: the robot's motion does not

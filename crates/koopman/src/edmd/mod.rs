@@ -5,13 +5,13 @@
 //! one pass ([`gram`]) by an SVD pseudo-inverse with an optional ridge ([`solve`]).
 //!
 //! * Structure: linear, regressors `[z; w]` (the paper's), or bilinear, regressors
-//!   `[z; w; w₁ z; w₂ z]` giving `z⁺ = A z + B w + Σᵢ wᵢ Nᵢ z` (SPEC §2).
+//!   `[z; w; w₁ z; w₂ z]` giving `z⁺ = A z + B w + Σᵢ wᵢ Nᵢ z` (docs/design.md#bilinear).
 //! * Regressors ([`Regressors`]): [`Regressors::All`] regresses every row on all of `z` (eq. 7 as
-//!   written). [`Regressors::Features`] (default) uses SPEC §2's symmetry: `X, Y, θ` enter only
-//!   as the identity part of `z`. Their rows are fitted as increments `x_{k+1} − x_k` (so `A` has
-//!   an identity block there) and no row uses `X, Y, θ` as a regressor: the remaining regressors
-//!   are `[h; w; w ⊗ h]` with `h = z₃..` the other features. This is eq. 7 with `G` restricted to
-//!   those rows and `V` shifted by the identity part.
+//!   written). [`Regressors::Features`] (default) uses the symmetry of docs/design.md#symmetry:
+//!   `X, Y, θ` enter only as the identity part of `z`. Their rows are fitted as increments
+//!   `x_{k+1} − x_k` (so `A` has an identity block there) and no row uses `X, Y, θ` as a
+//!   regressor: the remaining regressors are `[h; w; w ⊗ h]` with `h = z₃..` the other features.
+//!   This is eq. 7 with `G` restricted to those rows and `V` shifted by the identity part.
 //! * Output ([`OutputMap`]): `C = X H†` (eq. 8, `H = [φ(x₁) … φ(x_M)]`), or, when `X, Y, θ` are
 //!   features, the exact selection `C = [I 0]` (default: then `C φ(x) = x` exactly).
 mod dictionary;
@@ -31,7 +31,8 @@ use sim::Dataset;
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Regressors {
-    /// `X, Y, θ` only as the identity part; their rows fitted as increments (SPEC §2).
+    /// `X, Y, θ` only as the identity part; their rows fitted as increments
+    /// (docs/design.md#symmetry).
     Features,
     /// All of `z` (eq. 7 as written).
     All,

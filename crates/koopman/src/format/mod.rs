@@ -91,14 +91,7 @@ pub fn to_bytes(model: &KoopmanModel) -> Vec<u8> {
     meta.insert("format".into(), FORMAT_NAME.into());
     meta.insert("format_version".into(), FORMAT_VERSION.to_string());
     meta.insert("kind".into(), model.kind.name().into());
-    meta.insert(
-        "structure".into(),
-        match model.structure() {
-            Structure::Linear => "linear",
-            Structure::Bilinear => "bilinear",
-        }
-        .into(),
-    );
+    meta.insert("structure".into(), model.structure().name().into());
     meta.insert("state_dim".into(), "3".into());
     meta.insert("input_dim".into(), model.input_dim().to_string());
     meta.insert("lifted_dim".into(), model.lifted_dim().to_string());
@@ -268,16 +261,13 @@ pub fn from_bytes(bytes: &[u8]) -> Result<KoopmanModel, KoopmanError> {
             ));
         }
     };
-    let structure = match r.meta("structure")? {
-        "linear" => Structure::Linear,
-        "bilinear" => Structure::Bilinear,
-        other => {
-            return Err(err(
-                "__metadata__.structure",
-                format!("`{other}`, expected linear or bilinear"),
-            ));
-        }
-    };
+    let name = r.meta("structure")?;
+    let structure: Structure = name.parse().map_err(|_| {
+        err(
+            "__metadata__.structure",
+            format!("`{name}`, expected {}", Structure::expected()),
+        )
+    })?;
     let n = r.meta_usize("state_dim")?;
     if n != 3 {
         return Err(KoopmanError::dimension("__metadata__.state_dim", 3, n));
@@ -351,10 +341,7 @@ pub fn from_bytes(bytes: &[u8]) -> Result<KoopmanModel, KoopmanError> {
             name.as_str(),
             format!(
                 "unexpected tensor for a {} {} model",
-                match structure {
-                    Structure::Linear => "linear",
-                    Structure::Bilinear => "bilinear",
-                },
+                structure.name(),
                 kind.name()
             ),
         ));

@@ -283,6 +283,52 @@ fn bad_files_give_errors_naming_the_field() {
     );
 }
 
+#[test]
+fn structure_names_are_written_once_and_parse_back() {
+    for structure in Structure::ALL {
+        let name = structure.name();
+        assert_eq!(name.parse::<Structure>().unwrap(), structure);
+        assert_eq!(structure.to_string(), name);
+        // the serde spelling (configs, JSON) is the same name
+        assert_eq!(
+            serde_json::to_value(structure).unwrap(),
+            serde_json::Value::from(name)
+        );
+    }
+    assert_eq!(Structure::expected(), "linear or bilinear");
+    match "trilinear".parse::<Structure>().unwrap_err() {
+        KoopmanError::InvalidConfig {
+            field,
+            value,
+            allowed,
+        } => {
+            assert_eq!(field, "structure");
+            assert_eq!(value, "`trilinear`");
+            assert_eq!(allowed, "linear or bilinear");
+        }
+        other => panic!("unexpected error {other}"),
+    }
+    // model files store the same name, and a wrong one is refused naming the field
+    let models = sample_models();
+    for model in &models {
+        let bytes = to_bytes(model);
+        let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
+        let header: serde_json::Value = serde_json::from_slice(&bytes[8..8 + n]).unwrap();
+        assert_eq!(
+            header["__metadata__"]["structure"],
+            model.structure().name()
+        );
+    }
+    let bad = edit_header(&to_bytes(&models[2]), |h| {
+        h["__metadata__"]["structure"] = "trilinear".into()
+    });
+    let e = from_bytes(&bad).unwrap_err();
+    assert_eq!(
+        e.to_string(),
+        "model file field `__metadata__.structure`: `trilinear`, expected linear or bilinear"
+    );
+}
+
 mod properties {
     use super::*;
     use proptest::prelude::*;

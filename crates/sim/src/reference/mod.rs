@@ -1,5 +1,5 @@
 //! Reference trajectories: `x_r(t)` with a continuous heading and the nominal feed-forward
-//! `u_r(t)` (SPEC §1).
+//! `u_r(t)` (docs/design.md#references).
 //!
 //! Each reference is a smooth path `p(t) = (X(t), Y(t))` with known first and second
 //! derivatives ([`Path`]). From them, with the parameters `ℓ, ℓr, K` the reference is sampled
@@ -10,11 +10,11 @@
 //! δ_r = atan(ℓ κ g / cos β_r),   θ_r = atan2(Ẏ, Ẋ) − β_r   (unwrapped)
 //! ```
 //!
-//! These follow from the plant of SPEC §1: the velocity points along `θ + β`, and in a steady
-//! turn the path curvature is `θ̇ / v = cos β tan δ / (ℓ g)`, so `tan δ = ℓ κ g / cos β`; with
-//! `tan β = ℓr tan δ / ℓ` that is `tan β = ℓr κ g / cos β`, i.e. `sin β = ℓr κ g`. For `K = 0`
-//! (`g = 1` exactly) the numbers are bit for bit those of SPEC §1's `β_r = asin(ℓr κ)`,
-//! `δ_r = atan(ℓ κ / cos β_r)`.
+//! These follow from the plant of docs/design.md#plant: the velocity points along `θ + β`, and in a
+//! steady turn the path curvature is `θ̇ / v = cos β tan δ / (ℓ g)`, so `tan δ = ℓ κ g / cos β`;
+//! with `tan β = ℓr tan δ / ℓ` that is `tan β = ℓr κ g / cos β`, i.e. `sin β = ℓr κ g`. For `K = 0`
+//! (`g = 1` exactly) the numbers are bit for bit those of the nominal (docs/design.md#references)
+//! `β_r = asin(ℓr κ)`, `δ_r = atan(ℓ κ / cos β_r)`.
 mod paths;
 mod points;
 

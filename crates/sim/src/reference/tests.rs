@@ -18,11 +18,11 @@ fn traj(cfg: &ReferenceConfig, duration: f64) -> ReferenceTrajectory {
 /// Returns the largest position and heading deviation from `x_r`, and the bounds they must
 /// respect.
 ///
-/// The formula of SPEC §1 neglects the slip angle's rate `β̇_r`: the model's heading rate is
-/// `v κ` where the reference's is `v κ − β̇_r`. So over a window the heading may drift by the
-/// change of `β_r` in it, and the position by that angle times the distance driven — and by
-/// no more: that is what "consistent" means here. (Where `κ` is constant, as on the circle, the
-/// feed-forward is exact.)
+/// The feed-forward formula of docs/design.md#references neglects the slip angle's rate `β̇_r`: the
+/// model's heading rate is `v κ` where the reference's is `v κ − β̇_r`. So over a window the
+/// heading may drift by the change of `β_r` in it, and the position by that angle times the
+/// distance driven — and by no more: that is what "consistent" means here. (Where `κ` is constant,
+/// as on the circle, the feed-forward is exact.)
 fn feed_forward_check(t: &ReferenceTrajectory, window: usize) {
     feed_forward_check_with(t, window, &BicycleParams::nominal());
 }
@@ -245,8 +245,8 @@ fn understeer_feed_forward_drives_the_plant_along_the_circle() {
     feed_forward_check_with(&eight, 100, &p);
 }
 
-/// With `K = 0` the sampled reference is bit for bit that of SPEC §1's formula
-/// `β_r = asin(ℓr κ)`, `δ_r = atan(ℓ κ / cos β_r)`.
+/// With `K = 0` the sampled reference is bit for bit that of the nominal formula
+/// (docs/design.md#references) `β_r = asin(ℓr κ)`, `δ_r = atan(ℓ κ / cos β_r)`.
 #[test]
 fn zero_understeer_is_bit_identical_to_the_nominal_formula() {
     let p = BicycleParams::nominal();

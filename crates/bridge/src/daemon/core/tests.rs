@@ -267,3 +267,57 @@ fn checks_can_be_switched_off() {
     assert_eq!(seen.steps, 2);
     assert_eq!(c.faults(), 0);
 }
+
+#[test]
+fn foreign_states_are_logged_rejected_and_never_answered_or_counted_in_the_session() {
+    let mut c = core();
+    let mut seen = Seen::default();
+    c.on_state(0.0, &state(0), &mut seen.sink());
+    c.on_state(0.05, &state(1), &mut seen.sink());
+    let commands = seen.commands.len();
+    // an intruder's states, far ahead, between the plant's
+    for k in 0..5 {
+        let mut s = state(1_000_000_000 + k);
+        s.x = 5.0;
+        s.y = -5.0;
+        c.on_foreign_state(&s, 4242, &mut seen.sink());
+    }
+    assert_eq!(
+        seen.commands.len(),
+        commands,
+        "nothing is commanded in answer"
+    );
+    assert_eq!(c.faults(), 5);
+    let foreign: Vec<_> = seen
+        .incidents
+        .iter()
+        .filter(|i| i.kind == K::ForeignPublisher)
+        .collect();
+    assert_eq!(foreign.len(), 5);
+    assert!(foreign.iter().all(|i| i.value == 4242.0));
+    assert!(
+        seen.states
+            .iter()
+            .filter(|(k, _)| *k >= 1_000_000_000)
+            .all(|(_, accepted)| !accepted)
+    );
+    // the plant's next state is in order: the session goes on, no reset, no out-of-order
+    c.on_state(0.1, &state(2), &mut seen.sink());
+    assert_eq!(seen.commands.len(), commands + 1);
+    assert_eq!(seen.commands.last().unwrap().state_sequence, 2);
+    assert_eq!(
+        CommandMode::from_u64(seen.commands.last().unwrap().mode),
+        CommandMode::Control
+    );
+    assert!(
+        !seen
+            .kinds()
+            .iter()
+            .any(|k| matches!(k, K::OutOfOrderState | K::ControllerReset))
+    );
+    // a foreign node is a fault too, with nothing commanded
+    c.on_foreign_node(0.15, 77, &mut seen.sink());
+    assert_eq!(seen.incidents.last().unwrap().kind, K::ForeignNode);
+    assert_eq!(seen.incidents.last().unwrap().value, 77.0);
+    assert_eq!(seen.commands.len(), commands + 1);
+}
