@@ -40,6 +40,7 @@ fn small_log(path: &Path, compression: LogCompression, steps: u64) -> Vec<u8> {
             "kmpcd".into(),
             BTreeMap::from([("robot".to_string(), "cut".to_string())]),
         )],
+        ..LogHeader::default()
     };
     let log = LogWriter::start(path, &config.logging, header).unwrap();
     let plant = sim::Plant::new(config.plant.sim, config.controller.ts).unwrap();
@@ -63,7 +64,9 @@ fn small_log(path: &Path, compression: LogCompression, steps: u64) -> Vec<u8> {
             {
                 u = sim::Input::new(c.v, c.delta);
             }
-            log.log(LogRecord::from_output(&o, 1_000 + k));
+            if let Some(r) = LogRecord::from_output(&o, 1_000 + k) {
+                log.log(r);
+            }
         };
         core.on_state(t, &s, &mut sink);
         if k == 8 {

@@ -50,6 +50,13 @@ pub struct ReplayArgs {
     /// Metrics marked "settled" ignore t < this (s), like `kmpc run`.
     #[arg(long, default_value_t = 5.0)]
     pub settle_time: f64,
+    /// Play the log into Foxglove instead: serve its channels over WebSocket at this address
+    /// (`127.0.0.1:8765`), from the first subscription on, at its own pace times --speed.
+    #[arg(long, value_name = "ADDR")]
+    pub serve: Option<String>,
+    /// Playback speed of --serve (1 is real time).
+    #[arg(long, default_value_t = 1.0)]
+    pub speed: f64,
 }
 
 /// Who wrote the log against who re-runs it: the first thing `--verify` says, since only the
@@ -741,6 +748,8 @@ mod tests {
                 ),
             ],
             metadata,
+            reference_path: core.tracker().reference_path(),
+            plan_points: config.controller.horizon + 1,
         };
         let log = LogWriter::start(path, &config.logging, header).unwrap();
         let plant = sim::Plant::new(config.plant.sim, config.controller.ts).unwrap();
@@ -761,7 +770,16 @@ mod tests {
                 if let crate::daemon::core::Output::Command(c) = o {
                     last_u = sim::Input::new(c.v, c.delta);
                 }
-                log.log(LogRecord::from_output(&o, k as u64));
+                match (LogRecord::from_output(&o, k as u64), o) {
+                    (Some(r), _) => log.log(r),
+                    (None, crate::daemon::core::Output::Plan { stamp_ns, plan }) => log.log_plan(
+                        k as u64,
+                        stamp_ns,
+                        plan.start as u64,
+                        crate::daemon::run::plan_points(&plan),
+                    ),
+                    (None, _) => {}
+                }
             };
             core.on_state(k as f64 * 0.05, &s, &mut sink);
             if k == 10 {
@@ -822,6 +840,8 @@ mod tests {
             plot: Some(dir.path().join("run.png")),
             verify: true,
             settle_time: 0.5,
+            serve: None,
+            speed: 1.0,
         };
         run(&args).unwrap();
         let states = std::fs::read_to_string(dir.path().join("csv/states.csv")).unwrap();
@@ -831,6 +851,13 @@ mod tests {
         assert!(steps.lines().next().unwrap().contains("solve_time"));
         let png = std::fs::read(dir.path().join("run.png")).unwrap();
         assert_eq!(&png[1..4], b"PNG");
+        // the Foxglove channels are there, protobuf, and not read as JSON
+        let log = crate::log::read(&path).unwrap();
+        assert!(log.parse_errors.is_empty(), "{:?}", log.parse_errors);
+        let solves = log.steps.iter().filter(|(_, s)| s.report.solved).count() as u64;
+        assert_eq!(log.messages["/plan"], solves, "a plan per solve");
+        assert_eq!(log.messages["/reference/path"], 1);
+        assert_eq!(log.schemas["/plan"], "foxglove.SceneUpdate");
     }
 
     /// The log's `kmpc.build` record replaced: a log written by another kmpcd.
@@ -974,6 +1001,8 @@ mod tests {
             plot: None,
             verify: true,
             settle_time: 0.5,
+            serve: None,
+            speed: 1.0,
         };
         let e = format!("{:#}", run(&args).unwrap_err());
         assert!(e.contains("verification failed"), "{e}");
@@ -1010,6 +1039,8 @@ mod tests {
                 plot: None,
                 verify,
                 settle_time: 0.5,
+                serve: None,
+                speed: 1.0,
             };
             let e = run(&args).unwrap_err();
             assert!(crate::log::is_not_an_mcap_log(&e), "{e:#}");

@@ -17,7 +17,7 @@ use crate::bus::messages::{
     COMMAND_FLAG_CLAMPED, COMMAND_FLAG_SOLVED, Command, CommandMode, ControllerStatus,
     ReferencePoint, RobotState, STATE_FLAG_LAST,
 };
-use apst_mpc::StepReport;
+use apst_mpc::{PlanView, StepReport};
 use sim::{InputLimits, State};
 
 /// Something to publish and/or log.
@@ -43,6 +43,13 @@ pub enum Output<'a> {
     Command(Command),
     /// A fault or an event.
     Incident(Incident),
+    /// The plan of this step's solve (after its [`Output::Step`]).
+    Plan {
+        /// Plant clock of the step (ns).
+        stamp_ns: u64,
+        /// The plan.
+        plan: PlanView<'a>,
+    },
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -303,6 +310,14 @@ impl Core {
                     reference,
                     status,
                 });
+                if report.solved
+                    && let Some(plan) = self.tracker.controller().plan()
+                {
+                    out(Output::Plan {
+                        stamp_ns: s.stamp_ns,
+                        plan,
+                    });
+                }
             }
             Err(e) => {
                 eprintln!("kmpcd: {e:#}");

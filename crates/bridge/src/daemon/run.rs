@@ -56,6 +56,11 @@ pub fn build_tracker(config: &DaemonConfig, model: KoopmanModel) -> Result<Track
     Tracker::new(controller, reference)
 }
 
+/// The predicted positions `[X, Y]` of a plan.
+pub fn plan_points<'a>(plan: &'a apst_mpc::PlanView<'_>) -> impl Iterator<Item = [f64; 2]> + 'a {
+    plan.y.iter().map(|s| [s[0], s[1]])
+}
+
 /// What a daemon run did.
 #[derive(Debug, Clone, Copy, Default, serde::Serialize)]
 pub struct RunSummary {
@@ -123,6 +128,8 @@ pub fn run(config: &DaemonConfig, config_text: &str) -> Result<RunSummary> {
                         ),
                     ]),
                 )],
+                reference_path: core.tracker().reference_path(),
+                plan_points: config.controller.horizon + 1,
             };
             Some(LogWriter::start(path, &config.logging, header)?)
         }
@@ -173,6 +180,7 @@ pub fn run(config: &DaemonConfig, config_text: &str) -> Result<RunSummary> {
             } => references
                 .send(reference)
                 .and_then(|_| statuses.send(status)),
+            Output::Plan { .. } => Ok(()),
             Output::Incident(i) => {
                 if i.kind.is_fault() {
                     eprintln!(
@@ -185,8 +193,15 @@ pub fn run(config: &DaemonConfig, config_text: &str) -> Result<RunSummary> {
                 Ok(())
             }
         };
+        let log_ns = wall_ns();
         if let Some(l) = &log {
-            l.log(LogRecord::from_output(&o, wall_ns()));
+            match (LogRecord::from_output(&o, log_ns), o) {
+                (Some(r), _) => l.log(r),
+                (None, Output::Plan { stamp_ns, plan }) => {
+                    l.log_plan(log_ns, stamp_ns, plan.start as u64, plan_points(&plan))
+                }
+                (None, _) => {}
+            }
         }
         if let Err(e) = sent {
             summary.send_errors += 1;

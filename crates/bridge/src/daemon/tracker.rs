@@ -51,6 +51,16 @@ impl Tracker {
         self.reference.at(k)
     }
 
+    /// The whole reference path `[X, Y]`, one point per sample (allocates: for the setup).
+    pub fn reference_path(&self) -> Vec<[f64; 2]> {
+        (0..self.reference.len())
+            .map(|i| {
+                let s = self.reference.at(i).state;
+                [s[0], s[1]]
+            })
+            .collect()
+    }
+
     /// True once a step ran since the last reset.
     pub fn has_stepped(&self) -> bool {
         self.stepped

@@ -1,13 +1,17 @@
-//! The MCAP log of a daemon run: JSON messages with JSON Schemas (Foxglove reads them; the
-//! pose also as `foxglove.PoseInFrame`), the configuration and the model as attachments,
-//! written on its own thread ([`writer`]) and read back, also after a crash ([`reader`]).
+//! The MCAP log of a daemon run: our own types as JSON messages with JSON Schemas, Foxglove's
+//! well-known types (the poses, the plan, the reference path) as the Foxglove SDK's protobuf
+//! messages ([`viz`]); the configuration and the model as attachments; written on its own
+//! thread ([`writer`]) and read back, also after a crash ([`reader`]).
+pub mod encode;
+pub mod plan;
 pub mod reader;
 pub mod record;
 pub mod schemas;
+pub mod viz;
 pub mod writer;
 
 pub use reader::{LogContents, NotAnMcapLog, is_not_an_mcap_log, read};
-pub use record::LogRecord;
+pub use record::{LogRecord, PlanRecord};
 pub use writer::{BUILD_METADATA, BuildIdentity, LogHeader, LogStats, LogWriter};
 
 /// Attachment name of the configuration file.

@@ -239,6 +239,20 @@ impl Accumulator {
                     Some((a, b)) => (a.min(t), b.max(t)),
                 });
                 let parsed: Result<()> = (|| {
+                    // the Foxglove channels (protobuf in new logs, JSON in old ones) are
+                    // counted, not read
+                    let ours = [
+                        schemas::STATE,
+                        schemas::COMMAND,
+                        schemas::REFERENCE,
+                        schemas::STEP,
+                        schemas::FAULTS,
+                        schemas::EVENTS,
+                        schemas::LOG_STATS,
+                    ];
+                    if !ours.contains(&topic.as_str()) {
+                        return Ok(());
+                    }
                     let v: serde_json::Value = serde_json::from_slice(&data)?;
                     match topic.as_str() {
                         schemas::STATE => out.states.push((stamp, parse_state(&v)?)),
@@ -292,6 +306,7 @@ mod tests {
                 "kmpcd".into(),
                 BTreeMap::from([("robot".to_string(), "r".to_string())]),
             )],
+            ..LogHeader::default()
         };
         let w = LogWriter::start(path, &config, header).unwrap();
         for k in 0..n {
@@ -343,6 +358,7 @@ mod tests {
         assert_eq!(c.incidents[0].1.kind, IncidentKind::StaleHold);
         assert_eq!(c.messages["/pose"], 50, "a pose per accepted state");
         assert_eq!(c.schemas["/pose"], "foxglove.PoseInFrame");
+        assert_eq!(c.messages.get("/plan"), None, "no plan was logged");
         assert_eq!(c.attachment_text("kmpcd.toml").unwrap(), "[bus]\n");
         assert_eq!(c.metadata["kmpc.log_stats"]["dropped"], "0");
         assert!(c.parse_errors.is_empty());

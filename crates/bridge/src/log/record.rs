@@ -49,11 +49,27 @@ pub enum LogRecord {
     },
 }
 
+/// A plan: the predicted positions `[X, Y]` of one solve, `y*(k_j + i | k_j)` for
+/// `i = 0 … N`. Not plain data (its points are on the heap): it travels in buffers allocated
+/// at setup ([`super::plan`]).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct PlanRecord {
+    /// Wall clock (ns).
+    pub log_ns: u64,
+    /// Plant clock of the step that solved (ns).
+    pub stamp_ns: u64,
+    /// The step `k_j` it was solved at.
+    pub k: u64,
+    /// The predicted positions.
+    pub points: Vec<[f64; 2]>,
+}
+
 impl LogRecord {
-    /// The record of a daemon output, logged at `log_ns`.
-    pub fn from_output(o: &crate::daemon::core::Output, log_ns: u64) -> Self {
+    /// The record of a daemon output, logged at `log_ns`; `None` for a plan, which is not
+    /// plain data ([`PlanRecord`]).
+    pub fn from_output(o: &crate::daemon::core::Output, log_ns: u64) -> Option<Self> {
         use crate::daemon::core::Output;
-        match *o {
+        Some(match *o {
             Output::State { msg, accepted } => LogRecord::State {
                 log_ns,
                 msg: *msg,
@@ -73,7 +89,8 @@ impl LogRecord {
                 reference,
             },
             Output::Incident(incident) => LogRecord::Incident { log_ns, incident },
-        }
+            Output::Plan { .. } => return None,
+        })
     }
 
     /// The MCAP log time.
@@ -199,7 +216,7 @@ pub fn parse_incident(v: &Value) -> Result<Incident> {
 mod tests {
     use super::*;
     use crate::daemon::incident::IncidentKind;
-    use crate::log::schemas::{check::validate, pose_in_frame, schema};
+    use crate::log::schemas::{check::validate, schema};
 
     fn report() -> StepReport {
         serde_json::from_value(json!({
@@ -290,10 +307,6 @@ mod tests {
         assert_valid("kmpc.Incident", &j);
         assert_eq!(parse_incident(&j).unwrap(), i);
 
-        assert_valid(
-            "foxglove.PoseInFrame",
-            &pose_in_frame(1_500_000_000, 1.0, 2.0, 0.5),
-        );
         assert_valid("kmpc.LogStats", &json!({"records": 3, "dropped": 0}));
     }
 
@@ -363,16 +376,5 @@ mod tests {
         j.as_object_mut().unwrap().remove("v");
         validate(&schema("kmpc.Command"), &j, "$", &mut errors);
         assert_eq!(errors.len(), 3, "{errors:?}");
-    }
-
-    #[test]
-    fn quaternion_encodes_the_heading() {
-        let p = pose_in_frame(0, 0.0, 0.0, std::f64::consts::FRAC_PI_2);
-        let (z, w) = (
-            p["pose"]["orientation"]["z"].as_f64().unwrap(),
-            p["pose"]["orientation"]["w"].as_f64().unwrap(),
-        );
-        assert!((2.0 * z.atan2(w) - std::f64::consts::FRAC_PI_2).abs() < 1e-12);
-        assert_eq!(p["timestamp"]["sec"], 0);
     }
 }

@@ -1,15 +1,49 @@
-//! The channels of a kmpcd log and their JSON Schemas (`jsonschema` encoding, `json` messages,
-//! as Foxglove reads them). Non-finite numbers are written as `null`.
+//! The channels of a kmpcd log and their schemas. Our own types are JSON (`jsonschema`
+//! schemas, `json` messages; non-finite numbers are written as `null`); Foxglove's well-known
+//! types (`foxglove.PoseInFrame`, `foxglove.SceneUpdate`) are the Foxglove SDK's own protobuf
+//! schemas and messages ([`super::viz`]), as the SDK writes them.
 use serde_json::{Value, json};
 
-/// A channel of the log: topic, schema name and schema.
+/// How a channel's messages are encoded.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Encoding {
+    /// `json` messages with a `jsonschema` schema of ours ([`schema`]).
+    Json,
+    /// `protobuf` messages with the Foxglove SDK's schema of that name ([`super::viz`]).
+    Protobuf,
+}
+
+/// A channel of the log: topic, schema name and encoding.
 pub struct ChannelSpec {
     /// MCAP topic.
     pub topic: &'static str,
-    /// Schema name (`foxglove.PoseInFrame` is Foxglove's well-known name).
+    /// Schema name (`foxglove.*` are Foxglove's well-known names).
     pub schema_name: &'static str,
     /// What the channel holds.
     pub description: &'static str,
+    /// The message encoding.
+    pub encoding: Encoding,
+}
+
+impl ChannelSpec {
+    /// The MCAP message encoding (`json` or `protobuf`).
+    pub fn message_encoding(&self) -> &'static str {
+        match self.encoding {
+            Encoding::Json => "json",
+            Encoding::Protobuf => "protobuf",
+        }
+    }
+
+    /// The schema: its encoding (`jsonschema` or `protobuf`) and data.
+    pub fn schema(&self) -> (&'static str, Vec<u8>) {
+        match self.encoding {
+            Encoding::Json => (
+                "jsonschema",
+                serde_json::to_vec(&schema(self.schema_name)).unwrap_or_default(),
+            ),
+            Encoding::Protobuf => ("protobuf", super::viz::schema_data(self.schema_name)),
+        }
+    }
 }
 
 /// Topic of received states.
@@ -32,58 +66,84 @@ pub const POSE: &str = "/pose";
 pub const REFERENCE_POSE: &str = "/reference/pose";
 /// Topic of the writer's own counters.
 pub const LOG_STATS: &str = "/log/stats";
+/// Topic of the plan: the predicted path of each solve (Foxglove).
+pub const PLAN: &str = "/plan";
+/// Topic of the reference path (Foxglove).
+pub const REFERENCE_PATH: &str = "/reference/path";
 
 /// Every channel, in the order they are registered.
-pub const CHANNELS: [ChannelSpec; 10] = [
+pub const CHANNELS: [ChannelSpec; 12] = [
     ChannelSpec {
         topic: STATE,
         schema_name: "kmpc.RobotState",
         description: "every state received; accepted=false when rejected",
+        encoding: Encoding::Json,
     },
     ChannelSpec {
         topic: COMMAND,
         schema_name: "kmpc.Command",
         description: "every command published",
+        encoding: Encoding::Json,
     },
     ChannelSpec {
         topic: REFERENCE,
         schema_name: "kmpc.ReferencePoint",
         description: "the reference point of each control step",
+        encoding: Encoding::Json,
     },
     ChannelSpec {
         topic: STEP,
         schema_name: "kmpc.ControllerStep",
         description: "the controller's report of each step (trigger, horizon, interval, solver status, iterations, solve time, cost)",
+        encoding: Encoding::Json,
     },
     ChannelSpec {
         topic: ESTIMATE,
         schema_name: "kmpc.DisturbanceEstimate",
         description: "the ESO's estimate of the total disturbance",
+        encoding: Encoding::Json,
     },
     ChannelSpec {
         topic: FAULTS,
         schema_name: "kmpc.Incident",
         description: "faults (rejected states, stale states, plant loss, clamped commands)",
+        encoding: Encoding::Json,
     },
     ChannelSpec {
         topic: EVENTS,
         schema_name: "kmpc.Incident",
         description: "lifecycle events (session start, plant finished, controller reset, shutdown)",
+        encoding: Encoding::Json,
     },
     ChannelSpec {
         topic: POSE,
         schema_name: "foxglove.PoseInFrame",
         description: "the robot's pose for Foxglove's 3D panel",
+        encoding: Encoding::Protobuf,
     },
     ChannelSpec {
         topic: REFERENCE_POSE,
         schema_name: "foxglove.PoseInFrame",
         description: "the reference pose for Foxglove's 3D panel",
+        encoding: Encoding::Protobuf,
+    },
+    ChannelSpec {
+        topic: PLAN,
+        schema_name: "foxglove.SceneUpdate",
+        description: "the plan of each solve: the predicted path over the horizon, as a line (entity `plan`)",
+        encoding: Encoding::Protobuf,
+    },
+    ChannelSpec {
+        topic: REFERENCE_PATH,
+        schema_name: "foxglove.SceneUpdate",
+        description: "the whole reference path, as a line (entity `reference`), at the start",
+        encoding: Encoding::Protobuf,
     },
     ChannelSpec {
         topic: LOG_STATS,
         schema_name: "kmpc.LogStats",
         description: "the writer's counters, at every chunk",
+        encoding: Encoding::Json,
     },
 ];
 
@@ -111,7 +171,7 @@ fn vector(n: usize, description: &str) -> Value {
     json!({"type": "array", "items": {"type": ["number", "null"]}, "minItems": n, "maxItems": n, "description": description})
 }
 
-/// The JSON Schema of a schema name.
+/// The JSON Schema of one of our schema names (`null` for another name).
 pub fn schema(name: &str) -> Value {
     match name {
         "kmpc.RobotState" => object(
@@ -204,44 +264,9 @@ pub fn schema(name: &str) -> Value {
                 "dropped": int("records dropped because the queue was full"),
             }),
         ),
-        "foxglove.PoseInFrame" => json!({
-            "$schema": "https://json-schema.org/draft/2020-12/schema",
-            "title": "foxglove.PoseInFrame",
-            "description": "A timestamped pose for an object or reference frame in 3D space",
-            "type": "object",
-            "properties": {
-                "timestamp": {
-                    "type": "object", "title": "time",
-                    "properties": {"sec": {"type": "integer", "minimum": 0}, "nsec": {"type": "integer", "minimum": 0, "maximum": 999_999_999}},
-                    "required": ["sec", "nsec"],
-                },
-                "frame_id": {"type": "string"},
-                "pose": {
-                    "type": "object", "title": "foxglove.Pose",
-                    "properties": {
-                        "position": {"type": "object", "title": "foxglove.Vector3", "properties": {"x": {"type": "number"}, "y": {"type": "number"}, "z": {"type": "number"}}, "required": ["x", "y", "z"]},
-                        "orientation": {"type": "object", "title": "foxglove.Quaternion", "properties": {"x": {"type": "number"}, "y": {"type": "number"}, "z": {"type": "number"}, "w": {"type": "number"}}, "required": ["x", "y", "z", "w"]},
-                    },
-                    "required": ["position", "orientation"],
-                },
-            },
-            "required": ["timestamp", "frame_id", "pose"],
-        }),
-        other => panic!("unknown schema {other}"),
+        // every name in CHANNELS is matched above; another has no schema of ours
+        _ => Value::Null,
     }
-}
-
-/// A `foxglove.PoseInFrame` for a planar pose `(x, y, θ)` in the frame `world`.
-pub fn pose_in_frame(stamp_ns: u64, x: f64, y: f64, theta: f64) -> Value {
-    let (s, c) = (0.5 * theta).sin_cos();
-    json!({
-        "timestamp": {"sec": stamp_ns / 1_000_000_000, "nsec": stamp_ns % 1_000_000_000},
-        "frame_id": "world",
-        "pose": {
-            "position": {"x": x, "y": y, "z": 0.0},
-            "orientation": {"x": 0.0, "y": 0.0, "z": s, "w": c},
-        },
-    })
 }
 
 #[cfg(test)]

@@ -13,10 +13,10 @@
 //! [`BUILD_METADATA`]): the package version, a git-free build identity and a fingerprint of
 //! the controller, so that `kmpc replay --verify` can tell a log written by another controller
 //! (which cannot reproduce bit for bit) from a real mismatch.
-use super::record::{
-    LogRecord, command_json, estimate_json, incident_json, reference_json, state_json, step_json,
-};
-use super::schemas::{self, CHANNELS, pose_in_frame};
+use super::encode::Encoder;
+use super::plan::{PlanReceiver, PlanSender, plan_queue};
+use super::record::LogRecord;
+use super::schemas::{self, CHANNELS};
 use crate::daemon::config::{LogCompression, LoggingConfig};
 use anyhow::{Context, Result, anyhow};
 use mcap::records::{MessageHeader, Metadata};
@@ -187,7 +187,16 @@ pub struct LogHeader {
     pub attachments: Vec<(String, String, Vec<u8>)>,
     /// Metadata records: name and key-value pairs.
     pub metadata: Vec<(String, BTreeMap<String, String>)>,
+    /// The reference path `[X, Y]`, written once at the start (`/reference/path`); none when
+    /// empty.
+    pub reference_path: Vec<[f64; 2]>,
+    /// The most points of a plan (the largest horizon + 1); 0 takes the largest allowed.
+    pub plan_points: usize,
 }
+
+/// Plan buffers between the loop and the writer: a solve is at most every step, the writer
+/// drains every `drain_period`.
+const PLAN_BUFFERS: usize = 64;
 
 /// Counters of a finished log.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -203,6 +212,7 @@ pub struct LogStats {
 /// Handle of the writer thread.
 pub struct LogWriter {
     tx: Option<SyncSender<LogRecord>>,
+    plans: Option<PlanSender>,
     dropped: Arc<AtomicU64>,
     thread: Option<JoinHandle<Result<LogStats>>>,
     path: PathBuf,
@@ -211,111 +221,45 @@ pub struct LogWriter {
 struct Channels {
     ids: BTreeMap<&'static str, u16>,
     sequence: u32,
-    buf: Vec<u8>,
+    encoder: Encoder,
 }
 
 impl Channels {
+    /// Writes what `encode` emits.
     fn write(
         &mut self,
         w: &mut Writer<BufWriter<File>>,
-        topic: &str,
-        log_time: u64,
-        publish_time: u64,
-        value: &Value,
+        encode: impl FnOnce(&mut Encoder, &mut super::encode::Emit) -> Result<()>,
     ) -> Result<()> {
-        self.buf.clear();
-        serde_json::to_writer(&mut self.buf, value)?;
-        self.sequence = self.sequence.wrapping_add(1);
-        w.write_to_known_channel(
-            &MessageHeader {
-                channel_id: self.ids[topic],
-                sequence: self.sequence,
-                log_time,
-                publish_time,
-            },
-            &self.buf,
-        )?;
-        Ok(())
+        let (ids, sequence) = (&self.ids, &mut self.sequence);
+        let mut emit = |topic: &'static str, log_time: u64, publish_time: u64, data: &[u8]| {
+            *sequence = sequence.wrapping_add(1);
+            w.write_to_known_channel(
+                &MessageHeader {
+                    channel_id: ids[topic],
+                    sequence: *sequence,
+                    log_time,
+                    publish_time,
+                },
+                data,
+            )?;
+            Ok(())
+        };
+        encode(&mut self.encoder, &mut emit)
     }
 
     fn record(&mut self, w: &mut Writer<BufWriter<File>>, r: &LogRecord) -> Result<()> {
-        match r {
-            LogRecord::State {
-                log_ns,
-                msg,
-                accepted,
-            } => {
-                self.write(
-                    w,
-                    schemas::STATE,
-                    *log_ns,
-                    msg.stamp_ns,
-                    &state_json(msg, *accepted),
-                )?;
-                if *accepted && [msg.x, msg.y, msg.theta].iter().all(|v| v.is_finite()) {
-                    let pose = pose_in_frame(msg.stamp_ns, msg.x, msg.y, msg.theta);
-                    self.write(w, schemas::POSE, *log_ns, msg.stamp_ns, &pose)?;
-                }
-            }
-            LogRecord::Command { log_ns, msg } => {
-                self.write(
-                    w,
-                    schemas::COMMAND,
-                    *log_ns,
-                    msg.stamp_ns,
-                    &command_json(msg),
-                )?;
-            }
-            LogRecord::Step {
-                log_ns,
-                sequence,
-                state_sequence,
-                stamp_ns,
-                report,
-                reference,
-            } => {
-                self.write(
-                    w,
-                    schemas::STEP,
-                    *log_ns,
-                    *stamp_ns,
-                    &step_json(*stamp_ns, *sequence, *state_sequence, report),
-                )?;
-                self.write(
-                    w,
-                    schemas::REFERENCE,
-                    *log_ns,
-                    *stamp_ns,
-                    &reference_json(reference),
-                )?;
-                let pose = pose_in_frame(*stamp_ns, reference.x, reference.y, reference.theta);
-                self.write(w, schemas::REFERENCE_POSE, *log_ns, *stamp_ns, &pose)?;
-                if let Some(d) = &report.disturbance {
-                    self.write(
-                        w,
-                        schemas::ESTIMATE,
-                        *log_ns,
-                        *stamp_ns,
-                        &estimate_json(*stamp_ns, *state_sequence, d),
-                    )?;
-                }
-            }
-            LogRecord::Incident { log_ns, incident } => {
-                let topic = if incident.kind.is_fault() {
-                    schemas::FAULTS
-                } else {
-                    schemas::EVENTS
-                };
-                self.write(
-                    w,
-                    topic,
-                    *log_ns,
-                    incident.stamp_ns,
-                    &incident_json(incident),
-                )?;
-            }
-        }
-        Ok(())
+        self.write(w, |e, emit| e.record(r, emit))
+    }
+
+    fn json(
+        &mut self,
+        w: &mut Writer<BufWriter<File>>,
+        topic: &'static str,
+        log_time: u64,
+        v: &Value,
+    ) -> Result<()> {
+        self.write(w, |e, emit| e.json(topic, log_time, log_time, v, emit))
     }
 }
 
@@ -366,8 +310,8 @@ fn open(
         let schema_id = match schema_ids.get(spec.schema_name) {
             Some(id) => *id,
             None => {
-                let data = serde_json::to_vec(&schemas::schema(spec.schema_name))?;
-                let id = w.add_schema(spec.schema_name, "jsonschema", &data)?;
+                let (encoding, data) = spec.schema();
+                let id = w.add_schema(spec.schema_name, encoding, &data)?;
                 schema_ids.insert(spec.schema_name, id);
                 id
             }
@@ -375,19 +319,22 @@ fn open(
         let meta = BTreeMap::from([("description".to_string(), spec.description.to_string())]);
         ids.insert(
             spec.topic,
-            w.add_channel(schema_id, spec.topic, "json", &meta)?,
+            w.add_channel(schema_id, spec.topic, spec.message_encoding(), &meta)?,
         );
+    }
+    let mut channels = Channels {
+        ids,
+        sequence: 0,
+        encoder: Encoder::new(),
+    };
+    if !header.reference_path.is_empty() {
+        channels.write(&mut w, |e, emit| {
+            e.reference_path(now, &header.reference_path, emit)
+        })?;
     }
     // the file is readable (header, attachments, metadata, schemas) from the start
     w.flush()?;
-    Ok((
-        w,
-        Channels {
-            ids,
-            sequence: 0,
-            buf: Vec::with_capacity(4096),
-        },
-    ))
+    Ok((w, channels))
 }
 
 /// Writes every queued record with `write`, without blocking; returns false once the queue is
@@ -418,6 +365,11 @@ impl LogWriter {
     pub fn start(path: &Path, config: &LoggingConfig, header: LogHeader) -> Result<Self> {
         config.validate()?;
         let (tx, rx) = sync_channel::<LogRecord>(config.queue);
+        let plan_points = match header.plan_points {
+            0 => 501,
+            n => n,
+        };
+        let (plans, plan_rx) = plan_queue(PLAN_BUFFERS, plan_points);
         let (ready_tx, ready_rx) = sync_channel::<Result<()>>(1);
         let dropped = Arc::new(AtomicU64::new(0));
         let thread_dropped = dropped.clone();
@@ -446,9 +398,11 @@ impl LogWriter {
                 let mut dirty = false;
                 let mut next_flush = Instant::now() + period;
                 let stats_message = |w: &mut Writer<BufWriter<File>>, channels: &mut Channels, stats: &LogStats| {
-                    let now = wall_ns();
                     let v = serde_json::json!({"records": stats.records, "dropped": thread_dropped.load(Ordering::Relaxed)});
-                    channels.write(w, schemas::LOG_STATS, now, now, &v)
+                    channels.json(w, schemas::LOG_STATS, wall_ns(), &v)
+                };
+                let drain_plans = |w: &mut Writer<BufWriter<File>>, channels: &mut Channels, plan_rx: &PlanReceiver| {
+                    plan_rx.drain(|p| channels.write(w, |e, emit| e.plan(p, emit)))
                 };
                 loop {
                     let open = drain(&rx, next_flush, |r| {
@@ -457,6 +411,7 @@ impl LogWriter {
                         dirty = true;
                         Ok(())
                     })?;
+                    drain_plans(&mut w, &mut channels, &plan_rx)?;
                     if Instant::now() >= next_flush {
                         if dirty {
                             stats_message(&mut w, &mut channels, &stats)?;
@@ -473,6 +428,8 @@ impl LogWriter {
                     let wake = (Instant::now() + drain_period).min(next_flush);
                     std::thread::park_timeout(wake.saturating_duration_since(Instant::now()));
                 }
+                // the sender went with the record queue's: what is left is in the queue
+                drain_plans(&mut w, &mut channels, &plan_rx)?;
                 stats.dropped = thread_dropped.load(Ordering::Relaxed);
                 stats_message(&mut w, &mut channels, &stats)?;
                 w.write_metadata(&Metadata {
@@ -499,6 +456,7 @@ impl LogWriter {
         }
         Ok(Self {
             tx: Some(tx),
+            plans: Some(plans),
             dropped,
             thread: Some(thread),
             path: path.to_path_buf(),
@@ -517,6 +475,25 @@ impl LogWriter {
         }
     }
 
+    /// Queues the plan of the solve at step `k` (its predicted positions) without waiting;
+    /// without a free buffer it is dropped and counted ([`LogWriter::plans_dropped`]).
+    pub fn log_plan(
+        &self,
+        log_ns: u64,
+        stamp_ns: u64,
+        k: u64,
+        points: impl IntoIterator<Item = [f64; 2]>,
+    ) {
+        if let Some(p) = &self.plans {
+            p.send(log_ns, stamp_ns, k, points);
+        }
+    }
+
+    /// Plans dropped so far.
+    pub fn plans_dropped(&self) -> u64 {
+        self.plans.as_ref().map_or(0, PlanSender::dropped)
+    }
+
     /// Records dropped so far.
     pub fn dropped(&self) -> u64 {
         self.dropped.load(Ordering::Relaxed)
@@ -530,6 +507,7 @@ impl LogWriter {
     /// Drains the queue, finishes the file and returns the counters.
     pub fn finish(mut self) -> Result<LogStats> {
         self.tx.take();
+        self.plans.take();
         if let Some(t) = &self.thread {
             t.thread().unpark();
         }
@@ -546,6 +524,7 @@ impl LogWriter {
 impl Drop for LogWriter {
     fn drop(&mut self) {
         self.tx.take();
+        self.plans.take();
         if let Some(t) = self.thread.take() {
             t.thread().unpark();
             let _ = t.join();

@@ -38,6 +38,7 @@ struct Seen {
     incidents: Vec<Incident>,
     states: Vec<(u64, bool)>,
     steps: usize,
+    plans: usize,
 }
 
 impl Seen {
@@ -47,6 +48,7 @@ impl Seen {
             Output::Incident(i) => self.incidents.push(i),
             Output::State { msg, accepted } => self.states.push((msg.sequence, accepted)),
             Output::Step { .. } => self.steps += 1,
+            Output::Plan { .. } => self.plans += 1,
         }
     }
     fn kinds(&self) -> Vec<K> {
@@ -63,6 +65,7 @@ fn accepted_states_get_control_commands_answering_them() {
     }
     assert_eq!(seen.kinds(), vec![K::SessionStart]);
     assert_eq!(seen.steps, 3);
+    assert_eq!(seen.plans, 3, "a plan after each solve");
     assert_eq!(seen.commands.len(), 3);
     for (k, cmd) in seen.commands.iter().enumerate() {
         assert_eq!(cmd.state_sequence, k as u64);
