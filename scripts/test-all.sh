@@ -12,8 +12,8 @@ if command -v rustup >/dev/null 2>&1; then
   rustup component add rustfmt clippy >/dev/null 2>&1 || true
 fi
 
-step "python test dependencies (numpy, pytest, mcap for the tests in tests/python)"
-python3 -m pip install --quiet --disable-pip-version-check numpy pytest mcap lz4
+step "python test dependencies (numpy, pytest, mcap, lz4; websockets and foxglove-schemas-protobuf for the live view and the Foxglove messages)"
+python3 -m pip install --quiet --disable-pip-version-check numpy pytest mcap lz4 websockets foxglove-schemas-protobuf
 
 step "cargo fmt --check"
 cargo fmt --all --check

@@ -1,5 +1,7 @@
 """A kmpcd log read with the `mcap` Python package alone (CRCs checked): every channel, schema,
-attachment and metadata record is there, and every JSON message has its schema's fields.
+attachment and metadata record is there, every JSON message has its schema's fields, and the
+Foxglove messages (protobuf, the Foxglove SDK's schemas) decode with `foxglove-schemas-protobuf`,
+Foxglove's own published schemas.
 
 Runs the real daemon and a lock-step plant for 2 s on a bus of its own (own iceoryx2 prefix and
 root directory; its shared memory is removed afterwards).
@@ -17,6 +19,10 @@ mcap_reader = pytest.importorskip("mcap.reader")
 from mcap.stream_reader import StreamReader  # noqa: E402
 from mcap.records import Attachment, Chunk, DataEnd, Footer, Metadata, Schema  # noqa: E402
 
+pytest.importorskip("foxglove_schemas_protobuf")
+from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame  # noqa: E402
+from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate  # noqa: E402
+
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 
 CHANNELS = {
@@ -29,8 +35,12 @@ CHANNELS = {
     "/events": "kmpc.Incident",
     "/pose": "foxglove.PoseInFrame",
     "/reference/pose": "foxglove.PoseInFrame",
+    "/plan": "foxglove.SceneUpdate",
+    "/reference/path": "foxglove.SceneUpdate",
     "/log/stats": "kmpc.LogStats",
 }
+
+PROTOBUF = {"/pose", "/reference/pose", "/plan", "/reference/path"}
 
 
 def binary(name: str) -> str:
@@ -95,35 +105,67 @@ def test_every_channel_and_schema(log):
         assert set(topics) == set(CHANNELS)
         for topic, schema in topics.items():
             assert schema.name == CHANNELS[topic], topic
-            assert schema.encoding == "jsonschema"
-            json.loads(schema.data)
-        assert all(c.message_encoding == "json" for c in summary.channels.values())
+            if topic in PROTOBUF:
+                assert schema.encoding == "protobuf", topic
+            else:
+                assert schema.encoding == "jsonschema", topic
+                json.loads(schema.data)
+        for c in summary.channels.values():
+            assert c.message_encoding == ("protobuf" if c.topic in PROTOBUF else "json"), c.topic
 
         counts = {}
         for schema, channel, message in reader.iter_messages():
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+            if channel.topic in PROTOBUF:
+                continue
             body = json.loads(message.data)
             spec = json.loads(schema.data)
             missing = set(spec["required"]) - set(body)
             assert not missing, (channel.topic, missing)
             if spec.get("additionalProperties") is False:
                 assert set(body) <= set(spec["properties"]), channel.topic
-            counts[channel.topic] = counts.get(channel.topic, 0) + 1
         assert summary.statistics.message_count == sum(counts.values())
         for topic in ["/state", "/command", "/reference", "/controller/step", "/pose", "/reference/pose", "/eso/estimate"]:
             assert counts.get(topic, 0) >= 40, (topic, counts)
+        assert counts["/reference/path"] == 1
+        assert 0 < counts["/plan"] < counts["/controller/step"], "self-triggered: a plan per solve"
 
 
 def test_pose_is_foxglove_pose_in_frame(log):
     with open(log, "rb") as f:
         reader = mcap_reader.make_reader(f, validate_crcs=True)
-        poses = [json.loads(m.data) for _, _, m in reader.iter_messages(topics=["/pose"])]
+        poses = [m.data for _, _, m in reader.iter_messages(topics=["/pose"])]
         states = [json.loads(m.data) for _, _, m in reader.iter_messages(topics=["/state"])]
-    p, s = poses[-1], states[-1]
-    assert p["frame_id"] == "world"
-    assert set(p["timestamp"]) == {"sec", "nsec"}
-    q = p["pose"]["orientation"]
-    assert abs(q["x"] ** 2 + q["y"] ** 2 + q["z"] ** 2 + q["w"] ** 2 - 1.0) < 1e-12
-    assert p["pose"]["position"]["x"] == s["x"] and p["pose"]["position"]["y"] == s["y"]
+    assert len(poses) == len(states)
+    for data, s in zip(poses, states):
+        p = PoseInFrame()
+        p.ParseFromString(data)
+        assert p.frame_id == "world"
+        assert p.timestamp.seconds * 10**9 + p.timestamp.nanos == s["stamp_ns"]
+        q = p.pose.orientation
+        assert abs(q.x**2 + q.y**2 + q.z**2 + q.w**2 - 1.0) < 1e-12
+        assert p.pose.position.x == s["x"] and p.pose.position.y == s["y"]
+
+
+def test_plan_and_reference_path_are_foxglove_scene_updates(log):
+    with open(log, "rb") as f:
+        reader = mcap_reader.make_reader(f, validate_crcs=True)
+        plans = [m.data for _, _, m in reader.iter_messages(topics=["/plan"])]
+        paths = [m.data for _, _, m in reader.iter_messages(topics=["/reference/path"])]
+        states = {json.loads(m.data)["stamp_ns"]: json.loads(m.data) for _, _, m in reader.iter_messages(topics=["/state"])}
+    for data in plans:
+        u = SceneUpdate()
+        u.ParseFromString(data)
+        (entity,) = u.entities
+        assert entity.id == "plan"
+        (line,) = entity.lines
+        # the plan starts at the measured state of the step that solved
+        s = states[entity.timestamp.seconds * 10**9 + entity.timestamp.nanos]
+        assert (line.points[0].x, line.points[0].y) == (s["x"], s["y"])
+    (path,) = paths
+    u = SceneUpdate()
+    u.ParseFromString(path)
+    assert u.entities[0].id == "reference" and len(u.entities[0].lines[0].points) > 40
 
 
 def test_model_and_config_attached(log):

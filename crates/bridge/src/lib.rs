@@ -10,6 +10,7 @@ pub mod bus;
 pub mod cli;
 pub mod daemon;
 pub mod dataset_files;
+pub mod live;
 pub mod log;
 pub mod model_file;
 pub mod npz;

@@ -654,6 +654,22 @@ fn print_summary(s: &ReplaySummary) {
 
 /// Runs `kmpc replay`.
 pub fn run(args: &ReplayArgs) -> Result<()> {
+    if let Some(addr) = &args.serve {
+        let addr: std::net::SocketAddr = addr
+            .parse()
+            .with_context(|| format!("invalid --serve {addr:?}: allowed IP:PORT"))?;
+        let p = crate::live::playback::play(&args.log, addr, args.speed, |a| {
+            eprintln!(
+                "kmpc replay: serving {} on ws://{a}; playing from the first subscription",
+                args.log.display()
+            )
+        })?;
+        eprintln!(
+            "kmpc replay: played {} messages ({:.1} s of log) in {:.1} s",
+            p.messages, p.duration, p.wall
+        );
+        return Ok(());
+    }
     let log = crate::log::read(&args.log)?;
     if let Some(lib) = &log.library
         && !lib.starts_with("kmpcd")

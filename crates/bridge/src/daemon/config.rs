@@ -228,6 +228,90 @@ impl LoggingConfig {
     }
 }
 
+/// The live view (`[live]`): a Foxglove WebSocket server in the daemon that publishes what
+/// the log holds (crates/bridge/src/live). Off without a `[live]` table; read-only (no client
+/// publishing, services or parameters).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LiveConfig {
+    /// `IP:PORT` to listen on. Loopback by default: only this machine can watch; give another
+    /// address (`0.0.0.0:8765`) to be watched from the network (docs/bus.md, trust model).
+    /// Port 0 takes a free port (kmpcd prints it).
+    pub listen: String,
+    /// Records the queue between the control loop and the server's thread holds; when it is
+    /// full, records are dropped and counted (the loop never waits on a viewer).
+    pub queue: usize,
+    /// Plans (a buffer each, allocated at setup) between the loop and the server's thread.
+    pub plans: usize,
+    /// Messages the server buffers per viewer; a viewer that reads slower loses the oldest.
+    pub backlog: usize,
+    /// The server's thread sleeps this long (s) between drains of the queue.
+    pub drain_period: f64,
+    /// The reference path is published again this often (s), for viewers that join later.
+    pub reference_period: f64,
+    /// Run the server's thread and its runtime under `SCHED_IDLE` (Linux), like the log writer.
+    pub background: bool,
+}
+
+impl Default for LiveConfig {
+    fn default() -> Self {
+        Self {
+            listen: "127.0.0.1:8765".into(),
+            queue: 16_384,
+            plans: 64,
+            backlog: 1024,
+            drain_period: 0.01,
+            reference_period: 1.0,
+            background: true,
+        }
+    }
+}
+
+impl LiveConfig {
+    /// The address to listen on.
+    pub fn address(&self) -> Result<std::net::SocketAddr> {
+        self.listen.parse().with_context(|| {
+            format!(
+                "invalid `live.listen` = {:?}: allowed IP:PORT (e.g. \"127.0.0.1:8765\")",
+                self.listen
+            )
+        })
+    }
+
+    /// Checks the ranges, naming the bad field.
+    pub fn validate(&self) -> Result<()> {
+        self.address()?;
+        if !(16..=16_777_216).contains(&self.queue) {
+            bail!(
+                "invalid `live.queue` = {}: allowed 16 ..= 16777216",
+                self.queue
+            );
+        }
+        if !(1..=4096).contains(&self.plans) {
+            bail!("invalid `live.plans` = {}: allowed 1 ..= 4096", self.plans);
+        }
+        if !(1..=1_048_576).contains(&self.backlog) {
+            bail!(
+                "invalid `live.backlog` = {}: allowed 1 ..= 1048576",
+                self.backlog
+            );
+        }
+        if !(self.drain_period.is_finite() && (0.0001..=0.1).contains(&self.drain_period)) {
+            bail!(
+                "invalid `live.drain_period` = {}: allowed 0.0001 ..= 0.1 s",
+                self.drain_period
+            );
+        }
+        if !(self.reference_period.is_finite() && (0.1..=60.0).contains(&self.reference_period)) {
+            bail!(
+                "invalid `live.reference_period` = {}: allowed 0.1 ..= 60 s",
+                self.reference_period
+            );
+        }
+        Ok(())
+    }
+}
+
 /// How the simulated plant advances.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -320,6 +404,9 @@ pub struct DaemonConfig {
     pub safety: SafetyConfig,
     /// The MCAP log.
     pub logging: LoggingConfig,
+    /// The live view; off without a `[live]` table.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub live: Option<LiveConfig>,
     /// The simulated plant (`kmpc plant`).
     pub plant: PlantSection,
 }
@@ -383,6 +470,9 @@ impl DaemonConfig {
         }
         self.safety.validate(self.controller.ts)?;
         self.logging.validate()?;
+        if let Some(live) = &self.live {
+            live.validate()?;
+        }
         self.plant.validate()?;
         Ok(())
     }
@@ -420,6 +510,13 @@ mod tests {
         );
         assert_eq!(c.plant.mode, PlantMode::RealTime);
         assert_eq!(c.plant_steps(), 400);
+        assert_eq!(c.live, None, "the live view is off by default");
+        let c = DaemonConfig::from_toml("[live]\n", Path::new("/")).unwrap();
+        let live = c.live.expect("a [live] table turns it on");
+        assert_eq!(live.address().unwrap().to_string(), "127.0.0.1:8765");
+        assert!(live.address().unwrap().ip().is_loopback());
+        let c = DaemonConfig::from_toml("[live]\nlisten = \"0.0.0.0:9000\"\n", Path::new("/"));
+        assert_eq!(c.unwrap().live.unwrap().address().unwrap().port(), 9000);
     }
 
     #[test]
@@ -447,6 +544,12 @@ mod tests {
             ("[reference]\nduration = 0.0\n", "reference.duration"),
             ("[controller]\nhorizon = 0\n", "horizon"),
             ("[bus]\nrobot = \"\"\n", "bus.robot"),
+            ("[live]\nlisten = \"localhost\"\n", "live.listen"),
+            ("[live]\nqueue = 0\n", "live.queue"),
+            ("[live]\nbacklog = 0\n", "live.backlog"),
+            ("[live]\ndrain_period = 1.0\n", "live.drain_period"),
+            ("[live]\nreference_period = 0.0\n", "live.reference_period"),
+            ("[live]\nplans = 0\n", "live.plans"),
         ];
         for (text, field) in cases {
             let e = format!(

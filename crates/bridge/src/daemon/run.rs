@@ -10,6 +10,7 @@ use super::core::{Core, Output};
 use super::tracker::Tracker;
 use super::watch::PlantWatch;
 use crate::bus::Bus;
+use crate::live::view::LiveView;
 use crate::log::writer::wall_ns;
 use crate::log::{CONFIG_ATTACHMENT, LogHeader, LogRecord, LogStats, LogWriter, MODEL_ATTACHMENT};
 use anyhow::{Context, Result, anyhow, bail};
@@ -76,6 +77,10 @@ pub struct RunSummary {
     pub log_dropped: u64,
     /// Bus sends that failed.
     pub send_errors: u64,
+    /// Live view records dropped (its queue full; 0 without a live view).
+    pub live_dropped: u64,
+    /// Live view plans dropped (no free buffer).
+    pub live_plans_dropped: u64,
 }
 
 /// Runs the daemon until SIGINT or SIGTERM. `config_text` is logged as an attachment.
@@ -132,6 +137,19 @@ pub fn run(config: &DaemonConfig, config_text: &str) -> Result<RunSummary> {
                 plan_points: config.controller.horizon + 1,
             };
             Some(LogWriter::start(path, &config.logging, header)?)
+        }
+        None => None,
+    };
+
+    let live = match &config.live {
+        Some(live) => {
+            let view = LiveView::start(
+                live,
+                core.tracker().reference_path(),
+                config.controller.horizon + 1,
+            )?;
+            eprintln!("kmpcd: live view on ws://{}", view.addr());
+            Some(view)
         }
         None => None,
     };
@@ -194,14 +212,25 @@ pub fn run(config: &DaemonConfig, config_text: &str) -> Result<RunSummary> {
             }
         };
         let log_ns = wall_ns();
-        if let Some(l) = &log {
-            match (LogRecord::from_output(&o, log_ns), o) {
-                (Some(r), _) => l.log(r),
-                (None, Output::Plan { stamp_ns, plan }) => {
-                    l.log_plan(log_ns, stamp_ns, plan.start as u64, plan_points(&plan))
+        match (LogRecord::from_output(&o, log_ns), o) {
+            (Some(r), _) => {
+                if let Some(l) = &log {
+                    l.log(r);
                 }
-                (None, _) => {}
+                if let Some(v) = &live {
+                    v.publish(r);
+                }
             }
+            (None, Output::Plan { stamp_ns, plan }) => {
+                let k = plan.start as u64;
+                if let Some(l) = &log {
+                    l.log_plan(log_ns, stamp_ns, k, plan_points(&plan));
+                }
+                if let Some(v) = &live {
+                    v.publish_plan(log_ns, stamp_ns, k, plan_points(&plan));
+                }
+            }
+            (None, _) => {}
         }
         if let Err(e) = sent {
             summary.send_errors += 1;
@@ -256,6 +285,15 @@ pub fn run(config: &DaemonConfig, config_text: &str) -> Result<RunSummary> {
     core.on_shutdown(now, &mut sink);
     summary.commands = core.commands();
     summary.faults = core.faults();
+    if let Some(v) = live {
+        let stats = v.finish()?;
+        summary.live_dropped = stats.dropped;
+        summary.live_plans_dropped = stats.plans_dropped;
+        eprintln!(
+            "kmpcd: live view: {} records published, {} dropped, {} plans dropped",
+            stats.records, stats.dropped, stats.plans_dropped
+        );
+    }
     if let Some(l) = log {
         let LogStats {
             records, dropped, ..
