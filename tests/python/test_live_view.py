@@ -152,18 +152,18 @@ def run(tmp_path_factory):
     with open(d / "run.mcap", "rb") as f:
         reader = mcap_reader.make_reader(f, validate_crcs=True)
         log_steps = [json.loads(m.data) for _, _, m in reader.iter_messages(topics=["/controller/step"])]
-    return seen, log_poses, log_steps
+    return seen, log_poses, log_steps, d / "run.mcap"
 
 
 def test_the_log_channels_are_advertised_and_the_server_is_read_only(run):
-    seen, _, _ = run
+    seen, _, _, _ = run
     assert seen["topics"] == ADVERTISED
     # no clientPublish, services, parameters or assets: a viewer cannot steer
     assert seen["capabilities"] == []
 
 
 def test_at_least_90_percent_of_the_poses_arrive_and_equal_the_logs(run):
-    seen, log_poses, _ = run
+    seen, log_poses, _, _ = run
     assert len(log_poses) >= 70
     assert len(seen["poses"]) >= 0.9 * len(log_poses), (len(seen["poses"]), len(log_poses))
     logged = {}
@@ -183,7 +183,7 @@ def test_at_least_90_percent_of_the_poses_arrive_and_equal_the_logs(run):
 
 
 def test_a_plan_arrives_for_the_solves_and_is_a_line_from_the_robot(run):
-    seen, _, log_steps = run
+    seen, _, log_steps, _ = run
     solves = sum(1 for s in log_steps if s["report"]["solved"])
     assert 0 < solves < len(log_steps), "self-triggered: solves on some steps only"
     assert len(seen["plans"]) >= 0.9 * solves, (len(seen["plans"]), solves)
@@ -196,3 +196,54 @@ def test_a_plan_arrives_for_the_solves_and_is_a_line_from_the_robot(run):
         (line,) = entity.lines
         # y*(k_j + i | k_j), i = 0 … N: N + 1 points with N between N_min and N0
         assert 21 <= len(line.points) <= 26, len(line.points)
+
+
+async def play(log: pathlib.Path, speed: float) -> tuple:
+    """`kmpc replay --serve` of `log`; returns the advertised topics and the poses received."""
+    replay = await asyncio.create_subprocess_exec(
+        binary("kmpc"), "replay", "--serve", "127.0.0.1:0", "--speed", str(speed), str(log),
+        stderr=asyncio.subprocess.PIPE,
+    )
+    poses = []
+    try:
+        lines = await read_lines(replay.stderr, "playing from the first subscription", 60)
+        url = re.search(r"on (ws://\S+);", lines[-1]).group(1)
+        async with websockets.connect(url, subprotocols=["foxglove.sdk.v1"], max_size=None) as ws:
+            channels = {}
+            deadline = time.monotonic() + 30
+            while "/pose" not in channels or "/plan" not in channels and len(channels) < 10:
+                msg = json.loads(await asyncio.wait_for(ws.recv(), deadline - time.monotonic()))
+                if msg["op"] == "advertise":
+                    channels.update({c["topic"]: c for c in msg["channels"]})
+            await ws.send(json.dumps({
+                "op": "subscribe", "subscriptions": [{"id": 7, "channelId": channels["/pose"]["id"]}],
+            }))
+            try:
+                while True:
+                    frame = await asyncio.wait_for(ws.recv(), 60)
+                    if not isinstance(frame, str):
+                        poses.append(frame[13:])
+            except websockets.ConnectionClosed:
+                pass  # the playback ended and the server stopped
+        assert await asyncio.wait_for(replay.wait(), 60) == 0
+    finally:
+        if replay.returncode is None:
+            replay.kill()
+            await replay.wait()
+    return {t: (c["encoding"], c["schemaName"]) for t, c in channels.items()}, poses
+
+
+def test_replay_serve_plays_a_new_log_with_the_live_channels(run):
+    seen, log_poses, _, log = run
+    topics, poses = asyncio.run(play(log, 20.0))
+    assert topics == ADVERTISED == seen["topics"]
+    assert poses == log_poses, "every pose, in order, as logged"
+
+
+def test_replay_serve_plays_an_old_log_with_its_json_poses():
+    old = ROOT / "crates/bridge/tests/fixtures/json-pose-log.mcap"
+    topics, poses = asyncio.run(play(old, 20.0))
+    assert topics["/pose"] == ("json", "foxglove.PoseInFrame")
+    assert "/plan" not in topics
+    assert len(poses) == 40
+    assert json.loads(poses[-1])["frame_id"] == "world"

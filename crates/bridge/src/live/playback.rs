@@ -7,7 +7,8 @@ use anyhow::{Context, Result, bail};
 use foxglove::websocket::{ChannelView, Client, ServerListener};
 use foxglove::{PartialMetadata, RawChannel};
 use mcap::MessageStream;
-use mcap::read::Options;
+use mcap::read::{ChunkFlattener, Options};
+use mcap::records::Record;
 use std::collections::BTreeMap;
 use std::net::SocketAddr;
 use std::path::Path;
@@ -59,30 +60,36 @@ pub fn play(
         name: format!("kmpc replay {}", path.display()),
         listener: Some(listener.clone()),
     })?;
-    // every channel first (a viewer subscribes to what is advertised), then the messages
+    // every channel of the log first, also those without messages (a viewer subscribes to
+    // what is advertised), then the messages
+    let mut schemas: BTreeMap<u16, (String, String, Vec<u8>)> = BTreeMap::new();
     let mut channels: BTreeMap<u16, Arc<RawChannel>> = BTreeMap::new();
+    let records = ChunkFlattener::new_with_options(&bytes, Options::IgnoreEndMagic.into())?;
+    // a log cut short plays up to its damage
+    for record in records.map_while(Result::ok) {
+        match record {
+            Record::Schema { header, data } => {
+                schemas.insert(header.id, (header.name, header.encoding, data.into_owned()));
+            }
+            Record::Channel(c) => {
+                let (name, encoding, data) = schemas.get(&c.schema_id).cloned().unwrap_or_default();
+                let channel = server.channel(
+                    &c.topic,
+                    &c.message_encoding,
+                    (&name, &encoding, data),
+                    c.metadata,
+                )?;
+                channels.insert(c.id, channel);
+            }
+            _ => {}
+        }
+    }
     let mut messages = Vec::new();
     let stream = MessageStream::new_with_options(&bytes, Options::IgnoreEndMagic.into())?;
-    for m in stream {
-        // a log cut short plays up to its damage
-        let Ok(m) = m else { break };
-        if !channels.contains_key(&m.channel.id) {
-            let schema = m
-                .channel
-                .schema
-                .as_ref()
-                .map_or((String::new(), String::new(), Vec::new()), |s| {
-                    (s.name.clone(), s.encoding.clone(), s.data.to_vec())
-                });
-            let c = server.channel(
-                &m.channel.topic,
-                &m.channel.message_encoding,
-                (&schema.0, &schema.1, schema.2),
-                m.channel.metadata.clone(),
-            )?;
-            channels.insert(m.channel.id, c);
+    for m in stream.map_while(Result::ok) {
+        if channels.contains_key(&m.channel.id) {
+            messages.push((m.channel.id, m.log_time, m.data.into_owned()));
         }
-        messages.push((m.channel.id, m.log_time, m.data.into_owned()));
     }
     messages.sort_by_key(|(_, t, _)| *t);
     ready(server.addr());
