@@ -11,8 +11,9 @@ use iceoryx2::prelude::*;
 use iceoryx2::waitset::WaitSetRunResult;
 use serde::Serialize;
 use sim::{Input, Plant, PlantConfig, State};
+use std::collections::BTreeMap;
 use std::path::PathBuf;
-use std::process::{Child, Stdio};
+use std::process::Child;
 use std::time::{Duration, Instant};
 
 /// Options of `kmpc bench-bus`.
@@ -40,6 +41,31 @@ pub struct BenchBusArgs {
     /// Print the result as JSON.
     #[arg(long)]
     pub json: bool,
+    /// Turn on kmpcd's live view and attach a viewer that subscribes to every channel.
+    #[arg(long)]
+    pub viewer: bool,
+    /// With --viewer: the viewer pauses this long (µs) after each message, a slow viewer.
+    #[arg(long, default_value_t = 0.0)]
+    pub viewer_pause_us: f64,
+}
+
+/// What the live view and its viewer did (`--viewer`).
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct ViewerBench {
+    /// The viewer's pause after each message (µs).
+    pub pause_us: f64,
+    /// Poses in the daemon's log.
+    pub poses_logged: u64,
+    /// Poses the viewer received.
+    pub poses_received: u64,
+    /// Messages the viewer received per topic.
+    pub received: BTreeMap<String, u64>,
+    /// Records the live view handed to its server (kmpcd's count).
+    pub live_records: u64,
+    /// Records its queue dropped (kmpcd's count).
+    pub live_dropped: u64,
+    /// Plans it dropped (kmpcd's count).
+    pub live_plans_dropped: u64,
 }
 
 /// Latency percentiles (µs).
@@ -87,7 +113,7 @@ pub struct LoggingBench {
 }
 
 /// The benchmark's result.
-#[derive(Debug, Clone, Copy, Default, Serialize)]
+#[derive(Debug, Clone, Default, Serialize)]
 pub struct BenchBus {
     /// Steps without a solve.
     pub no_solve: Latency,
@@ -95,6 +121,8 @@ pub struct BenchBus {
     pub solve: Latency,
     /// The logging benchmark.
     pub logging: LoggingBench,
+    /// The live view and its viewer (`--viewer`).
+    pub viewer: Option<ViewerBench>,
 }
 
 struct Daemon(Child);
@@ -109,7 +137,41 @@ impl Drop for Daemon {
     }
 }
 
-fn bus_latency(args: &BenchBusArgs, dir: &std::path::Path) -> Result<(Latency, Latency)> {
+/// The address the live view of kmpcd (its stderr in `err`) listens on, once it says.
+fn live_address(err: &std::path::Path) -> Result<std::net::SocketAddr> {
+    let until = Instant::now() + Duration::from_secs(30);
+    loop {
+        let text = std::fs::read_to_string(err).unwrap_or_default();
+        if let Some(a) = text
+            .lines()
+            .find_map(|l| l.split("live view on ws://").nth(1))
+        {
+            return a.trim().parse().context("kmpcd's live view address");
+        }
+        if Instant::now() > until {
+            bail!("kmpcd's live view did not start: {text}");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// kmpcd's final live view counters from its stderr: records, dropped, plans dropped.
+fn live_counts(err: &std::path::Path) -> Option<(u64, u64, u64)> {
+    let text = std::fs::read_to_string(err).ok()?;
+    let line = text
+        .lines()
+        .find_map(|l| l.strip_prefix("kmpcd: live view: "))?;
+    let n: Vec<u64> = line
+        .split(|c: char| !c.is_ascii_digit())
+        .filter_map(|w| w.parse().ok())
+        .collect();
+    (n.len() == 3).then(|| (n[0], n[1], n[2]))
+}
+
+fn bus_latency(
+    args: &BenchBusArgs,
+    dir: &std::path::Path,
+) -> Result<(Latency, Latency, Option<ViewerBench>)> {
     let exe = std::env::current_exe()?;
     let kmpcd = exe.with_file_name("kmpcd");
     if !kmpcd.is_file() {
@@ -129,9 +191,14 @@ fn bus_latency(args: &BenchBusArgs, dir: &std::path::Path) -> Result<(Latency, L
         "[bus]\nrobot = \"bench\"\niceoryx_prefix = \"{prefix}\"\nroot_path = \"{}\"\n\
          [controller]\nschedule = \"self-triggered\"\n\
          [safety]\nhold_after_periods = 200.0\nstop_after = 20.0\n\
-         [logging]\npath = \"{}\"\n",
+         [logging]\npath = \"{}\"\n{}",
         dir.join("iceoryx2").display(),
-        dir.join("bench.mcap").display()
+        dir.join("bench.mcap").display(),
+        if args.viewer {
+            "[live]\nlisten = \"127.0.0.1:0\"\n"
+        } else {
+            ""
+        }
     );
     let config_path = dir.join("kmpcd.toml");
     std::fs::write(&config_path, config)?;
@@ -139,7 +206,7 @@ fn bus_latency(args: &BenchBusArgs, dir: &std::path::Path) -> Result<(Latency, L
         std::process::Command::new(&kmpcd)
             .arg("--config")
             .arg(&config_path)
-            .stderr(Stdio::null())
+            .stderr(std::fs::File::create(dir.join("kmpcd.err"))?)
             .spawn()
             .with_context(|| format!("cannot start {}", kmpcd.display()))?,
     );
@@ -159,6 +226,16 @@ fn bus_latency(args: &BenchBusArgs, dir: &std::path::Path) -> Result<(Latency, L
         }
         std::thread::sleep(Duration::from_millis(10));
     }
+    let viewer = if args.viewer {
+        let addr = live_address(&dir.join("kmpcd.err"))?;
+        let pause = Duration::from_secs_f64(args.viewer_pause_us.max(0.0) * 1e-6);
+        let v = super::bench_viewer::attach(addr, pause)?;
+        // its subscriptions are in before the first state
+        std::thread::sleep(Duration::from_millis(500));
+        Some(v)
+    } else {
+        None
+    };
     let plant = Plant::new(PlantConfig::default(), 0.05)?;
     let (mut quiet, mut solving) = (Vec::new(), Vec::new());
     let bar = indicatif::ProgressBar::new((args.runs * 400) as u64);
@@ -222,7 +299,25 @@ fn bus_latency(args: &BenchBusArgs, dir: &std::path::Path) -> Result<(Latency, L
     drop((states, commands, node));
     drop(_daemon);
     crate::bus::services::remove_shared_memory(&prefix);
-    Ok((latency(quiet), latency(solving)))
+    let viewer = match viewer {
+        Some(v) => {
+            let received = v.finish()?.messages;
+            let (live_records, live_dropped, live_plans_dropped) =
+                live_counts(&dir.join("kmpcd.err")).unwrap_or_default();
+            let log = crate::log::read(&dir.join("bench.mcap"))?;
+            Some(ViewerBench {
+                pause_us: args.viewer_pause_us,
+                poses_logged: log.messages.get("/pose").copied().unwrap_or(0),
+                poses_received: received.get("/pose").copied().unwrap_or(0),
+                received,
+                live_records,
+                live_dropped,
+                live_plans_dropped,
+            })
+        }
+        None => None,
+    };
+    Ok((latency(quiet), latency(solving), viewer))
 }
 
 fn logging(args: &BenchBusArgs, dir: &std::path::Path) -> Result<LoggingBench> {
@@ -319,7 +414,7 @@ pub fn run(args: &BenchBusArgs) -> Result<()> {
         bail!("--runs must be ≥ 1, --log-rate in (0, 1e5] Hz, --log-seconds in [0, 3600]");
     }
     let dir = tempfile_dir()?;
-    let (no_solve, solve) = bus_latency(args, &dir)?;
+    let (no_solve, solve, viewer) = bus_latency(args, &dir)?;
     let logging = if args.log_seconds > 0.0 {
         logging(args, &dir)?
     } else {
@@ -330,6 +425,7 @@ pub fn run(args: &BenchBusArgs) -> Result<()> {
         no_solve,
         solve,
         logging,
+        viewer,
     };
     if args.json {
         println!("{}", serde_json::to_string_pretty(&r)?);
@@ -338,6 +434,18 @@ pub fn run(args: &BenchBusArgs) -> Result<()> {
             println!(
                 "state → command {name}: {} steps, p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs",
                 l.n, l.p50_us, l.p99_us, l.max_us
+            );
+        }
+        if let Some(v) = &r.viewer {
+            println!(
+                "live view with a viewer (pause {} µs per message): {} of {} poses received; \
+                 kmpcd published {} records, dropped {} records and {} plans",
+                v.pause_us,
+                v.poses_received,
+                v.poses_logged,
+                v.live_records,
+                v.live_dropped,
+                v.live_plans_dropped
             );
         }
         let g = &r.logging;

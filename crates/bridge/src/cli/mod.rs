@@ -3,6 +3,7 @@ use clap::{Parser, Subcommand};
 
 pub mod bench;
 pub mod bench_bus;
+pub mod bench_viewer;
 pub mod dataset;
 pub mod eso;
 pub mod experiment;
