@@ -244,6 +244,9 @@ pub struct LiveConfig {
     /// Plans (a buffer each, allocated at setup) between the loop and the server's thread.
     pub plans: usize,
     /// Messages the server buffers per viewer; a viewer that reads slower loses the oldest.
+    /// A control step makes about 7 messages, a solve one more; under `SCHED_IDLE` on a busy
+    /// machine the thread runs in bursts, so the default (about 5 MB at most per viewer)
+    /// holds over a thousand steps.
     pub backlog: usize,
     /// The server's thread sleeps this long (s) between drains of the queue.
     pub drain_period: f64,
@@ -258,8 +261,8 @@ impl Default for LiveConfig {
         Self {
             listen: "127.0.0.1:8765".into(),
             queue: 16_384,
-            plans: 64,
-            backlog: 1024,
+            plans: 256,
+            backlog: 8192,
             drain_period: 0.01,
             reference_period: 1.0,
             background: true,
