@@ -94,12 +94,18 @@ async def watch(d: pathlib.Path, prefix: str) -> dict:
                     for c in msg["channels"]:
                         channels[c["topic"]] = c
             seen["topics"] = {t: (c["encoding"], c["schemaName"]) for t, c in channels.items()}
-            subs = {1: "/pose", 2: "/plan", 3: "/controller/step"}
+            subs = {1: "/pose", 2: "/plan", 3: "/controller/step", 4: "/reference/path"}
             await ws.send(json.dumps({
                 "op": "subscribe",
                 "subscriptions": [{"id": i, "channelId": channels[t]["id"]} for i, t in subs.items()],
             }))
-            await asyncio.sleep(0.5)  # the server has the subscriptions before the first state
+            # the server (a background thread, slow on a loaded machine) has the subscriptions
+            # once the reference path, published every second, arrives
+            while True:
+                frame = await asyncio.wait_for(ws.recv(), deadline - time.monotonic())
+                if not isinstance(frame, str) and struct.unpack_from("<I", frame, 1)[0] == 4:
+                    seen["path"] = frame[13:]
+                    break
             plant = await asyncio.create_subprocess_exec(binary("kmpc"), "plant", "--config", str(config))
             plant_done = asyncio.ensure_future(plant.wait())
             quiet_since = None
@@ -115,17 +121,18 @@ async def watch(d: pathlib.Path, prefix: str) -> dict:
                         if time.monotonic() - quiet_since > 3:
                             break
                     continue
-                quiet_since = None
                 if isinstance(frame, str):
                     continue
                 assert frame[0] == 1, "message data"
                 sub, _log_time = struct.unpack_from("<IQ", frame, 1)
                 payload = frame[13:]
+                if subs[sub] != "/reference/path":  # that one comes every second
+                    quiet_since = None
                 if subs[sub] == "/pose":
                     seen["poses"].append(payload)
                 elif subs[sub] == "/plan":
                     seen["plans"].append(payload)
-                else:
+                elif subs[sub] == "/controller/step":
                     seen["steps"] += 1
             assert await plant_done == 0
     finally:
@@ -180,6 +187,15 @@ def test_at_least_90_percent_of_the_poses_arrive_and_equal_the_logs(run):
         assert p == logged[key]
         q = p.pose.orientation
         assert abs(q.x**2 + q.y**2 + q.z**2 + q.w**2 - 1.0) < 1e-12
+
+
+def test_the_reference_path_arrives_as_a_line(run):
+    seen, _, _, _ = run
+    u = SceneUpdate()
+    u.ParseFromString(seen["path"])
+    (entity,) = u.entities
+    assert entity.id == "reference"
+    assert len(entity.lines[0].points) >= 80, "the whole reference: 4 s and a horizon at 20 Hz"
 
 
 def test_a_plan_arrives_for_the_solves_and_is_a_line_from_the_robot(run):

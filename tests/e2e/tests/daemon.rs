@@ -180,6 +180,14 @@ fn lock_step_circle_reproduces_kmpc_run_verifies_and_repeats() {
             "{topic}: {summary}"
         );
     }
+    // a plan per solve, the reference path once
+    let solves = summary["metrics"]["solves"].as_u64();
+    assert!(
+        summary["messages"]["/plan"].as_u64() >= Some(1),
+        "{summary}"
+    );
+    assert!(summary["messages"]["/plan"].as_u64() <= solves.or(Some(400)));
+    assert_eq!(summary["messages"]["/reference/path"], 1);
 
     // a second run logs the same contents
     let second = lock_step_run(&mut sb, &config, "second.mcap", "INT");

@@ -231,7 +231,7 @@ fn bus_latency(
         let pause = Duration::from_secs_f64(args.viewer_pause_us.max(0.0) * 1e-6);
         let v = super::bench_viewer::attach(addr, pause)?;
         // its subscriptions are in before the first state
-        std::thread::sleep(Duration::from_millis(500));
+        v.wait_for_first(Duration::from_secs(30))?;
         Some(v)
     } else {
         None

@@ -5,6 +5,8 @@
 use anyhow::{Context, Result, anyhow};
 use std::collections::BTreeMap;
 use std::net::SocketAddr;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::thread::JoinHandle;
 use std::time::Duration;
 use tungstenite::Message;
@@ -20,6 +22,7 @@ pub struct Received {
 /// A viewer attached to a live view.
 pub struct Viewer {
     thread: JoinHandle<Result<Received>>,
+    count: Arc<AtomicU64>,
 }
 
 /// Connects to `ws://addr`, subscribes to everything and reads on its own thread, pausing
@@ -31,6 +34,8 @@ pub fn attach(addr: SocketAddr, pause: Duration) -> Result<Viewer> {
         .insert("Sec-WebSocket-Protocol", "foxglove.sdk.v1".parse()?);
     let (mut ws, _) = tungstenite::connect(request)
         .with_context(|| format!("the viewer cannot connect to ws://{addr}"))?;
+    let count = Arc::new(AtomicU64::new(0));
+    let counter = count.clone();
     let thread = std::thread::Builder::new()
         .name("kmpc-viewer".into())
         .spawn(move || -> Result<Received> {
@@ -63,6 +68,7 @@ pub fn attach(addr: SocketAddr, pause: Duration) -> Result<Viewer> {
                         let sub = u32::from_le_bytes([data[1], data[2], data[3], data[4]]);
                         let topic = topics.get(&sub).cloned().unwrap_or_default();
                         *received.messages.entry(topic).or_default() += 1;
+                        counter.fetch_add(1, Ordering::Relaxed);
                         if !pause.is_zero() {
                             std::thread::sleep(pause);
                         }
@@ -73,10 +79,23 @@ pub fn attach(addr: SocketAddr, pause: Duration) -> Result<Viewer> {
             }
         })
         .context("cannot start the viewer's thread")?;
-    Ok(Viewer { thread })
+    Ok(Viewer { thread, count })
 }
 
 impl Viewer {
+    /// Waits until the first message arrived (the server, a background thread, has taken the
+    /// subscriptions: the reference path comes every `live.reference_period`).
+    pub fn wait_for_first(&self, timeout: Duration) -> Result<()> {
+        let until = std::time::Instant::now() + timeout;
+        while self.count.load(Ordering::Relaxed) == 0 {
+            if std::time::Instant::now() > until || self.thread.is_finished() {
+                return Err(anyhow!("the viewer received nothing in {timeout:?}"));
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        Ok(())
+    }
+
     /// Waits until the server closed (the daemon stopped) and returns what it received.
     pub fn finish(self) -> Result<Received> {
         self.thread
