@@ -139,6 +139,8 @@ fn rerun(core: &mut Core, inputs: &[Input], resumed: &[f64]) -> Result<Vec<Emitt
             Err(e) => failure = Some(e),
         },
         Output::Incident(i) => emitted.push(Emitted::Incident(i)),
+        // the plan follows from the step, whose report is compared
+        Output::Plan { .. } => {}
     };
     // the replay's clock: states at their log times (s since the first), the rest after the
     // last state by the idle time their incident logged

@@ -13,6 +13,7 @@ use super::tracker::Tracker;
 use super::watch::BusWatch;
 use crate::bus::Bus;
 use crate::bus::messages::{ControllerStatus, log_state};
+use crate::live::view::LiveView;
 use crate::log::writer::wall_ns;
 use crate::log::{CONFIG_ATTACHMENT, LogHeader, LogRecord, LogStats, LogWriter, MODEL_ATTACHMENT};
 use anyhow::{Context, Result, anyhow, bail};
@@ -99,6 +100,11 @@ fn report_foreign_publisher(
     }
 }
 
+/// The predicted positions `[X, Y]` of a plan.
+pub fn plan_points<'a>(plan: &'a apst_mpc::PlanView<'_>) -> impl Iterator<Item = [f64; 2]> + 'a {
+    plan.y.iter().map(|s| [s[0], s[1]])
+}
+
 /// What a daemon run did.
 #[derive(Debug, Clone, Copy, Default, serde::Serialize, serde::Deserialize)]
 pub struct RunSummary {
@@ -114,6 +120,10 @@ pub struct RunSummary {
     pub log_dropped: u64,
     /// Bus sends that failed.
     pub send_errors: u64,
+    /// Live view records dropped (its queue full; 0 without a live view).
+    pub live_dropped: u64,
+    /// Live view plans dropped (no free buffer).
+    pub live_plans_dropped: u64,
     /// True when writing the log failed during the run (it ends at its last complete chunk).
     pub log_failed: bool,
     /// The daemon instance in every command ([`session_id`]).
@@ -195,6 +205,8 @@ pub fn run(config: &DaemonConfig, config_text: &str) -> Result<RunSummary> {
                         ),
                     ]),
                 )],
+                reference_path: core.tracker().reference_path(),
+                plan_points: config.controller.horizon + 1,
             };
             // past a file-size limit (RLIMIT_FSIZE) a write must fail with EFBIG, a log fault,
             // instead of SIGXFSZ ending the daemon (its default action)
@@ -220,6 +232,19 @@ pub fn run(config: &DaemonConfig, config_text: &str) -> Result<RunSummary> {
         None => None,
     };
     let mut log_fault_reported = false;
+
+    let live = match &config.live {
+        Some(live) => {
+            let view = LiveView::start(
+                live,
+                core.tracker().reference_path(),
+                config.controller.horizon + 1,
+            )?;
+            eprintln!("kmpcd: live view on ws://{}", view.addr());
+            Some(view)
+        }
+        None => None,
+    };
 
     let waitset = WaitSetBuilder::new()
         .create::<ipc::Service>()
@@ -274,6 +299,7 @@ pub fn run(config: &DaemonConfig, config_text: &str) -> Result<RunSummary> {
                     })
                 })
             }
+            Output::Plan { .. } => Ok(()),
             Output::Incident(i) => {
                 if i.kind.is_fault() {
                     eprintln!(
@@ -286,8 +312,26 @@ pub fn run(config: &DaemonConfig, config_text: &str) -> Result<RunSummary> {
                 Ok(())
             }
         };
-        if let Some(l) = &log {
-            l.log(LogRecord::from_output(&o, wall_ns()));
+        let log_ns = wall_ns();
+        match (LogRecord::from_output(&o, log_ns), o) {
+            (Some(r), _) => {
+                if let Some(l) = &log {
+                    l.log(r);
+                }
+                if let Some(v) = &live {
+                    v.publish(r);
+                }
+            }
+            (None, Output::Plan { stamp_ns, plan }) => {
+                let k = plan.start as u64;
+                if let Some(l) = &log {
+                    l.log_plan(log_ns, stamp_ns, k, plan_points(&plan));
+                }
+                if let Some(v) = &live {
+                    v.publish_plan(log_ns, stamp_ns, k, plan_points(&plan));
+                }
+            }
+            (None, _) => {}
         }
         if let Err(e) = sent {
             summary.send_errors += 1;
@@ -384,6 +428,15 @@ pub fn run(config: &DaemonConfig, config_text: &str) -> Result<RunSummary> {
     summary.commands = core.commands();
     summary.faults = core.faults();
     summary.session = session;
+    if let Some(v) = live {
+        let stats = v.finish()?;
+        summary.live_dropped = stats.dropped;
+        summary.live_plans_dropped = stats.plans_dropped;
+        eprintln!(
+            "kmpcd: live view: {} records published, {} dropped, {} plans dropped",
+            stats.records, stats.dropped, stats.plans_dropped
+        );
+    }
     if let Some(l) = log {
         let LogStats {
             records,
