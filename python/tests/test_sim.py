@@ -129,7 +129,7 @@ def test_rust_errors_arrive_with_their_message():
         sim.Plant(0.05, {"params": {"wheelbas": 1.0}})
     with pytest.raises(km.SimError, match="dataset.trajectories"):
         sim.generate_dataset({"trajectories": 0})
-    with pytest.raises(km.SimError, match="`reference`: `spiral`"):
+    with pytest.raises(km.SimError, match="invalid `reference` = `spiral`"):
         sim.reference("spiral", 0.05, 1.0)
     with pytest.raises(OSError, match="no-such-file.csv"):
         sim.reference("csv:/no-such-file.csv", 0.05, 1.0)
