@@ -58,7 +58,7 @@ fi
 build_flags=(-a -s none)
 limits=(-timeout=1 -rss_limit_mb=512 -malloc_limit_mb=512 -print_final_stats=1)
 case "$mode" in
-  smoke) run_flags=(-max_total_time="${SMOKE_SECONDS:-5}") ;;
+  smoke) run_flags=(-max_total_time="${SMOKE_SECONDS:-5}" -seed=1) ;;
   runs) run_flags=(-runs="$amount") ;;
   time) run_flags=(-max_total_time="$amount") ;;
 esac

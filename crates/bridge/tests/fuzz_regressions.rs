@@ -180,3 +180,53 @@ fn a_chunk_whose_record_runs_past_its_end_ends_the_log_there() {
         }
     }
 }
+
+/// Found by the `log_replay` smoke run in CI: an attachment record whose name and media-type
+/// lengths leave no room for its CRC made the `mcap` crate slice `body[header_len..len − 4]`
+/// backwards (`mcap` 0.26, read.rs:176). Now the log reads up to that record.
+#[test]
+fn an_attachment_whose_fields_run_past_its_end_ends_the_log_there() {
+    let found = std::fs::read(
+        Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("tests/fuzz_inputs/log_replay-attachment-overrun.mcap"),
+    )
+    .unwrap();
+    let log = read_bytes(&found).unwrap();
+    assert!(log.truncated.is_some(), "{:?}", log.truncated);
+
+    let header = record(0x01, &[0; 8]);
+    // log and create time, an empty name, a media type of length 9 of which 1 byte is there
+    let mut short = vec![0u8; 16];
+    short.extend_from_slice(&0u32.to_le_bytes());
+    short.extend_from_slice(&9u32.to_le_bytes());
+    short.push(b'x');
+    let mut bytes = mcap::MAGIC.to_vec();
+    bytes.extend(header);
+    bytes.extend(record(0x09, &short));
+    let log = read_bytes(&bytes).unwrap();
+    assert!(
+        log.truncated
+            .as_deref()
+            .unwrap()
+            .contains("opcode 0x09: its fields run past its end"),
+        "{:?}",
+        log.truncated
+    );
+    // a well-formed attachment still reads
+    let mut good = vec![0u8; 16];
+    for s in ["a.txt", "text/plain"] {
+        good.extend_from_slice(&(s.len() as u32).to_le_bytes());
+        good.extend_from_slice(s.as_bytes());
+    }
+    good.extend_from_slice(&2u64.to_le_bytes());
+    good.extend_from_slice(b"hi");
+    good.extend_from_slice(&0u32.to_le_bytes()); // CRC 0: not checked
+    let mut bytes = mcap::MAGIC.to_vec();
+    bytes.extend(record(0x01, &[0; 8]));
+    bytes.extend(record(0x09, &good));
+    let log = read_bytes(&bytes).unwrap();
+    assert_eq!(
+        log.attachments.get("a.txt").map(Vec::as_slice),
+        Some(&b"hi"[..])
+    );
+}

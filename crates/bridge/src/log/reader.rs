@@ -173,6 +173,12 @@ pub fn read_bytes(bytes: &[u8]) -> Result<LogContents> {
                 reader.notify_read(n);
                 rest = &rest[n..];
             }
+            Ok(LinearReadEvent::Record { data, opcode }) if !record_fits(opcode, data) => {
+                acc.out.truncated = Some(format!(
+                    "stopped at a damaged record (opcode {opcode:#04x}: its fields run past its end)"
+                ));
+                break;
+            }
             Ok(LinearReadEvent::Record { data, opcode }) => match parse_record(opcode, data) {
                 Ok(record) => acc.record(record),
                 Err(e) => {
@@ -231,6 +237,27 @@ fn le_uint<const N: usize>(b: &[u8], at: usize) -> Option<u64> {
     let mut wide = [0u8; 8];
     wide[..N].copy_from_slice(&bytes);
     Some(u64::from_le_bytes(wide))
+}
+
+/// Whether a record's length fields fit in its body where the MCAP crate slices without a
+/// check: an attachment's header and data-length fields must leave room for its CRC
+/// (`parse_record` panics on `body[header_len..body.len() - 4]` otherwise; found by the
+/// `log_replay` fuzz target).
+fn record_fits(opcode: u8, body: &[u8]) -> bool {
+    const ATTACHMENT: u8 = 0x09;
+    if opcode != ATTACHMENT {
+        return true;
+    }
+    // log_time, create_time, name (u32 length + bytes), media_type (u32 length + bytes),
+    // data length (u64), then the data and a u32 CRC
+    let string_end = |at: usize| -> Option<usize> {
+        let len = u32::from_le_bytes(body.get(at..at.checked_add(4)?)?.try_into().ok()?);
+        at.checked_add(4)?.checked_add(len as usize)
+    };
+    let header_len = string_end(16)
+        .and_then(string_end)
+        .and_then(|at| at.checked_add(8));
+    header_len.is_some_and(|h| h.checked_add(4).is_some_and(|end| end <= body.len()))
 }
 
 fn le_u64(b: &[u8], at: usize) -> Option<u64> {
