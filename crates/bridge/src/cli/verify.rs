@@ -74,24 +74,16 @@ fn inputs(log: &LogContents) -> Vec<Input<'_>> {
     let mut out = Vec::with_capacity(log.states.len());
     for (n, (t, r)) in records.iter().enumerate() {
         match r {
-            Record::State(s) => {
-                let foreign = match records.get(n + 1) {
-                    Some((_, Record::Incident(i))) => {
-                        i.kind == IncidentKind::ForeignPublisher
-                            && i.state_sequence == s.msg.sequence
-                            && !s.accepted
-                    }
-                    _ => false,
-                };
-                if foreign {
-                    let Some((_, Record::Incident(i))) = records.get(n + 1) else {
-                        unreachable!()
-                    };
-                    out.push(Input::Foreign(s, i.value as i32));
-                } else {
-                    out.push(Input::State(s, t.log_ns));
+            Record::State(s) => match records.get(n + 1) {
+                Some((_, Record::Incident(i)))
+                    if i.kind == IncidentKind::ForeignPublisher
+                        && i.state_sequence == s.msg.sequence
+                        && !s.accepted =>
+                {
+                    out.push(Input::Foreign(s, i.value as i32))
                 }
-            }
+                _ => out.push(Input::State(s, t.log_ns)),
+            },
             Record::Incident(i) => match i.kind {
                 IncidentKind::StaleHold | IncidentKind::StaleStop => out.push(Input::Tick(i.value)),
                 IncidentKind::PlantDied => out.push(Input::PlantDead(i.value)),

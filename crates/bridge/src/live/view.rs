@@ -11,6 +11,7 @@ use super::server::{Server, ServerOptions};
 use crate::daemon::config::LiveConfig;
 use crate::log::encode::Encoder;
 use crate::log::plan::{PlanSender, plan_queue};
+use crate::log::queue::send_or_count;
 use crate::log::record::LogRecord;
 use crate::log::schemas::CHANNELS;
 use crate::log::writer::wall_ns;
@@ -20,7 +21,7 @@ use std::collections::BTreeMap;
 use std::net::SocketAddr;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::mpsc::{Receiver, SyncSender, TryRecvError, TrySendError, sync_channel};
+use std::sync::mpsc::{Receiver, SyncSender, TryRecvError, sync_channel};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
@@ -147,14 +148,7 @@ impl LiveView {
 
     /// Queues a record without waiting; a full queue counts a drop.
     pub fn publish(&self, record: LogRecord) {
-        if let Some(tx) = &self.tx {
-            match tx.try_send(record) {
-                Ok(()) => {}
-                Err(TrySendError::Full(_)) | Err(TrySendError::Disconnected(_)) => {
-                    self.dropped.fetch_add(1, Ordering::Relaxed);
-                }
-            }
-        }
+        send_or_count(self.tx.as_ref(), record, &self.dropped);
     }
 
     /// Queues the plan of the solve at step `k` without waiting (dropped and counted without a

@@ -4,6 +4,7 @@
 //! thread ([`writer`]) and read back, also after a crash ([`reader`]).
 pub mod encode;
 pub mod plan;
+pub mod queue;
 pub mod reader;
 pub mod record;
 pub mod schemas;

@@ -24,6 +24,7 @@
 //! (which cannot reproduce bit for bit) from a real mismatch.
 use super::encode::Encoder;
 use super::plan::{PlanReceiver, PlanSender, plan_queue};
+use super::queue::send_or_count;
 use super::record::LogRecord;
 use super::schemas::{self, CHANNELS};
 use crate::daemon::config::{LogCompression, LoggingConfig};
@@ -37,7 +38,7 @@ use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::mpsc::{Receiver, SyncSender, TryRecvError, TrySendError, sync_channel};
+use std::sync::mpsc::{Receiver, SyncSender, TryRecvError, sync_channel};
 use std::sync::{Arc, OnceLock};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
@@ -577,14 +578,7 @@ impl LogWriter {
             self.dropped.fetch_add(1, Ordering::Relaxed);
             return;
         }
-        if let Some(tx) = &self.tx {
-            match tx.try_send(record) {
-                Ok(()) => {}
-                Err(TrySendError::Full(_)) | Err(TrySendError::Disconnected(_)) => {
-                    self.dropped.fetch_add(1, Ordering::Relaxed);
-                }
-            }
-        }
+        send_or_count(self.tx.as_ref(), record, &self.dropped);
     }
 
     /// Queues the plan of the solve at step `k` (its predicted positions) without waiting;
