@@ -34,7 +34,7 @@ command -v cargo >/dev/null || { echo "cargo not found: install Rust with rustup
 command -v python3 >/dev/null || { echo "python3 not found" >&2; exit 1; }
 
 stage "building kmpc and kmpcd (release)"
-cargo build --release -p bridge --bins
+cargo build --release -p kmpc -p kmpcd
 BIN="$CARGO_TARGET_DIR/release"
 KMPC="$BIN/kmpc"
 KMPCD="$BIN/kmpcd"

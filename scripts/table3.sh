@@ -9,7 +9,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 if [[ -z "${KMPC:-}" ]]; then
-    cargo build --release -p bridge --bin kmpc
+    cargo build --release -p kmpc
     KMPC="${CARGO_TARGET_DIR:-target}/release/kmpc"
 fi
 DATA=${DATA:-data/paper}

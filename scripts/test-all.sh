@@ -21,11 +21,14 @@ cargo fmt --all --check
 step "cargo clippy --all-targets -- -D warnings"
 cargo clippy --workspace --all-targets -- -D warnings
 
+step "the crate graph: the bus depends on iceoryx2 and serde only, clap and plotters in kmpc only"
+bash scripts/check-layers.sh
+
 step "cargo test --workspace"
 cargo test --workspace
 
 step "kmpc and kmpcd for the Python tests (the test profile: already built by cargo test)"
-cargo build --profile test -p bridge --bins
+cargo build --profile test -p kmpc -p kmpcd
 
 step "pytest tests/python (data files, MCAP logs, the tutorial)"
 python3 -m pytest -q tests/python

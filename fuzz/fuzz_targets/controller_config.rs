@@ -4,7 +4,7 @@
 #![no_main]
 use apst_mpc::ControllerConfig;
 use apst_mpc::nmpc::NmpcConfig;
-use bridge::cli::run::{overlay_config_str, overlay_nmpc_config_str};
+use kmpc::overlay::{overlay_config_str, overlay_nmpc_config_str};
 use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|data: &[u8]| {

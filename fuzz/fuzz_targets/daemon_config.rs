@@ -1,7 +1,7 @@
 //! kmpcd.toml (`DaemonConfig::from_toml`: parse and validate), which kmpcd, `kmpc plant`,
 //! `kmpc bench-bus` and `kmpc replay --verify` read.
 #![no_main]
-use bridge::daemon::config::DaemonConfig;
+use kmpcd::config::DaemonConfig;
 use libfuzzer_sys::fuzz_target;
 use std::path::Path;
 

@@ -13,10 +13,10 @@
 //! controller).
 #![no_main]
 use apst_mpc::{Controller, ControllerConfig};
-use bridge::bus::messages::RobotState;
-use bridge::daemon::config::SafetyConfig;
-use bridge::daemon::core::{Core, Output};
-use bridge::daemon::tracker::Tracker;
+use kmpc_bus::messages::RobotState;
+use kmpcd::config::SafetyConfig;
+use kmpcd::core::{Core, Output};
+use kmpcd::tracker::Tracker;
 use libfuzzer_sys::fuzz_target;
 use sim::{BicycleParams, InputLimits, ReferenceConfig};
 use std::cell::RefCell;

@@ -7,12 +7,12 @@ fuzz_target!(
     // this build's identity (a controller run on a probe) is computed once per process, on
     // first use: not on the clock of the first input
     init: {
-        let _ = bridge::log::BuildIdentity::current();
+        let _ = kmpcd::log::BuildIdentity::current();
     },
     |data: &[u8]| {
-        let Ok(log) = bridge::log::reader::read_bytes(data) else {
+        let Ok(log) = kmpcd::log::reader::read_bytes(data) else {
             return;
         };
-        let _ = bridge::cli::replay::verify(&log);
+        let _ = kmpc::replay::verify(&log);
     }
 );

@@ -1,4 +1,4 @@
-//! The model file loader (`koopman::format::from_bytes`, behind `bridge::model_file::load`,
+//! The model file loader (`koopman::format::from_bytes`, behind `kmpc::model_file::load`,
 //! kmpcd's `[model] path` and `kmpc replay --verify`'s attached model). A model it accepts
 //! must also be usable: lift, one step and the decoded output of a state.
 #![no_main]

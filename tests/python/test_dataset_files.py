@@ -22,7 +22,7 @@ def kmpc() -> str:
         candidate = target / profile / "kmpc"
         if candidate.exists():
             return str(candidate)
-    pytest.skip("kmpc is not built (cargo build -p bridge)")
+    pytest.skip("kmpc is not built (cargo build -p kmpc)")
 
 
 @pytest.fixture(scope="module")

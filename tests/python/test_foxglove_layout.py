@@ -17,7 +17,7 @@ FOXGLOVE = {"/pose", "/reference/pose", "/plan", "/reference/path"}
 
 
 def json_schemas() -> dict:
-    with open(ROOT / "crates/bridge/tests/fixtures/json-pose-log.mcap", "rb") as f:
+    with open(ROOT / "crates/kmpc/tests/fixtures/json-pose-log.mcap", "rb") as f:
         summary = mcap_reader.make_reader(f).get_summary()
     out = {}
     for c in summary.channels.values():

@@ -52,7 +52,7 @@ def binary(name: str) -> str:
         candidate = target / profile / name
         if candidate.exists():
             return str(candidate)
-    pytest.skip(f"{name} is not built (cargo build -p bridge --bins)")
+    pytest.skip(f"{name} is not built (cargo build -p kmpc -p kmpcd)")
 
 
 async def read_lines(stream, until: str, timeout: float) -> list:
@@ -257,7 +257,7 @@ def test_replay_serve_plays_a_new_log_with_the_live_channels(run):
 
 
 def test_replay_serve_plays_an_old_log_with_its_json_poses():
-    old = ROOT / "crates/bridge/tests/fixtures/json-pose-log.mcap"
+    old = ROOT / "crates/kmpc/tests/fixtures/json-pose-log.mcap"
     topics, poses = asyncio.run(play(old, 20.0))
     assert topics["/pose"] == ("json", "foxglove.PoseInFrame")
     assert "/plan" not in topics

@@ -49,7 +49,7 @@ def binary(name: str) -> str:
         candidate = target / profile / name
         if candidate.exists():
             return str(candidate)
-    pytest.skip(f"{name} is not built (cargo build -p bridge --bins)")
+    pytest.skip(f"{name} is not built (cargo build -p kmpc -p kmpcd)")
 
 
 @pytest.fixture(scope="module")

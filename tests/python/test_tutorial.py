@@ -21,7 +21,7 @@ def bin_dir() -> pathlib.Path:
         d = target / profile
         if (d / "kmpc").exists() and (d / "kmpcd").exists():
             return d
-    pytest.skip("kmpc and kmpcd are not built (cargo build -p bridge --bins)")
+    pytest.skip("kmpc and kmpcd are not built (cargo build -p kmpc -p kmpcd)")
 
 
 def blocks(kind: str):

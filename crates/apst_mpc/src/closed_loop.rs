@@ -5,9 +5,12 @@
 //! Tracking errors are in the **world frame**, as the paper's `x_e`, `y_e` (Figs. 18–20: errors
 //! "in the X-axis and Y-axis directions"): `x_e = X − X_r`, `y_e = Y − Y_r`; the heading error
 //! is wrapped to `(−π, π]`. The cross-track error (in the reference's frame) is recorded too.
-use crate::{Controller, MpcError, StepReport};
+use crate::{Controller, ControllerConfig, MpcError, StepReport};
 use serde::{Deserialize, Serialize};
-use sim::{Plant, ReferencePoint, ReferenceTrajectory, State, wrap_angle};
+use sim::{
+    BicycleParams, InputLimits, Plant, ReferenceConfig, ReferencePoint, ReferenceTrajectory, State,
+    wrap_angle,
+};
 
 /// What to run.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -93,6 +96,25 @@ pub fn fill_window(
     window.clear();
     // a step index near `usize::MAX` (a plant's sequence of any value) holds the last point
     window.extend((0..len).map(|i| reference.at(k.saturating_add(i))));
+}
+
+/// The reference that the controller of `config` tracks in a run of `duration` s:
+/// `(x_r, u_r)(k Ts)` for the nominal bicycle and the default input box (docs/design.md,
+/// "References"), sampled `N + 1` steps past the run's end so that every window of the run
+/// ([`fill_window`]) lies on the reference itself. `kmpc run`, `kmpc experiment` and the daemon
+/// (`[reference]` of kmpcd.toml) all sample it here, so that they track the same points.
+pub fn horizon_extended_reference(
+    reference: &ReferenceConfig,
+    config: &ControllerConfig,
+    duration: f64,
+) -> Result<ReferenceTrajectory, MpcError> {
+    let extra = (config.horizon + 1) as f64 * config.ts;
+    Ok(reference.build()?.sample(
+        config.ts,
+        duration + extra,
+        &BicycleParams::nominal(),
+        &InputLimits::default(),
+    )?)
 }
 
 /// Summary metrics of a run.

@@ -32,6 +32,10 @@ pub enum MpcError {
     /// The observer's configuration (`observer.eso`) is invalid or its gains are unstable.
     #[error("observer.eso: {0}")]
     Observer(#[from] eso::EsoError),
+    /// The reference could not be built or sampled (its configuration, or a duration at `Ts`
+    /// too long to hold).
+    #[error("reference: {0}")]
+    Reference(#[from] sim::SimError),
     /// The reference window passed to a step is empty.
     #[error("the reference window is empty: pass at least the point at the current step")]
     EmptyReference,

@@ -13,7 +13,7 @@ use std::time::Duration;
 
 /// The directory of the built `kmpc` and `kmpcd`: `KMPC_BIN_DIR`, else the profile directory
 /// of this test executable (`target/debug`). The binaries are built once per test run with
-/// `cargo build --profile test -p bridge --bins` unless `KMPC_BIN_DIR` is set.
+/// `cargo build --profile test -p kmpc -p kmpcd` unless `KMPC_BIN_DIR` is set.
 pub fn bin_dir() -> PathBuf {
     static DIR: OnceLock<PathBuf> = OnceLock::new();
     DIR.get_or_init(|| {
@@ -28,11 +28,11 @@ pub fn bin_dir() -> PathBuf {
             .to_path_buf();
         let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
         let status = Command::new(cargo)
-            .args(["build", "--profile", "test", "-p", "bridge", "--bins"])
+            .args(["build", "--profile", "test", "-p", "kmpc", "-p", "kmpcd"])
             .current_dir(env!("CARGO_MANIFEST_DIR"))
             .status()
             .expect("run cargo build for kmpc and kmpcd");
-        assert!(status.success(), "cargo build -p bridge --bins failed");
+        assert!(status.success(), "cargo build -p kmpc -p kmpcd failed");
         for name in ["kmpc", "kmpcd"] {
             assert!(
                 dir.join(name).exists(),
@@ -105,12 +105,12 @@ impl Sandbox {
     }
 
     /// The bus configuration, for a test's own node.
-    pub fn bus_config(&self) -> bridge::bus::BusConfig {
-        bridge::bus::BusConfig {
+    pub fn bus_config(&self) -> kmpc_bus::BusConfig {
+        kmpc_bus::BusConfig {
             robot: "e2e".into(),
             iceoryx_prefix: self.prefix.clone(),
             root_path: Some(self.path("iceoryx2")),
-            ..bridge::bus::BusConfig::default()
+            ..kmpc_bus::BusConfig::default()
         }
     }
 
@@ -198,7 +198,7 @@ impl Drop for Sandbox {
             let _ = c.kill();
             let _ = c.wait();
         }
-        bridge::bus::services::remove_shared_memory(&self.prefix);
+        kmpc_bus::services::remove_shared_memory(&self.prefix);
     }
 }
 

@@ -1,7 +1,7 @@
 //! kmpcd and kmpc plant as real processes on an iceoryx2 bus of their own.
-use bridge::bus::messages::{CommandMode, RobotState};
-use bridge::bus::{Bus, Command, Receiver};
 use e2e::{Proc, Sandbox, kmpc, replay_json, shm_files};
+use kmpc_bus::messages::{CommandMode, RobotState};
+use kmpc_bus::{Bus, Command, Receiver};
 use serde_json::Value;
 use std::time::{Duration, Instant};
 
@@ -101,7 +101,7 @@ fn tracking(metrics: &Value) -> Vec<(String, Value)> {
 /// Everything a run logged that does not depend on the wall clock: states, commands,
 /// reference points, controller steps (solve times zeroed) and incidents.
 fn contents(log: &std::path::Path) -> Value {
-    let c = bridge::log::read(log).expect("read log");
+    let c = kmpcd::log::read(log).expect("read log");
     assert!(c.truncated.is_none(), "{:?}", c.truncated);
     let steps: Vec<Value> = c
         .steps
@@ -114,12 +114,12 @@ fn contents(log: &std::path::Path) -> Value {
         })
         .collect();
     serde_json::json!({
-        "states": c.states.iter().map(|(_, s)| bridge::log::record::state_json(&s.msg, s.accepted)).collect::<Vec<_>>(),
+        "states": c.states.iter().map(|(_, s)| kmpcd::log::record::state_json(&s.msg, s.accepted)).collect::<Vec<_>>(),
         // the session is the daemon instance's id: another run, another session
-        "commands": c.commands.iter().map(|(_, m)| bridge::log::record::command_json(&bridge::bus::Command { session: 0, ..*m })).collect::<Vec<_>>(),
-        "references": c.references.iter().map(|(_, r)| bridge::log::record::reference_json(r)).collect::<Vec<_>>(),
+        "commands": c.commands.iter().map(|(_, m)| kmpcd::log::record::command_json(&kmpc_bus::Command { session: 0, ..*m })).collect::<Vec<_>>(),
+        "references": c.references.iter().map(|(_, r)| kmpcd::log::record::reference_json(r)).collect::<Vec<_>>(),
         "steps": steps,
-        "incidents": c.incidents.iter().map(|(_, i)| bridge::log::record::incident_json(i)).collect::<Vec<_>>(),
+        "incidents": c.incidents.iter().map(|(_, i)| kmpcd::log::record::incident_json(i)).collect::<Vec<_>>(),
     })
 }
 
@@ -277,7 +277,7 @@ fn non_finite_out_of_order_and_stale_states_are_rejected() {
     ] {
         assert_eq!(faults[kind], 1, "{kind}: {summary}");
     }
-    let log = bridge::log::read(&log).unwrap();
+    let log = kmpcd::log::read(&log).unwrap();
     let rejected: Vec<u64> = log
         .states
         .iter()
@@ -366,7 +366,7 @@ fn a_killed_plant_gets_a_stop_within_150_ms_and_may_come_back() {
     assert_eq!(code, 0, "{err}");
     assert_eq!(summary["faults"]["plant-died"], 1, "{summary}");
     assert_eq!(summary["events"]["session-start"], 2, "{summary}");
-    let log = bridge::log::read(&log).unwrap();
+    let log = kmpcd::log::read(&log).unwrap();
     let died = log
         .incidents
         .iter()
@@ -409,7 +409,7 @@ fn a_killed_daemon_leaves_a_log_readable_to_its_last_second() {
     assert_eq!(code, 0, "{err}");
     assert!(summary["truncated"].is_string(), "{summary}");
     assert!(err.contains("truncated"), "a warning: {err}");
-    let contents = bridge::log::read(&log).unwrap();
+    let contents = kmpcd::log::read(&log).unwrap();
     let last_logged = contents
         .states
         .last()
@@ -424,7 +424,7 @@ fn a_killed_daemon_leaves_a_log_readable_to_its_last_second() {
     assert!(
         contents
             .attachments
-            .contains_key(bridge::log::CONFIG_ATTACHMENT)
+            .contains_key(kmpcd::log::CONFIG_ATTACHMENT)
     );
 }
 

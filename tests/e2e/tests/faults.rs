@@ -8,9 +8,9 @@
 //! I/O error. It needs no privilege (a process may lower the limits of its own user's
 //! processes), no mount and no FUSE, so it runs on any Linux CI machine; a small tmpfs would
 //! need `CAP_SYS_ADMIN`, which containers and unprivileged runners do not have.
-use bridge::bus::messages::{CommandMode, ControllerStatus, log_state};
-use bridge::bus::{Bus, Command, Receiver};
 use e2e::{Sandbox, replay_json, shm_files};
+use kmpc_bus::messages::{CommandMode, ControllerStatus, log_state};
+use kmpc_bus::{Bus, Command, Receiver};
 use std::path::Path;
 use std::time::{Duration, Instant};
 
@@ -141,7 +141,7 @@ fn a_log_whose_writes_fail_mid_run_ends_at_its_last_chunk_and_the_control_goes_o
     // the file was not touched after the failure: it is the limit's size at most, and it
     // reads up to its last complete chunk
     assert!(std::fs::metadata(&log).unwrap().len() <= size);
-    let contents = bridge::log::read(&log).expect("the log reads");
+    let contents = kmpcd::log::read(&log).expect("the log reads");
     assert!(contents.truncated.is_some(), "no footer after the failure");
     assert!(
         contents.states.len() >= 10,
@@ -262,7 +262,7 @@ fn a_daemon_killed_and_restarted_is_followed_and_none_of_its_old_commands_is_app
 
     // both sessions are logged: the dead daemon's log was kept, cut, and reads
     let kept = sb.path("run.1.mcap");
-    let before = bridge::log::read(&kept).expect("the dead daemon's log reads");
+    let before = kmpcd::log::read(&kept).expect("the dead daemon's log reads");
     assert!(before.truncated.is_some());
     assert!(
         before
@@ -271,7 +271,7 @@ fn a_daemon_killed_and_restarted_is_followed_and_none_of_its_old_commands_is_app
             .all(|(_, c)| c.session == old_session)
     );
     assert!(!before.commands.is_empty());
-    let after = bridge::log::read(&log).expect("the new daemon's log reads");
+    let after = kmpcd::log::read(&log).expect("the new daemon's log reads");
     assert!(after.truncated.is_none(), "{:?}", after.truncated);
     assert_eq!(
         after.metadata["kmpcd"]["session"],

@@ -75,7 +75,7 @@ impl Drop for Intruder {
 /// A real-time run of 4 s with a log; the intruder, when given, starts as soon as the plant
 /// publishes and tries for 2 s (40 attempts, every 50 ms). Returns the replay summary, the
 /// log's contents and the intruder's report.
-fn real_time_run(name: &str, intruder: bool) -> (Value, bridge::log::LogContents, Option<Value>) {
+fn real_time_run(name: &str, intruder: bool) -> (Value, kmpcd::log::LogContents, Option<Value>) {
     let mut sb = Sandbox::new(name);
     let log = sb.path("run.mcap");
     let config = sb.write_config(
@@ -98,7 +98,7 @@ fn real_time_run(name: &str, intruder: bool) -> (Value, bridge::log::LogContents
     assert_eq!(sb.wait(&daemon, Duration::from_secs(30)), Some(0));
     let (summary, code, err) = replay_json(&log, &[]);
     assert_eq!(code, 0, "{err}");
-    let contents = bridge::log::read(&log).unwrap();
+    let contents = kmpcd::log::read(&log).unwrap();
     let prefix = sb.prefix.clone();
     drop(sb);
     assert_eq!(shm_files(&prefix), 0, "shared memory left behind");
@@ -144,7 +144,7 @@ fn an_intruder_beside_a_running_plant_is_refused_and_logged_and_the_run_is_unaff
         log.commands
             .iter()
             .filter(|(t, _)| t.seq < finished)
-            .all(|(_, c)| c.mode == bridge::bus::messages::CommandMode::Control as u64),
+            .all(|(_, c)| c.mode == kmpc_bus::messages::CommandMode::Control as u64),
         "a hold or stop while the plant ran"
     );
     assert_eq!(summary["events"]["session-start"], 1, "{summary}");
@@ -212,7 +212,7 @@ fn an_intruder_that_takes_the_slot_first_is_rejected_logged_and_the_plant_told_w
     let (summary, code, err) = replay_json(&log, &[]);
     assert_eq!(code, 0, "{err}");
     eprintln!("{summary}");
-    let contents = bridge::log::read(&log).unwrap();
+    let contents = kmpcd::log::read(&log).unwrap();
     // every intruding state is in the log, rejected, each with a fault naming its pid; none
     // started a session or was answered
     let foreign: Vec<_> = contents

@@ -1,0 +1,78 @@
+//! The bus's one error type: a bad `[bus]` value, a refused port, a failed iceoryx2 call.
+use std::fmt::Debug;
+
+/// What can go wrong on the bus. A refused port names the node that holds the slot.
+#[derive(Debug, thiserror::Error)]
+pub enum BusError {
+    /// A `[bus]` value outside its allowed range, in the wording of every configuration check
+    /// of the workspace (``invalid `field` = value: allowed range``, as `sim::invalid`'s).
+    #[error("invalid `{field}` = {value}: allowed {allowed}")]
+    InvalidConfig {
+        /// The field with its table, e.g. `bus.robot`.
+        field: String,
+        /// The rejected value, formatted.
+        value: String,
+        /// The allowed range in words.
+        allowed: String,
+    },
+    /// Somebody publishes on the topic already: each topic has one writer.
+    #[error(
+        "cannot publish on {service:?}: it already has a publisher, of {holders}; each topic \
+         has one writer (docs/bus.md, \"Trust model\")"
+    )]
+    PublisherTaken {
+        /// The service's name.
+        service: String,
+        /// The holders of the slot (node name and pid each).
+        holders: String,
+    },
+    /// The service exists with more publisher slots than ours: another process created it.
+    #[error(
+        "the service {service:?} was created with {slots} publisher slots, not {expected}: a \
+         process with an old or foreign configuration created it (docs/bus.md, \"Trust \
+         model\"); stop it, then remove the service"
+    )]
+    ForeignService {
+        /// The service's name.
+        service: String,
+        /// Its publisher slots.
+        slots: usize,
+        /// Ours ([`crate::config::PUBLISHERS_PER_SERVICE`]).
+        expected: usize,
+    },
+    /// An iceoryx2 call failed: what was tried, and iceoryx2's error.
+    #[error("{what}: {detail}")]
+    Iceoryx {
+        /// What was tried, e.g. `cannot publish`.
+        what: String,
+        /// iceoryx2's error, debug-formatted (its errors have no `Display` worth showing).
+        detail: String,
+    },
+}
+
+impl BusError {
+    /// [`BusError::InvalidConfig`] of `field` = `value` outside `allowed`.
+    pub fn invalid(
+        field: impl Into<String>,
+        value: impl std::fmt::Display,
+        allowed: impl Into<String>,
+    ) -> Self {
+        BusError::InvalidConfig {
+            field: field.into(),
+            value: value.to_string(),
+            allowed: allowed.into(),
+        }
+    }
+
+    /// A mapper of an iceoryx2 error to [`BusError::Iceoryx`] with `what` in front.
+    pub(crate) fn iceoryx<E: Debug>(what: impl Into<String>) -> impl FnOnce(E) -> BusError {
+        let what = what.into();
+        move |e| BusError::Iceoryx {
+            what,
+            detail: format!("{e:?}"),
+        }
+    }
+}
+
+/// The bus's results.
+pub type Result<T, E = BusError> = std::result::Result<T, E>;

@@ -1,0 +1,206 @@
+//! `kmpc bench`: the controller's speed targets (issue 6): one solve at N = 25 with the
+//! paper's dimensions (L = 13 lifted states, m = 2 inputs: median < 400 µs, p99 < 1 ms), and the
+//! 20-second circle with periodic MPC under 1 s of total optimization time.
+use crate::scenario::{Scenario, resolve_model, simulate};
+use anyhow::Result;
+use apst_mpc::{ControllerConfig, TriggerReason};
+use clap::Args;
+use serde::Serialize;
+use sim::{DisturbanceConfig, ReferenceConfig};
+
+/// Options of `kmpc bench`.
+#[derive(Debug, Args)]
+#[command(
+    after_long_help = "Times the controller on this machine. (1) Periodic MPC at N = 25 on the \
+                        analytic model with the paper's dimensions (L = 13, m = 2: 50 decision \
+                        variables) tracking the 20 s circle from the origin, --repeats times: \
+                        the distribution of the per-solve optimization time (building the \
+                        condensed problem + Clarabel). (2) The same 20 s circle with periodic \
+                        MPC on --model: its total optimization time. Wall-clock times, and the \
+                        thread's CPU time per solve (less sensitive to other load); the load \
+                        average is printed because the machine is shared."
+)]
+pub struct BenchArgs {
+    /// Model for the 20 s circle run (default, paper-linear, analytic or a file).
+    #[arg(long, default_value = "default")]
+    pub model: String,
+    /// Repetitions of the 20 s run for the per-solve distribution.
+    #[arg(long, default_value_t = 5)]
+    pub repeats: usize,
+    /// Print JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// The thread's accumulated CPU time (ns) from /proc (Linux), if available.
+fn thread_cpu_ns() -> Option<u64> {
+    let s = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
+    s.split_whitespace().next()?.parse().ok()
+}
+
+fn load_average() -> Option<String> {
+    std::fs::read_to_string("/proc/loadavg")
+        .ok()
+        .map(|s| s.split_whitespace().take(3).collect::<Vec<_>>().join(" "))
+}
+
+fn quantile(sorted: &[f64], q: f64) -> f64 {
+    if sorted.is_empty() {
+        return 0.0;
+    }
+    let rank = (q * sorted.len() as f64).ceil() as usize;
+    sorted[rank.clamp(1, sorted.len()) - 1]
+}
+
+/// The report.
+#[derive(Debug, Serialize)]
+struct Report {
+    solve_n25_l13: SolveStats,
+    circle_periodic_total_s: Vec<CircleRun>,
+    load_average: Option<String>,
+    targets: Targets,
+}
+
+#[derive(Debug, Serialize)]
+struct SolveStats {
+    solves: usize,
+    median_s: f64,
+    p99_s: f64,
+    max_s: f64,
+    mean_iterations: f64,
+    cpu_per_solve_s: Option<f64>,
+}
+
+#[derive(Debug, Serialize)]
+struct CircleRun {
+    model: String,
+    lifted_dim: usize,
+    solves: usize,
+    total_solve_time_s: f64,
+}
+
+#[derive(Debug, Serialize)]
+struct Targets {
+    median_below_400us: bool,
+    p99_below_1ms: bool,
+    circle_below_1s: bool,
+}
+
+/// Runs `kmpc bench`.
+pub fn run(args: &BenchArgs) -> Result<()> {
+    let config = ControllerConfig::mpc();
+    let scenario = Scenario {
+        reference: ReferenceConfig::by_name("circle")?,
+        disturbance: DisturbanceConfig::default(),
+        start: [0.0; 3],
+        duration: 20.0,
+        settle_time: 5.0,
+    };
+    let analytic = resolve_model(Some("analytic"), config.ts)?;
+    // warm-up run (page faults, solver setup caches)
+    simulate(&scenario, &config, &analytic.model)?;
+    let mut times = Vec::new();
+    let mut iterations = 0u64;
+    let cpu0 = thread_cpu_ns();
+    let mut analytic_totals = Vec::new();
+    for _ in 0..args.repeats.max(1) {
+        let (_, run) = simulate(&scenario, &config, &analytic.model)?;
+        for r in run
+            .records
+            .iter()
+            .filter(|r| r.report.trigger != TriggerReason::None)
+        {
+            times.push(r.report.solve_time);
+            iterations += u64::from(r.report.iterations);
+        }
+        analytic_totals.push(run.metrics.total_solve_time);
+    }
+    let cpu = match (cpu0, thread_cpu_ns()) {
+        (Some(a), Some(b)) => Some((b - a) as f64 * 1e-9),
+        _ => None,
+    };
+    times.sort_by(f64::total_cmp);
+    let n = times.len();
+    let stats = SolveStats {
+        solves: n,
+        median_s: quantile(&times, 0.5),
+        p99_s: quantile(&times, 0.99),
+        max_s: times.last().copied().unwrap_or(0.0),
+        mean_iterations: iterations as f64 / n.max(1) as f64,
+        // the whole loop's CPU time (plant and bookkeeping included) per solve: an upper bound
+        cpu_per_solve_s: cpu.map(|c| c / n.max(1) as f64),
+    };
+    analytic_totals.sort_by(f64::total_cmp);
+    let mut circle = vec![CircleRun {
+        model: "analytic".into(),
+        lifted_dim: analytic.model.lifted_dim(),
+        solves: 400,
+        total_solve_time_s: quantile(&analytic_totals, 0.5),
+    }];
+    let model = resolve_model(Some(&args.model), config.ts)?;
+    let mut totals = Vec::new();
+    let mut solves = 0;
+    for _ in 0..args.repeats.max(1) {
+        let (_, run) = simulate(&scenario, &config, &model.model)?;
+        totals.push(run.metrics.total_solve_time);
+        solves = run.metrics.solves;
+    }
+    totals.sort_by(f64::total_cmp);
+    circle.push(CircleRun {
+        model: model.name.clone(),
+        lifted_dim: model.model.lifted_dim(),
+        solves,
+        total_solve_time_s: quantile(&totals, 0.5),
+    });
+    let report = Report {
+        targets: Targets {
+            median_below_400us: stats.median_s < 400e-6,
+            p99_below_1ms: stats.p99_s < 1e-3,
+            circle_below_1s: circle.iter().all(|c| c.total_solve_time_s < 1.0),
+        },
+        solve_n25_l13: stats,
+        circle_periodic_total_s: circle,
+        load_average: load_average(),
+    };
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        let s = &report.solve_n25_l13;
+        let mark = |ok: bool| if ok { "met" } else { "NOT met" };
+        println!(
+            "one solve, periodic MPC, N = 25, L = 13, m = 2 ({} solves of the 20 s circle × {}):",
+            s.solves,
+            args.repeats.max(1)
+        );
+        println!(
+            "  median {:.0} µs (target < 400 µs: {}), p99 {:.0} µs (target < 1 ms: {}), max {:.0} µs, {:.1} iterations",
+            s.median_s * 1e6,
+            mark(report.targets.median_below_400us),
+            s.p99_s * 1e6,
+            mark(report.targets.p99_below_1ms),
+            s.max_s * 1e6,
+            s.mean_iterations
+        );
+        if let Some(c) = s.cpu_per_solve_s {
+            println!(
+                "  thread CPU time per solve (whole loop): {:.0} µs",
+                c * 1e6
+            );
+        }
+        for c in &report.circle_periodic_total_s {
+            println!(
+                "20 s circle, periodic MPC, model {} (L = {}): {} solves, total optimization time {:.3} s (median of {}; target < 1 s: {})",
+                c.model,
+                c.lifted_dim,
+                c.solves,
+                c.total_solve_time_s,
+                args.repeats.max(1),
+                mark(c.total_solve_time_s < 1.0)
+            );
+        }
+        if let Some(l) = &report.load_average {
+            println!("load average {l} (shared machine)");
+        }
+    }
+    Ok(())
+}

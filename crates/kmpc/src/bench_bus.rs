@@ -1,0 +1,473 @@
+//! `kmpc bench-bus`: the daemon's state-to-command latency over the bus, and the MCAP writer
+//! at 1 kHz.
+use anyhow::{Context, Result, anyhow, bail};
+use clap::Args;
+use iceoryx2::prelude::*;
+use iceoryx2::waitset::WaitSetRunResult;
+use kmpc_bus::Bus;
+use kmpc_bus::messages::{COMMAND_FLAG_SOLVED, Command, RobotState, STATE_FLAG_LAST};
+use kmpcd::config::LoggingConfig;
+use kmpcd::log::writer::wall_ns;
+use kmpcd::log::{LogHeader, LogRecord, LogWriter};
+use serde::Serialize;
+use sim::{Input, Plant, PlantConfig, State};
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::process::Child;
+use std::time::{Duration, Instant};
+
+/// Options of `kmpc bench-bus`.
+#[derive(Debug, Args)]
+#[command(
+    about = "Benchmark the bus: state-to-command latency of kmpcd, and MCAP logging at 1 kHz",
+    after_long_help = "Starts kmpcd (from the directory of this executable) on a bus of its own with \
+                  APST-MPC on the built-in default model and the circle, and acts as the plant \
+                  in lock-step: each state is published and the time until the command \
+                  answering it arrives (woken by the command's event, no polling) is measured, \
+                  split into steps without a solve and steps with one. Then the MCAP writer is \
+                  fed a state, a command and a controller step every millisecond and its drops \
+                  are counted."
+)]
+pub struct BenchBusArgs {
+    /// Lock-step runs of the 20-s circle (400 steps each).
+    #[arg(long, default_value_t = 5)]
+    pub runs: usize,
+    /// Seconds of logging at --log-rate (0 skips it).
+    #[arg(long, default_value_t = 60.0)]
+    pub log_seconds: f64,
+    /// Control rate of the logging benchmark (Hz).
+    #[arg(long, default_value_t = 1000.0)]
+    pub log_rate: f64,
+    /// Print the result as JSON.
+    #[arg(long)]
+    pub json: bool,
+    /// Turn on kmpcd's live view and attach a viewer that subscribes to every channel.
+    #[arg(long)]
+    pub viewer: bool,
+    /// With --viewer: the viewer pauses this long (µs) after each message, a slow viewer.
+    #[arg(long, default_value_t = 0.0)]
+    pub viewer_pause_us: f64,
+}
+
+/// What the live view and its viewer did (`--viewer`).
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct ViewerBench {
+    /// The viewer's pause after each message (µs).
+    pub pause_us: f64,
+    /// Poses in the daemon's log.
+    pub poses_logged: u64,
+    /// Poses the viewer received.
+    pub poses_received: u64,
+    /// Messages the viewer received per topic.
+    pub received: BTreeMap<String, u64>,
+    /// Records the live view handed to its server (kmpcd's count).
+    pub live_records: u64,
+    /// Records its queue dropped (kmpcd's count).
+    pub live_dropped: u64,
+    /// Plans it dropped (kmpcd's count).
+    pub live_plans_dropped: u64,
+}
+
+/// Latency percentiles (µs).
+#[derive(Debug, Clone, Copy, Default, Serialize, serde::Deserialize)]
+pub struct Latency {
+    /// Samples.
+    pub n: usize,
+    /// Median (µs).
+    pub p50_us: f64,
+    /// 99th percentile (µs).
+    pub p99_us: f64,
+    /// Largest (µs).
+    pub max_us: f64,
+}
+
+/// Percentiles of `v` (µs); all zero when it is empty.
+pub fn latency(mut v: Vec<f64>) -> Latency {
+    if v.is_empty() {
+        return Latency::default();
+    }
+    v.sort_by(f64::total_cmp);
+    let q = |q: f64| v[((q * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1];
+    Latency {
+        n: v.len(),
+        p50_us: q(0.5),
+        p99_us: q(0.99),
+        max_us: *v.last().unwrap(),
+    }
+}
+
+/// The logging benchmark's result.
+#[derive(Debug, Clone, Copy, Default, Serialize)]
+pub struct LoggingBench {
+    /// Control rate (Hz).
+    pub rate_hz: f64,
+    /// Duration (s).
+    pub seconds: f64,
+    /// Records queued (3 per control step).
+    pub records: u64,
+    /// Records dropped.
+    pub dropped: u64,
+    /// Log size (bytes).
+    pub bytes: u64,
+    /// Longest time one `log` call took (µs): the loop never waits on the disk.
+    pub max_log_call_us: f64,
+}
+
+/// The benchmark's result.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct BenchBus {
+    /// Steps without a solve.
+    pub no_solve: Latency,
+    /// Steps with a solve.
+    pub solve: Latency,
+    /// The logging benchmark.
+    pub logging: LoggingBench,
+    /// The live view and its viewer (`--viewer`).
+    pub viewer: Option<ViewerBench>,
+}
+
+struct Daemon(Child);
+
+impl Drop for Daemon {
+    fn drop(&mut self) {
+        let _ = std::process::Command::new("kill")
+            .arg("-INT")
+            .arg(self.0.id().to_string())
+            .status();
+        let _ = self.0.wait();
+    }
+}
+
+/// The address the live view of kmpcd (its stderr in `err`) listens on, once it says.
+fn live_address(err: &std::path::Path) -> Result<std::net::SocketAddr> {
+    let until = Instant::now() + Duration::from_secs(30);
+    loop {
+        let text = std::fs::read_to_string(err).unwrap_or_default();
+        if let Some(a) = text
+            .lines()
+            .find_map(|l| l.split("live view on ws://").nth(1))
+        {
+            return a.trim().parse().context("kmpcd's live view address");
+        }
+        if Instant::now() > until {
+            bail!("kmpcd's live view did not start: {text}");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// kmpcd's final live view counters from its stderr: records, dropped, plans dropped.
+fn live_counts(err: &std::path::Path) -> Option<(u64, u64, u64)> {
+    let text = std::fs::read_to_string(err).ok()?;
+    let line = text
+        .lines()
+        .find_map(|l| l.strip_prefix("kmpcd: live view: "))?;
+    let n: Vec<u64> = line
+        .split(|c: char| !c.is_ascii_digit())
+        .filter_map(|w| w.parse().ok())
+        .collect();
+    (n.len() == 3).then(|| (n[0], n[1], n[2]))
+}
+
+fn bus_latency(
+    args: &BenchBusArgs,
+    dir: &std::path::Path,
+) -> Result<(Latency, Latency, Option<ViewerBench>)> {
+    let exe = std::env::current_exe()?;
+    let kmpcd = exe.with_file_name("kmpcd");
+    if !kmpcd.is_file() {
+        bail!(
+            "kmpcd is not built next to {} (cargo build -p kmpc -p kmpcd)",
+            exe.display()
+        );
+    }
+    let prefix = format!("kmpcbench{}_", std::process::id());
+    let bus = kmpc_bus::BusConfig {
+        robot: "bench".into(),
+        iceoryx_prefix: prefix.clone(),
+        root_path: Some(dir.join("iceoryx2")),
+        ..kmpc_bus::BusConfig::default()
+    };
+    let config = format!(
+        "[bus]\nrobot = \"bench\"\niceoryx_prefix = \"{prefix}\"\nroot_path = \"{}\"\n\
+         [controller]\nschedule = \"self-triggered\"\n\
+         [safety]\nhold_after_periods = 200.0\nstop_after = 20.0\n\
+         [logging]\npath = \"{}\"\n{}",
+        dir.join("iceoryx2").display(),
+        dir.join("bench.mcap").display(),
+        if args.viewer {
+            "[live]\nlisten = \"127.0.0.1:0\"\n"
+        } else {
+            ""
+        }
+    );
+    let config_path = dir.join("kmpcd.toml");
+    std::fs::write(&config_path, config)?;
+    let _daemon = Daemon(
+        std::process::Command::new(&kmpcd)
+            .arg("--config")
+            .arg(&config_path)
+            .stderr(std::fs::File::create(dir.join("kmpcd.err"))?)
+            .spawn()
+            .with_context(|| format!("cannot start {}", kmpcd.display()))?,
+    );
+    let node = Bus::new(&bus, &bus.plant_node_name())?;
+    let states = node.state_sender()?;
+    let commands = node.command_receiver()?;
+    let waitset = WaitSetBuilder::new()
+        .create::<ipc::Service>()
+        .map_err(|e| anyhow!("{e:?}"))?;
+    let guard = waitset
+        .attach_notification(commands.listener())
+        .map_err(|e| anyhow!("{e:?}"))?;
+    let wait_until = Instant::now() + Duration::from_secs(30);
+    while node.state_subscriber_count()? == 0 {
+        if Instant::now() > wait_until {
+            bail!("kmpcd did not come up");
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let viewer = if args.viewer {
+        let addr = live_address(&dir.join("kmpcd.err"))?;
+        let pause = Duration::from_secs_f64(args.viewer_pause_us.max(0.0) * 1e-6);
+        let v = super::bench_viewer::attach(addr, pause)?;
+        // its subscriptions are in before the first state
+        v.wait_for_first(Duration::from_secs(30))?;
+        Some(v)
+    } else {
+        None
+    };
+    let plant = Plant::new(PlantConfig::default(), 0.05)?;
+    let (mut quiet, mut solving) = (Vec::new(), Vec::new());
+    let bar = indicatif::ProgressBar::new((args.runs * 400) as u64);
+    for _ in 0..args.runs {
+        let mut x = State::zeros();
+        for k in 0..400u64 {
+            let msg = RobotState {
+                stamp_ns: k * 50_000_000,
+                sequence: k,
+                time: k as f64 * 0.05,
+                x: x[0],
+                y: x[1],
+                theta: x[2],
+                flags: if k == 399 { STATE_FLAG_LAST } else { 0 },
+                ..RobotState::default()
+            };
+            let sent = Instant::now();
+            states.send(msg)?;
+            let mut answer: Option<(Command, Instant)> = None;
+            while answer.is_none() {
+                let r = waitset
+                    .wait_and_process_once_with_timeout(
+                        |id| {
+                            if id.has_event_from(&guard) {
+                                commands.drain_notifications();
+                                while let Ok(Some(c)) = commands.receive() {
+                                    if c.state_sequence == k {
+                                        answer = Some((c, Instant::now()));
+                                    }
+                                }
+                            }
+                            CallbackProgression::Continue
+                        },
+                        Duration::from_secs(10),
+                    )
+                    .map_err(|e| anyhow!("{e:?}"))?;
+                if matches!(
+                    r,
+                    WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt
+                ) {
+                    bail!("interrupted");
+                }
+                if answer.is_none() && sent.elapsed() > Duration::from_secs(10) {
+                    bail!("no answer to state {k}");
+                }
+            }
+            let (c, at) = answer.unwrap();
+            let us = (at - sent).as_secs_f64() * 1e6;
+            if c.flags & COMMAND_FLAG_SOLVED != 0 {
+                solving.push(us)
+            } else {
+                quiet.push(us)
+            }
+            x = plant.step(&x, &Input::new(c.v, c.delta), k as f64 * 0.05);
+            bar.inc(1);
+        }
+    }
+    bar.finish_and_clear();
+    drop(guard);
+    drop(waitset);
+    drop((states, commands, node));
+    drop(_daemon);
+    kmpc_bus::services::remove_shared_memory(&prefix);
+    let viewer = match viewer {
+        Some(v) => {
+            let received = v.finish()?.messages;
+            let (live_records, live_dropped, live_plans_dropped) =
+                live_counts(&dir.join("kmpcd.err")).unwrap_or_default();
+            let log = kmpcd::log::read(&dir.join("bench.mcap"))?;
+            Some(ViewerBench {
+                pause_us: args.viewer_pause_us,
+                poses_logged: log.messages.get("/pose").copied().unwrap_or(0),
+                poses_received: received.get("/pose").copied().unwrap_or(0),
+                received,
+                live_records,
+                live_dropped,
+                live_plans_dropped,
+            })
+        }
+        None => None,
+    };
+    Ok((latency(quiet), latency(solving), viewer))
+}
+
+fn logging(args: &BenchBusArgs, dir: &std::path::Path) -> Result<LoggingBench> {
+    let path = dir.join("log-bench.mcap");
+    let w = LogWriter::start(&path, &LoggingConfig::default(), LogHeader::default())?;
+    let period = Duration::from_secs_f64(1.0 / args.log_rate);
+    let steps = (args.log_seconds * args.log_rate).round() as u64;
+    let report: apst_mpc::StepReport = serde_json::from_value(serde_json::json!({
+        "k": 0, "u": [0.5, 0.1], "w": [0.5, 0.2], "solved": true, "trigger": "scheduled",
+        "horizon": 25, "interval": 3, "solver_status": "solved", "iterations": 9,
+        "solve_time": 0.0008, "solver_time": 0.0006, "cost": 1.25, "terminal_slack": 0.0,
+        "fallback": null, "disturbance": [0.01, -0.02, 0.003], "compensation": [0.0, 0.0]
+    }))?;
+    let start = Instant::now();
+    let mut max_call = 0.0f64;
+    let bar = indicatif::ProgressBar::new(steps);
+    for k in 0..steps {
+        let due = start + period * k as u32;
+        if let Some(wait) = due.checked_duration_since(Instant::now()) {
+            std::thread::sleep(wait);
+        }
+        let t = k as f64 / args.log_rate;
+        let state = RobotState {
+            stamp_ns: (t * 1e9) as u64,
+            sequence: k,
+            time: t,
+            x: t.cos(),
+            y: t.sin(),
+            theta: t,
+            ..RobotState::default()
+        };
+        let command = Command {
+            stamp_ns: state.stamp_ns,
+            sequence: k,
+            state_sequence: k,
+            v: 0.5,
+            delta: 0.1,
+            ..Command::default()
+        };
+        let reference = kmpc_bus::ReferencePoint {
+            stamp_ns: state.stamp_ns,
+            sequence: k,
+            time: t,
+            x: t.cos(),
+            y: t.sin(),
+            theta: t,
+            ..Default::default()
+        };
+        let now = wall_ns();
+        let call = Instant::now();
+        w.log(LogRecord::State {
+            log_ns: now,
+            msg: state,
+            accepted: true,
+        });
+        w.log(LogRecord::Command {
+            log_ns: now,
+            msg: command,
+        });
+        w.log(LogRecord::Step {
+            log_ns: now,
+            sequence: k,
+            state_sequence: k,
+            stamp_ns: state.stamp_ns,
+            report: apst_mpc::StepReport {
+                k: k as usize,
+                ..report
+            },
+            reference,
+        });
+        max_call = max_call.max(call.elapsed().as_secs_f64() * 1e6);
+        if k % 1000 == 0 {
+            bar.set_position(k);
+        }
+    }
+    bar.finish_and_clear();
+    let stats = w.finish()?;
+    Ok(LoggingBench {
+        rate_hz: args.log_rate,
+        seconds: args.log_seconds,
+        records: stats.records + stats.dropped,
+        dropped: stats.dropped,
+        bytes: std::fs::metadata(&path)?.len(),
+        max_log_call_us: max_call,
+    })
+}
+
+/// Runs `kmpc bench-bus`.
+pub fn run(args: &BenchBusArgs) -> Result<()> {
+    if args.runs == 0
+        || !(args.log_rate > 0.0 && args.log_rate <= 100_000.0)
+        || !(0.0..=3600.0).contains(&args.log_seconds)
+    {
+        bail!("--runs must be ≥ 1, --log-rate in (0, 1e5] Hz, --log-seconds in [0, 3600]");
+    }
+    let dir = tempfile_dir()?;
+    let (no_solve, solve, viewer) = bus_latency(args, &dir)?;
+    let logging = if args.log_seconds > 0.0 {
+        logging(args, &dir)?
+    } else {
+        LoggingBench::default()
+    };
+    let _ = std::fs::remove_dir_all(&dir);
+    let r = BenchBus {
+        no_solve,
+        solve,
+        logging,
+        viewer,
+    };
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&r)?);
+    } else {
+        for (name, l) in [("without a solve", &r.no_solve), ("with a solve", &r.solve)] {
+            println!(
+                "state → command {name}: {} steps, p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs",
+                l.n, l.p50_us, l.p99_us, l.max_us
+            );
+        }
+        if let Some(v) = &r.viewer {
+            println!(
+                "live view with a viewer (pause {} µs per message): {} of {} poses received; \
+                 kmpcd published {} records, dropped {} records and {} plans",
+                v.pause_us,
+                v.poses_received,
+                v.poses_logged,
+                v.live_records,
+                v.live_dropped,
+                v.live_plans_dropped
+            );
+        }
+        let g = &r.logging;
+        if g.seconds == 0.0 {
+            return Ok(());
+        }
+        println!(
+            "logging at {} Hz for {} s: {} records, {} dropped, {:.1} MB, longest log call {:.1} µs",
+            g.rate_hz,
+            g.seconds,
+            g.records,
+            g.dropped,
+            g.bytes as f64 / 1e6,
+            g.max_log_call_us
+        );
+    }
+    Ok(())
+}
+
+fn tempfile_dir() -> Result<PathBuf> {
+    let dir = std::env::temp_dir().join(format!("kmpc-bench-bus-{}", std::process::id()));
+    std::fs::create_dir_all(&dir)?;
+    Ok(dir)
+}

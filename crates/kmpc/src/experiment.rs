@@ -1,0 +1,610 @@
+//! `kmpc experiment paper`: every closed-loop run of the paper's §5.2 on our plant, with the
+//! paper's input-linear model and with ours, and a Markdown report that opens with every
+//! controller on every reference (our model; the product default first), then our Tables 4 and
+//! 5 beside the paper's, plus figures like Figs. 7, 11, 13, 14 and 16. Beside the learned-model
+//! controllers, every case also runs the physics NMPC baseline (`apst_mpc::nmpc`) on the
+//! nominal bicycle and on the robot's true parameters (docs/design.md#yardsticks).
+//!
+//! Two steps: `run_study` runs every case and keeps the data (`Study`: the runs in a fixed
+//! order, no formatting), and `report::write_report` (`experiment/report.rs`) turns it into
+//! report.md, results.json and the figures. Controllers (`Ctrl`), references (`Track`) and cases
+//! (`CaseId`) are enums; their string ids exist only in the report and the JSON.
+mod report;
+
+use crate::scenario::{
+    NamedModel, NmpcParams, Scenario, reference_trajectory, resolve_model, simulate, simulate_nmpc,
+};
+use anyhow::{Context, Result};
+use apst_mpc::config::{STAGE_COST_2CM, STAGE_COST_HALF_MM};
+use apst_mpc::{ClosedLoopRun, ControllerConfig, Metrics, TriggerReason};
+use clap::{Args, Subcommand};
+use indicatif::{ProgressBar, ProgressStyle};
+use serde::{Serialize, Serializer};
+use sim::reference::Circle;
+use sim::{DisturbanceConfig, ReferenceConfig};
+use std::path::PathBuf;
+
+/// `kmpc experiment …`.
+#[derive(Debug, Subcommand)]
+pub enum ExperimentArgs {
+    /// Every run of the paper's §5.2 (Tables 4 and 5, Figs. 7, 11, 13, 14, 16) with both models.
+    Paper(PaperArgs),
+}
+
+/// Options of `kmpc experiment paper`.
+#[derive(Debug, Args)]
+#[command(
+    after_long_help = "Runs the paper's §5.2 on the simulated robot: circle, double lane change, \
+                        square and figure eight, each from the origin without and with the \
+                        paper's disturbance (seed --seed), with periodic MPC without an observer \
+                        (the paper's baseline), MPC with our offset-free observer, APST-MPC at \
+                        ε = 0.3, 0.6 (the product default), 0.9, APST-MPC with the paper's raw \
+                        rule, ESO-APST-MPC in the paper's input-compensation form (ε = \
+                        --eso-epsilon), and the physics NMPC (`kmpc run --controller nmpc`) on \
+                        the nominal bicycle and on the robot's true parameters (model `physics` \
+                        in the tables); plus a start on the reference, a 0.3 m start offset and a \
+                        slow 0.4 m/s circle, which separate the models. The learned controllers \
+                        run with our model (--model) and with the paper's input-linear model \
+                        (--paper-model). Writes DIR/report.md (opening with every controller on \
+                        every reference, our model), DIR/results.json and DIR/*.png. Models \
+                        resolve as in `kmpc run --help`."
+)]
+pub struct PaperArgs {
+    /// Our model: default, paper-linear, analytic or a file.
+    #[arg(long, default_value = "default")]
+    pub model: String,
+    /// The paper's input-linear model.
+    #[arg(long, default_value = "paper-linear")]
+    pub paper_model: String,
+    /// Output directory.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Seed of the disturbance.
+    #[arg(long, default_value_t = 7)]
+    pub seed: u64,
+    /// Duration of each run (s).
+    #[arg(long, default_value_t = 20.0)]
+    pub duration: f64,
+    /// Start of the "settled" metrics (s).
+    #[arg(long, default_value_t = 5.0)]
+    pub settle_time: f64,
+    /// ε of the ESO-APST-MPC runs (the paper's compensation form).
+    #[arg(long, default_value_t = 0.6)]
+    pub eso_epsilon: f64,
+}
+
+/// One controller of the study: the learned-model presets and the two physics NMPCs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Ctrl {
+    /// `ControllerConfig::apst(0.6)`: the product's default controller.
+    Apst06,
+    /// `ControllerConfig::mpc()`: periodic, with the offset-free observer.
+    Mpc,
+    /// `ControllerConfig::apst(0.3)`.
+    Apst03,
+    /// `ControllerConfig::apst(0.9)`.
+    Apst09,
+    /// `ControllerConfig::eso_apst(--eso-epsilon)`: the paper's input compensation (eq. 41).
+    EsoApst,
+    /// [`raw_rule`]`(0.6)`: the paper's reading of eqs. 37–39 with the soft terminal set.
+    ApstRaw,
+    /// `ControllerConfig::mpc_without_observer()`: the paper's baseline "MPC".
+    MpcNoObserver,
+    /// The physics NMPC on the nominal bicycle.
+    NmpcNominal,
+    /// The physics NMPC on the robot's true parameters (an oracle).
+    NmpcPlant,
+    /// The same, also told the plant's true disturbance at each step (held over the horizon):
+    /// the yardstick of disturbance rejection (the same as [`Ctrl::NmpcPlant`] without one).
+    NmpcOracle,
+}
+
+impl Ctrl {
+    /// Every controller, in the order of the report's first table (the product default first).
+    const ALL: [Ctrl; 10] = [
+        Ctrl::Apst06,
+        Ctrl::Mpc,
+        Ctrl::Apst03,
+        Ctrl::Apst09,
+        Ctrl::EsoApst,
+        Ctrl::ApstRaw,
+        Ctrl::MpcNoObserver,
+        Ctrl::NmpcNominal,
+        Ctrl::NmpcPlant,
+        Ctrl::NmpcOracle,
+    ];
+    /// The learned-model controllers (run with each model).
+    const LEARNED: [Ctrl; 7] = [
+        Ctrl::Apst06,
+        Ctrl::Mpc,
+        Ctrl::Apst03,
+        Ctrl::Apst09,
+        Ctrl::EsoApst,
+        Ctrl::ApstRaw,
+        Ctrl::MpcNoObserver,
+    ];
+    /// The physics baselines (model-free: run once per case).
+    const NMPC: [Ctrl; 3] = [Ctrl::NmpcNominal, Ctrl::NmpcPlant, Ctrl::NmpcOracle];
+    /// The controllers of the cases that separate the models.
+    const SEPARATING: [Ctrl; 4] = [Ctrl::MpcNoObserver, Ctrl::Mpc, Ctrl::Apst06, Ctrl::EsoApst];
+    /// The self-triggered APST-MPC variants (compared with [`Ctrl::Mpc`]).
+    const APST: [Ctrl; 4] = [Ctrl::Apst03, Ctrl::Apst06, Ctrl::Apst09, Ctrl::ApstRaw];
+
+    /// The id in the tables and in results.json.
+    fn id(self) -> &'static str {
+        match self {
+            Ctrl::Apst06 => "apst-0.6",
+            Ctrl::Mpc => "mpc",
+            Ctrl::Apst03 => "apst-0.3",
+            Ctrl::Apst09 => "apst-0.9",
+            Ctrl::EsoApst => "eso-apst",
+            Ctrl::ApstRaw => "apst-raw-0.6",
+            Ctrl::MpcNoObserver => "mpc-no-observer",
+            Ctrl::NmpcNominal => "nmpc-nominal",
+            Ctrl::NmpcPlant => "nmpc-plant",
+            Ctrl::NmpcOracle => "nmpc-oracle",
+        }
+    }
+
+    /// What it is, in words.
+    fn label(self) -> &'static str {
+        match self {
+            Ctrl::Apst06 => "APST-MPC ε = 0.6 (ours, the product default)",
+            Ctrl::Mpc => "MPC (ours: offset-free observer)",
+            Ctrl::Apst03 => "APST-MPC ε = 0.3 (ours)",
+            Ctrl::Apst09 => "APST-MPC ε = 0.9 (ours)",
+            Ctrl::EsoApst => "ESO-APST-MPC, the paper's input compensation (eq. 41)",
+            Ctrl::ApstRaw => "APST-MPC, the paper's raw rule (soft Ω), ε = 0.6",
+            Ctrl::MpcNoObserver => "MPC without observer (the paper's baseline)",
+            Ctrl::NmpcNominal => "physics NMPC, nominal bicycle",
+            Ctrl::NmpcPlant => "physics NMPC, the robot's true parameters (oracle)",
+            Ctrl::NmpcOracle => {
+                "physics NMPC, true parameters and told the true disturbance (oracle)"
+            }
+        }
+    }
+
+    /// A figure legend's entry.
+    fn legend(self) -> &'static str {
+        match self {
+            Ctrl::Apst06 => "APST-MPC ε = 0.6 (ours)",
+            Ctrl::Mpc => "MPC (ours)",
+            Ctrl::Apst03 => "APST-MPC ε = 0.3",
+            Ctrl::Apst09 => "APST-MPC ε = 0.9",
+            Ctrl::EsoApst => "ESO-APST-MPC (paper's form)",
+            Ctrl::ApstRaw => "APST-MPC raw rule",
+            Ctrl::MpcNoObserver => "MPC, no observer",
+            Ctrl::NmpcNominal => "NMPC nominal",
+            Ctrl::NmpcPlant => "NMPC true parameters",
+            Ctrl::NmpcOracle => "NMPC told the disturbance",
+        }
+    }
+
+    /// The learned-model controller's configuration; `None` for the NMPCs.
+    fn config(self, eso_epsilon: f64) -> Option<ControllerConfig> {
+        Some(match self {
+            Ctrl::Apst06 => ControllerConfig::apst(0.6),
+            Ctrl::Mpc => ControllerConfig::mpc(),
+            Ctrl::Apst03 => ControllerConfig::apst(0.3),
+            Ctrl::Apst09 => ControllerConfig::apst(0.9),
+            Ctrl::EsoApst => ControllerConfig::eso_apst(eso_epsilon),
+            Ctrl::ApstRaw => raw_rule(0.6),
+            Ctrl::MpcNoObserver => ControllerConfig::mpc_without_observer(),
+            Ctrl::NmpcNominal | Ctrl::NmpcPlant | Ctrl::NmpcOracle => return None,
+        })
+    }
+
+    /// The NMPC's parameters; `None` for the learned-model controllers.
+    fn nmpc_params(self) -> Option<NmpcParams> {
+        match self {
+            Ctrl::NmpcNominal => Some(NmpcParams::Nominal),
+            Ctrl::NmpcPlant | Ctrl::NmpcOracle => Some(NmpcParams::Plant),
+            _ => None,
+        }
+    }
+
+    /// The NMPC's configuration; `None` for the learned-model controllers.
+    fn nmpc_config(self) -> Option<apst_mpc::nmpc::NmpcConfig> {
+        let mut config = self.nmpc_params()?.config();
+        config.oracle_disturbance = self == Ctrl::NmpcOracle;
+        Some(config)
+    }
+
+    /// True for the self-triggered learned-model controllers.
+    fn is_self_triggered(self) -> bool {
+        self.config(0.6).is_some_and(|c| c.is_self_triggered())
+    }
+
+    fn is_nmpc(self) -> bool {
+        self.nmpc_params().is_some()
+    }
+}
+
+impl Serialize for Ctrl {
+    fn serialize<S: Serializer>(&self, s: S) -> std::result::Result<S::Ok, S::Error> {
+        s.serialize_str(self.id())
+    }
+}
+
+/// The model name of the physics NMPC runs in the tables.
+const PHYSICS: &str = "physics";
+
+/// The paper's reading of eqs. 37–39 (`ControllerConfig::paper`: `G_ref = 1`, intervals up to
+/// the horizon, no tube, monotone horizon down to 1, the paper's weights and nominal
+/// feed-forward, no feedback) with our soft terminal set: with the hard one, Ω (Γ = 0.1) is
+/// out of reach from the paper's start and no problem is ever feasible.
+fn raw_rule(epsilon: f64) -> ControllerConfig {
+    let mut c = ControllerConfig::paper(epsilon);
+    c.terminal.mode = apst_mpc::TerminalMode::Soft;
+    c
+}
+
+/// The four references of the study, each run from the origin without and with the disturbance.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Track {
+    Circle,
+    DoubleLaneChange,
+    Square,
+    FigureEight,
+}
+
+impl Track {
+    const ALL: [Track; 4] = [
+        Track::Circle,
+        Track::DoubleLaneChange,
+        Track::Square,
+        Track::FigureEight,
+    ];
+    /// The paper's three (Tables 4–5 and its claims).
+    const PAPER: [Track; 3] = [Track::Circle, Track::DoubleLaneChange, Track::Square];
+
+    /// The reference's name on the command line.
+    fn name(self) -> &'static str {
+        match self {
+            Track::Circle => "circle",
+            Track::DoubleLaneChange => "double-lane-change",
+            Track::Square => "square",
+            Track::FigureEight => "figure-eight",
+        }
+    }
+
+    fn label(self) -> &'static str {
+        match self {
+            Track::Circle => "circle",
+            Track::DoubleLaneChange => "double lane change",
+            Track::Square => "square",
+            Track::FigureEight => "figure eight",
+        }
+    }
+
+    /// The case of this reference from the origin, without or with the disturbance.
+    fn case(self, disturbed: bool) -> CaseId {
+        CaseId::FromOrigin {
+            track: self,
+            disturbed,
+        }
+    }
+
+    fn reference(self) -> Result<ReferenceConfig> {
+        Ok(ReferenceConfig::by_name(self.name())?)
+    }
+}
+
+/// One case of the study: a reference from the origin (without or with the paper's
+/// disturbance), or one of the cases that separate the models (docs/design.md#bilinear).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum CaseId {
+    /// `track` from the origin; with the paper's disturbance when `disturbed`.
+    FromOrigin {
+        /// The reference.
+        track: Track,
+        /// With the paper's disturbance (seed `--seed`).
+        disturbed: bool,
+    },
+    /// The circle, started on the reference.
+    OnReference,
+    /// The circle, started 0.3 m outwards.
+    Offset,
+    /// The circle at 0.4 m/s, started on the reference.
+    Slow,
+}
+
+impl CaseId {
+    /// The cases that separate the models, after the [`CaseId::FromOrigin`] ones.
+    const SEPARATING: [CaseId; 3] = [CaseId::OnReference, CaseId::Offset, CaseId::Slow];
+
+    /// Every case, in the study's order: each reference without and with the disturbance, then
+    /// the separating cases.
+    fn all() -> Vec<CaseId> {
+        Track::ALL
+            .into_iter()
+            .flat_map(|t| [t.case(false), t.case(true)])
+            .chain(Self::SEPARATING)
+            .collect()
+    }
+
+    /// The id in the tables and in results.json: the reference's name, `-disturbed` with the
+    /// disturbance, or `circle-on-reference`, `circle-offset-0.3`, `circle-slow-0.4`.
+    fn id(self) -> String {
+        match self {
+            CaseId::FromOrigin { track, disturbed } => format!(
+                "{}{}",
+                track.name(),
+                if disturbed { "-disturbed" } else { "" }
+            ),
+            CaseId::OnReference => "circle-on-reference".into(),
+            CaseId::Offset => "circle-offset-0.3".into(),
+            CaseId::Slow => "circle-slow-0.4".into(),
+        }
+    }
+
+    /// What it is, in words.
+    fn label(self) -> String {
+        match self {
+            CaseId::FromOrigin { track, disturbed } => format!(
+                "{}{}",
+                track.label(),
+                if disturbed { ", disturbance" } else { "" }
+            ),
+            CaseId::OnReference => "circle, started on the reference".into(),
+            CaseId::Offset => "circle, started 0.3 m off the reference".into(),
+            CaseId::Slow => "circle at 0.4 m/s, started on the reference".into(),
+        }
+    }
+
+    /// The learned-model controllers it runs (every case runs the NMPCs).
+    fn controllers(self) -> &'static [Ctrl] {
+        match self {
+            CaseId::FromOrigin { .. } => &Ctrl::LEARNED,
+            CaseId::OnReference | CaseId::Offset | CaseId::Slow => &Ctrl::SEPARATING,
+        }
+    }
+}
+
+impl std::fmt::Display for CaseId {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.id())
+    }
+}
+
+impl Serialize for CaseId {
+    fn serialize<S: Serializer>(&self, s: S) -> std::result::Result<S::Ok, S::Error> {
+        s.serialize_str(&self.id())
+    }
+}
+
+/// The normalizations `G_ref` of the self-trigger swept in the report (the first is the
+/// default).
+const SWEEP_G_REF: [f64; 5] = [STAGE_COST_HALF_MM, STAGE_COST_2CM, 2.4e-3, 1e-2, 1.0];
+const SWEEP_EPSILON: [f64; 3] = [0.3, 0.6, 0.9];
+const SWEEP_PATHS: [Track; 2] = [Track::Circle, Track::DoubleLaneChange];
+
+/// One run of the normalization sweep.
+#[derive(Debug, Clone, Serialize)]
+struct SweepOutcome {
+    model: String,
+    case: CaseId,
+    g_ref: f64,
+    epsilon: f64,
+    metrics: Metrics,
+}
+
+/// One scenario of the study.
+#[derive(Debug, Clone)]
+struct Case {
+    id: CaseId,
+    scenario: Scenario,
+}
+
+/// Every case of the study, in [`CaseId::all`]'s order, with its scenario.
+fn cases(args: &PaperArgs) -> Result<Vec<Case>> {
+    let base = |reference: ReferenceConfig, disturbed: bool, start: [f64; 3]| Scenario {
+        reference,
+        disturbance: if disturbed {
+            DisturbanceConfig::paper(args.seed)
+        } else {
+            DisturbanceConfig::default()
+        },
+        start,
+        duration: args.duration,
+        settle_time: args.settle_time,
+    };
+    let circle = Track::Circle.reference()?;
+    // the circle's and the slow circle's first reference states
+    let r0 = reference_trajectory(&circle, &ControllerConfig::mpc(), 1.0)?.points[0].state;
+    let slow = slow_circle();
+    let s0 = reference_trajectory(&slow, &ControllerConfig::mpc(), 1.0)?.points[0].state;
+    CaseId::all()
+        .into_iter()
+        .map(|id| {
+            let scenario = match id {
+                CaseId::FromOrigin { track, disturbed } => {
+                    base(track.reference()?, disturbed, [0.0; 3])
+                }
+                // the cases that separate the models: started on the reference, then 0.3 m
+                // outwards (the circle starts at its lowest point), and a slow circle
+                CaseId::OnReference => base(circle.clone(), false, [r0[0], r0[1], r0[2]]),
+                CaseId::Offset => base(circle.clone(), false, [r0[0], r0[1] - 0.3, r0[2]]),
+                CaseId::Slow => base(slow.clone(), false, [s0[0], s0[1], s0[2]]),
+            };
+            Ok(Case { id, scenario })
+        })
+        .collect()
+}
+
+fn slow_circle() -> ReferenceConfig {
+    ReferenceConfig::Circle(Circle {
+        speed: 0.4,
+        ..Circle::default()
+    })
+}
+
+/// One finished run.
+#[derive(Debug, Clone, Serialize)]
+struct Outcome {
+    model: String,
+    case: CaseId,
+    case_label: String,
+    controller: Ctrl,
+    metrics: Metrics,
+    /// Steps whose solve the tube (the early trigger) called.
+    tube_triggers: usize,
+    #[serde(skip)]
+    run: ClosedLoopRun,
+}
+
+impl Outcome {
+    /// The outcome of `run`: `controller` with `model` on `case`.
+    fn new(model: String, case: CaseId, controller: Ctrl, run: ClosedLoopRun) -> Self {
+        Self {
+            model,
+            case,
+            case_label: case.label(),
+            controller,
+            metrics: run.metrics,
+            tube_triggers: tube_triggers(&run),
+            run,
+        }
+    }
+}
+
+fn tube_triggers(run: &ClosedLoopRun) -> usize {
+    run.records
+        .iter()
+        .filter(|r| r.report.trigger == TriggerReason::Tube)
+        .count()
+}
+
+/// What [`run_study`] found: the data of the report, nothing formatted.
+struct Study {
+    /// The learned models, ours first.
+    models: Vec<NamedModel>,
+    /// Every case, in the order of the runs.
+    cases: Vec<Case>,
+    /// Every run: each model × case × learned controller, then the NMPCs on each case.
+    outcomes: Vec<Outcome>,
+    /// The normalization sweep: each model × [`SWEEP_PATHS`] × [`SWEEP_G_REF`] ×
+    /// [`SWEEP_EPSILON`].
+    sweep: Vec<SweepOutcome>,
+}
+
+impl Study {
+    /// The names of the learned models, ours first.
+    fn model_names(&self) -> Vec<String> {
+        self.models.iter().map(|m| m.name.clone()).collect()
+    }
+
+    /// The run of `controller` on `case` with `model` (the NMPCs' model is [`PHYSICS`],
+    /// whatever `model` says).
+    fn get(&self, model: &str, case: CaseId, controller: Ctrl) -> Option<&Outcome> {
+        let model = if controller.is_nmpc() { PHYSICS } else { model };
+        self.outcomes
+            .iter()
+            .find(|o| o.model == model && o.case == case && o.controller == controller)
+    }
+
+    /// The lowest settled position RMSE of the physics NMPCs on `case` (with a disturbance, the
+    /// one told it).
+    fn best_nmpc(&self, case: CaseId) -> Option<f64> {
+        Ctrl::NMPC
+            .iter()
+            .filter_map(|c| self.get(PHYSICS, case, *c))
+            .map(|o| o.metrics.rmse_position_settled)
+            .min_by(f64::total_cmp)
+    }
+}
+
+/// Runs `kmpc experiment`: the study, then its report.
+pub fn run(args: &ExperimentArgs) -> Result<()> {
+    match args {
+        ExperimentArgs::Paper(a) => {
+            let study = run_study(a)?;
+            report::write_report(&study, a)
+        }
+    }
+}
+
+/// Runs every case of the study (deterministic: the same `args` give the same runs, bit for
+/// bit, apart from the wall-clock times) and returns the data, in the order the report and
+/// results.json list it.
+fn run_study(args: &PaperArgs) -> Result<Study> {
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("cannot create `{}`", args.out.display()))?;
+    let ts = ControllerConfig::mpc().ts;
+    // ours first: the report leads with it
+    let models: Vec<NamedModel> = vec![
+        resolve_model(Some(&args.model), ts).context("our model (--model)")?,
+        resolve_model(Some(&args.paper_model), ts).context("the paper's model (--paper-model)")?,
+    ];
+    let cases = cases(args)?;
+    let sweep_runs = SWEEP_PATHS.len() * SWEEP_G_REF.len() * SWEEP_EPSILON.len();
+    let total: usize = (cases
+        .iter()
+        .map(|c| c.id.controllers().len())
+        .sum::<usize>()
+        + sweep_runs)
+        * models.len()
+        + cases.len() * Ctrl::NMPC.len();
+    let bar = ProgressBar::new(total as u64);
+    bar.set_style(
+        ProgressStyle::with_template("{msg:>40} [{bar:30}] {pos}/{len} runs ({eta})")
+            .expect("valid template"),
+    );
+    let mut outcomes = Vec::with_capacity(total);
+    for model in &models {
+        for case in &cases {
+            for ctrl in case.id.controllers() {
+                let config = ctrl
+                    .config(args.eso_epsilon)
+                    .expect("a learned-model controller");
+                bar.set_message(format!("{} {} {}", model.name, case.id, ctrl.id()));
+                let (_, run) = simulate(&case.scenario, &config, &model.model)
+                    .with_context(|| format!("{} / {} / {}", model.name, case.id, ctrl.id()))?;
+                outcomes.push(Outcome::new(model.name.clone(), case.id, *ctrl, run));
+                bar.inc(1);
+            }
+        }
+    }
+    // the physics baselines: no learned model, so once per case
+    for case in &cases {
+        for n in Ctrl::NMPC {
+            bar.set_message(format!("{PHYSICS} {} {}", case.id, n.id()));
+            let (_, run) = simulate_nmpc(&case.scenario, &n.nmpc_config().expect("an NMPC"))
+                .with_context(|| format!("{PHYSICS} / {} / {}", case.id, n.id()))?;
+            outcomes.push(Outcome::new(PHYSICS.into(), case.id, n, run));
+            bar.inc(1);
+        }
+    }
+    let mut sweep = Vec::new();
+    for model in &models {
+        for path in SWEEP_PATHS {
+            let case = cases
+                .iter()
+                .find(|c| c.id == path.case(false))
+                .expect("the sweep's cases are in the study");
+            for g_ref in SWEEP_G_REF {
+                for epsilon in SWEEP_EPSILON {
+                    let mut config = ControllerConfig::apst(epsilon);
+                    config.trigger.g_ref = g_ref;
+                    bar.set_message(format!("{} {} sweep", model.name, case.id));
+                    let (_, run) = simulate(&case.scenario, &config, &model.model)?;
+                    sweep.push(SweepOutcome {
+                        model: model.name.clone(),
+                        case: case.id,
+                        g_ref,
+                        epsilon,
+                        metrics: run.metrics,
+                    });
+                    bar.inc(1);
+                }
+            }
+        }
+    }
+    bar.finish_and_clear();
+    Ok(Study {
+        models,
+        cases,
+        outcomes,
+        sweep,
+    })
+}

@@ -1,0 +1,700 @@
+//! `kmpc model fit | eval | show`: make, measure and inspect lifted (Koopman) models.
+use crate::dataset_files::{FAR_TEST_FILE, read_far_test, read_split};
+use crate::model_file;
+use anyhow::{Context, Result, bail};
+use clap::{Args, Subcommand, ValueEnum};
+use indicatif::{ProgressBar, ProgressStyle};
+use koopman::edmd::{self, DictionaryConfig, EdmdConfig, OutputMap, Regressors};
+use koopman::eval::{RolloutMetrics, evaluate};
+use koopman::linearize::{LinearizationConfig, linearize};
+use koopman::{InputMap, KoopmanModel, Structure};
+use sim::{BicycleParams, Dataset, Input, Split, State};
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+/// The `kmpc model` subcommands.
+#[derive(Debug, Subcommand)]
+pub enum ModelArgs {
+    /// Fit a model (local linearization, EDMD or bilinear EDMD) and write a model file.
+    Fit(FitArgs),
+    /// Open-loop multi-step accuracy on the test split (Table 3), one row per model.
+    Eval(EvalArgs),
+    /// Print a model file's kind, dimensions, structure, input map, spectral radius and origin.
+    Show(ShowArgs),
+}
+
+/// How to make the model.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Method {
+    /// Jacobians of the nominal bicycle at (x0, u0), exact zero-order hold; z = [X, Y, θ, 1].
+    Linearized,
+    /// EDMD, z⁺ = A z + B w (paper eqs. 5–8).
+    Edmd,
+    /// Bilinear EDMD, z⁺ = A z + B w + Σ wᵢ Nᵢ z (docs/design.md#bilinear).
+    BilinearEdmd,
+}
+
+/// Parts of the EDMD dictionary after X, Y, θ.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum DictionaryPart {
+    /// sin kθ, cos kθ for k = 1..=--harmonics (the default: heading only, docs/design.md#symmetry).
+    Heading,
+    /// The constant 1.
+    Constant,
+    /// All monomials Xᵃ Yᵇ θᶜ of total degree 2..=--degree.
+    Monomials,
+    /// --rbf-count Gaussian RBFs with centres drawn (--seed) in the training data's bounding box.
+    Rbf,
+}
+
+/// Regressor choice (see `koopman::edmd`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum RegressorsArg {
+    /// X, Y, θ only as the identity part of z; their rows fitted as increments.
+    Features,
+    /// Every row regressed on all of z (eq. 7 as written).
+    All,
+}
+
+/// How C is found.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum OutputArg {
+    /// Exact selection of X, Y, θ (they are features).
+    Selection,
+    /// C = X H† (eq. 8).
+    LeastSquares,
+}
+
+/// Options of `kmpc model fit`.
+#[derive(Debug, Args)]
+#[command(
+    after_long_help = "Fit a lifted model on DIR/train.npz and write it as a model file \
+    (docs/model-format.md).\n\n\
+    linearized: Jacobians of the nominal bicycle at --x0/--u0 (u0 defaults to the mean training \
+    input), discretized exactly at the data's dt. edmd / bilinear-edmd: [A B (N)] = V Gᵀ (G Gᵀ)† \
+    over every consecutive pair within a trajectory, with an SVD pseudo-inverse and an optional \
+    ridge. --input-map makes the model's input w = [v, v tan δ / ℓ] (ℓ nominal) instead of \
+    u = [v, δ]."
+)]
+pub struct FitArgs {
+    /// Method.
+    #[arg(long, value_enum)]
+    pub method: Method,
+    /// Data set directory (reads DIR/train.npz; for `linearized` only dt and the mean input).
+    #[arg(long)]
+    pub data: Option<PathBuf>,
+    /// Output model file (e.g. models/edmd.safetensors).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Use the input map w = [v, v tan δ / ℓ] with the nominal wheelbase.
+    #[arg(long)]
+    pub input_map: bool,
+    /// Dictionary parts after X, Y, θ (comma separated).
+    #[arg(long, value_enum, value_delimiter = ',', default_value = "heading")]
+    pub dictionary: Vec<DictionaryPart>,
+    /// Heading harmonics K of the `heading` part.
+    #[arg(long, default_value_t = 2)]
+    pub harmonics: u32,
+    /// Highest total degree of the `monomials` part.
+    #[arg(long, default_value_t = 2)]
+    pub degree: u32,
+    /// Number of RBFs of the `rbf` part.
+    #[arg(long, default_value_t = 50)]
+    pub rbf_count: usize,
+    /// RBF width σ.
+    #[arg(long, default_value_t = 2.0)]
+    pub rbf_width: f64,
+    /// Seed of the RBF centres.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Regressors.
+    #[arg(long, value_enum, default_value = "features")]
+    pub regressors: RegressorsArg,
+    /// How C is found (default: selection when X, Y, θ are features).
+    #[arg(long, value_enum)]
+    pub output: Option<OutputArg>,
+    /// Ridge λ ≥ 0 on the unit-scaled Gram matrix.
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    pub ridge: f64,
+    /// Relative singular-value cut-off of the pseudo-inverse.
+    #[arg(long, default_value_t = 1e-12, allow_hyphen_values = true)]
+    pub rcond: f64,
+    /// Threads for the moments (the result does not depend on it).
+    #[arg(long, default_value_t = 2)]
+    pub threads: usize,
+    /// Operating state X,Y,θ of the linearization.
+    #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
+    pub x0: Option<Vec<f64>>,
+    /// Operating input v,δ of the linearization (default: the mean training input).
+    #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
+    pub u0: Option<Vec<f64>>,
+    /// Sample time (s) of a linearization made without --data.
+    #[arg(long)]
+    pub dt: Option<f64>,
+    /// Print the summary as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Options of `kmpc model eval`.
+#[derive(Debug, Args)]
+#[command(
+    after_long_help = "Open-loop multi-step prediction on DIR/test.npz (and DIR/far_test.npz \
+    when present): from each trajectory's first state the model is lifted once and rolled out \
+    under the recorded inputs. Reports the RMSE of the heading (Table 3's metric, eq. 49) and of \
+    X and Y over steps 1..=H and over the first --short-horizon steps, one row per model and set."
+)]
+pub struct EvalArgs {
+    /// Model file (repeat for several).
+    #[arg(long, required = true)]
+    pub model: Vec<PathBuf>,
+    /// Data set directory.
+    #[arg(long)]
+    pub data: PathBuf,
+    /// Steps predicted (default: the whole trajectory).
+    #[arg(long)]
+    pub horizon: Option<usize>,
+    /// The shorter horizon (the MPC's).
+    #[arg(long, default_value_t = 25)]
+    pub short_horizon: usize,
+    /// Skip the far-from-origin test set.
+    #[arg(long)]
+    pub no_far: bool,
+    /// Threads (the result does not depend on it).
+    #[arg(long, default_value_t = 2)]
+    pub threads: usize,
+    /// Print the rows as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Options of `kmpc model show`.
+#[derive(Debug, Args)]
+pub struct ShowArgs {
+    /// Model file.
+    pub model: PathBuf,
+    /// Print as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Runs `kmpc model …`.
+pub fn run(args: &ModelArgs) -> Result<()> {
+    match args {
+        ModelArgs::Fit(a) => fit(a),
+        ModelArgs::Eval(a) => eval(a),
+        ModelArgs::Show(a) => show(a),
+    }
+}
+
+fn spinner(msg: String) -> ProgressBar {
+    let bar = ProgressBar::new_spinner();
+    bar.set_style(
+        ProgressStyle::with_template("{spinner} {msg} ({elapsed})").expect("valid template"),
+    );
+    bar.set_message(msg);
+    bar.enable_steady_tick(Duration::from_millis(120));
+    bar
+}
+
+fn read_train(dir: &Path) -> Result<Dataset> {
+    read_split(dir, Split::Train)
+        .with_context(|| format!("reading the training split of `{}`", dir.display()))
+}
+
+fn nominal_map() -> InputMap {
+    InputMap::SpeedYawRate {
+        wheelbase: BicycleParams::nominal().wheelbase,
+    }
+}
+
+fn vector<const N: usize>(name: &str, v: &Option<Vec<f64>>) -> Result<Option<[f64; N]>> {
+    match v {
+        None => Ok(None),
+        Some(v) => match <[f64; N]>::try_from(v.as_slice()) {
+            Ok(a) => Ok(Some(a)),
+            Err(_) => bail!(
+                "--{name} needs {N} comma-separated numbers, got {}",
+                v.len()
+            ),
+        },
+    }
+}
+
+fn mean_input(d: &Dataset) -> Input {
+    let mut s = Input::zeros();
+    for c in d.u.chunks_exact(2) {
+        s += Input::new(c[0], c[1]);
+    }
+    s / (d.u.len() / 2).max(1) as f64
+}
+
+fn bounding_box(d: &Dataset) -> [[f64; 2]; 3] {
+    let mut b = [[f64::INFINITY, f64::NEG_INFINITY]; 3];
+    for c in d.x.chunks_exact(3) {
+        for i in 0..3 {
+            b[i][0] = b[i][0].min(c[i]);
+            b[i][1] = b[i][1].max(c[i]);
+        }
+    }
+    b
+}
+
+fn fit(args: &FitArgs) -> Result<()> {
+    let started = Instant::now();
+    let data = args.data.as_deref().map(read_train).transpose()?;
+    let mut model = match args.method {
+        Method::Linearized => {
+            let dt = match (&data, args.dt) {
+                (_, Some(dt)) => dt,
+                (Some(d), None) => d.dt,
+                (None, None) => bail!("linearized: give --data DIR (for dt and u0) or --dt"),
+            };
+            let x0 = vector::<3>("x0", &args.x0)?
+                .map(State::from)
+                .unwrap_or_else(State::zeros);
+            let u0 = match (vector::<2>("u0", &args.u0)?, &data) {
+                (Some(u), _) => Input::from(u),
+                (None, Some(d)) => mean_input(d),
+                (None, None) => bail!("linearized without --data needs --u0 v,δ"),
+            };
+            let cfg = LinearizationConfig {
+                x0,
+                u0,
+                dt,
+                params: BicycleParams::nominal(),
+                input_map: args.input_map,
+            };
+            linearize(&cfg).context("linearization")?
+        }
+        Method::Edmd | Method::BilinearEdmd => {
+            let Some(data) = &data else {
+                bail!("{:?} needs --data DIR", args.method);
+            };
+            let mut dictionary = DictionaryConfig {
+                harmonics: 0,
+                ..Default::default()
+            };
+            for part in &args.dictionary {
+                match part {
+                    DictionaryPart::Heading => dictionary.harmonics = args.harmonics,
+                    DictionaryPart::Constant => dictionary.constant = true,
+                    DictionaryPart::Monomials => dictionary.monomial_degree = args.degree,
+                    DictionaryPart::Rbf => {
+                        dictionary.rbf_count = args.rbf_count;
+                        dictionary.rbf_width = args.rbf_width;
+                        dictionary.rbf_seed = args.seed;
+                        dictionary.rbf_bounds = bounding_box(data);
+                    }
+                }
+            }
+            let cfg = EdmdConfig {
+                dictionary,
+                structure: if args.method == Method::BilinearEdmd {
+                    Structure::Bilinear
+                } else {
+                    Structure::Linear
+                },
+                input_map: if args.input_map {
+                    nominal_map()
+                } else {
+                    InputMap::Identity
+                },
+                regressors: match args.regressors {
+                    RegressorsArg::Features => Regressors::Features,
+                    RegressorsArg::All => Regressors::All,
+                },
+                output: match args.output {
+                    None => OutputMap::Auto,
+                    Some(OutputArg::Selection) => OutputMap::Selection,
+                    Some(OutputArg::LeastSquares) => OutputMap::LeastSquares,
+                },
+                ridge: args.ridge,
+                rcond: args.rcond,
+                threads: args.threads,
+            };
+            let bar = spinner(format!(
+                "fitting on {} trajectories × {} steps",
+                data.n, data.steps
+            ));
+            let model = edmd::fit(&cfg, data).context("EDMD fit")?;
+            bar.finish_and_clear();
+            model
+        }
+    };
+    let method = match args.method {
+        Method::Linearized => "linearized",
+        Method::Edmd => "edmd",
+        Method::BilinearEdmd => "bilinear-edmd",
+    };
+    let p = &mut model.provenance;
+    p.insert("method".into(), method.into());
+    p.insert("tool".into(), format!("kmpc {}", env!("CARGO_PKG_VERSION")));
+    p.insert("input_map".into(), args.input_map.to_string());
+    if let Some(d) = &args.data {
+        p.insert("data".into(), d.display().to_string());
+    }
+    let seconds = started.elapsed().as_secs_f64();
+    model_file::save(&args.out, &model)?;
+    let rho = model.spectral_radius();
+    if args.json {
+        let s = serde_json::json!({
+            "out": args.out,
+            "method": method,
+            "lifted_dim": model.lifted_dim(),
+            "structure": model.structure().name(),
+            "input_map": args.input_map,
+            "dt": model.dt,
+            "spectral_radius": rho,
+            "samples": model.provenance.get("samples").and_then(|s| s.parse::<u64>().ok()),
+            "seconds": seconds,
+        });
+        println!("{s}");
+    } else {
+        println!(
+            "wrote {} ({method}, L = {}, {}, input map {}, dt = {} s, ρ(A) = {:.6}) in {:.2} s",
+            args.out.display(),
+            model.lifted_dim(),
+            model.structure().name(),
+            if args.input_map {
+                "w = [v, v tan δ/ℓ]"
+            } else {
+                "none"
+            },
+            model.dt,
+            rho,
+            seconds
+        );
+    }
+    Ok(())
+}
+
+fn input_map_name(m: &KoopmanModel) -> String {
+    match m.input_map {
+        InputMap::Identity => "none (w = [v, δ])".into(),
+        InputMap::SpeedYawRate { wheelbase } => format!("w = [v, v tan δ / ℓ], ℓ = {wheelbase} m"),
+    }
+}
+
+#[derive(serde::Serialize)]
+struct Row {
+    model: String,
+    set: &'static str,
+    #[serde(flatten)]
+    metrics: RolloutMetrics,
+    heading_rmse: f64,
+    x_rmse: f64,
+    y_rmse: f64,
+    heading_rmse_short: f64,
+    x_rmse_short: f64,
+    y_rmse_short: f64,
+}
+
+fn eval(args: &EvalArgs) -> Result<()> {
+    let models = args
+        .model
+        .iter()
+        .map(|p| model_file::load(p).map(|m| (p, m)))
+        .collect::<Result<Vec<_>>>()?;
+    let test = read_split(&args.data, Split::Test)?;
+    let mut sets = vec![("test", test)];
+    let far_path = args.data.join(FAR_TEST_FILE);
+    if !args.no_far && far_path.exists() {
+        sets.push(("far-test", read_far_test(&args.data)?));
+    }
+    let mut rows = Vec::new();
+    for (path, model) in &models {
+        for (set, data) in &sets {
+            let horizon = args.horizon.unwrap_or(data.steps);
+            let bar = spinner(format!("{} on {set}", path.display()));
+            let m = evaluate(model, data, horizon, args.short_horizon, args.threads).with_context(
+                || {
+                    format!(
+                        "evaluating `{}` on the {set} set of `{}`",
+                        path.display(),
+                        args.data.display()
+                    )
+                },
+            )?;
+            bar.finish_and_clear();
+            rows.push(Row {
+                model: path.display().to_string(),
+                set,
+                metrics: m,
+                heading_rmse: m.rmse[2],
+                x_rmse: m.rmse[0],
+                y_rmse: m.rmse[1],
+                heading_rmse_short: m.rmse_short[2],
+                x_rmse_short: m.rmse_short[0],
+                y_rmse_short: m.rmse_short[1],
+            });
+        }
+    }
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&rows)?);
+        return Ok(());
+    }
+    let width = rows.iter().map(|r| r.model.len()).max().unwrap_or(5).max(5);
+    let (h, hs) = rows
+        .first()
+        .map(|r| (r.metrics.horizon, r.metrics.short_horizon))
+        .unwrap_or((0, 0));
+    println!(
+        "{:width$}  {:8}  {:>10} {:>9} {:>9}  {:>10} {:>9} {:>9}",
+        "model",
+        "set",
+        format!("θ@{h} rad"),
+        format!("X@{h} m"),
+        format!("Y@{h} m"),
+        format!("θ@{hs} rad"),
+        format!("X@{hs} m"),
+        format!("Y@{hs} m"),
+    );
+    for r in &rows {
+        println!(
+            "{:width$}  {:8}  {:>10.4} {:>9.4} {:>9.4}  {:>10.4} {:>9.4} {:>9.4}",
+            r.model,
+            r.set,
+            r.heading_rmse,
+            r.x_rmse,
+            r.y_rmse,
+            r.heading_rmse_short,
+            r.x_rmse_short,
+            r.y_rmse_short
+        );
+    }
+    println!(
+        "RMSE over all steps 1..=H of every trajectory, open loop from its first state (θ: Table 3, eq. 49)"
+    );
+    Ok(())
+}
+
+fn show(args: &ShowArgs) -> Result<()> {
+    let m = model_file::load(&args.model)?;
+    let rho = m.spectral_radius();
+    let (obs, layers) = match &m.observables {
+        koopman::Observables::Dictionary(f) => {
+            (format!("dictionary of {} features", f.len()), None)
+        }
+        koopman::Observables::Encoder { net, input, .. } => (
+            format!("encoder reading {input:?}, {:?}", net.activation),
+            Some(net.widths()),
+        ),
+    };
+    let decoder = m.decoder.as_ref().map(|d| d.widths());
+    if args.json {
+        let observables = match &m.observables {
+            koopman::Observables::Dictionary(f) => {
+                serde_json::json!({"type": "dictionary", "features": f})
+            }
+            koopman::Observables::Encoder { input, net, .. } => serde_json::json!({
+                "type": "encoder", "input": input, "activation": net.activation, "layers": layers,
+            }),
+        };
+        let s = serde_json::json!({
+            "model": args.model,
+            "kind": m.kind.name(),
+            "structure": m.structure().name(),
+            "lifted_dim": m.lifted_dim(),
+            "state_dim": 3,
+            "input_dim": m.input_dim(),
+            "input_map": m.input_map,
+            "observables": observables,
+            "decoder_layers": decoder,
+            "spectral_radius": rho,
+            "dt": m.dt,
+            "provenance": m.provenance,
+        });
+        println!("{}", serde_json::to_string_pretty(&s)?);
+        return Ok(());
+    }
+    println!("model            {}", args.model.display());
+    println!("kind             {}", m.kind.name());
+    println!("structure        {}", m.structure().name());
+    println!(
+        "dimensions       n = 3, m = {}, L = {}",
+        m.input_dim(),
+        m.lifted_dim()
+    );
+    println!("observables      {obs}");
+    if let Some(l) = layers {
+        println!("encoder layers   {l:?}");
+    }
+    if let Some(d) = decoder {
+        println!("decoder layers   {d:?}");
+    }
+    println!("input map        {}", input_map_name(&m));
+    println!("spectral radius  ρ(A) = {rho:.6}");
+    println!("dt               {} s", m.dt);
+    for (k, v) in &m.provenance {
+        println!("provenance       {k} = {v}");
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::dataset_files::{split_path, write_dataset};
+    use crate::{Cli, run};
+    use clap::Parser;
+    use sim::{DatasetConfig, Split, dataset};
+    use std::path::Path;
+
+    fn kmpc(args: &[&str]) -> anyhow::Result<()> {
+        let mut all = vec!["kmpc", "model"];
+        all.extend_from_slice(args);
+        run(Cli::try_parse_from(all)?)
+    }
+
+    fn small_data(dir: &Path, dt: f64) {
+        let cfg = DatasetConfig {
+            trajectories: 60,
+            steps: 30,
+            dt,
+            ..DatasetConfig::default()
+        };
+        let data = dataset::generate(&cfg, &|_| {}).unwrap();
+        let splits = dataset::split(&data, &cfg);
+        for s in Split::ALL {
+            write_dataset(&split_path(dir, s), splits.get(s), 0).unwrap();
+        }
+    }
+
+    fn err(args: &[&str]) -> String {
+        format!("{:#}", kmpc(args).unwrap_err())
+    }
+
+    #[test]
+    fn fit_eval_show_every_method() {
+        let dir = tempfile::tempdir().unwrap();
+        let d = dir.path().to_str().unwrap();
+        small_data(dir.path(), 0.05);
+        let mut models = Vec::new();
+        for (name, extra) in [
+            ("lin", vec!["--method", "linearized"]),
+            (
+                "lin-map",
+                vec!["--method", "linearized", "--input-map", "--x0", "1,-2,0.5"],
+            ),
+            (
+                "edmd",
+                vec!["--method", "edmd", "--harmonics", "3", "--ridge", "1e-9"],
+            ),
+            ("bil", vec!["--method", "bilinear-edmd", "--input-map"]),
+            (
+                "rbf",
+                vec![
+                    "--method",
+                    "edmd",
+                    "--dictionary",
+                    "heading,rbf,constant",
+                    "--rbf-count",
+                    "5",
+                    "--regressors",
+                    "all",
+                ],
+            ),
+            (
+                "mono",
+                vec![
+                    "--method",
+                    "edmd",
+                    "--dictionary",
+                    "monomials",
+                    "--regressors",
+                    "all",
+                    "--output",
+                    "least-squares",
+                ],
+            ),
+        ] {
+            let out = dir.path().join(format!("{name}.safetensors"));
+            let out = out.to_str().unwrap().to_string();
+            let mut args = vec!["fit", "--data", d, "--out", &out, "--json"];
+            args.extend(extra);
+            kmpc(&args).unwrap();
+            let m = crate::model_file::load(Path::new(&out)).unwrap();
+            assert_eq!(m.dt, 0.05);
+            kmpc(&["show", &out]).unwrap();
+            kmpc(&["show", &out, "--json"]).unwrap();
+            models.push(out);
+        }
+        let mut args = vec!["eval", "--data", d, "--horizon", "20"];
+        for m in &models {
+            args.extend(["--model", m.as_str()]);
+        }
+        kmpc(&args).unwrap();
+        args.push("--json");
+        kmpc(&args).unwrap();
+    }
+
+    #[test]
+    fn bad_input_gives_errors_naming_the_file_and_field() {
+        let dir = tempfile::tempdir().unwrap();
+        let d = dir.path().to_str().unwrap();
+        small_data(dir.path(), 0.05);
+        let out = dir.path().join("m.safetensors");
+        let m = out.to_str().unwrap();
+        // missing data set
+        let e = err(&[
+            "fit",
+            "--method",
+            "edmd",
+            "--data",
+            "/nonexistent/dir",
+            "--out",
+            m,
+        ]);
+        assert!(e.contains("/nonexistent/dir"), "{e}");
+        // linearized without data or dt
+        let e = err(&["fit", "--method", "linearized", "--out", m]);
+        assert!(e.contains("--dt"), "{e}");
+        // a bad --x0
+        let e = err(&[
+            "fit",
+            "--method",
+            "linearized",
+            "--data",
+            d,
+            "--x0",
+            "1,2",
+            "--out",
+            m,
+        ]);
+        assert!(e.contains("--x0"), "{e}");
+        // a negative ridge
+        let e = err(&[
+            "fit", "--method", "edmd", "--data", d, "--ridge", "-1", "--out", m,
+        ]);
+        assert!(e.contains("ridge"), "{e}");
+        // missing and corrupted model files
+        let e = err(&["eval", "--data", d, "--model", "/nonexistent/m.safetensors"]);
+        assert!(e.contains("/nonexistent/m.safetensors"), "{e}");
+        kmpc(&["fit", "--method", "edmd", "--data", d, "--out", m]).unwrap();
+        let mut bytes = std::fs::read(&out).unwrap();
+        bytes.truncate(bytes.len() - 8);
+        std::fs::write(&out, &bytes).unwrap();
+        let e = err(&["show", m]);
+        assert!(e.contains("m.safetensors") && e.contains("data"), "{e}");
+        // a model of another dt
+        let dir2 = tempfile::tempdir().unwrap();
+        small_data(dir2.path(), 0.02);
+        let d2 = dir2.path().to_str().unwrap();
+        kmpc(&["fit", "--method", "edmd", "--data", d, "--out", m]).unwrap();
+        let e = err(&["eval", "--data", d2, "--model", m]);
+        assert!(e.contains("m.safetensors") && e.contains("dt"), "{e}");
+        // a data set whose shapes do not match
+        let train = split_path(dir2.path(), Split::Train);
+        crate::npz::write_npz(
+            &train,
+            &[
+                ("x", &[2, 4, 3], &[0.0; 24]),
+                ("u", &[2, 2, 2], &[0.0; 8]),
+                ("dt", &[], &[0.02]),
+            ],
+        )
+        .unwrap();
+        let e = err(&["fit", "--method", "edmd", "--data", d2, "--out", m]);
+        assert!(e.contains("train.npz") && e.contains("`u`"), "{e}");
+    }
+}

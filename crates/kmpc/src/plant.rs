@@ -1,0 +1,467 @@
+//! `kmpc plant`: the simulated robot (crates/sim) as a process on the bus, beside `kmpcd`.
+use anyhow::{Context, Result, anyhow, bail};
+use clap::{Args, ValueEnum};
+use iceoryx2::prelude::*;
+use iceoryx2::waitset::{WaitSetGuard, WaitSetRunResult};
+use kmpc_bus::messages::{RobotState, STATE_FLAG_LAST};
+use kmpc_bus::{Bus, Command, Receiver, Sender};
+use kmpcd::config::{DaemonConfig, PlantMode};
+use sim::{Input, Plant, State};
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+/// Mode on the command line.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum ModeArg {
+    /// Paced at Ts by the wall clock; the latest command is applied at each tick.
+    RealTime,
+    /// Advances when the command answering the current state arrives (deterministic).
+    LockStep,
+}
+
+/// Options of `kmpc plant`.
+#[derive(Debug, Args)]
+#[command(
+    about = "Run the simulated robot on the bus, beside kmpcd (real-time or lock-step)",
+    after_long_help = "Runs the simulated robot of crates/sim (true parameters, saturation, the \
+                  disturbance of [plant.disturbance]) as its own process on the iceoryx2 bus \
+                  of [bus]. It publishes its state on <prefix>/<robot>/state and applies the \
+                  commands of <prefix>/<robot>/command. In lock-step mode it advances only \
+                  when the command answering the current state arrives, so a run is \
+                  deterministic and reproduces `kmpc run`; in real-time mode it ticks every Ts \
+                  and applies the latest command. The last of round(duration / Ts) states is \
+                  flagged; the plant exits after its answer. Reads the same file as kmpcd."
+)]
+pub struct PlantArgs {
+    /// The configuration (kmpcd.toml; its [plant], [bus] and controller.ts are used).
+    #[arg(long)]
+    pub config: PathBuf,
+    /// Override plant.mode.
+    #[arg(long, value_enum)]
+    pub mode: Option<ModeArg>,
+    /// Override plant.duration (s).
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// Print the summary as JSON.
+    #[arg(long)]
+    pub json: bool,
+    /// Write every applied command to this CSV at the end of the run (`k,session,sequence,
+    /// state_sequence,mode,v,delta`: the command applied from state k to k + 1; a session of 0
+    /// and an empty sequence: none received yet, standing still).
+    #[arg(long)]
+    pub trace: Option<PathBuf>,
+}
+
+/// Commands of one daemon instance at a time ([`Command::session`]): once a command of a
+/// newer session (a restarted daemon) has arrived, commands of older sessions (a dead
+/// daemon's samples still queued, a daemon that was frozen) are refused, never applied.
+#[derive(Debug, Clone, Copy, Default)]
+struct SessionGate {
+    current: u64,
+    sessions: u64,
+    refused: u64,
+}
+
+impl SessionGate {
+    /// True when `c` may be applied; switches to a newer session.
+    fn admit(&mut self, c: &Command) -> bool {
+        if c.session < self.current {
+            self.refused += 1;
+            if self.refused <= 3 {
+                eprintln!(
+                    "kmpc plant: refused command {} of daemon session {} (the current one is {})",
+                    c.sequence, c.session, self.current
+                );
+            }
+            return false;
+        }
+        if c.session > self.current || self.sessions == 0 {
+            if self.sessions > 0 {
+                eprintln!(
+                    "kmpc plant: commands from a new daemon session {} (was {})",
+                    c.session, self.current
+                );
+            }
+            self.current = c.session;
+            self.sessions += 1;
+        }
+        true
+    }
+}
+
+/// What a plant run did.
+#[derive(Debug, Clone, Copy, Default, serde::Serialize, serde::Deserialize)]
+pub struct PlantSummary {
+    /// States published.
+    pub states: u64,
+    /// Commands applied.
+    pub commands: u64,
+    /// Real-time ticks whose command did not answer the previous state: missed deadlines (a
+    /// command later than the plant's next tick).
+    pub late: u64,
+    /// Real time: from publishing a state to receiving the first command that answers it, for
+    /// the states answered before the tick after the next one (later answers are not
+    /// measured; they are `late` anyway).
+    pub latency: crate::bench_bus::Latency,
+    /// Real time: the longest time between two ticks (µs; `Ts` when the plant keeps time).
+    pub max_tick_gap_us: f64,
+    /// Real time: ticks that came more than `Ts / 2` after their due time (`Ts` after the
+    /// previous tick): the plant itself was held up (its state went out late).
+    pub late_ticks: u64,
+    /// Daemon sessions whose commands were applied ([`Command::session`]).
+    pub sessions: u64,
+    /// Commands refused because a newer daemon session had already commanded.
+    pub stale_session: u64,
+    /// The final state.
+    pub final_state: [f64; 3],
+    /// True when a signal ended the run early.
+    pub interrupted: bool,
+}
+
+struct Robot {
+    plant: Plant,
+    ts: f64,
+    x: State,
+    applied: Input,
+    sender: Sender<RobotState>,
+    gate: SessionGate,
+    /// The applied commands, with `--trace`.
+    trace: Option<Vec<(usize, Option<Command>)>>,
+}
+
+impl Robot {
+    fn publish(&self, k: usize, last: bool) -> Result<()> {
+        Ok(self.sender.send(RobotState {
+            stamp_ns: (k as f64 * self.ts * 1e9).round() as u64,
+            sequence: k as u64,
+            time: k as f64 * self.ts,
+            x: self.x[0],
+            y: self.x[1],
+            theta: self.x[2],
+            v: self.applied[0],
+            delta: self.applied[1],
+            flags: if last { STATE_FLAG_LAST } else { 0 },
+        })?)
+    }
+
+    fn advance(&mut self, k: usize, c: Option<&Command>) {
+        if let Some(trace) = &mut self.trace {
+            trace.push((k, c.copied()));
+        }
+        let c = c.copied().unwrap_or_default();
+        let t = k as f64 * self.ts;
+        let u = Input::new(c.v, c.delta);
+        self.applied = self.plant.applied_input(&u, t);
+        self.x = self.plant.step(&self.x, &u, t);
+    }
+}
+
+fn is_signal(r: &WaitSetRunResult) -> bool {
+    matches!(
+        r,
+        WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt
+    )
+}
+
+/// A WaitSet that wakes on the command listener, handed with its guard to `body` (the guard
+/// borrows the WaitSet, so both live in this frame).
+fn with_command_waitset<R>(
+    commands: &Receiver<Command>,
+    body: impl FnOnce(&WaitSet<ipc::Service>, &WaitSetGuard<'_, '_, ipc::Service>) -> Result<R>,
+) -> Result<R> {
+    let waitset = WaitSetBuilder::new()
+        .create::<ipc::Service>()
+        .map_err(|e| anyhow!("cannot create a WaitSet: {e:?}"))?;
+    let guard = waitset
+        .attach_notification(commands.listener())
+        .map_err(|e| anyhow!("cannot attach the command listener: {e:?}"))?;
+    body(&waitset, &guard)
+}
+
+/// Clears the listener's notifications and hands every queued command to `take`, oldest first.
+fn take_commands(commands: &Receiver<Command>, mut take: impl FnMut(Command)) -> Result<()> {
+    commands.drain_notifications();
+    while let Some(c) = commands.receive()? {
+        take(c);
+    }
+    Ok(())
+}
+
+/// Lock-step: state k out, wait for the command answering k, step.
+fn lock_step(
+    robot: &mut Robot,
+    commands: &Receiver<Command>,
+    steps: usize,
+    timeout: f64,
+) -> Result<PlantSummary> {
+    with_command_waitset(commands, |waitset, guard| {
+        let mut summary = PlantSummary::default();
+        for k in 0..steps {
+            robot.publish(k, k + 1 == steps)?;
+            summary.states += 1;
+            let deadline = Instant::now() + Duration::from_secs_f64(timeout);
+            let mut answer: Option<Command> = None;
+            while answer.is_none() {
+                let left = deadline.saturating_duration_since(Instant::now());
+                if left.is_zero() {
+                    bail!(
+                        "no command answered state {k} within {timeout} s (is kmpcd running on the same bus?)"
+                    );
+                }
+                let mut failure = None;
+                let r = waitset
+                    .wait_and_process_once_with_timeout(
+                        |id| {
+                            if id.has_event_from(guard) {
+                                // older answers, holds or stops of the watchdog are skipped
+                                let gate = &mut robot.gate;
+                                let taken = take_commands(commands, |c| {
+                                    if gate.admit(&c) && c.state_sequence == k as u64 {
+                                        answer = Some(c);
+                                    }
+                                });
+                                if let Err(e) = taken {
+                                    failure = Some(e);
+                                }
+                            }
+                            CallbackProgression::Continue
+                        },
+                        left,
+                    )
+                    .map_err(|e| anyhow!("the WaitSet failed: {e:?}"))?;
+                if let Some(e) = failure {
+                    return Err(e);
+                }
+                if is_signal(&r) {
+                    summary.interrupted = true;
+                    return Ok(summary);
+                }
+            }
+            let c = answer.expect("loop ends with an answer");
+            robot.advance(k, Some(&c));
+            summary.commands += 1;
+        }
+        Ok(summary)
+    })
+}
+
+/// Real time: every Ts apply the latest command and publish the next state.
+fn real_time(
+    robot: &mut Robot,
+    commands: &Receiver<Command>,
+    steps: usize,
+) -> Result<PlantSummary> {
+    with_command_waitset(commands, |waitset, guard| {
+        let tick = waitset
+            .attach_interval(Duration::from_secs_f64(robot.ts))
+            .map_err(|e| anyhow!("cannot attach the tick: {e:?}"))?;
+        let mut summary = PlantSummary::default();
+        // the last command received (arrival order: a restarted daemon counts from 0 again);
+        // none yet: stand still
+        let mut latest: Option<Command> = None;
+        let mut k = 0usize;
+        robot.publish(0, steps == 1)?;
+        // the current state and the previous one: (sequence, published at, answered)
+        let mut pending = [
+            (0u64, Instant::now(), false),
+            (u64::MAX, Instant::now(), true),
+        ];
+        let mut latencies: Vec<f64> = Vec::with_capacity(steps.min(1 << 20));
+        let mut last_tick = Instant::now();
+        summary.states += 1;
+        let mut failure = None;
+        while k + 1 < steps {
+            let r = waitset
+                .wait_and_process_once(|id| {
+                    if id.has_event_from(guard) {
+                        let gate = &mut robot.gate;
+                        let taken = take_commands(commands, |c| {
+                            if gate.admit(&c) {
+                                if let Some(p) =
+                                    pending.iter_mut().find(|p| p.0 == c.state_sequence && !p.2)
+                                {
+                                    latencies.push(p.1.elapsed().as_secs_f64() * 1e6);
+                                    p.2 = true;
+                                }
+                                latest = Some(c);
+                            }
+                        });
+                        if let Err(e) = taken {
+                            failure = Some(e);
+                        }
+                    } else if id.has_event_from(&tick) {
+                        let gap = last_tick.elapsed().as_secs_f64();
+                        last_tick = Instant::now();
+                        summary.max_tick_gap_us = summary.max_tick_gap_us.max(gap * 1e6);
+                        if gap > 1.5 * robot.ts {
+                            summary.late_ticks += 1;
+                        }
+                        if latest.is_none_or(|c| c.state_sequence != k as u64) {
+                            summary.late += 1;
+                        }
+                        robot.advance(k, latest.as_ref());
+                        summary.commands += 1;
+                        k += 1;
+                        if let Err(e) = robot.publish(k, k + 1 == steps) {
+                            failure = Some(e);
+                        }
+                        pending = [(k as u64, Instant::now(), false), pending[0]];
+                        summary.states += 1;
+                        if k + 1 >= steps {
+                            return CallbackProgression::Stop;
+                        }
+                    }
+                    CallbackProgression::Continue
+                })
+                .map_err(|e| anyhow!("the WaitSet failed: {e:?}"))?;
+            if let Some(e) = failure.take() {
+                return Err(e);
+            }
+            if is_signal(&r) {
+                summary.interrupted = true;
+                break;
+            }
+        }
+        // give the daemon one period to take the last state before its sample goes away with
+        // this process
+        let _ = waitset.wait_and_process_once_with_timeout(
+            |_| {
+                commands.drain_notifications();
+                let _ = commands.discard_all();
+                CallbackProgression::Continue
+            },
+            Duration::from_secs_f64(robot.ts),
+        );
+        summary.latency = crate::bench_bus::latency(latencies);
+        Ok(summary)
+    })
+}
+
+/// The `--trace` CSV of the applied commands.
+fn write_trace(path: &std::path::Path, trace: &[(usize, Option<Command>)]) -> Result<()> {
+    let mut text = String::from("k,session,sequence,state_sequence,mode,v,delta\n");
+    for (k, c) in trace {
+        match c {
+            Some(c) => text.push_str(&format!(
+                "{k},{},{},{},{},{:e},{:e}\n",
+                c.session, c.sequence, c.state_sequence, c.mode, c.v, c.delta
+            )),
+            None => text.push_str(&format!("{k},0,,,,0,0\n")),
+        }
+    }
+    crate::atomic_file::write_atomic(path, text.as_bytes())
+        .with_context(|| format!("cannot write the trace `{}`", path.display()))
+}
+
+/// Runs `kmpc plant`.
+pub fn run(args: &PlantArgs) -> Result<()> {
+    let (mut config, _) = DaemonConfig::load(&args.config)?;
+    if let Some(m) = args.mode {
+        config.plant.mode = match m {
+            ModeArg::RealTime => PlantMode::RealTime,
+            ModeArg::LockStep => PlantMode::LockStep,
+        };
+    }
+    if let Some(d) = args.duration {
+        config.plant.duration = d;
+        config.plant.validate()?;
+    }
+    let ts = config.controller.ts;
+    let plant = Plant::new(config.plant.sim, ts)?.with_disturbance(
+        config
+            .plant
+            .disturbance
+            .build()
+            .context("invalid `plant.disturbance`")?,
+    );
+    let bus = Bus::new(&config.bus, &config.bus.plant_node_name())?;
+    let sender = bus.state_sender()?;
+    let commands = bus.command_receiver()?;
+    // wait (sleeping, signals honoured) for the daemon's subscriber: states sent before it
+    // connects are lost (history 0)
+    let wait_until = Instant::now() + Duration::from_secs_f64(config.plant.wait_for_daemon);
+    while bus.state_subscriber_count()? == 0 && Instant::now() < wait_until {
+        if bus.node.wait(Duration::from_millis(10)).is_err() {
+            return Ok(());
+        }
+    }
+    let steps = config.plant_steps();
+    let mut robot = Robot {
+        plant,
+        ts,
+        x: State::from(config.plant.initial_state),
+        applied: Input::zeros(),
+        sender,
+        gate: SessionGate::default(),
+        trace: args.trace.as_ref().map(|_| Vec::new()),
+    };
+    let summary = match config.plant.mode {
+        PlantMode::LockStep => {
+            lock_step(&mut robot, &commands, steps, config.plant.command_timeout)?
+        }
+        PlantMode::RealTime => real_time(&mut robot, &commands, steps)?,
+    };
+    let summary = PlantSummary {
+        final_state: [robot.x[0], robot.x[1], robot.x[2]],
+        sessions: robot.gate.sessions,
+        stale_session: robot.gate.refused,
+        ..summary
+    };
+    if let (Some(path), Some(trace)) = (&args.trace, &robot.trace) {
+        write_trace(path, trace)?;
+    }
+    if args.json {
+        println!("{}", serde_json::to_string(&summary)?);
+    } else {
+        eprintln!(
+            "kmpc plant: {} states, {} commands ({} late), final state ({:.3}, {:.3}, {:.3}){}",
+            summary.states,
+            summary.commands,
+            summary.late,
+            summary.final_state[0],
+            summary.final_state[1],
+            summary.final_state[2],
+            if summary.interrupted {
+                ", interrupted"
+            } else {
+                ""
+            }
+        );
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn command(session: u64, sequence: u64) -> Command {
+        Command {
+            session,
+            sequence,
+            ..Command::default()
+        }
+    }
+
+    #[test]
+    fn the_gate_follows_a_newer_session_and_never_goes_back() {
+        let mut gate = SessionGate::default();
+        assert!(gate.admit(&command(5, 0)));
+        assert!(gate.admit(&command(5, 1)));
+        // a restarted daemon counts from 0 again, with a greater session
+        assert!(gate.admit(&command(9, 0)));
+        // the old daemon's commands (a stale sample, a frozen process) and unknown ones
+        assert!(!gate.admit(&command(5, 2)));
+        assert!(!gate.admit(&command(0, 3)));
+        assert!(gate.admit(&command(9, 1)));
+        assert_eq!((gate.sessions, gate.refused, gate.current), (2, 2, 9));
+    }
+
+    #[test]
+    fn a_daemon_without_sessions_is_followed() {
+        let mut gate = SessionGate::default();
+        assert!(gate.admit(&command(0, 0)));
+        assert!(gate.admit(&command(0, 1)));
+        assert_eq!((gate.sessions, gate.refused), (1, 0));
+    }
+}

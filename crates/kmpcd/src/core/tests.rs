@@ -1,0 +1,326 @@
+use super::*;
+use crate::incident::IncidentKind as K;
+use apst_mpc::{Controller, ControllerConfig};
+use sim::{BicycleParams, ReferenceConfig};
+
+fn core_with(safety: SafetyConfig) -> Core {
+    let config = ControllerConfig::mpc();
+    let model = apst_mpc::analytic::kinematic_bilinear(5, config.ts, &BicycleParams::nominal());
+    let reference = ReferenceConfig::by_name("circle")
+        .unwrap()
+        .build()
+        .unwrap()
+        .sample(config.ts, 5.0, &BicycleParams::nominal(), &config.limits)
+        .unwrap();
+    let controller = Controller::new(config, model).unwrap();
+    Core::new(Tracker::new(controller, reference).unwrap(), safety)
+}
+
+fn core() -> Core {
+    core_with(SafetyConfig::default())
+}
+
+fn state(k: u64) -> RobotState {
+    RobotState {
+        stamp_ns: k * 50_000_000,
+        sequence: k,
+        time: k as f64 * 0.05,
+        x: 0.01 * k as f64,
+        y: 0.0,
+        theta: 0.0,
+        ..RobotState::default()
+    }
+}
+
+#[derive(Default, Debug)]
+struct Seen {
+    commands: Vec<Command>,
+    incidents: Vec<Incident>,
+    states: Vec<(u64, bool)>,
+    steps: usize,
+    plans: usize,
+}
+
+impl Seen {
+    fn sink(&mut self) -> impl FnMut(Output) + '_ {
+        |o| match o {
+            Output::Command(c) => self.commands.push(c),
+            Output::Incident(i) => self.incidents.push(i),
+            Output::State { msg, accepted } => self.states.push((msg.sequence, accepted)),
+            Output::Step { .. } => self.steps += 1,
+            Output::Plan { .. } => self.plans += 1,
+        }
+    }
+    fn kinds(&self) -> Vec<K> {
+        self.incidents.iter().map(|i| i.kind).collect()
+    }
+}
+
+#[test]
+fn accepted_states_get_control_commands_answering_them() {
+    let mut c = core();
+    let mut seen = Seen::default();
+    for k in 0..3 {
+        c.on_state(k as f64 * 0.05, &state(k), &mut seen.sink());
+    }
+    assert_eq!(seen.kinds(), vec![K::SessionStart]);
+    assert_eq!(seen.steps, 3);
+    assert_eq!(seen.plans, 3, "a plan after each solve");
+    assert_eq!(seen.commands.len(), 3);
+    for (k, cmd) in seen.commands.iter().enumerate() {
+        assert_eq!(cmd.state_sequence, k as u64);
+        assert_eq!(cmd.sequence, k as u64);
+        assert_eq!(CommandMode::from_u64(cmd.mode), CommandMode::Control);
+        assert_eq!(cmd.flags & COMMAND_FLAG_SOLVED, COMMAND_FLAG_SOLVED);
+        assert!(cmd.v.is_finite() && cmd.v.abs() <= 1.5 && cmd.delta.abs() <= 0.6);
+    }
+    assert_eq!(c.faults(), 0);
+}
+
+#[test]
+fn non_finite_states_are_rejected_and_answered_with_a_hold() {
+    let mut c = core();
+    let mut seen = Seen::default();
+    c.on_state(0.0, &state(0), &mut seen.sink());
+    let last = seen.commands[0];
+    for (i, field) in ["x", "y", "theta", "time"].iter().enumerate() {
+        let mut s = state(1 + i as u64);
+        match *field {
+            "x" => s.x = f64::NAN,
+            "y" => s.y = f64::INFINITY,
+            "theta" => s.theta = f64::NEG_INFINITY,
+            _ => s.time = f64::NAN,
+        }
+        c.on_state(0.05, &s, &mut seen.sink());
+        let cmd = *seen.commands.last().unwrap();
+        assert_eq!(
+            CommandMode::from_u64(cmd.mode),
+            CommandMode::Hold,
+            "{field}"
+        );
+        assert_eq!(cmd.state_sequence, s.sequence);
+        assert_eq!(
+            (cmd.v, cmd.delta),
+            (last.v, last.delta),
+            "the last safe command"
+        );
+    }
+    assert_eq!(seen.steps, 1, "the controller never saw them");
+    assert_eq!(c.faults(), 4);
+    assert_eq!(seen.kinds()[1..], [K::NonFiniteState; 4]);
+    assert!(seen.states[1..].iter().all(|(_, accepted)| !accepted));
+}
+
+#[test]
+fn out_of_order_and_repeated_states_are_rejected() {
+    let mut c = core();
+    let mut seen = Seen::default();
+    c.on_state(0.0, &state(0), &mut seen.sink());
+    c.on_state(0.05, &state(2), &mut seen.sink());
+    c.on_state(0.10, &state(1), &mut seen.sink()); // older sequence
+    c.on_state(0.10, &state(2), &mut seen.sink()); // repeated
+    let mut same_time = state(3);
+    same_time.time = state(2).time; // sequence grows, time does not
+    c.on_state(0.10, &same_time, &mut seen.sink());
+    assert_eq!(seen.kinds()[1..], [K::OutOfOrderState; 3]);
+    assert_eq!(seen.steps, 2);
+    c.on_state(0.15, &state(4), &mut seen.sink());
+    assert_eq!(seen.steps, 3, "a later state is accepted again");
+}
+
+#[test]
+fn a_state_far_ahead_is_a_fault_not_a_new_session() {
+    let mut c = core();
+    let mut seen = Seen::default();
+    c.on_state(0.0, &state(0), &mut seen.sink());
+    c.on_state(0.05, &state(1), &mut seen.sink());
+    // an intruder's state: sequence 10⁹ ahead, then one whose time alone jumps 6 s
+    let mut intruder = state(1_000_000_000);
+    intruder.x = 5.0;
+    c.on_state(0.07, &intruder, &mut seen.sink());
+    let mut clock = state(2);
+    clock.time += 6.0;
+    c.on_state(0.08, &clock, &mut seen.sink());
+    assert_eq!(seen.kinds()[1..], [K::ImplausibleJump; 2]);
+    assert_eq!(seen.steps, 2, "the controller never saw them");
+    assert!(!seen.states[2].1 && !seen.states[3].1);
+    // the real plant's next state is accepted: control stays with it
+    c.on_state(0.10, &state(2), &mut seen.sink());
+    assert_eq!(seen.steps, 3);
+    // a plant that paused for 10 s (both clocks advanced alike) resumes without a fault
+    let mut resumed = state(202);
+    resumed.time = 10.1;
+    c.on_state(10.1, &resumed, &mut seen.sink());
+    assert!(!seen.kinds().contains(&K::OutOfOrderState));
+    assert_eq!(
+        seen.kinds()
+            .iter()
+            .filter(|k| **k == K::ImplausibleJump)
+            .count(),
+        2
+    );
+    assert_eq!(seen.steps, 4);
+}
+
+#[test]
+fn stale_states_hold_after_three_periods_and_stop_after_half_a_second() {
+    let mut c = core();
+    let mut seen = Seen::default();
+    c.on_state(1.0, &state(0), &mut seen.sink());
+    let control = seen.commands[0];
+    c.on_tick(1.0 + 0.149, &mut seen.sink());
+    assert_eq!(seen.commands.len(), 1, "nothing before 3 periods");
+    c.on_tick(1.0 + 0.151, &mut seen.sink());
+    let hold = *seen.commands.last().unwrap();
+    assert_eq!(CommandMode::from_u64(hold.mode), CommandMode::Hold);
+    assert_eq!((hold.v, hold.delta), (control.v, control.delta));
+    c.on_tick(1.0 + 0.3, &mut seen.sink());
+    assert_eq!(seen.commands.len(), 2, "a hold is commanded once");
+    c.on_tick(1.0 + 0.501, &mut seen.sink());
+    let stop = *seen.commands.last().unwrap();
+    assert_eq!(CommandMode::from_u64(stop.mode), CommandMode::Stop);
+    assert_eq!(stop.v, 0.0);
+    assert_eq!(stop.delta, control.delta, "steering held");
+    assert!(
+        stop.stamp_ns >= 500_000_000,
+        "plant clock estimated: {}",
+        stop.stamp_ns
+    );
+    c.on_tick(1.0 + 0.9, &mut seen.sink());
+    assert_eq!(seen.commands.len(), 3);
+    assert_eq!(
+        seen.kinds(),
+        vec![K::SessionStart, K::StaleHold, K::StaleStop]
+    );
+    // states again: the controller restarts from a fresh plan
+    c.on_state(2.0, &state(20), &mut seen.sink());
+    assert_eq!(
+        seen.kinds()[3..],
+        [K::StateResumed, K::ControllerReset],
+        "{:?}",
+        seen.incidents
+    );
+    assert_eq!(
+        CommandMode::from_u64(seen.commands.last().unwrap().mode),
+        CommandMode::Control
+    );
+}
+
+#[test]
+fn a_dead_plant_gets_a_stop_and_the_next_plant_a_new_session() {
+    let mut c = core();
+    let mut seen = Seen::default();
+    for k in 0..3 {
+        c.on_state(k as f64 * 0.05, &state(k), &mut seen.sink());
+    }
+    c.on_plant_dead(0.2, &mut seen.sink());
+    let stop = *seen.commands.last().unwrap();
+    assert_eq!(CommandMode::from_u64(stop.mode), CommandMode::Stop);
+    assert_eq!(stop.v, 0.0);
+    assert!(!c.is_running());
+    c.on_tick(5.0, &mut seen.sink());
+    assert_eq!(
+        seen.commands.len(),
+        4,
+        "no stale faults while the plant is gone"
+    );
+    c.on_state(6.0, &state(0), &mut seen.sink()); // a restarted plant counts from 0
+    assert_eq!(
+        seen.kinds(),
+        vec![
+            K::SessionStart,
+            K::PlantDied,
+            K::SessionStart,
+            K::ControllerReset
+        ]
+    );
+    assert_eq!(
+        CommandMode::from_u64(seen.commands.last().unwrap().mode),
+        CommandMode::Control
+    );
+}
+
+#[test]
+fn the_last_state_ends_the_session_without_stale_faults() {
+    let mut c = core();
+    let mut seen = Seen::default();
+    let mut last = state(1);
+    c.on_state(0.0, &state(0), &mut seen.sink());
+    last.flags = STATE_FLAG_LAST;
+    c.on_state(0.05, &last, &mut seen.sink());
+    c.on_tick(10.0, &mut seen.sink());
+    c.on_shutdown(11.0, &mut seen.sink());
+    assert_eq!(
+        seen.kinds(),
+        vec![K::SessionStart, K::PlantFinished, K::Shutdown]
+    );
+    assert_eq!(seen.commands.last().unwrap().stamp_ns, last.stamp_ns);
+    assert_eq!(c.faults(), 0);
+}
+
+#[test]
+fn checks_can_be_switched_off() {
+    let mut c = core_with(SafetyConfig {
+        reject_out_of_order: false,
+        ..SafetyConfig::default()
+    });
+    let mut seen = Seen::default();
+    c.on_state(0.0, &state(3), &mut seen.sink());
+    c.on_state(0.05, &state(1), &mut seen.sink());
+    assert_eq!(seen.steps, 2);
+    assert_eq!(c.faults(), 0);
+}
+
+#[test]
+fn foreign_states_are_logged_rejected_and_never_answered_or_counted_in_the_session() {
+    let mut c = core();
+    let mut seen = Seen::default();
+    c.on_state(0.0, &state(0), &mut seen.sink());
+    c.on_state(0.05, &state(1), &mut seen.sink());
+    let commands = seen.commands.len();
+    // an intruder's states, far ahead, between the plant's
+    for k in 0..5 {
+        let mut s = state(1_000_000_000 + k);
+        s.x = 5.0;
+        s.y = -5.0;
+        c.on_foreign_state(&s, 4242, &mut seen.sink());
+    }
+    assert_eq!(
+        seen.commands.len(),
+        commands,
+        "nothing is commanded in answer"
+    );
+    assert_eq!(c.faults(), 5);
+    let foreign: Vec<_> = seen
+        .incidents
+        .iter()
+        .filter(|i| i.kind == K::ForeignPublisher)
+        .collect();
+    assert_eq!(foreign.len(), 5);
+    assert!(foreign.iter().all(|i| i.value == 4242.0));
+    assert!(
+        seen.states
+            .iter()
+            .filter(|(k, _)| *k >= 1_000_000_000)
+            .all(|(_, accepted)| !accepted)
+    );
+    // the plant's next state is in order: the session goes on, no reset, no out-of-order
+    c.on_state(0.1, &state(2), &mut seen.sink());
+    assert_eq!(seen.commands.len(), commands + 1);
+    assert_eq!(seen.commands.last().unwrap().state_sequence, 2);
+    assert_eq!(
+        CommandMode::from_u64(seen.commands.last().unwrap().mode),
+        CommandMode::Control
+    );
+    assert!(
+        !seen
+            .kinds()
+            .iter()
+            .any(|k| matches!(k, K::OutOfOrderState | K::ControllerReset))
+    );
+    // a foreign node is a fault too, with nothing commanded
+    c.on_foreign_node(0.15, 77, &mut seen.sink());
+    assert_eq!(seen.incidents.last().unwrap().kind, K::ForeignNode);
+    assert_eq!(seen.incidents.last().unwrap().value, 77.0);
+    assert_eq!(seen.commands.len(), commands + 1);
+}
