@@ -9,8 +9,8 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 
 fail=0
-below() { cargo tree --offline -p "$1" -e normal --prefix none | sed 's/ (\*)$//' | awk '{print $1}' | sort -u; }
-direct() { cargo tree --offline -p "$1" -e normal --prefix none --depth 1 | tail -n +2 | awk '{print $1}' | sort -u; }
+below() { cargo tree -p "$1" -e normal --prefix none | sed 's/ (\*)$//' | awk '{print $1}' | sort -u; }
+direct() { cargo tree -p "$1" -e normal --prefix none --depth 1 | tail -n +2 | awk '{print $1}' | sort -u; }
 
 bus_direct=$(direct kmpc_bus | tr '\n' ' ')
 if [ "$bus_direct" != "iceoryx2 serde thiserror " ]; then
@@ -23,7 +23,7 @@ done
 for crate in clap plotters indicatif kmpc; do
   if below kmpcd | grep -qx "$crate"; then echo "kmpcd depends on $crate"; fail=1; fi
 done
-members=$(cargo metadata --offline --no-deps --format-version 1 |
+members=$(cargo metadata --no-deps --format-version 1 |
   python3 -c 'import json,sys; print(" ".join(p["name"] for p in json.load(sys.stdin)["packages"]))')
 for member in $members; do
   [ "$member" = kmpc ] && continue
