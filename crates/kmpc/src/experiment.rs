@@ -11,10 +11,9 @@
 //! (`CaseId`) are enums; their string ids exist only in the report and the JSON.
 mod report;
 
-use crate::scenario::{
-    NamedModel, NmpcParams, Scenario, reference_trajectory, resolve_model, simulate, simulate_nmpc,
-};
+use crate::scenario::{NamedModel, NmpcParams, Scenario, resolve_model, simulate, simulate_nmpc};
 use anyhow::{Context, Result};
+use apst_mpc::closed_loop::horizon_extended_reference;
 use apst_mpc::config::{STAGE_COST_2CM, STAGE_COST_HALF_MM};
 use apst_mpc::{ClosedLoopRun, ControllerConfig, Metrics, TriggerReason};
 use clap::{Args, Subcommand};
@@ -411,9 +410,9 @@ fn cases(args: &PaperArgs) -> Result<Vec<Case>> {
     };
     let circle = Track::Circle.reference()?;
     // the circle's and the slow circle's first reference states
-    let r0 = reference_trajectory(&circle, &ControllerConfig::mpc(), 1.0)?.points[0].state;
+    let r0 = horizon_extended_reference(&circle, &ControllerConfig::mpc(), 1.0)?.points[0].state;
     let slow = slow_circle();
-    let s0 = reference_trajectory(&slow, &ControllerConfig::mpc(), 1.0)?.points[0].state;
+    let s0 = horizon_extended_reference(&slow, &ControllerConfig::mpc(), 1.0)?.points[0].state;
     CaseId::all()
         .into_iter()
         .map(|id| {

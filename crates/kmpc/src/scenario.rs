@@ -3,6 +3,7 @@
 //! scenario runners ([`simulate`], [`simulate_nmpc`]) and the one-line descriptions of a
 //! configuration.
 use anyhow::{Context, Result, bail};
+use apst_mpc::closed_loop::horizon_extended_reference;
 use apst_mpc::nmpc::{Nmpc, NmpcConfig};
 use apst_mpc::{
     ClosedLoopRun, Controller, ControllerConfig, ObserverMode, RunConfig, Schedule,
@@ -170,18 +171,6 @@ pub struct Scenario {
     pub settle_time: f64,
 }
 
-/// The reference at the controller's `Ts`, sampled a horizon past the run's end so that the
-/// last steps see the path continue.
-pub fn reference_trajectory(
-    reference: &ReferenceConfig,
-    config: &ControllerConfig,
-    duration: f64,
-) -> Result<ReferenceTrajectory> {
-    Ok(apst_mpc::closed_loop::horizon_extended_reference(
-        reference, config, duration,
-    )?)
-}
-
 /// Runs `scenario` with `config` and `model` on the plant with its true parameters.
 pub fn simulate(
     scenario: &Scenario,
@@ -189,7 +178,7 @@ pub fn simulate(
     model: &KoopmanModel,
 ) -> Result<(ReferenceTrajectory, ClosedLoopRun)> {
     check_duration(scenario)?;
-    let trajectory = reference_trajectory(&scenario.reference, config, scenario.duration)?;
+    let trajectory = horizon_extended_reference(&scenario.reference, config, scenario.duration)?;
     let mut controller =
         Controller::new(config.clone(), model.clone()).context("building the controller")?;
     let run = run_scenario(scenario, &trajectory, &mut controller)?;

@@ -7,8 +7,9 @@ use super::{
 };
 use crate::panels::{error_panel, solve_time_panel, track_panel, trigger_panel};
 use crate::plot::{self, Panel, Series, Style};
-use crate::scenario::{describe_controller, describe_nmpc, reference_trajectory};
+use crate::scenario::{describe_controller, describe_nmpc};
 use anyhow::Result;
+use apst_mpc::closed_loop::horizon_extended_reference;
 use apst_mpc::config::{STAGE_COST_2CM, STAGE_COST_HALF_MM};
 use apst_mpc::{ClosedLoopRun, ControllerConfig};
 use std::fmt::Write as _;
@@ -742,7 +743,7 @@ fn figures(study: &Study, model: &str, dir: &Path, args: &PaperArgs) -> Result<V
         (Track::Circle, "fig07-circle"),
         (Track::DoubleLaneChange, "fig08-lane-change"),
     ] {
-        let reference = reference_trajectory(&path.reference()?, &mpc_cfg, args.duration)?;
+        let reference = horizon_extended_reference(&path.reference()?, &mpc_cfg, args.duration)?;
         let runs = runs_of(
             study,
             model,
@@ -802,7 +803,7 @@ fn figures(study: &Study, model: &str, dir: &Path, args: &PaperArgs) -> Result<V
         (Track::Circle, "fig14-circle-disturbed"),
         (Track::DoubleLaneChange, "fig15-lane-change-disturbed"),
     ] {
-        let reference = reference_trajectory(&path.reference()?, &mpc_cfg, args.duration)?;
+        let reference = horizon_extended_reference(&path.reference()?, &mpc_cfg, args.duration)?;
         let runs = runs_of(
             study,
             model,
@@ -849,7 +850,7 @@ fn model_figure(study: &Study, models: &[String], dir: &Path, args: &PaperArgs) 
         (CaseId::Slow, slow_circle()),
         (Track::Circle.case(true), circle),
     ] {
-        let traj = reference_trajectory(&reference, &cfg, args.duration)?;
+        let traj = horizon_extended_reference(&reference, &cfg, args.duration)?;
         let mut runs: Vec<(&str, &ClosedLoopRun)> = models
             .iter()
             .filter_map(|m| study.get(m, case, Ctrl::Mpc).map(|o| (m.as_str(), &o.run)))
