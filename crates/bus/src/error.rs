@@ -64,11 +64,12 @@ impl BusError {
         }
     }
 
-    /// A mapper of an iceoryx2 error to [`BusError::Iceoryx`] with `what` in front.
+    /// A mapper of an iceoryx2 error to [`BusError::Iceoryx`] with `what` in front. `what`
+    /// becomes a `String` only when there is an error: `Sender::send` and `Receiver::receive`
+    /// map theirs on every sample of the control loop, and allocate nothing when they succeed.
     pub(crate) fn iceoryx<E: Debug>(what: impl Into<String>) -> impl FnOnce(E) -> BusError {
-        let what = what.into();
         move |e| BusError::Iceoryx {
-            what,
+            what: what.into(),
             detail: format!("{e:?}"),
         }
     }
