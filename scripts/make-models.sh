@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Regenerates the built-in control models (Ts = 0.05 s, the MPC's sample time):
 #   models/paper-linear.safetensors  the paper's input-linear EDMD (z⁺ = A z + B u, no input map)
-#   models/default.safetensors       bilinear EDMD with the input map w = [v, v tan δ / ℓ]
+#   models/default.safetensors       bilinear EDMD with the input map w = [v cos β, v cos β tan δ / ℓ]
 # Both use the default dictionary [X, Y, θ, sin θ, cos θ, sin 2θ, cos 2θ] (docs/design.md#symmetry).
 # The data set is generated if missing (seed 0); the result is bit-reproducible.
 #
@@ -18,5 +18,5 @@ if [[ ! -f "$DATA/train.npz" ]]; then
 fi
 mkdir -p models
 "$KMPC" model fit --method edmd --data "$DATA" --out models/paper-linear.safetensors
-"$KMPC" model fit --method bilinear-edmd --input-map --data "$DATA" --out models/default.safetensors
+"$KMPC" model fit --method bilinear-edmd --input-map rear-speed-yaw-rate --data "$DATA" --out models/default.safetensors
 "$KMPC" model eval --data "$DATA" --model models/paper-linear.safetensors --model models/default.safetensors

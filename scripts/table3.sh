@@ -23,11 +23,12 @@ fit edmd                    --method edmd
 fit edmd-map                --method edmd --input-map
 fit bilinear-edmd           --method bilinear-edmd
 fit bilinear-edmd-map       --method bilinear-edmd --input-map
+fit bilinear-edmd-rear-map  --method bilinear-edmd --input-map rear-speed-yaw-rate
 # sensitivity / paper-literal variants
 fit linearized-v1           --method linearized --u0 1.0,0
 fit edmd-all-regressors     --method edmd --regressors all
 models=()
-for m in linearized linearized-map edmd edmd-map bilinear-edmd bilinear-edmd-map linearized-v1 edmd-all-regressors; do
+for m in linearized linearized-map edmd edmd-map bilinear-edmd bilinear-edmd-map bilinear-edmd-rear-map linearized-v1 edmd-all-regressors; do
     models+=(--model "$OUT/$m.safetensors")
 done
 for m in ${EXTRA_MODELS:-}; do

@@ -4,12 +4,18 @@
 //!   Clarabel) at N = 25 (50 decision variables). The steps replay the states of a closed-loop
 //!   run of the 20 s circle (true plant, from the origin), so the instances are the ones the
 //!   controller meets.
+//! * `prediction_along_plan_n25_l13`: the condensed prediction alone (the bilinear model's
+//!   expansion along a plan: `Ā_i`, `B_i`, `M`, the free response) at N = 25.
 //! * `apst_step_without_solve_l13`: one APST-MPC step between triggers (the plan's input, the
 //!   feedback law, the observer's update), timed alone while the controller runs the closed
 //!   loop of the 20 s circle on the true plant (the steps that solve run but are not timed).
 use apst_mpc::analytic::kinematic_bilinear;
-use apst_mpc::{Controller, ControllerConfig, RunConfig, TriggerReason, run_closed_loop};
+use apst_mpc::prediction::Prediction;
+use apst_mpc::{
+    BilinearPrediction, Controller, ControllerConfig, RunConfig, TriggerReason, run_closed_loop,
+};
 use criterion::{Criterion, criterion_group, criterion_main};
+use nalgebra::Vector2;
 use sim::{BicycleParams, Plant, PlantConfig, ReferenceConfig, State};
 use std::hint::black_box;
 
@@ -37,6 +43,29 @@ fn bench_solve(c: &mut Criterion) {
                 .unwrap();
             k += 1;
             black_box(r)
+        })
+    });
+}
+
+fn bench_prediction(c: &mut Criterion) {
+    let model = kinematic_bilinear(5, 0.05, &BicycleParams::nominal());
+    let n = 25;
+    let mut prediction = Prediction::new(&model, n);
+    let z0 = model.lift(&State::new(0.3, -0.2, 2.5));
+    let nominal: Vec<_> = (0..n)
+        .map(|i| Vector2::new(1.0, 0.8 * (0.3 * i as f64).sin()))
+        .collect();
+    c.bench_function("prediction_along_plan_n25_l13", |b| {
+        b.iter(|| {
+            prediction.update(
+                &model,
+                black_box(&z0),
+                n,
+                &nominal,
+                BilinearPrediction::AlongPlan,
+                None,
+            );
+            black_box(prediction.free(n)[0])
         })
     });
 }
@@ -78,5 +107,10 @@ fn bench_step_without_solve(c: &mut Criterion) {
     });
 }
 
-criterion_group!(benches, bench_solve, bench_step_without_solve);
+criterion_group!(
+    benches,
+    bench_solve,
+    bench_prediction,
+    bench_step_without_solve
+);
 criterion_main!(benches);

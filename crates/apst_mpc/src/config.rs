@@ -143,7 +143,10 @@ impl Default for Feedback {
     fn default() -> Self {
         Self {
             mode: FeedbackMode::Lqr,
-            tracking_scale: 300.0,
+            // 300 before the bilinear model's expansion along the plan was exact to first
+            // order; 1000 now lowers the error on every reference at the same solve count
+            // (docs/results.md, "Tracking")
+            tracking_scale: 1000.0,
         }
     }
 }
@@ -250,15 +253,17 @@ pub struct TriggerConfig {
 /// first build's `G_ref`, with a centimetre-level steady offset).
 pub const STAGE_COST_2CM: f64 = 0.6 * 0.02 * 0.02;
 
-/// The stage-cost scale of a 0.5 mm position error under `τ1 = 0.6`: `0.6 · (0.5 mm)²`, the
-/// default `G_ref` now that the robot tracks to about a millimetre.
-pub const STAGE_COST_HALF_MM: f64 = 0.6 * 0.5e-3 * 0.5e-3;
+/// The stage-cost scale of a 0.1 mm position error under `τ1 = 0.6`: `0.6 · (0.1 mm)²`, the
+/// default `G_ref` now that the robot tracks to a few tenths of a millimetre on a circle. The
+/// rule of eq. 37 shortens the interval as the predicted cost falls: at `0.6 · (0.5 mm)²` the
+/// circle, tracked to 0.3 mm, was solved at 164 of 400 steps (docs/results.md, "Tracking").
+pub const STAGE_COST_TENTH_MM: f64 = 0.6 * 0.1e-3 * 0.1e-3;
 
 impl Default for TriggerConfig {
     fn default() -> Self {
         Self {
             epsilon: 0.6,
-            g_ref: STAGE_COST_HALF_MM,
+            g_ref: STAGE_COST_TENTH_MM,
             min_interval: 1,
             max_interval: 10,
             tube: 0.01,
@@ -291,8 +296,9 @@ impl Default for HorizonConfig {
         Self {
             rule: HorizonRule::Regrow,
             // a plan of at least twice the longest interval: shorter ones track worse between
-            // triggers (docs/results.md, "Tracking")
-            min: 20,
+            // triggers, and at the square's corners 20 stages against 25 cost 15 % of the
+            // settled error (docs/results.md, "Tracking")
+            min: 24,
         }
     }
 }
@@ -321,13 +327,17 @@ pub struct ObserverConfig {
 }
 
 impl Default for ObserverConfig {
-    /// Offset-free prediction with the disturbance in the robot's frame (ours): no steady
-    /// offset on a turn despite model mismatch (docs/results.md, "Tracking").
+    /// Offset-free prediction with the position disturbance in both frames (ours): a push
+    /// fixed in the world and a mismatch that turns with the robot, split by the two-frame
+    /// filter (`eso::two_frame`). On a turn it leaves below 1 mm of steady error despite model
+    /// mismatch and under 2 mm under a constant push, where the robot's frame (the default
+    /// until 2026-12-19) leaves 5–7 mm and the world frame 3 mm of a large mismatch
+    /// (docs/design.md, "Frame and use").
     fn default() -> Self {
         Self {
             mode: ObserverMode::OffsetFree,
             eso: eso::EsoConfig {
-                frame: eso::DisturbanceFrame::Body,
+                frame: eso::DisturbanceFrame::Both,
                 ..eso::EsoConfig::default()
             },
         }
@@ -443,7 +453,7 @@ pub struct ControllerConfig {
 
 impl Default for ControllerConfig {
     /// Ours: the periodic MPC at the paper's `Ts = 0.05 s`, `N0 = 25`, with the cost in the robot's
-    /// units and a rate term, the model's targets, the offset-free observer in the body frame
+    /// units and a rate term, the model's targets, the offset-free observer in both frames
     /// and feedback between triggers (docs/design.md).
     fn default() -> Self {
         Self {

@@ -776,8 +776,9 @@ impl Controller {
     }
 
     /// `Δz_i = φ(x_i + d̂_i) − φ(x_i)` of the offset-free prediction (docs/design.md#prediction,
-    /// beyond the paper): in the world frame `x_i = x`, `d̂_i = d̂`; in the body frame the position
-    /// part of `d̂` and the heading of `x_i` turn with the reference heading along the horizon.
+    /// beyond the paper): in the world frame `x_i = x`, `d̂_i = d̂`; in the body frame (and the
+    /// body part of both frames) the position part of `d̂` and the heading of `x_i` turn with
+    /// the reference heading along the horizon.
     fn offset_steps(&mut self, x: &State, d: &Vector3<f64>, n: usize) {
         debug_assert!(d.iter().all(|v| v.is_finite()));
         match self.config.observer.eso.frame {
@@ -790,7 +791,7 @@ impl Controller {
                     dz.copy_from(&self.dz);
                 }
             }
-            DisturbanceFrame::Body => {
+            DisturbanceFrame::Body | DisturbanceFrame::Both => {
                 let (w, b) = (self.d_world, self.d_body);
                 for i in 0..n {
                     let turn = self.ref_heading[i] - self.ref_heading[0];

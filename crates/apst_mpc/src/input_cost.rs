@@ -20,7 +20,6 @@
 //! Together they are `Wᵀ H W + 2 gᵀ W + const` with `H` block tridiagonal (2 × 2 blocks);
 //! [`crate::qp::QpData::fill`] adds `2H` to the Hessian and `2g` to the gradient.
 use koopman::InputMap;
-use koopman::linearize::inverse_input_map_jacobian;
 use nalgebra::{Matrix2, Vector2};
 
 /// Below this nominal speed (m/s) the inverse map is linearized at this speed: `∂δ/∂ω` grows
@@ -50,10 +49,10 @@ impl StageMap {
     pub fn linearize(map: &InputMap, w_bar: &Vector2<f64>) -> Self {
         match *map {
             InputMap::Identity => Self::identity(),
-            InputMap::SpeedYawRate { wheelbase } => {
+            InputMap::SpeedYawRate { .. } | InputMap::RearSpeedYawRate { .. } => {
                 let w = Vector2::new(w_bar[0].max(LINEARIZATION_SPEED_FLOOR), w_bar[1]);
-                let j = inverse_input_map_jacobian(wheelbase, &w);
-                let u = Vector2::new(w[0], (wheelbase * w[1] / w[0]).atan());
+                let j = map.inverse_jacobian(&w);
+                let u = map.to_physical(&w, 0.0, 0.0);
                 Self { j, c: u - j * w }
             }
         }
@@ -254,6 +253,24 @@ mod tests {
             let w = w_bar + Vector2::new(h, -h);
             let err = (s.apply(&w) - physical(&map, &w)).norm();
             assert!(err < 5.0 * h * h, "h = {h}: {err}");
+        }
+    }
+
+    #[test]
+    fn rear_speed_expansion_is_first_order_too() {
+        let map = InputMap::RearSpeedYawRate {
+            wheelbase: 0.5,
+            rear_axle_distance: 0.25,
+        };
+        let w_bar = map.to_model(&Vector2::new(1.1, 0.45));
+        let s = StageMap::linearize(&map, &w_bar);
+        assert!((s.apply(&w_bar) - Vector2::new(1.1, 0.45)).norm() < 1e-14);
+        for h in [1e-2, 1e-3] {
+            for dw in [Vector2::new(h, -h), Vector2::new(-h, 2.0 * h)] {
+                let w = w_bar + dw;
+                let err = (s.apply(&w) - physical(&map, &w)).norm();
+                assert!(err < 5.0 * h * h, "h = {h}: {err}");
+            }
         }
     }
 

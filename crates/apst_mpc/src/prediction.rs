@@ -10,13 +10,26 @@
 //! ```
 //!
 //! With the paper's input-linear model `B_j = B` and `M` is the block-Toeplitz matrix of
-//! eq. 31. With a bilinear model `z⁺ = A z + B w + Σ_m w_m N_m z`, `B_j = B + [N₁ z̄_j, N₂ z̄_j]`
-//! along a nominal trajectory `z̄` (docs/design.md#bilinear): the previous plan's inputs from the
-//! measured lifted state, so the prediction is exact along that plan. The offset `o` carries the
-//! ESO's estimate `d̂` in the offset-free mode: the ESO's model adds `d̂` to every one-step output
-//! prediction, so with `Δz_i = φ(y_i + d̂_i) − φ(y_i)` it accumulates as `e₁ = Δz_0`,
-//! `e_{i+1} = A e_i + Δz_i`, `o_i = C e_i` (`d̂_i = d̂` in the world frame; rotated with the
-//! heading in the body frame).
+//! eq. 31. The offset `o` carries the ESO's estimate `d̂` in the offset-free mode: the ESO's
+//! model adds `d̂` to every one-step output prediction, so with `Δz_i = φ(y_i + d̂_i) − φ(y_i)`
+//! it accumulates as `e₁ = Δz_0`, `e_{i+1} = A e_i + Δz_i`, `o_i = C e_i` (`d̂_i = d̂` in the
+//! world frame; rotated with the heading in the body frame).
+//!
+//! A bilinear model `z⁺ = A z + B w + Σ_m w_m N_m z` is linearized along a nominal trajectory
+//! `z̄` (docs/design.md#bilinear): the nominal inputs `w̄` (the previous plan's) rolled out from
+//! the measured lifted state, `Δz_i` included. Its first-order expansion there is
+//!
+//! ```text
+//! z_{i+1} ≈ z̄_{i+1} + Ā_i (z_i − z̄_i) + B_i (w_i − w̄_i),
+//! Ā_i = A + Σ_m w̄_{i,m} N_m,   B_i = B + [N₁ z̄_i, N₂ z̄_i]
+//! ```
+//!
+//! so `M_{ij} = C Ā_i Ā_{i−1} … Ā_{j+1} B_j` and the free response is the nominal output minus
+//! what the nominal inputs contribute, `free = C Z̄ − M W̄` (the offsets are in `z̄`). Along the
+//! nominal inputs the prediction is the model's rollout exactly, and `M` is the model's true
+//! sensitivity: a steering change turns the heading and with it the direction of every later
+//! step (`Ā_i`'s `w̄₁ N₁` part), which `A` alone, in the place of `Ā_i`, leaves out.
+//! [`BilinearPrediction::Frozen`] keeps `A` and one `B(z₀)`, the paper's single linearization.
 //!
 //! Every buffer is sized for the largest horizon at construction; a horizon `N ≤ N_max` uses
 //! the leading rows and columns (the blocks of `M` do not depend on `N`).
@@ -34,6 +47,15 @@ pub struct Prediction {
     phi: DMatrix<f64>,
     /// `B_j`, `j = 0 … N_max − 1`.
     b_stage: Vec<DMatrix<f64>>,
+    /// `Ā_j = A + Σ_m w̄_{j,m} N_m` along the plan, `j = 0 … N_max − 1`.
+    a_stage: Vec<DMatrix<f64>>,
+    /// `Ā_i … Ā_{j+1} B_j` while a block column of `M` is built, and its next value.
+    sens: DMatrix<f64>,
+    sens_next: DMatrix<f64>,
+    /// The nominal inputs `W̄` stacked (`2 N_max`).
+    w_bar: DVector<f64>,
+    /// Whether the last update expanded a bilinear model along the plan.
+    along_plan: bool,
     /// Nominal lifted trajectory `z̄_0 … z̄_{N_max}`.
     zbar: Vec<DVector<f64>>,
     m: DMatrix<f64>,
@@ -58,6 +80,15 @@ impl Prediction {
             linear_built: false,
             phi,
             b_stage: vec![model.b.clone(); n_max],
+            a_stage: if model.structure() == Structure::Linear {
+                Vec::new()
+            } else {
+                vec![model.a.clone(); n_max]
+            },
+            sens: DMatrix::zeros(l, 2),
+            sens_next: DMatrix::zeros(l, 2),
+            w_bar: DVector::zeros(2 * n_max),
+            along_plan: false,
             zbar: vec![DVector::zeros(l); n_max + 1],
             m: DMatrix::zeros(3 * n_max, 2 * n_max),
             free: DVector::zeros(3 * n_max),
@@ -92,33 +123,17 @@ impl Prediction {
             self.n_max
         );
         self.zbar[0].copy_from(z0);
+        self.along_plan = !self.linear && mode == BilinearPrediction::AlongPlan;
+        if self.along_plan {
+            self.update_along_plan(model, n, nominal, offset_steps);
+            return;
+        }
         if !self.linear {
-            match mode {
-                BilinearPrediction::AlongPlan => {
-                    assert!(
-                        nominal.len() >= n,
-                        "nominal inputs shorter than the horizon"
-                    );
-                    for j in 0..n {
-                        model.input_matrix_at(&self.zbar[j], &mut self.b_stage[j]);
-                        let (head, tail) = self.zbar.split_at_mut(j + 1);
-                        // z̄_{j+1} = A z̄_j + B(z̄_j) w̄_j (+ Δz_j): the nominal trajectory is the
-                        // prediction itself, disturbance included, so that B_j is evaluated
-                        // where the robot is predicted to be
-                        tail[0].gemv(1.0, &model.a, &head[j], 0.0);
-                        tail[0].gemv(1.0, &self.b_stage[j], &nominal[j], 1.0);
-                        if let Some(dz) = offset_steps {
-                            tail[0] += &dz[j];
-                        }
-                    }
-                }
-                BilinearPrediction::Frozen => {
-                    model.input_matrix_at(z0, &mut self.b_stage[0]);
-                    let (first, rest) = self.b_stage.split_at_mut(1);
-                    for b in rest.iter_mut().take(n - 1) {
-                        b.copy_from(&first[0]);
-                    }
-                }
+            // Frozen: B(z₀) at every stage
+            model.input_matrix_at(z0, &mut self.b_stage[0]);
+            let (first, rest) = self.b_stage.split_at_mut(1);
+            for b in rest.iter_mut().take(n - 1) {
+                b.copy_from(&first[0]);
             }
         }
         if !(self.linear && self.linear_built) {
@@ -155,6 +170,94 @@ impl Prediction {
         }
     }
 
+    /// The bilinear model's expansion along the nominal inputs (module docs): the nominal
+    /// trajectory `z̄`, `Ā_j`, `B_j`, `M_{ij} = C Ā_i … Ā_{j+1} B_j` and `free = C Z̄ − M W̄`.
+    fn update_along_plan(
+        &mut self,
+        model: &KoopmanModel,
+        n: usize,
+        nominal: &[Vector2<f64>],
+        offset_steps: Option<&[DVector<f64>]>,
+    ) {
+        assert!(
+            nominal.len() >= n,
+            "nominal inputs shorter than the horizon"
+        );
+        if let Some(dz) = offset_steps {
+            assert!(dz.len() >= n, "offsets shorter than the horizon");
+        }
+        for j in 0..n {
+            model.input_matrix_at(&self.zbar[j], &mut self.b_stage[j]);
+            let a_j = &mut self.a_stage[j];
+            a_j.copy_from(&model.a);
+            for (m, n_m) in model.n.iter().enumerate() {
+                let w_m = nominal[j][m];
+                a_j.zip_apply(n_m, |a, b| *a += w_m * b);
+            }
+            let (head, tail) = self.zbar.split_at_mut(j + 1);
+            // z̄_{j+1} = A z̄_j + B(z̄_j) w̄_j (+ Δz_j): the nominal trajectory is the
+            // prediction itself, disturbance included, so that B_j is evaluated where the
+            // robot is predicted to be
+            tail[0].gemv(1.0, &model.a, &head[j], 0.0);
+            tail[0].gemv(1.0, &self.b_stage[j], &nominal[j], 1.0);
+            if let Some(dz) = offset_steps {
+                tail[0] += &dz[j];
+            }
+            self.w_bar[2 * j] = nominal[j][0];
+            self.w_bar[2 * j + 1] = nominal[j][1];
+        }
+        // block column j: M_{jj} = C B_j, then M_{i+1,j} = C Ā_{i+1} (Ā_i … B_j): N²/2
+        // products of L × L by L × 2, written out on the column-major storage (nalgebra's
+        // general product costs more than the arithmetic at these sizes)
+        let l = model.lifted_dim();
+        let c = model.c.as_slice();
+        for j in 0..n {
+            self.sens.copy_from(&self.b_stage[j]);
+            for i in j..n {
+                let (p0, p1) = self.sens.as_slice().split_at(l);
+                let mut block = [[0.0; 3]; 2];
+                for k in 0..l {
+                    let c_k = &c[3 * k..3 * k + 3];
+                    for r in 0..3 {
+                        block[0][r] += c_k[r] * p0[k];
+                        block[1][r] += c_k[r] * p1[k];
+                    }
+                }
+                for (col, values) in block.iter().enumerate() {
+                    for (r, v) in values.iter().enumerate() {
+                        self.m[(3 * i + r, 2 * j + col)] = *v;
+                    }
+                }
+                if i + 1 < n {
+                    let a = self.a_stage[i + 1].as_slice();
+                    let (n0, n1) = self.sens_next.as_mut_slice().split_at_mut(l);
+                    n0.fill(0.0);
+                    n1.fill(0.0);
+                    for k in 0..l {
+                        let (q0, q1) = (p0[k], p1[k]);
+                        let a_k = &a[k * l..(k + 1) * l];
+                        for ((o0, o1), a_rk) in n0.iter_mut().zip(n1.iter_mut()).zip(a_k) {
+                            *o0 += a_rk * q0;
+                            *o1 += a_rk * q1;
+                        }
+                    }
+                    std::mem::swap(&mut self.sens, &mut self.sens_next);
+                }
+            }
+        }
+        // free = C Z̄ − M W̄ (M is lower block triangular; its upper blocks are not read)
+        for i in 0..n {
+            let mut y = self.free.rows_mut(3 * i, 3);
+            y.gemv(1.0, &model.c, &self.zbar[i + 1], 0.0);
+            y.gemv(
+                -1.0,
+                &self.m.view((3 * i, 0), (3, 2 * (i + 1))),
+                &self.w_bar.rows(0, 2 * (i + 1)),
+                1.0,
+            );
+        }
+    }
+
     /// `M` for horizon `n` (`3n × 2n`).
     pub fn m(&self, n: usize) -> DMatrixView<'_, f64> {
         self.m.view((0, 0), (3 * n, 2 * n))
@@ -169,6 +272,14 @@ impl Prediction {
     pub fn stage_input_matrix(&self, j: usize) -> &DMatrix<f64> {
         &self.b_stage[j]
     }
+
+    /// The state matrix of stage `j`: `Ā_j` along the plan, `A` otherwise.
+    pub fn stage_state_matrix<'a>(&'a self, model: &'a KoopmanModel, j: usize) -> &'a DMatrix<f64> {
+        match self.a_stage.get(j) {
+            Some(a) if !self.linear && self.along_plan => a,
+            _ => &model.a,
+        }
+    }
 }
 
 #[cfg(test)]
@@ -176,19 +287,32 @@ mod tests {
     use super::*;
     use crate::analytic::{kinematic_bilinear, random_model};
     use nalgebra::Vector3;
+    use std::ops::AddAssign;
 
-    /// Rolls the time-varying linear model forward input by input: an independent way to get
-    /// `Y` for given `W` (no condensing).
-    fn rollout_ltv(
+    /// Rolls the model's first-order expansion at the nominal inputs forward stage by stage
+    /// (no condensing): `z_{j+1} = Ā_j z_j + B_j w_j − Σ_m w̄_{j,m} N_m z̄_j`, with `z̄`, `Ā_j`
+    /// and `B_j` built here from the model.
+    fn rollout_expansion(
         model: &KoopmanModel,
         z0: &DVector<f64>,
-        b: &[DMatrix<f64>],
+        nominal: &[Vector2<f64>],
         w: &[Vector2<f64>],
     ) -> Vec<Vector3<f64>> {
+        let mut zbar = z0.clone();
         let mut z = z0.clone();
         let mut out = Vec::new();
-        for (bj, wj) in b.iter().zip(w) {
-            z = &model.a * &z + bj * wj;
+        for (wbar, wj) in nominal.iter().zip(w) {
+            let mut b = model.b.clone();
+            let mut a = model.a.clone();
+            let mut c = DVector::zeros(z0.len());
+            for (m, nm) in model.n.iter().enumerate() {
+                let col = nm * &zbar;
+                b.column_mut(m).add_assign(&col);
+                a += nm * wbar[m];
+                c -= col * wbar[m];
+            }
+            z = &a * &z + &b * wj + c;
+            zbar = model.step(&zbar, wbar);
             let y = &model.c * &z;
             out.push(Vector3::new(y[0], y[1], y[2]));
         }
@@ -196,7 +320,7 @@ mod tests {
     }
 
     #[test]
-    fn condensed_prediction_equals_a_rollout_of_the_ltv_model() {
+    fn condensed_prediction_equals_a_rollout_of_the_expansion() {
         for (seed, model) in [
             (1u64, random_model(7, true, 3)),
             (2, random_model(5, false, 4)),
@@ -220,13 +344,54 @@ mod tests {
                 .collect();
             let wv = DVector::from_iterator(2 * n, w.iter().flat_map(|v| [v[0], v[1]]));
             let y = p.free(n) + p.m(n) * wv;
-            let b: Vec<_> = (0..n).map(|j| p.stage_input_matrix(j).clone()).collect();
-            let reference = rollout_ltv(&model, &z0, &b, &w);
+            let reference = rollout_expansion(&model, &z0, &nominal[..n], &w);
             for i in 0..n {
                 let d = (y.rows(3 * i, 3) - reference[i]).norm();
                 assert!(d < 1e-10, "stage {i}: {d}");
             }
         }
+    }
+
+    #[test]
+    fn along_the_plan_m_is_the_derivative_of_the_bilinear_rollout() {
+        // a steering change turns the heading and with it every later step: central
+        // differences of the model's own rollout at the nominal inputs give M
+        let model = kinematic_bilinear(2, 0.05, &sim::BicycleParams::nominal());
+        let n = 12;
+        let mut p = Prediction::new(&model, n);
+        let z0 = model.lift(&sim::State::new(0.3, -0.2, 2.5));
+        let nominal: Vec<_> = (0..n)
+            .map(|i| Vector2::new(1.0, 0.8 * (0.3 * i as f64).sin()))
+            .collect();
+        p.update(
+            &model,
+            &z0,
+            n,
+            &nominal,
+            BilinearPrediction::AlongPlan,
+            None,
+        );
+        let rollout = |w: &[Vector2<f64>]| {
+            let mut z = z0.clone();
+            let mut y = DVector::zeros(3 * n);
+            for (i, wi) in w.iter().enumerate() {
+                z = model.step(&z, wi);
+                y.rows_mut(3 * i, 3).copy_from(&model.output(&z));
+            }
+            y
+        };
+        let h = 1e-6;
+        for col in 0..2 * n {
+            let mut plus = nominal.clone();
+            let mut minus = nominal.clone();
+            plus[col / 2][col % 2] += h;
+            minus[col / 2][col % 2] -= h;
+            let fd = (rollout(&plus) - rollout(&minus)) / (2.0 * h);
+            let d = (p.m(n).column(col) - fd).amax();
+            assert!(d < 1e-7, "column {col}: {d}");
+        }
+        // the yaw rate's effect on a later position is there (A alone leaves it out)
+        assert!(p.m(n)[(3 * (n - 1) + 1, 1)].abs() > 1e-3);
     }
 
     #[test]

@@ -50,26 +50,34 @@ fn instance(seed: u64, n: usize, bilinear: bool) -> Instance {
 /// `G` with `Y = y_free + G W`, from rollouts of unit inputs along the independently computed
 /// stage matrices `B_j = B + [N₁ z̄_j, N₂ z̄_j]`.
 fn dense_prediction(inst: &Instance) -> (DVector<f64>, DMatrix<f64>) {
+    // the first-order expansion of the bilinear model at the nominal inputs, simulated stage by
+    // stage (not condensed): z_{j+1} = Ā_j z_j + B_j w_j − Σ_m w̄_{j,m} N_m z̄_j, with
+    // Ā_j = A + Σ_m w̄_{j,m} N_m and B_j = B + [N₁ z̄_j, N₂ z̄_j] (the linear model: Ā_j = A)
     let m = &inst.model;
     let n = inst.n;
     let mut zbar = inst.z0.clone();
-    let mut bs = Vec::new();
+    let mut stages = Vec::new();
     for j in 0..n {
         let mut bj = m.b.clone();
+        let mut aj = m.a.clone();
+        let mut cj = DVector::zeros(m.a.nrows());
         for (i, ni) in m.n.iter().enumerate() {
             let col = ni * &zbar;
             for r in 0..bj.nrows() {
                 bj[(r, i)] += col[r];
             }
+            aj += ni * inst.nominal[j][i];
+            cj -= &col * inst.nominal[j][i];
         }
-        zbar = &m.a * &zbar + &bj * inst.nominal[j];
-        bs.push(bj);
+        let next = &m.a * &zbar + &bj * inst.nominal[j];
+        stages.push((aj, bj, cj));
+        zbar = next;
     }
     let simulate = |w: &DVector<f64>| {
         let mut z = inst.z0.clone();
         let mut y = DVector::zeros(3 * n);
-        for j in 0..n {
-            z = &m.a * &z + &bs[j] * Vector2::new(w[2 * j], w[2 * j + 1]);
+        for (j, (aj, bj, cj)) in stages.iter().enumerate() {
+            z = aj * &z + bj * Vector2::new(w[2 * j], w[2 * j + 1]) + cj;
             y.rows_mut(3 * j, 3).copy_from(&(&m.c * &z));
         }
         y

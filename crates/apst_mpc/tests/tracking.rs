@@ -100,7 +100,7 @@ fn the_input_cost_is_the_papers_cost_in_the_robots_units() {
     let model = model();
     let wheelbase = match model.input_map {
         koopman::InputMap::SpeedYawRate { wheelbase } => wheelbase,
-        koopman::InputMap::Identity => panic!("the analytic model has the input map"),
+        other => panic!("the analytic model has the speed and yaw rate map, not {other:?}"),
     };
     let mut c = Controller::new(config.clone(), model).unwrap();
     let window: Vec<_> = (0..=config.horizon).map(|i| circle.at(i)).collect();

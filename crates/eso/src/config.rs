@@ -129,6 +129,11 @@ pub enum DisturbanceFrame {
     /// there, and estimated without bias; in the world frame it rotates and the integrator lags
     /// behind it (docs/design.md, "Observer").
     Body,
+    /// Both at once, `d_xy = d_w + R(θ) d_b`: a push fixed in the world *and* a mismatch that
+    /// turns with the robot, split by a Kalman filter on the one-step disturbance
+    /// ([`crate::two_frame`]) that remembers the headings seen. The heading channel is the
+    /// observer's, as in the other frames.
+    Both,
 }
 
 /// Configuration of the extended state observer (one TOML table).

@@ -42,6 +42,7 @@ pub mod config;
 mod error;
 pub mod lyapunov;
 pub mod observer;
+pub mod two_frame;
 
 pub use certificate::{Certificate, CertificateRegion, DisturbanceInput};
 pub use compensator::Compensator;
@@ -49,3 +50,4 @@ pub use config::{DisturbanceFrame, EsoConfig, EsoForm, Feedback, GainDesign, Gai
 pub use error::EsoError;
 pub use lyapunov::{solve_discrete_lyapunov, spectral_radius};
 pub use observer::{Eso, EsoStatus, RejectReason};
+pub use two_frame::TwoFrameFilter;

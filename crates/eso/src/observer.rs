@@ -46,6 +46,7 @@
 use crate::EsoError;
 use crate::certificate::{Certificate, CertificateRegion, DisturbanceInput};
 use crate::config::{DisturbanceFrame, EsoConfig, EsoForm, Feedback, Gains};
+use crate::two_frame::TwoFrameFilter;
 use nalgebra::{DMatrix, Vector2, Vector3};
 use std::fmt;
 
@@ -89,6 +90,19 @@ impl EsoStatus {
     }
 }
 
+/// [`DisturbanceFrame::Both`]: the filter's random-walk variance of the world part per step
+/// (m²): a standard deviation of 0.8 mm per step, so that with the measurement's (1 mm) the
+/// steady gain of a part the headings make observable is about 0.5 per step. Measured
+/// (2026-12-19, docs/design.md "Frame and use"): 0.2 mm per step tracked slower, at 0.4 and
+/// 0.8 mm the settled errors fell on every reference with and without the paper's push.
+pub const TWO_FRAME_WORLD_NOISE: f64 = 6.4e-7;
+/// [`DisturbanceFrame::Both`]: the same for the body part.
+pub const TWO_FRAME_BODY_NOISE: f64 = 6.4e-7;
+/// [`DisturbanceFrame::Both`]: the one-step disturbance's measurement variance (m²).
+pub const TWO_FRAME_MEASUREMENT_NOISE: f64 = 1e-6;
+/// [`DisturbanceFrame::Both`]: the initial variance of each part (m² per step²: 10 cm).
+pub const TWO_FRAME_INITIAL_VARIANCE: f64 = 1e-2;
+
 /// The extended state observer of the three output channels (X, Y, θ); see the module docs.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Eso {
@@ -100,6 +114,10 @@ pub struct Eso {
     d_hat: Vector3<f64>,
     /// `d̂`'s body-frame position part (zero in the world frame).
     d_body: Vector2<f64>,
+    /// With [`DisturbanceFrame::Both`]: the filter of the position part, and the previous
+    /// step's nominal position prediction with the heading it was taken at.
+    two_frame: Option<TwoFrameFilter>,
+    last_nominal: Option<(Vector2<f64>, f64)>,
     initialized: bool,
     rejected: u64,
 }
@@ -147,6 +165,15 @@ impl Eso {
             y_hat: Vector3::zeros(),
             d_hat: Vector3::zeros(),
             d_body: Vector2::zeros(),
+            two_frame: (config.frame == DisturbanceFrame::Both).then(|| {
+                TwoFrameFilter::new(
+                    TWO_FRAME_WORLD_NOISE,
+                    TWO_FRAME_BODY_NOISE,
+                    TWO_FRAME_MEASUREMENT_NOISE,
+                    TWO_FRAME_INITIAL_VARIANCE,
+                )
+            }),
+            last_nominal: None,
             initialized: false,
             rejected: 0,
         })
@@ -157,6 +184,10 @@ impl Eso {
     pub fn reset(&mut self, y0: &Vector3<f64>) {
         self.d_hat = Vector3::zeros();
         self.d_body = Vector2::zeros();
+        if let Some(f) = &mut self.two_frame {
+            f.reset();
+        }
+        self.last_nominal = None;
         if y0.iter().all(|v| v.is_finite()) {
             self.y_hat = *y0;
             self.initialized = true;
@@ -197,8 +228,26 @@ impl Eso {
         };
         // the frames: the body part is held in the frame of the measured heading θ(k)
         let heading = y_measured[2];
-        let y_next =
-            y_nominal_next + self.disturbance_at(heading) - self.gains.e1.component_mul(&g);
+        // both frames: the filter's position part first, from the step that just ended
+        let mut split = None;
+        if let Some(filter) = &self.two_frame {
+            let mut filter = filter.clone();
+            if let Some((nominal, at)) = self.last_nominal {
+                let z = Vector2::new(y_measured[0], y_measured[1]) - nominal;
+                if !filter.update(&z, at) {
+                    return self.reject(RejectReason::NonFiniteEstimate);
+                }
+            }
+            split = Some(filter);
+        }
+        let disturbance_now = match &split {
+            Some(f) => {
+                let xy = f.at(heading);
+                Vector3::new(xy[0], xy[1], self.d_hat[2])
+            }
+            None => self.disturbance_at(heading),
+        };
+        let y_next = y_nominal_next + disturbance_now - self.gains.e1.component_mul(&g);
         let correction = self.gains.e2.component_mul(&g);
         // the position part's correction, split between the frames
         let (s, c) = heading.sin_cos();
@@ -207,16 +256,23 @@ impl Eso {
         let (world_share, body_share) = match self.config.frame {
             DisturbanceFrame::World => (1.0, 0.0),
             DisturbanceFrame::Body => (0.0, 1.0),
+            // the position part is the filter's
+            DisturbanceFrame::Both => (0.0, 0.0),
         };
         let c_world = Vector3::new(
             world_share * correction[0],
             world_share * correction[1],
             correction[2],
         );
-        let (d_next, body_next) = match self.config.form {
+        let (mut d_next, mut body_next) = match self.config.form {
             EsoForm::Integrating => (self.d_hat - c_world, self.d_body - c_body * body_share),
             EsoForm::Paper => (-c_world, -c_body * body_share),
         };
+        if let Some(f) = &split {
+            let w = f.world();
+            (d_next[0], d_next[1]) = (w[0], w[1]);
+            body_next = f.body();
+        }
         if !(y_next.iter().all(|v| v.is_finite())
             && d_next.iter().all(|v| v.is_finite())
             && body_next.iter().all(|v| v.is_finite()))
@@ -226,6 +282,10 @@ impl Eso {
         self.y_hat = y_next;
         self.d_hat = d_next;
         self.d_body = body_next;
+        if let Some(f) = split {
+            self.two_frame = Some(f);
+            self.last_nominal = Some((Vector2::new(y_nominal_next[0], y_nominal_next[1]), heading));
+        }
         self.initialized = true;
         EsoStatus::Accepted
     }
@@ -466,5 +526,54 @@ mod tests {
         let world = estimate(DisturbanceFrame::World);
         assert!(body < 1e-12, "body frame: {body}");
         assert!(world > 1e-5, "world frame: {world}");
+    }
+
+    /// A turning robot pushed by a constant world-frame force *and* a mismatch fixed in its
+    /// own frame: only the both-frames observer estimates the sum without bias, and it finds
+    /// each part, within half a turn.
+    #[test]
+    fn a_world_push_and_a_body_mismatch_on_a_turn_are_split_in_the_both_frame() {
+        let d_world = Vector3::new(-0.003, 0.002, 0.0005);
+        let d_body = Vector2::new(0.004, -0.002);
+        let rate = 0.06; // rad per step: half a turn in about 52 steps
+        let total = |heading: f64| {
+            let (s, c) = heading.sin_cos();
+            d_world
+                + Vector3::new(
+                    c * d_body[0] - s * d_body[1],
+                    s * d_body[0] + c * d_body[1],
+                    0.0,
+                )
+        };
+        let run = |frame| {
+            let mut eso = Eso::new(&EsoConfig {
+                frame,
+                ..EsoConfig::default()
+            })
+            .unwrap();
+            let mut y: Vector3<f64> = Vector3::zeros();
+            let mut worst: f64 = 0.0;
+            for k in 0..400 {
+                let (s, c) = y[2].sin_cos();
+                let nominal = y + Vector3::new(0.05 * c, 0.05 * s, rate);
+                assert!(eso.update(&y, &nominal).is_accepted());
+                let d = total(y[2]);
+                y = nominal + d;
+                if k > 60 {
+                    // the estimate for the next step, at the heading it is taken at
+                    worst = worst.max((eso.disturbance_at(y[2]) - total(y[2])).norm());
+                }
+            }
+            (worst, eso.disturbance_parts())
+        };
+        let (both, (world, body)) = run(DisturbanceFrame::Both);
+        assert!(both < 1e-6, "both frames: {both}");
+        assert!((world.xy() - d_world.xy()).norm() < 1e-6, "{world:?}");
+        assert!((world[2] - d_world[2]).abs() < 1e-9, "{world:?}");
+        assert!((body - d_body).norm() < 1e-6, "{body:?}");
+        for frame in [DisturbanceFrame::World, DisturbanceFrame::Body] {
+            let (worst, _) = run(frame);
+            assert!(worst > 1e-4, "{frame:?}: {worst}");
+        }
     }
 }

@@ -289,6 +289,9 @@ pub fn certify(args: &CertifyArgs) -> Result<CertifyReport> {
         input_map: match model.input_map {
             InputMap::Identity => "identity (w = [v, δ])",
             InputMap::SpeedYawRate { .. } => "speed-yaw-rate (w = [v, v tan δ / ℓ])",
+            InputMap::RearSpeedYawRate { .. } => {
+                "rear-speed-yaw-rate (w = [v cos β, v cos β tan δ / ℓ])"
+            }
         },
         lifted_dim: model.lifted_dim(),
         inputs: model.input_dim(),

@@ -14,7 +14,7 @@ mod report;
 use crate::scenario::{NamedModel, NmpcParams, Scenario, resolve_model, simulate, simulate_nmpc};
 use anyhow::{Context, Result};
 use apst_mpc::closed_loop::horizon_extended_reference;
-use apst_mpc::config::{STAGE_COST_2CM, STAGE_COST_HALF_MM};
+use apst_mpc::config::{STAGE_COST_2CM, STAGE_COST_TENTH_MM};
 use apst_mpc::{ClosedLoopRun, ControllerConfig, Metrics, TriggerReason};
 use clap::{Args, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -373,8 +373,16 @@ impl Serialize for CaseId {
 }
 
 /// The normalizations `G_ref` of the self-trigger swept in the report (the first is the
-/// default).
-const SWEEP_G_REF: [f64; 5] = [STAGE_COST_HALF_MM, STAGE_COST_2CM, 2.4e-3, 1e-2, 1.0];
+/// default; the second, `0.6 · (0.5 mm)²`, the default before the bilinear model's expansion
+/// along the plan tracked the circle to 0.3 mm).
+const SWEEP_G_REF: [f64; 6] = [
+    STAGE_COST_TENTH_MM,
+    0.6 * 0.5e-3 * 0.5e-3,
+    STAGE_COST_2CM,
+    2.4e-3,
+    1e-2,
+    1.0,
+];
 const SWEEP_EPSILON: [f64; 3] = [0.3, 0.6, 0.9];
 const SWEEP_PATHS: [Track; 2] = [Track::Circle, Track::DoubleLaneChange];
 

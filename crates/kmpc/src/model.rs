@@ -65,6 +65,15 @@ pub enum OutputArg {
     LeastSquares,
 }
 
+/// `--input-map` of `kmpc model fit`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum InputMapArg {
+    /// w = [v, v tan δ / ℓ].
+    SpeedYawRate,
+    /// w = [v cos β, v cos β tan δ / ℓ], β = atan(ℓr tan δ / ℓ).
+    RearSpeedYawRate,
+}
+
 /// Options of `kmpc model fit`.
 #[derive(Debug, Args)]
 #[command(
@@ -74,7 +83,9 @@ pub enum OutputArg {
     input), discretized exactly at the data's dt. edmd / bilinear-edmd: [A B (N)] = V Gᵀ (G Gᵀ)† \
     over every consecutive pair within a trajectory, with an SVD pseudo-inverse and an optional \
     ridge. --input-map makes the model's input w = [v, v tan δ / ℓ] (ℓ nominal) instead of \
-    u = [v, δ]."
+    u = [v, δ]; --input-map rear-speed-yaw-rate makes it w = [v cos β, v cos β tan δ / ℓ] \
+    (β = atan(ℓr tan δ / ℓ), ℓ and ℓr nominal: the rear axle's speed and the yaw rate), with \
+    which the kinematic bicycle is exactly bilinear in [cos θ, sin θ] × w (EDMD methods only)."
 )]
 pub struct FitArgs {
     /// Method.
@@ -86,9 +97,11 @@ pub struct FitArgs {
     /// Output model file (e.g. models/edmd.safetensors).
     #[arg(long)]
     pub out: PathBuf,
-    /// Use the input map w = [v, v tan δ / ℓ] with the nominal wheelbase.
-    #[arg(long)]
-    pub input_map: bool,
+    /// The model's input map: speed-yaw-rate (w = [v, v tan δ / ℓ], the default of a bare
+    /// --input-map) or rear-speed-yaw-rate (w = [v cos β, v cos β tan δ / ℓ]), with the
+    /// nominal bicycle's ℓ, ℓr. Without the flag, w = u = [v, δ].
+    #[arg(long, value_enum, num_args = 0..=1, default_missing_value = "speed-yaw-rate")]
+    pub input_map: Option<InputMapArg>,
     /// Dictionary parts after X, Y, θ (comma separated).
     #[arg(long, value_enum, value_delimiter = ',', default_value = "heading")]
     pub dictionary: Vec<DictionaryPart>,
@@ -202,12 +215,6 @@ fn read_train(dir: &Path) -> Result<Dataset> {
         .with_context(|| format!("reading the training split of `{}`", dir.display()))
 }
 
-fn nominal_map() -> InputMap {
-    InputMap::SpeedYawRate {
-        wheelbase: BicycleParams::nominal().wheelbase,
-    }
-}
-
 fn vector<const N: usize>(name: &str, v: &Option<Vec<f64>>) -> Result<Option<[f64; N]>> {
     match v {
         None => Ok(None),
@@ -263,7 +270,14 @@ fn fit(args: &FitArgs) -> Result<()> {
                 u0,
                 dt,
                 params: BicycleParams::nominal(),
-                input_map: args.input_map,
+                input_map: match args.input_map {
+                    None => false,
+                    Some(InputMapArg::SpeedYawRate) => true,
+                    Some(InputMapArg::RearSpeedYawRate) => bail!(
+                        "--method linearized takes --input-map speed-yaw-rate only \
+                         (rear-speed-yaw-rate is for the EDMD methods)"
+                    ),
+                },
             };
             linearize(&cfg).context("linearization")?
         }
@@ -295,11 +309,7 @@ fn fit(args: &FitArgs) -> Result<()> {
                 } else {
                     Structure::Linear
                 },
-                input_map: if args.input_map {
-                    nominal_map()
-                } else {
-                    InputMap::Identity
-                },
+                input_map: input_map_of(args.input_map),
                 regressors: match args.regressors {
                     RegressorsArg::Features => Regressors::Features,
                     RegressorsArg::All => Regressors::All,
@@ -330,7 +340,10 @@ fn fit(args: &FitArgs) -> Result<()> {
     let p = &mut model.provenance;
     p.insert("method".into(), method.into());
     p.insert("tool".into(), format!("kmpc {}", env!("CARGO_PKG_VERSION")));
-    p.insert("input_map".into(), args.input_map.to_string());
+    p.insert(
+        "input_map".into(),
+        input_map_arg_name(args.input_map).into(),
+    );
     if let Some(d) = &args.data {
         p.insert("data".into(), d.display().to_string());
     }
@@ -343,7 +356,7 @@ fn fit(args: &FitArgs) -> Result<()> {
             "method": method,
             "lifted_dim": model.lifted_dim(),
             "structure": model.structure().name(),
-            "input_map": args.input_map,
+            "input_map": input_map_arg_name(args.input_map),
             "dt": model.dt,
             "spectral_radius": rho,
             "samples": model.provenance.get("samples").and_then(|s| s.parse::<u64>().ok()),
@@ -356,11 +369,7 @@ fn fit(args: &FitArgs) -> Result<()> {
             args.out.display(),
             model.lifted_dim(),
             model.structure().name(),
-            if args.input_map {
-                "w = [v, v tan δ/ℓ]"
-            } else {
-                "none"
-            },
+            input_map_name(&model),
             model.dt,
             rho,
             seconds
@@ -373,6 +382,32 @@ fn input_map_name(m: &KoopmanModel) -> String {
     match m.input_map {
         InputMap::Identity => "none (w = [v, δ])".into(),
         InputMap::SpeedYawRate { wheelbase } => format!("w = [v, v tan δ / ℓ], ℓ = {wheelbase} m"),
+        InputMap::RearSpeedYawRate {
+            wheelbase,
+            rear_axle_distance,
+        } => format!(
+            "w = [v cos β, v cos β tan δ / ℓ], β = atan(ℓr tan δ / ℓ), ℓ = {wheelbase} m, \
+             ℓr = {rear_axle_distance} m"
+        ),
+    }
+}
+
+/// The map of `--input-map`, with the nominal bicycle's parameters.
+fn input_map_of(arg: Option<InputMapArg>) -> InputMap {
+    let nominal = BicycleParams::nominal();
+    match arg {
+        None => InputMap::Identity,
+        Some(InputMapArg::SpeedYawRate) => InputMap::speed_yaw_rate(&nominal),
+        Some(InputMapArg::RearSpeedYawRate) => InputMap::rear_speed_yaw_rate(&nominal),
+    }
+}
+
+/// `--input-map`'s value as written (`none` without the flag), for the provenance and JSON.
+fn input_map_arg_name(arg: Option<InputMapArg>) -> &'static str {
+    match arg {
+        None => "none",
+        Some(InputMapArg::SpeedYawRate) => "speed-yaw-rate",
+        Some(InputMapArg::RearSpeedYawRate) => "rear-speed-yaw-rate",
     }
 }
 

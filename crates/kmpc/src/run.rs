@@ -30,7 +30,7 @@ use std::path::PathBuf;
                   The learned-model controllers (mpc, apst) weigh the robot's input [v, δ] and its \
                   rate, take their feed-forward and steady heading from the model, estimate the \
                   model's mismatch and the disturbance with the observer (offset-free prediction, \
-                  body frame) and, between triggers, follow the plan with LQR feedback \
+                  the position part in the world and the robot's frame at once) and, between triggers, follow the plan with LQR feedback \
                   (docs/results.md, \"Tracking\").\n\n\
                   Models: --model default | paper-linear | deep-koopman | analytic | PATH. The \
                   built-in names are the files of the repository's models/ directory, built into \

@@ -121,6 +121,12 @@ impl NamedModel {
         let map = match m.input_map {
             InputMap::Identity => "u = [v, δ]".to_string(),
             InputMap::SpeedYawRate { wheelbase } => format!("w = [v, v tan δ / {wheelbase}]"),
+            InputMap::RearSpeedYawRate {
+                wheelbase,
+                rear_axle_distance,
+            } => format!(
+                "w = [v cos β, v cos β tan δ / {wheelbase}], tan β = {rear_axle_distance} tan δ / {wheelbase}"
+            ),
         };
         format!(
             "{} ({} {:?}, L = {}, {map}, dt = {} s)",

@@ -397,18 +397,23 @@ pub fn verify(log: &LogContents) -> Result<Verification> {
 mod tests {
     use super::*;
 
-    fn fixture() -> LogContents {
+    fn read_fixture(name: &str) -> LogContents {
         let path = Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../../tests/fixtures/main-1b07cd5-faults.mcap");
+            .join("../../tests/fixtures")
+            .join(name);
         kmpcd::log::read(&path).unwrap()
     }
 
-    /// The log that kmpcd of commit 1b07cd5 wrote (tests/fixtures/make_fault_log.py): every
+    fn fixture() -> LogContents {
+        read_fixture("faults-2026-12-19.mcap")
+    }
+
+    /// The log that kmpcd of 2026-12-19 wrote (tests/fixtures/make_fault_log.py): every
     /// rule of the core once (a non-finite and an out-of-order state, two stale episodes with
     /// a hold, a stop and resets, the plant's last state, the shutdown), re-run through
     /// today's core: the same commands, verdicts, steps and incidents.
     #[test]
-    fn the_log_of_main_before_the_change_verifies_through_the_core() {
+    fn the_log_of_an_earlier_daemon_verifies_through_the_core() {
         let log = fixture();
         let v = verify(&log).unwrap();
         assert!(v.passed, "{v:#?}");
@@ -416,6 +421,21 @@ mod tests {
         assert_eq!(v.commands_checked, 54);
         assert_eq!(v.steps_checked, 48);
         assert_eq!(v.resets, 2);
+    }
+
+    /// The same run written by kmpcd of commit 1b07cd5, whose controller has since changed
+    /// (the bilinear model's expansion along the plan): its control commands no longer
+    /// reproduce (the first mismatches are control commands, not the core's holds or stops).
+    #[test]
+    fn a_log_of_an_older_controller_fails_at_its_control_commands() {
+        let log = read_fixture("main-1b07cd5-faults.mcap");
+        let v = verify(&log).unwrap();
+        assert!(!v.passed);
+        assert_eq!(v.commands_checked, 54);
+        assert!(
+            v.first_mismatches.iter().all(|m| m.contains("mode 0")),
+            "{v:#?}"
+        );
     }
 
     #[test]

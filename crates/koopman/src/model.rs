@@ -1,7 +1,7 @@
 //! The shared prediction interface of every model kind.
 use crate::observables::LiftWorkspace;
 use crate::{KoopmanError, Mlp, Observables};
-use nalgebra::{DMatrix, DVector, Vector2};
+use nalgebra::{DMatrix, DVector, Matrix2, Vector2};
 use serde::{Deserialize, Serialize};
 use sim::{Input, State};
 use std::collections::BTreeMap;
@@ -92,9 +92,72 @@ pub enum InputMap {
         /// The nominal wheelbase `ℓ` (m).
         wheelbase: f64,
     },
+    /// `w = [v cos β, v cos β tan δ / ℓ]` with the slip `β = atan(ℓr tan δ / ℓ)`: the speed of
+    /// the rear axle and the yaw rate of the nominal kinematic bicycle (docs/design.md#input-map).
+    /// With it the bicycle (docs/design.md#plant) is exactly bilinear in `[cos θ, sin θ] × w`:
+    /// `Ẋ = w₁ cos θ − ℓr w₂ sin θ`, `Ẏ = w₁ sin θ + ℓr w₂ cos θ`, `θ̇ = w₂`, where the map
+    /// `SpeedYawRate` leaves the factor `cos β` of every term out.
+    RearSpeedYawRate {
+        /// The nominal wheelbase `ℓ` (m).
+        wheelbase: f64,
+        /// The nominal distance `ℓr` (m) from the rear axle to the point whose speed is `v`.
+        rear_axle_distance: f64,
+    },
 }
 
 impl InputMap {
+    /// `SpeedYawRate` with the nominal bicycle's wheelbase.
+    pub fn speed_yaw_rate(params: &sim::BicycleParams) -> Self {
+        InputMap::SpeedYawRate {
+            wheelbase: params.wheelbase,
+        }
+    }
+
+    /// `RearSpeedYawRate` with the nominal bicycle's wheelbase and rear axle distance.
+    pub fn rear_speed_yaw_rate(params: &sim::BicycleParams) -> Self {
+        InputMap::RearSpeedYawRate {
+            wheelbase: params.wheelbase,
+            rear_axle_distance: params.rear_axle_distance,
+        }
+    }
+
+    /// The wheelbase `ℓ` of a map that has one.
+    pub fn wheelbase(&self) -> Option<f64> {
+        match *self {
+            InputMap::Identity => None,
+            InputMap::SpeedYawRate { wheelbase } | InputMap::RearSpeedYawRate { wheelbase, .. } => {
+                Some(wheelbase)
+            }
+        }
+    }
+
+    /// Checks the map's parameters: `ℓ > 0` and `0 ≤ ℓr ≤ ℓ`, naming the bad field.
+    pub fn validate(&self) -> Result<(), KoopmanError> {
+        let bad = |field: &str, value: f64, allowed: &str| KoopmanError::InvalidConfig {
+            field: format!("input_map.{field}"),
+            value: value.to_string(),
+            allowed: allowed.into(),
+        };
+        if let Some(wheelbase) = self.wheelbase()
+            && !(wheelbase.is_finite() && wheelbase > 0.0)
+        {
+            return Err(bad("wheelbase", wheelbase, "> 0"));
+        }
+        if let InputMap::RearSpeedYawRate {
+            wheelbase,
+            rear_axle_distance,
+        } = *self
+            && !(rear_axle_distance.is_finite() && (0.0..=wheelbase).contains(&rear_axle_distance))
+        {
+            return Err(bad(
+                "rear_axle_distance",
+                rear_axle_distance,
+                "[0, wheelbase]",
+            ));
+        }
+        Ok(())
+    }
+
     /// `w = g(u)`.
     pub fn to_model(&self, u: &Input) -> Vector2<f64> {
         match *self {
@@ -102,11 +165,22 @@ impl InputMap {
             InputMap::SpeedYawRate { wheelbase } => {
                 Vector2::new(u[0], u[0] * u[1].tan() / wheelbase)
             }
+            InputMap::RearSpeedYawRate {
+                wheelbase,
+                rear_axle_distance,
+            } => {
+                let tan_delta = u[1].tan();
+                // cos β = 1 / √(1 + tan² β), tan β = ℓr tan δ / ℓ
+                let rear_speed = u[0] / (rear_axle_distance * tan_delta / wheelbase).hypot(1.0);
+                Vector2::new(rear_speed, rear_speed * tan_delta / wheelbase)
+            }
         }
     }
 
-    /// `u = g⁻¹(w)`: `δ = atan(ℓ w₂ / w₁)`; when `|w₁| < speed_epsilon` the steering is held at
-    /// `previous_delta` (it is not observable from `w` at a standstill).
+    /// `u = g⁻¹(w)`: `δ = atan(ℓ w₂ / w₁)` (both maps), and `v = w₁` or, for
+    /// `RearSpeedYawRate`, `v = w₁ / cos β = sign(w₁) √(w₁² + ℓr² w₂²)`; when
+    /// `|w₁| < speed_epsilon` the steering is held at `previous_delta` (it is not observable
+    /// from `w` at a standstill).
     pub fn to_physical(&self, w: &Vector2<f64>, previous_delta: f64, speed_epsilon: f64) -> Input {
         match *self {
             InputMap::Identity => *w,
@@ -116,6 +190,40 @@ impl InputMap {
                 } else {
                     Input::new(w[0], (wheelbase * w[1] / w[0]).atan())
                 }
+            }
+            InputMap::RearSpeedYawRate {
+                wheelbase,
+                rear_axle_distance,
+            } => {
+                if w[0].abs() < speed_epsilon {
+                    let tan_beta = rear_axle_distance * previous_delta.tan() / wheelbase;
+                    Input::new(w[0] * tan_beta.hypot(1.0), previous_delta)
+                } else {
+                    let speed = w[0].signum() * w[0].hypot(rear_axle_distance * w[1]);
+                    Input::new(speed, (wheelbase * w[1] / w[0]).atan())
+                }
+            }
+        }
+    }
+
+    /// `∂u/∂w` of [`InputMap::to_physical`] at `w` (`w₁ ≠ 0`; the identity without a map).
+    pub fn inverse_jacobian(&self, w: &Vector2<f64>) -> Matrix2<f64> {
+        match *self {
+            InputMap::Identity => Matrix2::identity(),
+            InputMap::SpeedYawRate { wheelbase } => {
+                crate::linearize::inverse_input_map_jacobian(wheelbase, w)
+            }
+            InputMap::RearSpeedYawRate {
+                wheelbase,
+                rear_axle_distance,
+            } => {
+                let mut j = crate::linearize::inverse_input_map_jacobian(wheelbase, w);
+                let lr_w2 = rear_axle_distance * w[1];
+                let speed = w[0].hypot(lr_w2);
+                let sign = w[0].signum();
+                j[(0, 0)] = sign * w[0] / speed;
+                j[(0, 1)] = sign * rear_axle_distance * lr_w2 / speed;
+                j
             }
         }
     }
@@ -236,16 +344,7 @@ impl KoopmanModel {
                 allowed: "> 0".into(),
             });
         }
-        if let InputMap::SpeedYawRate { wheelbase } = self.input_map
-            && !(wheelbase.is_finite() && wheelbase > 0.0)
-        {
-            return Err(KoopmanError::InvalidConfig {
-                field: "input_map.wheelbase".into(),
-                value: wheelbase.to_string(),
-                allowed: "> 0".into(),
-            });
-        }
-        Ok(())
+        self.input_map.validate()
     }
 
     /// Linear or bilinear.
@@ -383,5 +482,75 @@ impl KoopmanModel {
             .iter()
             .map(|e| e.norm())
             .fold(0.0, f64::max)
+    }
+}
+
+#[cfg(test)]
+mod input_map_tests {
+    use super::*;
+    use sim::BicycleParams;
+
+    fn rear_map() -> InputMap {
+        InputMap::rear_speed_yaw_rate(&BicycleParams::nominal())
+    }
+
+    #[test]
+    fn rear_speed_map_makes_the_nominal_bicycle_bilinear() {
+        // Ẋ = w₁ cos θ − ℓr w₂ sin θ, Ẏ = w₁ sin θ + ℓr w₂ cos θ, θ̇ = w₂ (K = 0)
+        let p = BicycleParams::nominal();
+        let map = rear_map();
+        for (v, delta, theta) in [(1.2, 0.5, 0.3), (0.4, -0.6, 2.9), (-0.7, 0.2, -1.1)] {
+            let x = State::new(0.3, -2.0, theta);
+            let u = Input::new(v, delta);
+            let f = crate::linearize::dynamics(&p, &x, &u);
+            let w = map.to_model(&u);
+            let (s, c) = theta.sin_cos();
+            let lr = p.rear_axle_distance;
+            let bilinear = State::new(w[0] * c - lr * w[1] * s, w[0] * s + lr * w[1] * c, w[1]);
+            assert!((f - bilinear).norm() < 1e-12, "{f:?} against {bilinear:?}");
+        }
+    }
+
+    #[test]
+    fn rear_speed_map_inverts_and_its_jacobian_is_the_derivative() {
+        let map = rear_map();
+        for u in [
+            Input::new(1.2, 0.5),
+            Input::new(0.3, -0.6),
+            Input::new(-0.8, 0.1),
+        ] {
+            let w = map.to_model(&u);
+            assert!((map.to_physical(&w, 0.0, 1e-6) - u).norm() < 1e-12);
+            let j = map.inverse_jacobian(&w);
+            let h = 1e-6;
+            for col in 0..2 {
+                let mut dw = Vector2::zeros();
+                dw[col] = h;
+                let fd = (map.to_physical(&(w + dw), 0.0, 1e-9)
+                    - map.to_physical(&(w - dw), 0.0, 1e-9))
+                    / (2.0 * h);
+                assert!((j.column(col) - fd).norm() < 1e-7, "{u:?} column {col}");
+            }
+        }
+        // at a standstill the steering is held and the speed follows w₁ / cos β
+        let u = map.to_physical(&Vector2::new(1e-5, 0.0), 0.4, 1e-3);
+        assert_eq!(u[1], 0.4);
+        assert!((map.to_model(&u)[0] - 1e-5).abs() < 1e-15);
+    }
+
+    #[test]
+    fn input_map_validation_names_the_field() {
+        let bad = InputMap::RearSpeedYawRate {
+            wheelbase: 0.5,
+            rear_axle_distance: 0.6,
+        };
+        let e = bad.validate().unwrap_err().to_string();
+        assert!(e.contains("input_map.rear_axle_distance"), "{e}");
+        let e = InputMap::SpeedYawRate { wheelbase: -1.0 }
+            .validate()
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("input_map.wheelbase"), "{e}");
+        assert!(rear_map().validate().is_ok());
     }
 }

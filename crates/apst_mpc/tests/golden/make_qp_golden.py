@@ -1,9 +1,9 @@
 #!/usr/bin/env python3
 """Golden optima of the condensed MPC problem (eqs. 31, 32, 40), from numpy/scipy.
 
-An independent implementation: the prediction is rolled out stage by stage (no condensing
-formulas), the bilinear model's B_j = B + [N1 zbar_j, N2 zbar_j] along the nominal inputs, and
-the optimum is found by
+An independent implementation: the prediction is the bilinear model's rollout, rolled out
+stage by stage, and its first-order expansion at the nominal inputs by complex-step
+differentiation (no condensing or linearization formulas), and the optimum is found by
   * numpy.linalg.lstsq on the stacked least-squares form (no constraints),
   * scipy.optimize.lsq_linear with bounds (input box),
   * scipy.optimize.minimize(SLSQP) with the box and the terminal ball ||P^1/2 y_e(N)|| <= Gamma.
@@ -23,30 +23,31 @@ from scipy.optimize import lsq_linear, minimize
 
 
 def rollout_matrices(A, B, Ns, C, z0, nominal, n):
-    """Y = y_free + G W, column by column: the response to each unit input, stage by stage."""
-    L = A.shape[0]
-    # nominal trajectory and stage input matrices
-    zbar = z0.copy()
-    Bs = []
-    for j in range(n):
-        Bj = B.copy()
-        for i, Ni in enumerate(Ns):
-            Bj[:, i] += Ni @ zbar
-        Bs.append(Bj)
-        zbar = A @ zbar + Bj @ nominal[j]
+    """Y = y_free + G W: the bilinear model's first-order expansion at the nominal inputs.
+
+    G is the Jacobian of the model's own rollout W -> Y at W = nominal, by complex-step
+    differentiation (exact to rounding for a polynomial map; no linearization formulas), and
+    y_free = Y(nominal) - G nominal. For a linear model this is the rollout itself.
+    """
     def simulate(W):
-        z = z0.copy()
+        z = z0.astype(W.dtype)
         ys = []
         for j in range(n):
-            z = A @ z + Bs[j] @ W[2 * j:2 * j + 2]
+            w = W[2 * j:2 * j + 2]
+            z_next = A @ z + B @ w
+            for i, Ni in enumerate(Ns):
+                z_next = z_next + w[i] * (Ni @ z)
+            z = z_next
             ys.append(C @ z)
         return np.concatenate(ys)
-    y_free = simulate(np.zeros(2 * n))
+    w_bar = np.asarray(nominal, dtype=float).reshape(-1)
+    h = 1e-30
     G = np.zeros((3 * n, 2 * n))
     for c in range(2 * n):
-        e = np.zeros(2 * n)
-        e[c] = 1.0
-        G[:, c] = simulate(e) - y_free
+        W = w_bar.astype(complex)
+        W[c] += 1j * h
+        G[:, c] = simulate(W).imag / h
+    y_free = simulate(w_bar) - G @ w_bar
     return y_free, G
 
 

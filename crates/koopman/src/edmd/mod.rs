@@ -105,12 +105,7 @@ impl EdmdConfig {
         if !(1..=256).contains(&self.threads) {
             return Err(bad("threads", self.threads.to_string(), "1..=256"));
         }
-        if let InputMap::SpeedYawRate { wheelbase } = self.input_map
-            && !(wheelbase.is_finite() && wheelbase > 0.0)
-        {
-            return Err(bad("input_map.wheelbase", wheelbase.to_string(), "> 0"));
-        }
-        Ok(())
+        self.input_map.validate()
     }
 }
 
