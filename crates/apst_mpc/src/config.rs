@@ -53,15 +53,16 @@ impl Weights {
         }
     }
 
-    /// Ours (the default): the paper's position weights, a heading weight of 0.1 (the steady
-    /// heading is the model's, and a sideways disturbance is rejected by a heading offset),
-    /// a small level weight and a rate weight on the robot's input (docs/results.md,
-    /// "Tracking").
+    /// Ours (the default): four times the paper's position weights (0.6 until 2026-12-19:
+    /// with the exact expansion along the plan, 2.4 lowered every settled error, the input no
+    /// less smooth), a heading weight of 0.1 (the steady heading is the model's, and a
+    /// sideways disturbance is rejected by a heading offset), a small level weight and a rate
+    /// weight on the robot's input (docs/results.md, "Tracking").
     pub fn tracking() -> Self {
         Self {
-            tracking: [0.6, 0.6, 0.1],
+            tracking: [2.4, 2.4, 0.1],
             input: [0.05, 0.01],
-            terminal: [0.6, 0.6, 0.1],
+            terminal: [2.4, 2.4, 0.1],
             input_rate: [0.5, 0.5],
             input_space: InputSpace::Robot,
         }

@@ -324,6 +324,9 @@ fn terminal_screening_gives_the_plans_of_the_full_problem() {
         let mut config = ControllerConfig::mpc();
         config.terminal.mode = mode;
         config.solver.tolerance = 1e-9;
+        // a smaller Ω than the default's, so that the default weights' plans from the origin
+        // end outside it for a while and the full problem is solved too
+        config.terminal.radius = 0.03;
         let run = |screening: bool| {
             let mut config = config.clone();
             config.terminal.screening = screening;
