@@ -56,6 +56,13 @@ pub struct Prediction {
     w_bar: DVector<f64>,
     /// Whether the last update expanded a bilinear model along the plan.
     along_plan: bool,
+    /// The columns where `A + Σ N_m` may be nonzero, row by row (`a_start[r]..a_start[r+1]`
+    /// indexes `a_cols`), and the same for `C`: rebuilt at every expansion within their
+    /// capacity (no allocation), so that the products skip the lift's zeros.
+    a_cols: Vec<usize>,
+    a_start: Vec<usize>,
+    c_cols: Vec<usize>,
+    c_start: Vec<usize>,
     /// Nominal lifted trajectory `z̄_0 … z̄_{N_max}`.
     zbar: Vec<DVector<f64>>,
     m: DMatrix<f64>,
@@ -89,6 +96,10 @@ impl Prediction {
             sens_next: DMatrix::zeros(l, 2),
             w_bar: DVector::zeros(2 * n_max),
             along_plan: false,
+            a_cols: Vec::with_capacity(l * l),
+            a_start: Vec::with_capacity(l + 1),
+            c_cols: Vec::with_capacity(3 * l),
+            c_start: Vec::with_capacity(4),
             zbar: vec![DVector::zeros(l); n_max + 1],
             m: DMatrix::zeros(3 * n_max, 2 * n_max),
             free: DVector::zeros(3 * n_max),
@@ -208,20 +219,25 @@ impl Prediction {
         }
         // block column j: M_{jj} = C B_j, then M_{i+1,j} = C Ā_{i+1} (Ā_i … B_j): N²/2
         // products of L × L by L × 2, written out on the column-major storage (nalgebra's
-        // general product costs more than the arithmetic at these sizes)
+        // general product costs more than the arithmetic at these sizes) and over the
+        // entries that can be nonzero only (a lift's `A` and `N_m` are mostly zeros)
         let l = model.lifted_dim();
+        self.sparsity(model);
         let c = model.c.as_slice();
         for j in 0..n {
             self.sens.copy_from(&self.b_stage[j]);
             for i in j..n {
                 let (p0, p1) = self.sens.as_slice().split_at(l);
                 let mut block = [[0.0; 3]; 2];
-                for k in 0..l {
-                    let c_k = &c[3 * k..3 * k + 3];
-                    for r in 0..3 {
-                        block[0][r] += c_k[r] * p0[k];
-                        block[1][r] += c_k[r] * p1[k];
+                for r in 0..3 {
+                    let (mut acc0, mut acc1) = (0.0, 0.0);
+                    for &k in &self.c_cols[self.c_start[r]..self.c_start[r + 1]] {
+                        let c_rk = c[3 * k + r];
+                        acc0 += c_rk * p0[k];
+                        acc1 += c_rk * p1[k];
                     }
+                    block[0][r] = acc0;
+                    block[1][r] = acc1;
                 }
                 for (col, values) in block.iter().enumerate() {
                     for (r, v) in values.iter().enumerate() {
@@ -231,15 +247,15 @@ impl Prediction {
                 if i + 1 < n {
                     let a = self.a_stage[i + 1].as_slice();
                     let (n0, n1) = self.sens_next.as_mut_slice().split_at_mut(l);
-                    n0.fill(0.0);
-                    n1.fill(0.0);
-                    for k in 0..l {
-                        let (q0, q1) = (p0[k], p1[k]);
-                        let a_k = &a[k * l..(k + 1) * l];
-                        for ((o0, o1), a_rk) in n0.iter_mut().zip(n1.iter_mut()).zip(a_k) {
-                            *o0 += a_rk * q0;
-                            *o1 += a_rk * q1;
+                    for r in 0..l {
+                        let (mut acc0, mut acc1) = (0.0, 0.0);
+                        for &k in &self.a_cols[self.a_start[r]..self.a_start[r + 1]] {
+                            let a_rk = a[k * l + r];
+                            acc0 += a_rk * p0[k];
+                            acc1 += a_rk * p1[k];
                         }
+                        n0[r] = acc0;
+                        n1[r] = acc1;
                     }
                     std::mem::swap(&mut self.sens, &mut self.sens_next);
                 }
@@ -256,6 +272,34 @@ impl Prediction {
                 1.0,
             );
         }
+    }
+
+    /// The nonzero patterns of `A + Σ N_m` (a superset of every `Ā_i`'s) and of `C`, row by
+    /// row, into the buffers sized at construction.
+    fn sparsity(&mut self, model: &KoopmanModel) {
+        let l = model.lifted_dim();
+        self.a_cols.clear();
+        self.a_start.clear();
+        self.c_cols.clear();
+        self.c_start.clear();
+        for r in 0..l {
+            self.a_start.push(self.a_cols.len());
+            for k in 0..l {
+                if model.a[(r, k)] != 0.0 || model.n.iter().any(|n_m| n_m[(r, k)] != 0.0) {
+                    self.a_cols.push(k);
+                }
+            }
+        }
+        self.a_start.push(self.a_cols.len());
+        for r in 0..3 {
+            self.c_start.push(self.c_cols.len());
+            for k in 0..l {
+                if model.c[(r, k)] != 0.0 {
+                    self.c_cols.push(k);
+                }
+            }
+        }
+        self.c_start.push(self.c_cols.len());
     }
 
     /// `M` for horizon `n` (`3n × 2n`).
