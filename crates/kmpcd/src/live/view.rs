@@ -295,15 +295,29 @@ mod tests {
     #[test]
     fn the_views_threads_run_at_idle_priority() {
         let view = LiveView::start(&loopback(), Vec::new(), 26).unwrap();
-        // every thread of this process named kmpc-live*: the view's and its runtime's
-        let mut policies = Vec::new();
-        for task in std::fs::read_dir("/proc/self/task").unwrap().flatten() {
-            let comm = std::fs::read_to_string(task.path().join("comm")).unwrap_or_default();
-            if comm.starts_with("kmpc-live") {
-                let tid: i32 = task.file_name().to_string_lossy().parse().unwrap();
-                // SAFETY: a thread id of this process
-                policies.push(unsafe { libc::sched_getscheduler(tid) });
+        // every thread of this process named kmpc-live*: the view's and its runtime's. A
+        // thread lowers its own priority as it starts, and the other tests of this binary start
+        // views of their own in parallel, so a scan can meet a thread in the instant between
+        // its creation and that call: scan again until every thread is idle, for at most 5 s
+        let scan = || {
+            let mut policies = Vec::new();
+            for task in std::fs::read_dir("/proc/self/task").unwrap().flatten() {
+                let comm = std::fs::read_to_string(task.path().join("comm")).unwrap_or_default();
+                if comm.starts_with("kmpc-live") {
+                    let tid: i32 = task.file_name().to_string_lossy().parse().unwrap();
+                    // SAFETY: a thread id of this process
+                    policies.push(unsafe { libc::sched_getscheduler(tid) });
+                }
             }
+            policies
+        };
+        let deadline = std::time::Instant::now() + std::time::Duration::from_secs(5);
+        let mut policies = scan();
+        while !policies.iter().all(|p| *p == libc::SCHED_IDLE)
+            && std::time::Instant::now() < deadline
+        {
+            std::thread::sleep(std::time::Duration::from_millis(20));
+            policies = scan();
         }
         view.finish().unwrap();
         assert!(policies.len() >= 2, "{policies:?}");
