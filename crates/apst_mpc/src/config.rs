@@ -260,6 +260,9 @@ pub const STAGE_COST_2CM: f64 = 0.6 * 0.02 * 0.02;
 /// circle, tracked to 0.3 mm, was solved at 164 of 400 steps (docs/results.md, "Tracking").
 pub const STAGE_COST_TENTH_MM: f64 = 0.6 * 0.1e-3 * 0.1e-3;
 
+/// `0.6 · (0.5 mm)²`, the default `G_ref` until 2026-12-19 (kept for the report's sweep).
+pub const STAGE_COST_HALF_MM: f64 = 0.6 * 0.5e-3 * 0.5e-3;
+
 impl Default for TriggerConfig {
     fn default() -> Self {
         Self {

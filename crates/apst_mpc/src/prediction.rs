@@ -54,8 +54,6 @@ pub struct Prediction {
     sens_next: DMatrix<f64>,
     /// The nominal inputs `W̄` stacked (`2 N_max`).
     w_bar: DVector<f64>,
-    /// Whether the last update expanded a bilinear model along the plan.
-    along_plan: bool,
     /// The columns where `A + Σ N_m` may be nonzero, row by row (`a_start[r]..a_start[r+1]`
     /// indexes `a_cols`), and the same for `C`: rebuilt at every expansion within their
     /// capacity (no allocation), so that the products skip the lift's zeros.
@@ -95,7 +93,6 @@ impl Prediction {
             sens: DMatrix::zeros(l, 2),
             sens_next: DMatrix::zeros(l, 2),
             w_bar: DVector::zeros(2 * n_max),
-            along_plan: false,
             a_cols: Vec::with_capacity(l * l),
             a_start: Vec::with_capacity(l + 1),
             c_cols: Vec::with_capacity(3 * l),
@@ -134,8 +131,7 @@ impl Prediction {
             self.n_max
         );
         self.zbar[0].copy_from(z0);
-        self.along_plan = !self.linear && mode == BilinearPrediction::AlongPlan;
-        if self.along_plan {
+        if !self.linear && mode == BilinearPrediction::AlongPlan {
             self.update_along_plan(model, n, nominal, offset_steps);
             return;
         }
@@ -316,14 +312,6 @@ impl Prediction {
     pub fn stage_input_matrix(&self, j: usize) -> &DMatrix<f64> {
         &self.b_stage[j]
     }
-
-    /// The state matrix of stage `j`: `Ā_j` along the plan, `A` otherwise.
-    pub fn stage_state_matrix<'a>(&'a self, model: &'a KoopmanModel, j: usize) -> &'a DMatrix<f64> {
-        match self.a_stage.get(j) {
-            Some(a) if !self.linear && self.along_plan => a,
-            _ => &model.a,
-        }
-    }
 }
 
 #[cfg(test)]
@@ -396,12 +384,12 @@ mod tests {
         }
     }
 
-    #[test]
-    fn along_the_plan_m_is_the_derivative_of_the_bilinear_rollout() {
-        // a steering change turns the heading and with it every later step: central
-        // differences of the model's own rollout at the nominal inputs give M
+    /// The analytic model of the nominal robot expanded along a steering sweep of `n` stages
+    /// from a pose off the origin: the model, `z₀`, the nominal inputs and the prediction.
+    fn kinematic_along_plan(
+        n: usize,
+    ) -> (KoopmanModel, DVector<f64>, Vec<Vector2<f64>>, Prediction) {
         let model = kinematic_bilinear(2, 0.05, &sim::BicycleParams::nominal());
-        let n = 12;
         let mut p = Prediction::new(&model, n);
         let z0 = model.lift(&sim::State::new(0.3, -0.2, 2.5));
         let nominal: Vec<_> = (0..n)
@@ -415,6 +403,15 @@ mod tests {
             BilinearPrediction::AlongPlan,
             None,
         );
+        (model, z0, nominal, p)
+    }
+
+    #[test]
+    fn along_the_plan_m_is_the_derivative_of_the_bilinear_rollout() {
+        // a steering change turns the heading and with it every later step: central
+        // differences of the model's own rollout at the nominal inputs give M
+        let n = 12;
+        let (model, z0, nominal, p) = kinematic_along_plan(n);
         let rollout = |w: &[Vector2<f64>]| {
             let mut z = z0.clone();
             let mut y = DVector::zeros(3 * n);
@@ -440,14 +437,8 @@ mod tests {
 
     #[test]
     fn along_the_nominal_plan_the_bilinear_prediction_is_exact() {
-        let model = kinematic_bilinear(2, 0.05, &sim::BicycleParams::nominal());
         let n = 20;
-        let mut p = Prediction::new(&model, n);
-        let z0 = model.lift(&sim::State::new(0.3, -0.2, 2.5));
-        let w: Vec<_> = (0..n)
-            .map(|i| Vector2::new(1.0, 0.8 * (0.3 * i as f64).sin()))
-            .collect();
-        p.update(&model, &z0, n, &w, BilinearPrediction::AlongPlan, None);
+        let (model, z0, w, p) = kinematic_along_plan(n);
         let wv = DVector::from_iterator(2 * n, w.iter().flat_map(|v| [v[0], v[1]]));
         let y = p.free(n) + p.m(n) * wv;
         let mut z = z0.clone();

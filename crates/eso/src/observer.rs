@@ -482,6 +482,12 @@ mod tests {
         assert!((eso.spectral_radius() - 0.7).abs() < 1e-7);
     }
 
+    /// `R(heading) v`: a vector of the robot's frame in the world frame.
+    fn turned(heading: f64, v: &Vector2<f64>) -> Vector2<f64> {
+        let (s, c) = heading.sin_cos();
+        Vector2::new(c * v[0] - s * v[1], s * v[0] + c * v[1])
+    }
+
     /// A robot turning at a constant rate with a disturbance fixed in its own frame (a model
     /// mismatch on a turn): the body-frame observer estimates it without bias, the world-frame
     /// one lags behind the rotating vector.
@@ -499,11 +505,7 @@ mod tests {
             let mut worst: f64 = 0.0;
             for k in 0..600 {
                 let (s, c) = y[2].sin_cos();
-                let d = Vector3::new(
-                    c * d_body[0] - s * d_body[1],
-                    s * d_body[0] + c * d_body[1],
-                    d_body[2],
-                );
+                let d = d_next(&y, &d_body);
                 // the model's prediction: straight on at 5 cm per step, turning at `rate`
                 let nominal = y + Vector3::new(0.05 * c, 0.05 * s, rate);
                 assert!(eso.update(&y, &nominal).is_accepted());
@@ -515,12 +517,8 @@ mod tests {
             worst
         };
         fn d_next(y: &Vector3<f64>, d_body: &Vector3<f64>) -> Vector3<f64> {
-            let (s, c) = y[2].sin_cos();
-            Vector3::new(
-                c * d_body[0] - s * d_body[1],
-                s * d_body[0] + c * d_body[1],
-                d_body[2],
-            )
+            let xy = turned(y[2], &d_body.xy());
+            Vector3::new(xy[0], xy[1], d_body[2])
         }
         let body = estimate(DisturbanceFrame::Body);
         let world = estimate(DisturbanceFrame::World);
@@ -537,13 +535,8 @@ mod tests {
         let d_body = Vector2::new(0.004, -0.002);
         let rate = 0.06; // rad per step: half a turn in about 52 steps
         let total = |heading: f64| {
-            let (s, c) = heading.sin_cos();
-            d_world
-                + Vector3::new(
-                    c * d_body[0] - s * d_body[1],
-                    s * d_body[0] + c * d_body[1],
-                    0.0,
-                )
+            let xy = turned(heading, &d_body);
+            d_world + Vector3::new(xy[0], xy[1], 0.0)
         };
         let run = |frame| {
             let mut eso = Eso::new(&EsoConfig {

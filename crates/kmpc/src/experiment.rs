@@ -14,7 +14,7 @@ mod report;
 use crate::scenario::{NamedModel, NmpcParams, Scenario, resolve_model, simulate, simulate_nmpc};
 use anyhow::{Context, Result};
 use apst_mpc::closed_loop::horizon_extended_reference;
-use apst_mpc::config::{STAGE_COST_2CM, STAGE_COST_TENTH_MM};
+use apst_mpc::config::{STAGE_COST_2CM, STAGE_COST_HALF_MM, STAGE_COST_TENTH_MM};
 use apst_mpc::{ClosedLoopRun, ControllerConfig, Metrics, TriggerReason};
 use clap::{Args, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -377,7 +377,7 @@ impl Serialize for CaseId {
 /// along the plan tracked the circle to 0.3 mm).
 const SWEEP_G_REF: [f64; 6] = [
     STAGE_COST_TENTH_MM,
-    0.6 * 0.5e-3 * 0.5e-3,
+    STAGE_COST_HALF_MM,
     STAGE_COST_2CM,
     2.4e-3,
     1e-2,

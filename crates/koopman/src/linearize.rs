@@ -135,9 +135,7 @@ pub fn linearize(config: &LinearizationConfig) -> Result<KoopmanModel, KoopmanEr
     let p = &config.params;
     let jac = jacobians(p, &config.x0, &config.u0);
     let (input_map, w0, g) = if config.input_map {
-        let map = InputMap::SpeedYawRate {
-            wheelbase: p.wheelbase,
-        };
+        let map = InputMap::speed_yaw_rate(p);
         let w0 = map.to_model(&config.u0);
         (
             map,
@@ -244,9 +242,7 @@ mod tests {
     #[test]
     fn input_map_jacobian_matches_central_differences() {
         let p = BicycleParams::nominal();
-        let map = InputMap::SpeedYawRate {
-            wheelbase: p.wheelbase,
-        };
+        let map = InputMap::speed_yaw_rate(&p);
         let h = 1e-6;
         for (x, u) in points() {
             let w = map.to_model(&u);
