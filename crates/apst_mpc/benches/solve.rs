@@ -6,6 +6,8 @@
 //!   controller meets.
 //! * `prediction_along_plan_n25_l13`: the condensed prediction alone (the bilinear model's
 //!   expansion along a plan: `Ā_i`, `B_i`, `M`, the free response) at N = 25.
+//! * `prediction_relifted_n25_l13`: the same with the relifted prediction (the default: the
+//!   lift and its central differences at every stage, 3 × 3 products).
 //! * `apst_step_without_solve_l13`: one APST-MPC step between triggers (the plan's input, the
 //!   feedback law, the observer's update), timed alone while the controller runs the closed
 //!   loop of the 20 s circle on the true plant (the steps that solve run but are not timed).
@@ -65,6 +67,13 @@ fn bench_prediction(c: &mut Criterion) {
                 BilinearPrediction::AlongPlan,
                 None,
             );
+            black_box(prediction.free(n)[0])
+        })
+    });
+    let x0 = State::new(0.3, -0.2, 2.5);
+    c.bench_function("prediction_relifted_n25_l13", |b| {
+        b.iter(|| {
+            prediction.update_relifted(&model, black_box(&x0), n, &nominal, None);
             black_box(prediction.free(n)[0])
         })
     });

@@ -53,16 +53,18 @@ impl Weights {
         }
     }
 
-    /// Ours (the default): four times the paper's position weights (0.6 until 2026-12-19:
-    /// with the exact expansion along the plan, 2.4 lowered every settled error, the input no
-    /// less smooth), a heading weight of 0.1 (the steady heading is the model's, and a
+    /// Ours (the default): position weights of 10 (0.6 until 2026-12-19, 2.4 until the
+    /// relifted prediction of 2026-12-20: with a prediction that holds over the horizon the
+    /// heavier weight lowers every settled error, the input no less smooth, and the physics
+    /// NMPC at the same weights falls behind on every reference; docs/results.md, "Tracking"),
+    /// a heading weight of 0.1 (the steady heading is the model's, and a
     /// sideways disturbance is rejected by a heading offset), a small level weight and a rate
     /// weight on the robot's input (docs/results.md, "Tracking").
     pub fn tracking() -> Self {
         Self {
-            tracking: [2.4, 2.4, 0.1],
+            tracking: [10.0, 10.0, 0.1],
             input: [0.05, 0.01],
-            terminal: [2.4, 2.4, 0.1],
+            terminal: [10.0, 10.0, 0.1],
             input_rate: [0.5, 0.5],
             input_space: InputSpace::Robot,
         }
@@ -210,15 +212,21 @@ impl Default for TerminalConfig {
     }
 }
 
-/// How a bilinear model `z⁺ = A z + B w + Σᵢ wᵢ Nᵢ z` becomes the linear prediction of eq. 31.
+/// How the lifted model becomes the linear prediction of eq. 31.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum BilinearPrediction {
-    /// Time-varying `B_i = B + [N₁ z̄_i, N₂ z̄_i]` along the nominal trajectory `z̄` of the
-    /// previous plan (docs/design.md#bilinear; default). One pass.
+    /// In the lifted space (eq. 31): a bilinear model `z⁺ = A z + B w + Σᵢ wᵢ Nᵢ z` expanded
+    /// along the nominal trajectory `z̄` of the previous plan, `Ā_i = A + Σ w̄ N`,
+    /// `B_i = B + [N₁ z̄_i, N₂ z̄_i]` (docs/design.md#bilinear); a linear model's `A`, `B`.
     AlongPlan,
-    /// `B(z₀)` at the measured state for every stage.
+    /// In the lifted space with `B(z₀)` at the measured state for every stage (a bilinear
+    /// model; a linear model as [`BilinearPrediction::AlongPlan`]).
     Frozen,
+    /// The one-step map lifted again at every stage, `ȳ_{i+1} = C(A φ(ȳ_i) + B(φ(ȳ_i)) w̄_i)`,
+    /// expanded along the plan in the robot's coordinates ([`crate::relifted`]): the model as
+    /// it was fitted, for every structure (ours; the default).
+    Relifted,
 }
 
 /// When problems are solved.
@@ -255,10 +263,15 @@ pub struct TriggerConfig {
 pub const STAGE_COST_2CM: f64 = 0.6 * 0.02 * 0.02;
 
 /// The stage-cost scale of a 0.1 mm position error under `τ1 = 0.6`: `0.6 · (0.1 mm)²`, the
-/// default `G_ref` now that the robot tracks to a few tenths of a millimetre on a circle. The
-/// rule of eq. 37 shortens the interval as the predicted cost falls: at `0.6 · (0.5 mm)²` the
-/// circle, tracked to 0.3 mm, was solved at 164 of 400 steps (docs/results.md, "Tracking").
+/// default `G_ref` from 2026-12-19 until the relifted prediction tracked the circle to 0.17 mm
+/// (kept for the report's sweep). The rule of eq. 37 shortens the interval as the predicted
+/// cost falls: at `0.6 · (0.5 mm)²` the circle, tracked to 0.3 mm, was solved at 164 of 400
+/// steps, and at this one, tracked to 0.17 mm, at 74 (docs/results.md, "Tracking").
 pub const STAGE_COST_TENTH_MM: f64 = 0.6 * 0.1e-3 * 0.1e-3;
+
+/// The stage-cost scale of a 20 µm position error under `τ1 = 0.6`: `0.6 · (0.02 mm)²`, the
+/// default `G_ref` since the relifted prediction ([`BilinearPrediction::Relifted`]).
+pub const STAGE_COST_20_MICRONS: f64 = 0.6 * 0.02e-3 * 0.02e-3;
 
 /// `0.6 · (0.5 mm)²`, the default `G_ref` until 2026-12-19 (kept for the report's sweep).
 pub const STAGE_COST_HALF_MM: f64 = 0.6 * 0.5e-3 * 0.5e-3;
@@ -267,7 +280,7 @@ impl Default for TriggerConfig {
     fn default() -> Self {
         Self {
             epsilon: 0.6,
-            g_ref: STAGE_COST_TENTH_MM,
+            g_ref: STAGE_COST_20_MICRONS,
             min_interval: 1,
             max_interval: 10,
             tube: 0.01,
@@ -467,7 +480,7 @@ impl Default for ControllerConfig {
             limits: InputLimits::default(),
             rate_limit: None,
             terminal: TerminalConfig::default(),
-            prediction: BilinearPrediction::AlongPlan,
+            prediction: BilinearPrediction::Relifted,
             schedule: Schedule::Periodic,
             trigger: TriggerConfig::default(),
             adaptive_horizon: HorizonConfig::default(),
@@ -551,6 +564,7 @@ impl ControllerConfig {
         c.feedforward = Feedforward::Nominal;
         c.feedback = Feedback::off();
         c.relinearize = false;
+        c.prediction = BilinearPrediction::AlongPlan;
         c
     }
 

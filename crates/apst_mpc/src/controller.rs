@@ -17,12 +17,14 @@
 //! measured solve time, which nothing else depends on), so runs are reproducible bit for bit
 //! apart from the timing fields.
 use crate::config::{
-    ControllerConfig, FeedbackMode, Feedforward, InputSpace, ObserverMode, Schedule, TerminalMode,
+    BilinearPrediction, ControllerConfig, FeedbackMode, Feedforward, InputSpace, ObserverMode,
+    Schedule, TerminalMode,
 };
 use crate::feedback::PlanFeedback;
 use crate::input_cost::{InputCost, StageMap, stage_input_costs};
 use crate::prediction::Prediction;
 use crate::qp::{HorizonSolver, QpData, QpShape, SolveStatus, solver_settings};
+use crate::relifted::OutputDisturbance;
 use crate::targets::{ModelTargets, StepTarget};
 use crate::trigger::{
     TriggerState, clamp_interval, decide_trigger, first_entry_into_terminal_set, next_horizon,
@@ -741,21 +743,30 @@ impl Controller {
                 None => Vector2::new(self.w_ref[2 * i], self.w_ref[2 * i + 1]),
             };
         }
-        let offset = match (self.config.observer.mode, d_hat) {
-            (ObserverMode::OffsetFree, Some(d)) => {
-                self.offset_steps(x, d, n);
-                true
+        let offset_free = self.config.observer.mode == ObserverMode::OffsetFree;
+        match (self.config.prediction, d_hat.filter(|_| offset_free)) {
+            (BilinearPrediction::Relifted, d) => {
+                let d = d.map(|_| OutputDisturbance {
+                    world: self.d_world,
+                    body: self.d_body,
+                });
+                self.prediction
+                    .update_relifted(&self.model, x, n, &self.nominal[..n], d.as_ref());
             }
-            _ => false,
-        };
-        self.prediction.update(
-            &self.model,
-            &self.z0,
-            n,
-            &self.nominal[..n],
-            self.config.prediction,
-            offset.then_some(&self.dz_stage[..n]),
-        );
+            (mode, d) => {
+                if let Some(d) = d {
+                    self.offset_steps(x, d, n);
+                }
+                self.prediction.update(
+                    &self.model,
+                    &self.z0,
+                    n,
+                    &self.nominal[..n],
+                    mode,
+                    d.map(|_| &self.dz_stage[..n]),
+                );
+            }
+        }
         // the input terms of the cost, expanded at the nominal inputs (robot units)
         let wt = &self.config.weights;
         for i in 0..n {

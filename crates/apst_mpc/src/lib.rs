@@ -46,6 +46,7 @@ pub mod prediction;
 pub mod qp;
 #[cfg(test)]
 mod qp_tests;
+pub mod relifted;
 pub mod targets;
 pub mod trigger;
 

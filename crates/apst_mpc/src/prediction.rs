@@ -34,8 +34,10 @@
 //! Every buffer is sized for the largest horizon at construction; a horizon `N ≤ N_max` uses
 //! the leading rows and columns (the blocks of `M` do not depend on `N`).
 use crate::config::BilinearPrediction;
+use crate::relifted::{OutputDisturbance, ReliftedExpansion};
 use koopman::{KoopmanModel, Structure};
 use nalgebra::{DMatrix, DMatrixView, DVector, DVectorView, Vector2};
+use sim::State;
 
 /// Workspace and result of the condensed prediction.
 #[derive(Debug, Clone)]
@@ -67,6 +69,8 @@ pub struct Prediction {
     free: DVector<f64>,
     e: DVector<f64>,
     e_next: DVector<f64>,
+    /// [`BilinearPrediction::Relifted`]'s expansion.
+    relifted: ReliftedExpansion,
 }
 
 impl Prediction {
@@ -102,7 +106,31 @@ impl Prediction {
             free: DVector::zeros(3 * n_max),
             e: DVector::zeros(l),
             e_next: DVector::zeros(l),
+            relifted: ReliftedExpansion::new(model, n_max),
         }
+    }
+
+    /// Builds `M` and `free` for horizon `n` with [`BilinearPrediction::Relifted`]: the model's
+    /// one-step map lifted again at every stage from the measured `x0`, expanded along
+    /// `nominal` (length ≥ `n`), the observer's `disturbance` added to every step.
+    pub fn update_relifted(
+        &mut self,
+        model: &KoopmanModel,
+        x0: &State,
+        n: usize,
+        nominal: &[Vector2<f64>],
+        disturbance: Option<&OutputDisturbance>,
+    ) {
+        assert!(
+            n >= 1 && n <= self.n_max,
+            "horizon {n} outside 1..={}",
+            self.n_max
+        );
+        // the lifted linear model's cached M is overwritten here
+        self.linear_built = false;
+        self.relifted.update(model, x0, n, nominal, disturbance);
+        self.relifted
+            .condense(n, nominal, &mut self.m, &mut self.free);
     }
 
     /// The largest horizon.

@@ -14,7 +14,9 @@ mod report;
 use crate::scenario::{NamedModel, NmpcParams, Scenario, resolve_model, simulate, simulate_nmpc};
 use anyhow::{Context, Result};
 use apst_mpc::closed_loop::horizon_extended_reference;
-use apst_mpc::config::{STAGE_COST_2CM, STAGE_COST_HALF_MM, STAGE_COST_TENTH_MM};
+use apst_mpc::config::{
+    STAGE_COST_2CM, STAGE_COST_20_MICRONS, STAGE_COST_HALF_MM, STAGE_COST_TENTH_MM,
+};
 use apst_mpc::{ClosedLoopRun, ControllerConfig, Metrics, TriggerReason};
 use clap::{Args, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -373,9 +375,10 @@ impl Serialize for CaseId {
 }
 
 /// The normalizations `G_ref` of the self-trigger swept in the report (the first is the
-/// default; the second, `0.6 · (0.5 mm)²`, the default before the bilinear model's expansion
-/// along the plan tracked the circle to 0.3 mm).
-const SWEEP_G_REF: [f64; 6] = [
+/// default; the next two, `0.6 · (0.1 mm)²` and `0.6 · (0.5 mm)²`, earlier defaults, before
+/// the relifted prediction and before the expansion along the plan).
+const SWEEP_G_REF: [f64; 7] = [
+    STAGE_COST_20_MICRONS,
     STAGE_COST_TENTH_MM,
     STAGE_COST_HALF_MM,
     STAGE_COST_2CM,

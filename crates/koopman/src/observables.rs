@@ -62,6 +62,44 @@ impl Feature {
         }
     }
 
+    /// The gradient `∂f/∂x` of the feature at `x`.
+    pub fn gradient(&self, x: &State) -> [f64; 3] {
+        match *self {
+            Feature::State { index } => {
+                let mut g = [0.0; 3];
+                g[index] = 1.0;
+                g
+            }
+            Feature::Constant => [0.0; 3],
+            Feature::SinHeading { harmonic } => {
+                let k = harmonic as f64;
+                [0.0, 0.0, k * (k * x[2]).cos()]
+            }
+            Feature::CosHeading { harmonic } => {
+                let k = harmonic as f64;
+                [0.0, 0.0, -k * (k * x[2]).sin()]
+            }
+            Feature::Monomial { exponents } => {
+                let power = |v: f64, e: u32| if e == 0 { 1.0 } else { v.powi(e as i32) };
+                let slope = |v: f64, e: u32| {
+                    if e == 0 {
+                        0.0
+                    } else {
+                        e as f64 * power(v, e - 1)
+                    }
+                };
+                let p = [0, 1, 2].map(|i| power(x[i], exponents[i]));
+                let d = [0, 1, 2].map(|i| slope(x[i], exponents[i]));
+                [d[0] * p[1] * p[2], p[0] * d[1] * p[2], p[0] * p[1] * d[2]]
+            }
+            Feature::Rbf { center, width } => {
+                let v = self.eval(x);
+                let s2 = width * width;
+                [0, 1, 2].map(|i| -v * (x[i] - center[i]) / s2)
+            }
+        }
+    }
+
     fn validate(&self, i: usize) -> Result<(), KoopmanError> {
         let bad = |value: String, allowed: &str| KoopmanError::InvalidConfig {
             field: format!("observables.features[{i}]"),
@@ -220,6 +258,24 @@ impl Observables {
         }
     }
 
+    /// Writes the Jacobian `∂φ/∂x` at `x` (row `i` the gradient of feature `i`, `L × 3`) to
+    /// `out` for a dictionary and returns true; an encoder has no closed form here: false,
+    /// `out` untouched (differentiate [`Observables::lift_into`] instead).
+    pub fn jacobian_into(&self, x: &State, out: &mut nalgebra::DMatrix<f64>) -> bool {
+        match self {
+            Observables::Dictionary(features) => {
+                for (i, f) in features.iter().enumerate() {
+                    let g = f.gradient(x);
+                    for (c, v) in g.iter().enumerate() {
+                        out[(i, c)] = *v;
+                    }
+                }
+                true
+            }
+            Observables::Encoder { .. } => false,
+        }
+    }
+
     /// Writes `φ(x)` to `out` (length `L`) without allocating.
     pub fn lift_into(&self, x: &State, ws: &mut LiftWorkspace, out: &mut [f64]) {
         match self {
@@ -240,6 +296,50 @@ impl Observables {
                 }
                 out[..3].copy_from_slice(x.as_slice());
                 net.forward_into(&ws.input, &mut ws.layers, &mut out[3..]);
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn feature_gradients_match_central_differences() {
+        let features = [
+            Feature::State { index: 0 },
+            Feature::State { index: 2 },
+            Feature::Constant,
+            Feature::SinHeading { harmonic: 3 },
+            Feature::CosHeading { harmonic: 2 },
+            Feature::Monomial {
+                exponents: [2, 0, 1],
+            },
+            Feature::Monomial {
+                exponents: [0, 3, 0],
+            },
+            Feature::Rbf {
+                center: [0.5, -1.0, 0.2],
+                width: 0.7,
+            },
+        ];
+        let obs = Observables::Dictionary(features.to_vec());
+        let x = State::new(0.8, -0.6, 1.1);
+        let mut jac = nalgebra::DMatrix::zeros(features.len(), 3);
+        assert!(obs.jacobian_into(&x, &mut jac));
+        let h = 1e-6;
+        for (i, f) in features.iter().enumerate() {
+            for c in 0..3 {
+                let (mut p, mut m) = (x, x);
+                p[c] += h;
+                m[c] -= h;
+                let fd = (f.eval(&p) - f.eval(&m)) / (2.0 * h);
+                assert!(
+                    (jac[(i, c)] - fd).abs() < 1e-8,
+                    "{f:?} column {c}: {} vs {fd}",
+                    jac[(i, c)]
+                );
             }
         }
     }

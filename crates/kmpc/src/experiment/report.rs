@@ -10,7 +10,9 @@ use crate::plot::{self, Panel, Series, Style};
 use crate::scenario::{describe_controller, describe_nmpc};
 use anyhow::Result;
 use apst_mpc::closed_loop::horizon_extended_reference;
-use apst_mpc::config::{STAGE_COST_2CM, STAGE_COST_HALF_MM, STAGE_COST_TENTH_MM};
+use apst_mpc::config::{
+    STAGE_COST_2CM, STAGE_COST_20_MICRONS, STAGE_COST_HALF_MM, STAGE_COST_TENTH_MM,
+};
 use apst_mpc::{ClosedLoopRun, ControllerConfig};
 use std::fmt::Write as _;
 use std::path::Path;
@@ -128,14 +130,15 @@ pub(super) fn write_report(study: &Study, args: &PaperArgs) -> Result<()> {
         let _ = writeln!(
             md,
             "\n### The self-trigger's normalization\n\nAPST-MPC (our safeguards: interval {}–{}, tube {} m, N ≥ {}, {:?} horizon) \
-             with the rule `I ≤ ε Σ G_i / G_ref` at several `G_ref` (the default is {:.1e}, the stage cost of a 0.1 mm error under τ1 = 0.6; \
-             {:.1e}, of a 0.5 mm error, was the default until 2026-12-19; {:.1e} is the first build's, of a 2 cm error; \
+             with the rule `I ≤ ε Σ G_i / G_ref` at several `G_ref` (the default is {:.1e}, the stage cost of a 20 µm error under τ1 = 0.6; \
+             {:.1e}, of a 0.1 mm error, was the default until the relifted prediction (2026-12-20), {:.1e}, of a 0.5 mm error, until 2026-12-19; {:.1e} is the first build's, of a 2 cm error; \
              `G_ref = 1` is the paper's raw rule):\n",
             defaults.trigger.min_interval,
             defaults.trigger.max_interval,
             defaults.trigger.tube,
             defaults.adaptive_horizon.min,
             defaults.adaptive_horizon.rule,
+            STAGE_COST_20_MICRONS,
             STAGE_COST_TENTH_MM,
             STAGE_COST_HALF_MM,
             STAGE_COST_2CM,
@@ -253,7 +256,7 @@ fn sweep_table(sweep: &[SweepOutcome], model: &str, out: &mut String) {
                         .unwrap_or_else(|| "–".into())
                 })
                 .collect();
-            let mark = if g == STAGE_COST_TENTH_MM {
+            let mark = if g == apst_mpc::TriggerConfig::default().g_ref {
                 " (default)"
             } else {
                 ""
