@@ -91,12 +91,15 @@ impl EsoStatus {
 }
 
 /// [`DisturbanceFrame::Both`]: the filter's random-walk variance of the world part per step
-/// (m²): a standard deviation of 0.8 mm per step, so that with the measurement's (1 mm) the
-/// steady gain of a part the headings make observable is about 0.5 per step. Measured
-/// (2026-12-19, docs/design.md "Frame and use"): 0.2 mm per step tracked slower, at 0.4 and
-/// 0.8 mm the settled errors fell on every reference with and without the paper's push.
-pub const TWO_FRAME_WORLD_NOISE: f64 = 6.4e-7;
-/// [`DisturbanceFrame::Both`]: the same for the body part.
+/// (m²): a standard deviation of 1 mm per step, as large as the measurement's, so that a push
+/// that jumps is taken up by the world part quickly. Measured: on 2026-12-19 0.2 mm per step
+/// tracked slower than 0.4 and 0.8 mm; on 2026-12-20, with the relifted prediction, 1 mm
+/// (instead of 0.8) lowered the settled error under the paper's push on every reference
+/// (circle 1.08 → 1.04 mm) for at most 0.008 mm more without it (docs/design.md "Frame and use"); 1.6 mm
+/// lowered it further but left APST-MPC 18 % behind periodic MPC on the lane change.
+pub const TWO_FRAME_WORLD_NOISE: f64 = 1.0e-6;
+/// [`DisturbanceFrame::Both`]: the same for the body part (0.8 mm per step: a mismatch changes
+/// with the path more slowly than a push can jump).
 pub const TWO_FRAME_BODY_NOISE: f64 = 6.4e-7;
 /// [`DisturbanceFrame::Both`]: the one-step disturbance's measurement variance (m²).
 pub const TWO_FRAME_MEASUREMENT_NOISE: f64 = 1e-6;
