@@ -1,7 +1,8 @@
 //! The condensed problem solved by Clarabel against numpy/scipy optima (golden values from
 //! `tests/golden/make_qp_golden.py`, which rolls the model out stage by stage and solves with
 //! `lstsq`, `lsq_linear` and SLSQP): no constraints, the input box, and box plus hard terminal
-//! ball.
+//! ball; with the prediction in the lifted space (eq. 31) and relifted at every stage
+//! (`BilinearPrediction::Relifted`).
 use apst_mpc::input_cost::InputCost;
 use apst_mpc::prediction::Prediction;
 use apst_mpc::qp::{HorizonSolver, QpData, QpShape, solver_settings};
@@ -30,6 +31,9 @@ struct Case {
     b: Vec<Vec<f64>>,
     n_mats: Vec<Vec<Vec<f64>>>,
     c: Vec<Vec<f64>>,
+    /// `lifted` (from `z0`) or `relifted` (from `x0`, lifted again at every stage).
+    prediction: String,
+    x0: Option<[f64; 3]>,
     z0: Vec<f64>,
     nominal: Vec<[f64; 2]>,
     y_ref: Vec<f64>,
@@ -77,15 +81,26 @@ fn solve(case: &Case, limits: InputLimits, terminal: TerminalMode) -> (Vec<f64>,
         .iter()
         .map(|w| Vector2::new(w[0], w[1]))
         .collect();
-    let z0 = DVector::from_vec(case.z0.clone());
-    pred.update(
-        &model,
-        &z0,
-        n,
-        &nominal,
-        BilinearPrediction::AlongPlan,
-        None,
-    );
+    match (case.prediction.as_str(), case.x0) {
+        ("lifted", None) => {
+            let z0 = DVector::from_vec(case.z0.clone());
+            pred.update(
+                &model,
+                &z0,
+                n,
+                &nominal,
+                BilinearPrediction::AlongPlan,
+                None,
+            );
+        }
+        ("relifted", Some(x0)) => {
+            // the golden z0 is numpy's lift of x0: the same dictionary
+            let z0 = model.lift(&sim::State::from(x0));
+            assert_close(&case.name, "lift", z0.as_slice(), &case.z0, 1e-15);
+            pred.update_relifted(&model, &sim::State::from(x0), n, &nominal, None);
+        }
+        (other, x0) => panic!("{}: prediction {other} with x0 {x0:?}", case.name),
+    }
     let set = InputSet::new(&limits, InputMap::Identity);
     let shape = QpShape {
         n,
@@ -133,7 +148,15 @@ fn assert_close(name: &str, what: &str, got: &[f64], expected: &[f64], tol: f64)
 #[test]
 fn clarabel_matches_numpy_and_scipy_optima() {
     let golden: Golden = serde_json::from_str(include_str!("golden/qp_golden.json")).unwrap();
-    assert_eq!(golden.cases.len(), 3);
+    assert_eq!(golden.cases.len(), 5);
+    assert_eq!(
+        golden
+            .cases
+            .iter()
+            .filter(|c| c.prediction == "relifted")
+            .count(),
+        2
+    );
     let wide = InputLimits {
         v_max: 1e3,
         delta_max: 1e3,

@@ -2,8 +2,11 @@
 """Golden optima of the condensed MPC problem (eqs. 31, 32, 40), from numpy/scipy.
 
 An independent implementation: the prediction is the bilinear model's rollout, rolled out
-stage by stage, and its first-order expansion at the nominal inputs by complex-step
-differentiation (no condensing or linearization formulas), and the optimum is found by
+stage by stage (in the lifted space from z0, or, for the "relifted" cases, lifted again at
+every stage from x0: y_{i+1} = C (A phi(y_i) + B w_i + sum_m w_{i,m} N_m phi(y_i)) with the
+dictionary phi(x) = [X, Y, theta, cos 3 theta, cos 4 theta, ...]), and its first-order expansion
+at the nominal inputs by complex-step differentiation (no condensing or linearization
+formulas), and the optimum is found by
   * numpy.linalg.lstsq on the stacked least-squares form (no constraints),
   * scipy.optimize.lsq_linear with bounds (input box),
   * scipy.optimize.minimize(SLSQP) with the box and the terminal ball ||P^1/2 y_e(N)|| <= Gamma.
@@ -22,23 +25,37 @@ import scipy
 from scipy.optimize import lsq_linear, minimize
 
 
-def rollout_matrices(A, B, Ns, C, z0, nominal, n):
+def lift(x, L):
+    """The golden models' dictionary: the state, then cos(k theta) for k = 3 ... L - 1."""
+    return np.concatenate([x, [np.cos(k * x[2]) for k in range(3, L)]])
+
+
+def rollout_matrices(A, B, Ns, C, z0, nominal, n, x0=None):
     """Y = y_free + G W: the bilinear model's first-order expansion at the nominal inputs.
 
     G is the Jacobian of the model's own rollout W -> Y at W = nominal, by complex-step
-    differentiation (exact to rounding for a polynomial map; no linearization formulas), and
-    y_free = Y(nominal) - G nominal. For a linear model this is the rollout itself.
+    differentiation (exact to rounding for a polynomial map, to rounding again through the
+    lift's cosines; no linearization formulas), and y_free = Y(nominal) - G nominal. For a
+    linear model in the lifted space this is the rollout itself. With x0 the rollout is
+    relifted: every stage starts from the lift of the previous stage's output.
     """
+    L = A.shape[0]
+
     def simulate(W):
         z = z0.astype(W.dtype)
+        y = None if x0 is None else np.asarray(x0).astype(W.dtype)
         ys = []
         for j in range(n):
+            if y is not None:
+                z = lift(y, L)
             w = W[2 * j:2 * j + 2]
             z_next = A @ z + B @ w
             for i, Ni in enumerate(Ns):
                 z_next = z_next + w[i] * (Ni @ z)
             z = z_next
             ys.append(C @ z)
+            if y is not None:
+                y = C @ z
         return np.concatenate(ys)
     w_bar = np.asarray(nominal, dtype=float).reshape(-1)
     h = 1e-30
@@ -51,7 +68,7 @@ def rollout_matrices(A, B, Ns, C, z0, nominal, n):
     return y_free, G
 
 
-def make_case(name, rng, L, n, bilinear, v_max, delta_max, terminal_fraction):
+def make_case(name, rng, L, n, bilinear, v_max, delta_max, terminal_fraction, relifted=False):
     A = np.eye(L) * 0.98 + 0.05 * rng.uniform(-1, 1, (L, L))
     B = 0.1 * rng.uniform(-1, 1, (L, 2))
     Ns = [0.02 * rng.uniform(-1, 1, (L, L)) for _ in range(2)] if bilinear else []
@@ -59,13 +76,17 @@ def make_case(name, rng, L, n, bilinear, v_max, delta_max, terminal_fraction):
     C[:, :3] = np.eye(3)
     C[:, 3:] = 0.1 * rng.uniform(-1, 1, (3, L - 3))
     z0 = rng.uniform(-1, 1, L)
+    x0 = None
+    if relifted:
+        x0 = rng.uniform(-1, 1, 3)
+        z0 = lift(x0, L)
     nominal = rng.uniform(-0.5, 0.5, (n, 2))
     y_ref = rng.uniform(-1, 1, 3 * n)
     w_ref = rng.uniform(-0.3, 0.3, 2 * n)
     e0 = rng.uniform(-0.2, 0.2, 3)
     t1, t2, t3 = np.array([0.6, 0.6, 1.0]), np.array([0.5, 0.5]), np.array([0.6, 0.6, 0.6])
     p_weight = np.array([1.0, 1.0, 1.0])
-    y_free, G = rollout_matrices(A, B, Ns, C, z0, nominal, n)
+    y_free, G = rollout_matrices(A, B, Ns, C, z0, nominal, n, x0)
     q_diag = np.concatenate([t1] * (n - 1) + [t3])
     r_diag = np.tile(t2, n)
     c = y_free - y_ref
@@ -125,6 +146,8 @@ def make_case(name, rng, L, n, bilinear, v_max, delta_max, terminal_fraction):
         "b": B.tolist(),
         "n_mats": [Ni.tolist() for Ni in Ns],
         "c": C.tolist(),
+        "prediction": "relifted" if relifted else "lifted",
+        "x0": None if x0 is None else x0.tolist(),
         "z0": z0.tolist(),
         "nominal": nominal.tolist(),
         "y_ref": y_ref.tolist(),
@@ -154,6 +177,8 @@ def main():
         make_case("linear-L5-N8", rng, 5, 8, False, 0.6, 0.4, 0.5),
         make_case("bilinear-L7-N10", rng, 7, 10, True, 0.5, 0.3, 0.5),
         make_case("bilinear-L4-N6", rng, 4, 6, True, 0.4, 0.25, 0.3),
+        make_case("relifted-bilinear-L7-N10", rng, 7, 10, True, 0.5, 0.3, 0.5, relifted=True),
+        make_case("relifted-linear-L6-N8", rng, 6, 8, False, 0.6, 0.4, 0.4, relifted=True),
     ]
     for c in cases:
         print(c["name"], "active box bounds:", c["box"]["active"],
