@@ -130,7 +130,7 @@ pub(super) fn write_report(study: &Study, args: &PaperArgs) -> Result<()> {
         let _ = writeln!(
             md,
             "\n### The self-trigger's normalization\n\nAPST-MPC (our safeguards: interval {}–{}, tube {} m, N ≥ {}, {:?} horizon) \
-             with the rule `I ≤ ε Σ G_i / G_ref` at several `G_ref` (the default is {:.1e}, the stage cost of a 20 µm error under τ1 = 0.6; \
+             with the rule `I ≤ ε Σ G_i / G_ref` at several `G_ref` (the default is {:.1e} = 0.6 · (20 µm)², the stage cost of a 20 µm error under the paper's τ1 = 0.6; \
              {:.1e}, of a 0.1 mm error, was the default until the relifted prediction (2026-12-20), {:.1e}, of a 0.5 mm error, until 2026-12-19; {:.1e} is the first build's, of a 2 cm error; \
              `G_ref = 1` is the paper's raw rule):\n",
             defaults.trigger.min_interval,
