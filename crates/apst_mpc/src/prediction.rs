@@ -335,11 +335,6 @@ impl Prediction {
     pub fn free(&self, n: usize) -> DVectorView<'_, f64> {
         self.free.rows(0, 3 * n)
     }
-
-    /// The input matrix `B_j` used at stage `j`.
-    pub fn stage_input_matrix(&self, j: usize) -> &DMatrix<f64> {
-        &self.b_stage[j]
-    }
 }
 
 #[cfg(test)]

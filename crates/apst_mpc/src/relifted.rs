@@ -49,9 +49,9 @@ pub struct ReliftedExpansion {
     /// Nominal outputs `ȳ_0 … ȳ_{N_max}`.
     ybar: Vec<Vector3<f64>>,
     ws: ModelWorkspace,
+    /// `φ(ȳ_i)` of the stage being expanded, and the lift of a probe point near it.
     z: DVector<f64>,
-    z_plus: DVector<f64>,
-    z_minus: DVector<f64>,
+    z_probe: DVector<f64>,
     /// `∂φ/∂y` (`L × 3`) of a dictionary lift.
     jac: DMatrix<f64>,
 }
@@ -93,18 +93,18 @@ impl ReliftedExpansion {
             ybar: vec![Vector3::zeros(); n_max + 1],
             ws: model.workspace(),
             z: DVector::zeros(l),
-            z_plus: DVector::zeros(l),
-            z_minus: DVector::zeros(l),
+            z_probe: DVector::zeros(l),
             jac: DMatrix::zeros(l, 3),
         }
     }
 
-    /// `G φ(y)` for the stage's `G` (3 × L by the lift of `y`, into `z` first).
-    fn g_lift(&mut self, model: &KoopmanModel, y: &State, which: Buffer) -> Vector3<f64> {
-        let z = match which {
-            Buffer::Base => &mut self.z,
-            Buffer::Plus => &mut self.z_plus,
-            Buffer::Minus => &mut self.z_minus,
+    /// `G φ(y)` for the stage's `G` (3 × L by the lift of `y`, kept in `z`, or in `z_probe`
+    /// for a probe point of the central differences).
+    fn g_lift(&mut self, model: &KoopmanModel, y: &State, probe: bool) -> Vector3<f64> {
+        let z = if probe {
+            &mut self.z_probe
+        } else {
+            &mut self.z
         };
         model.lift_into(y, &mut self.ws, z);
         Vector3::from_fn(|r, _| row_dot(&self.g, r, z))
@@ -134,7 +134,7 @@ impl ReliftedExpansion {
                 self.g.zip_apply(cn_m, |g, c| *g += w[m_idx] * c);
             }
             let y = self.ybar[i];
-            let gy = self.g_lift(model, &y, Buffer::Base);
+            let gy = self.g_lift(model, &y, false);
             // B_i = C B + [C N₁ φ(ȳ_i), C N₂ φ(ȳ_i)]
             let mut b = self.cb;
             for (m_idx, cn_m) in self.cn.iter().enumerate() {
@@ -155,15 +155,15 @@ impl ReliftedExpansion {
                     let (mut plus, mut minus) = (y, y);
                     plus[c] += h;
                     minus[c] -= h;
-                    let col = (self.g_lift(model, &plus, Buffer::Plus)
-                        - self.g_lift(model, &minus, Buffer::Minus))
+                    let col = (self.g_lift(model, &plus, true) - self.g_lift(model, &minus, true))
                         / (2.0 * h);
                     self.a_stage[i].set_column(c, &col);
                 }
             }
-            let mut heading_column = self.a_stage[i].column(2).into_owned();
-            heading_column += dd_dtheta;
-            self.a_stage[i].set_column(2, &heading_column);
+            // the body part of d̂ turns with the predicted heading
+            for r in 0..3 {
+                self.a_stage[i][(r, 2)] += dd_dtheta[r];
+            }
             self.ybar[i + 1] = gy + self.cb * w + d;
         }
     }
@@ -197,24 +197,11 @@ impl ReliftedExpansion {
             free.rows_mut(3 * i, 3).copy_from(&y);
         }
     }
-
-    /// The nominal outputs `ȳ_1 … ȳ_n` of the last expansion.
-    pub fn nominal_outputs(&self, n: usize) -> &[Vector3<f64>] {
-        &self.ybar[1..=n]
-    }
 }
 
 /// Row `r` of `a` times `v`, without a temporary.
 fn row_dot(a: &DMatrix<f64>, r: usize, v: &DVector<f64>) -> f64 {
     (0..a.ncols()).map(|k| a[(r, k)] * v[k]).sum()
-}
-
-/// Which lift buffer a lift is written to.
-#[derive(Clone, Copy)]
-enum Buffer {
-    Base,
-    Plus,
-    Minus,
 }
 
 #[cfg(test)]
