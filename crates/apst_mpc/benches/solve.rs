@@ -7,7 +7,7 @@
 //! * `prediction_along_plan_n25_l13`: the condensed prediction alone (the bilinear model's
 //!   expansion along a plan: `Ā_i`, `B_i`, `M`, the free response) at N = 25.
 //! * `prediction_relifted_n25_l13`: the same with the relifted prediction (the default: the
-//!   lift and its central differences at every stage, 3 × 3 products).
+//!   lift and its Jacobian at every stage, 3 × 3 products).
 //! * `apst_step_without_solve_l13`: one APST-MPC step between triggers (the plan's input, the
 //!   feedback law, the observer's update), timed alone while the controller runs the closed
 //!   loop of the 20 s circle on the true plant (the steps that solve run but are not timed).

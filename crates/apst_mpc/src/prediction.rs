@@ -121,16 +121,21 @@ impl Prediction {
         nominal: &[Vector2<f64>],
         disturbance: Option<&OutputDisturbance>,
     ) {
-        assert!(
-            n >= 1 && n <= self.n_max,
-            "horizon {n} outside 1..={}",
-            self.n_max
-        );
+        self.check_horizon(n);
         // the lifted linear model's cached M is overwritten here
         self.linear_built = false;
         self.relifted.update(model, x0, n, nominal, disturbance);
         self.relifted
             .condense(n, nominal, &mut self.m, &mut self.free);
+    }
+
+    /// Panics unless `1 ≤ n ≤ N_max` (the buffers' size).
+    fn check_horizon(&self, n: usize) {
+        assert!(
+            n >= 1 && n <= self.n_max,
+            "horizon {n} outside 1..={}",
+            self.n_max
+        );
     }
 
     /// The largest horizon.
@@ -153,11 +158,7 @@ impl Prediction {
         mode: BilinearPrediction,
         offset_steps: Option<&[DVector<f64>]>,
     ) {
-        assert!(
-            n >= 1 && n <= self.n_max,
-            "horizon {n} outside 1..={}",
-            self.n_max
-        );
+        self.check_horizon(n);
         self.zbar[0].copy_from(z0);
         if !self.linear && mode == BilinearPrediction::AlongPlan {
             self.update_along_plan(model, n, nominal, offset_steps);

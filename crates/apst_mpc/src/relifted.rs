@@ -263,20 +263,19 @@ mod tests {
     ) -> (DMatrix<f64>, DVector<f64>) {
         let n = nominal.len();
         let mut e = ReliftedExpansion::new(model, n + 2);
+        // NaN where nothing is written: an entry of the lower block triangle left out shows
         let mut m = DMatrix::from_element(3 * (n + 2), 2 * (n + 2), f64::NAN);
         let mut free = DVector::from_element(3 * (n + 2), f64::NAN);
-        // the lower block triangle is written; the rest is not read
-        m.fill_upper_triangle(0.0, 0);
         e.update(model, x0, n, nominal, d);
         e.condense(n, nominal, &mut m, &mut free);
-        let m = m.view((0, 0), (3 * n, 2 * n)).into_owned();
-        let mut lower = m.clone();
+        let mut m = m.view((0, 0), (3 * n, 2 * n)).into_owned();
+        // the upper block triangle is neither written nor read (M is lower block triangular)
         for i in 0..n {
             for j in i + 1..n {
-                lower.view_mut((3 * i, 2 * j), (3, 2)).fill(0.0);
+                m.view_mut((3 * i, 2 * j), (3, 2)).fill(0.0);
             }
         }
-        (lower, free.rows(0, 3 * n).into_owned())
+        (m, free.rows(0, 3 * n).into_owned())
     }
 
     #[test]

@@ -80,15 +80,14 @@ impl Feature {
                 [0.0, 0.0, -k * (k * x[2]).sin()]
             }
             Feature::Monomial { exponents } => {
-                let power = |v: f64, e: u32| if e == 0 { 1.0 } else { v.powi(e as i32) };
                 let slope = |v: f64, e: u32| {
                     if e == 0 {
                         0.0
                     } else {
-                        e as f64 * power(v, e - 1)
+                        e as f64 * v.powi(e as i32 - 1)
                     }
                 };
-                let p = [0, 1, 2].map(|i| power(x[i], exponents[i]));
+                let p = [0, 1, 2].map(|i| x[i].powi(exponents[i] as i32));
                 let d = [0, 1, 2].map(|i| slope(x[i], exponents[i]));
                 [d[0] * p[1] * p[2], p[0] * d[1] * p[2], p[0] * p[1] * d[2]]
             }
