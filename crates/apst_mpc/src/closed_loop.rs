@@ -364,23 +364,13 @@ mod tests {
     #[test]
     fn a_record_measures_the_error_in_the_world_frame_and_across_the_reference() {
         let report = StepReport {
-            k: 10,
             u: [1.0, 0.1],
             w: [1.0, 0.2],
             solved: true,
-            trigger: crate::TriggerReason::None,
-            horizon: 25,
-            interval: 1,
             solver_status: crate::SolveStatus::Solved,
             qp_solves: 1,
             iterations: 8,
-            solve_time: 0.0,
-            solver_time: 0.0,
-            cost: None,
-            terminal_slack: None,
-            fallback: None,
-            disturbance: None,
-            compensation: [0.0; 2],
+            ..StepReport::new(10, crate::TriggerReason::None, 25, 1)
         };
         // the reference heads north (θ_r = π/2); the robot is 1 m east of it, turned by 2π − 0.1
         let r = StepRecord::new(

@@ -17,7 +17,9 @@
 //! ```
 //!
 //! where `y_{i+1} = C (A φ(y_i) + B(φ(y_i)) w_i)` is one model step from the plan's output
-//! (`A_i` by forward differences of the lift), `R_i = J_iᵀ (τ2 + τ2') J_i` the input
+//! (`A_i`, `B_i` the relifted prediction's stage linearization at the plan's `(y_i, w_i)`,
+//! [`crate::relifted::StageLinearization`]: `∂φ/∂y` in closed form for a dictionary),
+//! `R_i = J_iᵀ (τ2 + τ2') J_i` the input
 //! weights in model units and `σ` the feedback's `tracking_scale`: the plan is optimal for
 //! the model, so a deviation from it is what the model did not predict, and is corrected
 //! harder than the plan trades tracking against input (`J_i` the inverse input map's Jacobian at the plan,
@@ -25,13 +27,10 @@
 //! one 2 × 3 product.
 use crate::Weights;
 use crate::input_cost::StageMap;
+use crate::relifted::{Stage, StageLinearization};
 use koopman::KoopmanModel;
-use koopman::model::ModelWorkspace;
-use nalgebra::{DMatrix, DVector, Matrix2, Matrix2x3, Matrix3, Matrix3x2, Vector2, Vector3};
+use nalgebra::{Matrix2, Matrix2x3, Matrix3, Matrix3x2, Vector2, Vector3};
 use sim::{State, wrap_angle};
-
-/// Step of the forward differences of the lift.
-const LIFT_STEP: f64 = 1e-6;
 
 /// The gains `K_i` along one plan, with their workspace.
 #[derive(Debug, Clone)]
@@ -40,25 +39,18 @@ pub struct PlanFeedback {
     a_y: Vec<Matrix3<f64>>,
     b_y: Vec<Matrix3x2<f64>>,
     n: usize,
-    z: DVector<f64>,
-    z_next: DVector<f64>,
-    y_next: DVector<f64>,
-    b: DMatrix<f64>,
+    stage: StageLinearization,
 }
 
 impl PlanFeedback {
     /// Buffers for plans up to `n_max` stages of `model`.
     pub fn new(model: &KoopmanModel, n_max: usize) -> Self {
-        let l = model.lifted_dim();
         Self {
             gains: vec![Matrix2x3::zeros(); n_max],
             a_y: vec![Matrix3::zeros(); n_max],
             b_y: vec![Matrix3x2::zeros(); n_max],
             n: 0,
-            z: DVector::zeros(l),
-            z_next: DVector::zeros(l),
-            y_next: DVector::zeros(3),
-            b: DMatrix::zeros(l, 2),
+            stage: StageLinearization::new(model),
         }
     }
 
@@ -82,48 +74,23 @@ impl PlanFeedback {
         (i < self.n).then(|| &self.gains[i])
     }
 
-    fn one_step(
-        &mut self,
-        model: &KoopmanModel,
-        ws: &mut ModelWorkspace,
-        y: &State,
-        w: &Vector2<f64>,
-    ) -> Vector3<f64> {
-        model.lift_into(y, ws, &mut self.z);
-        model.input_matrix_at(&self.z, &mut self.b);
-        self.z_next.gemv(1.0, &model.a, &self.z, 0.0);
-        self.z_next.gemv(1.0, &self.b, w, 1.0);
-        self.y_next.gemv(1.0, &model.c, &self.z_next, 0.0);
-        Vector3::new(self.y_next[0], self.y_next[1], self.y_next[2])
-    }
-
-    /// The gains of the plan `y[0 … n]`, `w[0 … n−1]` (module docs); `maps[i]` is the
-    /// inverse input map's expansion at stage `i`.
-    #[allow(clippy::too_many_arguments)]
+    /// The gains of the plan `y[0 … n]`, `w[0 … n−1]` with `n = w.len()` (module docs);
+    /// `maps[i]` is the inverse input map's expansion at stage `i`.
     pub fn compute(
         &mut self,
         model: &KoopmanModel,
-        ws: &mut ModelWorkspace,
         y: &[State],
         w: &[Vector2<f64>],
         maps: &[StageMap],
         weights: &Weights,
         tracking_scale: f64,
-        n: usize,
     ) {
-        assert!(n <= self.gains.len() && y.len() > n && w.len() >= n && maps.len() >= n);
+        let n = w.len();
+        assert!(n <= self.gains.len() && y.len() > n && maps.len() >= n);
         for i in 0..n {
-            let base = self.one_step(model, ws, &y[i], &w[i]);
-            // B(φ(y_i)) of the base point is still in `self.b`: B_i = C B(φ(y_i))
-            let (cm, bm) = (&model.c, &self.b);
-            self.b_y[i] =
-                Matrix3x2::from_fn(|r, c| (0..cm.ncols()).map(|j| cm[(r, j)] * bm[(j, c)]).sum());
-            for c in 0..3 {
-                let mut yc = y[i];
-                yc[c] += LIFT_STEP;
-                let col = (self.one_step(model, ws, &yc, &w[i]) - base) / LIFT_STEP;
-                self.a_y[i].set_column(c, &col);
-            }
+            let Stage { a, b, .. } = self.stage.at(model, &y[i], &w[i]);
+            self.a_y[i] = a;
+            self.b_y[i] = b;
         }
         let q = Matrix3::from_diagonal(&Vector3::from(weights.tracking)) * tracking_scale;
         let mut p = Matrix3::from_diagonal(&Vector3::from(weights.terminal)) * tracking_scale;
@@ -189,8 +156,7 @@ mod tests {
             .collect();
         let maps = vec![StageMap::linearize(&model.input_map, &w[0]); n];
         let mut fb = PlanFeedback::new(&model, n);
-        let mut ws = model.workspace();
-        fb.compute(&model, &mut ws, &y, &w, &maps, &Weights::tracking(), 1.0, n);
+        fb.compute(&model, &y, &w, &maps, &Weights::tracking(), 1.0);
         assert_eq!(fb.len(), n);
         // a lateral offset to the left asks for a turn to the right (negative yaw rate), and
         // the closed loop of the first stage contracts

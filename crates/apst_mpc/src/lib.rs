@@ -7,12 +7,16 @@
 //! * [`prediction`]: `Y = F z₀ + M W (+ o)` (eq. 31) on the time-varying linear model a
 //!   bilinear model gives along the previous plan (docs/design.md#bilinear), or the paper's
 //!   input-linear one.
+//! * [`relifted`]: the default prediction, the model's one-step map lifted again at every
+//!   stage, and its stage linearization (which the feedback uses too).
 //! * [`qp`]: the cost of eq. 32 and the constraints of eq. 40 (input set, optional rate
 //!   limits, the terminal set `Ω` as a second-order cone, soft or hard) as Clarabel data with
 //!   fixed sparsity patterns, one solver per horizon length updated in place.
 //! * [`trigger`]: the self-trigger of eq. 37 and the horizon update of eqs. 38–39.
 //! * [`controller`]: the [`Controller`] (periodic MPC, APST-MPC, either with the ESO), one
-//!   [`Controller::step`] per sample with a [`StepReport`].
+//!   [`Controller::step`] per sample.
+//! * [`report`]: what a step did, the [`StepReport`] of every controller, and why it solved
+//!   ([`TriggerReason`]).
 //! * [`input_cost`]: the input terms of eq. 32 in the robot's units (`u − u_r` and its rate),
 //!   expanded through the inverse input map.
 //! * [`targets`]: the feed-forward and the steady heading from the model itself, with the
@@ -47,6 +51,7 @@ pub mod qp;
 #[cfg(test)]
 mod qp_tests;
 pub mod relifted;
+pub mod report;
 pub mod targets;
 pub mod trigger;
 
@@ -58,7 +63,8 @@ pub use config::{
     HorizonRule, InputSpace, ObserverConfig, ObserverMode, Schedule, SolverConfig, TerminalConfig,
     TerminalMode, TriggerConfig, Weights,
 };
-pub use controller::{Controller, Fallback, FallbackKind, PlanView, StepReport, TriggerReason};
+pub use controller::{Controller, PlanView};
 pub use error::MpcError;
 pub use input_set::InputSet;
 pub use qp::SolveStatus;
+pub use report::{Fallback, FallbackKind, StepReport, TriggerReason};

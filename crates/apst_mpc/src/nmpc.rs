@@ -62,15 +62,16 @@
 //! fields.
 use crate::closed_loop::TrackingController;
 use crate::config::{SolverConfig, TerminalMode, Weights};
-use crate::controller::{Fallback, FallbackKind, StepReport, TriggerReason, heading_shift};
 use crate::error::{check_positive, check_range};
 use crate::input_cost::{InputCost, StageMap, stage_input_costs};
 use crate::qp::{HorizonSolver, QpData, QpShape, SolveStatus, solver_settings};
+use crate::report::{Fallback, FallbackKind, StepReport, TriggerReason};
 use crate::{InputSet, MpcError};
 use koopman::InputMap;
 use koopman::linearize::jacobians;
 use nalgebra::{DMatrix, DVector, Matrix3, Matrix3x2, Vector2, Vector3};
 use serde::{Deserialize, Serialize};
+use sim::angle::heading_shift;
 use sim::{BicycleParams, Input, InputLimits, ReferencePoint, State};
 use std::time::Instant;
 
@@ -386,29 +387,13 @@ impl Nmpc {
         } else {
             None
         };
-        let mut report = StepReport {
-            k,
-            u: [0.0; 2],
-            w: [0.0; 2],
-            solved: false,
-            trigger: if self.plan_valid {
-                TriggerReason::Periodic
-            } else {
-                TriggerReason::Initial
-            },
-            horizon: if self.plan_valid { n } else { 0 },
-            interval: 1,
-            solver_status: SolveStatus::NotRun,
-            qp_solves: 0,
-            iterations: 0,
-            solve_time: 0.0,
-            solver_time: 0.0,
-            cost: None,
-            terminal_slack: None,
-            fallback: None,
-            disturbance: None,
-            compensation: [0.0; 2],
+        let trigger = if self.plan_valid {
+            TriggerReason::Periodic
+        } else {
+            TriggerReason::Initial
         };
+        let horizon = if self.plan_valid { n } else { 0 };
+        let mut report = StepReport::new(k, trigger, horizon, 1);
         let started = Instant::now();
         let status = if finite {
             self.solve(x, reference, plan_index, &mut report)

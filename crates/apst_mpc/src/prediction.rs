@@ -36,7 +36,7 @@
 use crate::config::BilinearPrediction;
 use crate::relifted::{OutputDisturbance, ReliftedExpansion};
 use koopman::{KoopmanModel, Structure};
-use nalgebra::{DMatrix, DMatrixView, DVector, DVectorView, Vector2};
+use nalgebra::{DMatrix, DMatrixView, DVector, DVectorView, Vector2, Vector3};
 use sim::State;
 
 /// Workspace and result of the condensed prediction.
@@ -335,6 +335,20 @@ impl Prediction {
     /// `F z₀ + o` for horizon `n` (`3n`).
     pub fn free(&self, n: usize) -> DVectorView<'_, f64> {
         self.free.rows(0, 3 * n)
+    }
+
+    /// The predicted output of stage `i` of horizon `n` for the stacked inputs `w` (at least
+    /// `2 (i + 1)` of them; a solution `[W; s]` will do): `y_{i+1} = free_i + Σ_{j ≤ i} M_{ij}
+    /// w_j`, the block row `i` of eq. 31.
+    pub fn output(&self, n: usize, i: usize, w: &[f64]) -> Vector3<f64> {
+        assert!(i < n && n <= self.n_max && w.len() >= 2 * (i + 1));
+        let mut y = Vector3::new(self.free[3 * i], self.free[3 * i + 1], self.free[3 * i + 2]);
+        for (c, wc) in w.iter().enumerate().take(2 * (i + 1)) {
+            for r in 0..3 {
+                y[r] += self.m[(3 * i + r, c)] * wc;
+            }
+        }
+        y
     }
 }
 

@@ -111,90 +111,118 @@ pub struct QpData {
     cones: Vec<SupportedConeT<f64>>,
 }
 
+/// `P`'s pattern (column pointers, row indices): the dense upper triangle of the `W` block;
+/// no entries for the slack (its cost is linear).
+fn hessian_pattern(shape: &QpShape) -> (Vec<usize>, Vec<usize>) {
+    let nw = 2 * shape.n;
+    let nv = shape.variables();
+    let mut colptr = Vec::with_capacity(nv + 1);
+    let mut rowval = Vec::with_capacity(nw * (nw + 1) / 2);
+    colptr.push(0);
+    for col in 0..nv {
+        if col < nw {
+            rowval.extend(0..=col);
+        }
+        colptr.push(rowval.len());
+    }
+    (colptr, rowval)
+}
+
+/// `A`'s pattern and fixed entries, column by column, rows increasing: the input set's rows,
+/// the rate limits', the terminal cone's tail (filled per instance), the slack's.
+struct ConstraintPattern {
+    colptr: Vec<usize>,
+    rowval: Vec<usize>,
+    nz: Vec<f64>,
+    /// Index in `nz` of the first SOC tail entry of each `W` column.
+    soc_tail: Vec<usize>,
+}
+
+impl ConstraintPattern {
+    fn new(shape: &QpShape, set: &InputSet) -> Self {
+        let n = shape.n;
+        let nw = 2 * n;
+        let rate0 = 4 * n;
+        let slack_row = rate0 + shape.rate_rows();
+        let soc0 = shape.nonneg_rows();
+        let mut a = Self {
+            colptr: Vec::with_capacity(shape.variables() + 1),
+            rowval: Vec::new(),
+            nz: Vec::new(),
+            soc_tail: Vec::with_capacity(nw),
+        };
+        a.colptr.push(0);
+        let g = set.g();
+        for col in 0..nw {
+            let (i, j) = (col / 2, col % 2);
+            for (r, g_row) in g.iter().enumerate() {
+                a.push(4 * i + r, g_row[j]);
+            }
+            if shape.rate_limit.is_some() {
+                a.push(rate0 + 4 * i + 2 * j, 1.0);
+                a.push(rate0 + 4 * i + 2 * j + 1, -1.0);
+                if i + 1 < n {
+                    let base = rate0 + 4 * (i + 1) + 2 * j;
+                    a.push(base, -1.0);
+                    a.push(base + 1, 1.0);
+                }
+            }
+            if shape.terminal != TerminalMode::Off {
+                a.soc_tail.push(a.nz.len());
+                for r in 0..3 {
+                    a.push(soc0 + 1 + r, 0.0); // filled per instance
+                }
+            }
+            a.colptr.push(a.rowval.len());
+        }
+        if shape.terminal == TerminalMode::Soft {
+            a.push(slack_row, -1.0);
+            a.push(soc0, -1.0);
+            a.colptr.push(a.rowval.len());
+        }
+        a
+    }
+
+    fn push(&mut self, row: usize, value: f64) {
+        self.rowval.push(row);
+        self.nz.push(value);
+    }
+}
+
+/// `b`: the input set's `h` per stage, the rate limits, the terminal radius `Γ`.
+fn constraint_bounds(shape: &QpShape, set: &InputSet, radius: f64) -> Vec<f64> {
+    let n = shape.n;
+    let rate0 = 4 * n;
+    let mut b = vec![0.0; shape.rows()];
+    for i in 0..n {
+        b[4 * i..4 * i + 4].copy_from_slice(set.h());
+    }
+    if let Some(d) = shape.rate_limit {
+        for i in 0..n {
+            for j in 0..2 {
+                b[rate0 + 4 * i + 2 * j] = d[j];
+                b[rate0 + 4 * i + 2 * j + 1] = d[j];
+            }
+        }
+    }
+    if shape.terminal != TerminalMode::Off {
+        b[shape.nonneg_rows()] = radius;
+    }
+    b
+}
+
 impl QpData {
     /// The fixed structure for `shape` and the stage set `set`.
     pub fn new(shape: QpShape, set: &InputSet, radius: f64, slack_penalty: f64) -> Self {
         let n = shape.n;
         let nw = 2 * n;
-        let nv = shape.variables();
-        // P: dense upper triangle of the W block; no entries for the slack (linear cost)
-        let mut p_colptr = Vec::with_capacity(nv + 1);
-        let mut p_rowval = Vec::with_capacity(nw * (nw + 1) / 2);
-        p_colptr.push(0);
-        for col in 0..nv {
-            if col < nw {
-                p_rowval.extend(0..=col);
-            }
-            p_colptr.push(p_rowval.len());
-        }
+        let (p_colptr, p_rowval) = hessian_pattern(&shape);
         let p_nz = vec![0.0; p_rowval.len()];
-        let mut q = vec![0.0; nv];
+        let mut q = vec![0.0; shape.variables()];
         if shape.terminal == TerminalMode::Soft {
             q[nw] = slack_penalty;
         }
-        // A, column by column, rows increasing
-        let rate0 = 4 * n;
-        let slack_row = rate0 + shape.rate_rows();
-        let soc0 = shape.nonneg_rows();
-        let mut a_colptr = Vec::with_capacity(nv + 1);
-        let mut a_rowval = Vec::new();
-        let mut a_nz = Vec::new();
-        let mut a_soc_tail = Vec::with_capacity(nw);
-        a_colptr.push(0);
-        let g = set.g();
-        for col in 0..nw {
-            let (i, j) = (col / 2, col % 2);
-            for (r, g_row) in g.iter().enumerate() {
-                a_rowval.push(4 * i + r);
-                a_nz.push(g_row[j]);
-            }
-            if shape.rate_limit.is_some() {
-                for (row, v) in [
-                    (rate0 + 4 * i + 2 * j, 1.0),
-                    (rate0 + 4 * i + 2 * j + 1, -1.0),
-                ] {
-                    a_rowval.push(row);
-                    a_nz.push(v);
-                }
-                if i + 1 < n {
-                    let base = rate0 + 4 * (i + 1) + 2 * j;
-                    for (row, v) in [(base, -1.0), (base + 1, 1.0)] {
-                        a_rowval.push(row);
-                        a_nz.push(v);
-                    }
-                }
-            }
-            if shape.terminal != TerminalMode::Off {
-                a_soc_tail.push(a_nz.len());
-                for r in 0..3 {
-                    a_rowval.push(soc0 + 1 + r);
-                    a_nz.push(0.0); // filled per instance
-                }
-            }
-            a_colptr.push(a_rowval.len());
-        }
-        if shape.terminal == TerminalMode::Soft {
-            a_rowval.push(slack_row);
-            a_nz.push(-1.0);
-            a_rowval.push(soc0);
-            a_nz.push(-1.0);
-            a_colptr.push(a_rowval.len());
-        }
-        let mut b = vec![0.0; shape.rows()];
-        for i in 0..n {
-            b[4 * i..4 * i + 4].copy_from_slice(set.h());
-        }
-        if let Some(d) = shape.rate_limit {
-            for i in 0..n {
-                for j in 0..2 {
-                    b[rate0 + 4 * i + 2 * j] = d[j];
-                    b[rate0 + 4 * i + 2 * j + 1] = d[j];
-                }
-            }
-        }
-        if shape.terminal != TerminalMode::Off {
-            b[soc0] = radius;
-        }
+        let a = ConstraintPattern::new(&shape, set);
         let mut cones = vec![SupportedConeT::NonnegativeConeT(shape.nonneg_rows())];
         if shape.terminal != TerminalMode::Off {
             cones.push(SupportedConeT::SecondOrderConeT(4));
@@ -210,11 +238,11 @@ impl QpData {
             p_rowval,
             p_nz,
             q,
-            a_colptr,
-            a_rowval,
-            a_nz,
-            a_soc_tail,
-            b,
+            a_colptr: a.colptr,
+            a_rowval: a.rowval,
+            a_nz: a.nz,
+            a_soc_tail: a.soc_tail,
+            b: constraint_bounds(&shape, set, radius),
             cones,
         }
     }

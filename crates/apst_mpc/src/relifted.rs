@@ -35,25 +35,114 @@ use sim::State;
 /// rounding `O(ε/h)`, is below 1e-9 of the sensitivities at the poses of a robot.
 const LIFT_STEP: f64 = 1e-5;
 
-/// The model's output maps `C A`, `C N_m`, `C B`, the stage matrices and the nominal outputs.
+/// The one-step map `f(y, w) = C A φ(y) + Σ_m w_m C N_m φ(y) + C B w` at one point and its
+/// Jacobians `A = ∂f/∂y`, `B = ∂f/∂w` (module docs, without the disturbance): the stage
+/// linearization of the relifted prediction, and of the feedback between triggers
+/// ([`crate::feedback`]).
 #[derive(Debug, Clone)]
-pub struct ReliftedExpansion {
+pub struct StageLinearization {
     ca: DMatrix<f64>,
     cn: Vec<DMatrix<f64>>,
     cb: Matrix3x2<f64>,
-    /// `C A + Σ_m w̄_m C N_m` of the stage being expanded.
+    /// `C A + Σ_m w_m C N_m` of the point being expanded.
     g: DMatrix<f64>,
+    ws: ModelWorkspace,
+    /// `φ(y)` of the point being expanded, and the lift of a probe point near it.
+    z: DVector<f64>,
+    z_probe: DVector<f64>,
+    /// `∂φ/∂y` (`L × 3`) of a dictionary lift.
+    jac: DMatrix<f64>,
+}
+
+/// One point's [`StageLinearization::at`]: `f(y, w)`, `A` and `B`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Stage {
+    /// `f(y, w)`.
+    pub next: Vector3<f64>,
+    /// `∂f/∂y = (C A + Σ_m w_m C N_m) ∂φ/∂y(y)`.
+    pub a: Matrix3<f64>,
+    /// `∂f/∂w = C B + [C N₁ φ(y), C N₂ φ(y)]`.
+    pub b: Matrix3x2<f64>,
+}
+
+impl StageLinearization {
+    /// The output maps of `model` and buffers for its lift.
+    pub fn new(model: &KoopmanModel) -> Self {
+        let l = model.lifted_dim();
+        let cb = &model.c * &model.b;
+        Self {
+            ca: &model.c * &model.a,
+            cn: model.n.iter().map(|n_m| &model.c * n_m).collect(),
+            cb: Matrix3x2::from_fn(|r, c| cb[(r, c)]),
+            g: DMatrix::zeros(3, l),
+            ws: model.workspace(),
+            z: DVector::zeros(l),
+            z_probe: DVector::zeros(l),
+            jac: DMatrix::zeros(l, 3),
+        }
+    }
+
+    /// `G φ(y)` for the point's `G` (3 × L by the lift of `y`, kept in `z`, or in `z_probe`
+    /// for a probe point of the central differences).
+    fn g_lift(&mut self, model: &KoopmanModel, y: &State, probe: bool) -> Vector3<f64> {
+        let z = if probe {
+            &mut self.z_probe
+        } else {
+            &mut self.z
+        };
+        model.lift_into(y, &mut self.ws, z);
+        Vector3::from_fn(|r, _| row_dot(&self.g, r, z))
+    }
+
+    /// `f(y, w)` and its Jacobians at `(y, w)`: `∂φ/∂y` in closed form for a dictionary
+    /// ([`koopman::observables::Observables::jacobian_into`]), by central differences of the
+    /// lift (step [`LIFT_STEP`]) for a neural encoder.
+    pub fn at(&mut self, model: &KoopmanModel, y: &State, w: &Vector2<f64>) -> Stage {
+        self.g.copy_from(&self.ca);
+        for (m_idx, cn_m) in self.cn.iter().enumerate() {
+            self.g.zip_apply(cn_m, |g, c| *g += w[m_idx] * c);
+        }
+        let gy = self.g_lift(model, y, false);
+        // B = C B + [C N₁ φ(y), C N₂ φ(y)]
+        let mut b = self.cb;
+        for (m_idx, cn_m) in self.cn.iter().enumerate() {
+            for r in 0..3 {
+                b[(r, m_idx)] += row_dot(cn_m, r, &self.z);
+            }
+        }
+        let a = if model.observables.jacobian_into(y, &mut self.jac) {
+            let l = self.jac.nrows();
+            Matrix3::from_fn(|r, c| (0..l).map(|k| self.g[(r, k)] * self.jac[(k, c)]).sum())
+        } else {
+            let h = LIFT_STEP;
+            let mut a = Matrix3::zeros();
+            for c in 0..3 {
+                let (mut plus, mut minus) = (*y, *y);
+                plus[c] += h;
+                minus[c] -= h;
+                let col = (self.g_lift(model, &plus, true) - self.g_lift(model, &minus, true))
+                    / (2.0 * h);
+                a.set_column(c, &col);
+            }
+            a
+        };
+        Stage {
+            next: gy + self.cb * w,
+            a,
+            b,
+        }
+    }
+}
+
+/// The stage matrices and the nominal outputs of the relifted prediction along a plan.
+#[derive(Debug, Clone)]
+pub struct ReliftedExpansion {
+    stage: StageLinearization,
     /// `A_i` and `B_i`, `i = 0 … N_max − 1`.
     a_stage: Vec<Matrix3<f64>>,
     b_stage: Vec<Matrix3x2<f64>>,
     /// Nominal outputs `ȳ_0 … ȳ_{N_max}`.
     ybar: Vec<Vector3<f64>>,
-    ws: ModelWorkspace,
-    /// `φ(ȳ_i)` of the stage being expanded, and the lift of a probe point near it.
-    z: DVector<f64>,
-    z_probe: DVector<f64>,
-    /// `∂φ/∂y` (`L × 3`) of a dictionary lift.
-    jac: DMatrix<f64>,
 }
 
 /// The observer's estimate in the relifted prediction: its world-frame part and its
@@ -81,33 +170,12 @@ impl OutputDisturbance {
 impl ReliftedExpansion {
     /// Buffers for horizons up to `n_max` of `model`.
     pub fn new(model: &KoopmanModel, n_max: usize) -> Self {
-        let l = model.lifted_dim();
-        let cb = &model.c * &model.b;
         Self {
-            ca: &model.c * &model.a,
-            cn: model.n.iter().map(|n_m| &model.c * n_m).collect(),
-            cb: Matrix3x2::from_fn(|r, c| cb[(r, c)]),
-            g: DMatrix::zeros(3, l),
+            stage: StageLinearization::new(model),
             a_stage: vec![Matrix3::zeros(); n_max],
             b_stage: vec![Matrix3x2::zeros(); n_max],
             ybar: vec![Vector3::zeros(); n_max + 1],
-            ws: model.workspace(),
-            z: DVector::zeros(l),
-            z_probe: DVector::zeros(l),
-            jac: DMatrix::zeros(l, 3),
         }
-    }
-
-    /// `G φ(y)` for the stage's `G` (3 × L by the lift of `y`, kept in `z`, or in `z_probe`
-    /// for a probe point of the central differences).
-    fn g_lift(&mut self, model: &KoopmanModel, y: &State, probe: bool) -> Vector3<f64> {
-        let z = if probe {
-            &mut self.z_probe
-        } else {
-            &mut self.z
-        };
-        model.lift_into(y, &mut self.ws, z);
-        Vector3::from_fn(|r, _| row_dot(&self.g, r, z))
     }
 
     /// Expands the model along `nominal` (length ≥ `n`) from the measured `x0`: the nominal
@@ -126,45 +194,19 @@ impl ReliftedExpansion {
             "horizon {n} or nominal inputs outside the buffers"
         );
         self.ybar[0] = *x0;
-        let h = LIFT_STEP;
         for i in 0..n {
             let w = nominal[i];
-            self.g.copy_from(&self.ca);
-            for (m_idx, cn_m) in self.cn.iter().enumerate() {
-                self.g.zip_apply(cn_m, |g, c| *g += w[m_idx] * c);
-            }
             let y = self.ybar[i];
-            let gy = self.g_lift(model, &y, false);
-            // B_i = C B + [C N₁ φ(ȳ_i), C N₂ φ(ȳ_i)]
-            let mut b = self.cb;
-            for (m_idx, cn_m) in self.cn.iter().enumerate() {
-                for r in 0..3 {
-                    b[(r, m_idx)] += row_dot(cn_m, r, &self.z);
-                }
-            }
-            self.b_stage[i] = b;
+            let Stage { next, mut a, b } = self.stage.at(model, &y, &w);
             let (d, dd_dtheta) =
                 disturbance.map_or((Vector3::zeros(), Vector3::zeros()), |d| d.at(y[2]));
-            if model.observables.jacobian_into(&y, &mut self.jac) {
-                let l = self.jac.nrows();
-                self.a_stage[i] = Matrix3::from_fn(|r, c| {
-                    (0..l).map(|k| self.g[(r, k)] * self.jac[(k, c)]).sum()
-                });
-            } else {
-                for c in 0..3 {
-                    let (mut plus, mut minus) = (y, y);
-                    plus[c] += h;
-                    minus[c] -= h;
-                    let col = (self.g_lift(model, &plus, true) - self.g_lift(model, &minus, true))
-                        / (2.0 * h);
-                    self.a_stage[i].set_column(c, &col);
-                }
-            }
             // the body part of d̂ turns with the predicted heading
             for r in 0..3 {
-                self.a_stage[i][(r, 2)] += dd_dtheta[r];
+                a[(r, 2)] += dd_dtheta[r];
             }
-            self.ybar[i + 1] = gy + self.cb * w + d;
+            self.a_stage[i] = a;
+            self.b_stage[i] = b;
+            self.ybar[i + 1] = next + d;
         }
     }
 
@@ -311,6 +353,39 @@ mod tests {
                 let wv = DVector::from_iterator(2 * n, nominal.iter().flat_map(|v| [v[0], v[1]]));
                 let exact = rollout(&model, &x0, &nominal, dist);
                 assert!((&free + &m * wv - exact).amax() < 1e-12);
+            }
+        }
+    }
+
+    #[test]
+    fn a_stage_is_the_one_step_map_and_its_derivatives() {
+        let y = State::new(0.4, -0.3, 2.2);
+        let w = Vector2::new(0.9, -0.4);
+        let f = |model: &KoopmanModel, y: &State, w: &Vector2<f64>| {
+            model.output(&model.step(&model.lift(y), w))
+        };
+        for model in [
+            random_model(7, true, 5),
+            random_model(5, false, 6),
+            encoder_model(7),
+        ] {
+            let mut lin = StageLinearization::new(&model);
+            let stage = lin.at(&model, &y, &w);
+            assert!((stage.next - f(&model, &y, &w)).amax() < 1e-12);
+            let h = 1e-6;
+            for c in 0..3 {
+                let (mut plus, mut minus) = (y, y);
+                plus[c] += h;
+                minus[c] -= h;
+                let fd = (f(&model, &plus, &w) - f(&model, &minus, &w)) / (2.0 * h);
+                assert!((stage.a.column(c) - fd).amax() < 1e-6, "∂f/∂y column {c}");
+            }
+            for c in 0..2 {
+                let (mut plus, mut minus) = (w, w);
+                plus[c] += h;
+                minus[c] -= h;
+                let fd = (f(&model, &y, &plus) - f(&model, &y, &minus)) / (2.0 * h);
+                assert!((stage.b.column(c) - fd).amax() < 1e-6, "∂f/∂w column {c}");
             }
         }
     }

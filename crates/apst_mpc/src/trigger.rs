@@ -1,7 +1,7 @@
 //! The self-trigger (eq. 37) and the adaptive horizon (eqs. 38–39), as pure functions of the
 //! optimal plan.
 use crate::config::{HorizonRule, Schedule};
-use crate::controller::TriggerReason;
+use crate::report::TriggerReason;
 use nalgebra::Vector3;
 
 /// What decides whether step `k` solves (Algorithm 2's trigger test).

@@ -326,12 +326,19 @@ fn logging(args: &BenchBusArgs, dir: &std::path::Path) -> Result<LoggingBench> {
     let w = LogWriter::start(&path, &LoggingConfig::default(), LogHeader::default())?;
     let period = Duration::from_secs_f64(1.0 / args.log_rate);
     let steps = (args.log_seconds * args.log_rate).round() as u64;
-    let report: apst_mpc::StepReport = serde_json::from_value(serde_json::json!({
-        "k": 0, "u": [0.5, 0.1], "w": [0.5, 0.2], "solved": true, "trigger": "scheduled",
-        "horizon": 25, "interval": 3, "solver_status": "solved", "iterations": 9,
-        "solve_time": 0.0008, "solver_time": 0.0006, "cost": 1.25, "terminal_slack": 0.0,
-        "fallback": null, "disturbance": [0.01, -0.02, 0.003], "compensation": [0.0, 0.0]
-    }))?;
+    let report = apst_mpc::StepReport {
+        u: [0.5, 0.1],
+        w: [0.5, 0.2],
+        solved: true,
+        solver_status: apst_mpc::SolveStatus::Solved,
+        iterations: 9,
+        solve_time: 0.0008,
+        solver_time: 0.0006,
+        cost: Some(1.25),
+        terminal_slack: Some(0.0),
+        disturbance: Some([0.01, -0.02, 0.003]),
+        ..apst_mpc::StepReport::new(0, apst_mpc::TriggerReason::Scheduled, 25, 3)
+    };
     let start = Instant::now();
     let mut max_call = 0.0f64;
     let bar = indicatif::ProgressBar::new(steps);

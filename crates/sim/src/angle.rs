@@ -1,4 +1,5 @@
-//! Heading helpers: wrapping errors to (−π, π] and unwrapping headings along a path.
+//! Heading helpers: wrapping errors to (−π, π], unwrapping headings along a path, and the
+//! whole turns between a robot's heading and a reference's.
 use std::f64::consts::{PI, TAU};
 
 /// Wraps an angle to the half-open interval (−π, π].
@@ -24,6 +25,13 @@ pub fn unwrap_angle(previous: f64, angle: f64) -> f64 {
     previous + wrap_angle(angle - previous)
 }
 
+/// `2π · round((θ − θ_r) / 2π)`: the whole turns that bring the reference heading next to the
+/// robot's, so that the heading error `θ − (θ_r + shift)` is wrapped to `(−π, π]` (up to the
+/// rounding of ties at ±π; docs/design.md#references).
+pub fn heading_shift(theta: f64, theta_ref: f64) -> f64 {
+    TAU * ((theta - theta_ref) / TAU).round()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -39,7 +47,21 @@ mod tests {
         assert!(wrap_angle(f64::NAN).is_nan());
     }
 
+    #[test]
+    fn heading_shift_counts_whole_turns() {
+        assert_eq!(heading_shift(0.1, 0.0), 0.0);
+        assert_eq!(heading_shift(TAU + 0.1, 0.0), TAU);
+        assert_eq!(heading_shift(-2.0 * TAU, 0.2), -2.0 * TAU);
+        assert_eq!(heading_shift(0.0, 3.0 * PI + 0.5), -2.0 * TAU);
+    }
+
     proptest! {
+        #[test]
+        fn shifted_heading_error_is_within_half_a_turn(t in -100.0f64..100.0, r in -100.0f64..100.0) {
+            let e = t - (r + heading_shift(t, r));
+            prop_assert!(e.abs() <= PI + 1e-9);
+        }
+
         #[test]
         fn wrap_is_in_range_and_equivalent(a in -1.0e4f64..1.0e4) {
             let w = wrap_angle(a);

@@ -219,13 +219,19 @@ mod tests {
     use crate::log::schemas::{check::validate, schema};
 
     fn report() -> StepReport {
-        serde_json::from_value(json!({
-            "k": 3, "u": [0.5, -0.1], "w": [0.5, -0.2], "solved": true, "trigger": "periodic",
-            "horizon": 25, "interval": 1, "solver_status": "solved", "iterations": 9,
-            "solve_time": 0.001, "solver_time": 0.0008, "cost": 1.5, "terminal_slack": 0.0,
-            "fallback": null, "disturbance": [0.01, 0.0, -0.02], "compensation": [0.0, 0.0]
-        }))
-        .expect("the StepReport JSON shape this test assumes")
+        StepReport {
+            u: [0.5, -0.1],
+            w: [0.5, -0.2],
+            solved: true,
+            solver_status: apst_mpc::SolveStatus::Solved,
+            iterations: 9,
+            solve_time: 0.001,
+            solver_time: 0.0008,
+            cost: Some(1.5),
+            terminal_slack: Some(0.0),
+            disturbance: Some([0.01, 0.0, -0.02]),
+            ..StepReport::new(3, apst_mpc::TriggerReason::Periodic, 25, 1)
+        }
     }
 
     fn assert_valid(schema_name: &str, value: &Value) {
