@@ -17,8 +17,8 @@ use crate::log::{CONFIG_ATTACHMENT, LogHeader, LogRecord, LogStats, LogWriter, M
 use anyhow::{Result, anyhow, bail};
 use iceoryx2::prelude::*;
 use iceoryx2::waitset::WaitSetRunResult;
-use kmpc_bus::Bus;
 use kmpc_bus::messages::{ControllerStatus, log_state};
+use kmpc_bus::{Bus, Command, Receiver, ReferencePoint, RobotState, Sender};
 use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
 
@@ -111,150 +111,140 @@ pub fn session_id() -> u64 {
         .max(1)
 }
 
-/// Runs the daemon until SIGINT or SIGTERM. `config_text` is logged as an attachment.
-pub fn run(config: &DaemonConfig, config_text: &str) -> Result<RunSummary> {
-    let (model, model_bytes) = load_model(config)?;
-    let tracker = build_tracker(config, model)?;
-    let mut core = Core::new(tracker, config.safety);
-    let session = session_id();
-    core.set_session(session);
-    let ts = config.controller.ts;
+/// The log's header: the configuration and the model file as attachments, the run's identity
+/// (version, robot, services, `Ts`, session, model) as metadata, the reference path.
+fn log_header(
+    config: &DaemonConfig,
+    config_text: &str,
+    model_bytes: Vec<u8>,
+    session: u64,
+    reference_path: Vec<[f64; 2]>,
+) -> LogHeader {
+    let model = config
+        .model
+        .path
+        .as_ref()
+        .map(|p| p.display().to_string())
+        .unwrap_or_else(|| format!("builtin:{}", config.model.builtin));
+    let bus = &config.bus;
+    let identity = [
+        ("version", env!("CARGO_PKG_VERSION").to_string()),
+        ("robot", bus.robot.clone()),
+        ("services", bus.service_name("*")),
+        ("iceoryx_prefix", bus.iceoryx_prefix.clone()),
+        ("ts", config.controller.ts.to_string()),
+        ("session", session.to_string()),
+        ("model", model),
+    ];
+    LogHeader {
+        attachments: vec![
+            (
+                CONFIG_ATTACHMENT.into(),
+                "application/toml".into(),
+                config_text.as_bytes().to_vec(),
+            ),
+            (
+                MODEL_ATTACHMENT.into(),
+                "application/octet-stream".into(),
+                model_bytes,
+            ),
+        ],
+        metadata: vec![(
+            "kmpcd".into(),
+            identity
+                .into_iter()
+                .map(|(k, v)| (k.to_string(), v))
+                .collect::<BTreeMap<_, _>>(),
+        )],
+        reference_path,
+        plan_points: config.controller.horizon + 1,
+    }
+}
 
-    let bus = Bus::new(&config.bus, &config.bus.daemon_node_name())?;
-    let states = bus.state_receiver()?;
-    let plant_name = config.bus.plant_node_name();
-    refuse_foreign_state_publishers(&states.publishers(), &plant_name, &config.bus)?;
-    // each of these is refused, naming the holder, when another process publishes there
-    let commands = bus.command_sender()?;
-    let references = bus.reference_sender()?;
-    let statuses = bus.status_sender()?;
+/// Starts the log writer when `[logging] path` is set.
+fn open_log(config: &DaemonConfig, header: LogHeader) -> Result<Option<LogWriter>> {
+    let Some(path) = &config.logging.path else {
+        return Ok(None);
+    };
+    // past a file-size limit (RLIMIT_FSIZE) a write must fail with EFBIG, a log fault,
+    // instead of SIGXFSZ ending the daemon (its default action)
+    // SAFETY: setting a signal's disposition to SIG_IGN installs no handler.
+    unsafe { libc::signal(libc::SIGXFSZ, libc::SIG_IGN) };
+    // under a real-time loop the writer keeps the normal policy (the loop preempts it
+    // at once anyway): under SCHED_IDLE it would starve on a machine whose cores are
+    // busy with normal work
+    let logging = LoggingConfig {
+        background: config.logging.background && !config.realtime.is_realtime(),
+        ..config.logging.clone()
+    };
+    let writer = LogWriter::start(path, &logging, header)?;
+    if let Some(kept) = writer.kept() {
+        eprintln!(
+            "kmpcd: the previous log at {} is kept as {}",
+            path.display(),
+            kept.display()
+        );
+    }
+    Ok(Some(writer))
+}
 
-    let log = match &config.logging.path {
-        Some(path) => {
-            let header = LogHeader {
-                attachments: vec![
-                    (
-                        CONFIG_ATTACHMENT.into(),
-                        "application/toml".into(),
-                        config_text.as_bytes().to_vec(),
-                    ),
-                    (
-                        MODEL_ATTACHMENT.into(),
-                        "application/octet-stream".into(),
-                        model_bytes,
-                    ),
-                ],
-                metadata: vec![(
-                    "kmpcd".into(),
-                    BTreeMap::from([
-                        ("version".to_string(), env!("CARGO_PKG_VERSION").to_string()),
-                        ("robot".to_string(), config.bus.robot.clone()),
-                        ("services".to_string(), config.bus.service_name("*")),
-                        (
-                            "iceoryx_prefix".to_string(),
-                            config.bus.iceoryx_prefix.clone(),
-                        ),
-                        ("ts".to_string(), ts.to_string()),
-                        ("session".to_string(), session.to_string()),
-                        (
-                            "model".to_string(),
-                            config
-                                .model
-                                .path
-                                .as_ref()
-                                .map(|p| p.display().to_string())
-                                .unwrap_or_else(|| format!("builtin:{}", config.model.builtin)),
-                        ),
-                    ]),
-                )],
-                reference_path: core.tracker().reference_path(),
-                plan_points: config.controller.horizon + 1,
-            };
-            // past a file-size limit (RLIMIT_FSIZE) a write must fail with EFBIG, a log fault,
-            // instead of SIGXFSZ ending the daemon (its default action)
-            // SAFETY: setting a signal's disposition to SIG_IGN installs no handler.
-            unsafe { libc::signal(libc::SIGXFSZ, libc::SIG_IGN) };
-            // under a real-time loop the writer keeps the normal policy (the loop preempts it
-            // at once anyway): under SCHED_IDLE it would starve on a machine whose cores are
-            // busy with normal work
-            let logging = LoggingConfig {
-                background: config.logging.background && !config.realtime.is_realtime(),
-                ..config.logging.clone()
-            };
-            let writer = LogWriter::start(path, &logging, header)?;
-            if let Some(kept) = writer.kept() {
-                eprintln!(
-                    "kmpcd: the previous log at {} is kept as {}",
-                    path.display(),
-                    kept.display()
-                );
+/// Starts the live view when `[live]` is set.
+fn open_live(config: &DaemonConfig, reference_path: Vec<[f64; 2]>) -> Result<Option<LiveView>> {
+    let Some(live) = &config.live else {
+        return Ok(None);
+    };
+    let view = LiveView::start(live, reference_path, config.controller.horizon + 1)?;
+    eprintln!("kmpcd: live view on ws://{}", view.addr());
+    Ok(Some(view))
+}
+
+/// Where the core's outputs go: the bus (commands to the plant, references and status to
+/// viewers), the log and the live view. [`Outputs::emit`] sends each output once to each.
+struct Outputs {
+    commands: Sender<Command>,
+    references: Sender<ReferencePoint>,
+    statuses: Sender<ControllerStatus>,
+    log: Option<LogWriter>,
+    live: Option<LiveView>,
+    /// States received.
+    states: u64,
+    /// Bus sends that failed.
+    send_errors: u64,
+}
+
+impl Outputs {
+    /// One output of the core: published first (the command is what the plant waits for),
+    /// then queued for the log and the live view.
+    fn emit(&mut self, o: Output) {
+        let sent = self.publish(&o);
+        self.record(o);
+        if let Err(e) = sent {
+            self.send_errors += 1;
+            if self.send_errors <= 3 {
+                eprintln!("kmpcd: {e:#}");
             }
-            Some(writer)
         }
-        None => None,
-    };
-    let mut log_fault_reported = false;
+    }
 
-    let live = match &config.live {
-        Some(live) => {
-            let view = LiveView::start(
-                live,
-                core.tracker().reference_path(),
-                config.controller.horizon + 1,
-            )?;
-            eprintln!("kmpcd: live view on ws://{}", view.addr());
-            Some(view)
-        }
-        None => None,
-    };
-
-    let waitset = WaitSetBuilder::new()
-        .create::<ipc::Service>()
-        .map_err(|e| anyhow!("cannot create a WaitSet: {e:?}"))?;
-    let deadline = Duration::from_secs_f64(config.safety.hold_after(ts));
-    let state_guard = waitset
-        .attach_deadline(states.listener(), deadline)
-        .map_err(|e| anyhow!("cannot attach the state listener: {e:?}"))?;
-    let tick_guard = waitset
-        .attach_interval(Duration::from_secs_f64(config.safety.check_period))
-        .map_err(|e| anyhow!("cannot attach the check interval: {e:?}"))?;
-    let watch = BusWatch::start(
-        &config.bus,
-        config.safety.detect_plant_death,
-        Duration::from_secs_f64(config.safety.check_period),
-    )?;
-    let mut sources = StateSources::new(plant_name);
-    // the loop's thread only: the helper threads are started (they keep the normal policy)
-    super::sched::apply_realtime(&config.realtime)?;
-    let start = Instant::now();
-    let mut summary = RunSummary::default();
-    eprintln!(
-        "kmpcd: ready: states on {:?}, commands on {:?}{}",
-        config.bus.service_name(kmpc_bus::services::STATE),
-        config.bus.service_name(kmpc_bus::services::COMMAND),
-        log.as_ref()
-            .map(|l| format!(", log {}", l.path().display()))
-            .unwrap_or_default()
-    );
-
-    let mut sink = |o: Output| {
-        // publish first (the command is what the plant waits for), then queue for the log
-        let sent = match o {
-            Output::Command(c) => commands.send(c),
+    /// The bus's part of an output: the command, or a step's reference and status (with the
+    /// log's state); a fault is said on stderr.
+    fn publish(&mut self, o: &Output) -> kmpc_bus::error::Result<()> {
+        match *o {
+            Output::Command(c) => self.commands.send(c),
             Output::State { .. } => {
-                summary.states += 1;
+                self.states += 1;
                 Ok(())
             }
             Output::Step {
                 reference, status, ..
             } => {
-                let (log_state, log_dropped) = match &log {
+                let (log_state, log_dropped) = match &self.log {
                     None => (log_state::OFF, 0),
                     Some(l) if l.failure().is_some() => (log_state::FAILED, l.dropped()),
                     Some(l) => (log_state::WRITING, l.dropped()),
                 };
-                references.send(reference).and_then(|_| {
-                    statuses.send(ControllerStatus {
+                self.references.send(reference).and_then(|_| {
+                    self.statuses.send(ControllerStatus {
                         log: log_state,
                         log_dropped,
                         ..status
@@ -273,110 +263,252 @@ pub fn run(config: &DaemonConfig, config_text: &str) -> Result<RunSummary> {
                 }
                 Ok(())
             }
-        };
+        }
+    }
+
+    /// The output's record, to the log and the live view.
+    fn record(&self, o: Output) {
         let log_ns = wall_ns();
         match (LogRecord::from_output(&o, log_ns), o) {
             (Some(r), _) => {
-                if let Some(l) = &log {
+                if let Some(l) = &self.log {
                     l.log(r);
                 }
-                if let Some(v) = &live {
+                if let Some(v) = &self.live {
                     v.publish(r);
                 }
             }
             (None, Output::Plan { stamp_ns, plan }) => {
                 let k = plan.start as u64;
-                if let Some(l) = &log {
+                if let Some(l) = &self.log {
                     l.log_plan(log_ns, stamp_ns, k, plan_points(&plan));
                 }
-                if let Some(v) = &live {
+                if let Some(v) = &self.live {
                     v.publish_plan(log_ns, stamp_ns, k, plan_points(&plan));
                 }
             }
             (None, _) => {}
         }
-        if let Err(e) = sent {
-            summary.send_errors += 1;
-            if summary.send_errors <= 3 {
-                eprintln!("kmpcd: {e:#}");
-            }
-        }
-    };
+    }
 
-    let mut failure: Option<anyhow::Error> = None;
-    loop {
-        let result = waitset.wait_and_process_once(|id| {
-            let state_event = id.has_event_from(&state_guard);
-            if state_event {
-                states.drain_notifications();
-            }
-            // states first, also on a tick: a slow step must not look like a silent plant
-            loop {
-                match states.receive_from() {
-                    Ok(Some((s, publisher))) => {
-                        match sources.classify(publisher, |id| states.owner_of(id)) {
-                            Origin::Plant => {
-                                core.on_state(start.elapsed().as_secs_f64(), &s, &mut sink);
-                                if let Some(e) = core.take_error() {
-                                    eprintln!("kmpcd: controller error: {e}");
-                                }
-                            }
-                            origin => {
-                                if let Origin::Foreign { owner, first: true } = &origin {
-                                    report_foreign_publisher(owner.as_ref(), &config.bus);
-                                }
-                                core.on_foreign_state(&s, StateSources::pid(&origin), &mut sink)
-                            }
-                        }
-                    }
-                    Ok(None) => break,
-                    Err(e) => {
-                        failure = Some(e.into());
-                        return CallbackProgression::Stop;
+    /// Finishes the live view and the log; their counts into `summary`.
+    fn finish(self, summary: &mut RunSummary) -> Result<()> {
+        summary.states = self.states;
+        summary.send_errors = self.send_errors;
+        if let Some(v) = self.live {
+            let stats = v.finish()?;
+            summary.live_dropped = stats.dropped;
+            summary.live_plans_dropped = stats.plans_dropped;
+            eprintln!(
+                "kmpcd: live view: {} records published, {} dropped, {} plans dropped",
+                stats.records, stats.dropped, stats.plans_dropped
+            );
+        }
+        if let Some(l) = self.log {
+            let LogStats {
+                records,
+                dropped,
+                failed,
+                ..
+            } = l.finish()?;
+            summary.log_records = records;
+            summary.log_dropped = dropped;
+            summary.log_failed = failed;
+        }
+        Ok(())
+    }
+}
+
+/// The event loop's state between wake-ups of the WaitSet.
+struct Daemon<'a> {
+    config: &'a DaemonConfig,
+    core: Core,
+    states: &'a Receiver<RobotState>,
+    sources: StateSources,
+    watch: BusWatch,
+    outputs: Outputs,
+    start: Instant,
+    log_fault_reported: bool,
+    /// A failure of the state receiver, which ends the loop.
+    failure: Option<anyhow::Error>,
+}
+
+impl Daemon<'_> {
+    /// Seconds since the loop started.
+    fn now(&self) -> f64 {
+        self.start.elapsed().as_secs_f64()
+    }
+
+    /// One wake-up: on a state notification (`state_event`), the states; on the check
+    /// interval (`tick`) or the state deadline, the states too (a slow step must not look like
+    /// a silent plant), the clock's tick, a failed log, foreign nodes and the plant's death.
+    fn on_wake(&mut self, state_event: bool, tick: bool) -> CallbackProgression {
+        if state_event {
+            self.states.drain_notifications();
+        }
+        if let Err(e) = self.receive_states() {
+            self.failure = Some(e);
+            return CallbackProgression::Stop;
+        }
+        if state_event {
+            return CallbackProgression::Continue;
+        }
+        let out = &mut self.outputs;
+        self.core
+            .on_tick(self.start.elapsed().as_secs_f64(), &mut |o| out.emit(o));
+        self.check_log();
+        if tick {
+            self.check_bus();
+        }
+        CallbackProgression::Continue
+    }
+
+    /// Every state waiting, to the core (the plant's) or refused (anyone else's).
+    fn receive_states(&mut self) -> Result<()> {
+        while let Some((s, publisher)) = self.states.receive_from()? {
+            let states = self.states;
+            let now = self.now();
+            let out = &mut self.outputs;
+            match self.sources.classify(publisher, |id| states.owner_of(id)) {
+                Origin::Plant => {
+                    self.core.on_state(now, &s, &mut |o| out.emit(o));
+                    if let Some(e) = self.core.take_error() {
+                        eprintln!("kmpcd: controller error: {e}");
                     }
                 }
+                origin => {
+                    if let Origin::Foreign { owner, first: true } = &origin {
+                        report_foreign_publisher(owner.as_ref(), &self.config.bus);
+                    }
+                    self.core
+                        .on_foreign_state(&s, StateSources::pid(&origin), &mut |o| out.emit(o))
+                }
             }
-            if state_event {
-                return CallbackProgression::Continue;
-            }
-            core.on_tick(start.elapsed().as_secs_f64(), &mut sink);
-            // a failed log: a fault, once; the control goes on without it
-            if !log_fault_reported
-                && let Some(l) = &log
-                && let Some(why) = l.failure()
-            {
-                log_fault_reported = true;
-                eprintln!(
-                    "kmpcd: {why}; the log ends at its last complete chunk, the control goes on"
-                );
-                let dropped = l.dropped() as f64;
-                core.report_fault(
-                    IncidentKind::LogFailed,
-                    start.elapsed().as_secs_f64(),
-                    dropped,
-                    &mut sink,
-                );
-            }
-            if !id.has_event_from(&tick_guard) {
-                return CallbackProgression::Continue;
-            }
-            while let Some(owner) = watch.take_foreign() {
-                eprintln!(
-                    "kmpcd: fault foreign-node: {owner} holds {:?} or {:?} without a port \
-                     (its publisher was refused: the slot is taken)",
-                    config.bus.service_name(kmpc_bus::services::STATE),
-                    config.bus.service_name(kmpc_bus::services::COMMAND),
-                );
-                core.on_foreign_node(start.elapsed().as_secs_f64(), owner.pid, &mut sink);
-            }
-            if watch.take_dead() > 0 {
-                core.on_plant_dead(start.elapsed().as_secs_f64(), &mut sink);
-                // samples the dead plant left behind are not used
-                let _ = states.discard_all();
-            }
-            CallbackProgression::Continue
+        }
+        Ok(())
+    }
+
+    /// A failed log: a fault, once; the control goes on without it.
+    fn check_log(&mut self) {
+        if self.log_fault_reported {
+            return;
+        }
+        let Some(why) = self.outputs.log.as_ref().and_then(|l| l.failure()) else {
+            return;
+        };
+        self.log_fault_reported = true;
+        eprintln!("kmpcd: {why}; the log ends at its last complete chunk, the control goes on");
+        let dropped = self.outputs.log.as_ref().map_or(0, |l| l.dropped()) as f64;
+        let now = self.now();
+        let out = &mut self.outputs;
+        self.core
+            .report_fault(IncidentKind::LogFailed, now, dropped, &mut |o| out.emit(o));
+    }
+
+    /// What the watch thread found: foreign nodes on the services, the plant's death.
+    fn check_bus(&mut self) {
+        while let Some(owner) = self.watch.take_foreign() {
+            let bus = &self.config.bus;
+            eprintln!(
+                "kmpcd: fault foreign-node: {owner} holds {:?} or {:?} without a port \
+                 (its publisher was refused: the slot is taken)",
+                bus.service_name(kmpc_bus::services::STATE),
+                bus.service_name(kmpc_bus::services::COMMAND),
+            );
+            let now = self.now();
+            let out = &mut self.outputs;
+            self.core
+                .on_foreign_node(now, owner.pid, &mut |o| out.emit(o));
+        }
+        if self.watch.take_dead() > 0 {
+            let now = self.now();
+            let out = &mut self.outputs;
+            self.core.on_plant_dead(now, &mut |o| out.emit(o));
+            // samples the dead plant left behind are not used
+            let _ = self.states.discard_all();
+        }
+    }
+}
+
+/// Runs the daemon until SIGINT or SIGTERM. `config_text` is logged as an attachment.
+pub fn run(config: &DaemonConfig, config_text: &str) -> Result<RunSummary> {
+    let (model, model_bytes) = load_model(config)?;
+    let tracker = build_tracker(config, model)?;
+    let mut core = Core::new(tracker, config.safety);
+    let session = session_id();
+    core.set_session(session);
+    let ts = config.controller.ts;
+
+    let bus = Bus::new(&config.bus, &config.bus.daemon_node_name())?;
+    let states = bus.state_receiver()?;
+    let plant_name = config.bus.plant_node_name();
+    refuse_foreign_state_publishers(&states.publishers(), &plant_name, &config.bus)?;
+    // each of these is refused, naming the holder, when another process publishes there
+    let commands = bus.command_sender()?;
+    let references = bus.reference_sender()?;
+    let statuses = bus.status_sender()?;
+    let header = log_header(
+        config,
+        config_text,
+        model_bytes,
+        session,
+        core.tracker().reference_path(),
+    );
+    let log = open_log(config, header)?;
+    let live = open_live(config, core.tracker().reference_path())?;
+
+    let waitset = WaitSetBuilder::new()
+        .create::<ipc::Service>()
+        .map_err(|e| anyhow!("cannot create a WaitSet: {e:?}"))?;
+    let deadline = Duration::from_secs_f64(config.safety.hold_after(ts));
+    let state_guard = waitset
+        .attach_deadline(states.listener(), deadline)
+        .map_err(|e| anyhow!("cannot attach the state listener: {e:?}"))?;
+    let tick_guard = waitset
+        .attach_interval(Duration::from_secs_f64(config.safety.check_period))
+        .map_err(|e| anyhow!("cannot attach the check interval: {e:?}"))?;
+    let watch = BusWatch::start(
+        &config.bus,
+        config.safety.detect_plant_death,
+        Duration::from_secs_f64(config.safety.check_period),
+    )?;
+    // the loop's thread only: the helper threads are started (they keep the normal policy)
+    super::sched::apply_realtime(&config.realtime)?;
+    eprintln!(
+        "kmpcd: ready: states on {:?}, commands on {:?}{}",
+        config.bus.service_name(kmpc_bus::services::STATE),
+        config.bus.service_name(kmpc_bus::services::COMMAND),
+        log.as_ref()
+            .map(|l| format!(", log {}", l.path().display()))
+            .unwrap_or_default()
+    );
+    let mut daemon = Daemon {
+        config,
+        core,
+        states: &states,
+        sources: StateSources::new(plant_name),
+        watch,
+        outputs: Outputs {
+            commands,
+            references,
+            statuses,
+            log,
+            live,
+            states: 0,
+            send_errors: 0,
+        },
+        start: Instant::now(),
+        log_fault_reported: false,
+        failure: None,
+    };
+    loop {
+        let result = waitset.wait_and_process_once(|id| {
+            daemon.on_wake(
+                id.has_event_from(&state_guard),
+                id.has_event_from(&tick_guard),
+            )
         });
-        if let Some(e) = failure.take() {
+        if let Some(e) = daemon.failure.take() {
             return Err(e);
         }
         match result {
@@ -385,30 +517,15 @@ pub fn run(config: &DaemonConfig, config_text: &str) -> Result<RunSummary> {
             Err(e) => bail!("the WaitSet failed: {e:?}"),
         }
     }
-    let now = start.elapsed().as_secs_f64();
-    core.on_shutdown(now, &mut sink);
-    summary.commands = core.commands();
-    summary.faults = core.faults();
-    summary.session = session;
-    if let Some(v) = live {
-        let stats = v.finish()?;
-        summary.live_dropped = stats.dropped;
-        summary.live_plans_dropped = stats.plans_dropped;
-        eprintln!(
-            "kmpcd: live view: {} records published, {} dropped, {} plans dropped",
-            stats.records, stats.dropped, stats.plans_dropped
-        );
-    }
-    if let Some(l) = log {
-        let LogStats {
-            records,
-            dropped,
-            failed,
-            ..
-        } = l.finish()?;
-        summary.log_records = records;
-        summary.log_dropped = dropped;
-        summary.log_failed = failed;
-    }
+    let now = daemon.now();
+    let out = &mut daemon.outputs;
+    daemon.core.on_shutdown(now, &mut |o| out.emit(o));
+    let mut summary = RunSummary {
+        commands: daemon.core.commands(),
+        faults: daemon.core.faults(),
+        session,
+        ..RunSummary::default()
+    };
+    daemon.outputs.finish(&mut summary)?;
     Ok(summary)
 }
