@@ -157,7 +157,9 @@ pub enum LogCompression {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct LoggingConfig {
-    /// The log file, relative to the configuration file's directory; no log when absent.
+    /// The log file, relative to the configuration file's directory; no log when absent. A
+    /// directory, or a path under a file, is refused (`kmpcd --check` too); a file already
+    /// there is kept as `<stem>.<n>.<ext>`.
     pub path: Option<PathBuf>,
     /// Records the queue between the control loop and the writer thread holds; when it is
     /// full, records are dropped and counted (the loop never waits on the disk). It must
@@ -174,8 +176,9 @@ pub struct LoggingConfig {
     /// machine saturated by other normal-priority work it then runs late (the queue absorbs
     /// the backlog; chunks close later than `chunk_period`); set false there.
     pub background: bool,
-    /// A chunk is closed (and the file flushed) at least this often (s), so that a crash loses
-    /// at most this much.
+    /// A chunk is closed (and the file flushed) at least this often (s), of wall-clock time
+    /// and of robot time (the states' `time`), so that a crash loses at most this much (and
+    /// what was still queued), also in a lock-step run faster than real time.
     pub chunk_period: f64,
     /// A chunk is also closed when it reaches this many bytes.
     pub chunk_size: u64,

@@ -120,6 +120,9 @@ fn run(args: &Args) -> Result<()> {
         config.logging.path = Some(log.clone());
     }
     if args.check {
+        if let Some(path) = &config.logging.path {
+            kmpcd::log::rotate::check_path(path)?;
+        }
         let (model, _) = kmpcd::tracker::load_model(&config)?;
         kmpcd::tracker::build_tracker(&config, model)?;
         println!("{}: valid", args.config.display());

@@ -10,19 +10,17 @@
 use super::server::{Server, ServerOptions};
 use crate::config::LiveConfig;
 use crate::log::encode::Encoder;
-use crate::log::plan::{PlanSender, plan_queue};
-use crate::log::queue::send_or_count;
+use crate::log::file::wall_ns;
+use crate::log::queue::{DrainThread, Inbox, Queues};
 use crate::log::record::LogRecord;
 use crate::log::schemas::CHANNELS;
-use crate::log::writer::wall_ns;
-use anyhow::{Context, Result, anyhow};
+use anyhow::Result;
 use foxglove::{PartialMetadata, RawChannel};
 use std::collections::BTreeMap;
 use std::net::SocketAddr;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::mpsc::{Receiver, SyncSender, TryRecvError, sync_channel};
-use std::thread::JoinHandle;
+use std::sync::atomic::Ordering;
+use std::sync::mpsc::TryRecvError;
 use std::time::{Duration, Instant};
 
 /// What the live view did.
@@ -38,10 +36,7 @@ pub struct LiveStats {
 
 /// Handle of the live view's thread.
 pub struct LiveView {
-    tx: Option<SyncSender<LogRecord>>,
-    plans: Option<PlanSender>,
-    dropped: Arc<AtomicU64>,
-    thread: Option<JoinHandle<Result<u64>>>,
+    drain: DrainThread<LogRecord, u64>,
     addr: SocketAddr,
 }
 
@@ -84,61 +79,42 @@ impl LiveView {
     ) -> Result<Self> {
         config.validate()?;
         let addr = config.address()?;
-        let (tx, rx) = sync_channel::<LogRecord>(config.queue);
-        let (plans, plan_rx) = plan_queue(config.plans, plan_points);
-        let (ready_tx, ready_rx) = sync_channel::<Result<SocketAddr>>(1);
-        let dropped = Arc::new(AtomicU64::new(0));
+        let queues = Queues {
+            records: config.queue,
+            plans: config.plans,
+            plan_points,
+        };
         let config = config.clone();
-        let thread = std::thread::Builder::new()
-            .name("kmpc-live".into())
-            .spawn(move || -> Result<u64> {
-                if config.background
-                    && let Err(e) = crate::sched::idle_priority()
-                {
-                    eprintln!("kmpc-live: cannot lower the live view's priority: {e}");
-                }
-                let started = Server::start(ServerOptions {
-                    addr,
-                    backlog: config.backlog,
-                    background: config.background,
-                    name: "kmpcd".into(),
-                    listener: None,
-                })
-                .and_then(|s| log_channels(&s).map(|c| (s, c)));
-                let (server, channels) = match started {
-                    Ok(v) => {
-                        let _ = ready_tx.send(Ok(v.0.addr()));
-                        v
-                    }
-                    Err(e) => {
-                        let _ = ready_tx.send(Err(anyhow!("{e:#}")));
-                        return Err(e);
-                    }
-                };
-                let records = serve(&config, &rx, &plan_rx, &channels, &reference_path);
+        let serve_config = config.clone();
+        let setup = move || -> Result<_> {
+            if config.background
+                && let Err(e) = crate::sched::idle_priority()
+            {
+                eprintln!("kmpc-live: cannot lower the live view's priority: {e}");
+            }
+            let server = Server::start(ServerOptions {
+                addr,
+                backlog: config.backlog,
+                background: config.background,
+                name: "kmpcd".into(),
+                listener: None,
+            })?;
+            let channels = log_channels(&server)?;
+            Ok((server.addr(), (server, channels)))
+        };
+        let (drain, addr) = DrainThread::start(
+            "kmpc-live",
+            "the live view's thread",
+            queues,
+            setup,
+            move |(server, channels), inbox| {
+                let records = serve(&serve_config, inbox, &channels, &reference_path);
                 drop(channels);
                 server.stop();
                 records
-            })
-            .context("cannot start the live view's thread")?;
-        let addr = match ready_rx.recv() {
-            Ok(Ok(addr)) => addr,
-            Ok(Err(e)) => {
-                let _ = thread.join();
-                return Err(e);
-            }
-            Err(_) => {
-                let r = thread.join();
-                return Err(anyhow!("the live view's thread ended early: {r:?}"));
-            }
-        };
-        Ok(Self {
-            tx: Some(tx),
-            plans: Some(plans),
-            dropped,
-            thread: Some(thread),
-            addr,
-        })
+            },
+        )?;
+        Ok(Self { drain, addr })
     }
 
     /// The address viewers connect to (`ws://ADDR`).
@@ -148,7 +124,7 @@ impl LiveView {
 
     /// Queues a record without waiting; a full queue counts a drop.
     pub fn publish(&self, record: LogRecord) {
-        send_or_count(self.tx.as_ref(), record, &self.dropped);
+        self.drain.send(record);
     }
 
     /// Queues the plan of the solve at step `k` without waiting (dropped and counted without a
@@ -160,53 +136,31 @@ impl LiveView {
         k: u64,
         points: impl IntoIterator<Item = [f64; 2]>,
     ) {
-        if let Some(p) = &self.plans {
-            p.send(log_ns, stamp_ns, k, points);
-        }
+        self.drain.send_plan(log_ns, stamp_ns, k, points);
     }
 
     /// Records dropped so far.
     pub fn dropped(&self) -> u64 {
-        self.dropped.load(Ordering::Relaxed)
+        self.drain.dropped()
     }
 
     /// Publishes what is still queued, stops the server and returns the counters.
-    pub fn finish(mut self) -> Result<LiveStats> {
-        let plans_dropped = self.plans.as_ref().map_or(0, PlanSender::dropped);
-        self.tx.take();
-        self.plans.take();
-        let records = match self.thread.take() {
-            Some(t) => {
-                t.thread().unpark();
-                t.join()
-                    .map_err(|_| anyhow!("the live view's thread panicked"))??
-            }
-            None => 0,
-        };
+    pub fn finish(self) -> Result<LiveStats> {
+        let plans_dropped = self.drain.plans_dropped();
+        let dropped = self.drain.dropped_counter();
+        let records = self.drain.finish()?;
         Ok(LiveStats {
             records,
-            dropped: self.dropped(),
+            dropped: dropped.load(Ordering::Relaxed),
             plans_dropped,
         })
-    }
-}
-
-impl Drop for LiveView {
-    fn drop(&mut self) {
-        self.tx.take();
-        self.plans.take();
-        if let Some(t) = self.thread.take() {
-            t.thread().unpark();
-            let _ = t.join();
-        }
     }
 }
 
 /// The thread's loop: returns the records handed to the server.
 fn serve(
     config: &LiveConfig,
-    rx: &Receiver<LogRecord>,
-    plan_rx: &crate::log::plan::PlanReceiver,
+    inbox: &Inbox<LogRecord>,
     channels: &BTreeMap<&'static str, Arc<RawChannel>>,
     reference_path: &[[f64; 2]],
 ) -> Result<u64> {
@@ -221,7 +175,7 @@ fn serve(
             next_reference = Instant::now() + reference_period;
         }
         let open = loop {
-            match rx.try_recv() {
+            match inbox.records.try_recv() {
                 Ok(r) => {
                     encoder.record(&r, &mut send(channels))?;
                     records += 1;
@@ -230,7 +184,9 @@ fn serve(
                 Err(TryRecvError::Disconnected) => break false,
             }
         };
-        plan_rx.drain(|p| encoder.plan(p, &mut send(channels)))?;
+        inbox
+            .plans
+            .drain(|p| encoder.plan(p, &mut send(channels)))?;
         if !open {
             return Ok(records);
         }

@@ -3,206 +3,41 @@
 //! never waits on the disk, and it makes no system call either. The thread does not block on
 //! the queue (a blocked receiver would be woken, a futex call and a context switch, for every
 //! record, several per control step); it sleeps `drain_period`, then drains what was queued,
-//! turns the records into JSON messages, closes a chunk (and flushes the file) at least every
-//! `chunk_period`, and finishes the file (summary, indexes, the drop count as metadata) on
-//! [`LogWriter::finish`]. With `background` set it runs under `SCHED_IDLE`
-//! ([`crate::sched`]), so that its bursts of work never hold a core the control loop
-//! or the plant is woken for.
+//! turns the records into JSON messages, and finishes the file (summary, indexes, the drop
+//! count as metadata) on [`LogWriter::finish`]. With `background` set it runs under
+//! `SCHED_IDLE` ([`crate::sched`]), so that its bursts of work never hold a core the control
+//! loop or the plant is woken for.
+//!
+//! A chunk is closed (and the file flushed) at least every `chunk_period` of wall-clock time
+//! and every `chunk_period` of robot time (the states' `time`), and when it reaches
+//! `chunk_size` bytes: a run cut anywhere loses the chunk being written, at most
+//! `chunk_period` of robot time and what was still queued, also a lock-step run that goes
+//! many times faster than real time.
 //!
 //! A write that fails (a full disk, `EFBIG` past a file-size limit, an I/O error) ends the
 //! writing, not the daemon: the writer stops at once, without touching the file again (what
 //! is buffered is discarded), so the file ends after its last complete chunk, which
 //! [`crate::log::reader`] and `kmpc replay` read as a cut log. The failure is published
 //! through [`LogWriter::failure`] (read without a lock); every record queued after it counts
-//! as dropped. A file already at the path (the log of a daemon that crashed and was
-//! restarted with the same configuration) is kept: it is renamed to `<stem>.<n>.<ext>`, the
-//! first free `n` from 1, before the new log is created.
-//!
-//! Every log also records who wrote it ([`BuildIdentity`], the metadata record
-//! [`BUILD_METADATA`]): the package version, a git-free build identity and a fingerprint of
-//! the controller, so that `kmpc replay --verify` can tell a log written by another controller
-//! (which cannot reproduce bit for bit) from a real mismatch.
-use super::encode::Encoder;
-use super::plan::{PlanReceiver, PlanSender, plan_queue};
-use super::queue::send_or_count;
+//! as dropped. Where the file goes, and what happens to one already there:
+//! [`super::rotate`]; what it holds from the start: [`super::file`]; who wrote it:
+//! [`super::identity`].
+use super::file::{Channels, LogFile, LogHeader, abandon, open};
+use super::plan::PlanReceiver;
+use super::queue::{DrainThread, Inbox, Queues};
 use super::record::LogRecord;
-use super::schemas::{self, CHANNELS};
-use crate::config::{LogCompression, LoggingConfig};
-use anyhow::{Context, Result, anyhow};
-use mcap::records::{MessageHeader, Metadata};
-use mcap::{Attachment, Compression, WriteOptions, Writer};
-use serde_json::Value;
-use std::borrow::Cow;
+use super::schemas;
+use crate::config::LoggingConfig;
+use anyhow::{Context, Result};
+use mcap::records::Metadata;
 use std::collections::BTreeMap;
-use std::fs::File;
-use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::mpsc::{Receiver, SyncSender, TryRecvError, sync_channel};
+use std::sync::mpsc::{Receiver, TryRecvError};
 use std::sync::{Arc, OnceLock};
-use std::thread::JoinHandle;
-use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use std::time::{Duration, Instant};
 
-/// Wall clock in ns since the UNIX epoch.
-pub fn wall_ns() -> u64 {
-    SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .map(|d| d.as_nanos() as u64)
-        .unwrap_or(0)
-}
-
-/// Name of the metadata record in which the writer records its [`BuildIdentity`].
-pub const BUILD_METADATA: &str = "kmpc.build";
-
-/// Who wrote a log, and who reads it: the same program computes the same commands from the
-/// same log only when its controller is the same, which a version number alone cannot tell
-/// (a development build keeps its version across controller changes). So besides the version
-/// the writer records a fingerprint of the controller:
-///
-/// * `controller_defaults`: a hash of the serialized default [`apst_mpc::ControllerConfig`]
-///   (a new option or a changed default changes it);
-/// * `controller_behaviour`: a hash of what the controller computes on a fixed probe: the
-///   daemon's default configuration, periodic and self-triggered, with the built-in default
-///   model, fed 12 fixed states each; every report but its timings (the fields `--verify`
-///   compares) goes into the hash, so a change in the code that changes any command changes
-///   it, also without a new default, and so does a build or a machine that rounds
-///   differently;
-/// * `controller`: the fingerprint, a hash of the two.
-///
-/// Hashes are FNV-1a, 64 bits, in hex; nothing here comes from git.
-#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
-pub struct BuildIdentity {
-    /// The package version (`CARGO_PKG_VERSION`).
-    pub version: String,
-    /// The build: version, profile (`release` or `debug`), architecture and OS.
-    pub build: String,
-    /// Hash of the serialized default controller configuration.
-    pub controller_defaults: String,
-    /// Hash of the controller's reports on the probe (or `error: …` if it failed).
-    pub controller_behaviour: String,
-    /// The controller fingerprint: hash of the defaults and the behaviour.
-    pub controller: String,
-}
-
-/// FNV-1a, 64 bits.
-fn fnv1a(bytes: &[u8], mut h: u64) -> u64 {
-    for b in bytes {
-        h ^= u64::from(*b);
-        h = h.wrapping_mul(0x0100_0000_01b3);
-    }
-    h
-}
-
-const FNV_OFFSET: u64 = 0xcbf2_9ce4_8422_2325;
-
-/// The probe of [`BuildIdentity::controller_behaviour`]: the reports' hash.
-fn controller_probe() -> Result<u64> {
-    use crate::config::DaemonConfig;
-    use crate::tracker::{build_tracker, load_model};
-    let mut h = FNV_OFFSET;
-    for text in ["", "[controller]\nschedule = \"self-triggered\"\n"] {
-        let config = DaemonConfig::from_toml(text, Path::new("/"))?;
-        let (model, _) = load_model(&config)?;
-        let mut tracker = build_tracker(&config, model)?;
-        let ts = config.controller.ts;
-        // off the reference, then moved by the commands (unicycle with a 0.3 m wheelbase):
-        // states the controller has to work on, independent of the simulator's code
-        let (mut x, mut y, mut theta) = (-0.2, 0.3, 0.1);
-        for k in 0..12 {
-            let mut report = tracker.step(k, &sim::State::new(x, y, theta))?;
-            report.solve_time = 0.0;
-            report.solver_time = 0.0;
-            h = fnv1a(&serde_json::to_vec(&report)?, h);
-            let [v, delta] = report.u;
-            x += v * theta.cos() * ts;
-            y += v * theta.sin() * ts;
-            theta += v * delta.tan() / 0.3 * ts;
-        }
-    }
-    Ok(h)
-}
-
-impl BuildIdentity {
-    /// The identity of this program (computed once: the probe takes a few milliseconds).
-    pub fn current() -> &'static BuildIdentity {
-        static CURRENT: std::sync::OnceLock<BuildIdentity> = std::sync::OnceLock::new();
-        CURRENT.get_or_init(|| {
-            let version = env!("CARGO_PKG_VERSION").to_string();
-            let profile = if cfg!(debug_assertions) {
-                "debug"
-            } else {
-                "release"
-            };
-            let build = format!(
-                "kmpc {version} {profile} {}-{}",
-                std::env::consts::ARCH,
-                std::env::consts::OS
-            );
-            let defaults = serde_json::to_vec(&apst_mpc::ControllerConfig::default())
-                .map(|b| fnv1a(&b, FNV_OFFSET))
-                .unwrap_or(0);
-            let (behaviour, behaviour_hash) = match controller_probe() {
-                Ok(h) => (format!("{h:016x}"), h),
-                Err(e) => (format!("error: {e:#}"), 0),
-            };
-            let controller = fnv1a(
-                &behaviour_hash.to_le_bytes(),
-                fnv1a(&defaults.to_le_bytes(), FNV_OFFSET),
-            );
-            BuildIdentity {
-                version,
-                build,
-                controller_defaults: format!("{defaults:016x}"),
-                controller_behaviour: behaviour,
-                controller: format!("{controller:016x}"),
-            }
-        })
-    }
-
-    /// As the key-value pairs of the [`BUILD_METADATA`] record.
-    pub fn to_metadata(&self) -> BTreeMap<String, String> {
-        BTreeMap::from([
-            ("version".to_string(), self.version.clone()),
-            ("build".to_string(), self.build.clone()),
-            (
-                "controller_defaults".to_string(),
-                self.controller_defaults.clone(),
-            ),
-            (
-                "controller_behaviour".to_string(),
-                self.controller_behaviour.clone(),
-            ),
-            ("controller".to_string(), self.controller.clone()),
-        ])
-    }
-
-    /// From a [`BUILD_METADATA`] record; `None` without a version or a fingerprint (missing
-    /// other fields read as empty).
-    pub fn from_metadata(m: &BTreeMap<String, String>) -> Option<Self> {
-        let get = |k: &str| m.get(k).cloned().unwrap_or_default();
-        (m.contains_key("version") && m.contains_key("controller")).then(|| Self {
-            version: get("version"),
-            build: get("build"),
-            controller_defaults: get("controller_defaults"),
-            controller_behaviour: get("controller_behaviour"),
-            controller: get("controller"),
-        })
-    }
-}
-
-/// What goes into the log besides the messages.
-#[derive(Debug, Clone, Default)]
-pub struct LogHeader {
-    /// Attachments: name, media type, bytes (the configuration, the model file).
-    pub attachments: Vec<(String, String, Vec<u8>)>,
-    /// Metadata records: name and key-value pairs.
-    pub metadata: Vec<(String, BTreeMap<String, String>)>,
-    /// The reference path `[X, Y]`, written once at the start (`/reference/path`); none when
-    /// empty.
-    pub reference_path: Vec<[f64; 2]>,
-    /// The most points of a plan (the largest horizon + 1); 0 takes the largest allowed.
-    pub plan_points: usize,
-}
+pub use super::file::wall_ns;
 
 /// Plan buffers between the loop and the writer: a solve is at most every step, the writer
 /// drains every `drain_period`.
@@ -215,7 +50,7 @@ pub struct LogStats {
     pub records: u64,
     /// Records dropped because the queue was full.
     pub dropped: u64,
-    /// Chunks closed by the period.
+    /// Chunks closed by the period (of wall-clock or of robot time).
     pub flushes: u64,
     /// True when writing failed (the file ends at its last complete chunk).
     pub failed: bool,
@@ -223,170 +58,135 @@ pub struct LogStats {
 
 /// Handle of the writer thread.
 pub struct LogWriter {
-    tx: Option<SyncSender<LogRecord>>,
-    plans: Option<PlanSender>,
-    dropped: Arc<AtomicU64>,
-    thread: Option<JoinHandle<Result<LogStats>>>,
+    drain: DrainThread<LogRecord, LogStats>,
     path: PathBuf,
     failure: Arc<OnceLock<String>>,
     kept: Option<PathBuf>,
 }
 
-/// Where the file already at `path` is kept: `<stem>.<n>.<ext>` (`<name>.<n>` without an
-/// extension), the first free `n` from 1.
-pub fn kept_path(path: &Path) -> PathBuf {
-    let stem = path
-        .file_stem()
-        .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let ext = path
-        .extension()
-        .map(|e| format!(".{}", e.to_string_lossy()))
-        .unwrap_or_default();
-    let mut n = 1u64;
-    loop {
-        let candidate = path.with_file_name(format!("{stem}.{n}{ext}"));
-        if std::fs::symlink_metadata(&candidate).is_err() {
-            return candidate;
-        }
-        n += 1;
-    }
+/// The writer thread's state: the open file and what the chunk being written holds.
+struct Thread {
+    w: LogFile,
+    channels: Channels,
+    stats: LogStats,
+    /// Whether messages were written since the last close.
+    dirty: bool,
+    /// Robot time of the first state in the open chunk.
+    chunk_robot_start: Option<f64>,
+    /// The most robot time (s) in a chunk; also the wall-clock period.
+    period: f64,
+    drain_period: Duration,
 }
 
-struct Channels {
-    ids: BTreeMap<&'static str, u16>,
-    sequence: u32,
-    encoder: Encoder,
-}
-
-impl Channels {
-    /// Writes what `encode` emits.
-    fn write(
-        &mut self,
-        w: &mut Writer<BufWriter<File>>,
-        encode: impl FnOnce(&mut Encoder, &mut super::encode::Emit) -> Result<()>,
-    ) -> Result<()> {
-        let (ids, sequence) = (&self.ids, &mut self.sequence);
-        let mut emit = |topic: &'static str, log_time: u64, publish_time: u64, data: &[u8]| {
-            *sequence = sequence.wrapping_add(1);
-            w.write_to_known_channel(
-                &MessageHeader {
-                    channel_id: ids[topic],
-                    sequence: *sequence,
-                    log_time,
-                    publish_time,
-                },
-                data,
-            )?;
-            Ok(())
-        };
-        encode(&mut self.encoder, &mut emit)
-    }
-
-    fn record(&mut self, w: &mut Writer<BufWriter<File>>, r: &LogRecord) -> Result<()> {
-        self.write(w, |e, emit| e.record(r, emit))
-    }
-
-    fn json(
-        &mut self,
-        w: &mut Writer<BufWriter<File>>,
-        topic: &'static str,
-        log_time: u64,
-        v: &Value,
-    ) -> Result<()> {
-        self.write(w, |e, emit| e.json(topic, log_time, log_time, v, emit))
-    }
-}
-
-/// Renames a file already at `path` to [`kept_path`]; returns where it went.
-fn keep_previous(path: &Path) -> Result<Option<PathBuf>> {
-    if std::fs::symlink_metadata(path).is_err() {
-        return Ok(None);
-    }
-    let kept = kept_path(path);
-    std::fs::rename(path, &kept).with_context(|| {
-        format!(
-            "cannot keep the previous log `{}` as `{}`",
-            path.display(),
-            kept.display()
-        )
-    })?;
-    Ok(Some(kept))
-}
-
-fn open(
-    path: &Path,
-    config: &LoggingConfig,
-    header: &LogHeader,
-) -> Result<(Writer<BufWriter<File>>, Channels, Option<PathBuf>)> {
-    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir)
-            .with_context(|| format!("cannot create `{}`", dir.display()))?;
-    }
-    let kept = keep_previous(path)?;
-    let file = File::create(path)
-        .with_context(|| format!("cannot create the log `{}`", path.display()))?;
-    let compression = match config.compression {
-        LogCompression::Lz4 => Some(Compression::Lz4),
-        LogCompression::None => None,
-    };
-    let mut w = WriteOptions::new()
-        .compression(compression)
-        .chunk_size(Some(config.chunk_size))
-        .profile("")
-        .library(concat!("kmpcd ", env!("CARGO_PKG_VERSION")))
-        .create(BufWriter::new(file))?;
-    let now = wall_ns();
-    for (name, media_type, data) in &header.attachments {
-        w.attach(&Attachment {
-            log_time: now,
-            create_time: now,
-            name: name.clone(),
-            media_type: media_type.clone(),
-            data: Cow::Borrowed(data),
-        })?;
-    }
-    w.write_metadata(&Metadata {
-        name: BUILD_METADATA.into(),
-        metadata: BuildIdentity::current().to_metadata(),
-    })?;
-    for (name, metadata) in &header.metadata {
-        w.write_metadata(&Metadata {
-            name: name.clone(),
-            metadata: metadata.clone(),
-        })?;
-    }
-    let mut ids = BTreeMap::new();
-    let mut schema_ids: BTreeMap<&str, u16> = BTreeMap::new();
-    for spec in &CHANNELS {
-        let schema_id = match schema_ids.get(spec.schema_name) {
-            Some(id) => *id,
-            None => {
-                let (encoding, data) = spec.schema();
-                let id = w.add_schema(spec.schema_name, encoding, &data)?;
-                schema_ids.insert(spec.schema_name, id);
-                id
+impl Thread {
+    /// Writes the queue and the plans until the queue is closed and empty, then finishes the
+    /// file; the first failed write is the error.
+    fn run(&mut self, inbox: &Inbox<LogRecord>) -> Result<()> {
+        let period = Duration::from_secs_f64(self.period);
+        let mut next_flush = Instant::now() + period;
+        loop {
+            let open = self.drain(&inbox.records, next_flush, &inbox.dropped)?;
+            self.drain_plans(&inbox.plans)?;
+            if Instant::now() >= next_flush {
+                self.close_chunk(&inbox.dropped)?;
+                next_flush = Instant::now() + period;
             }
-        };
-        let meta = BTreeMap::from([("description".to_string(), spec.description.to_string())]);
-        ids.insert(
-            spec.topic,
-            w.add_channel(schema_id, spec.topic, spec.message_encoding(), &meta)?,
-        );
-    }
-    let mut channels = Channels {
-        ids,
-        sequence: 0,
-        encoder: Encoder::new(),
-    };
-    if !header.reference_path.is_empty() {
-        channels.write(&mut w, |e, emit| {
-            e.reference_path(now, &header.reference_path, emit)
+            if !open {
+                break;
+            }
+            // woken early by `finish`
+            let wake = (Instant::now() + self.drain_period).min(next_flush);
+            std::thread::park_timeout(wake.saturating_duration_since(Instant::now()));
+        }
+        // the sender went with the record queue's: what is left is in the queue
+        self.drain_plans(&inbox.plans)?;
+        self.stats.dropped = inbox.dropped.load(Ordering::Relaxed);
+        self.stats_message(&inbox.dropped)?;
+        self.w.write_metadata(&Metadata {
+            name: "kmpc.log_stats".into(),
+            metadata: BTreeMap::from([
+                ("records".to_string(), self.stats.records.to_string()),
+                ("dropped".to_string(), self.stats.dropped.to_string()),
+            ]),
         })?;
+        self.w.finish()?;
+        Ok(())
     }
-    // the file is readable (header, attachments, metadata, schemas) from the start
-    w.flush()?;
-    Ok((w, channels, kept))
+
+    /// Writes every queued record, without blocking; returns false once the queue is empty
+    /// and the sending side is gone. Records that keep arriving do not hold off the chunk
+    /// close: it returns when `flush_at` has passed (checked every 64 records).
+    fn drain(
+        &mut self,
+        rx: &Receiver<LogRecord>,
+        flush_at: Instant,
+        dropped: &AtomicU64,
+    ) -> Result<bool> {
+        let mut n = 0u32;
+        loop {
+            match rx.try_recv() {
+                Ok(r) => self.write(&r, dropped)?,
+                Err(TryRecvError::Empty) => return Ok(true),
+                Err(TryRecvError::Disconnected) => return Ok(false),
+            }
+            n += 1;
+            if n.is_multiple_of(64) && Instant::now() >= flush_at {
+                return Ok(true);
+            }
+        }
+    }
+
+    /// Writes a record; a state `period` of robot time after the open chunk's first starts
+    /// a new chunk (so does one earlier than it: a new session's clock).
+    fn write(&mut self, r: &LogRecord, dropped: &AtomicU64) -> Result<()> {
+        if let LogRecord::State { msg, .. } = r
+            && msg.time.is_finite()
+        {
+            match self.chunk_robot_start {
+                // (less a rounding error: states every period / n close every n states)
+                Some(start)
+                    if msg.time - start >= self.period * (1.0 - 1e-9) || msg.time < start =>
+                {
+                    self.close_chunk(dropped)?;
+                    self.chunk_robot_start = Some(msg.time);
+                }
+                Some(_) => {}
+                None => self.chunk_robot_start = Some(msg.time),
+            }
+        }
+        self.channels.record(&mut self.w, r)?;
+        self.stats.records += 1;
+        self.dirty = true;
+        Ok(())
+    }
+
+    fn drain_plans(&mut self, plans: &PlanReceiver) -> Result<()> {
+        let (w, channels) = (&mut self.w, &mut self.channels);
+        plans.drain(|p| channels.write(w, |e, emit| e.plan(p, emit)))?;
+        Ok(())
+    }
+
+    /// Closes the open chunk, with the counters as its last message, and flushes the file.
+    fn close_chunk(&mut self, dropped: &AtomicU64) -> Result<()> {
+        self.chunk_robot_start = None;
+        if !self.dirty {
+            return Ok(());
+        }
+        self.stats_message(dropped)?;
+        self.w.flush()?;
+        self.stats.flushes += 1;
+        self.dirty = false;
+        Ok(())
+    }
+
+    fn stats_message(&mut self, dropped: &AtomicU64) -> Result<()> {
+        let v = serde_json::json!({
+            "records": self.stats.records,
+            "dropped": dropped.load(Ordering::Relaxed),
+        });
+        self.channels
+            .json(&mut self.w, schemas::LOG_STATS, wall_ns(), &v)
+    }
 }
 
 /// After a failure: every record queued from now on is counted as dropped, until the sending
@@ -406,31 +206,27 @@ fn discard(rx: &Receiver<LogRecord>, dropped: &AtomicU64, period: Duration) {
     }
 }
 
-/// Ends a writer after a failed write without writing anything more: the mcap writer is in
-/// its failed state (its `finish` on drop writes nothing) and the file buffer is discarded,
-/// not flushed, so the file keeps what was written up to the failure.
-fn abandon(w: Writer<BufWriter<File>>) {
-    let (_file, _unwritten) = w.into_inner().into_parts();
-}
-
-/// Writes every queued record with `write`, without blocking; returns false once the queue is
-/// empty and the sending side is gone. Records that keep arriving do not hold off the chunk
-/// close: it returns when `flush_at` has passed (checked every 64 records).
-fn drain(
-    rx: &Receiver<LogRecord>,
-    flush_at: Instant,
-    mut write: impl FnMut(&LogRecord) -> Result<()>,
-) -> Result<bool> {
-    let mut n = 0u32;
-    loop {
-        match rx.try_recv() {
-            Ok(r) => write(&r)?,
-            Err(TryRecvError::Empty) => return Ok(true),
-            Err(TryRecvError::Disconnected) => return Ok(false),
-        }
-        n += 1;
-        if n.is_multiple_of(64) && Instant::now() >= flush_at {
-            return Ok(true);
+/// The writer thread's work: [`Thread::run`], and after a failed write the failure
+/// published, the file abandoned and the rest of the queue counted as dropped (module docs).
+fn serve(
+    mut thread: Thread,
+    inbox: &Inbox<LogRecord>,
+    path: &Path,
+    failure: &OnceLock<String>,
+) -> LogStats {
+    match thread.run(inbox) {
+        Ok(()) => thread.stats,
+        Err(e) => {
+            let _ = failure.set(format!(
+                "writing the log `{}` failed: {e:#}",
+                path.display()
+            ));
+            let mut stats = thread.stats;
+            abandon(thread.w);
+            discard(&inbox.records, &inbox.dropped, thread.drain_period);
+            stats.failed = true;
+            stats.dropped = inbox.dropped.load(Ordering::Relaxed);
+            stats
         }
     }
 }
@@ -440,122 +236,45 @@ impl LogWriter {
     /// here.
     pub fn start(path: &Path, config: &LoggingConfig, header: LogHeader) -> Result<Self> {
         config.validate()?;
-        let (tx, rx) = sync_channel::<LogRecord>(config.queue);
-        let plan_points = match header.plan_points {
-            0 => 501,
-            n => n,
+        let queues = Queues {
+            records: config.queue,
+            plans: PLAN_BUFFERS,
+            plan_points: match header.plan_points {
+                0 => 501,
+                n => n,
+            },
         };
-        let (plans, plan_rx) = plan_queue(PLAN_BUFFERS, plan_points);
-        let (ready_tx, ready_rx) = sync_channel::<Result<Option<PathBuf>>>(1);
-        let dropped = Arc::new(AtomicU64::new(0));
-        let thread_dropped = dropped.clone();
         let failure = Arc::new(OnceLock::new());
         let thread_failure = failure.clone();
-        let period = Duration::from_secs_f64(config.chunk_period);
-        let drain_period = Duration::from_secs_f64(config.drain_period);
         let (path_buf, config) = (path.to_path_buf(), config.clone());
-        let thread = std::thread::Builder::new()
-            .name("kmpc-log".into())
-            .spawn(move || -> Result<LogStats> {
-                let (mut w, mut channels) = match open(&path_buf, &config, &header) {
-                    Ok((w, channels, kept)) => {
-                        let _ = ready_tx.send(Ok(kept));
-                        (w, channels)
-                    }
-                    Err(e) => {
-                        let _ = ready_tx.send(Err(anyhow!("{e:#}")));
-                        return Err(e);
-                    }
-                };
-                if config.background
-                    && let Err(e) = crate::sched::idle_priority()
-                {
-                    eprintln!("kmpc-log: cannot lower the writer's priority: {e}");
-                }
-                let mut stats = LogStats::default();
-                let mut dirty = false;
-                // a write that fails ends the writing, not the daemon (module docs)
-                macro_rules! attempt {
-                    ($e:expr) => {
-                        if let Err(e) = $e {
-                            let message = format!(
-                                "writing the log `{}` failed: {e:#}",
-                                path_buf.display()
-                            );
-                            let _ = thread_failure.set(message);
-                            abandon(w);
-                            discard(&rx, &thread_dropped, drain_period);
-                            stats.failed = true;
-                            stats.dropped = thread_dropped.load(Ordering::Relaxed);
-                            return Ok(stats);
-                        }
-                    };
-                }
-                let mut next_flush = Instant::now() + period;
-                let stats_message = |w: &mut Writer<BufWriter<File>>, channels: &mut Channels, stats: &LogStats| {
-                    let v = serde_json::json!({"records": stats.records, "dropped": thread_dropped.load(Ordering::Relaxed)});
-                    channels.json(w, schemas::LOG_STATS, wall_ns(), &v)
-                };
-                let drain_plans = |w: &mut Writer<BufWriter<File>>, channels: &mut Channels, plan_rx: &PlanReceiver| {
-                    plan_rx.drain(|p| channels.write(w, |e, emit| e.plan(p, emit)))
-                };
-                loop {
-                    let drained = drain(&rx, next_flush, |r| {
-                        channels.record(&mut w, r)?;
-                        stats.records += 1;
-                        dirty = true;
-                        Ok(())
-                    });
-                    attempt!(&drained);
-                    attempt!(drain_plans(&mut w, &mut channels, &plan_rx));
-                    let open = drained.unwrap_or(false);
-                    if Instant::now() >= next_flush {
-                        if dirty {
-                            attempt!(stats_message(&mut w, &mut channels, &stats));
-                            attempt!(w.flush());
-                            stats.flushes += 1;
-                            dirty = false;
-                        }
-                        next_flush = Instant::now() + period;
-                    }
-                    if !open {
-                        break;
-                    }
-                    // woken early by `finish`
-                    let wake = (Instant::now() + drain_period).min(next_flush);
-                    std::thread::park_timeout(wake.saturating_duration_since(Instant::now()));
-                }
-                // the sender went with the record queue's: what is left is in the queue
-                attempt!(drain_plans(&mut w, &mut channels, &plan_rx));
-                stats.dropped = thread_dropped.load(Ordering::Relaxed);
-                attempt!(stats_message(&mut w, &mut channels, &stats));
-                attempt!(w.write_metadata(&Metadata {
-                    name: "kmpc.log_stats".into(),
-                    metadata: BTreeMap::from([
-                        ("records".to_string(), stats.records.to_string()),
-                        ("dropped".to_string(), stats.dropped.to_string()),
-                    ]),
-                }));
-                attempt!(w.finish());
-                Ok(stats)
-            })
-            .context("cannot start the log thread")?;
-        let kept = match ready_rx.recv() {
-            Ok(Ok(kept)) => kept,
-            Ok(Err(e)) => {
-                let _ = thread.join();
-                return Err(e);
+        let setup = move || -> Result<(Option<PathBuf>, Thread)> {
+            let (w, channels, kept) = open(&path_buf, &config, &header)?;
+            if config.background
+                && let Err(e) = crate::sched::idle_priority()
+            {
+                eprintln!("kmpc-log: cannot lower the writer's priority: {e}");
             }
-            Err(_) => {
-                let r = thread.join();
-                return Err(anyhow!("the log thread ended early: {r:?}"));
-            }
+            let thread = Thread {
+                w,
+                channels,
+                stats: LogStats::default(),
+                dirty: false,
+                chunk_robot_start: None,
+                period: config.chunk_period,
+                drain_period: Duration::from_secs_f64(config.drain_period),
+            };
+            Ok((kept, thread))
         };
+        let thread_path = path.to_path_buf();
+        let (drain, kept) = DrainThread::start(
+            "kmpc-log",
+            "the log thread",
+            queues,
+            setup,
+            move |thread, inbox| Ok(serve(thread, inbox, &thread_path, &thread_failure)),
+        )?;
         Ok(Self {
-            tx: Some(tx),
-            plans: Some(plans),
-            dropped,
-            thread: Some(thread),
+            drain,
             path: path.to_path_buf(),
             failure,
             kept,
@@ -567,7 +286,7 @@ impl LogWriter {
         self.failure.get().map(String::as_str)
     }
 
-    /// Where a file that was already at the path was kept ([`kept_path`]).
+    /// Where a file that was already at the path was kept ([`super::rotate::kept_path`]).
     pub fn kept(&self) -> Option<&Path> {
         self.kept.as_deref()
     }
@@ -575,10 +294,10 @@ impl LogWriter {
     /// Queues a record without waiting; a full queue, or a writer that failed, counts a drop.
     pub fn log(&self, record: LogRecord) {
         if self.failure.get().is_some() {
-            self.dropped.fetch_add(1, Ordering::Relaxed);
+            self.drain.count_drop();
             return;
         }
-        send_or_count(self.tx.as_ref(), record, &self.dropped);
+        self.drain.send(record);
     }
 
     /// Queues the plan of the solve at step `k` (its predicted positions) without waiting;
@@ -590,19 +309,17 @@ impl LogWriter {
         k: u64,
         points: impl IntoIterator<Item = [f64; 2]>,
     ) {
-        if let Some(p) = &self.plans {
-            p.send(log_ns, stamp_ns, k, points);
-        }
+        self.drain.send_plan(log_ns, stamp_ns, k, points);
     }
 
     /// Plans dropped so far.
     pub fn plans_dropped(&self) -> u64 {
-        self.plans.as_ref().map_or(0, PlanSender::dropped)
+        self.drain.plans_dropped()
     }
 
     /// Records dropped so far.
     pub fn dropped(&self) -> u64 {
-        self.dropped.load(Ordering::Relaxed)
+        self.drain.dropped()
     }
 
     /// The log file.
@@ -611,30 +328,11 @@ impl LogWriter {
     }
 
     /// Drains the queue, finishes the file and returns the counters.
-    pub fn finish(mut self) -> Result<LogStats> {
-        self.tx.take();
-        self.plans.take();
-        if let Some(t) = &self.thread {
-            t.thread().unpark();
-        }
-        match self.thread.take() {
-            Some(t) => t
-                .join()
-                .map_err(|_| anyhow!("the log thread panicked"))?
-                .with_context(|| format!("writing the log `{}`", self.path.display())),
-            None => Ok(LogStats::default()),
-        }
-    }
-}
-
-impl Drop for LogWriter {
-    fn drop(&mut self) {
-        self.tx.take();
-        self.plans.take();
-        if let Some(t) = self.thread.take() {
-            t.thread().unpark();
-            let _ = t.join();
-        }
+    pub fn finish(self) -> Result<LogStats> {
+        let path = self.path;
+        self.drain
+            .finish()
+            .with_context(|| format!("writing the log `{}`", path.display()))
     }
 }
 
@@ -642,6 +340,7 @@ impl Drop for LogWriter {
 mod tests {
     use super::*;
     use crate::log::reader::{read, read_bytes};
+    use crate::log::rotate::kept_path;
     use kmpc_bus::messages::{Command, RobotState};
 
     fn state(k: u64) -> LogRecord {
@@ -650,36 +349,11 @@ mod tests {
             msg: RobotState {
                 stamp_ns: k,
                 sequence: k,
-                time: k as f64,
+                time: k as f64 * 1e-3,
                 ..RobotState::default()
             },
             accepted: true,
         }
-    }
-
-    #[test]
-    fn the_build_identity_is_recorded_and_its_probe_is_deterministic() {
-        let t = Instant::now();
-        let id = BuildIdentity::current();
-        eprintln!("{id:?} in {:?}", t.elapsed());
-        assert!(!id.controller_behaviour.starts_with("error"), "{id:?}");
-        assert_eq!(
-            format!("{:016x}", controller_probe().unwrap()),
-            id.controller_behaviour
-        );
-        assert_eq!(
-            BuildIdentity::from_metadata(&id.to_metadata()).as_ref(),
-            Some(id)
-        );
-        assert_eq!(BuildIdentity::from_metadata(&BTreeMap::new()), None);
-        let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("id.mcap");
-        let w = LogWriter::start(&path, &LoggingConfig::default(), LogHeader::default()).unwrap();
-        w.finish().unwrap();
-        assert_eq!(
-            read(&path).unwrap().metadata[BUILD_METADATA],
-            id.to_metadata()
-        );
     }
 
     #[test]
@@ -780,6 +454,75 @@ mod tests {
             assert_eq!(read(&kept).unwrap().states.len(), n);
         }
         assert_eq!(kept_path(&dir.path().join("log")), dir.path().join("log.1"));
+    }
+
+    #[test]
+    fn a_directory_at_the_path_is_refused_not_moved_aside() {
+        let dir = tempfile::tempdir().unwrap();
+        let d = dir.path().join("d");
+        std::fs::create_dir(&d).unwrap();
+        let e = LogWriter::start(&d, &LoggingConfig::default(), LogHeader::default())
+            .err()
+            .unwrap();
+        assert!(
+            format!("{e:#}").starts_with(&format!("invalid `logging.path` = `{}`", d.display())),
+            "{e:#}"
+        );
+        assert!(d.is_dir() && !dir.path().join("d.1").exists());
+        let under = dir.path().join("afile");
+        std::fs::write(&under, b"x").unwrap();
+        let e = LogWriter::start(
+            &under.join("run.mcap"),
+            &LoggingConfig::default(),
+            LogHeader::default(),
+        )
+        .err()
+        .unwrap();
+        assert!(
+            format!("{e:#}").ends_with("is a file, not a directory"),
+            "{e:#}"
+        );
+    }
+
+    #[test]
+    fn a_chunk_closes_every_period_of_robot_time_however_fast_it_comes() {
+        // 20 s of robot time at 20 Hz, queued at once: far faster than the wall-clock period
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("fast.mcap");
+        let config = LoggingConfig {
+            chunk_period: 0.5,
+            background: false,
+            ..LoggingConfig::default()
+        };
+        let w = LogWriter::start(&path, &config, LogHeader::default()).unwrap();
+        for k in 0..400u64 {
+            w.log(LogRecord::State {
+                log_ns: k,
+                msg: RobotState {
+                    sequence: k,
+                    time: k as f64 * 0.05,
+                    ..RobotState::default()
+                },
+                accepted: true,
+            });
+        }
+        let stats = w.finish().unwrap();
+        assert!(stats.flushes >= 39, "{stats:?}");
+        let bytes = std::fs::read(&path).unwrap();
+        let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
+        // each chunk holds at most 0.5 s of robot time: 10 states
+        let mut before = 0;
+        for c in &summary.chunk_indexes {
+            let end = (c.chunk_start_offset + c.chunk_length) as usize;
+            let states = read_bytes(&bytes[..end]).unwrap().states.len();
+            assert!(
+                states - before <= 10,
+                "{} states in a chunk",
+                states - before
+            );
+            before = states;
+        }
+        assert_eq!(before, 400);
     }
 
     #[test]

@@ -1,0 +1,120 @@
+//! Where a log goes: the path must name a file (or nothing yet) whose parent is a directory
+//! or can be made one ([`check_path`]); a file already at the path (the log of a daemon that
+//! crashed and was restarted with the same configuration) is kept, renamed to
+//! `<stem>.<n>.<ext>`, the first free `n` from 1 ([`keep_previous`]). Only files are kept
+//! this way: a directory at the path is refused, not moved aside.
+use anyhow::{Context, Result, bail};
+use std::path::{Path, PathBuf};
+
+/// Checks that a log can be written at `path`: it is not a directory, and neither its parent
+/// nor any ancestor that exists is anything but a directory. Nothing is created.
+pub fn check_path(path: &Path) -> Result<()> {
+    if path.is_dir() {
+        bail!(
+            "invalid `logging.path` = `{}`: a directory; allowed a file's name, such as `{}`",
+            path.display(),
+            path.join("run.mcap").display()
+        );
+    }
+    for ancestor in path.ancestors().skip(1) {
+        if ancestor.as_os_str().is_empty() {
+            break;
+        }
+        match std::fs::metadata(ancestor) {
+            Ok(m) if m.is_dir() => break,
+            Ok(_) => bail!(
+                "invalid `logging.path` = `{}`: its parent `{}` is a file, not a directory",
+                path.display(),
+                ancestor.display()
+            ),
+            Err(_) => continue,
+        }
+    }
+    Ok(())
+}
+
+/// Where the file already at `path` is kept: `<stem>.<n>.<ext>` (`<name>.<n>` without an
+/// extension), the first free `n` from 1.
+pub fn kept_path(path: &Path) -> PathBuf {
+    let stem = path
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let ext = path
+        .extension()
+        .map(|e| format!(".{}", e.to_string_lossy()))
+        .unwrap_or_default();
+    let mut n = 1u64;
+    loop {
+        let candidate = path.with_file_name(format!("{stem}.{n}{ext}"));
+        if std::fs::symlink_metadata(&candidate).is_err() {
+            return candidate;
+        }
+        n += 1;
+    }
+}
+
+/// Checks the path ([`check_path`]), makes its parent directory, and renames a file already
+/// at `path` to [`kept_path`]; returns where it went.
+pub fn keep_previous(path: &Path) -> Result<Option<PathBuf>> {
+    check_path(path)?;
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("cannot create `{}`", dir.display()))?;
+    }
+    if std::fs::symlink_metadata(path).is_err() {
+        return Ok(None);
+    }
+    let kept = kept_path(path);
+    std::fs::rename(path, &kept).with_context(|| {
+        format!(
+            "cannot keep the previous log `{}` as `{}`",
+            path.display(),
+            kept.display()
+        )
+    })?;
+    Ok(Some(kept))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_directory_or_a_file_as_parent_is_refused_with_the_field_named() {
+        let dir = tempfile::tempdir().unwrap();
+        let d = dir.path().join("d");
+        std::fs::create_dir(&d).unwrap();
+        let e = format!("{:#}", keep_previous(&d).unwrap_err());
+        assert_eq!(
+            e,
+            format!(
+                "invalid `logging.path` = `{}`: a directory; allowed a file's name, such as `{}`",
+                d.display(),
+                d.join("run.mcap").display()
+            )
+        );
+        assert!(d.is_dir(), "the directory is left where it is");
+        let file = dir.path().join("afile");
+        std::fs::write(&file, b"x").unwrap();
+        for path in [file.join("run.mcap"), file.join("sub/run.mcap")] {
+            let e = format!("{:#}", keep_previous(&path).unwrap_err());
+            assert_eq!(
+                e,
+                format!(
+                    "invalid `logging.path` = `{}`: its parent `{}` is a file, not a directory",
+                    path.display(),
+                    file.display()
+                )
+            );
+        }
+        // a new directory is made, a file at the path is kept
+        let path = dir.path().join("new/run.mcap");
+        assert_eq!(keep_previous(&path).unwrap(), None);
+        std::fs::write(&path, b"old").unwrap();
+        let kept = keep_previous(&path).unwrap().unwrap();
+        assert_eq!(kept, dir.path().join("new/run.1.mcap"));
+        assert_eq!(std::fs::read(&kept).unwrap(), b"old");
+        check_path(Path::new("relative.mcap")).unwrap();
+    }
+}
