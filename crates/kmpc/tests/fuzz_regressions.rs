@@ -132,9 +132,11 @@ fn chunk(records: &[u8]) -> Vec<u8> {
 /// fuzz target log_replay (fuzz_inputs/log_replay-chunk-overrun.mcap): an uncompressed chunk
 /// holding a record longer than the chunk underflowed the MCAP crate's count of the chunk's
 /// remaining bytes (`mcap` 0.26, sans_io/linear_reader.rs:745): a panic with overflow checks,
-/// records read from beyond the chunk without. Now the log reads up to that chunk.
+/// records read from beyond the chunk without. Now the reader decodes chunks itself, with
+/// checked lengths: such a chunk is damaged, skipped as a gap when a record that reads
+/// follows it, the end of what is read otherwise.
 #[test]
-fn a_chunk_whose_record_runs_past_its_end_ends_the_log_there() {
+fn a_chunk_whose_record_runs_past_its_end_is_skipped() {
     let found = std::fs::read(
         Path::new(env!("CARGO_MANIFEST_DIR"))
             .join("tests/fuzz_inputs/log_replay-chunk-overrun.mcap"),
@@ -167,16 +169,17 @@ fn a_chunk_whose_record_runs_past_its_end_ends_the_log_there() {
         file.extend_from_slice(&record(0x0F, &[0; 4])); // data end
         file.extend_from_slice(mcap::MAGIC);
         let log = read_bytes(&file).unwrap();
+        assert_eq!(log.truncated, None, "the data end is read");
         if damaged {
-            let t = log.truncated.unwrap();
-            assert!(t.contains(&format!("damaged chunk at byte {at}")), "{t}");
-        } else {
+            assert_eq!(log.gaps.len(), 1, "{:?}", log.gaps);
+            let reason = &log.gaps[0].reason;
             assert!(
-                !log.truncated
-                    .as_deref()
-                    .unwrap_or("")
-                    .contains("damaged chunk")
+                reason.contains(&format!("damaged chunk at byte {at}")),
+                "{reason}"
             );
+            assert_eq!(log.gaps[0].bytes, (at as u64, (file.len() - 8 - 13) as u64));
+        } else {
+            assert!(log.gaps.is_empty(), "{:?}", log.gaps);
         }
     }
 }

@@ -271,3 +271,307 @@ fn files_that_are_not_mcap_logs_are_refused() {
     let c = read_bytes(&fake).unwrap();
     assert!(c.truncated.is_some() && c.messages.is_empty());
 }
+
+/// How a run goes: as fast as the core steps (lock-step: 20 s of robot time in well under a
+/// second), or paced at the robot's period (real time).
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Pace {
+    LockStep,
+    RealTime,
+}
+
+/// A daemon run logged as kmpcd logs it, with the default chunk size (1 MiB: the chunks
+/// close by the period alone, of wall-clock or of robot time), `chunk_period` = 0.2 s.
+fn paced_log(path: &Path, pace: Pace, steps: u64) -> Vec<u8> {
+    let text = "[model]\nbuiltin = \"analytic\"\n[controller]\nschedule = \"self-triggered\"\n";
+    let mut config = DaemonConfig::from_toml(text, Path::new("/")).unwrap();
+    config.logging.chunk_period = 0.2;
+    config.logging.drain_period = 0.005;
+    config.logging.background = false;
+    let (model, bytes) = load_model(&config).unwrap();
+    let mut core = Core::new(build_tracker(&config, model).unwrap(), config.safety);
+    let header = LogHeader {
+        attachments: vec![
+            (
+                CONFIG_ATTACHMENT.into(),
+                "application/toml".into(),
+                text.as_bytes().to_vec(),
+            ),
+            (
+                "model.safetensors".into(),
+                "application/octet-stream".into(),
+                bytes,
+            ),
+        ],
+        reference_path: core.tracker().reference_path(),
+        plan_points: config.controller.horizon + 1,
+        ..LogHeader::default()
+    };
+    let log = LogWriter::start(path, &config.logging, header).unwrap();
+    let ts = config.controller.ts;
+    let plant = sim::Plant::new(config.plant.sim, ts).unwrap();
+    let (mut x, mut u) = (sim::State::zeros(), sim::Input::zeros());
+    let start = std::time::Instant::now();
+    for k in 0..steps {
+        if pace == Pace::RealTime
+            && let Some(d) = (start + std::time::Duration::from_secs_f64(k as f64 * ts))
+                .checked_duration_since(std::time::Instant::now())
+        {
+            std::thread::sleep(d);
+        }
+        let t = k as f64 * ts;
+        let s = RobotState {
+            stamp_ns: k * 50_000_000,
+            sequence: k,
+            time: t,
+            x: x[0],
+            y: x[1],
+            theta: x[2],
+            flags: if k + 1 == steps { STATE_FLAG_LAST } else { 0 },
+            ..RobotState::default()
+        };
+        let mut sink = |o: Output| {
+            if let Output::Command(c) = o
+                && c.mode == CommandMode::Control as u64
+            {
+                u = sim::Input::new(c.v, c.delta);
+            }
+            match (LogRecord::from_output(&o, s.stamp_ns), o) {
+                (Some(r), _) => log.log(r),
+                (None, Output::Plan { stamp_ns, plan }) => log.log_plan(
+                    s.stamp_ns,
+                    stamp_ns,
+                    plan.start as u64,
+                    kmpcd::run::plan_points(&plan),
+                ),
+                (None, _) => {}
+            }
+        };
+        core.on_state(t, &s, &mut sink);
+        x = plant.step(&x, &u, t);
+    }
+    let stats = log.finish().unwrap();
+    assert_eq!(stats.dropped, 0);
+    std::fs::read(path).unwrap()
+}
+
+/// Each chunk of a whole log, by mcap's own reader: its byte range, and the sequence numbers
+/// of its `/state` messages with their robot times.
+struct ChunkTruth {
+    range: std::ops::Range<usize>,
+    states: Vec<(u32, f64)>,
+    messages: usize,
+}
+
+fn chunk_truth(bytes: &[u8], full: &LogContents) -> Vec<ChunkTruth> {
+    let summary = mcap::Summary::read(bytes).unwrap().expect("a summary");
+    let state_channel = summary
+        .channels
+        .values()
+        .find(|c| c.topic == "/state")
+        .unwrap()
+        .id;
+    let time: BTreeMap<u32, f64> = full
+        .states
+        .iter()
+        .map(|(s, st)| (s.seq, st.msg.time))
+        .collect();
+    summary
+        .chunk_indexes
+        .iter()
+        .map(|c| {
+            let (start, end) = (
+                c.chunk_start_offset as usize,
+                (c.chunk_start_offset + c.chunk_length) as usize,
+            );
+            let mcap::records::Record::Chunk { header, data } =
+                mcap::parse_record(bytes[start], &bytes[start + 9..end]).unwrap()
+            else {
+                panic!("not a chunk at {start}")
+            };
+            let mut states = Vec::new();
+            let mut messages = 0;
+            for r in mcap::read::ChunkReader::new(header, &data).unwrap() {
+                if let mcap::records::Record::Message { header, .. } = r.unwrap() {
+                    messages += 1;
+                    if header.channel_id == state_channel {
+                        states.push((header.sequence, time[&header.sequence]));
+                    }
+                }
+            }
+            ChunkTruth {
+                range: start..end,
+                states,
+                messages,
+            }
+        })
+        .collect()
+}
+
+fn state_seqs(c: &LogContents) -> Vec<u32> {
+    c.states.iter().map(|(s, _)| s.seq).collect()
+}
+
+fn read_without_panic(bytes: &[u8], what: &str) -> anyhow::Result<LogContents> {
+    catch_unwind(AssertUnwindSafe(|| read_bytes(bytes)))
+        .unwrap_or_else(|_| panic!("reading the log {what} panicked"))
+}
+
+/// Cut at every 1 % of its length: the states of every whole chunk, nothing of the chunk cut,
+/// the cut said; in lock-step the states kept reach to within a second of robot time of the
+/// last one written before the cut.
+fn cut_at_every_percent(pace: Pace, steps: u64) {
+    let dir = tempfile::tempdir().unwrap();
+    let bytes = paced_log(&dir.path().join("run.mcap"), pace, steps);
+    let full = read_bytes(&bytes).unwrap();
+    assert!(full.truncated.is_none() && full.gaps.is_empty());
+    assert_eq!(full.states.len() as u64, steps);
+    let chunks = chunk_truth(&bytes, &full);
+    let with_states = chunks.iter().filter(|c| !c.states.is_empty()).count();
+    eprintln!(
+        "{pace:?}: {} bytes, {} chunks, {with_states} with states",
+        bytes.len(),
+        chunks.len()
+    );
+    if pace == Pace::LockStep {
+        // 20 s of robot time in 0.2-s chunks, however fast the run went
+        assert!(with_states >= 90, "{with_states} chunks with states");
+    }
+    let data_end = chunks.last().unwrap().range.end;
+    for percent in 1..100 {
+        let cut = bytes.len() * percent / 100;
+        let part = read_without_panic(&bytes[..cut], &format!("cut at {percent} %")).unwrap();
+        let whole: Vec<u32> = chunks
+            .iter()
+            .filter(|c| c.range.end <= cut)
+            .flat_map(|c| c.states.iter().map(|s| s.0))
+            .collect();
+        assert_eq!(state_seqs(&part), whole, "cut at {percent} % ({cut})");
+        check_cut(cut, &part, &full);
+        assert!(part.gaps.is_empty(), "cut at {cut}: {:?}", part.gaps);
+        if cut < data_end {
+            let t = part.truncated.as_deref().expect("the cut is said");
+            assert!(t.contains("cut short") || t.contains("ends without"), "{t}");
+        }
+        let written = chunks
+            .iter()
+            .filter(|c| c.range.start < cut)
+            .flat_map(|c| c.states.iter().map(|s| s.1))
+            .fold(0.0, f64::max);
+        let kept = part.states.last().map_or(0.0, |(_, s)| s.msg.time);
+        assert!(
+            written - kept <= 1.0,
+            "cut at {percent} %: robot time {kept} s kept of {written} s written"
+        );
+    }
+}
+
+#[test]
+fn a_lock_step_log_cut_at_every_percent_keeps_all_but_its_last_chunk() {
+    cut_at_every_percent(Pace::LockStep, 400);
+}
+
+#[test]
+fn a_real_time_log_cut_at_every_percent_keeps_all_but_its_last_chunk() {
+    cut_at_every_percent(Pace::RealTime, 50);
+}
+
+/// A 4 KiB block of noise at every 5 % of the log: every chunk it does not touch is read,
+/// none it touches, and each gap says what it lost (the messages, the robot time around it).
+fn flip_a_block_at_every_5_percent(pace: Pace, steps: u64) {
+    let dir = tempfile::tempdir().unwrap();
+    let bytes = paced_log(&dir.path().join("run.mcap"), pace, steps);
+    let full = read_bytes(&bytes).unwrap();
+    let chunks = chunk_truth(&bytes, &full);
+    let mut noise = 0x2545_f491_4f6c_dd1du64;
+    for step in 0..20 {
+        let at = bytes.len() * step / 20;
+        let block = at..(at + 4096).min(bytes.len());
+        let mut damaged = bytes.clone();
+        for b in &mut damaged[block.clone()] {
+            noise ^= noise << 13;
+            noise ^= noise >> 7;
+            noise ^= noise << 17;
+            *b ^= (noise as u8) | 1;
+        }
+        let what = format!("with bytes {block:?} damaged");
+        let r = read_without_panic(&damaged, &what);
+        if at < MAGIC_LEN {
+            assert!(is_not_an_mcap_log(&r.unwrap_err()), "{what}");
+            continue;
+        }
+        let part = r.unwrap_or_else(|e| panic!("{what}: {e:#}"));
+        let intact = |c: &&ChunkTruth| c.range.end <= block.start || c.range.start >= block.end;
+        let whole: Vec<u32> = chunks
+            .iter()
+            .filter(intact)
+            .flat_map(|c| c.states.iter().map(|s| s.0))
+            .collect();
+        assert_eq!(state_seqs(&part), whole, "{what}: {:#?}", part.gaps);
+        let hit = chunks.iter().filter(|c| !intact(c)).count();
+        eprintln!(
+            "{pace:?} {what}: {hit} chunks hit, {} of {} states kept, gaps: {:?}",
+            part.states.len(),
+            full.states.len(),
+            part.gaps.iter().map(|g| g.describe()).collect::<Vec<_>>()
+        );
+        // every state lost lies in a gap that says it lost messages, within its robot time
+        let lost: Vec<&(u32, f64)> = chunks
+            .iter()
+            .filter(|c| !intact(c))
+            .flat_map(|c| c.states.iter())
+            .collect();
+        for (seq, time) in lost {
+            let gap = part.gaps.iter().find(|g| {
+                g.last_before.is_none_or(|b| b.seq < *seq)
+                    && g.first_after.is_none_or(|a| a.seq > *seq)
+            });
+            let Some(gap) = gap else {
+                // damage up to the end of the file: the log is said to end there
+                let t = part.truncated.as_deref();
+                assert!(
+                    t.is_some_and(|t| t.contains("nothing readable after it")),
+                    "{what}: state {seq} lost, in no gap: {t:?}"
+                );
+                assert!(
+                    part.states.last().is_none_or(|(s, _)| s.seq < *seq),
+                    "{what}"
+                );
+                continue;
+            };
+            assert!(gap.lost_messages(), "{what}: {gap:?}");
+            let (from, to) = gap.robot_time;
+            assert!(
+                from.is_none_or(|f| f < *time) && to.is_none_or(|t| t > *time),
+                "{what}: state at {time} s outside its gap's {from:?} .. {to:?}"
+            );
+        }
+        // the messages lost are those of the chunks hit
+        let lost_messages: usize = chunks
+            .iter()
+            .filter(|c| !intact(c))
+            .map(|c| c.messages)
+            .sum();
+        let counted: u64 = part.gaps.iter().filter_map(|g| g.messages_lost).sum();
+        let open = part.truncated.is_some() || part.gaps.iter().any(|g| g.messages_lost.is_none());
+        assert!(
+            counted as usize == lost_messages || (open && (counted as usize) < lost_messages),
+            "{what}: {counted} messages said lost, {lost_messages} in the chunks hit"
+        );
+        assert_eq!(
+            total(&part) as usize + lost_messages,
+            total(&full) as usize,
+            "{what}"
+        );
+    }
+}
+
+#[test]
+fn a_lock_step_log_with_a_damaged_block_at_every_5_percent_loses_only_the_chunks_hit() {
+    flip_a_block_at_every_5_percent(Pace::LockStep, 400);
+}
+
+#[test]
+fn a_real_time_log_with_a_damaged_block_at_every_5_percent_loses_only_the_chunks_hit() {
+    flip_a_block_at_every_5_percent(Pace::RealTime, 50);
+}

@@ -3,17 +3,23 @@
 //! messages ([`viz`]); the configuration and the model as attachments; written on its own
 //! thread ([`writer`]) and read back, also after a crash ([`reader`]).
 pub mod encode;
+pub mod file;
+pub mod identity;
 pub mod plan;
 pub mod queue;
 pub mod reader;
 pub mod record;
+pub mod rotate;
+pub mod scan;
 pub mod schemas;
 pub mod viz;
 pub mod writer;
 
-pub use reader::{LogContents, NotAnMcapLog, is_not_an_mcap_log, read};
+pub use file::LogHeader;
+pub use identity::{BUILD_METADATA, BuildIdentity};
+pub use reader::{LogContents, LogGap, NotAnMcapLog, is_not_an_mcap_log, read};
 pub use record::{LogRecord, PlanRecord};
-pub use writer::{BUILD_METADATA, BuildIdentity, LogHeader, LogStats, LogWriter};
+pub use writer::{LogStats, LogWriter};
 
 /// Attachment name of the configuration file.
 pub const CONFIG_ATTACHMENT: &str = "kmpcd.toml";

@@ -1,26 +1,32 @@
-//! Reading a kmpcd log back, including one cut short by a crash: records are read in file
-//! order up to the first one that is incomplete or damaged (a chunk being written when the
-//! process died), and the reader says so in [`LogContents::truncated`]. A file that does not
-//! begin with MCAP's magic bytes is not a log at all: [`read`] refuses it with a
-//! [`NotAnMcapLog`] error (the command line exits with status 2 for it).
+//! Reading a kmpcd log back, including one cut short by a crash or damaged on disk. Records
+//! are read in file order, each chunk whole or not at all ([`read_bytes`]):
+//!
+//! * a file cut short reads up to its last complete chunk (the one being written when the
+//!   process died is lost), and [`LogContents::truncated`] says so;
+//! * damaged bytes (a chunk whose CRC or compression does not check, a damaged length) are
+//!   skipped to the next record that reads back: each skipped stretch is a [`LogGap`] in
+//!   [`LogContents::gaps`], with the messages and the robot and log time it lost.
+//!
+//! A file that does not begin with MCAP's magic bytes is not a log at all: [`read`] refuses
+//! it with a [`NotAnMcapLog`] error (the command line exits with status 2 for it).
 use super::record::{
     LoggedState, LoggedStep, parse_command, parse_incident, parse_reference, parse_state,
     parse_step,
 };
+use super::scan::{Frame, chunk_data, exact_length, frame, inner_records, le_u32, op, resync};
 use super::schemas;
 use crate::incident::Incident;
 use anyhow::{Context, Result};
 use kmpc_bus::messages::{Command, ReferencePoint};
 use mcap::MAGIC;
 use mcap::read::parse_record;
-use mcap::records::Record;
-use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
+use mcap::records::{MessageHeader, Record};
 use std::collections::BTreeMap;
 use std::path::Path;
 
 /// Where a message sits in the log: the writer's message counter (the order of writing) and
 /// the log time (wall clock, ns).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, serde::Serialize)]
 pub struct Stamp {
     /// MCAP message sequence: the writer numbers every message it writes.
     pub seq: u32,
@@ -51,8 +57,10 @@ pub struct LogContents {
     pub metadata: BTreeMap<String, BTreeMap<String, String>>,
     /// First and last message log times (ns).
     pub log_time_range: Option<(u64, u64)>,
-    /// Set when the file ended early or a record could not be read: what happened.
+    /// Set when the file ends early (cut short, or damaged up to its end): what happened.
     pub truncated: Option<String>,
+    /// The damaged stretches skipped, in file order (reading went on after each).
+    pub gaps: Vec<LogGap>,
     /// Messages that could not be parsed (topic: error), at most a few.
     pub parse_errors: Vec<String>,
     /// The last `/log/stats` message: `(records, dropped)`.
@@ -60,6 +68,59 @@ pub struct LogContents {
     /// The MCAP header's `library` (kmpcd writes `kmpcd <version>`); `None` when the file is
     /// cut before its header record.
     pub library: Option<String>,
+}
+
+/// A damaged stretch of a log, skipped: reading went on at the next record that reads back.
+/// What it lost is bounded by the messages read on either side of it: the writer numbers
+/// every message it writes (MCAP's `sequence`), so the numbers missing between them are the
+/// messages lost.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct LogGap {
+    /// Byte offsets: where the damage was found, and where reading resumed.
+    pub bytes: (u64, u64),
+    /// What was wrong.
+    pub reason: String,
+    /// The last message read before it (`None`: none was).
+    pub last_before: Option<Stamp>,
+    /// The first message met after it (`None`: none was).
+    pub first_after: Option<Stamp>,
+    /// Messages lost (`None` when no message follows it).
+    pub messages_lost: Option<u64>,
+    /// Robot time (s, `RobotState::time`) of the last state before it and of the first
+    /// state after it.
+    pub robot_time: (Option<f64>, Option<f64>),
+}
+
+impl LogGap {
+    /// Whether it lost messages (or may have: none follows it).
+    pub fn lost_messages(&self) -> bool {
+        self.messages_lost != Some(0)
+    }
+
+    /// In words: where, why, and what was lost.
+    pub fn describe(&self) -> String {
+        let time = |t: Option<f64>| t.map_or("?".to_string(), |t| format!("{t:.3} s"));
+        let lost = match self.messages_lost {
+            Some(0) => "no message lost".to_string(),
+            Some(n) => format!("{n} messages lost"),
+            None => "the messages after it lost".to_string(),
+        };
+        let span = match self.robot_time {
+            (None, None) => String::new(),
+            (from, to) => format!(" between robot times {} and {}", time(from), time(to)),
+        };
+        let log_ns = match (self.last_before, self.first_after) {
+            (Some(a), Some(b)) => format!(
+                " over {:.3} s of log time",
+                b.log_ns.saturating_sub(a.log_ns) as f64 * 1e-9
+            ),
+            _ => String::new(),
+        };
+        format!(
+            "bytes {} to {}: {}; {lost}{span}{log_ns}",
+            self.bytes.0, self.bytes.1, self.reason
+        )
+    }
 }
 
 /// The error of a file that is not an MCAP log (no MCAP magic at its start: random bytes, a
@@ -145,98 +206,111 @@ fn record_length_limit(file_len: usize) -> usize {
 }
 
 /// Reads a log from memory; bytes without MCAP's magic at the start are a [`NotAnMcapLog`]
-/// error, a log cut anywhere after it reads up to its last complete chunk.
+/// error; a log cut anywhere after it reads up to its last complete chunk, and damaged bytes
+/// anywhere are skipped to the next record that reads back ([`LogContents::gaps`]).
 ///
-/// Chunks are taken whole: their CRC is checked before any of their records is read, so a
-/// chunk that the cut (or damage) is in contributes nothing (the MCAP crate's flattening
-/// reader would hand out its first records before the check).
+/// The records are walked by their framing ([`super::scan`]). A chunk is taken whole: it is
+/// decompressed and its CRC checked, and every record in it parsed, before any is used, so a
+/// chunk that the cut or the damage is in contributes nothing. After damage (a chunk that
+/// does not read back, a record whose length runs past the end, an opcode kmpcd never
+/// writes) the reader goes on at the record the damaged one's length points to when that
+/// reads back, and otherwise at the next offset where one does. Channels whose definitions
+/// were in a damaged chunk are taken from the summary section, when the file has one.
 pub fn read_bytes(bytes: &[u8]) -> Result<LogContents> {
     if !bytes.starts_with(MAGIC) {
         return Err(NotAnMcapLog::of(bytes).into());
     }
+    let limit = record_length_limit(bytes.len());
     let mut acc = Accumulator::default();
-    let mut reader = LinearReader::new_with_options(
-        LinearReaderOptions::default()
-            .with_skip_end_magic(true)
-            .with_prevalidate_chunk_crcs(true)
-            .with_record_length_limit(record_length_limit(bytes.len())),
-    );
-    // an uncompressed chunk whose records overrun it makes the MCAP crate's reader underflow
-    // (a panic with overflow checks, garbage without): read up to that chunk only
-    let damaged = damaged_chunk(bytes);
-    let mut rest = &bytes[..damaged.unwrap_or(bytes.len())];
-    while let Some(event) = reader.next_event() {
-        match event {
-            Ok(LinearReadEvent::ReadRequest(need)) => {
-                let n = need.min(rest.len());
-                reader.insert(n).copy_from_slice(&rest[..n]);
-                reader.notify_read(n);
-                rest = &rest[n..];
+    let mut at = MAGIC.len();
+    loop {
+        let (reason, declared_next) = match frame(bytes, at) {
+            Frame::End => {
+                acc.out.truncated = Some("the file ends without its data-end record".into());
+                break;
             }
-            Ok(LinearReadEvent::Record { data, opcode }) if !record_fits(opcode, data) => {
+            Frame::Short => (
+                format!("a record at byte {at} whose length runs past the end of the file"),
+                None,
+            ),
+            Frame::Record { opcode, body, next } => match acc.read(opcode, body, limit) {
+                Ok(true) => {
+                    at = next;
+                    continue;
+                }
+                Ok(false) => {
+                    acc.summary(bytes, next, limit);
+                    break;
+                }
+                Err(why) => (damage(at, opcode, &why), Some(next)),
+            },
+        };
+        let reads = |opcode: u8, body: &[u8]| check(opcode, body, limit).is_ok();
+        let resumed = declared_next
+            .filter(|&next| match frame(bytes, next) {
+                Frame::Record { opcode, body, .. } => reads(opcode, body),
+                _ => false,
+            })
+            .or_else(|| resync(bytes, at + 1, reads));
+        match resumed {
+            Some(next) => {
+                acc.gap(at, next, reason);
+                at = next;
+            }
+            None if declared_next.is_none() => {
                 acc.out.truncated = Some(format!(
-                    "stopped at a damaged record (opcode {opcode:#04x}: its fields run past its end)"
+                    "the file ends inside the record at byte {at} (cut short)"
                 ));
                 break;
             }
-            Ok(LinearReadEvent::Record { data, opcode }) => match parse_record(opcode, data) {
-                Ok(record) => acc.record(record),
-                Err(e) => {
-                    acc.out.truncated = Some(format!("stopped at a damaged record ({e})"));
-                    break;
-                }
-            },
-            Err(e) => {
-                acc.out.truncated =
-                    Some(format!("stopped at a damaged or incomplete record ({e})"));
+            None => {
+                acc.out.truncated = Some(format!("stopped at {reason}; nothing readable after it"));
                 break;
             }
         }
     }
-    let mut out = acc.out;
-    if let Some(at) = damaged
-        && out.truncated.is_none()
-    {
-        out.truncated = Some(format!(
-            "stopped at a damaged chunk at byte {at} (a record in it runs past its end)"
-        ));
-    }
-    if out.truncated.is_none() && !acc.saw_end {
-        out.truncated = Some("the file ends without its data-end record".into());
-    }
-    Ok(out)
+    Ok(acc.finish())
 }
 
-/// The offset of the first chunk whose fields, or (uncompressed) records, run past its
-/// declared length, walking the file's top-level records after the magic. A file cut inside
-/// a chunk is checked as far as it goes (the MCAP crate reads an uncompressed chunk's records
-/// before the chunk is complete); the walk ends at the end of the bytes or at a record longer
-/// than the address space (which the reader refuses itself).
-fn damaged_chunk(bytes: &[u8]) -> Option<usize> {
-    const CHUNK: u8 = 0x06;
-    let mut at = MAGIC.len();
-    loop {
-        let opcode = *bytes.get(at)?;
-        let len = usize::try_from(le_u64(bytes, at + 1)?).ok()?;
-        let start = at + 9;
-        let end = start.checked_add(len)?;
-        if opcode == CHUNK && !chunk_fits(&bytes[start.min(bytes.len())..end.min(bytes.len())], len)
-        {
-            return Some(at);
-        }
-        if end >= bytes.len() {
-            return None;
-        }
-        at = end;
+/// What is wrong with the record at `at`, in words.
+fn damage(at: usize, opcode: u8, why: &str) -> String {
+    match opcode {
+        op::CHUNK => format!("a damaged chunk at byte {at} ({why})"),
+        _ => format!("a damaged record at byte {at} (opcode {opcode:#04x}: {why})"),
     }
 }
 
-/// The little-endian integer of `N` bytes at `at`, when they are there.
-fn le_uint<const N: usize>(b: &[u8], at: usize) -> Option<u64> {
-    let bytes: [u8; N] = b.get(at..at.checked_add(N)?)?.try_into().ok()?;
-    let mut wide = [0u8; 8];
-    wide[..N].copy_from_slice(&bytes);
-    Some(u64::from_le_bytes(wide))
+/// Whether a record reads back: its fields fit (where the MCAP crate slices without a check)
+/// and it parses; a chunk decompresses to its size and CRC, and every record in it parses.
+/// kmpcd writes none of the reserved opcodes (0x00, 0x10 ..= 0x7f): one is damage.
+fn check(opcode: u8, body: &[u8], limit: usize) -> Result<(), String> {
+    if opcode == 0 || (0x10..0x80).contains(&opcode) {
+        return Err("a reserved opcode".into());
+    }
+    if opcode == op::CHUNK {
+        let data = chunk_data(body, limit)?;
+        return parse_chunk(&data).map(drop);
+    }
+    if !exact_length(opcode, body) {
+        return Err("its length is not what its fields add up to".into());
+    }
+    parse(opcode, body).map(drop)
+}
+
+/// A top-level or chunk record parsed, when its fields fit.
+fn parse(opcode: u8, body: &[u8]) -> Result<Record<'_>, String> {
+    if !record_fits(opcode, body) {
+        return Err("its fields run past its end".into());
+    }
+    parse_record(opcode, body).map_err(|e| e.to_string())
+}
+
+/// The records of a chunk's data, every one parsed (or the first error).
+fn parse_chunk(data: &[u8]) -> Result<Vec<Record<'_>>, String> {
+    inner_records(data)?
+        .into_iter()
+        .map(|(opcode, body)| parse(opcode, body))
+        .collect()
 }
 
 /// Whether a record's length fields fit in its body where the MCAP crate slices without a
@@ -244,74 +318,19 @@ fn le_uint<const N: usize>(b: &[u8], at: usize) -> Option<u64> {
 /// (`parse_record` panics on `body[header_len..body.len() - 4]` otherwise; found by the
 /// `log_replay` fuzz target).
 fn record_fits(opcode: u8, body: &[u8]) -> bool {
-    const ATTACHMENT: u8 = 0x09;
-    if opcode != ATTACHMENT {
+    if opcode != op::ATTACHMENT {
         return true;
     }
     // log_time, create_time, name (u32 length + bytes), media_type (u32 length + bytes),
     // data length (u64), then the data and a u32 CRC
     let string_end = |at: usize| -> Option<usize> {
-        let len = u32::from_le_bytes(body.get(at..at.checked_add(4)?)?.try_into().ok()?);
-        at.checked_add(4)?.checked_add(len as usize)
+        let len = le_u32(body, at)?;
+        at.checked_add(4)?.checked_add(usize::try_from(len).ok()?)
     };
     let header_len = string_end(16)
         .and_then(string_end)
         .and_then(|at| at.checked_add(8));
     header_len.is_some_and(|h| h.checked_add(4).is_some_and(|end| end <= body.len()))
-}
-
-fn le_u64(b: &[u8], at: usize) -> Option<u64> {
-    le_uint::<8>(b, at)
-}
-
-/// Whether a chunk record of declared length `len` (of which `body` is what the file holds)
-/// keeps its fields and its uncompressed records inside `len`; bytes missing at the end of a
-/// cut file are not damage.
-fn chunk_fits(body: &[u8], len: usize) -> bool {
-    // start and end time, uncompressed size and CRC: 28 bytes, then the compression's name
-    let Some(name_len) = le_uint::<4>(body, 28) else {
-        return true;
-    };
-    let Some(name_end) = usize::try_from(name_len)
-        .ok()
-        .and_then(|n| n.checked_add(32))
-    else {
-        return false;
-    };
-    if name_end.saturating_add(8) > len {
-        return false;
-    }
-    let (Some(compression), Some(records_len)) = (body.get(32..name_end), le_u64(body, name_end))
-    else {
-        return true;
-    };
-    let records_start = name_end + 8;
-    let Some(records_len) = usize::try_from(records_len)
-        .ok()
-        .filter(|r| r.checked_add(records_start).is_some_and(|e| e <= len))
-    else {
-        return false;
-    };
-    if !compression.is_empty() {
-        return true;
-    }
-    let mut r = 0usize;
-    while r < records_len {
-        if r + 9 > records_len {
-            return false;
-        }
-        let Some(inner) = le_u64(body, records_start + r + 1) else {
-            return true;
-        };
-        match usize::try_from(inner)
-            .ok()
-            .and_then(|i| (r + 9).checked_add(i))
-        {
-            Some(next) if next <= records_len => r = next,
-            _ => return false,
-        }
-    }
-    true
 }
 
 /// The records read so far.
@@ -320,10 +339,100 @@ struct Accumulator {
     out: LogContents,
     topics: BTreeMap<u16, String>,
     schema_names: BTreeMap<u16, String>,
-    saw_end: bool,
+    /// Messages on channels not defined (yet): their definitions were in a damaged chunk; read
+    /// once the summary's are known.
+    undefined: Vec<(MessageHeader, Vec<u8>)>,
+    /// The stamp of the last message met in the file (read or not).
+    last: Option<Stamp>,
+    /// How many of the last gaps no message has followed yet.
+    open_gaps: usize,
 }
 
 impl Accumulator {
+    /// Reads a top-level record; false at the data end. The message indexes between chunks
+    /// are parsed (a damaged one is a gap that lost nothing) and left.
+    fn read(&mut self, opcode: u8, body: &[u8], limit: usize) -> Result<bool, String> {
+        match opcode {
+            op::DATA_END if exact_length(opcode, body) => return Ok(false),
+            op::CHUNK => {
+                let data = chunk_data(body, limit)?;
+                for record in parse_chunk(&data)? {
+                    self.record(record);
+                }
+            }
+            _ => {
+                check(opcode, body, limit)?;
+                self.record(parse(opcode, body)?);
+            }
+        }
+        Ok(true)
+    }
+
+    /// Damage found at `at`, reading resumed at `next`.
+    fn gap(&mut self, at: usize, next: usize, reason: String) {
+        self.out.gaps.push(LogGap {
+            bytes: (at as u64, next as u64),
+            reason,
+            last_before: self.last,
+            first_after: None,
+            messages_lost: None,
+            robot_time: (None, None),
+        });
+        self.open_gaps += 1;
+    }
+
+    /// After the data end: the summary's schemas and channels, when messages on channels
+    /// that the data section no longer defines are waiting for them.
+    fn summary(&mut self, bytes: &[u8], mut at: usize, limit: usize) {
+        if self.undefined.is_empty() {
+            return;
+        }
+        while let Frame::Record { opcode, body, next } = frame(bytes, at) {
+            if opcode == op::FOOTER || check(opcode, body, limit).is_err() {
+                break;
+            }
+            if let (op::SCHEMA | op::CHANNEL, Ok(record)) = (opcode, parse(opcode, body)) {
+                self.record(record);
+            }
+            at = next;
+        }
+    }
+
+    /// The contents, with the messages left waiting read or counted, and each gap's losses.
+    fn finish(mut self) -> LogContents {
+        let mut unreadable = 0u64;
+        for (header, data) in std::mem::take(&mut self.undefined) {
+            match self.topics.get(&header.channel_id).cloned() {
+                Some(topic) => self.message(&topic, &header, &data),
+                None => unreadable += 1,
+            }
+        }
+        let mut out = self.out;
+        if unreadable > 0 {
+            out.parse_errors.push(format!(
+                "{unreadable} messages on channels whose definitions were lost with damaged bytes"
+            ));
+        }
+        let states = &out.states;
+        for gap in &mut out.gaps {
+            gap.messages_lost = match (gap.last_before, gap.first_after) {
+                (Some(b), Some(a)) => Some(u64::from(a.seq.wrapping_sub(b.seq).wrapping_sub(1))),
+                (None, Some(a)) => Some(u64::from(a.seq.saturating_sub(1))),
+                (_, None) => None,
+            };
+            let before = gap.last_before.and_then(|b| {
+                let n = states.partition_point(|(s, _)| s.seq <= b.seq);
+                n.checked_sub(1).map(|i| states[i].1.msg.time)
+            });
+            let after = gap.first_after.and_then(|a| {
+                let n = states.partition_point(|(s, _)| s.seq < a.seq);
+                states.get(n).map(|(_, s)| s.msg.time)
+            });
+            gap.robot_time = (before, after);
+        }
+        out
+    }
+
     fn record(&mut self, record: Record) {
         let out = &mut self.out;
         match record {
@@ -339,7 +448,7 @@ impl Accumulator {
                         .cloned()
                         .unwrap_or_default(),
                 );
-                self.topics.insert(c.id, c.topic);
+                self.topics.entry(c.id).or_insert(c.topic);
             }
             Record::Attachment { header, data, .. } => {
                 out.attachments.insert(header.name, data.into_owned());
@@ -348,60 +457,74 @@ impl Accumulator {
                 out.metadata.insert(m.name, m.metadata);
             }
             Record::Message { header, data } => {
-                let Some(topic) = self.topics.get(&header.channel_id) else {
-                    return;
-                };
-                *out.messages.entry(topic.clone()).or_default() += 1;
-                let t = header.log_time;
                 let stamp = Stamp {
                     seq: header.sequence,
-                    log_ns: t,
+                    log_ns: header.log_time,
                 };
-                out.log_time_range = Some(match out.log_time_range {
-                    None => (t, t),
-                    Some((a, b)) => (a.min(t), b.max(t)),
-                });
-                let parsed: Result<()> = (|| {
-                    // the Foxglove channels (protobuf in new logs, JSON in old ones) are
-                    // counted, not read
-                    let ours = [
-                        schemas::STATE,
-                        schemas::COMMAND,
-                        schemas::REFERENCE,
-                        schemas::STEP,
-                        schemas::FAULTS,
-                        schemas::EVENTS,
-                        schemas::LOG_STATS,
-                    ];
-                    if !ours.contains(&topic.as_str()) {
-                        return Ok(());
-                    }
-                    let v: serde_json::Value = serde_json::from_slice(&data)?;
-                    match topic.as_str() {
-                        schemas::STATE => out.states.push((stamp, parse_state(&v)?)),
-                        schemas::COMMAND => out.commands.push((stamp, parse_command(&v)?)),
-                        schemas::REFERENCE => out.references.push((stamp, parse_reference(&v)?)),
-                        schemas::STEP => out.steps.push((stamp, parse_step(&v)?)),
-                        schemas::FAULTS | schemas::EVENTS => {
-                            out.incidents.push((stamp, parse_incident(&v)?))
-                        }
-                        schemas::LOG_STATS => {
-                            let n =
-                                |k: &str| v.get(k).and_then(serde_json::Value::as_u64).unwrap_or(0);
-                            out.last_stats = Some((n("records"), n("dropped")));
-                        }
-                        _ => {}
-                    }
-                    Ok(())
-                })();
-                if let Err(e) = parsed
-                    && out.parse_errors.len() < 10
-                {
-                    out.parse_errors.push(format!("{topic}: {e:#}"));
+                self.last = Some(stamp);
+                let open = self.open_gaps;
+                let gaps = out.gaps.len();
+                for gap in &mut out.gaps[gaps - open..] {
+                    gap.first_after = Some(stamp);
+                }
+                self.open_gaps = 0;
+                match self.topics.get(&header.channel_id).cloned() {
+                    Some(topic) => self.message(&topic, &header, &data),
+                    None => self.undefined.push((header, data.into_owned())),
                 }
             }
-            Record::DataEnd(_) => self.saw_end = true,
             _ => {}
+        }
+    }
+
+    fn message(&mut self, topic: &str, header: &MessageHeader, data: &[u8]) {
+        let out = &mut self.out;
+        *out.messages.entry(topic.to_string()).or_default() += 1;
+        let t = header.log_time;
+        let stamp = Stamp {
+            seq: header.sequence,
+            log_ns: t,
+        };
+        out.log_time_range = Some(match out.log_time_range {
+            None => (t, t),
+            Some((a, b)) => (a.min(t), b.max(t)),
+        });
+        let parsed: Result<()> = (|| {
+            // the Foxglove channels (protobuf in new logs, JSON in old ones) are counted, not
+            // read
+            let ours = [
+                schemas::STATE,
+                schemas::COMMAND,
+                schemas::REFERENCE,
+                schemas::STEP,
+                schemas::FAULTS,
+                schemas::EVENTS,
+                schemas::LOG_STATS,
+            ];
+            if !ours.contains(&topic) {
+                return Ok(());
+            }
+            let v: serde_json::Value = serde_json::from_slice(data)?;
+            match topic {
+                schemas::STATE => out.states.push((stamp, parse_state(&v)?)),
+                schemas::COMMAND => out.commands.push((stamp, parse_command(&v)?)),
+                schemas::REFERENCE => out.references.push((stamp, parse_reference(&v)?)),
+                schemas::STEP => out.steps.push((stamp, parse_step(&v)?)),
+                schemas::FAULTS | schemas::EVENTS => {
+                    out.incidents.push((stamp, parse_incident(&v)?))
+                }
+                schemas::LOG_STATS => {
+                    let n = |k: &str| v.get(k).and_then(serde_json::Value::as_u64).unwrap_or(0);
+                    out.last_stats = Some((n("records"), n("dropped")));
+                }
+                _ => {}
+            }
+            Ok(())
+        })();
+        if let Err(e) = parsed
+            && out.parse_errors.len() < 10
+        {
+            out.parse_errors.push(format!("{topic}: {e:#}"));
         }
     }
 }
