@@ -5,14 +5,13 @@ use apst_mpc::closed_loop::{Metrics, StepRecord, metrics};
 use clap::Args;
 use kmpc_bus::messages::CommandMode;
 use kmpcd::log::reader::LogContents;
-use kmpcd::log::{BUILD_METADATA, BuildIdentity};
 use serde::Serialize;
 use sim::State;
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-pub use super::verify::verify;
+pub use super::verify::{Provenance, Verification, provenance, verify};
 
 /// Options of `kmpc replay`.
 #[derive(Debug, Args)]
@@ -29,8 +28,12 @@ pub use super::verify::verify;
                   bit (idle times and estimated stamps within 1 ms); it first \
                   compares the log's kmpcd version and controller fingerprint with this \
                   program's, since a log written by another controller cannot reproduce bit \
-                  for bit.\n\nExit status: 0 (also for a log cut short), 1 on an error or a \
-                  failed --verify, 2 for a file that is not an MCAP log."
+                  for bit. Damaged bytes (a chunk whose CRC does not check) are skipped to \
+                  the next chunk that reads, and each gap is reported with the messages and \
+                  the robot time it lost; --verify re-runs up to the first gap and fails \
+                  unless --allow-gaps is given.\n\nExit status: 0 (also for a log cut short), \
+                  1 on an error, a failed --verify, or a --verify of a log with gaps without \
+                  --allow-gaps, 2 for a file that is not an MCAP log."
 )]
 pub struct ReplayArgs {
     /// The log file.
@@ -46,8 +49,13 @@ pub struct ReplayArgs {
     #[arg(long)]
     pub plot: Option<PathBuf>,
     /// Re-run the controller on the logged states; fail unless every command is reproduced.
+    /// A log with gaps (damaged chunks skipped) is re-run up to its first gap, and fails
+    /// unless --allow-gaps is given.
     #[arg(long)]
     pub verify: bool,
+    /// With --verify: accept a log with gaps when what is before the first gap verifies.
+    #[arg(long, requires = "verify")]
+    pub allow_gaps: bool,
     /// Metrics marked "settled" ignore t < this (s), like `kmpc run`.
     #[arg(long, default_value_t = 5.0)]
     pub settle_time: f64,
@@ -58,172 +66,6 @@ pub struct ReplayArgs {
     /// Playback speed of --serve (1 is real time).
     #[arg(long, default_value_t = 1.0)]
     pub speed: f64,
-}
-
-/// Who wrote the log against who re-runs it: the first thing `--verify` says, since only the
-/// controller that wrote a log can reproduce its commands bit for bit.
-#[derive(Debug, Clone, Default, Serialize)]
-pub struct Provenance {
-    /// The log's kmpcd version: from its `kmpc.build` record, else its `kmpcd` metadata, else
-    /// its MCAP header's `library`; `None` when it records none.
-    pub log_version: Option<String>,
-    /// The log's build identity (logs before the `kmpc.build` record have none).
-    pub log_build: Option<String>,
-    /// The log's controller fingerprint (logs before the `kmpc.build` record have none).
-    pub log_controller: Option<String>,
-    /// This program's version.
-    pub version: String,
-    /// This program's build identity.
-    pub build: String,
-    /// This program's controller fingerprint.
-    pub controller: String,
-    /// Whether the versions are equal (`None`: the log records no version).
-    pub same_version: Option<bool>,
-    /// Whether the controllers are the same (`None`: the log records no fingerprint).
-    pub same_controller: Option<bool>,
-    /// All of it in a sentence.
-    pub notice: String,
-}
-
-/// Compares the log's writer with this program ([`Provenance`]).
-pub fn provenance(log: &LogContents) -> Provenance {
-    let here = BuildIdentity::current();
-    let recorded = log
-        .metadata
-        .get(BUILD_METADATA)
-        .and_then(BuildIdentity::from_metadata);
-    let log_version = recorded
-        .as_ref()
-        .map(|b| b.version.clone())
-        .or_else(|| {
-            log.metadata
-                .get("kmpcd")
-                .and_then(|m| m.get("version"))
-                .cloned()
-        })
-        .or_else(|| {
-            log.library
-                .as_deref()
-                .and_then(|l| l.strip_prefix("kmpcd "))
-                .map(str::to_string)
-        });
-    let same_version = log_version.as_ref().map(|v| *v == here.version);
-    let same_controller = recorded.as_ref().map(|b| b.controller == here.controller);
-    let writer = match (&log_version, &recorded) {
-        (Some(v), Some(b)) => format!(
-            "the log was written by kmpcd {v} (controller {})",
-            b.controller
-        ),
-        (Some(v), None) => {
-            format!("the log was written by kmpcd {v} (no controller fingerprint recorded)")
-        }
-        (None, _) => "the log records no kmpcd version".to_string(),
-    };
-    let this = format!(
-        "this is kmpc {} (controller {})",
-        here.version, here.controller
-    );
-    let verdict = match (&recorded, same_controller) {
-        (Some(_), Some(true)) => format!(
-            "the same controller{}: its commands should reproduce bit for bit",
-            if same_version == Some(false) {
-                ", another version"
-            } else {
-                ""
-            }
-        ),
-        (Some(b), _) => {
-            let mut why = Vec::new();
-            if b.controller_defaults != here.controller_defaults {
-                why.push("its defaults differ");
-            }
-            if b.controller_behaviour != here.controller_behaviour {
-                why.push("it computes differently");
-            }
-            format!(
-                "another controller{}{}: its commands are not expected to reproduce bit for bit",
-                if same_version == Some(true) {
-                    " at the same version"
-                } else {
-                    ""
-                },
-                if why.is_empty() {
-                    String::new()
-                } else {
-                    format!(" ({})", why.join("; "))
-                }
-            )
-        }
-        (None, _) => format!(
-            "probably an older controller{}: its commands are not expected to reproduce bit for \
-             bit",
-            if same_version == Some(true) {
-                " (the same version number, but before fingerprints were recorded the \
-                 controller changed within a version)"
-            } else {
-                ""
-            }
-        ),
-    };
-    let notice = format!("{writer}; {this}: {verdict}");
-    Provenance {
-        log_build: recorded.as_ref().map(|b| b.build.clone()),
-        log_controller: recorded.as_ref().map(|b| b.controller.clone()),
-        log_version,
-        version: here.version.clone(),
-        build: here.build.clone(),
-        controller: here.controller.clone(),
-        same_version,
-        same_controller,
-        notice,
-    }
-}
-
-/// What mismatches mean, given who wrote the log.
-pub(crate) fn explain_mismatches(p: &Provenance) -> String {
-    match (p.same_controller, p.same_version) {
-        (Some(true), _) => format!(
-            "the log was written by the same controller (kmpcd {}, controller {}): the \
-             mismatches are not explained by a controller change; the controller is not \
-             deterministic here, or the machine rounds differently",
-            p.log_version.as_deref().unwrap_or("?"),
-            p.controller
-        ),
-        (Some(false), _) => "the log was written by another controller: the mismatches are \
-                             expected; re-record the run with this kmpcd to verify it"
-            .to_string(),
-        (None, Some(true)) => format!(
-            "the versions are equal ({}), but the log records no controller fingerprint: the \
-             mismatches are likely a controller change within that version; re-record the run \
-             with this kmpcd to verify it",
-            p.version
-        ),
-        (None, _) => "the log was written by an older kmpcd (no controller fingerprint): the \
-                      mismatches are likely its older controller; re-record the run with this \
-                      kmpcd to verify it"
-            .to_string(),
-    }
-}
-
-/// The result of `--verify`.
-#[derive(Debug, Clone, Default, Serialize)]
-pub struct Verification {
-    /// Who wrote the log against this program; said before the mismatches.
-    pub provenance: Provenance,
-    /// Control commands compared.
-    pub commands_checked: usize,
-    /// Controller steps whose report was compared (timing fields excluded).
-    pub steps_checked: usize,
-    /// Differences found (the first few are listed).
-    pub mismatches: usize,
-    /// The first differences.
-    pub first_mismatches: Vec<String>,
-    /// Controller resets replayed.
-    pub resets: usize,
-    /// True when every control command and step report was reproduced.
-    pub passed: bool,
-    /// With mismatches: what they mean given [`Verification::provenance`].
-    pub explanation: Option<String>,
 }
 
 /// The summary of a log.
@@ -237,6 +79,8 @@ pub struct ReplaySummary {
     pub messages: BTreeMap<String, u64>,
     /// Set when the log was cut short.
     pub truncated: Option<String>,
+    /// The damaged stretches skipped, with what each lost.
+    pub gaps: Vec<kmpcd::log::LogGap>,
     /// Records the writer dropped (from the final metadata, else its last counter).
     pub dropped: Option<u64>,
     /// Tracking and solver metrics over the controlled states (as `kmpc run` computes them).
@@ -310,6 +154,7 @@ pub fn summarize(path: &Path, log: &LogContents, settle_time: f64) -> ReplaySumm
         duration: log.duration(),
         messages: log.messages.clone(),
         truncated: log.truncated.clone(),
+        gaps: log.gaps.clone(),
         dropped,
         metrics: metrics(&step_records(log), settle_time),
         commands,
@@ -521,6 +366,9 @@ fn print_summary(s: &ReplaySummary) {
         if let Some(e) = &v.explanation {
             println!("           {e}");
         }
+        if let Some(u) = &v.unverified {
+            println!("           {u}");
+        }
     }
 }
 
@@ -557,6 +405,13 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
             args.log.display()
         );
     }
+    for g in &log.gaps {
+        eprintln!(
+            "warning: {}: damaged bytes skipped: {}",
+            args.log.display(),
+            g.describe()
+        );
+    }
     for e in &log.parse_errors {
         eprintln!("warning: {}: unreadable message: {e}", args.log.display());
     }
@@ -588,6 +443,18 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
                 .unwrap_or("no control command was logged")
         );
     }
+    if let Some(v) = &summary.verification
+        && !v.gaps.is_empty()
+        && !args.allow_gaps
+    {
+        bail!(
+            "verification incomplete: the log has {} gaps that lost messages (first: {}); {}; \
+             pass --allow-gaps to accept it",
+            v.gaps.len(),
+            v.gaps[0],
+            v.unverified.as_deref().unwrap_or("")
+        );
+    }
     Ok(())
 }
 
@@ -598,8 +465,8 @@ mod tests {
     use kmpcd::config::DaemonConfig;
     use kmpcd::core::Core;
     use kmpcd::incident::IncidentKind;
+    use kmpcd::log::{BUILD_METADATA, BuildIdentity, LogHeader, LogRecord, LogWriter};
     use kmpcd::log::{CONFIG_ATTACHMENT, MODEL_ATTACHMENT};
-    use kmpcd::log::{LogHeader, LogRecord, LogWriter};
     use kmpcd::tracker::build_tracker;
     use kmpcd::tracker::load_model;
 
@@ -747,6 +614,7 @@ mod tests {
             csv: Some(dir.path().join("csv")),
             plot: Some(dir.path().join("run.png")),
             verify: true,
+            allow_gaps: false,
             settle_time: 0.5,
             serve: None,
             speed: 1.0,
@@ -908,6 +776,7 @@ mod tests {
             csv: None,
             plot: None,
             verify: true,
+            allow_gaps: false,
             settle_time: 0.5,
             serve: None,
             speed: 1.0,
@@ -924,6 +793,61 @@ mod tests {
         let v = verify(&kmpcd::log::read(&path).unwrap()).unwrap();
         assert!(v.passed, "{v:?}");
         assert!(v.provenance.notice.contains("kmpcd 0.0.1"));
+    }
+
+    #[test]
+    fn verify_of_a_log_with_a_gap_says_so_and_fails_unless_gaps_are_allowed() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("run.mcap");
+        logged_run_with(&path, 40, "[logging]\nchunk_size = 4096\n", "", vec![]);
+        let mut bytes = std::fs::read(&path).unwrap();
+        let whole = kmpcd::log::read(&path).unwrap();
+        // damage the middle of a chunk in the second half of the log
+        let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
+        let c = &summary.chunk_indexes[summary.chunk_indexes.len() * 2 / 3];
+        let mid = (c.chunk_start_offset + c.chunk_length / 2) as usize;
+        for b in &mut bytes[mid..mid + 16] {
+            *b ^= 0x5a;
+        }
+        let damaged = dir.path().join("damaged.mcap");
+        std::fs::write(&damaged, &bytes).unwrap();
+        let log = kmpcd::log::read(&damaged).unwrap();
+        assert_eq!(log.truncated, None);
+        assert_eq!(log.gaps.len(), 1, "{:?}", log.gaps);
+        assert!(log.gaps[0].lost_messages());
+        assert!(log.states.len() < whole.states.len() && log.states.len() > 20);
+        let v = verify(&log).unwrap();
+        assert!(v.passed, "what is before the gap verifies: {v:?}");
+        assert_eq!(v.gaps.len(), 1);
+        assert!(
+            v.unverified.as_deref().unwrap().contains("not verified"),
+            "{v:?}"
+        );
+        let summary = summarize(&damaged, &log, 0.5);
+        assert_eq!(summary.gaps, log.gaps);
+        let mut args = ReplayArgs {
+            log: damaged.clone(),
+            json: false,
+            csv: None,
+            plot: None,
+            verify: true,
+            allow_gaps: false,
+            settle_time: 0.5,
+            serve: None,
+            speed: 1.0,
+        };
+        let e = format!("{:#}", run(&args).unwrap_err());
+        assert!(
+            e.starts_with("verification incomplete: the log has 1 gaps that lost messages"),
+            "{e}"
+        );
+        assert!(e.contains("pass --allow-gaps"), "{e}");
+        args.allow_gaps = true;
+        run(&args).unwrap();
+        // without --verify the gap is a warning, not a failure
+        args.verify = false;
+        args.allow_gaps = false;
+        run(&args).unwrap();
     }
 
     #[test]
@@ -946,6 +870,7 @@ mod tests {
                 csv: Some(dir.path().join("csv")),
                 plot: None,
                 verify,
+                allow_gaps: false,
                 settle_time: 0.5,
                 serve: None,
                 speed: 1.0,

@@ -13,23 +13,197 @@
 //! reference point and incident the core emits is compared, in order, with the log's:
 //! bit for bit, except for what depends on the wall clock (an incident's idle time and the
 //! stamp of a command that answers no state, within 1 ms). A log cut short is compared up to
-//! where it ends.
-use super::replay::{Verification, explain_mismatches, provenance};
+//! where it ends, and a log with gaps up to its first.
+//!
+//! Before the mismatches it says who wrote the log against who re-runs it ([`provenance`]):
+//! only the controller that wrote a log can reproduce its commands bit for bit.
 use anyhow::{Context, Result};
 use kmpc_bus::messages::{Command, ReferencePoint};
 use kmpcd::config::DaemonConfig;
 use kmpcd::core::{Core, Output};
 use kmpcd::incident::{Incident, IncidentKind};
-use kmpcd::log::reader::{LogContents, Stamp};
+use kmpcd::log::reader::{LogContents, LogGap, Stamp};
 use kmpcd::log::record::LoggedState;
-use kmpcd::log::{CONFIG_ATTACHMENT, MODEL_ATTACHMENT};
+use kmpcd::log::{BUILD_METADATA, BuildIdentity, CONFIG_ATTACHMENT, MODEL_ATTACHMENT};
 use kmpcd::tracker::build_tracker;
+use serde::Serialize;
 use serde_json::Value;
 use std::path::Path;
 
 /// Tolerance on what the wall clock sets: idle times (s) and estimated stamps (ns).
 const IDLE_TOLERANCE: f64 = 1e-3;
 const STAMP_TOLERANCE_NS: u64 = 1_000_000;
+
+/// Who wrote the log against who re-runs it: the first thing `--verify` says, since only the
+/// controller that wrote a log can reproduce its commands bit for bit.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct Provenance {
+    /// The log's kmpcd version: from its `kmpc.build` record, else its `kmpcd` metadata, else
+    /// its MCAP header's `library`; `None` when it records none.
+    pub log_version: Option<String>,
+    /// The log's build identity (logs before the `kmpc.build` record have none).
+    pub log_build: Option<String>,
+    /// The log's controller fingerprint (logs before the `kmpc.build` record have none).
+    pub log_controller: Option<String>,
+    /// This program's version.
+    pub version: String,
+    /// This program's build identity.
+    pub build: String,
+    /// This program's controller fingerprint.
+    pub controller: String,
+    /// Whether the versions are equal (`None`: the log records no version).
+    pub same_version: Option<bool>,
+    /// Whether the controllers are the same (`None`: the log records no fingerprint).
+    pub same_controller: Option<bool>,
+    /// All of it in a sentence.
+    pub notice: String,
+}
+
+/// Compares the log's writer with this program ([`Provenance`]).
+pub fn provenance(log: &LogContents) -> Provenance {
+    let here = BuildIdentity::current();
+    let recorded = log
+        .metadata
+        .get(BUILD_METADATA)
+        .and_then(BuildIdentity::from_metadata);
+    let log_version = recorded
+        .as_ref()
+        .map(|b| b.version.clone())
+        .or_else(|| {
+            log.metadata
+                .get("kmpcd")
+                .and_then(|m| m.get("version"))
+                .cloned()
+        })
+        .or_else(|| {
+            log.library
+                .as_deref()
+                .and_then(|l| l.strip_prefix("kmpcd "))
+                .map(str::to_string)
+        });
+    let same_version = log_version.as_ref().map(|v| *v == here.version);
+    let same_controller = recorded.as_ref().map(|b| b.controller == here.controller);
+    let writer = match (&log_version, &recorded) {
+        (Some(v), Some(b)) => format!(
+            "the log was written by kmpcd {v} (controller {})",
+            b.controller
+        ),
+        (Some(v), None) => {
+            format!("the log was written by kmpcd {v} (no controller fingerprint recorded)")
+        }
+        (None, _) => "the log records no kmpcd version".to_string(),
+    };
+    let this = format!(
+        "this is kmpc {} (controller {})",
+        here.version, here.controller
+    );
+    let verdict = match (&recorded, same_controller) {
+        (Some(_), Some(true)) => format!(
+            "the same controller{}: its commands should reproduce bit for bit",
+            if same_version == Some(false) {
+                ", another version"
+            } else {
+                ""
+            }
+        ),
+        (Some(b), _) => {
+            let mut why = Vec::new();
+            if b.controller_defaults != here.controller_defaults {
+                why.push("its defaults differ");
+            }
+            if b.controller_behaviour != here.controller_behaviour {
+                why.push("it computes differently");
+            }
+            format!(
+                "another controller{}{}: its commands are not expected to reproduce bit for bit",
+                if same_version == Some(true) {
+                    " at the same version"
+                } else {
+                    ""
+                },
+                if why.is_empty() {
+                    String::new()
+                } else {
+                    format!(" ({})", why.join("; "))
+                }
+            )
+        }
+        (None, _) => format!(
+            "probably an older controller{}: its commands are not expected to reproduce bit for \
+             bit",
+            if same_version == Some(true) {
+                " (the same version number, but before fingerprints were recorded the \
+                 controller changed within a version)"
+            } else {
+                ""
+            }
+        ),
+    };
+    let notice = format!("{writer}; {this}: {verdict}");
+    Provenance {
+        log_build: recorded.as_ref().map(|b| b.build.clone()),
+        log_controller: recorded.as_ref().map(|b| b.controller.clone()),
+        log_version,
+        version: here.version.clone(),
+        build: here.build.clone(),
+        controller: here.controller.clone(),
+        same_version,
+        same_controller,
+        notice,
+    }
+}
+
+/// What mismatches mean, given who wrote the log.
+pub fn explain_mismatches(p: &Provenance) -> String {
+    match (p.same_controller, p.same_version) {
+        (Some(true), _) => format!(
+            "the log was written by the same controller (kmpcd {}, controller {}): the \
+             mismatches are not explained by a controller change; the controller is not \
+             deterministic here, or the machine rounds differently",
+            p.log_version.as_deref().unwrap_or("?"),
+            p.controller
+        ),
+        (Some(false), _) => "the log was written by another controller: the mismatches are \
+                             expected; re-record the run with this kmpcd to verify it"
+            .to_string(),
+        (None, Some(true)) => format!(
+            "the versions are equal ({}), but the log records no controller fingerprint: the \
+             mismatches are likely a controller change within that version; re-record the run \
+             with this kmpcd to verify it",
+            p.version
+        ),
+        (None, _) => "the log was written by an older kmpcd (no controller fingerprint): the \
+                      mismatches are likely its older controller; re-record the run with this \
+                      kmpcd to verify it"
+            .to_string(),
+    }
+}
+
+/// The result of `--verify`.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct Verification {
+    /// Who wrote the log against this program; said before the mismatches.
+    pub provenance: Provenance,
+    /// Control commands compared.
+    pub commands_checked: usize,
+    /// Controller steps whose report was compared (timing fields excluded).
+    pub steps_checked: usize,
+    /// Differences found (the first few are listed).
+    pub mismatches: usize,
+    /// The first differences.
+    pub first_mismatches: Vec<String>,
+    /// Controller resets replayed.
+    pub resets: usize,
+    /// True when every control command and step report was reproduced.
+    pub passed: bool,
+    /// With mismatches: what they mean given [`Verification::provenance`].
+    pub explanation: Option<String>,
+    /// The log's gaps that lost messages ([`kmpcd::log::LogGap::describe`]): the re-run
+    /// stops at the first, since the core cannot be fed the states it lost.
+    pub gaps: Vec<String>,
+    /// With gaps: what was not re-run.
+    pub unverified: Option<String>,
+}
 
 /// One input of the core, read back from the log.
 #[derive(Debug, Clone, Copy)]
@@ -267,8 +441,47 @@ fn incident_difference(logged: &Incident, rerun: &Incident) -> Option<String> {
     })
 }
 
-/// Re-runs the daemon's core on the log (module docs).
+/// Re-runs the daemon's core on the log (module docs). A log with gaps that lost messages
+/// ([`LogContents::gaps`]) is re-run up to its first: after it the core would be fed a run
+/// with states missing, which the daemon never saw; the gaps and what was not re-run are in
+/// the result.
 pub fn verify(log: &LogContents) -> Result<Verification> {
+    let lossy: Vec<&LogGap> = log.gaps.iter().filter(|g| g.lost_messages()).collect();
+    let Some(first) = lossy.first() else {
+        return verify_contents(log);
+    };
+    let mut v = verify_contents(&before_gap(log, first))?;
+    v.gaps = lossy.iter().map(|g| g.describe()).collect();
+    v.unverified = Some(format!(
+        "re-run up to the first of {} gaps (bytes {} to {}){}; the rest of the log is not \
+         verified",
+        lossy.len(),
+        first.bytes.0,
+        first.bytes.1,
+        first
+            .robot_time
+            .0
+            .map_or(String::new(), |t| format!(", robot time {t:.3} s"))
+    ));
+    Ok(v)
+}
+
+/// What the log holds before `gap`: the messages written before it, as a log cut there.
+fn before_gap(log: &LogContents, gap: &LogGap) -> LogContents {
+    let keep = |s: &Stamp| gap.last_before.is_some_and(|b| s.seq <= b.seq);
+    let mut part = log.clone();
+    part.states.retain(|(s, _)| keep(s));
+    part.commands.retain(|(s, _)| keep(s));
+    part.references.retain(|(s, _)| keep(s));
+    part.steps.retain(|(s, _)| keep(s));
+    part.incidents.retain(|(s, _)| keep(s));
+    part.gaps.clear();
+    part.truncated = Some(format!("cut at the gap at byte {}", gap.bytes.0));
+    part
+}
+
+/// [`verify`] on a log without gaps (or one cut at its first).
+fn verify_contents(log: &LogContents) -> Result<Verification> {
     let text = log
         .attachment_text(CONFIG_ATTACHMENT)
         .context("the log has no configuration attachment")?;

@@ -142,11 +142,11 @@ fn a_chunk_whose_record_runs_past_its_end_is_skipped() {
             .join("tests/fuzz_inputs/log_replay-chunk-overrun.mcap"),
     )
     .unwrap();
+    // the found file ends inside the chunk whose record overruns: read as cut there
     let log = read_bytes(&found).unwrap();
-    assert!(
-        log.truncated.as_deref().unwrap().contains("damaged chunk"),
-        "{:?}",
-        log.truncated
+    assert_eq!(
+        log.truncated.as_deref(),
+        Some("the file ends inside the record at byte 427 (cut short)")
     );
     assert!(
         log.attachments.contains_key("kmpcd.toml"),

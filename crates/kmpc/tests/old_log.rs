@@ -50,6 +50,7 @@ fn replay_exports_csv_and_plots_the_old_log() {
         csv: Some(dir.path().join("csv")),
         plot: Some(dir.path().join("run.png")),
         verify: false,
+        allow_gaps: false,
         settle_time: 5.0,
         serve: None,
         speed: 1.0,
