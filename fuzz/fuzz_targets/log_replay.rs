@@ -1,5 +1,6 @@
-//! The MCAP log reader behind `kmpc replay` (`kmpcd::log::reader::read_bytes`) and the
-//! summary it prints (`cli::replay::summarize`, with the provenance and the step records).
+//! The MCAP log reader behind `kmpc replay` (`kmpcd::log::reader::read_bytes`: its own walk
+//! of the framing and chunk decoding, with the resync after damage) and the summary it prints
+//! (`cli::replay::summarize`, with the provenance and the step records).
 #![no_main]
 use kmpc::replay;
 use libfuzzer_sys::fuzz_target;
@@ -18,6 +19,10 @@ fuzz_target!(
         let summary = replay::summarize(Path::new("fuzz.mcap"), &log, 5.0);
         let _ = replay::provenance(&log);
         let _ = kmpcd::log::reader::LogContents::duration(&log);
+        // the gaps the reader skipped, as replay reports them
+        for gap in &log.gaps {
+            let _ = gap.describe();
+        }
         let _ = summary.metrics;
     }
 );
