@@ -21,7 +21,9 @@ import torch
 
 from koopman_mpc.data import load_splits
 from koopman_mpc.train import resolve_config
-from koopman_mpc.train.loop import draw_windows, fixed_windows, gather, total_loss, validate, window_losses
+from koopman_mpc.train.losses import total_loss, window_losses
+from koopman_mpc.train.validation import validate
+from koopman_mpc.train.windows import draw_windows, fixed_windows, gather
 from koopman_mpc.train.net import DeepKoopman, normalization_stats
 
 

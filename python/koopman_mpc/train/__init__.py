@@ -1,7 +1,10 @@
 """Deep Koopman training (paper §2.2) in PyTorch: ``python -m koopman_mpc.train``.
 
-Needs the ``train`` extra (``pip install './python[train]'``). See :mod:`.loop` for the
-windows and losses, :mod:`.config` for the presets and keys, :mod:`.export` for the model file.
+Needs the ``train`` extra (``pip install './python[train]'``). The modules: :mod:`.windows`
+(the training windows), :mod:`.losses` (eqs. 14–18), :mod:`.validation`, :mod:`.state` (the
+checkpoint, the losses CSV and plot), :mod:`.loop` (the epochs, early stopping and the export),
+:mod:`.config` for the presets and keys, :mod:`.net` for the network, :mod:`.export` for the
+model file.
 """
 
 from __future__ import annotations

@@ -58,13 +58,13 @@ def main(argv: Optional[List[str]] = None) -> int:
         overrides = {"threads": args.threads, "device": args.device, "seed": args.seed}
         user = {k: v for k, v in overrides.items() if v is not None}
         optim = {"max_epochs": args.max_epochs, "max_time_min": args.max_time_min}
-        from .config import SCHEMA, _check
+        from .config import set_checked
 
         for k, v in user.items():
-            cfg[""][k] = _check("", k, v, SCHEMA[""][k])
+            set_checked(cfg, "", k, v)
         for k, v in optim.items():
             if v is not None:
-                cfg["optim"][k] = _check("optim", k, v, SCHEMA["optim"][k])
+                set_checked(cfg, "optim", k, v)
     except ConfigError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

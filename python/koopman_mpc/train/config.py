@@ -205,6 +205,17 @@ def _key(section: str, key: str) -> str:
     return f"{section}.{key}" if section else key
 
 
+def set_checked(cfg: Dict[str, Dict[str, Any]], section: str, key: str, value: Any) -> None:
+    """Sets ``cfg[section][key]`` to ``value`` after the same check as a config file's value
+    (:class:`ConfigError` naming the key when it is not allowed)."""
+    cfg[section][key] = _check(section, key, value, SCHEMA[section][key])
+
+
+def resumable_keys() -> List[str]:
+    """The names (``section.key``) of the :data:`RESUMABLE` keys, in their sorted order."""
+    return [_key(s, k) for s, k in sorted(RESUMABLE)]
+
+
 def _check(section: str, key: str, value: Any, spec: Tuple[Any, ...]) -> Any:
     name = _key(section, key)
     kind = spec[0]

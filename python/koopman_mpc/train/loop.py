@@ -1,38 +1,19 @@
-"""The training loop: windows, losses (eqs. 14–18), Adam, validation, early stopping,
-checkpoints, the losses CSV and plot, and the export.
-
-Windows (paper §5.1): every epoch draws for each training trajectory a start offset
-``s ∈ [0, p]`` and cuts it into consecutive ``p``-step windows starting at ``s, s+p, …``
-(``x_k … x_{k+p}``, ``u_k … u_{k+p−1}``); the windows are shuffled into batches.
-
-Losses over a window (means over the batch and the ``p`` steps, squared 2-norms):
-
-* ``Lp = 1/p Σᵢ ‖x_{k+i} − dec(ẑ_{k+i})‖²`` with ``ẑ_{k+i} = 𝔉ⁱ Φ_k`` (eqs. 12, 14);
-* ``Ll = 1/p Σᵢ ‖z_{k+i} − ẑ_{k+i}‖²``, ``z = lift(x)`` (eq. 15); with ``linear_loss =
-  "relative"`` the encoder part is divided by the batch variance of the encoder outputs, so
-  shrinking the encoder cannot lower it (the collapse of docs/design.md#training);
-* ``Lr = 1/p Σᵢ ‖x_{k+i} − dec(z_{k+i})‖²`` (eq. 16);
-* ``L2 = ‖φe‖² + ‖φd‖²`` over the weight matrices (eq. 17), or its per-weight mean
-  (``l2 = "mean"``);
-* ``L = α Lp + β Ll + γ Lr + μ L2`` (eq. 18), plus ``w_ρ Σ (|λ| − ρ_max)²₊`` over the
-  eigenvalues of ``A`` when ``a_constraint = "penalty"``.
-
-With ``normalize_states`` the state errors are divided by the training standard deviation of
-each component (metres and radians would otherwise weigh X, Y far above θ).
+"""The training loop: Adam over the shuffled windows (:mod:`.windows`) with the losses of
+eqs. 14–18 (:mod:`.losses`), validation (:mod:`.validation`), learning-rate decay, early stopping,
+the checkpoint and losses after every epoch (:mod:`.state`), and the export of the best epoch's
+model (:mod:`.export`).
 """
 
 from __future__ import annotations
 
 import copy
-import csv
-import io
 import json
 import math
 import os
 import platform
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Dict, List, Optional
 
 import numpy as np
@@ -42,66 +23,24 @@ from .. import data as data_mod
 from ..model_file import write_atomic
 from . import config as config_mod
 from .export import export_bytes
-from .net import DeepKoopman, count_parameters, init_seed, normalization_stats, spectral_penalty
+from .losses import LOSS_KEYS, total_loss, window_losses
+from .net import DeepKoopman, count_parameters, init_seed, normalization_stats
+from .state import (
+    CHECKPOINT,
+    RunPaths,
+    State,
+    TrainError,
+    check_writable,
+    default_run_dir,
+    load_checkpoint,
+    plot_history,
+    save_checkpoint,
+    write_csv,
+)
+from .validation import validate
+from .windows import draw_windows, fixed_windows, gather
 
-CHECKPOINT = "checkpoint.pt"
-LOSS_KEYS = ("loss", "lp", "ll", "lr", "l2", "rho_pen")
-
-
-class TrainError(RuntimeError):
-    """Training cannot start or continue (bad output path, incompatible checkpoint, …)."""
-
-
-@dataclass
-class RunPaths:
-    """Where a run writes: the model file and the run directory beside it."""
-
-    model: str
-    run_dir: str
-
-    @property
-    def checkpoint(self) -> str:
-        """The checkpoint, rewritten after every epoch."""
-        return os.path.join(self.run_dir, CHECKPOINT)
-
-    @property
-    def csv(self) -> str:
-        """Losses per epoch."""
-        return os.path.join(self.run_dir, "losses.csv")
-
-    @property
-    def png(self) -> str:
-        """Plot of the loss curves."""
-        return os.path.join(self.run_dir, "losses.png")
-
-    @property
-    def config(self) -> str:
-        """The resolved config of the run."""
-        return os.path.join(self.run_dir, "config.toml")
-
-
-def default_run_dir(model_path: str) -> str:
-    """``MODEL.run/`` beside the model file."""
-    return os.fspath(model_path) + ".run"
-
-
-def check_writable(paths: RunPaths) -> None:
-    """Fails early (before loading data) when the model or run directory cannot be written."""
-    model = os.path.abspath(paths.model)
-    if os.path.isdir(model):
-        raise TrainError(f"output `{paths.model}` is a directory; give a file name such as model.safetensors")
-    for directory in (os.path.dirname(model), os.path.abspath(paths.run_dir)):
-        try:
-            os.makedirs(directory, exist_ok=True)
-        except OSError as e:
-            raise TrainError(f"cannot create directory `{directory}`: {e.strerror or e}") from None
-        probe = os.path.join(directory, f".kmpc-write-test-{os.getpid()}")
-        try:
-            with open(probe, "wb") as f:
-                f.write(b"x")
-            os.remove(probe)
-        except OSError as e:
-            raise TrainError(f"cannot write to `{directory}`: {e.strerror or e}") from None
+__all__ = ["Result", "TrainError", "default_run_dir", "load_trained", "pick_device", "train"]
 
 
 def pick_device(name: str) -> torch.device:
@@ -113,251 +52,6 @@ def pick_device(name: str) -> torch.device:
     return torch.device(name)
 
 
-# -- windows -------------------------------------------------------------------------------------
-def draw_windows(rng: np.random.Generator, n: int, steps: int, p: int, mode: str = "all") -> np.ndarray:
-    """(trajectory, start) of the windows of one epoch, shuffled: offsets ``s ∈ [0, p]``;
-    ``mode = "all"`` cuts every trajectory into the windows ``s, s+p, …``, ``"one"`` takes the
-    window at ``s`` only."""
-    offsets = rng.integers(0, min(p, steps - p) + 1, size=n)
-    if mode == "one":
-        pairs = np.stack([np.arange(n), offsets], axis=1)
-        return pairs[rng.permutation(n)]
-    j = np.arange(steps // p + 1)
-    starts = offsets[:, None] + p * j[None, :]
-    valid = starts + p <= steps
-    traj = np.broadcast_to(np.arange(n)[:, None], starts.shape)[valid]
-    pairs = np.stack([traj, starts[valid]], axis=1)
-    if len(pairs) == 0:  # every offset too late: fall back to the first window
-        pairs = np.stack([np.arange(n), np.zeros(n, dtype=np.int64)], axis=1)
-    return pairs[rng.permutation(len(pairs))]
-
-
-def fixed_windows(n: int, steps: int, p: int) -> np.ndarray:
-    """Deterministic windows for validation: starts ``0, p, 2p, …``."""
-    starts = np.arange(0, steps - p + 1, p)
-    return np.stack(np.meshgrid(np.arange(n), starts, indexing="ij"), axis=-1).reshape(-1, 2)
-
-
-def gather(x: torch.Tensor, u: torch.Tensor, pairs: torch.Tensor, p: int):
-    """Window tensors (b, p+1, 3) and (b, p, 2) for the (trajectory, start) pairs."""
-    ti = pairs[:, 0:1]
-    si = pairs[:, 1:2] + torch.arange(p + 1, device=pairs.device)[None, :]
-    return x[ti, si], u[ti, si[:, :p]]
-
-
-# -- losses --------------------------------------------------------------------------------------
-def window_losses(model: DeepKoopman, xw: torch.Tensor, uw: torch.Tensor, cfg: Dict) -> Dict[str, torch.Tensor]:
-    """The loss terms of eqs. 14–17 for a batch of windows."""
-    lc = cfg["loss"]
-    p = uw.shape[1]
-    z_true = model.lift(xw)
-    z_pred = model.rollout_lifted(z_true[:, 0], uw)
-    dec = model.decode(torch.cat([z_pred, z_true[:, 1:]], dim=1))
-    x_pred, x_rec = dec[:, :p], dec[:, p:]
-    target = xw[:, 1:]
-    scale = (1.0 / model.x_std) if lc["normalize_states"] else torch.ones_like(model.x_std)
-    lp = (((target - x_pred) * scale) ** 2).sum(-1).mean()
-    lr = (((target - x_rec) * scale) ** 2).sum(-1).mean()
-    dz = z_true[:, 1:] - z_pred
-    ll_x = ((dz[..., :3] * scale) ** 2).sum(-1).mean()
-    ll_e = (dz[..., 3:] ** 2).sum(-1).mean()
-    enc = z_true[..., 3:].reshape(-1, z_true.shape[-1] - 3)
-    enc_var = enc.var(dim=0).sum()
-    if lc["linear_loss"] == "relative":
-        ll_e = ll_e / (enc_var + 1e-8)
-    return {"lp": lp, "ll": ll_x + ll_e, "lr": lr, "enc_var": enc_var.detach()}
-
-
-def total_loss(terms: Dict[str, torch.Tensor], model: DeepKoopman, cfg: Dict, with_reg: bool = True) -> Dict[str, torch.Tensor]:
-    """``α Lp + β Ll + γ Lr (+ μ L2 + spectral penalty)``."""
-    lc, mc = cfg["loss"], cfg["model"]
-    loss = lc["alpha"] * terms["lp"] + lc["beta"] * terms["ll"] + lc["gamma"] * terms["lr"]
-    out = dict(terms)
-    zero = loss * 0.0
-    out["l2"] = model.l2(lc["l2"]) if with_reg and lc["mu"] > 0 else zero
-    out["rho_pen"] = zero
-    if with_reg:
-        loss = loss + lc["mu"] * out["l2"]
-        if mc["a_constraint"] == "penalty":
-            out["rho_pen"] = spectral_penalty(model.spectral_block(), mc["spectral_max"])
-            loss = loss + mc["spectral_weight"] * out["rho_pen"]
-    out["loss"] = loss
-    return out
-
-
-# -- validation ----------------------------------------------------------------------------------
-@torch.no_grad()
-def rollout_metrics(model: DeepKoopman, x: torch.Tensor, u: torch.Tensor, horizon: int = 25, chunk: int = 1000) -> Dict[str, float]:
-    """Open-loop RMSE over whole trajectories from ``x₀`` (Table 3's metric: heading, also X, Y)
-    and over ``horizon``-step windows from the true state every ``horizon`` steps. The heading
-    error is not wrapped (as in ``koopman::eval``: the data's heading is continuous)."""
-    sq = torch.zeros(3, dtype=torch.float64)
-    sq_h = torch.zeros(3, dtype=torch.float64)
-    count = 0
-    count_h = 0
-    steps = u.shape[1]
-    for i in range(0, x.shape[0], chunk):
-        xb, ub = x[i : i + chunk], u[i : i + chunk]
-        pred = model.predict(xb[:, 0], ub)
-        err = pred[:, 1:] - xb[:, 1:]
-        sq += (err.double() ** 2).sum(dim=(0, 1)).cpu()
-        count += err.shape[0] * err.shape[1]
-        if steps >= horizon:
-            pairs = torch.as_tensor(fixed_windows(xb.shape[0], steps, horizon), device=x.device)
-            xw, uw = gather(xb, ub, pairs, horizon)
-            pw = model.predict(xw[:, 0], uw)
-            ew = pw[:, 1:] - xw[:, 1:]
-            sq_h += (ew.double() ** 2).sum(dim=(0, 1)).cpu()
-            count_h += ew.shape[0] * ew.shape[1]
-    rmse = (sq / max(count, 1)).sqrt()
-    out = {"rmse_x": float(rmse[0]), "rmse_y": float(rmse[1]), "rmse_heading": float(rmse[2])}
-    if count_h:
-        rh = (sq_h / count_h).sqrt()
-        out.update({"rmse_x_h": float(rh[0]), "rmse_y_h": float(rh[1]), "rmse_heading_h": float(rh[2])})
-    return out
-
-
-@torch.no_grad()
-def validate(model: DeepKoopman, val: Dict[str, torch.Tensor], cfg: Dict) -> Dict[str, float]:
-    """Validation loss on fixed windows and rollout RMSEs on the first trajectories."""
-    model.eval()
-    p = cfg["loss"]["horizon"]
-    pairs = val["pairs"]
-    sums = {k: 0.0 for k in ("loss", "lp", "ll", "lr")}
-    n = 0
-    bs = 4096
-    for i in range(0, pairs.shape[0], bs):
-        xw, uw = gather(val["x"], val["u"], pairs[i : i + bs], p)
-        t = total_loss(window_losses(model, xw, uw, cfg), model, cfg, with_reg=False)
-        b = xw.shape[0]
-        for k in sums:
-            sums[k] += float(t[k]) * b
-        n += b
-    out = {f"val_{k}": v / max(n, 1) for k, v in sums.items()}
-    vc = cfg["validation"]
-    k = vc["rollout_trajectories"]
-    if k > 0:
-        steps = vc["rollout_steps"] or val["u"].shape[1]
-        m = rollout_metrics(model, val["x"][:k, : steps + 1], val["u"][:k, :steps])
-        out.update({f"val_{a}": b for a, b in m.items()})
-    model.train()
-    return out
-
-
-# -- state -----------------------------------------------------------------------------------------
-@dataclass
-class State:
-    """What a checkpoint holds besides the model and optimizer."""
-
-    epoch: int = 0
-    history: List[Dict[str, float]] = field(default_factory=list)
-    best_value: float = math.inf
-    best_epoch: int = 0
-    best_state: Optional[Dict[str, torch.Tensor]] = None
-    bad_epochs: int = 0
-    lr_bad_epochs: int = 0
-    lr_best: float = math.inf
-    elapsed_s: float = 0.0
-    finished: bool = False
-
-
-def _atomic_torch_save(obj: Any, path: str) -> None:
-    buf = io.BytesIO()
-    torch.save(obj, buf)
-    write_atomic(path, buf.getvalue())
-
-
-def save_checkpoint(paths: RunPaths, model: DeepKoopman, opt: torch.optim.Optimizer, rng: np.random.Generator, state: State, cfg: Dict, stats: Dict, fingerprint: Dict) -> None:
-    """Writes the checkpoint atomically (a reader or a crash never sees half of it)."""
-    _atomic_torch_save(
-        {
-            "version": 1,
-            "config": cfg,
-            "stats": {k: np.asarray(v) for k, v in stats.items()},
-            "fingerprint": fingerprint,
-            "model": model.state_dict(),
-            "optimizer": opt.state_dict(),
-            "rng": rng.bit_generator.state,
-            "state": state.__dict__,
-        },
-        paths.checkpoint,
-    )
-
-
-def load_checkpoint(path: str) -> Dict[str, Any]:
-    """Reads a checkpoint written by :func:`save_checkpoint`."""
-    if not os.path.isfile(path):
-        raise TrainError(f"--resume: no checkpoint at `{path}`")
-    try:
-        ck = torch.load(path, map_location="cpu", weights_only=False)
-    except Exception as e:
-        raise TrainError(f"--resume: cannot read checkpoint `{path}`: {e}") from None
-    if not isinstance(ck, dict) or ck.get("version") != 1:
-        raise TrainError(f"--resume: `{path}` is not a koopman_mpc checkpoint")
-    return ck
-
-
-def write_csv(path: str, history: List[Dict[str, float]]) -> None:
-    """The losses per epoch (rewritten atomically every epoch)."""
-    if not history:
-        return
-    keys: List[str] = []
-    for row in history:
-        for k in row:
-            if k not in keys:
-                keys.append(k)
-    buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=keys, lineterminator="\n")
-    w.writeheader()
-    for row in history:
-        w.writerow({k: (repr(v) if isinstance(v, float) else v) for k, v in row.items()})
-    write_atomic(path, buf.getvalue().encode())
-
-
-def plot_history(path: str, history: List[Dict[str, float]], title: str = "") -> bool:
-    """PNG of the loss curves (train and validation terms, validation heading RMSE)."""
-    if not history:
-        return False
-    try:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-    except ImportError:
-        return False
-    ep = [h["epoch"] for h in history]
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
-    ax = axes[0]
-    for k, style in (("train_loss", "-"), ("train_lp", "-"), ("train_ll", "-"), ("train_lr", "-"), ("val_loss", "--"), ("val_lp", "--")):
-        vals = [h.get(k, float("nan")) for h in history]
-        if any(v > 0 for v in vals if v == v):
-            ax.semilogy(ep, vals, style, label=k)
-    ax.set_xlabel("epoch")
-    ax.set_ylabel("loss")
-    ax.legend(fontsize=8)
-    ax.grid(True, which="both", alpha=0.3)
-    ax = axes[1]
-    for k in ("val_rmse_heading", "val_rmse_heading_h"):
-        vals = [h.get(k, float("nan")) for h in history]
-        if any(v == v for v in vals):
-            ax.semilogy(ep, vals, label=k)
-    ax2 = ax.twinx()
-    ax2.plot(ep, [h.get("spectral_radius", float("nan")) for h in history], "k:", label="ρ(A)")
-    ax2.set_ylabel("ρ(A)")
-    ax.set_xlabel("epoch")
-    ax.set_ylabel("heading RMSE (rad)")
-    ax.legend(loc="upper right", fontsize=8)
-    ax.grid(True, which="both", alpha=0.3)
-    fig.suptitle(title)
-    fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110)
-    plt.close(fig)
-    write_atomic(path, buf.getvalue())
-    return True
-
-
-# -- the loop --------------------------------------------------------------------------------------
 @dataclass
 class Result:
     """Outcome of :func:`train`."""
@@ -489,7 +183,7 @@ def _set_up(
         if diff:
             raise TrainError(
                 f"--resume: the config differs from the checkpoint's in {', '.join(diff)} "
-                f"(only {', '.join(config_mod._key(s, k) for s, k in sorted(config_mod.RESUMABLE))} may change)"
+                f"(only {', '.join(config_mod.resumable_keys())} may change)"
             )
     check_writable(paths)
     g = cfg[""]
