@@ -1,5 +1,6 @@
 //! `kmpc bench-bus`: the daemon's state-to-command latency over the bus, and the MCAP writer
 //! at 1 kHz.
+use crate::daemon::Daemon;
 use anyhow::{Context, Result, anyhow, bail};
 use clap::Args;
 use iceoryx2::prelude::*;
@@ -12,17 +13,16 @@ use kmpcd::log::{LogHeader, LogRecord, LogWriter};
 use serde::Serialize;
 use sim::{Input, Plant, PlantConfig, State};
 use std::collections::BTreeMap;
-use std::path::PathBuf;
-use std::process::Child;
+use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 /// Options of `kmpc bench-bus`.
 #[derive(Debug, Args)]
 #[command(
     about = "Benchmark the bus: state-to-command latency of kmpcd, and MCAP logging at 1 kHz",
-    after_long_help = "Starts kmpcd (from the directory of this executable) on a bus of its own with \
-                  APST-MPC on the built-in default model and the circle, and acts as the plant \
-                  in lock-step: each state is published and the time until the command \
+    after_long_help = "Starts kmpcd (from the directory of this executable) on a bus of its own \
+                  with APST-MPC on the built-in default model and the circle, and acts as the \
+                  plant in lock-step: each state is published and the time until the command \
                   answering it arrives (woken by the command's event, no polling) is measured, \
                   split into steps without a solve and steps with one. Then the MCAP writer is \
                   fed a state, a command and a controller step every millisecond and its drops \
@@ -126,20 +126,8 @@ pub struct BenchBus {
     pub viewer: Option<ViewerBench>,
 }
 
-struct Daemon(Child);
-
-impl Drop for Daemon {
-    fn drop(&mut self) {
-        let _ = std::process::Command::new("kill")
-            .arg("-INT")
-            .arg(self.0.id().to_string())
-            .status();
-        let _ = self.0.wait();
-    }
-}
-
 /// The address the live view of kmpcd (its stderr in `err`) listens on, once it says.
-fn live_address(err: &std::path::Path) -> Result<std::net::SocketAddr> {
+fn live_address(err: &Path) -> Result<std::net::SocketAddr> {
     let until = Instant::now() + Duration::from_secs(30);
     loop {
         let text = std::fs::read_to_string(err).unwrap_or_default();
@@ -157,7 +145,7 @@ fn live_address(err: &std::path::Path) -> Result<std::net::SocketAddr> {
 }
 
 /// kmpcd's final live view counters from its stderr: records, dropped, plans dropped.
-fn live_counts(err: &std::path::Path) -> Option<(u64, u64, u64)> {
+fn live_counts(err: &Path) -> Option<(u64, u64, u64)> {
     let text = std::fs::read_to_string(err).ok()?;
     let line = text
         .lines()
@@ -169,26 +157,10 @@ fn live_counts(err: &std::path::Path) -> Option<(u64, u64, u64)> {
     (n.len() == 3).then(|| (n[0], n[1], n[2]))
 }
 
-fn bus_latency(
-    args: &BenchBusArgs,
-    dir: &std::path::Path,
-) -> Result<(Latency, Latency, Option<ViewerBench>)> {
-    let exe = std::env::current_exe()?;
-    let kmpcd = exe.with_file_name("kmpcd");
-    if !kmpcd.is_file() {
-        bail!(
-            "kmpcd is not built next to {} (cargo build -p kmpc -p kmpcd)",
-            exe.display()
-        );
-    }
-    let prefix = format!("kmpcbench{}_", std::process::id());
-    let bus = kmpc_bus::BusConfig {
-        robot: "bench".into(),
-        iceoryx_prefix: prefix.clone(),
-        root_path: Some(dir.join("iceoryx2")),
-        ..kmpc_bus::BusConfig::default()
-    };
-    let config = format!(
+/// kmpcd's configuration for the lock-step runs: its own bus (`prefix`, under `dir`),
+/// APST-MPC on the default model and the circle, a log, and the live view with `--viewer`.
+fn daemon_config(args: &BenchBusArgs, dir: &Path, prefix: &str) -> String {
+    format!(
         "[bus]\nrobot = \"bench\"\niceoryx_prefix = \"{prefix}\"\nroot_path = \"{}\"\n\
          [controller]\nschedule = \"self-triggered\"\n\
          [safety]\nhold_after_periods = 200.0\nstop_after = 20.0\n\
@@ -200,18 +172,77 @@ fn bus_latency(
         } else {
             ""
         }
-    );
+    )
+}
+
+/// The state → command latencies of `--runs` lock-step runs against a kmpcd of its own:
+/// without a solve, with one, and what the viewer saw (`--viewer`).
+fn bus_latency(args: &BenchBusArgs, dir: &Path) -> Result<(Latency, Latency, Option<ViewerBench>)> {
+    let prefix = format!("kmpcbench{}_", std::process::id());
     let config_path = dir.join("kmpcd.toml");
-    std::fs::write(&config_path, config)?;
-    let _daemon = Daemon(
-        std::process::Command::new(&kmpcd)
-            .arg("--config")
-            .arg(&config_path)
-            .stderr(std::fs::File::create(dir.join("kmpcd.err"))?)
-            .spawn()
-            .with_context(|| format!("cannot start {}", kmpcd.display()))?,
-    );
-    let node = Bus::new(&bus, &bus.plant_node_name())?;
+    std::fs::write(&config_path, daemon_config(args, dir, &prefix))?;
+    let err = dir.join("kmpcd.err");
+    let runs = (|| {
+        let mut daemon = Daemon::start(&config_path, &err, false)?;
+        daemon.wait_ready(Duration::from_secs(30))?;
+        let viewer = if args.viewer {
+            let addr = live_address(&err)?;
+            let pause = Duration::from_secs_f64(args.viewer_pause_us.max(0.0) * 1e-6);
+            let v = super::bench_viewer::attach(addr, pause)?;
+            // its subscriptions are in before the first state
+            v.wait_for_first(Duration::from_secs(30))?;
+            Some(v)
+        } else {
+            None
+        };
+        let bus = kmpc_bus::BusConfig {
+            robot: "bench".into(),
+            iceoryx_prefix: prefix.clone(),
+            root_path: Some(dir.join("iceoryx2")),
+            ..kmpc_bus::BusConfig::default()
+        };
+        let latencies = lock_step_runs(args.runs, &bus)?;
+        // the daemon exits (and prints its live view's counts) before the viewer is read
+        daemon.stop()?;
+        Ok::<_, anyhow::Error>((latencies, viewer))
+    })();
+    kmpc_bus::services::remove_shared_memory(&prefix);
+    let ((quiet, solving), viewer) = runs?;
+    let viewer = match viewer {
+        Some(v) => Some(viewer_bench(args, dir, v.finish()?.messages)?),
+        None => None,
+    };
+    Ok((latency(quiet), latency(solving), viewer))
+}
+
+/// What the viewer received beside what kmpcd logged and its live view counted.
+fn viewer_bench(
+    args: &BenchBusArgs,
+    dir: &Path,
+    received: BTreeMap<String, u64>,
+) -> Result<ViewerBench> {
+    let (live_records, live_dropped, live_plans_dropped) =
+        live_counts(&dir.join("kmpcd.err")).unwrap_or_default();
+    let log = kmpcd::log::read(&dir.join("bench.mcap"))?;
+    Ok(ViewerBench {
+        pause_us: args.viewer_pause_us,
+        poses_logged: log.messages.get("/pose").copied().unwrap_or(0),
+        poses_received: received.get("/pose").copied().unwrap_or(0),
+        received,
+        live_records,
+        live_dropped,
+        live_plans_dropped,
+    })
+}
+
+/// Steps of one lock-step run: the 20-s circle at Ts = 0.05 s.
+const RUN_STEPS: u64 = 400;
+
+/// `runs` lock-step runs as the plant on `bus`: each state is published and the time until
+/// the command answering it arrives is measured. The latencies (µs) of the steps without a
+/// solve and of those with one.
+fn lock_step_runs(runs: usize, bus: &kmpc_bus::BusConfig) -> Result<(Vec<f64>, Vec<f64>)> {
+    let node = Bus::new(bus, &bus.plant_node_name())?;
     let states = node.state_sender()?;
     let commands = node.command_receiver()?;
     let waitset = WaitSetBuilder::new()
@@ -220,29 +251,12 @@ fn bus_latency(
     let guard = waitset
         .attach_notification(commands.listener())
         .map_err(|e| anyhow!("{e:?}"))?;
-    let wait_until = Instant::now() + Duration::from_secs(30);
-    while node.state_subscriber_count()? == 0 {
-        if Instant::now() > wait_until {
-            bail!("kmpcd did not come up");
-        }
-        std::thread::sleep(Duration::from_millis(10));
-    }
-    let viewer = if args.viewer {
-        let addr = live_address(&dir.join("kmpcd.err"))?;
-        let pause = Duration::from_secs_f64(args.viewer_pause_us.max(0.0) * 1e-6);
-        let v = super::bench_viewer::attach(addr, pause)?;
-        // its subscriptions are in before the first state
-        v.wait_for_first(Duration::from_secs(30))?;
-        Some(v)
-    } else {
-        None
-    };
     let plant = Plant::new(PlantConfig::default(), 0.05)?;
     let (mut quiet, mut solving) = (Vec::new(), Vec::new());
-    let bar = indicatif::ProgressBar::new((args.runs * 400) as u64);
-    for _ in 0..args.runs {
+    let bar = indicatif::ProgressBar::new(runs as u64 * RUN_STEPS);
+    for _ in 0..runs {
         let mut x = State::zeros();
-        for k in 0..400u64 {
+        for k in 0..RUN_STEPS {
             let msg = RobotState {
                 stamp_ns: k * 50_000_000,
                 sequence: k,
@@ -250,40 +264,16 @@ fn bus_latency(
                 x: x[0],
                 y: x[1],
                 theta: x[2],
-                flags: if k == 399 { STATE_FLAG_LAST } else { 0 },
+                flags: if k == RUN_STEPS - 1 {
+                    STATE_FLAG_LAST
+                } else {
+                    0
+                },
                 ..RobotState::default()
             };
             let sent = Instant::now();
             states.send(msg)?;
-            let mut answer: Option<(Command, Instant)> = None;
-            while answer.is_none() {
-                let r = waitset
-                    .wait_and_process_once_with_timeout(
-                        |id| {
-                            if id.has_event_from(&guard) {
-                                commands.drain_notifications();
-                                while let Ok(Some(c)) = commands.receive() {
-                                    if c.state_sequence == k {
-                                        answer = Some((c, Instant::now()));
-                                    }
-                                }
-                            }
-                            CallbackProgression::Continue
-                        },
-                        Duration::from_secs(10),
-                    )
-                    .map_err(|e| anyhow!("{e:?}"))?;
-                if matches!(
-                    r,
-                    WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt
-                ) {
-                    bail!("interrupted");
-                }
-                if answer.is_none() && sent.elapsed() > Duration::from_secs(10) {
-                    bail!("no answer to state {k}");
-                }
-            }
-            let (c, at) = answer.unwrap();
+            let (c, at) = answer(&waitset, &guard, &commands, k, sent)?;
             let us = (at - sent).as_secs_f64() * 1e6;
             if c.flags & COMMAND_FLAG_SOLVED != 0 {
                 solving.push(us)
@@ -295,33 +285,50 @@ fn bus_latency(
         }
     }
     bar.finish_and_clear();
-    drop(guard);
-    drop(waitset);
-    drop((states, commands, node));
-    drop(_daemon);
-    kmpc_bus::services::remove_shared_memory(&prefix);
-    let viewer = match viewer {
-        Some(v) => {
-            let received = v.finish()?.messages;
-            let (live_records, live_dropped, live_plans_dropped) =
-                live_counts(&dir.join("kmpcd.err")).unwrap_or_default();
-            let log = kmpcd::log::read(&dir.join("bench.mcap"))?;
-            Some(ViewerBench {
-                pause_us: args.viewer_pause_us,
-                poses_logged: log.messages.get("/pose").copied().unwrap_or(0),
-                poses_received: received.get("/pose").copied().unwrap_or(0),
-                received,
-                live_records,
-                live_dropped,
-                live_plans_dropped,
-            })
-        }
-        None => None,
-    };
-    Ok((latency(quiet), latency(solving), viewer))
+    Ok((quiet, solving))
 }
 
-fn logging(args: &BenchBusArgs, dir: &std::path::Path) -> Result<LoggingBench> {
+/// The command answering state `k` (sent at `sent`) and when it arrived, woken by the
+/// command's event (no polling); an error after 10 s.
+fn answer(
+    waitset: &WaitSet<ipc::Service>,
+    guard: &WaitSetGuard<'_, '_, ipc::Service>,
+    commands: &kmpc_bus::services::Receiver<Command>,
+    k: u64,
+    sent: Instant,
+) -> Result<(Command, Instant)> {
+    let mut answer: Option<(Command, Instant)> = None;
+    while answer.is_none() {
+        let r = waitset
+            .wait_and_process_once_with_timeout(
+                |id| {
+                    if id.has_event_from(guard) {
+                        commands.drain_notifications();
+                        while let Ok(Some(c)) = commands.receive() {
+                            if c.state_sequence == k {
+                                answer = Some((c, Instant::now()));
+                            }
+                        }
+                    }
+                    CallbackProgression::Continue
+                },
+                Duration::from_secs(10),
+            )
+            .map_err(|e| anyhow!("{e:?}"))?;
+        if matches!(
+            r,
+            WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt
+        ) {
+            bail!("interrupted");
+        }
+        if answer.is_none() && sent.elapsed() > Duration::from_secs(10) {
+            bail!("no answer to state {k}");
+        }
+    }
+    Ok(answer.expect("the loop ends with an answer"))
+}
+
+fn logging(args: &BenchBusArgs, dir: &Path) -> Result<LoggingBench> {
     let path = dir.join("log-bench.mcap");
     let w = LogWriter::start(&path, &LoggingConfig::default(), LogHeader::default())?;
     let period = Duration::from_secs_f64(1.0 / args.log_rate);
@@ -454,7 +461,8 @@ pub fn run(args: &BenchBusArgs) -> Result<()> {
             return Ok(());
         }
         println!(
-            "logging at {} Hz for {} s: {} records, {} dropped, {:.1} MB, longest log call {:.1} µs",
+            "logging at {} Hz for {} s: {} records, {} dropped, {:.1} MB, \
+             longest log call {:.1} µs",
             g.rate_hz,
             g.seconds,
             g.records,

@@ -9,7 +9,10 @@
 //! order, no formatting), and `report::write_report` (`experiment/report.rs`) turns it into
 //! report.md, results.json and the figures. Controllers (`Ctrl`), references (`Track`) and cases
 //! (`CaseId`) are enums; their string ids exist only in the report and the JSON.
+mod figures;
 mod report;
+#[cfg(test)]
+mod tests;
 
 use crate::scenario::{NamedModel, NmpcParams, Scenario, resolve_model, simulate, simulate_nmpc};
 use anyhow::{Context, Result};
@@ -72,6 +75,42 @@ pub struct PaperArgs {
     /// ε of the ESO-APST-MPC runs (the paper's compensation form).
     #[arg(long, default_value_t = 0.6)]
     pub eso_epsilon: f64,
+}
+
+impl PaperArgs {
+    /// The command line that runs this study again: every option, spelled out (a value that
+    /// the shell would split or expand is single-quoted).
+    pub fn to_command_line(&self) -> String {
+        let out = self.out.display().to_string();
+        let options: [(&str, String); 7] = [
+            ("--model", self.model.clone()),
+            ("--paper-model", self.paper_model.clone()),
+            ("--out", out),
+            ("--seed", self.seed.to_string()),
+            ("--duration", self.duration.to_string()),
+            ("--settle-time", self.settle_time.to_string()),
+            ("--eso-epsilon", self.eso_epsilon.to_string()),
+        ];
+        let mut line = String::from("kmpc experiment paper");
+        for (name, value) in options {
+            line.push(' ');
+            line.push_str(name);
+            line.push(' ');
+            line.push_str(&shell_word(&value));
+        }
+        line
+    }
+}
+
+/// `word` as one shell word: itself when it has only characters the shell leaves alone,
+/// else single-quoted.
+fn shell_word(word: &str) -> String {
+    let plain = |c: char| c.is_ascii_alphanumeric() || "-_./:=+,@%".contains(c);
+    if !word.is_empty() && word.chars().all(plain) {
+        word.to_string()
+    } else {
+        format!("'{}'", word.replace('\'', r"'\''"))
+    }
 }
 
 /// One controller of the study: the learned-model presets and the two physics NMPCs.
@@ -314,16 +353,6 @@ impl CaseId {
     /// The cases that separate the models, after the [`CaseId::FromOrigin`] ones.
     const SEPARATING: [CaseId; 3] = [CaseId::OnReference, CaseId::Offset, CaseId::Slow];
 
-    /// Every case, in the study's order: each reference without and with the disturbance, then
-    /// the separating cases.
-    fn all() -> Vec<CaseId> {
-        Track::ALL
-            .into_iter()
-            .flat_map(|t| [t.case(false), t.case(true)])
-            .chain(Self::SEPARATING)
-            .collect()
-    }
-
     /// The id in the tables and in results.json: the reference's name, `-disturbed` with the
     /// disturbance, or `circle-on-reference`, `circle-offset-0.3`, `circle-slow-0.4`.
     fn id(self) -> String {
@@ -374,9 +403,9 @@ impl Serialize for CaseId {
     }
 }
 
-/// The normalizations `G_ref` of the self-trigger swept in the report (the first is the
-/// default; the next two, `0.6 · (0.1 mm)²` and `0.6 · (0.5 mm)²`, earlier defaults, before
-/// the relifted prediction and before the expansion along the plan).
+/// The normalizations `G_ref` of the self-trigger swept in the report: the default
+/// `0.6 · (20 µm)²`, the stage costs of a 0.1 mm, a 0.5 mm and a 2 cm error under the paper's
+/// `τ1 = 0.6`, three larger ones, and the paper's raw rule, 1.
 const SWEEP_G_REF: [f64; 7] = [
     STAGE_COST_20_MICRONS,
     STAGE_COST_TENTH_MM,
@@ -388,6 +417,58 @@ const SWEEP_G_REF: [f64; 7] = [
 ];
 const SWEEP_EPSILON: [f64; 3] = [0.3, 0.6, 0.9];
 const SWEEP_PATHS: [Track; 2] = [Track::Circle, Track::DoubleLaneChange];
+
+/// Which runs a study makes: `kmpc experiment paper` runs [`Plan::full`]; the tests run a
+/// smaller one. The report shows what the plan holds.
+#[derive(Debug, Clone)]
+struct Plan {
+    /// The references run from the origin, each without and with the disturbance.
+    tracks: Vec<Track>,
+    /// Whether the cases that separate the models ([`CaseId::SEPARATING`]) run.
+    separating: bool,
+    /// The references of the normalization sweep (without the disturbance).
+    sweep_paths: Vec<Track>,
+    /// The sweep's `G_ref`.
+    sweep_g_ref: Vec<f64>,
+    /// The sweep's ε.
+    sweep_epsilon: Vec<f64>,
+}
+
+impl Plan {
+    /// Every case and the whole sweep.
+    fn full() -> Self {
+        Self {
+            tracks: Track::ALL.to_vec(),
+            separating: true,
+            sweep_paths: SWEEP_PATHS.to_vec(),
+            sweep_g_ref: SWEEP_G_REF.to_vec(),
+            sweep_epsilon: SWEEP_EPSILON.to_vec(),
+        }
+    }
+
+    /// Every case, in the study's order: each reference without and with the disturbance,
+    /// then the separating cases.
+    fn cases(&self) -> Vec<CaseId> {
+        let separating: &[CaseId] = if self.separating {
+            &CaseId::SEPARATING
+        } else {
+            &[]
+        };
+        self.tracks
+            .iter()
+            .flat_map(|t| [t.case(false), t.case(true)])
+            .chain(separating.iter().copied())
+            .collect()
+    }
+
+    /// How many runs it makes with `models` learned models.
+    fn runs(&self, models: usize) -> usize {
+        let cases = self.cases();
+        let learned: usize = cases.iter().map(|c| c.controllers().len()).sum();
+        let sweep = self.sweep_paths.len() * self.sweep_g_ref.len() * self.sweep_epsilon.len();
+        (learned + sweep) * models + cases.len() * Ctrl::NMPC.len()
+    }
+}
 
 /// One run of the normalization sweep.
 #[derive(Debug, Clone, Serialize)]
@@ -406,8 +487,8 @@ struct Case {
     scenario: Scenario,
 }
 
-/// Every case of the study, in [`CaseId::all`]'s order, with its scenario.
-fn cases(args: &PaperArgs) -> Result<Vec<Case>> {
+/// Every case of `plan`, in [`Plan::cases`]' order, with its scenario.
+fn cases(args: &PaperArgs, plan: &Plan) -> Result<Vec<Case>> {
     let base = |reference: ReferenceConfig, disturbed: bool, start: [f64; 3]| Scenario {
         reference,
         disturbance: if disturbed {
@@ -424,7 +505,7 @@ fn cases(args: &PaperArgs) -> Result<Vec<Case>> {
     let r0 = horizon_extended_reference(&circle, &ControllerConfig::mpc(), 1.0)?.points[0].state;
     let slow = slow_circle();
     let s0 = horizon_extended_reference(&slow, &ControllerConfig::mpc(), 1.0)?.points[0].state;
-    CaseId::all()
+    plan.cases()
         .into_iter()
         .map(|id| {
             let scenario = match id {
@@ -487,14 +568,15 @@ fn tube_triggers(run: &ClosedLoopRun) -> usize {
 
 /// What [`run_study`] found: the data of the report, nothing formatted.
 struct Study {
+    /// What ran.
+    plan: Plan,
     /// The learned models, ours first.
     models: Vec<NamedModel>,
     /// Every case, in the order of the runs.
     cases: Vec<Case>,
     /// Every run: each model × case × learned controller, then the NMPCs on each case.
     outcomes: Vec<Outcome>,
-    /// The normalization sweep: each model × [`SWEEP_PATHS`] × [`SWEEP_G_REF`] ×
-    /// [`SWEEP_EPSILON`].
+    /// The normalization sweep: each model × the plan's sweep paths × `G_ref` × ε.
     sweep: Vec<SweepOutcome>,
 }
 
@@ -513,6 +595,11 @@ impl Study {
             .find(|o| o.model == model && o.case == case && o.controller == controller)
     }
 
+    /// Whether `case` ran.
+    fn has_case(&self, case: CaseId) -> bool {
+        self.cases.iter().any(|c| c.id == case)
+    }
+
     /// The lowest settled position RMSE of the physics NMPCs on `case` (with a disturbance, the
     /// one told it).
     fn best_nmpc(&self, case: CaseId) -> Option<f64> {
@@ -528,41 +615,53 @@ impl Study {
 pub fn run(args: &ExperimentArgs) -> Result<()> {
     match args {
         ExperimentArgs::Paper(a) => {
-            let study = run_study(a)?;
+            std::fs::create_dir_all(&a.out)
+                .with_context(|| format!("cannot create `{}`", a.out.display()))?;
+            let study = run_study(a, Plan::full())?;
             report::write_report(&study, a)
         }
     }
 }
 
-/// Runs every case of the study (deterministic: the same `args` give the same runs, bit for
+/// Runs every case of `plan` (deterministic: the same `args` give the same runs, bit for
 /// bit, apart from the wall-clock times) and returns the data, in the order the report and
 /// results.json list it.
-fn run_study(args: &PaperArgs) -> Result<Study> {
-    std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("cannot create `{}`", args.out.display()))?;
+fn run_study(args: &PaperArgs, plan: Plan) -> Result<Study> {
     let ts = ControllerConfig::mpc().ts;
     // ours first: the report leads with it
     let models: Vec<NamedModel> = vec![
         resolve_model(Some(&args.model), ts).context("our model (--model)")?,
         resolve_model(Some(&args.paper_model), ts).context("the paper's model (--paper-model)")?,
     ];
-    let cases = cases(args)?;
-    let sweep_runs = SWEEP_PATHS.len() * SWEEP_G_REF.len() * SWEEP_EPSILON.len();
-    let total: usize = (cases
-        .iter()
-        .map(|c| c.id.controllers().len())
-        .sum::<usize>()
-        + sweep_runs)
-        * models.len()
-        + cases.len() * Ctrl::NMPC.len();
-    let bar = ProgressBar::new(total as u64);
+    let cases = cases(args, &plan)?;
+    let bar = ProgressBar::new(plan.runs(models.len()) as u64);
     bar.set_style(
         ProgressStyle::with_template("{msg:>40} [{bar:30}] {pos}/{len} runs ({eta})")
             .expect("valid template"),
     );
-    let mut outcomes = Vec::with_capacity(total);
-    for model in &models {
-        for case in &cases {
+    let mut outcomes = learned_runs(args, &models, &cases, &bar)?;
+    outcomes.extend(nmpc_runs(&cases, &bar)?);
+    let sweep = sweep_runs(&plan, &models, &cases, &bar)?;
+    bar.finish_and_clear();
+    Ok(Study {
+        plan,
+        models,
+        cases,
+        outcomes,
+        sweep,
+    })
+}
+
+/// Each model × case × the case's learned-model controllers.
+fn learned_runs(
+    args: &PaperArgs,
+    models: &[NamedModel],
+    cases: &[Case],
+    bar: &ProgressBar,
+) -> Result<Vec<Outcome>> {
+    let mut outcomes = Vec::new();
+    for model in models {
+        for case in cases {
             for ctrl in case.id.controllers() {
                 let config = ctrl
                     .config(args.eso_epsilon)
@@ -575,8 +674,13 @@ fn run_study(args: &PaperArgs) -> Result<Study> {
             }
         }
     }
-    // the physics baselines: no learned model, so once per case
-    for case in &cases {
+    Ok(outcomes)
+}
+
+/// The physics baselines: no learned model, so once per case.
+fn nmpc_runs(cases: &[Case], bar: &ProgressBar) -> Result<Vec<Outcome>> {
+    let mut outcomes = Vec::new();
+    for case in cases {
         for n in Ctrl::NMPC {
             bar.set_message(format!("{PHYSICS} {} {}", case.id, n.id()));
             let (_, run) = simulate_nmpc(&case.scenario, &n.nmpc_config().expect("an NMPC"))
@@ -585,15 +689,25 @@ fn run_study(args: &PaperArgs) -> Result<Study> {
             bar.inc(1);
         }
     }
+    Ok(outcomes)
+}
+
+/// APST-MPC at each of the plan's `G_ref` and ε, with each model, on its sweep paths.
+fn sweep_runs(
+    plan: &Plan,
+    models: &[NamedModel],
+    cases: &[Case],
+    bar: &ProgressBar,
+) -> Result<Vec<SweepOutcome>> {
     let mut sweep = Vec::new();
-    for model in &models {
-        for path in SWEEP_PATHS {
+    for model in models {
+        for path in &plan.sweep_paths {
             let case = cases
                 .iter()
                 .find(|c| c.id == path.case(false))
-                .expect("the sweep's cases are in the study");
-            for g_ref in SWEEP_G_REF {
-                for epsilon in SWEEP_EPSILON {
+                .context("a sweep path that the plan does not run")?;
+            for &g_ref in &plan.sweep_g_ref {
+                for &epsilon in &plan.sweep_epsilon {
                     let mut config = ControllerConfig::apst(epsilon);
                     config.trigger.g_ref = g_ref;
                     bar.set_message(format!("{} {} sweep", model.name, case.id));
@@ -610,11 +724,5 @@ fn run_study(args: &PaperArgs) -> Result<Study> {
             }
         }
     }
-    bar.finish_and_clear();
-    Ok(Study {
-        models,
-        cases,
-        outcomes,
-        sweep,
-    })
+    Ok(sweep)
 }

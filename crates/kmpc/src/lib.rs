@@ -17,6 +17,7 @@ pub mod plot;
 pub mod bench;
 pub mod bench_bus;
 pub mod bench_viewer;
+pub mod daemon;
 pub mod dataset;
 pub mod eso;
 pub mod experiment;

@@ -1,12 +1,12 @@
 //! `kmpc soak`: the real-time plant and kmpcd at 20 Hz with MCAP logging, for a long run on
 //! a machine kept busy by CPU hogs; missed deadlines, latency, the daemon's memory, log drops.
 use crate::bench_bus::Latency;
+use crate::daemon::Daemon;
 use crate::plant::PlantSummary;
 use anyhow::{Context, Result, anyhow, bail};
 use clap::{Args, ValueEnum};
 use kmpc_bus::services::remove_shared_memory;
 use kmpcd::RunSummary;
-use kmpcd::config::SchedPolicy;
 use serde::Serialize;
 use std::io::Read;
 use std::os::unix::process::CommandExt;
@@ -38,9 +38,10 @@ pub enum PolicyArg {
                   loop (its [realtime] table) and the plant run under --policy at --priority. \
                   Reports missed deadlines (ticks of the plant at which the command answering \
                   the previous state had not arrived), the state → command latency seen by the \
-                  plant, the daemon's resident memory after --warmup and at the end (from \
-                  /proc), and the log's dropped records. Exits with 1 when a deadline was \
-                  missed, unless --allow-misses."
+                  plant, the daemon's resident memory (from /proc) after --warmup, at the end \
+                  and every --rss-every seconds, with the least-squares slope of those samples \
+                  after the warm-up (kB/hour), and the log's dropped records. Exits with 1 \
+                  when a deadline was missed, unless --allow-misses."
 )]
 pub struct SoakArgs {
     /// Length of the run (s).
@@ -61,9 +62,13 @@ pub struct SoakArgs {
     /// Pin the plant to this CPU.
     #[arg(long)]
     pub plant_cpu: Option<usize>,
-    /// The daemon's memory is first read this long (s) after the plant starts.
+    /// The daemon's memory is first read this long (s) after the plant starts; the RSS slope
+    /// is fitted to the samples from then on.
     #[arg(long, default_value_t = 10.0)]
     pub warmup: f64,
+    /// Sample the daemon's resident memory this often (s) for the RSS slope.
+    #[arg(long, default_value_t = 10.0)]
+    pub rss_every: f64,
     /// Keep the run's files (configuration, log, the daemon's stderr, the plant's trace of
     /// applied commands) in this directory.
     #[arg(long)]
@@ -108,6 +113,12 @@ pub struct Soak {
     pub rss_growth_kb: i64,
     /// The largest resident memory seen (kB, sampled every second).
     pub rss_max_kb: u64,
+    /// The daemon's resident memory every `--rss-every` seconds from the plant's start, and
+    /// when the plant had finished.
+    pub rss_samples: Vec<RssSample>,
+    /// The least-squares slope of the samples at or after the warm-up (kB/hour); `null` with
+    /// fewer than two of them.
+    pub rss_slope_kb_per_hour: Option<f64>,
     /// The daemon's faults (stale holds, clamped commands, …).
     pub daemon_faults: u64,
     /// Log records written.
@@ -120,24 +131,6 @@ pub struct Soak {
     pub log_bytes: u64,
     /// The 1-minute load average at the end.
     pub load_average: f64,
-}
-
-/// A child process that is killed (SIGKILL) if the soak ends early.
-struct Guard(Option<Child>);
-
-impl Guard {
-    fn pid(&self) -> i32 {
-        self.0.as_ref().map(|c| c.id() as i32).unwrap_or(0)
-    }
-}
-
-impl Drop for Guard {
-    fn drop(&mut self) {
-        if let Some(c) = &mut self.0 {
-            let _ = c.kill();
-            let _ = c.wait();
-        }
-    }
 }
 
 /// The `VmRSS` of process `pid` (kB).
@@ -180,11 +173,7 @@ fn start_hogs(n: usize, stop: &Arc<AtomicBool>) -> Result<Vec<std::thread::JoinH
 
 /// The `[realtime]` table and `[bus]` etc. of the soak's kmpcd.toml.
 fn config_text(args: &SoakArgs, dir: &Path, prefix: &str) -> String {
-    let policy = match args.policy {
-        PolicyArg::Other => "other",
-        PolicyArg::Fifo => "fifo",
-        PolicyArg::Rr => "rr",
-    };
+    let policy = policy_name(args.policy);
     let cpu = args
         .daemon_cpu
         .map(|c| format!("cpu = {c}\n"))
@@ -233,185 +222,236 @@ fn plant_scheduling(
     }
 }
 
-fn soak(args: &SoakArgs, dir: &Path) -> Result<Soak> {
-    let exe = std::env::current_exe()?;
-    let kmpcd = exe.with_file_name("kmpcd");
-    if !kmpcd.is_file() {
-        bail!(
-            "kmpcd is not built next to {} (cargo build -p kmpc -p kmpcd)",
-            exe.display()
-        );
+/// The daemon's resident memory at one time of the soak.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct RssSample {
+    /// Seconds since the plant started.
+    pub t_s: f64,
+    /// `VmRSS` (kB).
+    pub kb: u64,
+}
+
+/// The least-squares slope of `samples` at or after `from_s` (kB/hour); `None` with fewer
+/// than two of them or all at one time.
+pub fn rss_slope(samples: &[RssSample], from_s: f64) -> Option<f64> {
+    let used: Vec<(f64, f64)> = samples
+        .iter()
+        .filter(|s| s.t_s >= from_s)
+        .map(|s| (s.t_s, s.kb as f64))
+        .collect();
+    if used.len() < 2 {
+        return None;
     }
+    let n = used.len() as f64;
+    let (mt, mk) = used
+        .iter()
+        .fold((0.0, 0.0), |(a, b), (t, k)| (a + t / n, b + k / n));
+    let (stk, stt) = used.iter().fold((0.0, 0.0), |(a, b), (t, k)| {
+        (a + (t - mt) * (k - mk), b + (t - mt) * (t - mt))
+    });
+    (stt > 0.0).then(|| 3600.0 * stk / stt)
+}
+
+/// The daemon's memory along the run, read once a second.
+#[derive(Debug, Default)]
+struct RssTrace {
+    /// The first reading at or after the warm-up.
+    start: Option<u64>,
+    /// The last reading.
+    end: u64,
+    /// The largest reading.
+    max: u64,
+    /// A reading every `--rss-every` seconds, and the last one.
+    samples: Vec<RssSample>,
+}
+
+impl RssTrace {
+    /// Records the reading `kb` at `t` seconds into the run.
+    fn record(&mut self, t: f64, kb: u64, args: &SoakArgs) {
+        self.end = kb;
+        self.max = self.max.max(kb);
+        if self.start.is_none() && t >= args.warmup {
+            self.start = Some(kb);
+        }
+        let due = self.samples.len() as f64 * args.rss_every;
+        if t >= due {
+            self.samples.push(RssSample { t_s: t, kb });
+        }
+    }
+
+    /// Records the last reading, `kb` at `t`, which is always a sample.
+    fn finish(&mut self, t: f64, kb: u64, args: &SoakArgs) {
+        let before = self.samples.len();
+        self.record(t, kb, args);
+        if self.samples.len() == before {
+            self.samples.push(RssSample { t_s: t, kb });
+        }
+    }
+}
+
+/// A child process that is killed (SIGKILL) if the soak ends early.
+struct Guard(Option<Child>);
+
+impl Drop for Guard {
+    fn drop(&mut self) {
+        if let Some(c) = &mut self.0 {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+/// What the soak's two processes reported, and the daemon's memory.
+struct Observed {
+    plant: PlantSummary,
+    daemon: RunSummary,
+    rss: RssTrace,
+}
+
+fn soak(args: &SoakArgs, dir: &Path) -> Result<Soak> {
     let prefix = format!("kmpcsoak{}_", std::process::id());
     let config = dir.join("kmpcd.toml");
     std::fs::write(&config, config_text(args, dir, &prefix))?;
-    let (policy_name, policy) = match args.policy {
-        PolicyArg::Other => ("other", SchedPolicy::Other),
-        PolicyArg::Fifo => ("fifo", SchedPolicy::Fifo),
-        PolicyArg::Rr => ("rr", SchedPolicy::Rr),
-    };
     // the same checks as kmpcd's, before anything starts
     kmpcd::DaemonConfig::load(&config)?;
+    crate::daemon::kmpcd_path()?;
     let hogs = args
         .hogs
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
-
     let stop = Arc::new(AtomicBool::new(false));
     let hog_threads = start_hogs(hogs, &stop)?;
-    let result = (|| -> Result<Soak> {
-        let stderr = std::fs::File::create(dir.join("kmpcd.stderr"))?;
-        let mut daemon = Guard(Some(
-            std::process::Command::new(&kmpcd)
-                .arg("--config")
-                .arg(&config)
-                .arg("--json")
-                .stdout(Stdio::piped())
-                .stderr(stderr)
-                .spawn()
-                .with_context(|| format!("cannot start {}", kmpcd.display()))?,
-        ));
-        // the plant starts once the daemon's loop runs: its subscriber exists earlier (before
-        // the log is opened), and states sent meanwhile would be answered late, all at once
-        let ready_by = Instant::now() + Duration::from_secs(120);
-        loop {
-            let text = std::fs::read_to_string(dir.join("kmpcd.stderr")).unwrap_or_default();
-            if text.contains("kmpcd: ready") {
-                break;
-            }
-            if let Some(status) = daemon.0.as_mut().unwrap().try_wait()? {
-                bail!("kmpcd exited at start ({status}): {text}");
-            }
-            if Instant::now() > ready_by {
-                bail!("kmpcd did not get ready within 120 s: {text}");
-            }
-            std::thread::sleep(Duration::from_millis(10));
-        }
-        let mut plant_cmd = std::process::Command::new(&exe);
-        plant_cmd
-            .arg("plant")
-            .arg("--config")
-            .arg(&config)
-            .arg("--json")
-            .stdout(Stdio::piped())
-            .stderr(Stdio::inherit());
-        if args.keep.is_some() {
-            plant_cmd.arg("--trace").arg(dir.join("plant-trace.csv"));
-        }
-        let sched = match policy {
-            SchedPolicy::Other => libc::SCHED_OTHER,
-            SchedPolicy::Fifo => libc::SCHED_FIFO,
-            SchedPolicy::Rr => libc::SCHED_RR,
-        };
-        plant_scheduling(&mut plant_cmd, sched, args.priority as i32, args.plant_cpu);
-        let mut plant =
-            Guard(Some(plant_cmd.spawn().context(
-                "cannot start kmpc plant under the requested policy",
-            )?));
-        let started = Instant::now();
-        let (mut rss_start, mut rss_end, mut rss_max) = (None, 0u64, 0u64);
-        let bar = indicatif::ProgressBar::new(args.duration.ceil() as u64);
-        let plant_status = loop {
-            if let Some(status) = plant.0.as_mut().unwrap().try_wait()? {
-                break status;
-            }
-            if let Some(status) = daemon.0.as_mut().unwrap().try_wait()? {
-                bail!(
-                    "kmpcd exited early ({status}); see {}",
-                    dir.join("kmpcd.stderr").display()
-                );
-            }
-            if let Ok(kb) = rss_kb(daemon.pid()) {
-                rss_end = kb;
-                rss_max = rss_max.max(kb);
-                if rss_start.is_none() && started.elapsed().as_secs_f64() >= args.warmup {
-                    rss_start = Some(kb);
-                }
-            }
-            bar.set_position(started.elapsed().as_secs());
-            std::thread::sleep(Duration::from_secs(1));
-        };
-        bar.finish_and_clear();
-        if let Ok(kb) = rss_kb(daemon.pid()) {
-            rss_end = kb;
-            rss_max = rss_max.max(kb);
-        }
-        let mut out = String::new();
-        plant
-            .0
-            .take()
-            .unwrap()
-            .stdout
-            .take()
-            .context("the plant's stdout")?
-            .read_to_string(&mut out)?;
-        if !plant_status.success() {
-            bail!("kmpc plant failed ({plant_status})");
-        }
-        let plant_summary: PlantSummary = serde_json::from_str(out.trim())
-            .with_context(|| format!("the plant's summary {out:?}"))?;
-        // SAFETY: signalling our own child, still running (not yet waited for).
-        unsafe { libc::kill(daemon.pid(), libc::SIGINT) };
-        let mut out = String::new();
-        daemon
-            .0
-            .as_mut()
-            .and_then(|c| c.stdout.take())
-            .context("the daemon's stdout")?
-            .read_to_string(&mut out)?;
-        let status = daemon.0.take().unwrap().wait()?;
-        if !status.success() {
-            bail!(
-                "kmpcd failed ({status}); see {}",
-                dir.join("kmpcd.stderr").display()
-            );
-        }
-        let run: RunSummary = serde_json::from_str(out.trim())
-            .with_context(|| format!("the daemon's summary {out:?}"))?;
-        let rss_start = rss_start.unwrap_or(rss_end);
-        Ok(Soak {
-            duration_s: args.duration,
-            hogs,
-            policy: policy_name.into(),
-            priority: if policy == SchedPolicy::Other {
-                0
-            } else {
-                args.priority
-            },
-            states: plant_summary.states,
-            commands: run.commands,
-            missed_deadlines: plant_summary.late,
-            latency: plant_summary.latency,
-            late_ticks: plant_summary.late_ticks,
-            max_tick_gap_us: plant_summary.max_tick_gap_us,
-            rss_start_kb: rss_start,
-            rss_end_kb: rss_end,
-            rss_growth_kb: rss_end as i64 - rss_start as i64,
-            rss_max_kb: rss_max,
-            daemon_faults: run.faults,
-            log_records: run.log_records,
-            log_dropped: run.log_dropped,
-            log_failed: run.log_failed,
-            log_bytes: std::fs::metadata(dir.join("soak.mcap"))
-                .map(|m| m.len())
-                .unwrap_or(0),
-            load_average: load_average(),
-        })
-    })();
+    let observed = run_under_load(args, dir, &config);
     stop.store(true, Ordering::Relaxed);
     for h in hog_threads {
         let _ = h.join();
     }
     remove_shared_memory(&prefix);
-    result
+    let Observed { plant, daemon, rss } = observed?;
+    let rss_start = rss.start.unwrap_or(rss.end);
+    Ok(Soak {
+        duration_s: args.duration,
+        hogs,
+        policy: policy_name(args.policy).into(),
+        priority: if args.policy == PolicyArg::Other {
+            0
+        } else {
+            args.priority
+        },
+        states: plant.states,
+        commands: daemon.commands,
+        missed_deadlines: plant.late,
+        latency: plant.latency,
+        late_ticks: plant.late_ticks,
+        max_tick_gap_us: plant.max_tick_gap_us,
+        rss_start_kb: rss_start,
+        rss_end_kb: rss.end,
+        rss_growth_kb: rss.end as i64 - rss_start as i64,
+        rss_max_kb: rss.max,
+        rss_slope_kb_per_hour: rss_slope(&rss.samples, args.warmup),
+        rss_samples: rss.samples,
+        daemon_faults: daemon.faults,
+        log_records: daemon.log_records,
+        log_dropped: daemon.log_dropped,
+        log_failed: daemon.log_failed,
+        log_bytes: std::fs::metadata(dir.join("soak.mcap"))
+            .map(|m| m.len())
+            .unwrap_or(0),
+        load_average: load_average(),
+    })
 }
 
-/// Runs `kmpc soak`.
-pub fn run(args: &SoakArgs) -> Result<()> {
+/// The name of `policy` in kmpcd.toml and the report.
+fn policy_name(policy: PolicyArg) -> &'static str {
+    match policy {
+        PolicyArg::Other => "other",
+        PolicyArg::Fifo => "fifo",
+        PolicyArg::Rr => "rr",
+    }
+}
+
+/// Starts kmpcd, then (once its loop runs: states sent earlier would be answered late, all
+/// at once) the real-time plant; reads the daemon's memory until the plant has finished,
+/// then stops the daemon. Both summaries and the memory trace.
+fn run_under_load(args: &SoakArgs, dir: &Path, config: &Path) -> Result<Observed> {
+    let stderr = dir.join("kmpcd.stderr");
+    let mut daemon = Daemon::start(config, &stderr, true)?;
+    daemon.wait_ready(Duration::from_secs(120))?;
+    let mut plant = Guard(Some(start_plant(args, dir, config)?));
+    let started = Instant::now();
+    let mut rss = RssTrace::default();
+    let bar = indicatif::ProgressBar::new(args.duration.ceil() as u64);
+    let plant_status = loop {
+        if let Some(status) = plant.0.as_mut().expect("the plant").try_wait()? {
+            break status;
+        }
+        if let Some(status) = daemon.exited()? {
+            bail!("kmpcd exited early ({status}); see {}", stderr.display());
+        }
+        if let Ok(kb) = rss_kb(daemon.pid()) {
+            rss.record(started.elapsed().as_secs_f64(), kb, args);
+        }
+        bar.set_position(started.elapsed().as_secs());
+        std::thread::sleep(Duration::from_secs(1));
+    };
+    bar.finish_and_clear();
+    if let Ok(kb) = rss_kb(daemon.pid()) {
+        rss.finish(started.elapsed().as_secs_f64(), kb, args);
+    }
+    let mut out = String::new();
+    // the plant has exited (its status is in): its stdout is complete
+    plant
+        .0
+        .as_mut()
+        .and_then(|c| c.stdout.take())
+        .context("the plant's stdout")?
+        .read_to_string(&mut out)?;
+    if !plant_status.success() {
+        bail!("kmpc plant failed ({plant_status})");
+    }
+    let plant: PlantSummary =
+        serde_json::from_str(out.trim()).with_context(|| format!("the plant's summary {out:?}"))?;
+    let (status, out) = daemon.stop()?;
+    if !status.success() {
+        bail!("kmpcd failed ({status}); see {}", stderr.display());
+    }
+    let daemon: RunSummary = serde_json::from_str(out.trim())
+        .with_context(|| format!("the daemon's summary {out:?}"))?;
+    Ok(Observed { plant, daemon, rss })
+}
+
+/// `kmpc plant` in real time on `config`, under `--policy` at `--priority` (and on
+/// `--plant-cpu`), its JSON summary on its stdout.
+fn start_plant(args: &SoakArgs, dir: &Path, config: &Path) -> Result<Child> {
+    let mut cmd = std::process::Command::new(std::env::current_exe()?);
+    cmd.arg("plant")
+        .arg("--config")
+        .arg(config)
+        .arg("--json")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit());
+    if args.keep.is_some() {
+        cmd.arg("--trace").arg(dir.join("plant-trace.csv"));
+    }
+    let policy = match args.policy {
+        PolicyArg::Other => libc::SCHED_OTHER,
+        PolicyArg::Fifo => libc::SCHED_FIFO,
+        PolicyArg::Rr => libc::SCHED_RR,
+    };
+    plant_scheduling(&mut cmd, policy, args.priority as i32, args.plant_cpu);
+    cmd.spawn()
+        .context("cannot start kmpc plant under the requested policy")
+}
+
+/// Refuses options out of range, naming the option and its range.
+fn check_args(args: &SoakArgs) -> Result<()> {
     if !(args.duration.is_finite() && (1.0..=86_400.0).contains(&args.duration)) {
         bail!("--duration must be in [1, 86400] s");
     }
     if !(args.warmup.is_finite() && args.warmup >= 0.0 && args.warmup < args.duration) {
         bail!("--warmup must be in [0, --duration) s");
+    }
+    if !(args.rss_every.is_finite() && (1.0..=3600.0).contains(&args.rss_every)) {
+        bail!("--rss-every must be in [1, 3600] s");
     }
     if args.policy != PolicyArg::Other && !(1..=99).contains(&args.priority) {
         bail!("--priority must be in 1..=99 under fifo or rr");
@@ -419,6 +459,12 @@ pub fn run(args: &SoakArgs) -> Result<()> {
     if args.hogs.is_some_and(|n| n > 1024) {
         bail!("--hogs must be at most 1024");
     }
+    Ok(())
+}
+
+/// Runs `kmpc soak`.
+pub fn run(args: &SoakArgs) -> Result<()> {
+    check_args(args)?;
     let (dir, temporary) = match &args.keep {
         Some(d) => (d.clone(), false),
         None => (
@@ -435,37 +481,130 @@ pub fn run(args: &SoakArgs) -> Result<()> {
     if args.json {
         println!("{}", serde_json::to_string_pretty(&r)?);
     } else {
-        println!(
-            "soak {} s, {} hogs, {} {}: {} states, {} missed deadlines; state → command p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs ({} answers); {} late plant ticks (longest gap {:.1} ms)",
-            r.duration_s,
-            r.hogs,
-            r.policy,
-            r.priority,
-            r.states,
-            r.missed_deadlines,
-            r.latency.p50_us,
-            r.latency.p99_us,
-            r.latency.max_us,
-            r.latency.n,
-            r.late_ticks,
-            r.max_tick_gap_us / 1e3
-        );
-        println!(
-            "kmpcd RSS {} kB after the warm-up, {} kB at the end ({:+} kB, max {} kB); log {} records, {} dropped{}, {:.1} MB; {} daemon faults; load {:.2}",
-            r.rss_start_kb,
-            r.rss_end_kb,
-            r.rss_growth_kb,
-            r.rss_max_kb,
-            r.log_records,
-            r.log_dropped,
-            if r.log_failed { ", FAILED" } else { "" },
-            r.log_bytes as f64 / 1e6,
-            r.daemon_faults,
-            r.load_average
-        );
+        print_text(&r, args);
     }
     if r.missed_deadlines > 0 && !args.allow_misses {
         bail!("{} missed deadlines", r.missed_deadlines);
     }
     Ok(())
+}
+
+/// The RSS slope in words: "+12.3 kB/hour over 58 samples after the warm-up", or why not.
+fn slope_text(r: &Soak, args: &SoakArgs) -> String {
+    let used = r
+        .rss_samples
+        .iter()
+        .filter(|s| s.t_s >= args.warmup)
+        .count();
+    match r.rss_slope_kb_per_hour {
+        Some(s) => format!("{s:+.1} kB/hour over {used} samples after the warm-up"),
+        None => format!(
+            "n/a ({used} samples after the warm-up, every {} s)",
+            args.rss_every
+        ),
+    }
+}
+
+fn print_text(r: &Soak, args: &SoakArgs) {
+    println!(
+        "soak {} s, {} hogs, {} {}: {} states, {} missed deadlines; \
+         state → command p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs ({} answers); \
+         {} late plant ticks (longest gap {:.1} ms)",
+        r.duration_s,
+        r.hogs,
+        r.policy,
+        r.priority,
+        r.states,
+        r.missed_deadlines,
+        r.latency.p50_us,
+        r.latency.p99_us,
+        r.latency.max_us,
+        r.latency.n,
+        r.late_ticks,
+        r.max_tick_gap_us / 1e3
+    );
+    println!(
+        "kmpcd RSS {} kB after the warm-up, {} kB at the end ({:+} kB, max {} kB); \
+         RSS slope {}",
+        r.rss_start_kb,
+        r.rss_end_kb,
+        r.rss_growth_kb,
+        r.rss_max_kb,
+        slope_text(r, args),
+    );
+    println!(
+        "log {} records, {} dropped{}, {:.1} MB; {} daemon faults; load {:.2}",
+        r.log_records,
+        r.log_dropped,
+        if r.log_failed { ", FAILED" } else { "" },
+        r.log_bytes as f64 / 1e6,
+        r.daemon_faults,
+        r.load_average
+    );
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn samples(points: &[(f64, u64)]) -> Vec<RssSample> {
+        points
+            .iter()
+            .map(|&(t_s, kb)| RssSample { t_s, kb })
+            .collect()
+    }
+
+    #[test]
+    fn the_rss_slope_is_the_least_squares_line_after_the_warm_up() {
+        // 1 kB every 10 s after t = 10 s = 360 kB/hour; the jump before the warm-up is ignored
+        let s = samples(&[(0.0, 9000), (10.0, 10_000), (20.0, 10_001), (30.0, 10_002)]);
+        let slope = rss_slope(&s, 10.0).unwrap();
+        assert!((slope - 360.0).abs() < 1e-9, "{slope}");
+        // noise around a flat line: the fit, not the end points
+        let s = samples(&[(10.0, 100), (20.0, 104), (30.0, 96), (40.0, 100)]);
+        let slope = rss_slope(&s, 0.0).unwrap();
+        assert!((slope - 3600.0 * -0.08).abs() < 1e-9, "{slope}");
+    }
+
+    #[test]
+    fn no_rss_slope_without_two_samples_after_the_warm_up() {
+        assert_eq!(rss_slope(&[], 0.0), None);
+        assert_eq!(rss_slope(&samples(&[(0.0, 1), (5.0, 2)]), 5.0), None);
+        assert_eq!(rss_slope(&samples(&[(5.0, 1), (5.0, 2)]), 0.0), None);
+    }
+
+    #[test]
+    fn the_trace_samples_every_interval_and_keeps_the_warm_up_reading() {
+        let args = SoakArgs {
+            duration: 60.0,
+            hogs: None,
+            policy: PolicyArg::Other,
+            priority: 50,
+            daemon_cpu: None,
+            plant_cpu: None,
+            warmup: 10.0,
+            rss_every: 10.0,
+            keep: None,
+            allow_misses: false,
+            json: false,
+        };
+        let mut trace = RssTrace::default();
+        for (t, kb) in [
+            (0.0, 5),
+            (1.0, 6),
+            (9.9, 7),
+            (10.1, 8),
+            (15.0, 20),
+            (20.5, 9),
+        ] {
+            trace.record(t, kb, &args);
+        }
+        assert_eq!(trace.start, Some(8));
+        assert_eq!((trace.end, trace.max), (9, 20));
+        assert_eq!(trace.samples, samples(&[(0.0, 5), (10.1, 8), (20.5, 9)]));
+        // the last reading is a sample even before the next is due
+        trace.finish(22.0, 10, &args);
+        assert_eq!(trace.samples.last(), Some(&RssSample { t_s: 22.0, kb: 10 }));
+        assert_eq!(trace.end, 10);
+    }
 }
