@@ -4,6 +4,8 @@
 //! render identically on any machine, without a system font lookup.
 use anyhow::{Result, anyhow};
 use plotters::coord::Shift;
+use plotters::coord::ranged1d::{Ranged, ValueFormatter};
+use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 use std::path::Path;
 use std::sync::Once;
@@ -25,7 +27,8 @@ pub fn register_font() {
 pub enum Style {
     /// A polyline.
     Line,
-    /// A dashed-looking thin polyline (the reference).
+    /// The reference: a wide light band under the other series, where a run that follows
+    /// it closely still shows it on both sides, and a thin dashed line on top of them.
     Thin,
     /// Small dots.
     Points,
@@ -76,7 +79,18 @@ pub struct Panel {
     pub equal_aspect: bool,
     /// Fixed y range, else from the data.
     pub y_range: Option<(f64, f64)>,
+    /// Fixed x range, else from the data (strips that share a time axis).
+    pub x_range: Option<(f64, f64)>,
+    /// A logarithmic y axis (the positive values only): errors that span metres to
+    /// micrometres.
+    pub log_y: bool,
+    /// Whole-number values on the y axis (a horizon): the range widened by half a step on
+    /// each side of the data and a tick on whole numbers only.
+    pub integer_y: bool,
 }
+
+/// The reference's band.
+const BAND: RGBColor = RGBColor(200, 200, 200);
 
 /// Palette: black, then colours that stay apart in print.
 pub fn color(i: usize) -> RGBColor {
@@ -98,7 +112,7 @@ fn bounds(panel: &Panel) -> ((f64, f64), (f64, f64)) {
     let mut y = (f64::INFINITY, f64::NEG_INFINITY);
     for s in &panel.series {
         for &(px, py) in &s.points {
-            if px.is_finite() && py.is_finite() {
+            if px.is_finite() && py.is_finite() && (!panel.log_y || py > 0.0) {
                 x = (x.0.min(px), x.1.max(px));
                 y = (y.0.min(py), y.1.max(py));
             }
@@ -106,17 +120,40 @@ fn bounds(panel: &Panel) -> ((f64, f64), (f64, f64)) {
     }
     if !x.0.is_finite() {
         x = (0.0, 1.0);
-        y = (0.0, 1.0);
-    }
-    if let Some(r) = panel.y_range {
-        y = r;
+        y = if panel.log_y { (0.1, 1.0) } else { (0.0, 1.0) };
     }
     let pad = |r: (f64, f64)| {
         let w = (r.1 - r.0).max(1e-9);
         (r.0 - 0.05 * w, r.1 + 0.05 * w)
     };
-    (pad(x), if panel.y_range.is_some() { y } else { pad(y) })
+    let x = panel.x_range.unwrap_or_else(|| pad(x));
+    let y = if let Some(r) = panel.y_range {
+        r
+    } else if panel.integer_y {
+        (y.0.floor() - 0.5, y.1.ceil() + 0.5)
+    } else if panel.log_y {
+        // a little room in log space; at least a decade
+        let (lo, hi) = (y.0 / 1.5, y.1 * 1.5);
+        (lo.min(hi / 10.0), hi)
+    } else {
+        pad(y)
+    };
+    (x, y)
 }
+
+/// The height (pixels) at which an [`Panel::equal_aspect`] panel `width` pixels wide shows
+/// its data without widening either range much: the plot area takes the data's aspect
+/// (within `[min, max]`).
+pub fn equal_aspect_height(panel: &Panel, width: u32, (min, max): (u32, u32)) -> u32 {
+    let ((x0, x1), (y0, y1)) = bounds(panel);
+    let pw = (width as f64 - PLOT_MARGIN_W).max(10.0);
+    let ph = pw * (y1 - y0) / (x1 - x0).max(1e-9);
+    ((ph + PLOT_MARGIN_H).round() as u32).clamp(min, max)
+}
+
+/// The pixels around a panel's plot area: its labels and caption (about).
+const PLOT_MARGIN_W: f64 = 70.0;
+const PLOT_MARGIN_H: f64 = 80.0;
 
 /// Draws `panel` into `area`.
 pub fn draw_panel(area: &DrawingArea<BitMapBackend<'_>, Shift>, panel: &Panel) -> Result<()> {
@@ -124,7 +161,8 @@ pub fn draw_panel(area: &DrawingArea<BitMapBackend<'_>, Shift>, panel: &Panel) -
     if panel.equal_aspect {
         // widen one range so that one metre is as long on both axes (plot area ≈ area − labels)
         let (w, h) = area.dim_in_pixel();
-        let (pw, ph) = ((w as f64 - 70.0).max(10.0), (h as f64 - 80.0).max(10.0));
+        let pw = (w as f64 - PLOT_MARGIN_W).max(10.0);
+        let ph = (h as f64 - PLOT_MARGIN_H).max(10.0);
         let (sx, sy) = ((x1 - x0) / pw, (y1 - y0) / ph);
         if sx > sy {
             let c = 0.5 * (y0 + y1);
@@ -136,42 +174,114 @@ pub fn draw_panel(area: &DrawingArea<BitMapBackend<'_>, Shift>, panel: &Panel) -
             (x0, x1) = (c - half, c + half);
         }
     }
-    let mut chart = ChartBuilder::on(area)
+    let mut builder = ChartBuilder::on(area);
+    builder
         .caption(&panel.title, ("sans-serif", 18))
         .margin(8)
         .x_label_area_size(34)
-        .y_label_area_size(58)
-        .build_cartesian_2d(x0..x1, y0..y1)
-        .map_err(|e| anyhow!("plot: {e}"))?;
-    chart
-        .configure_mesh()
-        .x_desc(&panel.x_label)
+        .y_label_area_size(58);
+    if panel.log_y {
+        let mut chart = builder
+            .build_cartesian_2d(x0..x1, (y0..y1).log_scale())
+            .map_err(|e| anyhow!("plot: {e}"))?;
+        // a label on each power of ten when there are a few decades, else on 1, 2, … 9 too
+        let decades = (y1 / y0).log10();
+        let ticks = if decades >= 2.5 {
+            decades.ceil() as usize
+        } else {
+            10
+        };
+        fill(&mut chart, panel, ticks, &short_number)
+    } else if panel.integer_y {
+        // at most 6 ticks, on whole numbers: the labels of any others are left out
+        let ticks = ((y1 - y0).round() as usize).clamp(2, 6);
+        let mut chart = builder
+            .build_cartesian_2d(x0..x1, y0..y1)
+            .map_err(|e| anyhow!("plot: {e}"))?;
+        let whole = |v: &f64| {
+            if (v - v.round()).abs() < 1e-9 {
+                format!("{v:.0}")
+            } else {
+                String::new()
+            }
+        };
+        fill(&mut chart, panel, ticks, &whole)
+    } else {
+        let mut chart = builder
+            .build_cartesian_2d(x0..x1, y0..y1)
+            .map_err(|e| anyhow!("plot: {e}"))?;
+        fill(&mut chart, panel, 10, &short_number)
+    }
+}
+
+/// A tick label: `v` to a millionth, with no trailing zeros (`0.5`, `2`, `1e-5` as `0.00001`).
+fn short_number(v: &f64) -> String {
+    let r = (v * 1e6).round() / 1e6;
+    format!("{}", if r == 0.0 { 0.0 } else { r })
+}
+
+/// Draws the mesh (`y_ticks` labels at most, written by `y_label`), the series and the
+/// legend of `panel` on `chart`.
+fn fill<'a, 'b: 'a, Y>(
+    chart: &mut ChartContext<'a, BitMapBackend<'b>, Cartesian2d<RangedCoordf64, Y>>,
+    panel: &Panel,
+    y_ticks: usize,
+    y_label: &dyn Fn(&f64) -> String,
+) -> Result<()>
+where
+    Y: Ranged<ValueType = f64> + ValueFormatter<f64>,
+{
+    let mut mesh = chart.configure_mesh();
+    mesh.x_desc(&panel.x_label)
         .y_desc(&panel.y_label)
+        .y_labels(y_ticks)
+        .y_label_formatter(y_label)
         .label_style(("sans-serif", 13))
-        .light_line_style(RGBColor(235, 235, 235))
-        .draw()
-        .map_err(|e| anyhow!("plot: {e}"))?;
-    // thin series (the reference) last, on top of the runs
-    let ordered = panel
-        .series
-        .iter()
-        .filter(|s| s.style != Style::Thin)
-        .chain(panel.series.iter().filter(|s| s.style == Style::Thin));
-    for s in ordered {
-        let c = color(s.color);
-        let pts = s
-            .points
+        .light_line_style(RGBColor(235, 235, 235));
+    if panel.log_y {
+        // a light line at 2, 3, … 9 of each decade
+        mesh.y_max_light_lines(1);
+    }
+    mesh.draw().map_err(|e| anyhow!("plot: {e}"))?;
+    let points = |s: &Series| {
+        let log_y = panel.log_y;
+        s.points
             .iter()
             .copied()
-            .filter(|(a, b)| a.is_finite() && b.is_finite());
+            .filter(move |(a, b)| a.is_finite() && b.is_finite() && (!log_y || *b > 0.0))
+            .collect::<Vec<_>>()
+    };
+    // the reference's band first, under the runs
+    for s in panel.series.iter().filter(|s| s.style == Style::Thin) {
+        chart
+            .draw_series(LineSeries::new(points(s), BAND.stroke_width(7)))
+            .map_err(|e| anyhow!("plot: {e}"))?;
+    }
+    for s in panel.series.iter().filter(|s| s.style != Style::Thin) {
+        let c = color(s.color);
         let anno = match s.style {
-            Style::Line => chart.draw_series(LineSeries::new(pts, c.stroke_width(2))),
-            Style::Thin => chart.draw_series(LineSeries::new(pts, c.stroke_width(1))),
-            Style::Points => chart.draw_series(pts.map(|p| Circle::new(p, 2, c.filled()))),
+            Style::Points => {
+                chart.draw_series(points(s).into_iter().map(|p| Circle::new(p, 2, c.filled())))
+            }
+            _ => chart.draw_series(LineSeries::new(points(s), c.stroke_width(2))),
         }
         .map_err(|e| anyhow!("plot: {e}"))?;
         anno.label(&s.name)
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(3)));
+    }
+    // and its dashes last, on top of them
+    for s in panel.series.iter().filter(|s| s.style == Style::Thin) {
+        let c = color(s.color);
+        chart
+            .draw_series(DashedLineSeries::new(points(s), 6, 4, c.stroke_width(1)))
+            .map_err(|e| anyhow!("plot: {e}"))?
+            .label(&s.name)
+            .legend(move |(x, y)| {
+                EmptyElement::at((x, y))
+                    + PathElement::new(vec![(0, 0), (18, 0)], BAND.stroke_width(7))
+                    + PathElement::new(vec![(0, 0), (6, 0)], c.stroke_width(1))
+                    + PathElement::new(vec![(10, 0), (16, 0)], c.stroke_width(1))
+            });
     }
     if panel.series.iter().any(|s| !s.name.is_empty()) {
         chart
@@ -186,6 +296,40 @@ pub fn draw_panel(area: &DrawingArea<BitMapBackend<'_>, Shift>, panel: &Panel) -
     Ok(())
 }
 
+/// One row of a figure: its panels side by side, `height` pixels high.
+pub struct Row<'a> {
+    /// The panels, left to right, of equal width.
+    pub panels: &'a [Panel],
+    /// The row's height (pixels).
+    pub height: u32,
+}
+
+/// The height of a figure's title (pixels).
+const TITLE_HEIGHT: u32 = 36;
+
+/// Writes a PNG `width` pixels wide of `rows`, top to bottom, under `title`.
+pub fn save_rows(path: &Path, title: &str, width: u32, rows: &[Row<'_>]) -> Result<()> {
+    register_font();
+    let height = rows.iter().map(|r| r.height).sum::<u32>() + TITLE_HEIGHT;
+    let root = BitMapBackend::new(path, (width, height)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| anyhow!("plot: {e}"))?;
+    let root = root
+        .titled(title, ("sans-serif", 22))
+        .map_err(|e| anyhow!("plot: {e}"))?;
+    let mut rest = root.clone();
+    for row in rows {
+        let (top, bottom) = rest.split_vertically(row.height);
+        let cells = top.split_evenly((1, row.panels.len().max(1)));
+        for (panel, area) in row.panels.iter().zip(cells.iter()) {
+            draw_panel(area, panel)?;
+        }
+        rest = bottom;
+    }
+    root.present()
+        .map_err(|e| anyhow!("cannot write `{}`: {e}", path.display()))?;
+    Ok(())
+}
+
 /// Writes a PNG of `panels` on a `rows × cols` grid, `cell` pixels each, under `title`.
 pub fn save(
     path: &Path,
@@ -194,20 +338,15 @@ pub fn save(
     (rows, cols): (usize, usize),
     cell: (u32, u32),
 ) -> Result<()> {
-    register_font();
-    let size = (cell.0 * cols as u32, cell.1 * rows as u32 + 36);
-    let root = BitMapBackend::new(path, size).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| anyhow!("plot: {e}"))?;
-    let root = root
-        .titled(title, ("sans-serif", 22))
-        .map_err(|e| anyhow!("plot: {e}"))?;
-    let cells = root.split_evenly((rows, cols));
-    for (panel, area) in panels.iter().zip(cells.iter()) {
-        draw_panel(area, panel)?;
-    }
-    root.present()
-        .map_err(|e| anyhow!("cannot write `{}`: {e}", path.display()))?;
-    Ok(())
+    let grid: Vec<Row<'_>> = panels
+        .chunks(cols.max(1))
+        .take(rows)
+        .map(|panels| Row {
+            panels,
+            height: cell.1,
+        })
+        .collect();
+    save_rows(path, title, cell.0 * cols as u32, &grid)
 }
 
 #[cfg(test)]

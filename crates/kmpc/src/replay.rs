@@ -399,9 +399,9 @@ fn write_csv(dir: &Path, log: &LogContents) -> Result<()> {
     Ok(())
 }
 
-/// The figure of `kmpc run`, from the log: the reference is the logged one.
+/// The figure of one run ([`crate::panels::save_run_figure`]), from the log: the reference
+/// is the logged one.
 fn plot(png: &Path, path: &Path, log: &LogContents, summary: &ReplaySummary) -> Result<()> {
-    use crate::panels::{error_panel, solve_time_panel, track_panel, trigger_panel};
     let records = step_records(log);
     let final_state = records.last().map(|r| r.state).unwrap_or([0.0; 3]);
     let run = apst_mpc::ClosedLoopRun {
@@ -422,23 +422,18 @@ fn plot(png: &Path, path: &Path, log: &LogContents, summary: &ReplaySummary) -> 
             })
             .collect(),
     };
-    let runs = [("kmpcd", &run)];
-    let panels = [
-        track_panel("track", &reference, reference.points.len(), &runs),
-        error_panel("position error", &runs),
-        trigger_panel("solves (dots) and their horizon", &runs),
-        solve_time_panel("optimization time per solve", &runs),
-    ];
     let name = path
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_default();
-    crate::plot::save(
+    let steps = reference.points.len();
+    crate::panels::save_run_figure(
         png,
         &format!("kmpc replay: {name}"),
-        &panels,
-        (2, 2),
-        (620, 440),
+        &reference,
+        steps,
+        "kmpcd",
+        &run,
     )
 }
 

@@ -1,8 +1,8 @@
 //! The figures of `kmpc experiment paper`, like the paper's Figs. 7, 8, 11 and 13–16, and the
 //! two models' tracks side by side: PNGs in the output directory, from a finished [`Study`].
 use super::{CaseId, Ctrl, PHYSICS, PaperArgs, Study, Track, slow_circle};
-use crate::panels::{error_panel, solve_time_panel, track_panel, trigger_panel};
-use crate::plot::{self, Panel, Series, Style};
+use crate::panels::{error_log_panel, error_panel, solve_time_panel, track_panel, trigger_strips};
+use crate::plot::{self, Panel, Row, Series, Style};
 use anyhow::Result;
 use apst_mpc::closed_loop::horizon_extended_reference;
 use apst_mpc::{ClosedLoopRun, ControllerConfig};
@@ -70,114 +70,140 @@ fn runs_of<'a>(
         .collect()
 }
 
+/// The width of the experiment's figures (pixels).
+const WIDTH: u32 = 1500;
+
+/// A track beside (or, when the path is much wider than high, above) its position errors,
+/// linear and logarithmic: Figs. 7, 8, 14 and 15.
+fn track_figure(path: &Path, title: &str, track: Panel, errors: [Panel; 2]) -> Result<()> {
+    let [linear, log] = errors;
+    let wide = plot::equal_aspect_height(&track, WIDTH, (1, 10_000)) < WIDTH / 2;
+    if wide {
+        let height = plot::equal_aspect_height(&track, WIDTH, (260, 600));
+        let track = [track];
+        let errors = [linear, log];
+        let rows = [
+            Row {
+                panels: &track,
+                height,
+            },
+            Row {
+                panels: &errors,
+                height: 420,
+            },
+        ];
+        plot::save_rows(path, title, WIDTH, &rows)
+    } else {
+        let panels = [track, linear, log];
+        let rows = [Row {
+            panels: &panels,
+            height: 480,
+        }];
+        plot::save_rows(path, title, WIDTH, &rows)
+    }
+}
+
+/// Figs. 7, 8, 11, 13, 14, 15 and 16 of `model`'s runs, where the study holds them.
 fn figures(study: &Study, model: &str, dir: &Path, args: &PaperArgs) -> Result<Vec<String>> {
     let mut written = Vec::new();
     let mpc_cfg = ControllerConfig::mpc();
     let steps = (args.duration / mpc_cfg.ts).round() as usize;
-    let mut save = |name: &str, title: String, panels: &[Panel], grid, cell| -> Result<()> {
-        let path = dir.join(format!("{model}-{name}.png"));
-        plot::save(&path, &title, panels, grid, cell)?;
-        written.push(path.file_name().unwrap().to_string_lossy().into_owned());
-        Ok(())
-    };
-    // Figs. 7 and 8: tracks, MPC vs APST-MPC, with the physics NMPC
-    for (path, fig) in [
-        (Track::Circle, "fig07-circle"),
-        (Track::DoubleLaneChange, "fig08-lane-change"),
+    let file = |name: &str| format!("{model}-{name}.png");
+    // Figs. 7, 8 (no disturbance: MPC vs APST-MPC, with the physics NMPC), 14 and 15 (with
+    // it: the paper's baseline vs ours and the paper's ESO-APST-MPC, with the physics NMPC)
+    let undisturbed = [
+        Ctrl::MpcNoObserver,
+        Ctrl::Mpc,
+        Ctrl::Apst06,
+        Ctrl::NmpcNominal,
+        Ctrl::NmpcPlant,
+    ];
+    let disturbed = [
+        Ctrl::MpcNoObserver,
+        Ctrl::Apst06,
+        Ctrl::EsoApst,
+        Ctrl::NmpcNominal,
+        Ctrl::NmpcPlant,
+    ];
+    for (track, with, fig, ctrls) in [
+        (Track::Circle, false, "fig07-circle", &undisturbed),
+        (
+            Track::DoubleLaneChange,
+            false,
+            "fig08-lane-change",
+            &undisturbed,
+        ),
+        (Track::Circle, true, "fig14-circle-disturbed", &disturbed),
+        (
+            Track::DoubleLaneChange,
+            true,
+            "fig15-lane-change-disturbed",
+            &disturbed,
+        ),
     ] {
-        let reference = horizon_extended_reference(&path.reference()?, &mpc_cfg, args.duration)?;
-        let runs = runs_of(
-            study,
-            model,
-            path.case(false),
-            &[
-                Ctrl::MpcNoObserver,
-                Ctrl::Mpc,
-                Ctrl::Apst06,
-                Ctrl::NmpcNominal,
-                Ctrl::NmpcPlant,
-            ],
-        );
+        let runs = runs_of(study, model, track.case(with), ctrls);
         if runs.is_empty() {
             continue;
         }
-        save(
-            fig,
+        let reference = horizon_extended_reference(&track.reference()?, &mpc_cfg, args.duration)?;
+        let title = if with {
+            format!("{} with the disturbance (model {model})", track.label())
+        } else {
             format!(
                 "{}: MPC vs APST-MPC and the physics NMPC (model {model})",
-                path.label()
-            ),
-            &[
-                track_panel("track", &reference, steps, &runs),
+                track.label()
+            )
+        };
+        track_figure(
+            &dir.join(file(fig)),
+            &title,
+            track_panel("track", &reference, steps, &runs),
+            [
                 error_panel("position error", &runs),
+                error_log_panel("position error, log scale", &runs),
             ],
-            (1, 2),
-            (620, 480),
         )?;
+        written.push(file(fig));
     }
-    // Figs. 11 and 13: trigger times and horizon; optimization times
+    // Figs. 11 and 13: the solves at their horizon, one strip per controller; the
+    // optimization time per solve
     let runs = runs_of(
         study,
         model,
         Track::Circle.case(false),
         &[Ctrl::Mpc, Ctrl::Apst03, Ctrl::Apst06, Ctrl::Apst09],
     );
-    save(
-        "fig11-triggers",
-        format!("circle: solves and horizon (model {model})"),
-        &[trigger_panel(
-            "trigger times (dots) at their horizon",
-            &runs,
-        )],
-        (1, 1),
-        (1000, 420),
-    )?;
-    save(
-        "fig13-solve-times",
-        format!("circle: optimization time per solve (model {model})"),
-        &[solve_time_panel("optimization time", &runs)],
-        (1, 1),
-        (1000, 420),
-    )?;
-    // Figs. 14 and 15: under the disturbance, the paper's baseline vs ours and the paper's
-    // ESO-APST-MPC, with the physics NMPC
-    for (path, fig) in [
-        (Track::Circle, "fig14-circle-disturbed"),
-        (Track::DoubleLaneChange, "fig15-lane-change-disturbed"),
-    ] {
-        let reference = horizon_extended_reference(&path.reference()?, &mpc_cfg, args.duration)?;
-        let runs = runs_of(
-            study,
-            model,
-            path.case(true),
-            &[
-                Ctrl::MpcNoObserver,
-                Ctrl::Apst06,
-                Ctrl::EsoApst,
-                Ctrl::NmpcNominal,
-                Ctrl::NmpcPlant,
-            ],
-        );
-        save(
-            fig,
-            format!("{} with the disturbance (model {model})", path.label()),
-            &[
-                track_panel("track", &reference, steps, &runs),
-                error_panel("position error", &runs),
-            ],
-            (1, 2),
-            (620, 480),
+    if !runs.is_empty() {
+        let strips = trigger_strips(&runs);
+        let rows: Vec<Row<'_>> = strips
+            .chunks(1)
+            .map(|panels| Row {
+                panels,
+                height: 170,
+            })
+            .collect();
+        let title = format!("circle: each controller's solves at their horizon (model {model})");
+        plot::save_rows(&dir.join(file("fig11-triggers")), &title, 1000, &rows)?;
+        written.push(file("fig11-triggers"));
+        plot::save(
+            &dir.join(file("fig13-solve-times")),
+            &format!("circle: optimization time per solve (model {model})"),
+            &[solve_time_panel("optimization time", &runs)],
+            (1, 1),
+            (1000, 420),
         )?;
+        written.push(file("fig13-solve-times"));
     }
     // Fig. 16: true vs estimated disturbance (the paper's form estimates it in the world frame)
     if let Some(o) = study.get(model, Track::Circle.case(true), Ctrl::EsoApst) {
-        save(
-            "fig16-disturbance",
-            format!("circle: true disturbance vs ESO estimate, ESO-APST-MPC (model {model})"),
+        plot::save(
+            &dir.join(file("fig16-disturbance")),
+            &format!("circle: true disturbance vs ESO estimate, ESO-APST-MPC (model {model})"),
             &disturbance_panels(&o.run, mpc_cfg.ts),
             (3, 1),
             (1000, 260),
         )?;
+        written.push(file("fig16-disturbance"));
     }
     Ok(written)
 }
