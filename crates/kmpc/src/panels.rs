@@ -135,13 +135,18 @@ pub fn trigger_strips(runs: &[(&str, &ClosedLoopRun)]) -> Vec<Panel> {
 }
 
 /// Trigger times (dots at the solved horizon) of one run over time: [`trigger_strip`] with
-/// the run's solves in its legend.
+/// the run's solves in its legend, over the whole run.
 pub fn trigger_panel(title: &str, runs: &[(&str, &ClosedLoopRun)]) -> Panel {
+    let end = runs
+        .iter()
+        .filter_map(|(_, r)| r.records.last().map(|l| l.t))
+        .fold(0.0, f64::max);
     let mut panel = Panel {
         title: title.into(),
         x_label: "t (s)".into(),
         y_label: "horizon N".into(),
         integer_y: true,
+        x_range: Some((-0.05 * end, 1.05 * end)),
         ..Panel::default()
     };
     for (i, (name, run)) in runs.iter().enumerate() {

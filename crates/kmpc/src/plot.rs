@@ -394,4 +394,89 @@ mod tests {
         assert_eq!(&bytes[1..4], b"PNG");
         assert!(bytes.len() > 2000);
     }
+
+    fn points(points: &[(f64, f64)]) -> Panel {
+        Panel {
+            series: vec![Series::new("", points.to_vec(), Style::Points, 1)],
+            ..Panel::default()
+        }
+    }
+
+    #[test]
+    fn a_whole_number_axis_is_widened_by_half_a_step() {
+        let mut p = points(&[(0.0, 24.0), (1.0, 25.0), (2.0, 24.0)]);
+        p.integer_y = true;
+        assert_eq!(bounds(&p).1, (23.5, 25.5));
+        p.series[0].points = vec![(0.0, 25.0)];
+        assert_eq!(bounds(&p).1, (24.5, 25.5));
+    }
+
+    #[test]
+    fn a_log_axis_leaves_out_what_it_cannot_show_and_spans_a_decade() {
+        let mut p = points(&[(0.0, 0.0), (1.0, -1.0), (2.0, 3e-3), (3.0, 1e3)]);
+        p.log_y = true;
+        let (x, (y0, y1)) = bounds(&p);
+        assert!(x.0 < 2.0 && x.1 > 3.0, "{x:?}");
+        assert!(
+            (y0 - 2e-3).abs() < 1e-12 && (y1 - 1.5e3).abs() < 1e-9,
+            "{y0} {y1}"
+        );
+        p.series[0].points = vec![(0.0, 5.0), (1.0, 6.0)];
+        let (_, (y0, y1)) = bounds(&p);
+        assert!(y1 / y0 >= 10.0 - 1e-9, "{y0} {y1}");
+    }
+
+    #[test]
+    fn a_wide_track_gets_a_low_panel() {
+        // 25 m by 1 m: the plot area takes the path's aspect, within the bounds asked for
+        let mut p = points(&[(0.0, 0.0), (25.0, 1.0)]);
+        p.equal_aspect = true;
+        let h = equal_aspect_height(&p, 1570, (1, 10_000));
+        assert!(
+            (h as f64 - (80.0 + 1500.0 * 1.1 / 27.5)).abs() <= 1.0,
+            "{h}"
+        );
+        assert_eq!(equal_aspect_height(&p, 1570, (300, 600)), 300);
+    }
+
+    #[test]
+    fn rows_of_panels_make_one_png_of_their_heights() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("rows.png");
+        let mut log = points(&[(0.0, 1.0), (1.0, 1e-4)]);
+        log.log_y = true;
+        let mut strip = points(&[(0.0, 24.0), (1.0, 25.0)]);
+        strip.integer_y = true;
+        let track = Panel {
+            equal_aspect: true,
+            series: vec![Series::new(
+                "reference",
+                vec![(0.0, 0.0), (9.0, 1.0)],
+                Style::Thin,
+                0,
+            )],
+            ..Panel::default()
+        };
+        let top = [track];
+        let bottom = [log, strip];
+        let rows = [
+            Row {
+                panels: &top,
+                height: 200,
+            },
+            Row {
+                panels: &bottom,
+                height: 300,
+            },
+        ];
+        save_rows(&path, "rows", 800, &rows).unwrap();
+        let bytes = std::fs::read(&path).unwrap();
+        assert_eq!(&bytes[1..4], b"PNG");
+        // the IHDR chunk: width and height, big-endian
+        let be = |b: &[u8]| u32::from_be_bytes(b.try_into().unwrap());
+        assert_eq!(
+            (be(&bytes[16..20]), be(&bytes[20..24])),
+            (800, 200 + 300 + 36)
+        );
+    }
 }
