@@ -165,35 +165,7 @@ fn figures(study: &Study, model: &str, dir: &Path, args: &PaperArgs) -> Result<V
         )?;
         written.push(file(fig));
     }
-    // Figs. 11 and 13: the solves at their horizon, one strip per controller; the
-    // optimization time per solve
-    let runs = runs_of(
-        study,
-        model,
-        Track::Circle.case(false),
-        &[Ctrl::Mpc, Ctrl::Apst03, Ctrl::Apst06, Ctrl::Apst09],
-    );
-    if !runs.is_empty() {
-        let strips = trigger_strips(&runs);
-        let rows: Vec<Row<'_>> = strips
-            .chunks(1)
-            .map(|panels| Row {
-                panels,
-                height: 170,
-            })
-            .collect();
-        let title = format!("circle: each controller's solves at their horizon (model {model})");
-        plot::save_rows(&dir.join(file("fig11-triggers")), &title, 1000, &rows)?;
-        written.push(file("fig11-triggers"));
-        plot::save(
-            &dir.join(file("fig13-solve-times")),
-            &format!("circle: optimization time per solve (model {model})"),
-            &[solve_time_panel("optimization time", &runs)],
-            (1, 1),
-            (1000, 420),
-        )?;
-        written.push(file("fig13-solve-times"));
-    }
+    written.extend(solve_figures(study, model, dir)?);
     // Fig. 16: true vs estimated disturbance (the paper's form estimates it in the world frame)
     if let Some(o) = study.get(model, Track::Circle.case(true), Ctrl::EsoApst) {
         plot::save(
@@ -206,6 +178,42 @@ fn figures(study: &Study, model: &str, dir: &Path, args: &PaperArgs) -> Result<V
         written.push(file("fig16-disturbance"));
     }
     Ok(written)
+}
+
+/// Figs. 11 and 13 on the circle: the solves at their horizon, one strip per controller;
+/// the optimization time per solve.
+fn solve_figures(study: &Study, model: &str, dir: &Path) -> Result<Vec<String>> {
+    let runs = runs_of(
+        study,
+        model,
+        Track::Circle.case(false),
+        &[Ctrl::Mpc, Ctrl::Apst03, Ctrl::Apst06, Ctrl::Apst09],
+    );
+    if runs.is_empty() {
+        return Ok(Vec::new());
+    }
+    let strips = trigger_strips(&runs);
+    let rows: Vec<Row<'_>> = strips
+        .chunks(1)
+        .map(|panels| Row {
+            panels,
+            height: 170,
+        })
+        .collect();
+    let (triggers, times) = (
+        format!("{model}-fig11-triggers.png"),
+        format!("{model}-fig13-solve-times.png"),
+    );
+    let title = format!("circle: each controller's solves at their horizon (model {model})");
+    plot::save_rows(&dir.join(&triggers), &title, 1000, &rows)?;
+    plot::save(
+        &dir.join(&times),
+        &format!("circle: optimization time per solve (model {model})"),
+        &[solve_time_panel("optimization time", &runs)],
+        (1, 1),
+        (1000, 420),
+    )?;
+    Ok(vec![triggers, times])
 }
 
 fn model_figure(study: &Study, models: &[String], dir: &Path, args: &PaperArgs) -> Result<String> {
