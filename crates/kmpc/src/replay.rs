@@ -41,8 +41,8 @@ pub struct ReplayArgs {
     /// Write states.csv, commands.csv, steps.csv and incidents.csv into this directory.
     #[arg(long)]
     pub csv: Option<PathBuf>,
-    /// Plot the track, the position error, the solves and their horizon, and the solve times
-    /// to this PNG file.
+    /// Plot the track, the position error (linear and log scale), the commands v and δ, the
+    /// solves at their horizon and the solve times to this PNG file.
     #[arg(long)]
     pub plot: Option<PathBuf>,
     /// Re-run the controller on the logged states; fail unless every command is reproduced.
