@@ -480,8 +480,9 @@ fn before_gap(log: &LogContents, gap: &LogGap) -> LogContents {
     part
 }
 
-/// [`verify`] on a log without gaps (or one cut at its first).
-fn verify_contents(log: &LogContents) -> Result<Verification> {
+/// The daemon's core built from the configuration and model attached to the log, fed the
+/// log's inputs: what it emits.
+fn rerun_log(log: &LogContents) -> Result<Vec<Emitted>> {
     let text = log
         .attachment_text(CONFIG_ATTACHMENT)
         .context("the log has no configuration attachment")?;
@@ -507,8 +508,12 @@ fn verify_contents(log: &LogContents) -> Result<Verification> {
         .filter(|(_, i)| i.kind == IncidentKind::StateResumed)
         .map(|(_, i)| i.value)
         .collect();
-    let emitted = rerun(&mut core, &inputs(log), &resumed)?;
+    rerun(&mut core, &inputs(log), &resumed)
+}
 
+/// [`verify`] on a log without gaps (or one cut at its first).
+fn verify_contents(log: &LogContents) -> Result<Verification> {
+    let emitted = rerun_log(log)?;
     let mut v = Verification {
         provenance: provenance(log),
         ..Verification::default()
