@@ -1,7 +1,9 @@
 //! The MCAP log of a daemon run: our own types as JSON messages with JSON Schemas, Foxglove's
 //! well-known types (the poses, the plan, the reference path) as the Foxglove SDK's protobuf
 //! messages ([`viz`]); the configuration and the model as attachments; written on its own
-//! thread ([`writer`]) and read back, also after a crash ([`reader`]).
+//! thread ([`writer`], fed through the queues of [`queue`]) into a file opened by [`file`]
+//! at a path checked and rotated by [`rotate`], with who wrote it ([`identity`]); read back,
+//! also after a crash or damage on disk ([`reader`], walking the framing with [`scan`]).
 pub mod encode;
 pub mod file;
 pub mod identity;
