@@ -15,6 +15,7 @@
 //! with `tan β = ℓr tan δ / ℓ` that is `tan β = ℓr κ g / cos β`, i.e. `sin β = ℓr κ g`. For `K = 0`
 //! (`g = 1` exactly) the numbers are bit for bit those of the nominal (docs/design.md#references)
 //! `β_r = asin(ℓr κ)`, `δ_r = atan(ℓ κ / cos β_r)`.
+pub mod csv;
 mod paths;
 mod points;
 
@@ -122,7 +123,8 @@ pub enum ReferenceConfig {
     Square(Square),
     /// A figure eight (lemniscate of Gerono).
     FigureEight(FigureEight),
-    /// A path through `(t, X, Y)` points, interpolated by a natural cubic spline.
+    /// A path through `(t, X, Y)` points: a centripetal Catmull–Rom curve timed by a monotone
+    /// cubic ([`PointsPath`]).
     Points {
         /// The points, times strictly increasing.
         points: Vec<[f64; 3]>,
@@ -217,6 +219,73 @@ impl Reference {
     /// The raw path sample at `t`.
     pub fn path_sample(&self, t: f64) -> PathSample {
         self.path.sample(t)
+    }
+
+    /// Where the path asks for more than the input box `limits` gives, sampled at `t = k dt`
+    /// for `t ∈ [0, duration]` as [`Reference::sample`] does: a speed `|ṗ| > v_max`, or a
+    /// steering `δ = atan(ℓ κ g / cos β)` beyond `delta_max` for the curvature `κ` at the
+    /// (clamped) speed (an impossible slip `|ℓr κ g| > 1` counts as `δ = π/2`). One sentence for
+    /// each, with the first time and the largest demand; empty when the box suffices. The
+    /// sampled reference clamps both, so a robot that follows it falls behind or cuts the turn.
+    pub fn input_box_warnings(
+        &self,
+        dt: f64,
+        duration: f64,
+        nominal: &BicycleParams,
+        limits: &InputLimits,
+    ) -> Result<Vec<String>, SimError> {
+        check_positive("dt", dt, 10.0)?;
+        check_range("duration", duration, 0.0, 1e6)?;
+        let n = (duration / dt).round() as usize + 1;
+        // (first time, time of the largest, largest, curvature and speed there)
+        let mut speed: Option<(f64, f64, f64)> = None;
+        let mut steer: Option<(f64, f64, f64, f64, f64)> = None;
+        for k in 0..n {
+            let t = k as f64 * dt;
+            let s = self.path.sample(t);
+            let v = s.velocity.norm();
+            if v > limits.v_max * (1.0 + 1e-9) {
+                let e = speed.get_or_insert((t, t, v));
+                if v > e.2 * (1.0 + 1e-9) {
+                    (e.1, e.2) = (t, v);
+                }
+            }
+            if v <= 1e-9 {
+                continue;
+            }
+            let kappa =
+                (s.velocity.x * s.acceleration.y - s.velocity.y * s.acceleration.x) / v.powi(3);
+            let v_r = v.min(limits.v_max);
+            let g = 1.0 + nominal.understeer_gain * v_r * v_r;
+            let slip = nominal.rear_axle_distance * kappa * g;
+            let delta = if slip.abs() > 1.0 {
+                std::f64::consts::FRAC_PI_2
+            } else {
+                (nominal.wheelbase * kappa * g / slip.asin().cos())
+                    .atan()
+                    .abs()
+            };
+            if delta > limits.delta_max * (1.0 + 1e-9) {
+                let e = steer.get_or_insert((t, t, delta, kappa, v_r));
+                if delta > e.2 * (1.0 + 1e-9) {
+                    *e = (e.0, t, delta, kappa, v_r);
+                }
+            }
+        }
+        let mut out = Vec::new();
+        if let Some((first, t, v)) = speed {
+            out.push(format!(
+                "the reference asks for more speed than v_max = {} m/s from t = {first:.2} s, up to {v:.3} m/s at t = {t:.2} s: the speed is clamped and the robot falls behind",
+                limits.v_max
+            ));
+        }
+        if let Some((first, t, delta, kappa, v)) = steer {
+            out.push(format!(
+                "the reference asks for more steering than delta_max = {} rad from t = {first:.2} s, up to {delta:.3} rad at t = {t:.2} s (curvature {kappa:.3} 1/m at {v:.3} m/s): the steering is clamped and the robot cuts the turn",
+                limits.delta_max
+            ));
+        }
+        Ok(out)
     }
 
     /// Samples `x_r`, `u_r` at `t = k dt` for `t ∈ [0, duration]`, consistent with the bicycle

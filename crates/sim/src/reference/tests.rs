@@ -274,3 +274,172 @@ fn zero_understeer_is_bit_identical_to_the_nominal_formula() {
         }
     }
 }
+
+#[test]
+fn csv_columns_are_read_by_header_name_and_errors_name_the_file_line() {
+    // the header says which column is which
+    let p = parse_points_csv("X,Y,t\n1,2,0\n3,4,1\n").unwrap();
+    assert_eq!(p, vec![[0.0, 1.0, 2.0], [1.0, 3.0, 4.0]]);
+    let p = parse_points_csv("id, y ,t,x\n7,2,0,1\n8,4,1,3\n").unwrap();
+    assert_eq!(p, vec![[0.0, 1.0, 2.0], [1.0, 3.0, 4.0]]);
+    // without a header: t,X,Y
+    let p = parse_points_csv("0,1,2\n1,3,4\n").unwrap();
+    assert_eq!(p, vec![[0.0, 1.0, 2.0], [1.0, 3.0, 4.0]]);
+    let e = |text: &str| parse_points_csv(text).unwrap_err().to_string();
+    // the bad row is on line 4 of the file
+    assert_eq!(
+        e("t,X,Y\n0,0,0\n1,1,0\n1,2,0\n"),
+        "reference points, line 4: time 1 does not increase (previous 1)"
+    );
+    // comments and blank lines count as lines
+    assert_eq!(
+        e("# a path\nt,X,Y\n0,0,0\n\n1,abc,0\n"),
+        "reference points, line 5: `abc` in column `X` is not a number"
+    );
+    assert_eq!(
+        e("t,X\n0,0\n"),
+        "reference points, line 1: no column `Y` in the header `t,X`"
+    );
+    assert_eq!(
+        e("t,X,Y\n0,0,0\n1,0\n"),
+        "reference points, line 3: 2 fields, the header has 3"
+    );
+}
+
+/// The four corners of a square with sides of `side` m driven at 1 m/s, closed: the
+/// waypoints of a sparse path.
+fn sparse_square(side: f64) -> ReferenceConfig {
+    let corners = [[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0], [0.0, 0.0]];
+    ReferenceConfig::Points {
+        points: corners
+            .iter()
+            .enumerate()
+            .map(|(i, c)| [side * i as f64, side * c[0], side * c[1]])
+            .collect(),
+    }
+}
+
+#[test]
+fn sparse_waypoints_are_joined_without_bulging_past_the_corners() {
+    let t = traj(&sparse_square(4.0), 16.0);
+    // how far the path leaves the square the waypoints span
+    let outside = t
+        .points
+        .iter()
+        .map(|p| {
+            let (x, y) = (p.state[0], p.state[1]);
+            [-x, x - 4.0, -y, y - 4.0].into_iter().fold(0.0, f64::max)
+        })
+        .fold(0.0, f64::max);
+    // a natural cubic spline through these points swings 0.70 m wide of the square (0.60 m
+    // through the first four alone); the corner-tightened Catmull–Rom curve half as far
+    assert!(outside < 0.36, "the path leaves the square by {outside} m");
+    let open = ReferenceConfig::Points {
+        points: vec![
+            [0.0, 0.0, 0.0],
+            [4.0, 4.0, 0.0],
+            [8.0, 4.0, 4.0],
+            [12.0, 0.0, 4.0],
+        ],
+    };
+    let outside_open = traj(&open, 12.0)
+        .points
+        .iter()
+        .map(|p| {
+            let (x, y) = (p.state[0], p.state[1]);
+            [-x, x - 4.0, -y, y - 4.0].into_iter().fold(0.0, f64::max)
+        })
+        .fold(0.0, f64::max);
+    assert!(
+        outside_open < 0.36,
+        "the open path leaves the square by {outside_open} m"
+    );
+    // it passes every waypoint at its time
+    for (i, c) in [[0.0, 0.0], [4.0, 0.0], [4.0, 4.0], [0.0, 4.0]]
+        .iter()
+        .enumerate()
+    {
+        let s = t.points[i * 400].state;
+        assert!(
+            (s[0] - c[0]).abs() < 1e-9 && (s[1] - c[1]).abs() < 1e-9,
+            "{i}: {s:?}"
+        );
+    }
+    // the heading and the speed are continuous (no jump between samples 10 ms apart), the
+    // robot keeps moving through the corners
+    for w in t.points[..1600].windows(2) {
+        let dtheta = (w[1].state[2] - w[0].state[2]).abs();
+        let dv = (w[1].input[0] - w[0].input[0]).abs();
+        assert!(
+            dtheta < 0.05 && dv < 0.02,
+            "at t = {}: Δθ {dtheta}, Δv {dv}",
+            w[0].t
+        );
+        assert!(
+            w[0].input[0] > 0.3,
+            "at t = {}: v {}",
+            w[0].t,
+            w[0].input[0]
+        );
+    }
+    // where the corners are within the steering box, the feed-forward is consistent with the
+    // nominal model (curvature, slip, heading)
+    feed_forward_check(&traj(&sparse_square(12.0), 48.0), 10);
+}
+
+#[test]
+fn a_path_beyond_the_input_box_is_warned_about_with_the_time_and_the_value() {
+    let box_ = InputLimits::default();
+    let nominal = BicycleParams::nominal();
+    let warnings = |cfg: &ReferenceConfig, duration: f64| {
+        cfg.build()
+            .unwrap()
+            .input_box_warnings(0.05, duration, &nominal, &box_)
+            .unwrap()
+    };
+    // 100 m/s along a straight line
+    let fast = ReferenceConfig::Points {
+        points: vec![[0.0, 0.0, 0.0], [1.0, 100.0, 0.0]],
+    };
+    assert_eq!(
+        warnings(&fast, 2.0),
+        vec![
+            "the reference asks for more speed than v_max = 1.5 m/s from t = 0.00 s, up to \
+             100.000 m/s at t = 0.00 s: the speed is clamped and the robot falls behind"
+                .to_string()
+        ]
+    );
+    // a 0.2-m circle at 0.5 m/s: κ = 5 1/m needs more steering than 0.6 rad
+    let tight = ReferenceConfig::Circle(Circle {
+        radius: 0.2,
+        speed: 0.5,
+        ..Circle::default()
+    });
+    let w = warnings(&tight, 2.0);
+    assert_eq!(w.len(), 1, "{w:?}");
+    assert!(
+        w[0].starts_with(
+            "the reference asks for more steering than delta_max = 0.6 rad from t = 0.00 s, up to"
+        ) && w[0].contains("(curvature 5.000 1/m at 0.500 m/s)"),
+        "{}",
+        w[0]
+    );
+    // the built-in paths fit the box
+    for name in ["circle", "double-lane-change", "square", "figure-eight"] {
+        assert!(
+            warnings(&ReferenceConfig::by_name(name).unwrap(), 20.0).is_empty(),
+            "{name}"
+        );
+    }
+    // the 4-m square's corners are tighter than the robot turns; the 12-m square's are not
+    assert_eq!(
+        warnings(&sparse_square(4.0), 16.0),
+        vec![
+            "the reference asks for more steering than delta_max = 0.6 rad from t = 3.55 s, up \
+             to 1.224 rad at t = 8.00 s (curvature 3.243 1/m at 0.500 m/s): the steering is \
+             clamped and the robot cuts the turn"
+                .to_string()
+        ]
+    );
+    assert!(warnings(&sparse_square(12.0), 48.0).is_empty());
+}
