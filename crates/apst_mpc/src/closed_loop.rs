@@ -117,43 +117,79 @@ pub fn horizon_extended_reference(
     )?)
 }
 
-/// Summary metrics of a run.
+/// Summary metrics of a run. A metric with nothing to measure is `None` (`null` in JSON, `n/a`
+/// in text), never a made-up 0: the tracking errors of a run with no step, the settled ones of
+/// a run that ends before `settle_time`, the solve-time quantiles without a solve attempt, the
+/// mean horizon without a solve. [`Metrics::warnings`] says which and why.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Metrics {
     /// Control steps.
     pub steps: usize,
+    /// Steps at `t ≥ settle_time`: those the settled metrics measure.
+    pub settled_steps: usize,
+    /// The time of the last step (s); `None` without a step.
+    pub last_time: Option<f64>,
     /// `max |x_e|` over the whole run (m).
-    pub max_abs_xe: f64,
+    pub max_abs_xe: Option<f64>,
     /// `max |y_e|` over the whole run (m).
-    pub max_abs_ye: f64,
+    pub max_abs_ye: Option<f64>,
     /// `max |x_e|` for `t ≥ settle_time` (m).
-    pub max_abs_xe_settled: f64,
+    pub max_abs_xe_settled: Option<f64>,
     /// `max |y_e|` for `t ≥ settle_time` (m).
-    pub max_abs_ye_settled: f64,
+    pub max_abs_ye_settled: Option<f64>,
     /// Position RMSE `sqrt(mean(x_e² + y_e²))` over the whole run (m).
-    pub rmse_position: f64,
+    pub rmse_position: Option<f64>,
     /// Position RMSE for `t ≥ settle_time` (m).
-    pub rmse_position_settled: f64,
+    pub rmse_position_settled: Option<f64>,
     /// Largest position error `sqrt(x_e² + y_e²)` for `t ≥ settle_time` (m).
-    pub max_position_error_settled: f64,
+    pub max_position_error_settled: Option<f64>,
     /// Solves whose plans were used.
     pub solves: usize,
     /// Solve attempts (including failed ones).
     pub solve_attempts: usize,
     /// Steps whose input came from a fallback.
     pub fallbacks: usize,
-    /// Total optimization time (s).
+    /// Total optimization time (s); 0 when nothing was solved (a sum of nothing).
     pub total_solve_time: f64,
-    /// Median optimization time per solve (s).
-    pub p50_solve_time: f64,
-    /// 99th percentile optimization time per solve (s).
-    pub p99_solve_time: f64,
+    /// Median optimization time per solve attempt (s).
+    pub p50_solve_time: Option<f64>,
+    /// 99th percentile optimization time per solve attempt (s).
+    pub p99_solve_time: Option<f64>,
     /// Largest optimization time (s).
-    pub max_solve_time: f64,
+    pub max_solve_time: Option<f64>,
     /// Mean horizon over the solves.
-    pub mean_horizon: f64,
+    pub mean_horizon: Option<f64>,
     /// The settle time used (s).
     pub settle_time: f64,
+}
+
+impl Metrics {
+    /// Why some metrics are `None`, one sentence each: no step at all, no step at or after the
+    /// settle time. Empty when every tracking metric was measured.
+    pub fn warnings(&self) -> Vec<String> {
+        let mut w = Vec::new();
+        match self.last_time {
+            None => w.push(
+                "no control step was recorded: every tracking and solver metric is n/a".to_string(),
+            ),
+            Some(last) if self.settled_steps == 0 => w.push(format!(
+                "the settle time {} s is at or past the last step (t = {last} s): the settled \
+                 metrics are n/a (use a shorter settle time or a longer run)",
+                self.settle_time
+            )),
+            Some(_) => {}
+        }
+        w
+    }
+}
+
+/// A metric in text: `value × scale` with `decimals` decimals, or `n/a` when it has nothing to
+/// measure. Every summary that prints [`Metrics`] formats them here.
+pub fn format_metric(value: Option<f64>, scale: f64, decimals: usize) -> String {
+    match value {
+        Some(v) => format!("{:.*}", decimals, v * scale),
+        None => "n/a".to_string(),
+    }
 }
 
 /// A run's records and metrics.
@@ -280,52 +316,63 @@ pub fn run_closed_loop<C: TrackingController + ?Sized>(
     })
 }
 
-/// `q`-quantile (nearest rank) of sorted values; 0 for none.
-fn quantile(sorted: &[f64], q: f64) -> f64 {
+/// `q`-quantile (nearest rank) of sorted values; `None` for none.
+fn quantile(sorted: &[f64], q: f64) -> Option<f64> {
     if sorted.is_empty() {
-        return 0.0;
+        return None;
     }
     let rank = (q * sorted.len() as f64).ceil() as usize;
-    sorted[rank.clamp(1, sorted.len()) - 1]
+    Some(sorted[rank.clamp(1, sorted.len()) - 1])
 }
 
-/// The metrics of a list of records (see [`Metrics`]).
+/// Largest absolute error and sum of squared position errors over `records`: `None` for none.
+fn error_extrema<'a>(
+    records: impl Iterator<Item = &'a StepRecord>,
+) -> Option<(f64, f64, f64, f64, usize)> {
+    let mut out: Option<(f64, f64, f64, f64, usize)> = None;
+    for r in records {
+        let (ex, ey) = (r.error[0], r.error[1]);
+        let sq = ex * ex + ey * ey;
+        let (mx, my, mp, s, n) = out.get_or_insert((0.0, 0.0, 0.0, 0.0, 0));
+        *mx = mx.max(ex.abs());
+        *my = my.max(ey.abs());
+        *mp = mp.max(sq.sqrt());
+        *s += sq;
+        *n += 1;
+    }
+    out
+}
+
+/// The metrics of a list of records (see [`Metrics`]); the settled ones over `t ≥ settle_time`.
 pub fn metrics(records: &[StepRecord], settle_time: f64) -> Metrics {
+    let settled = |r: &&StepRecord| r.t >= settle_time - 1e-9;
+    let all = error_extrema(records.iter());
+    let after = error_extrema(records.iter().filter(settled));
+    let rmse = |(_, _, _, s, n): (f64, f64, f64, f64, usize)| (s / n as f64).sqrt();
     let mut m = Metrics {
         steps: records.len(),
-        max_abs_xe: 0.0,
-        max_abs_ye: 0.0,
-        max_abs_xe_settled: 0.0,
-        max_abs_ye_settled: 0.0,
-        rmse_position: 0.0,
-        rmse_position_settled: 0.0,
-        max_position_error_settled: 0.0,
+        settled_steps: records.iter().filter(settled).count(),
+        last_time: records.last().map(|r| r.t),
+        max_abs_xe: all.map(|a| a.0),
+        max_abs_ye: all.map(|a| a.1),
+        max_abs_xe_settled: after.map(|a| a.0),
+        max_abs_ye_settled: after.map(|a| a.1),
+        rmse_position: all.map(rmse),
+        rmse_position_settled: after.map(rmse),
+        max_position_error_settled: after.map(|a| a.2),
         solves: 0,
         solve_attempts: 0,
         fallbacks: 0,
         total_solve_time: 0.0,
-        p50_solve_time: 0.0,
-        p99_solve_time: 0.0,
-        max_solve_time: 0.0,
-        mean_horizon: 0.0,
+        p50_solve_time: None,
+        p99_solve_time: None,
+        max_solve_time: None,
+        mean_horizon: None,
         settle_time,
     };
-    let (mut sq, mut sq_settled, mut n_settled) = (0.0, 0.0, 0usize);
     let mut times = Vec::new();
     let mut horizon_sum = 0usize;
     for r in records {
-        let (ex, ey) = (r.error[0], r.error[1]);
-        m.max_abs_xe = m.max_abs_xe.max(ex.abs());
-        m.max_abs_ye = m.max_abs_ye.max(ey.abs());
-        sq += ex * ex + ey * ey;
-        if r.t >= settle_time - 1e-9 {
-            m.max_abs_xe_settled = m.max_abs_xe_settled.max(ex.abs());
-            m.max_abs_ye_settled = m.max_abs_ye_settled.max(ey.abs());
-            m.max_position_error_settled =
-                m.max_position_error_settled.max((ex * ex + ey * ey).sqrt());
-            sq_settled += ex * ex + ey * ey;
-            n_settled += 1;
-        }
         let rep = &r.report;
         if rep.trigger != crate::TriggerReason::None {
             m.solve_attempts += 1;
@@ -340,18 +387,12 @@ pub fn metrics(records: &[StepRecord], settle_time: f64) -> Metrics {
             m.fallbacks += 1;
         }
     }
-    if !records.is_empty() {
-        m.rmse_position = (sq / records.len() as f64).sqrt();
-    }
-    if n_settled > 0 {
-        m.rmse_position_settled = (sq_settled / n_settled as f64).sqrt();
-    }
     times.sort_by(f64::total_cmp);
     m.p50_solve_time = quantile(&times, 0.5);
     m.p99_solve_time = quantile(&times, 0.99);
-    m.max_solve_time = times.last().copied().unwrap_or(0.0);
+    m.max_solve_time = times.last().copied();
     if m.solves > 0 {
-        m.mean_horizon = horizon_sum as f64 / m.solves as f64;
+        m.mean_horizon = Some(horizon_sum as f64 / m.solves as f64);
     }
     m
 }
@@ -428,5 +469,78 @@ mod tests {
         assert_eq!(window[5].state, reference.at(n - 1).state);
         assert_eq!(window[5].input, sim::Input::zeros());
         assert!(window[5].t > window[4].t);
+    }
+
+    /// Five steps of the periodic MPC on the circle from the origin (a real run: its reports
+    /// are the controller's).
+    fn short_run() -> Vec<StepRecord> {
+        let model = koopman::analytic::kinematic_bilinear(2, 0.05, &BicycleParams::nominal());
+        let mut c = Controller::new(ControllerConfig::mpc(), model).unwrap();
+        let plant = Plant::new(
+            sim::PlantConfig {
+                params: BicycleParams::nominal(),
+                ..sim::PlantConfig::default()
+            },
+            0.05,
+        )
+        .unwrap();
+        let reference = ReferenceConfig::nominal_trajectory("circle", 0.05, 3.0).unwrap();
+        let config = RunConfig {
+            steps: 5,
+            ..RunConfig::default()
+        };
+        run_closed_loop(&plant, &reference, &mut c, &config)
+            .unwrap()
+            .records
+    }
+
+    #[test]
+    fn metrics_with_nothing_to_measure_are_none_and_say_why() {
+        let records = short_run();
+        // the last step is at t = 0.2 s: nothing at or after the 5-s settle time
+        let m = metrics(&records, 5.0);
+        assert_eq!((m.steps, m.settled_steps), (5, 0));
+        assert!(m.rmse_position.unwrap() > 0.0 && m.max_abs_xe.is_some());
+        assert_eq!(m.rmse_position_settled, None);
+        assert_eq!(m.max_abs_xe_settled, None);
+        assert_eq!(m.max_abs_ye_settled, None);
+        assert_eq!(m.max_position_error_settled, None);
+        assert_eq!(
+            m.warnings(),
+            vec![
+                "the settle time 5 s is at or past the last step (t = 0.2 s): the settled \
+                 metrics are n/a (use a shorter settle time or a longer run)"
+                    .to_string()
+            ]
+        );
+        let json = serde_json::to_value(m).unwrap();
+        assert!(json["rmse_position_settled"].is_null(), "{json}");
+        assert!(json["rmse_position"].is_f64(), "{json}");
+
+        // a settle time at the last step measures that step
+        let m = metrics(&records, 0.2);
+        assert_eq!(m.settled_steps, 1);
+        let e = records[4].error;
+        assert_eq!(m.max_abs_xe_settled, Some(e[0].abs()));
+        assert_eq!(
+            m.rmse_position_settled,
+            Some((e[0] * e[0] + e[1] * e[1]).sqrt())
+        );
+        assert!(m.warnings().is_empty());
+
+        // no step at all
+        let m = metrics(&[], 5.0);
+        assert_eq!((m.steps, m.last_time, m.rmse_position), (0, None, None));
+        assert_eq!(
+            (m.p50_solve_time, m.max_solve_time, m.mean_horizon),
+            (None, None, None)
+        );
+        assert_eq!(m.total_solve_time, 0.0);
+        assert_eq!(
+            m.warnings(),
+            vec!["no control step was recorded: every tracking and solver metric is n/a"]
+        );
+        assert_eq!(format_metric(m.rmse_position, 1.0, 4), "n/a");
+        assert_eq!(format_metric(Some(0.00123), 1e3, 2), "1.23");
     }
 }

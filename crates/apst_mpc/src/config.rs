@@ -91,11 +91,20 @@ impl Weights {
     }
 }
 
-/// Checks the input box, as the field `limits`.
+/// Checks the input box; an error names the field once (`limits.v_max`).
 pub(crate) fn validate_limits(limits: &InputLimits) -> Result<(), MpcError> {
-    limits
-        .validate()
-        .map_err(|e| MpcError::invalid("limits", e, "v_max ∈ (0, 10], delta_max ∈ (0, 1.5]"))
+    limits.validate().map_err(|e| match e {
+        sim::SimError::InvalidConfig {
+            field,
+            value,
+            allowed,
+        } => MpcError::InvalidConfig {
+            field,
+            value,
+            allowed,
+        },
+        other => MpcError::invalid("limits", other, "v_max ∈ (0, 10], delta_max ∈ (0, 1.5]"),
+    })
 }
 
 impl Default for Weights {
@@ -614,7 +623,10 @@ impl ControllerConfig {
                 format!("1 ..= horizon ({})", self.horizon),
             ));
         }
-        self.observer.eso.validate().map_err(MpcError::Observer)?;
+        self.observer
+            .eso
+            .validate()
+            .map_err(|e| MpcError::from(e).in_table("observer.eso"))?;
         self.solver.validate()?;
         check_positive("speed_epsilon", self.speed_epsilon, 1.0)?;
         check_positive("feedback.tracking_scale", self.feedback.tracking_scale, 1e6)?;
@@ -681,6 +693,30 @@ mod tests {
             let e = c.validate().unwrap_err().to_string();
             assert!(e.contains(field), "{e} should name {field}");
         }
+    }
+
+    #[test]
+    fn a_nested_field_is_named_once_with_its_full_path() {
+        let mut c = ControllerConfig::default();
+        c.limits.v_max = -1.0;
+        let e = c.validate().unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "invalid `limits.v_max` = -1: allowed (0, 10]"
+        );
+        assert_eq!(
+            e.in_table("controller").to_string(),
+            "invalid `controller.limits.v_max` = -1: allowed (0, 10]"
+        );
+        let mut c = ControllerConfig::default();
+        c.observer.eso.gains = eso::GainDesign::Bandwidth {
+            omega: [0.5, 1.5, 0.5],
+        };
+        let e = c.validate().unwrap_err().in_table("controller").to_string();
+        assert_eq!(
+            e,
+            "invalid `controller.observer.eso.gains.omega[1]` = 1.5: allowed (0, 1) (pole radius per sample)"
+        );
     }
 
     #[test]

@@ -149,8 +149,8 @@ fn periodic_mpc_tracks_the_circle_with_a_near_exact_model() {
     assert_eq!(m.solves, 400);
     assert_eq!(m.fallbacks, 0);
     assert!(
-        m.rmse_position_settled < 0.02,
-        "settled RMSE {}",
+        m.rmse_position_settled.unwrap() < 0.02,
+        "settled RMSE {:?}",
         m.rmse_position_settled
     );
     for r in &run.records {

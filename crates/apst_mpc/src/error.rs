@@ -42,6 +42,33 @@ pub enum MpcError {
 }
 
 impl MpcError {
+    /// The error of a field of the table `table`: a value out of range names the field with
+    /// its full path once (``invalid `controller.limits.v_max` = -1: allowed (0, 10]``); an
+    /// [`MpcError::Observer`] range error comes out the same way. Other errors are unchanged.
+    pub fn in_table(self, table: &str) -> Self {
+        match self {
+            MpcError::InvalidConfig {
+                field,
+                value,
+                allowed,
+            } => MpcError::InvalidConfig {
+                field: format!("{table}.{field}"),
+                value,
+                allowed,
+            },
+            MpcError::Observer(eso::EsoError::InvalidConfig {
+                field,
+                value,
+                allowed,
+            }) => MpcError::InvalidConfig {
+                field: format!("{table}.{field}"),
+                value,
+                allowed,
+            },
+            other => other,
+        }
+    }
+
     /// Shorthand for [`MpcError::InvalidConfig`].
     pub fn invalid(
         field: impl Into<String>,

@@ -129,11 +129,14 @@ fn circle_started_on_the_reference_settles_below_a_millimetre_without_mismatch()
         assert_eq!(m.fallbacks, 0);
         assert_eq!(m.solves, m.steps);
         assert!(
-            m.max_position_error_settled < 1e-3,
-            "{params:?}: settled max error {}",
+            m.max_position_error_settled.unwrap() < 1e-3,
+            "{params:?}: settled max error {:?}",
             m.max_position_error_settled
         );
-        assert!(m.max_abs_xe < 1e-3 && m.max_abs_ye < 1e-3, "{m:?}");
+        assert!(
+            m.max_abs_xe.unwrap() < 1e-3 && m.max_abs_ye.unwrap() < 1e-3,
+            "{m:?}"
+        );
         for r in &run.records {
             let p = &r.report;
             assert!(p.qp_solves >= 1 && p.qp_solves as usize <= 3);
@@ -153,10 +156,14 @@ fn from_the_origin_the_matched_circle_converges() {
     );
     let m = &run.metrics;
     assert_eq!(m.fallbacks, 0);
-    assert!(m.rmse_position > 0.1, "the transient: {}", m.rmse_position);
     assert!(
-        m.rmse_position_settled < 2e-3,
-        "{}",
+        m.rmse_position.unwrap() > 0.1,
+        "the transient: {:?}",
+        m.rmse_position
+    );
+    assert!(
+        m.rmse_position_settled.unwrap() < 2e-3,
+        "{:?}",
         m.rmse_position_settled
     );
     assert_eq!(run.records[0].report.trigger, TriggerReason::Initial);

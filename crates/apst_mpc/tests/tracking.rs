@@ -172,8 +172,8 @@ fn feedback_between_triggers_lowers_the_error_at_an_unchanged_solve_count() {
             "{name}: no tube without a tube"
         );
         let (ea, eb) = (
-            a.metrics.rmse_position_settled,
-            b.metrics.rmse_position_settled,
+            a.metrics.rmse_position_settled.unwrap(),
+            b.metrics.rmse_position_settled.unwrap(),
         );
         assert!(
             ea < 0.8 * eb,
