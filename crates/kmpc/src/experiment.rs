@@ -12,7 +12,7 @@
 mod report;
 
 use crate::scenario::{NamedModel, NmpcParams, Scenario, resolve_model, simulate, simulate_nmpc};
-use anyhow::{Context, Result};
+use anyhow::{Context, Result, bail};
 use apst_mpc::closed_loop::horizon_extended_reference;
 use apst_mpc::config::{
     STAGE_COST_2CM, STAGE_COST_20_MICRONS, STAGE_COST_HALF_MM, STAGE_COST_TENTH_MM,
@@ -519,7 +519,7 @@ impl Study {
         Ctrl::NMPC
             .iter()
             .filter_map(|c| self.get(PHYSICS, case, *c))
-            .map(|o| o.metrics.rmse_position_settled)
+            .filter_map(|o| o.metrics.rmse_position_settled)
             .min_by(f64::total_cmp)
     }
 }
@@ -538,6 +538,14 @@ pub fn run(args: &ExperimentArgs) -> Result<()> {
 /// bit, apart from the wall-clock times) and returns the data, in the order the report and
 /// results.json list it.
 fn run_study(args: &PaperArgs) -> Result<Study> {
+    // the study's tables compare settled errors: a run with nothing settled has none to compare
+    if !(args.settle_time >= 0.0 && args.settle_time < args.duration) {
+        bail!(
+            "--settle-time {} s must be in [0, --duration {} s): the study's tables compare the settled errors",
+            args.settle_time,
+            args.duration
+        );
+    }
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("cannot create `{}`", args.out.display()))?;
     let ts = ControllerConfig::mpc().ts;

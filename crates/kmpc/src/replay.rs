@@ -19,7 +19,7 @@ pub use super::verify::verify;
 #[command(
     about = "Summarize a kmpcd log (MCAP); export CSV, plot, or re-run the controller to verify it",
     after_long_help = "Reads an MCAP log written by kmpcd — also one cut short by a crash, up to its \
-                  last complete chunk (with a warning) — and prints the duration, the messages \
+                  last complete chunk (with a warning) — and prints the robot-time and wall-clock durations, the messages \
                   per channel, the tracking error (world frame, like `kmpc run`), the solves \
                   and their solve-time percentiles, and the faults. --verify rebuilds the \
                   daemon's core (controller and safety rules) from the configuration and model \
@@ -231,8 +231,12 @@ pub struct Verification {
 pub struct ReplaySummary {
     /// The file.
     pub log: PathBuf,
-    /// First to last message (s).
-    pub duration: f64,
+    /// Wall-clock time from the first to the last message (s; the daemon's clock, which a
+    /// lock-step run outpaces): `None` without a message.
+    pub wall_clock_duration_s: Option<f64>,
+    /// Robot time from the first to the last logged state (s; the plant's `time` field, what
+    /// the robot lived through): `None` without a state.
+    pub robot_time_duration_s: Option<f64>,
     /// Messages per channel.
     pub messages: BTreeMap<String, u64>,
     /// Set when the log was cut short.
@@ -279,6 +283,13 @@ pub fn step_records(log: &LogContents) -> Vec<StepRecord> {
     records
 }
 
+/// Robot time covered by the logged states: the last state's `time` minus the first's.
+fn robot_time_duration(log: &LogContents) -> Option<f64> {
+    let first = log.states.first()?.1.msg.time;
+    let last = log.states.last()?.1.msg.time;
+    Some(last - first)
+}
+
 /// Summarizes a log.
 pub fn summarize(path: &Path, log: &LogContents, settle_time: f64) -> ReplaySummary {
     let mut commands = BTreeMap::new();
@@ -307,7 +318,8 @@ pub fn summarize(path: &Path, log: &LogContents, settle_time: f64) -> ReplaySumm
         .or(log.last_stats.map(|(_, d)| d));
     ReplaySummary {
         log: path.to_path_buf(),
-        duration: log.duration(),
+        wall_clock_duration_s: log.log_time_range.map(|_| log.duration()),
+        robot_time_duration_s: robot_time_duration(log),
         messages: log.messages.clone(),
         truncated: log.truncated.clone(),
         dropped,
@@ -445,7 +457,12 @@ fn plot(png: &Path, path: &Path, log: &LogContents, summary: &ReplaySummary) -> 
 fn print_summary(s: &ReplaySummary) {
     let m = &s.metrics;
     println!("log        {}", s.log.display());
-    println!("duration   {:.3} s", s.duration);
+    let f = apst_mpc::closed_loop::format_metric;
+    println!(
+        "duration   {} of robot time, {} of wall-clock time",
+        f(s.robot_time_duration_s, 1.0, 3, "s"),
+        f(s.wall_clock_duration_s, 1.0, 3, "s")
+    );
     println!(
         "messages   {}",
         s.messages
@@ -463,25 +480,25 @@ fn print_summary(s: &ReplaySummary) {
             .join(", ")
     );
     println!(
-        "tracking   {} steps: max |x_e| {:.4} m, max |y_e| {:.4} m, RMSE {:.4} m (settled after {} s: {:.4} / {:.4} / {:.4} m)",
+        "tracking   {} steps: max |x_e| {}, max |y_e| {}, RMSE {} (settled after {} s: {} / {} / {})",
         m.steps,
-        m.max_abs_xe,
-        m.max_abs_ye,
-        m.rmse_position,
+        f(m.max_abs_xe, 1.0, 4, "m"),
+        f(m.max_abs_ye, 1.0, 4, "m"),
+        f(m.rmse_position, 1.0, 4, "m"),
         m.settle_time,
-        m.max_abs_xe_settled,
-        m.max_abs_ye_settled,
-        m.rmse_position_settled
+        f(m.max_abs_xe_settled, 1.0, 4, "m"),
+        f(m.max_abs_ye_settled, 1.0, 4, "m"),
+        f(m.rmse_position_settled, 1.0, 4, "m")
     );
     println!(
-        "solves     {} ({} attempts, {} fallbacks), total {:.1} ms, p50 {:.3} ms, p99 {:.3} ms, mean horizon {:.1}",
+        "solves     {} ({} attempts, {} fallbacks), total {:.1} ms, p50 {}, p99 {}, mean horizon {}",
         m.solves,
         m.solve_attempts,
         m.fallbacks,
         m.total_solve_time * 1e3,
-        m.p50_solve_time * 1e3,
-        m.p99_solve_time * 1e3,
-        m.mean_horizon
+        f(m.p50_solve_time, 1e3, 3, "ms"),
+        f(m.p99_solve_time, 1e3, 3, "ms"),
+        f(m.mean_horizon, 1.0, 1, "")
     );
     let faults = if s.faults.is_empty() {
         "none".to_string()
@@ -561,6 +578,9 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
         eprintln!("warning: {}: unreadable message: {e}", args.log.display());
     }
     let mut summary = summarize(&args.log, &log, args.settle_time);
+    for w in summary.metrics.warnings() {
+        eprintln!("warning: {}: {w}", args.log.display());
+    }
     if args.verify {
         summary.verification = Some(verify(&log)?);
     }

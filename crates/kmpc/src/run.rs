@@ -56,7 +56,10 @@ use std::path::PathBuf;
                   IPOPT NMPC of docs/design.md#yardsticks)."
 )]
 pub struct RunArgs {
-    /// circle, double-lane-change, square, figure-eight, or csv:PATH (rows t,X,Y).
+    /// circle, double-lane-change, square, figure-eight, or csv:PATH: a CSV of points whose
+    /// header names the columns t, X, Y (any order; a file without a header is read as t,X,Y),
+    /// passed through at their times by a centripetal Catmull–Rom curve timed by a monotone
+    /// cubic (no overshoot at sparse corners; docs/design.md, "References").
     #[arg(long)]
     pub reference: String,
     /// apst (self-triggered, the default), mpc (periodic), both with the offset-free observer;
@@ -190,6 +193,9 @@ pub fn run(args: &RunArgs) -> Result<()> {
         duration: args.duration,
         settle_time: args.settle_time,
     };
+    for w in crate::simulate::input_box_warnings(&scenario.reference, args.duration)? {
+        eprintln!("kmpc run: warning: {w}");
+    }
     let Some(mut config) = args.controller.preset(args.epsilon) else {
         return run_nmpc(args, &scenario);
     };
@@ -280,6 +286,9 @@ fn print_run(
     if let Some(path) = &args.csv {
         crate::atomic_file::write_atomic(path, records_csv(result).as_bytes())?;
     }
+    for w in m.warnings() {
+        eprintln!("kmpc run: warning: {w}");
+    }
     if args.json {
         println!(
             "{}",
@@ -304,24 +313,34 @@ fn print_run(
             description.controller, args.duration, args.reference, args.disturbance, scenario.start
         );
         println!("model {}", description.model_line);
+        let f = apst_mpc::closed_loop::format_metric;
         println!(
-            "tracking (world frame):  max |x_e| {:.4} m, max |y_e| {:.4} m, position RMSE {:.4} m",
-            m.max_abs_xe, m.max_abs_ye, m.rmse_position
+            "tracking (world frame):  max |x_e| {}, max |y_e| {}, position RMSE {}",
+            f(m.max_abs_xe, 1.0, 4, "m"),
+            f(m.max_abs_ye, 1.0, 4, "m"),
+            f(m.rmse_position, 1.0, 4, "m")
         );
         println!(
-            "after t = {} s:          max |x_e| {:.4} m, max |y_e| {:.4} m, position RMSE {:.4} m",
-            m.settle_time, m.max_abs_xe_settled, m.max_abs_ye_settled, m.rmse_position_settled
+            "after t = {} s:          max |x_e| {}, max |y_e| {}, position RMSE {}",
+            m.settle_time,
+            f(m.max_abs_xe_settled, 1.0, 4, "m"),
+            f(m.max_abs_ye_settled, 1.0, 4, "m"),
+            f(m.rmse_position_settled, 1.0, 4, "m")
         );
         println!(
-            "solves {} of {} steps ({} attempts, {} fallbacks), mean horizon {:.1}",
-            m.solves, m.steps, m.solve_attempts, m.fallbacks, m.mean_horizon
+            "solves {} of {} steps ({} attempts, {} fallbacks), mean horizon {}",
+            m.solves,
+            m.steps,
+            m.solve_attempts,
+            m.fallbacks,
+            f(m.mean_horizon, 1.0, 1, "")
         );
         println!(
-            "optimization time: total {:.1} ms, p50 {:.3} ms, p99 {:.3} ms, max {:.3} ms",
+            "optimization time: total {:.1} ms, p50 {}, p99 {}, max {}",
             m.total_solve_time * 1e3,
-            m.p50_solve_time * 1e3,
-            m.p99_solve_time * 1e3,
-            m.max_solve_time * 1e3
+            f(m.p50_solve_time, 1e3, 3, "ms"),
+            f(m.p99_solve_time, 1e3, 3, "ms"),
+            f(m.max_solve_time, 1e3, 3, "ms")
         );
         if let Some(p) = &args.plot {
             println!("figure: {}", p.display());

@@ -169,8 +169,8 @@ pub(super) fn write_report(study: &Study, args: &PaperArgs) -> Result<()> {
                         .map(|o| {
                             format!(
                                 "{:.4} / {:.4}",
-                                o.metrics.rmse_position_settled,
-                                o.metrics.max_position_error_settled
+                                v(o.metrics.rmse_position_settled),
+                                v(o.metrics.max_position_error_settled)
                             )
                         })
                         .unwrap_or_else(|| "–".into())
@@ -250,7 +250,8 @@ fn sweep_table(sweep: &[SweepOutcome], model: &str, out: &mut String) {
                         .map(|o| {
                             format!(
                                 "{} / {:.4}",
-                                o.metrics.solves, o.metrics.rmse_position_settled
+                                o.metrics.solves,
+                                v(o.metrics.rmse_position_settled)
                             )
                         })
                         .unwrap_or_else(|| "–".into())
@@ -302,6 +303,13 @@ fn pct(a: f64, b: f64) -> String {
     } else {
         format!("{:+.1} %", 100.0 * (a - b) / b)
     }
+}
+
+/// A metric of the study as a number. The study refuses a settle time at or past its duration
+/// and each of its runs solves, so every metric is measured; one that were not would show as
+/// `NaN`, never as a made-up 0.
+fn v(x: Option<f64>) -> f64 {
+    x.unwrap_or(f64::NAN)
 }
 
 /// A length in millimetres to three significant digits.
@@ -366,14 +374,14 @@ fn overview(study: &Study, model: &str, seed: u64, out: &mut String) {
                     let m = &o.metrics;
                     let rel = study
                         .best_nmpc(case)
-                        .map(|b| format!(" (× {})", ratio(m.rmse_position_settled / b)))
+                        .map(|b| format!(" (× {})", ratio(v(m.rmse_position_settled) / b)))
                         .unwrap_or_default();
                     let tube = if c.is_self_triggered() {
                         format!(" ({} tube)", o.tube_triggers)
                     } else {
                         String::new()
                     };
-                    let rmse = mm(m.rmse_position_settled);
+                    let rmse = mm(v(m.rmse_position_settled));
                     let rmse = if c == Ctrl::Apst06 {
                         format!("**{rmse}**")
                     } else {
@@ -440,8 +448,8 @@ fn table4(study: &Study, model: &str, case: CaseId, out: &mut String) {
             m.solves,
             tube_cell(c, o),
             m.total_solve_time * 1e3,
-            m.mean_horizon,
-            m.rmse_position_settled,
+            v(m.mean_horizon),
+            v(m.rmse_position_settled),
         );
     }
 }
@@ -465,7 +473,8 @@ fn table5(study: &Study, model: &str, disturbed: bool, out: &mut String) {
                     .map(|o| {
                         format!(
                             "{:.4} / {:.4}",
-                            o.metrics.max_abs_xe_settled, o.metrics.max_abs_ye_settled
+                            v(o.metrics.max_abs_xe_settled),
+                            v(o.metrics.max_abs_ye_settled)
                         )
                     })
                     .unwrap_or_else(|| "–".into())
@@ -547,12 +556,12 @@ fn claims(study: &Study, model: &str, out: &mut String) {
                 continue;
             };
             let (a, b) = (
-                o.metrics.rmse_position_settled,
-                base.metrics.rmse_position_settled,
+                v(o.metrics.rmse_position_settled),
+                v(base.metrics.rmse_position_settled),
             );
             let (am, bm) = (
-                o.metrics.max_position_error_settled,
-                base.metrics.max_position_error_settled,
+                v(o.metrics.max_position_error_settled),
+                v(base.metrics.max_position_error_settled),
             );
             if Track::PAPER.contains(&path) {
                 changes.push(a / b - 1.0);
@@ -610,7 +619,7 @@ fn nmpc_table(study: &Study, models: &[String], cases: &[CaseId], out: &mut Stri
     let rmse = |model: &str, case: CaseId, c: Ctrl| {
         study
             .get(model, case, c)
-            .map(|o| format!("{:.4}", o.metrics.rmse_position_settled))
+            .map(|o| format!("{:.4}", v(o.metrics.rmse_position_settled)))
             .unwrap_or_else(|| "–".into())
     };
     let cost = |case: CaseId, c: Ctrl| {
@@ -627,7 +636,7 @@ fn nmpc_table(study: &Study, models: &[String], cases: &[CaseId], out: &mut Stri
                     "{} / {qps} / {:.1} / {:.3}",
                     o.metrics.solves,
                     o.metrics.total_solve_time * 1e3,
-                    o.metrics.p50_solve_time * 1e3
+                    v(o.metrics.p50_solve_time) * 1e3
                 )
             })
             .unwrap_or_else(|| "–".into())
@@ -671,15 +680,15 @@ fn all_runs(study: &Study, out: &mut String) {
             tube_cell(o.controller, o),
             m.fallbacks,
             m.total_solve_time * 1e3,
-            m.p50_solve_time * 1e3,
-            m.p99_solve_time * 1e3,
-            m.mean_horizon,
-            m.max_abs_xe,
-            m.max_abs_ye,
-            m.max_abs_xe_settled,
-            m.max_abs_ye_settled,
-            m.rmse_position,
-            m.rmse_position_settled
+            v(m.p50_solve_time) * 1e3,
+            v(m.p99_solve_time) * 1e3,
+            v(m.mean_horizon),
+            v(m.max_abs_xe),
+            v(m.max_abs_ye),
+            v(m.max_abs_xe_settled),
+            v(m.max_abs_ye_settled),
+            v(m.rmse_position),
+            v(m.rmse_position_settled)
         );
     }
 }
