@@ -49,7 +49,8 @@ pub enum FormArg {
                   it cannot reach, which is left to feedback or to offset-free MPC."
 )]
 pub struct CertifyArgs {
-    /// Model file (from `kmpc fit` or `kmpc import`; docs/model-format.md).
+    /// Model: a built-in name (default, paper-linear, deep-koopman, analytic) or a file (from
+    /// `kmpc model fit`; docs/model-format.md).
     #[arg(long)]
     pub model: PathBuf,
     /// Pole radius per sample, in (0, 1): one value for all channels or three (X,Y,θ) separated
@@ -226,7 +227,11 @@ fn sample_states(model: &KoopmanModel) -> Vec<State> {
 
 /// Computes the report of `kmpc eso certify`.
 pub fn certify(args: &CertifyArgs) -> Result<CertifyReport> {
-    let model = crate::model_file::load(&args.model)?;
+    let (model, _) = crate::model_file::load_named(
+        &args.model,
+        apst_mpc::ControllerConfig::default().ts,
+        crate::model_file::DEFAULT_HORIZON,
+    )?;
     let omega = omega3(&args.omega)?;
     let form = match args.form {
         FormArg::Integrating => EsoForm::Integrating,

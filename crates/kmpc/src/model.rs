@@ -9,6 +9,9 @@ use koopman::eval::{RolloutMetrics, evaluate};
 use koopman::linearize::{LinearizationConfig, linearize};
 use koopman::{InputMap, KoopmanModel, Structure};
 use sim::{BicycleParams, Dataset, Input, Split, State};
+
+/// The sample time of the analytic built-in model when a command reads it by name.
+const DEFAULT_TS: f64 = 0.05;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
@@ -19,7 +22,7 @@ pub enum ModelArgs {
     Fit(FitArgs),
     /// Open-loop multi-step accuracy on the test split (Table 3), one row per model.
     Eval(EvalArgs),
-    /// Print a model file's kind, dimensions, structure, input map, spectral radius and origin.
+    /// Print a model's (built-in or file) kind, dimensions, structure, input map, spectral radius and origin.
     Show(ShowArgs),
 }
 
@@ -158,7 +161,8 @@ pub struct FitArgs {
     X and Y over steps 1..=H and over the first --short-horizon steps, one row per model and set."
 )]
 pub struct EvalArgs {
-    /// Model file (repeat for several).
+    /// Model: a built-in name (default, paper-linear, deep-koopman, analytic) or a file
+    /// (repeat for several).
     #[arg(long, required = true)]
     pub model: Vec<PathBuf>,
     /// Data set directory.
@@ -184,7 +188,7 @@ pub struct EvalArgs {
 /// Options of `kmpc model show`.
 #[derive(Debug, Args)]
 pub struct ShowArgs {
-    /// Model file.
+    /// Model: a built-in name (default, paper-linear, deep-koopman, analytic) or a file.
     pub model: PathBuf,
     /// Print as JSON.
     #[arg(long)]
@@ -429,7 +433,9 @@ fn eval(args: &EvalArgs) -> Result<()> {
     let models = args
         .model
         .iter()
-        .map(|p| model_file::load(p).map(|m| (p, m)))
+        .map(|p| {
+            model_file::load_named(p, DEFAULT_TS, model_file::DEFAULT_HORIZON).map(|(m, _)| (p, m))
+        })
         .collect::<Result<Vec<_>>>()?;
     let test = read_split(&args.data, Split::Test)?;
     let mut sets = vec![("test", test)];
@@ -505,7 +511,7 @@ fn eval(args: &EvalArgs) -> Result<()> {
 }
 
 fn show(args: &ShowArgs) -> Result<()> {
-    let m = model_file::load(&args.model)?;
+    let (m, _) = model_file::load_named(&args.model, DEFAULT_TS, model_file::DEFAULT_HORIZON)?;
     let rho = m.spectral_radius();
     let (obs, layers) = match &m.observables {
         koopman::Observables::Dictionary(f) => {

@@ -140,26 +140,17 @@ impl NamedModel {
 }
 
 /// Resolves `--model`: a built-in model (`koopman::BuiltinModel`: `default`, also when absent,
-/// `paper-linear`, `deep-koopman`, `analytic`) or a model file.
+/// `paper-linear`, `deep-koopman`, `analytic`) or a model file
+/// ([`crate::model_file::load_named`], which warns about an unstable prediction).
 pub fn resolve_model(arg: Option<&str>, ts: f64) -> Result<NamedModel> {
     let name = arg.unwrap_or("default");
-    match koopman::BuiltinModel::from_name(name) {
-        Ok(builtin) => {
-            let harmonics = koopman::builtin::DEFAULT_HARMONICS;
-            Ok(NamedModel {
-                name: name.into(),
-                source: builtin.source(harmonics),
-                model: builtin
-                    .load(ts, harmonics)
-                    .with_context(|| format!("built-in model `{name}`"))?,
-            })
-        }
-        Err(_) => Ok(NamedModel {
-            name: name.into(),
-            source: name.into(),
-            model: crate::model_file::load(Path::new(name))?,
-        }),
-    }
+    let (model, source) =
+        crate::model_file::load_named(Path::new(name), ts, crate::model_file::DEFAULT_HORIZON)?;
+    Ok(NamedModel {
+        name: name.into(),
+        source,
+        model,
+    })
 }
 
 /// One closed-loop scenario.
