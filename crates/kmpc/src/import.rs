@@ -1,10 +1,11 @@
 //! `kmpc import`: logs of a real robot (CSV of states and inputs) as a data set.
 use crate::dataset_files::{split_path, write_dataset_with};
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result, anyhow, bail};
 use clap::Args;
+use sim::reference::csv::{CsvError, CsvTable};
 use sim::{Dataset, DatasetConfig, PlantConfig, Split, dataset};
 use std::collections::BTreeMap;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// Options of `kmpc import`.
 #[derive(Debug, Args)]
@@ -36,79 +37,52 @@ pub struct ImportArgs {
     pub json: bool,
 }
 
-struct Run {
-    t: Vec<f64>,
-    x: Vec<[f64; 3]>,
-    u: Vec<[f64; 2]>,
+/// One run of a robot's log: times, states and inputs.
+#[derive(Debug, Default)]
+pub struct Run {
+    /// Times (s).
+    pub t: Vec<f64>,
+    /// States `[X, Y, θ]`.
+    pub x: Vec<[f64; 3]>,
+    /// Inputs `[v, δ]`.
+    pub u: Vec<[f64; 2]>,
 }
 
-fn column(header: &[String], names: &[&str], file: &str) -> Result<usize> {
-    header
-        .iter()
-        .position(|h| names.contains(&h.as_str()))
-        .with_context(|| format!("`{file}`: no column `{}` in the header", names[0]))
-}
-
-fn read_runs(path: &PathBuf, runs: &mut BTreeMap<String, Run>) -> Result<()> {
+/// Reads one CSV log into `runs` (keyed by file and `trajectory` id), by the table rules of
+/// `sim::reference::csv` (the same as a `csv:PATH` reference's): columns by header name, an
+/// error naming the file and its line.
+fn read_runs(path: &Path, runs: &mut BTreeMap<String, Run>) -> Result<()> {
     let file = path.display().to_string();
     let text = std::fs::read_to_string(path).with_context(|| format!("cannot read `{file}`"))?;
-    let mut lines = text
-        .lines()
-        .enumerate()
-        .filter(|(_, l)| !l.trim().is_empty() && !l.trim_start().starts_with('#'));
-    let (_, header_line) = lines.next().with_context(|| format!("`{file}` is empty"))?;
-    let header: Vec<String> = header_line
-        .split(',')
-        .map(|h| h.trim().to_string())
-        .collect();
-    let ct = column(&header, &["t"], &file)?;
-    let cx = column(&header, &["X", "x"], &file)?;
-    let cy = column(&header, &["Y", "y"], &file)?;
-    let ch = column(&header, &["theta", "θ"], &file)?;
-    let cv = column(&header, &["v"], &file)?;
-    let cd = column(&header, &["delta", "δ"], &file)?;
-    let cid = header.iter().position(|h| h == "trajectory");
-    for (i, line) in lines {
-        let fields: Vec<&str> = line.split(',').map(str::trim).collect();
-        if fields.len() != header.len() {
-            bail!(
-                "`{file}` line {}: {} fields, the header has {}",
-                i + 1,
-                fields.len(),
-                header.len()
-            );
-        }
-        let num = |c: usize| -> Result<f64> {
-            let v: f64 = fields[c].parse().with_context(|| {
-                format!("`{file}` line {}: `{}` is not a number", i + 1, fields[c])
-            })?;
-            if !v.is_finite() {
-                bail!(
-                    "`{file}` line {}: non-finite `{}` in column `{}`",
-                    i + 1,
-                    fields[c],
-                    header[c]
-                );
-            }
-            Ok(v)
-        };
+    parse_runs(&text, &file, runs)
+}
+
+/// [`read_runs`] on the text of the file `file`.
+pub fn parse_runs(text: &str, file: &str, runs: &mut BTreeMap<String, Run>) -> Result<()> {
+    let at = |e: CsvError| anyhow!("`{file}` {e}");
+    let table = CsvTable::parse(text).map_err(|e| match e.line {
+        0 => anyhow!("`{file}` is empty"),
+        _ => at(e),
+    })?;
+    let ct = table.column(&["t"]).map_err(at)?;
+    let cx = table.column(&["X", "x"]).map_err(at)?;
+    let cy = table.column(&["Y", "y"]).map_err(at)?;
+    let ch = table.column(&["theta", "θ"]).map_err(at)?;
+    let cv = table.column(&["v"]).map_err(at)?;
+    let cd = table.column(&["delta", "δ"]).map_err(at)?;
+    let cid = table.header.iter().position(|h| *h == "trajectory");
+    for (line, fields) in &table.rows {
+        let num = |c: usize| table.number(*line, fields, c).map_err(at);
         let id = match cid {
             Some(c) => format!("{file}#{}", fields[c]),
-            None => file.clone(),
+            None => file.to_string(),
         };
-        let run = runs.entry(id).or_insert_with(|| Run {
-            t: vec![],
-            x: vec![],
-            u: vec![],
-        });
+        let run = runs.entry(id).or_default();
         let t = num(ct)?;
         if let Some(&last) = run.t.last()
             && t <= last
         {
-            bail!(
-                "`{file}` line {}: time {t} does not increase (previous {last})",
-                i + 1
-            );
+            bail!("`{file}` line {line}: time {t} does not increase (previous {last})");
         }
         run.t.push(t);
         run.x.push([num(cx)?, num(cy)?, num(ch)?]);

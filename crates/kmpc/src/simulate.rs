@@ -19,7 +19,10 @@ use std::path::{Path, PathBuf};
                   remove. Columns: t,X,Y,θ,v,δ,X_r,Y_r,θ_r (v, δ: the input the wheels see)."
 )]
 pub struct SimulateArgs {
-    /// circle, double-lane-change, square, figure-eight, or csv:PATH (rows t,X,Y).
+    /// circle, double-lane-change, square, figure-eight, or csv:PATH: a CSV of points whose
+    /// header names the columns t, X, Y (any order; a file without a header is read as t,X,Y),
+    /// passed through at their times by a centripetal Catmull–Rom curve timed by a monotone
+    /// cubic (no overshoot at sparse corners; docs/design.md, "References").
     #[arg(long)]
     pub reference: String,
     /// Duration in seconds.
@@ -55,6 +58,21 @@ pub fn reference_from_arg(arg: &str) -> Result<ReferenceConfig> {
     } else {
         Ok(ReferenceConfig::by_name(arg)?)
     }
+}
+
+/// Where `reference`, sampled as the controllers sample it (`Ts = 0.05 s`, the nominal
+/// parameters, the default input box), asks for more speed or steering than the box gives over
+/// `duration` s: one sentence each, with the time and the value.
+pub fn input_box_warnings(reference: &ReferenceConfig, duration: f64) -> Result<Vec<String>> {
+    if !(duration.is_finite() && (0.0..=1e5).contains(&duration)) {
+        return Ok(Vec::new()); // the run's own check names --duration
+    }
+    Ok(reference.build()?.input_box_warnings(
+        0.05,
+        duration,
+        &BicycleParams::nominal(),
+        &InputLimits::default(),
+    )?)
 }
 
 /// Resolves `none` / `paper` to a disturbance configuration.

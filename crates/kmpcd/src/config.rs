@@ -39,7 +39,9 @@ impl Default for ModelConfig {
 #[serde(deny_unknown_fields, default)]
 pub struct ReferenceSection {
     /// The path (`kind = "circle"`, `"double-lane-change"`, `"square"`, `"figure-eight"`,
-    /// `"points"`), sampled at the controller's `Ts` with the nominal parameters.
+    /// `"points"`, or `"csv"` with `file = "PATH"`: a CSV of `t,X,Y` points, relative to the
+    /// configuration file, read at load as `"points"`), sampled at the controller's `Ts` with
+    /// the nominal parameters.
     pub path: ReferenceConfig,
     /// Length of the run (s): the reference is sampled a horizon further (as `kmpc run` does);
     /// past that the last point is held with zero input.
@@ -88,6 +90,12 @@ pub struct SafetyConfig {
     pub detect_plant_death: bool,
     /// How often the plant's node is checked (s); also the watchdog's resolution.
     pub check_period: f64,
+    /// The robot side's rule (docs/bus.md, "When the controller is gone"): a real-time robot
+    /// that has had no command for this long (s) stops (`v = 0`, `δ` held) and stays stopped
+    /// until a controller answers a state it sent after stopping. Unset: `stop_after + 3 Ts`,
+    /// three periods after the daemon's own stop deadline (0.65 s by default). `kmpc plant`
+    /// follows it.
+    pub command_timeout: Option<f64>,
 }
 
 impl Default for SafetyConfig {
@@ -100,6 +108,7 @@ impl Default for SafetyConfig {
             stop_after: 0.5,
             detect_plant_death: true,
             check_period: 0.02,
+            command_timeout: None,
         }
     }
 }
@@ -134,7 +143,17 @@ impl SafetyConfig {
                 self.check_period
             );
         }
+        if let Some(t) = self.command_timeout
+            && !(t.is_finite() && t >= ts && t <= 3600.0)
+        {
+            bail!("invalid `safety.command_timeout` = {t}: allowed Ts ({ts} s) ..= 3600 s");
+        }
         Ok(())
+    }
+
+    /// The robot side's command timeout (s): `command_timeout`, else `stop_after + 3 Ts`.
+    pub fn command_timeout(&self, ts: f64) -> f64 {
+        self.command_timeout.unwrap_or(self.stop_after + 3.0 * ts)
     }
 
     /// The hold timeout `hold_after_periods · Ts` (s).
@@ -484,11 +503,68 @@ pub struct DaemonConfig {
     pub plant: PlantSection,
 }
 
+/// `[reference.path] kind = "csv", file = "…"`: the file (relative to `base`) is read as points
+/// by `sim::reference::parse_points_csv` (the rules of `kmpc run --reference csv:PATH`) and the
+/// table written back as `kind = "points"`, so that the configuration, and the log that
+/// carries it, hold the points themselves (`kmpc replay --verify` needs no file). `None` when
+/// there is no CSV reference (or the text is not TOML: the typed parse reports that).
+fn inline_csv_reference(text: &str, base: &Path) -> Result<Option<String>> {
+    let Ok(mut doc) = toml::from_str::<toml::Table>(text) else {
+        return Ok(None);
+    };
+    let Some(path) = doc
+        .get_mut("reference")
+        .and_then(|r| r.get_mut("path"))
+        .and_then(|p| p.as_table_mut())
+    else {
+        return Ok(None);
+    };
+    if path.get("kind").and_then(|k| k.as_str()) != Some("csv") {
+        return Ok(None);
+    }
+    if let Some(k) = path.keys().find(|k| *k != "kind" && *k != "file") {
+        bail!("invalid `reference.path.{k}`: kind = \"csv\" takes only `file`");
+    }
+    let Some(file) = path.get("file").and_then(|f| f.as_str()) else {
+        bail!(
+            "invalid `reference.path`: kind = \"csv\" needs `file = \"PATH\"` (a CSV of t,X,Y points)"
+        );
+    };
+    let file = base.join(file);
+    let csv = std::fs::read_to_string(&file).with_context(|| {
+        format!(
+            "invalid `reference.path.file`: cannot read `{}`",
+            file.display()
+        )
+    })?;
+    let points = sim::reference::parse_points_csv(&csv)
+        .with_context(|| format!("invalid `reference.path.file` `{}`", file.display()))?;
+    path.clear();
+    path.insert("kind".into(), "points".into());
+    path.insert(
+        "points".into(),
+        toml::Value::Array(
+            points
+                .iter()
+                .map(|p| toml::Value::Array(p.iter().map(|v| toml::Value::Float(*v)).collect()))
+                .collect(),
+        ),
+    );
+    Ok(Some(toml::to_string(&doc)?))
+}
+
 impl DaemonConfig {
     /// Parses a configuration; relative paths are resolved against `base` (the file's
     /// directory).
     pub fn from_toml(text: &str, base: &Path) -> Result<Self> {
-        let mut c: DaemonConfig = toml::from_str(text)?;
+        Ok(Self::from_toml_resolved(text, base)?.0)
+    }
+
+    /// [`DaemonConfig::from_toml`], with the text rewritten when a CSV reference was read into
+    /// it ([`inline_csv_reference`]'s).
+    fn from_toml_resolved(text: &str, base: &Path) -> Result<(Self, Option<String>)> {
+        let resolved = inline_csv_reference(text, base)?;
+        let mut c: DaemonConfig = toml::from_str(resolved.as_deref().unwrap_or(text))?;
         for p in [&mut c.model.path, &mut c.logging.path]
             .into_iter()
             .flatten()
@@ -498,17 +574,29 @@ impl DaemonConfig {
             }
         }
         c.validate()?;
-        Ok(c)
+        Ok((c, resolved))
     }
 
-    /// Reads and validates a configuration file; returns it with its text (logged as is).
+    /// Reads and validates a configuration file; returns it with its text (logged as is; with
+    /// a CSV reference, the text with the CSV's points in place of the file's name).
     pub fn load(path: &Path) -> Result<(Self, String)> {
         let text = std::fs::read_to_string(path)
             .with_context(|| format!("cannot read the configuration `{}`", path.display()))?;
         let base = path.parent().unwrap_or(Path::new("."));
-        let c = Self::from_toml(&text, base)
+        let (c, resolved) = Self::from_toml_resolved(&text, base)
             .with_context(|| format!("invalid configuration `{}`", path.display()))?;
-        Ok((c, text))
+        Ok((c, resolved.unwrap_or(text)))
+    }
+
+    /// What the configuration asks for that the robot cannot give: where the reference needs
+    /// more speed or steering than the controller's input box (with the time and the value).
+    pub fn warnings(&self) -> Result<Vec<String>> {
+        Ok(self.reference.path.build()?.input_box_warnings(
+            self.controller.ts,
+            self.reference.duration,
+            &sim::BicycleParams::nominal(),
+            &self.controller.limits,
+        )?)
     }
 
     /// Checks every table, naming the first bad field and its allowed range.
@@ -517,7 +605,14 @@ impl DaemonConfig {
         if self.model.path.is_none()
             && let Err(e) = koopman::BuiltinModel::from_name(&self.model.builtin)
         {
-            bail!("invalid `model.builtin`: {e} (or give `model.path`)");
+            let allowed = match e {
+                koopman::KoopmanError::InvalidConfig { allowed, .. } => allowed,
+                e => e.to_string(),
+            };
+            bail!(
+                "invalid `model.builtin` = `{}`: allowed {allowed} (or give `model.path`)",
+                self.model.builtin
+            );
         }
         if !(1..=32).contains(&self.model.harmonics) {
             bail!(
@@ -527,7 +622,10 @@ impl DaemonConfig {
         }
         self.controller
             .validate()
-            .map_err(|e| anyhow::anyhow!("invalid `controller`: {e}"))?;
+            .map_err(|e| match e.in_table("controller") {
+                e @ apst_mpc::MpcError::InvalidConfig { .. } => anyhow::anyhow!("{e}"),
+                e => anyhow::anyhow!("invalid `controller`: {e}"),
+            })?;
         self.reference
             .path
             .validate()

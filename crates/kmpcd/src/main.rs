@@ -116,6 +116,9 @@ fn help(long: bool) -> String {
 
 fn run(args: &Args) -> Result<()> {
     let (mut config, text) = kmpcd::DaemonConfig::load(&args.config)?;
+    for w in config.warnings()? {
+        eprintln!("kmpcd: warning: {w}");
+    }
     if let Some(log) = &args.log {
         config.logging.path = Some(log.clone());
     }
