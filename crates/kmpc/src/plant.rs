@@ -89,6 +89,67 @@ impl SessionGate {
     }
 }
 
+/// The robot side's rule when the controller is gone (docs/bus.md, "When the controller is
+/// gone"): after `timeout` s without a command the robot stops (`v = 0`, `δ` held) and stays
+/// stopped until a command answers a state published after the stop (a restarted daemon, or
+/// one that came back and has seen the robot standing). Times are seconds on any monotonic
+/// clock. Before the first command nothing is timed: the robot stands still anyway.
+#[derive(Debug, Clone, Copy)]
+struct CommandWatchdog {
+    timeout: f64,
+    /// When the last command came.
+    last: Option<f64>,
+    /// While stopped: the first state sequence published after the stop.
+    stopped_from: Option<u64>,
+}
+
+impl CommandWatchdog {
+    fn new(timeout: f64) -> Self {
+        Self {
+            timeout,
+            last: None,
+            stopped_from: None,
+        }
+    }
+
+    /// A command `c` came at `now`; true when it ends a stop.
+    fn on_command(&mut self, now: f64, c: &Command) -> bool {
+        self.last = Some(now);
+        match self.stopped_from {
+            Some(from) if c.state_sequence >= from => {
+                self.stopped_from = None;
+                true
+            }
+            _ => false,
+        }
+    }
+
+    /// The tick at `now`, before the state `next_state` goes out: `Some(silence)` when the
+    /// robot stops now, `silence` s after the last command.
+    fn on_tick(&mut self, now: f64, next_state: u64) -> Option<f64> {
+        let last = self.last?;
+        if self.stopped_from.is_none() && now - last > self.timeout {
+            self.stopped_from = Some(next_state);
+            Some(now - last)
+        } else {
+            None
+        }
+    }
+
+    fn stopped(&self) -> bool {
+        self.stopped_from.is_some()
+    }
+}
+
+/// The command a stopped robot applies: `v = 0`, the steering of `last` held.
+fn stop_command(last: &Command) -> Command {
+    Command {
+        v: 0.0,
+        mode: kmpc_bus::CommandMode::Stop as u64,
+        ..*last
+    }
+}
+
 /// What a plant run did.
 #[derive(Debug, Clone, Copy, Default, serde::Serialize, serde::Deserialize)]
 pub struct PlantSummary {
@@ -112,6 +173,11 @@ pub struct PlantSummary {
     pub sessions: u64,
     /// Commands refused because a newer daemon session had already commanded.
     pub stale_session: u64,
+    /// Real time: stops because no command came for `safety.command_timeout`.
+    pub command_timeouts: u64,
+    /// Real time: the longest silence (s, from the last command) at which the robot stopped;
+    /// `None` without a stop. At most `command_timeout` + one period.
+    pub max_silence_at_stop_s: Option<f64>,
     /// The final state.
     pub final_state: [f64; 3],
     /// True when a signal ended the run early.
@@ -245,11 +311,13 @@ fn lock_step(
     })
 }
 
-/// Real time: every Ts apply the latest command and publish the next state.
+/// Real time: every Ts apply the latest command and publish the next state; stop when the
+/// commands stop for `timeout` s ([`CommandWatchdog`]).
 fn real_time(
     robot: &mut Robot,
     commands: &Receiver<Command>,
     steps: usize,
+    timeout: f64,
 ) -> Result<PlantSummary> {
     with_command_waitset(commands, |waitset, guard| {
         let tick = waitset
@@ -268,6 +336,9 @@ fn real_time(
         ];
         let mut latencies: Vec<f64> = Vec::with_capacity(steps.min(1 << 20));
         let mut last_tick = Instant::now();
+        let started = Instant::now();
+        let mut watchdog = CommandWatchdog::new(timeout);
+        let progress = Progress::new(steps, robot.ts);
         summary.states += 1;
         let mut failure = None;
         while k + 1 < steps {
@@ -282,6 +353,12 @@ fn real_time(
                                 {
                                     latencies.push(p.1.elapsed().as_secs_f64() * 1e6);
                                     p.2 = true;
+                                }
+                                if watchdog.on_command(started.elapsed().as_secs_f64(), &c) {
+                                    eprintln!(
+                                        "kmpc plant: commands again (daemon session {}, answering state {}): resuming",
+                                        c.session, c.state_sequence
+                                    );
                                 }
                                 latest = Some(c);
                             }
@@ -299,7 +376,19 @@ fn real_time(
                         if latest.is_none_or(|c| c.state_sequence != k as u64) {
                             summary.late += 1;
                         }
-                        robot.advance(k, latest.as_ref());
+                        let now = started.elapsed().as_secs_f64();
+                        if let Some(silence) = watchdog.on_tick(now, k as u64 + 1) {
+                            summary.command_timeouts += 1;
+                            summary.max_silence_at_stop_s =
+                                Some(summary.max_silence_at_stop_s.unwrap_or(0.0).max(silence));
+                            eprintln!(
+                                "kmpc plant: no command for {silence:.3} s (safety.command_timeout = {timeout} s): stopping (v = 0, δ held at {:.4} rad) until a controller answers again",
+                                latest.map_or(0.0, |c| c.delta)
+                            );
+                        }
+                        let stop = latest.filter(|_| watchdog.stopped()).map(|c| stop_command(&c));
+                        robot.advance(k, stop.as_ref().or(latest.as_ref()));
+                        progress.tick(k + 1, &summary);
                         summary.commands += 1;
                         k += 1;
                         if let Err(e) = robot.publish(k, k + 1 == steps) {
@@ -335,6 +424,39 @@ fn real_time(
         summary.latency = crate::bench_bus::latency(latencies);
         Ok(summary)
     })
+}
+
+/// Progress of a long real-time run on stderr: a line every 10 s of robot time when the run
+/// is longer than 30 s.
+struct Progress {
+    every: usize,
+    steps: usize,
+    ts: f64,
+}
+
+impl Progress {
+    fn new(steps: usize, ts: f64) -> Self {
+        let every = if steps as f64 * ts > 30.0 {
+            (10.0 / ts).round().max(1.0) as usize
+        } else {
+            usize::MAX
+        };
+        Self { every, steps, ts }
+    }
+
+    fn tick(&self, k: usize, summary: &PlantSummary) {
+        if k.is_multiple_of(self.every) {
+            eprintln!(
+                "kmpc plant: t = {:.0} s of {:.0} s: {} states, {} commands ({} late), {} stops for no command",
+                k as f64 * self.ts,
+                self.steps as f64 * self.ts,
+                summary.states,
+                summary.commands,
+                summary.late,
+                summary.command_timeouts
+            );
+        }
+    }
 }
 
 /// The `--trace` CSV of the applied commands.
@@ -379,11 +501,25 @@ pub fn run(args: &PlantArgs) -> Result<()> {
     let commands = bus.command_receiver()?;
     // wait (sleeping, signals honoured) for the daemon's subscriber: states sent before it
     // connects are lost (history 0)
+    if bus.state_subscriber_count()? == 0 && config.plant.wait_for_daemon > 0.0 {
+        eprintln!(
+            "kmpc plant: waiting for kmpcd on {} (its commands come on {}; up to {} s, plant.wait_for_daemon) …",
+            config.bus.service_name("state"),
+            config.bus.service_name("command"),
+            config.plant.wait_for_daemon
+        );
+    }
     let wait_until = Instant::now() + Duration::from_secs_f64(config.plant.wait_for_daemon);
     while bus.state_subscriber_count()? == 0 && Instant::now() < wait_until {
         if bus.node.wait(Duration::from_millis(10)).is_err() {
             return Ok(());
         }
+    }
+    if bus.state_subscriber_count()? == 0 && config.plant.wait_for_daemon > 0.0 {
+        eprintln!(
+            "kmpc plant: no kmpcd after {} s; starting anyway",
+            config.plant.wait_for_daemon
+        );
     }
     let steps = config.plant_steps();
     let mut robot = Robot {
@@ -399,7 +535,12 @@ pub fn run(args: &PlantArgs) -> Result<()> {
         PlantMode::LockStep => {
             lock_step(&mut robot, &commands, steps, config.plant.command_timeout)?
         }
-        PlantMode::RealTime => real_time(&mut robot, &commands, steps)?,
+        PlantMode::RealTime => real_time(
+            &mut robot,
+            &commands,
+            steps,
+            config.safety.command_timeout(ts),
+        )?,
     };
     let summary = PlantSummary {
         final_state: [robot.x[0], robot.x[1], robot.x[2]],
@@ -455,6 +596,38 @@ mod tests {
         assert!(!gate.admit(&command(0, 3)));
         assert!(gate.admit(&command(9, 1)));
         assert_eq!((gate.sessions, gate.refused, gate.current), (2, 2, 9));
+    }
+
+    fn answering(session: u64, state_sequence: u64) -> Command {
+        Command {
+            session,
+            state_sequence,
+            delta: 0.2,
+            v: 1.0,
+            ..Command::default()
+        }
+    }
+
+    #[test]
+    fn the_robot_stops_when_the_commands_stop_and_resumes_on_a_fresh_answer() {
+        let mut w = CommandWatchdog::new(0.625);
+        // before the first command nothing is timed
+        assert_eq!(w.on_tick(100.0, 1), None);
+        assert!(!w.on_command(0.0, &answering(7, 0)));
+        assert_eq!(w.on_tick(0.625, 14), None, "at the timeout, not past it");
+        assert!(!w.stopped());
+        // the daemon is gone: the tick past the timeout stops the robot
+        assert_eq!(w.on_tick(0.75, 15), Some(0.75));
+        assert!(w.stopped());
+        assert_eq!(w.on_tick(1.0, 20), None, "one stop per silence");
+        // a queued answer to a state from before the stop does not resume it
+        assert!(!w.on_command(1.125, &answering(7, 14)));
+        assert!(w.stopped());
+        // an answer to a state sent after the stop (here a restarted daemon's) does
+        assert!(w.on_command(1.25, &answering(9, 15)));
+        assert!(!w.stopped());
+        let stop = stop_command(&answering(9, 15));
+        assert_eq!((stop.v, stop.delta, stop.mode), (0.0, 0.2, 2));
     }
 
     #[test]
