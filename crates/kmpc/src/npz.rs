@@ -218,17 +218,45 @@ pub fn read_npz(path: &Path) -> Result<BTreeMap<String, NpyArray>> {
 
 /// Reads every array of an `.npz` archive.
 pub fn read_npz_from<R: Read + Seek>(reader: R) -> Result<BTreeMap<String, NpyArray>> {
+    read_npz_bounded(reader, MAX_INFLATED_BYTES)
+}
+
+/// The most bytes one archive may inflate to (all its arrays together): 4 GiB, some 25 times
+/// the paper-sized data set's training split. A deflate bomb (a small entry that inflates
+/// without end) is refused when it passes this, before it takes the memory.
+pub const MAX_INFLATED_BYTES: u64 = 4 << 30;
+
+/// [`read_npz_from`] with at most `limit` inflated bytes in all.
+pub fn read_npz_bounded<R: Read + Seek>(
+    reader: R,
+    limit: u64,
+) -> Result<BTreeMap<String, NpyArray>> {
     let mut archive = zip::ZipArchive::new(reader).context("not a valid .npz (zip) archive")?;
     let mut out = BTreeMap::new();
+    let mut left = limit;
     for i in 0..archive.len() {
-        let mut entry = archive.by_index(i).context("corrupt .npz entry")?;
+        let entry = archive.by_index(i).context("corrupt .npz entry")?;
         let name = entry.name().context("corrupt .npz entry name")?.to_string();
+        let too_big = |what: &str| {
+            anyhow::anyhow!(
+                "entry `{name}` {what} past the bound of {limit} bytes for the whole archive \
+                 (a corrupt or hostile .npz)"
+            )
+        };
+        if entry.size() > left {
+            return Err(too_big("claims to inflate"));
+        }
         // the entry's size is only a hint (a damaged archive can claim any): at most 64 MiB
-        // up front, the rest as the data arrives
+        // up front, the rest as the data arrives, and never more than the bound
         let mut bytes = Vec::with_capacity(entry.size().min(64 << 20) as usize);
         entry
+            .take(left + 1)
             .read_to_end(&mut bytes)
             .with_context(|| format!("corrupt .npz entry `{name}`"))?;
+        if bytes.len() as u64 > left {
+            return Err(too_big("inflates"));
+        }
+        left -= bytes.len() as u64;
         let key = name.strip_suffix(".npy").unwrap_or(&name).to_string();
         let array = read_npy(&bytes).with_context(|| format!("array `{key}`"))?;
         out.insert(key, array);
@@ -253,6 +281,33 @@ mod tests {
             assert_eq!(back.shape, shape);
             assert_eq!(back.data, data);
         }
+    }
+
+    #[test]
+    fn an_archive_that_inflates_past_the_bound_is_refused_before_it_takes_the_memory() {
+        // 1 MiB of zeros in one array, deflated to a few kB
+        let mut zip = zip::ZipWriter::new(std::io::Cursor::new(Vec::new()));
+        let options = zip::write::SimpleFileOptions::default()
+            .compression_method(zip::CompressionMethod::Deflated);
+        zip.start_file("x.npy", options).unwrap();
+        write_npy(&mut zip, &[1 << 17], &vec![0.0; 1 << 17]).unwrap();
+        let bytes = zip.finish().unwrap().into_inner();
+        assert!(bytes.len() < 16 << 10, "{} bytes", bytes.len());
+        assert_eq!(
+            read_npz_bounded(std::io::Cursor::new(&bytes), 2 << 20).unwrap()["x"]
+                .data
+                .len(),
+            1 << 17
+        );
+        let e = format!(
+            "{:#}",
+            read_npz_bounded(std::io::Cursor::new(&bytes), 1 << 20).unwrap_err()
+        );
+        assert_eq!(
+            e,
+            "entry `x.npy` claims to inflate past the bound of 1048576 bytes for the whole \
+             archive (a corrupt or hostile .npz)"
+        );
     }
 
     #[test]
