@@ -173,9 +173,10 @@ impl Metrics {
                 "no control step was recorded: every tracking and solver metric is n/a".to_string(),
             ),
             Some(last) if self.settled_steps == 0 => w.push(format!(
-                "the settle time {} s is at or past the last step (t = {last} s): the settled \
+                "the settle time {} s is at or past the last step (t = {} s): the settled \
                  metrics are n/a (use a shorter settle time or a longer run)",
-                self.settle_time
+                self.settle_time,
+                (last * 1e9).round() / 1e9
             )),
             Some(_) => {}
         }
@@ -183,12 +184,14 @@ impl Metrics {
     }
 }
 
-/// A metric in text: `value × scale` with `decimals` decimals, or `n/a` when it has nothing to
-/// measure. Every summary that prints [`Metrics`] formats them here.
-pub fn format_metric(value: Option<f64>, scale: f64, decimals: usize) -> String {
-    match value {
-        Some(v) => format!("{:.*}", decimals, v * scale),
-        None => "n/a".to_string(),
+/// A metric in text: `value × scale` with `decimals` decimals and the `unit` after a space, or
+/// `n/a` when it has nothing to measure. Every summary that prints [`Metrics`] formats them
+/// here.
+pub fn format_metric(value: Option<f64>, scale: f64, decimals: usize, unit: &str) -> String {
+    match (value, unit) {
+        (Some(v), "") => format!("{:.*}", decimals, v * scale),
+        (Some(v), unit) => format!("{:.*} {unit}", decimals, v * scale),
+        (None, _) => "n/a".to_string(),
     }
 }
 
@@ -540,7 +543,8 @@ mod tests {
             m.warnings(),
             vec!["no control step was recorded: every tracking and solver metric is n/a"]
         );
-        assert_eq!(format_metric(m.rmse_position, 1.0, 4), "n/a");
-        assert_eq!(format_metric(Some(0.00123), 1e3, 2), "1.23");
+        assert_eq!(format_metric(m.rmse_position, 1.0, 4, "m"), "n/a");
+        assert_eq!(format_metric(Some(0.00123), 1e3, 2, "mm"), "1.23 mm");
+        assert_eq!(format_metric(Some(24.5), 1.0, 1, ""), "24.5");
     }
 }
