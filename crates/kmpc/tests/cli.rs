@@ -275,7 +275,7 @@ fn a_nested_config_error_names_the_field_once() {
     assert_eq!(code, 1);
     assert_eq!(
         err.lines().last().unwrap(),
-        "error: controller configuration: invalid `limits.v_max` = -1: allowed (0, 10]"
+        "error: controller configuration `overlay.toml`: invalid `limits.v_max` = -1: allowed (0, 10]"
     );
 }
 

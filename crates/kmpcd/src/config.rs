@@ -503,6 +503,9 @@ pub struct DaemonConfig {
     pub plant: PlantSection,
 }
 
+/// The largest CSV reference file read (64 MiB: a million points).
+const MAX_CSV_BYTES: u64 = 64 << 20;
+
 /// `[reference.path] kind = "csv", file = "…"`: the file (relative to `base`) is read as points
 /// by `sim::reference::parse_points_csv` (the rules of `kmpc run --reference csv:PATH`) and the
 /// table written back as `kind = "points"`, so that the configuration, and the log that
@@ -531,6 +534,15 @@ fn inline_csv_reference(text: &str, base: &Path) -> Result<Option<String>> {
         );
     };
     let file = base.join(file);
+    // a regular file of a sane size: not a device, a directory or a fuzzer's /dev/zero
+    if let Ok(meta) = std::fs::metadata(&file)
+        && !(meta.is_file() && meta.len() <= MAX_CSV_BYTES)
+    {
+        bail!(
+            "invalid `reference.path.file`: `{}` is not a file of at most {MAX_CSV_BYTES} bytes",
+            file.display()
+        );
+    }
     let csv = std::fs::read_to_string(&file).with_context(|| {
         format!(
             "invalid `reference.path.file`: cannot read `{}`",
@@ -689,6 +701,104 @@ mod tests {
         assert!(live.address().unwrap().ip().is_loopback());
         let c = DaemonConfig::from_toml("[live]\nlisten = \"0.0.0.0:9000\"\n", Path::new("/"));
         assert_eq!(c.unwrap().live.unwrap().address().unwrap().port(), 9000);
+    }
+
+    #[test]
+    fn a_csv_reference_is_read_into_points_that_the_logged_text_carries() {
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::write(dir.path().join("path.csv"), "X,Y,t\n0,0,0\n1,0,1\n2,1,2\n").unwrap();
+        let path = dir.path().join("kmpcd.toml");
+        std::fs::write(
+            &path,
+            "# a comment\n[reference.path]\nkind = \"csv\"\nfile = \"path.csv\"\n",
+        )
+        .unwrap();
+        let (c, text) = DaemonConfig::load(&path).unwrap();
+        let points = vec![[0.0, 0.0, 0.0], [1.0, 1.0, 0.0], [2.0, 2.0, 1.0]];
+        assert_eq!(
+            c.reference.path,
+            ReferenceConfig::Points {
+                points: points.clone()
+            }
+        );
+        // the text to log holds the points: it loads without the file
+        let again = DaemonConfig::from_toml(&text, Path::new("/nonexistent")).unwrap();
+        assert_eq!(again.reference.path, ReferenceConfig::Points { points });
+
+        let e = |toml: &str| {
+            std::fs::write(&path, toml).unwrap();
+            let chain: Vec<String> = DaemonConfig::load(&path)
+                .unwrap_err()
+                .chain()
+                .map(|c| c.to_string())
+                .collect();
+            chain[1..].join(": ")
+        };
+        assert_eq!(
+            e("[reference.path]\nkind = \"csv\"\nfile = \"missing.csv\"\n"),
+            format!(
+                "invalid `reference.path.file`: cannot read `{}`: No such file or directory (os error 2)",
+                dir.path().join("missing.csv").display()
+            )
+        );
+        assert_eq!(
+            e("[reference.path]\nkind = \"csv\"\n"),
+            "invalid `reference.path`: kind = \"csv\" needs `file = \"PATH\"` (a CSV of t,X,Y points)"
+        );
+        assert_eq!(
+            e("[reference.path]\nkind = \"csv\"\nfile = \"path.csv\"\nspeed = 2\n"),
+            "invalid `reference.path.speed`: kind = \"csv\" takes only `file`"
+        );
+        std::fs::write(dir.path().join("bad.csv"), "t,X,Y\n0,0,0\n1,1,0\n1,2,0\n").unwrap();
+        assert_eq!(
+            e("[reference.path]\nkind = \"csv\"\nfile = \"bad.csv\"\n"),
+            format!(
+                "invalid `reference.path.file` `{}`: reference points, line 4: time 1 does not increase (previous 1)",
+                dir.path().join("bad.csv").display()
+            )
+        );
+        // a path too fast for the input box is warned about with the time and the value
+        std::fs::write(dir.path().join("fast.csv"), "t,X,Y\n0,0,0\n1,100,0\n").unwrap();
+        std::fs::write(
+            &path,
+            "[reference.path]\nkind = \"csv\"\nfile = \"fast.csv\"\n",
+        )
+        .unwrap();
+        let (c, _) = DaemonConfig::load(&path).unwrap();
+        assert_eq!(
+            c.warnings().unwrap(),
+            vec![
+                "the reference asks for more speed than v_max = 1.5 m/s from t = 0.00 s, up to \
+                 100.000 m/s at t = 0.00 s: the speed is clamped and the robot falls behind"
+                    .to_string()
+            ]
+        );
+    }
+
+    #[test]
+    fn a_nested_field_is_named_once_and_the_command_timeout_defaults_past_the_stop() {
+        let e = |toml: &str| {
+            format!(
+                "{:#}",
+                DaemonConfig::from_toml(toml, Path::new("/")).unwrap_err()
+            )
+        };
+        assert_eq!(
+            e("[controller.limits]\nv_max = -1\n"),
+            "invalid `controller.limits.v_max` = -1: allowed (0, 10]"
+        );
+        assert_eq!(
+            e("[model]\nbuiltin = \"magic\"\n"),
+            "invalid `model.builtin` = `magic`: allowed default, paper-linear, deep-koopman, analytic (or give `model.path`)"
+        );
+        assert_eq!(
+            e("[safety]\ncommand_timeout = 0.01\n"),
+            "invalid `safety.command_timeout` = 0.01: allowed Ts (0.05 s) ..= 3600 s"
+        );
+        let c = DaemonConfig::default();
+        assert!((c.safety.command_timeout(c.controller.ts) - 0.65).abs() < 1e-12);
+        let c = DaemonConfig::from_toml("[safety]\ncommand_timeout = 2\n", Path::new("/")).unwrap();
+        assert_eq!(c.safety.command_timeout(0.05), 2.0);
     }
 
     #[test]
