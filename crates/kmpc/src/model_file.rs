@@ -57,7 +57,7 @@ pub fn load_named(name: &Path, ts: f64, horizon: usize) -> Result<(KoopmanModel,
 pub fn unstable_prediction_warning(model: &KoopmanModel, horizon: usize) -> Option<String> {
     let rho = model.spectral_radius();
     let growth = rho.powi(horizon.min(i32::MAX as usize) as i32);
-    (!(growth <= MAX_HORIZON_GROWTH)).then(|| {
+    (growth.is_nan() || growth > MAX_HORIZON_GROWTH).then(|| {
         format!(
             "its prediction is unstable over the horizon: ρ(A) = {rho:.6}, ρ(A)^{horizon} = {growth:.3e} > {MAX_HORIZON_GROWTH} (expect failed solves and fallbacks; refit or check the file)"
         )
