@@ -153,14 +153,14 @@ fn overview_cell(study: &Study, model: &str, case: CaseId, c: Ctrl) -> String {
     let m = &o.metrics;
     let rel = study
         .best_nmpc(case)
-        .map(|b| format!(" (× {})", ratio(m.rmse_position_settled / b)))
+        .map(|b| format!(" (× {})", ratio(v(m.rmse_position_settled) / b)))
         .unwrap_or_default();
     let tube = if c.is_self_triggered() {
         format!(" ({} tube)", o.tube_triggers)
     } else {
         String::new()
     };
-    let rmse = mm(m.rmse_position_settled);
+    let rmse = mm(v(m.rmse_position_settled));
     let rmse = if c == Ctrl::Apst06 {
         format!("**{rmse}**")
     } else {
@@ -354,8 +354,8 @@ fn table4(study: &Study, model: &str, track: Track) -> Vec<Vec<String>> {
             fewer,
             format!("{:.1}", m.total_solve_time * 1e3),
             time_ratio,
-            format!("{:.1}", m.mean_horizon),
-            format!("{:.4}", m.rmse_position_settled),
+            format!("{:.1}", v(m.mean_horizon)),
+            format!("{:.4}", v(m.rmse_position_settled)),
             paper_ms,
             paper_ratio,
         ]);
@@ -379,7 +379,10 @@ fn table5(study: &Study, model: &str, disturbed: bool) -> Vec<Vec<String>> {
             let mut row = vec![track.label().to_string()];
             row.extend(TABLE5_COLS.iter().map(|c| {
                 study.get(model, case, *c).map_or("–".into(), |o| {
-                    pair(o.metrics.max_abs_xe_settled, o.metrics.max_abs_ye_settled)
+                    pair(
+                        v(o.metrics.max_abs_xe_settled),
+                        v(o.metrics.max_abs_ye_settled),
+                    )
                 })
             }));
             match paper {
@@ -467,12 +470,12 @@ fn error_claims(study: &Study, model: &str) -> Vec<Vec<String>> {
                 continue;
             };
             let (a, b) = (
-                o.metrics.rmse_position_settled,
-                base.metrics.rmse_position_settled,
+                v(o.metrics.rmse_position_settled),
+                v(base.metrics.rmse_position_settled),
             );
             let (am, bm) = (
-                o.metrics.max_position_error_settled,
-                base.metrics.max_position_error_settled,
+                v(o.metrics.max_position_error_settled),
+                v(base.metrics.max_position_error_settled),
             );
             if Track::PAPER.contains(track) {
                 changes.push(a / b - 1.0);
@@ -565,7 +568,8 @@ fn sweep_table(study: &Study, model: &str) -> Vec<Vec<String>> {
                 find(case, g, e).map_or("–".into(), |o| {
                     format!(
                         "{} / {:.4}",
-                        o.metrics.solves, o.metrics.rmse_position_settled
+                        o.metrics.solves,
+                        v(o.metrics.rmse_position_settled)
                     )
                 })
             }));
@@ -596,7 +600,8 @@ fn separating_section(md: &mut String, study: &Study) {
                 study.get(n, case, c).map_or("–".into(), |o| {
                     format!(
                         "{:.4} / {:.4}",
-                        o.metrics.rmse_position_settled, o.metrics.max_position_error_settled
+                        v(o.metrics.rmse_position_settled),
+                        v(o.metrics.max_position_error_settled)
                     )
                 })
             }));
@@ -649,7 +654,7 @@ const NMPC_LEARNED: [Ctrl; 2] = [Ctrl::Apst06, Ctrl::Mpc];
 fn nmpc_table(study: &Study, models: &[String]) -> Vec<Vec<String>> {
     let rmse = |model: &str, case: CaseId, c: Ctrl| {
         study.get(model, case, c).map_or("–".into(), |o| {
-            format!("{:.4}", o.metrics.rmse_position_settled)
+            format!("{:.4}", v(o.metrics.rmse_position_settled))
         })
     };
     let cost = |case: CaseId, c: Ctrl| {
@@ -664,7 +669,7 @@ fn nmpc_table(study: &Study, models: &[String]) -> Vec<Vec<String>> {
                 "{} / {qps} / {:.1} / {:.3}",
                 o.metrics.solves,
                 o.metrics.total_solve_time * 1e3,
-                o.metrics.p50_solve_time * 1e3
+                v(o.metrics.p50_solve_time) * 1e3
             )
         })
     };
@@ -724,15 +729,15 @@ fn all_runs(study: &Study) -> Vec<Vec<String>> {
                 tube_cell(o.controller, o),
                 m.fallbacks.to_string(),
                 format!("{:.1}", m.total_solve_time * 1e3),
-                format!("{:.3}", m.p50_solve_time * 1e3),
-                format!("{:.3}", m.p99_solve_time * 1e3),
-                format!("{:.1}", m.mean_horizon),
-                m4(m.max_abs_xe),
-                m4(m.max_abs_ye),
-                m4(m.max_abs_xe_settled),
-                m4(m.max_abs_ye_settled),
-                m4(m.rmse_position),
-                m4(m.rmse_position_settled),
+                format!("{:.3}", v(m.p50_solve_time) * 1e3),
+                format!("{:.3}", v(m.p99_solve_time) * 1e3),
+                format!("{:.1}", v(m.mean_horizon)),
+                m4(v(m.max_abs_xe)),
+                m4(v(m.max_abs_ye)),
+                m4(v(m.max_abs_xe_settled)),
+                m4(v(m.max_abs_ye_settled)),
+                m4(v(m.rmse_position)),
+                m4(v(m.rmse_position_settled)),
             ]
         })
         .collect()
@@ -827,4 +832,11 @@ fn results_json(study: &Study, args: &PaperArgs) -> serde_json::Value {
         "runs": study.outcomes,
         "normalization_sweep": study.sweep,
     })
+}
+
+/// A metric of the study as a number. The study refuses a settle time at or past its duration
+/// and each of its runs solves, so every metric is measured; one that were not would show as
+/// `NaN`, never as a made-up 0.
+fn v(x: Option<f64>) -> f64 {
+    x.unwrap_or(f64::NAN)
 }

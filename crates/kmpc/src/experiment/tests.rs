@@ -147,7 +147,7 @@ fn the_study_makes_every_planned_run_once_in_order() {
         assert_eq!(o.metrics.steps, 60, "3 s at Ts = 0.05 s");
         assert_eq!(o.metrics.settle_time, 1.0);
         assert_eq!(o.tube_triggers, tube_triggers(&o.run));
-        assert!(o.metrics.rmse_position_settled.is_finite());
+        assert!(v(o.metrics.rmse_position_settled).is_finite());
     }
     // the sweep: each model × path × G_ref × ε, the ε and G_ref that were asked for
     assert_eq!(s.sweep.len(), 2 * 2 * 2);
@@ -217,14 +217,14 @@ fn every_run_row_is_its_metrics() {
         }
         assert_eq!(num(&row[5]) as usize, m.fallbacks);
         printed(&row[6], m.total_solve_time * 1e3, 1);
-        printed(&row[9], m.mean_horizon, 1);
+        printed(&row[9], v(m.mean_horizon), 1);
         for (cell, v) in row[10..].iter().zip([
-            m.max_abs_xe,
-            m.max_abs_ye,
-            m.max_abs_xe_settled,
-            m.max_abs_ye_settled,
-            m.rmse_position,
-            m.rmse_position_settled,
+            v(m.max_abs_xe),
+            v(m.max_abs_ye),
+            v(m.max_abs_xe_settled),
+            v(m.max_abs_ye_settled),
+            v(m.rmse_position),
+            v(m.rmse_position_settled),
         ]) {
             printed(cell, v, 4);
         }
@@ -250,10 +250,10 @@ fn the_overview_cells_are_the_runs_beside_the_best_nmpc() {
         let best = Ctrl::NMPC
             .iter()
             .map(|c| {
-                s.get(PHYSICS, case, *c)
+                v(s.get(PHYSICS, case, *c)
                     .unwrap()
                     .metrics
-                    .rmse_position_settled
+                    .rmse_position_settled)
             })
             .fold(f64::INFINITY, f64::min);
         for (row, c) in rows[first..].iter().zip(Ctrl::ALL) {
@@ -266,12 +266,12 @@ fn the_overview_cells_are_the_runs_beside_the_best_nmpc() {
             let rmse = num(rmse.trim_matches('*')) * 1e-3;
             let m = &o.metrics;
             assert!(
-                (rmse / m.rmse_position_settled - 1.0).abs() < 5e-3,
+                (rmse / v(m.rmse_position_settled) - 1.0).abs() < 5e-3,
                 "{row:?}"
             );
             let rel = num(rel.trim_end_matches(')'));
             assert!(
-                (rel / (m.rmse_position_settled / best) - 1.0).abs() < 0.05,
+                (rel / (v(m.rmse_position_settled) / best) - 1.0).abs() < 0.05,
                 "{row:?}"
             );
             let solves = parts[1].split(' ').next().unwrap();
@@ -329,7 +329,7 @@ fn table_4_compares_each_controller_with_periodic_mpc() {
                 1,
             );
             printed(&row[5], o.total_solve_time / mpc.total_solve_time, 3);
-            printed(&row[7], o.rmse_position_settled, 4);
+            printed(&row[7], v(o.rmse_position_settled), 4);
         }
         // the paper's column: its milliseconds and their ratio to its MPC
         assert_eq!(rows[1][8..], ["31986", "1.000"]);
@@ -373,7 +373,7 @@ fn the_claims_count_the_cases_that_hold() {
     let base = s.get(OURS, case, Ctrl::MpcNoObserver).unwrap().metrics;
     for c in [Ctrl::Apst06, Ctrl::EsoApst] {
         let o = s.get(OURS, case, c).unwrap().metrics;
-        let change = o.rmse_position_settled / base.rmse_position_settled - 1.0;
+        let change = v(o.rmse_position_settled) / v(base.rmse_position_settled) - 1.0;
         let holds = if change <= -0.4603 {
             "yes"
         } else if change < 0.0 {
@@ -415,7 +415,7 @@ fn the_sweep_table_is_the_sweep() {
                 .unwrap();
             let (solves, rmse) = cell.split_once(" / ").unwrap();
             assert_eq!(num(solves) as usize, o.metrics.solves);
-            printed(rmse, o.metrics.rmse_position_settled, 4);
+            printed(rmse, v(o.metrics.rmse_position_settled), 4);
         }
     }
 }
@@ -549,4 +549,9 @@ fn figures_for_review() {
     let study = run_study(&args, plan).unwrap();
     let figs = figures::write_figures(&study, &args).unwrap();
     eprintln!("wrote {figs:?}");
+}
+
+/// A metric the small study must have measured (every run has settled steps and solves).
+fn v(x: Option<f64>) -> f64 {
+    x.expect("the small study measures every metric")
 }
