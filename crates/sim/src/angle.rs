@@ -24,10 +24,82 @@ pub fn unwrap_angle(previous: f64, angle: f64) -> f64 {
     previous + wrap_angle(angle - previous)
 }
 
+/// Makes a heading continuous at the input of a controller: a heading reported wrapped to
+/// (−π, π] (or offset by any whole turns) comes out as the angle equal to it modulo 2π that is
+/// closest to the previous one. A heading that is already continuous (a step below π) comes
+/// out unchanged, bit for bit.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct ContinuousHeading {
+    last: Option<f64>,
+}
+
+impl ContinuousHeading {
+    /// No heading seen yet: the first one passes as it is.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// The continuous heading for the reported `theta`. A non-finite `theta` passes unchanged
+    /// and is not remembered.
+    pub fn next(&mut self, theta: f64) -> f64 {
+        if !theta.is_finite() {
+            return theta;
+        }
+        let out = match self.last {
+            Some(last) => {
+                let turns = ((last - theta) / TAU).round();
+                if turns == 0.0 {
+                    theta
+                } else {
+                    theta + turns * TAU
+                }
+            }
+            None => theta,
+        };
+        self.last = Some(out);
+        out
+    }
+
+    /// Forgets the last heading (a new session).
+    pub fn reset(&mut self) {
+        self.last = None;
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use proptest::prelude::*;
+
+    #[test]
+    fn a_wrapped_heading_is_unwrapped_across_plus_minus_pi() {
+        let mut h = ContinuousHeading::new();
+        // turning left through +π: 3.1, then −3.1 (= 2π − 3.1 = 3.183…), then −2.9
+        assert_eq!(h.next(3.1), 3.1);
+        assert!((h.next(-3.1) - (TAU - 3.1)).abs() < 1e-15);
+        assert!((h.next(-2.9) - (TAU - 2.9)).abs() < 1e-15);
+        // and back to the right through +π again
+        assert!((h.next(3.0) - 3.0).abs() < 1e-15);
+        // turning right through −π
+        let mut h = ContinuousHeading::new();
+        assert_eq!(h.next(-3.1), -3.1);
+        assert!((h.next(3.1) - (3.1 - TAU)).abs() < 1e-15);
+        // a whole circle and more, wrapped sample by sample, comes back continuous
+        let mut h = ContinuousHeading::new();
+        for k in 0..400 {
+            let theta = 0.05 * k as f64 - 1.0;
+            assert!((h.next(wrap_angle(theta)) - theta).abs() < 1e-12, "{k}");
+        }
+        // a continuous heading passes bit for bit, and NaN passes without being remembered
+        let mut h = ContinuousHeading::new();
+        for theta in [7.0, 7.3, 7.1, 9.0] {
+            assert_eq!(h.next(theta), theta);
+        }
+        assert!(h.next(f64::NAN).is_nan());
+        assert_eq!(h.next(9.1), 9.1);
+        h.reset();
+        assert_eq!(h.next(-2.0), -2.0);
+    }
 
     #[test]
     fn wrap_edges() {

@@ -3,11 +3,17 @@
 //! Each trajectory starts at a state `x0` (zero for the paper's set), is driven by smooth random
 //! inputs ([`crate::ou`]) and is integrated with the true plant. Trajectory `i` uses its own
 //! random stream (ChaCha8, stream `i`), so generation is parallel and yet bit-reproducible.
+//!
+//! When the plant has imperfections ([`crate::robot`]: `plant.robot = "realistic"`, …), a
+//! trajectory records what a real robot's log holds: the **measured** poses (noisy, the
+//! heading made continuous along the trajectory as [`crate::ContinuousHeading`] does at a
+//! controller's input) and the **commands sent**, not the actuators' states; the robot's
+//! noise seed is drawn from the trajectory's stream.
 use crate::error::{check_positive, check_range};
 use crate::ou::OuProcess;
 use crate::plant::integrate;
-use crate::{Input, PlantConfig, SimError, State};
-use rand::{RngExt, SeedableRng};
+use crate::{ContinuousHeading, Input, Plant, PlantConfig, Robot, SimError, State};
+use rand::{Rng, RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
@@ -361,6 +367,10 @@ fn simulate_one(
     config
         .steering
         .sample_path(rng, config.dt, limits.delta_max, d);
+    if !config.plant.is_ideal() {
+        let seed = rng.next_u64();
+        return simulate_robot(config, seed, x0, v, d, xt, ut);
+    }
     let mut state = x0;
     xt[..3].copy_from_slice(state.as_slice());
     let zero = State::zeros();
@@ -377,6 +387,40 @@ fn simulate_one(
             config.plant.substeps,
         );
         xt[3 * (k + 1)..3 * (k + 2)].copy_from_slice(state.as_slice());
+    }
+}
+
+/// One trajectory of the robot with imperfections: the measured poses and the commands sent.
+fn simulate_robot(
+    config: &DatasetConfig,
+    seed: u64,
+    x0: State,
+    v: &[f64],
+    d: &[f64],
+    xt: &mut [f64],
+    ut: &mut [f64],
+) {
+    let plant = Plant::new(
+        PlantConfig {
+            seed,
+            ..config.plant
+        },
+        config.dt,
+    )
+    .expect("validated with the data set's configuration");
+    let mut robot = Robot::new(plant, x0);
+    let mut heading = ContinuousHeading::new();
+    let mut record = |k: usize, robot: &Robot, xt: &mut [f64]| {
+        let y = robot.measured();
+        xt[3 * k..3 * k + 3].copy_from_slice(&[y[0], y[1], heading.next(y[2])]);
+    };
+    record(0, &robot, xt);
+    for k in 0..config.steps {
+        let input = Input::new(v[k], d[k]);
+        ut[2 * k] = input[0];
+        ut[2 * k + 1] = input[1];
+        robot.step(&input, k as f64 * config.dt);
+        record(k + 1, &robot, xt);
     }
 }
 
@@ -491,6 +535,45 @@ mod tests {
                 assert_eq!(next, data.state(i, k + 1));
             }
         }
+    }
+
+    #[test]
+    fn a_realistic_robot_records_measured_poses_and_the_commands_sent() {
+        let ideal = small();
+        let mut cfg = small();
+        cfg.plant.robot = Some(crate::RobotPreset::Realistic);
+        cfg.validate().unwrap();
+        let a = generate(&cfg, &|_| {}).unwrap();
+        assert_eq!(a, generate(&cfg, &|_| {}).unwrap(), "seeded");
+        let clean = generate(&ideal, &|_| {}).unwrap();
+        // the same commands (the OU paths come first from each trajectory's stream)
+        assert_eq!(a.u, clean.u);
+        // the poses: measured, not the true ones; noisy at the start (σ = 1 cm)
+        assert_ne!(a.x, clean.x);
+        let x0 = a.state(3, 0);
+        assert!(x0 != State::zeros() && x0.norm() < 0.1, "{x0}");
+        // the heading is continuous along each trajectory
+        for i in 0..a.n {
+            for k in 0..a.steps {
+                assert!((a.state(i, k + 1)[2] - a.state(i, k)[2]).abs() < 1.0);
+            }
+        }
+        // the true trajectory, replayed through the same robot, lies under the noise
+        let plant = Plant::new(
+            PlantConfig {
+                seed: 0,
+                ..cfg.plant
+            },
+            cfg.dt,
+        )
+        .unwrap();
+        let mut robot = Robot::new(plant, State::zeros());
+        for k in 0..a.steps {
+            robot.step(&a.input(3, k), k as f64 * cfg.dt);
+        }
+        let (truth, measured) = (robot.state(), a.state(3, a.steps));
+        let dp = ((truth[0] - measured[0]).powi(2) + (truth[1] - measured[1]).powi(2)).sqrt();
+        assert!(dp < 0.06, "{dp}");
     }
 
     #[test]

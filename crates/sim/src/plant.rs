@@ -8,7 +8,10 @@
 //!
 //! The paper's discrete model `x(k+1) = f(x(k), u(k))` (eq. 1) is one zero-order-hold step of
 //! these equations over `dt`, integrated with classic RK4 on `substeps` equal sub-steps.
+use crate::actuators::ActuatorConfig;
 use crate::error::{check_positive, check_range};
+use crate::measurement::MeasurementConfig;
+use crate::robot::{RobotParts, RobotPreset};
 use crate::{BicycleParams, Disturbance, Input, InputLimits, SimError, State};
 use serde::{Deserialize, Serialize};
 
@@ -51,7 +54,9 @@ pub fn integrate(
     state
 }
 
-/// Configuration of the simulated robot.
+/// Configuration of the simulated robot: its dynamics and, all off by default, the
+/// imperfections of a real one ([`crate::robot`]): a preset `robot`, whose parts the tables
+/// `measurement`, `delay` and `actuators` replace one by one where given.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct PlantConfig {
@@ -61,6 +66,20 @@ pub struct PlantConfig {
     pub limits: InputLimits,
     /// RK4 sub-steps per sample.
     pub substeps: usize,
+    /// A preset of imperfections (`"ideal"`, `"realistic"`); none: ideal.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub robot: Option<RobotPreset>,
+    /// The pose measurement, replacing the preset's.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub measurement: Option<MeasurementConfig>,
+    /// The command delay (steps, 0 ..= 5), replacing the preset's.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub delay: Option<usize>,
+    /// The actuators' lag and rate limit, replacing the preset's.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub actuators: Option<ActuatorConfig>,
+    /// Seed of the measurement's noise and outliers.
+    pub seed: u64,
 }
 
 impl Default for PlantConfig {
@@ -69,16 +88,38 @@ impl Default for PlantConfig {
             params: BicycleParams::plant(),
             limits: InputLimits::default(),
             substeps: 4,
+            robot: None,
+            measurement: None,
+            delay: None,
+            actuators: None,
+            seed: 0,
         }
     }
 }
 
 impl PlantConfig {
-    /// Checks the parameters, the limits and `substeps ∈ [1, 1000]`.
+    /// Checks the parameters, the limits, `substeps ∈ [1, 1000]` and the imperfections.
     pub fn validate(&self) -> Result<(), SimError> {
         self.params.validate("plant.params")?;
         self.limits.validate()?;
-        check_range("plant.substeps", self.substeps as f64, 1.0, 1000.0)
+        check_range("plant.substeps", self.substeps as f64, 1.0, 1000.0)?;
+        self.robot_parts().validate()
+    }
+
+    /// The imperfections: the preset's parts (none without a preset), each replaced by its
+    /// table where one is given.
+    pub fn robot_parts(&self) -> RobotParts {
+        let preset = self.robot.unwrap_or(RobotPreset::Ideal).parts();
+        RobotParts {
+            measurement: self.measurement.unwrap_or(preset.measurement),
+            delay: self.delay.unwrap_or(preset.delay),
+            actuators: self.actuators.unwrap_or(preset.actuators),
+        }
+    }
+
+    /// True when the robot has no imperfection (today's plant).
+    pub fn is_ideal(&self) -> bool {
+        self.robot_parts().is_ideal()
     }
 }
 
@@ -127,13 +168,21 @@ impl Plant {
     ///
     /// The command is first disturbed (input disturbance), then saturated to the limits; the
     /// state disturbance at `t` is held over the sample.
+    ///
+    /// These are the ideal dynamics: the imperfections of the configuration (delay, lag,
+    /// measurement) are [`crate::Robot`]'s.
     pub fn step(&self, x: &State, u: &Input, t: f64) -> State {
-        let applied = self.applied_input(u, t);
+        self.step_applied(x, &self.applied_input(u, t), t)
+    }
+
+    /// Advances from `x` at time `t` for one sample under the input `applied` that the wheels
+    /// see (already disturbed and saturated), with the state disturbance at `t` held.
+    pub fn step_applied(&self, x: &State, applied: &Input, t: f64) -> State {
         let d_x = self.disturbance.state_at(t);
         integrate(
             &self.config.params,
             x,
-            &applied,
+            applied,
             &d_x,
             self.dt,
             self.config.substeps,
