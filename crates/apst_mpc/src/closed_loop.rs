@@ -5,11 +5,15 @@
 //! Tracking errors are in the **world frame**, as the paper's `x_e`, `y_e` (Figs. 18–20: errors
 //! "in the X-axis and Y-axis directions"): `x_e = X − X_r`, `y_e = Y − Y_r`; the heading error
 //! is wrapped to `(−π, π]`. The cross-track error (in the reference's frame) is recorded too.
+//!
+//! The plant is a [`sim::Robot`]: every error and metric is of the **true** pose, while the
+//! controller sees the **measured** one (noisy, its heading possibly wrapped, per the plant's
+//! configuration), made continuous at its input ([`sim::ContinuousHeading`]).
 use crate::{Controller, ControllerConfig, MpcError, StepReport};
 use serde::{Deserialize, Serialize};
 use sim::{
-    BicycleParams, InputLimits, Plant, ReferenceConfig, ReferencePoint, ReferenceTrajectory, State,
-    wrap_angle,
+    BicycleParams, ContinuousHeading, InputLimits, Plant, ReferenceConfig, ReferencePoint,
+    ReferenceTrajectory, Robot, State, wrap_angle,
 };
 
 /// What to run.
@@ -40,8 +44,11 @@ impl Default for RunConfig {
 pub struct StepRecord {
     /// Time `t = k Ts` (s).
     pub t: f64,
-    /// The measured state at `t`.
+    /// The true state at `t`.
     pub state: [f64; 3],
+    /// The pose the robot reported at `t` (its heading as reported: continuous or wrapped);
+    /// the true state for an ideal robot.
+    pub measured: [f64; 3],
     /// The reference state at `t`.
     pub reference: [f64; 3],
     /// `[x_e, y_e, θ_e]`, world frame, heading wrapped.
@@ -55,7 +62,7 @@ pub struct StepRecord {
 }
 
 impl StepRecord {
-    /// The record of the step at `t`: the measured state `x`, the reference state `r` of the
+    /// The record of the step at `t`: the state `x` (measured = true), the reference state `r` of the
     /// same sample, the plant's true disturbance (zero where it is not known: a log) and the
     /// report. The tracking error is `x − r` in the world frame with the heading wrapped; the
     /// cross-track error is its component along the reference's left normal
@@ -73,11 +80,22 @@ impl StepRecord {
         Self {
             t,
             state: x,
+            measured: x,
             reference: r,
             error: [dx, dy, wrap_angle(x[2] - r[2])],
             cross_track: -s * dx + c * dy,
             true_disturbance,
             report,
+        }
+    }
+}
+
+impl StepRecord {
+    /// The same record with the pose the robot reported, `y`.
+    pub fn with_measured(self, y: [f64; 3]) -> Self {
+        Self {
+            measured: y,
+            ..self
         }
     }
 }
@@ -216,7 +234,9 @@ impl TrackingController for Controller {
 
 /// Runs `config.steps` steps of `controller` on `plant` following `reference` (sampled at the
 /// controller's `Ts`, like the plant), after [`TrackingController::prepare`] at the initial
-/// state.
+/// state. The plant is the [`Robot`] of its configuration (delay, actuators, measurement;
+/// the ideal plant without them): the controller sees the measured pose, with its heading
+/// made continuous, and the records hold both poses.
 pub fn run_closed_loop<C: TrackingController + ?Sized>(
     plant: &Plant,
     reference: &ReferenceTrajectory,
@@ -252,26 +272,34 @@ pub fn run_closed_loop<C: TrackingController + ?Sized>(
     let window_len = controller.window_len();
     let mut window: Vec<ReferencePoint> = Vec::with_capacity(window_len);
     let mut records = Vec::with_capacity(config.steps);
-    let mut x = State::from(config.initial_state);
+    let mut robot = Robot::new(plant.clone(), State::from(config.initial_state));
+    let mut heading = ContinuousHeading::new();
+    let seen =
+        |y: State, heading: &mut ContinuousHeading| State::new(y[0], y[1], heading.next(y[2]));
     // every horizon's solver is set up before the loop (not timed)
     fill_window(&mut window, reference, 0, window_len);
-    controller.prepare(&x, &window)?;
+    controller.prepare(&seen(robot.measured(), &mut heading.clone()), &window)?;
     for k in 0..config.steps {
         let t = k as f64 * ts;
         fill_window(&mut window, reference, k, window_len);
         controller.observe_true_disturbance(&plant.disturbance().state_at(t));
-        let report = controller.step(k, &x, &window)?;
+        let (x, y) = (robot.state(), robot.measured());
+        let report = controller.step(k, &seen(y, &mut heading), &window)?;
         let r = window[0].state;
         let d = plant.disturbance().state_at(t);
-        records.push(StepRecord::new(
-            t,
-            [x[0], x[1], x[2]],
-            [r[0], r[1], r[2]],
-            [d[0], d[1], d[2]],
-            report,
-        ));
-        x = plant.step(&x, &report.input(), t);
+        records.push(
+            StepRecord::new(
+                t,
+                [x[0], x[1], x[2]],
+                [r[0], r[1], r[2]],
+                [d[0], d[1], d[2]],
+                report,
+            )
+            .with_measured([y[0], y[1], y[2]]),
+        );
+        robot.step(&report.input(), t);
     }
+    let x = robot.state();
     let metrics = metrics(&records, config.settle_time);
     Ok(ClosedLoopRun {
         records,
@@ -400,6 +428,89 @@ mod tests {
         // east of a northbound path is its right: negative cross-track
         assert!((r.cross_track + 1.0).abs() < 1e-12);
         assert_eq!(r.true_disturbance, [0.1, 0.0, 0.0]);
+    }
+
+    /// The ideal plant reporting its heading wrapped to (−π, π]: every controller (APST-MPC,
+    /// periodic MPC, the NMPC) gives the commands of the continuous heading, on a circle that
+    /// crosses ±π.
+    #[test]
+    fn a_wrapped_heading_gives_the_commands_of_the_continuous_one() {
+        use crate::nmpc::{Nmpc, NmpcConfig};
+        use sim::{HeadingReport, MeasurementConfig, PlantConfig};
+        let wrapped = PlantConfig {
+            measurement: Some(MeasurementConfig {
+                heading: HeadingReport::Wrapped,
+                ..MeasurementConfig::default()
+            }),
+            ..PlantConfig::default()
+        };
+        let run_config = RunConfig::default();
+        let duration = run_config.steps as f64 * 0.05;
+        let circle = ReferenceConfig::by_name("circle").unwrap();
+        let model = crate::analytic::kinematic_bilinear(2, 0.05, &BicycleParams::nominal());
+        let compare = |a: &ClosedLoopRun, b: &ClosedLoopRun, name: &str| {
+            assert!(
+                a.records
+                    .iter()
+                    .any(|r| r.state[2] > std::f64::consts::PI + 0.5),
+                "{name}: the run crosses ±π"
+            );
+            assert!(
+                b.records
+                    .iter()
+                    .all(|r| r.measured[2].abs() <= std::f64::consts::PI)
+            );
+            for (ra, rb) in a.records.iter().zip(&b.records) {
+                for i in 0..2 {
+                    assert!(
+                        (ra.report.u[i] - rb.report.u[i]).abs() < 1e-9,
+                        "{name}, t = {}: {:?} vs {:?}",
+                        ra.t,
+                        ra.report.u,
+                        rb.report.u
+                    );
+                }
+            }
+        };
+        for config in [ControllerConfig::apst(0.6), ControllerConfig::mpc()] {
+            let reference = horizon_extended_reference(&circle, &config, duration).unwrap();
+            let run = |plant: PlantConfig| {
+                let plant = Plant::new(plant, 0.05).unwrap();
+                let mut c = Controller::new(config.clone(), model.clone()).unwrap();
+                run_closed_loop(&plant, &reference, &mut c, &run_config).unwrap()
+            };
+            let name = format!("{:?}", config.schedule);
+            compare(&run(PlantConfig::default()), &run(wrapped), &name);
+        }
+        let config = NmpcConfig::default();
+        let reference = circle
+            .build()
+            .unwrap()
+            .sample(0.05, duration + 2.0, &config.params, &config.limits)
+            .unwrap();
+        let run = |plant: PlantConfig| {
+            let plant = Plant::new(plant, 0.05).unwrap();
+            let mut c = Nmpc::new(config).unwrap();
+            run_closed_loop(&plant, &reference, &mut c, &run_config).unwrap()
+        };
+        // the NMPC: the same commands bit for bit until the heading first crosses ±π (the
+        // unwrapped heading then differs from the continuous one in its last bit), and the
+        // same tracking after it: its SQP's termination on `step_tolerance` turns a last-bit
+        // difference into a different iterate now and then, not into another behaviour
+        let (a, b) = (run(PlantConfig::default()), run(wrapped));
+        let crossing = a
+            .records
+            .iter()
+            .position(|r| r.state[2] > std::f64::consts::PI)
+            .expect("the NMPC's run crosses ±π");
+        for (ra, rb) in a.records.iter().zip(&b.records).take(crossing) {
+            assert_eq!(ra.report.u, rb.report.u, "nmpc, t = {}", ra.t);
+        }
+        let (ea, eb) = (
+            a.metrics.rmse_position_settled,
+            b.metrics.rmse_position_settled,
+        );
+        assert!((ea - eb).abs() < 1e-3 * ea.max(1e-4), "nmpc: {ea} vs {eb}");
     }
 
     #[test]

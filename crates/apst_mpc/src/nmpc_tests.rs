@@ -21,6 +21,7 @@ fn matched_run(name: &str, config: NmpcConfig, start: Option<[f64; 3]>) -> Close
             params: config.params,
             limits: config.limits,
             substeps: config.substeps,
+            ..PlantConfig::default()
         },
         config.ts,
     )
