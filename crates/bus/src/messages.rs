@@ -43,7 +43,7 @@ pub struct RobotState {
     /// Position `Y` (m).
     #[serde(deserialize_with = "null_as_nan")]
     pub y: f64,
-    /// Heading `θ` (rad, continuous: not wrapped).
+    /// Heading `θ` (rad): continuous, or wrapped to (−π, π] (the daemon makes it continuous).
     #[serde(deserialize_with = "null_as_nan")]
     pub theta: f64,
     /// Speed applied during the previous sample (m/s), the wheels' `v`.

@@ -459,15 +459,25 @@ impl PlantSection {
     }
 }
 
+/// The daemon's controller without a `[controller]` table: the product default, the same as
+/// `kmpc run`'s — self-triggered APST-MPC at ε = 0.6 with the offset-free observer.
+pub fn default_controller() -> ControllerConfig {
+    ControllerConfig::apst(0.6)
+}
+
 /// The whole of `kmpcd.toml`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct DaemonConfig {
     /// Service names and QoS.
     pub bus: BusConfig,
     /// The prediction model.
     pub model: ModelConfig,
-    /// The controller (apst_mpc), including `ts`.
+    /// The controller (apst_mpc), including `ts`. Without a `[controller]` table (nor any
+    /// `[controller.…]` one): [`default_controller`], self-triggered APST-MPC. A table sets
+    /// the whole controller: the keys it names over [`ControllerConfig::default`], which is the
+    /// periodic MPC unless `schedule = "self-triggered"`.
+    #[serde(default = "default_controller")]
     pub controller: ControllerConfig,
     /// The tracked reference.
     pub reference: ReferenceSection,
@@ -482,6 +492,22 @@ pub struct DaemonConfig {
     pub live: Option<LiveConfig>,
     /// The simulated plant (`kmpc plant`).
     pub plant: PlantSection,
+}
+
+impl Default for DaemonConfig {
+    fn default() -> Self {
+        Self {
+            bus: BusConfig::default(),
+            model: ModelConfig::default(),
+            controller: default_controller(),
+            reference: ReferenceSection::default(),
+            safety: SafetyConfig::default(),
+            logging: LoggingConfig::default(),
+            realtime: RealtimeConfig::default(),
+            live: None,
+            plant: PlantSection::default(),
+        }
+    }
 }
 
 impl DaemonConfig {
@@ -568,6 +594,21 @@ mod tests {
         let text = toml::to_string(&c).unwrap();
         let back = DaemonConfig::from_toml(&text, Path::new("/")).unwrap();
         assert_eq!(back, c);
+    }
+
+    #[test]
+    fn without_a_controller_table_the_daemon_runs_the_product_default() {
+        let c = DaemonConfig::from_toml("[bus]\nrobot = \"r\"\n", Path::new("/")).unwrap();
+        assert_eq!(c.controller, ControllerConfig::apst(0.6));
+        assert_eq!(c.controller.schedule, apst_mpc::Schedule::SelfTriggered);
+        assert_eq!(DaemonConfig::default().controller, default_controller());
+        // a table names the whole controller: its keys over the periodic MPC's defaults
+        let c = DaemonConfig::from_toml("[controller.solver]\ntime_limit = 60.0\n", Path::new("/"))
+            .unwrap();
+        assert_eq!(c.controller.schedule, apst_mpc::Schedule::Periodic);
+        let text = "[controller]\nschedule = \"self-triggered\"\n";
+        let c = DaemonConfig::from_toml(text, Path::new("/")).unwrap();
+        assert_eq!(c.controller, default_controller());
     }
 
     #[test]

@@ -9,7 +9,9 @@
 //! * no accepted state for `hold_after_periods · Ts`: the last safe command is held; for
 //!   `stop_after`: a stop (`v = 0`, steering held);
 //! * the plant died: a stop; the next state starts a new session (controller reset);
-//! * every published command is finite and inside the input box (clamped otherwise).
+//! * every published command is finite and inside the input box (clamped otherwise);
+//! * a heading may come continuous or wrapped to (−π, π]: it is made continuous before the
+//!   controller sees it ([`sim::ContinuousHeading`], restarted with each session).
 use super::config::SafetyConfig;
 use super::incident::{Incident, IncidentKind};
 use super::tracker::{Tracker, reference_message, status_message};
@@ -18,7 +20,7 @@ use kmpc_bus::messages::{
     COMMAND_FLAG_CLAMPED, COMMAND_FLAG_SOLVED, Command, CommandMode, ControllerStatus,
     ReferencePoint, RobotState, STATE_FLAG_LAST,
 };
-use sim::{InputLimits, State};
+use sim::{ContinuousHeading, InputLimits, State};
 
 /// Something to publish and/or log.
 #[derive(Debug, Clone, Copy)]
@@ -78,6 +80,7 @@ pub struct Core {
     faults: u64,
     session: u64,
     last_error: Option<String>,
+    heading: ContinuousHeading,
 }
 
 impl Core {
@@ -103,6 +106,7 @@ impl Core {
             faults: 0,
             session: 0,
             last_error: None,
+            heading: ContinuousHeading::new(),
         }
     }
 
@@ -234,6 +238,7 @@ impl Core {
             self.last_time = f64::NEG_INFINITY;
             self.last_state_at = now;
             self.stale = Staleness::Fresh;
+            self.heading.reset();
             self.incident(IncidentKind::SessionStart, s.stamp_ns, s.sequence, 0.0, out);
             self.reset_tracker(s.stamp_ns, s.sequence, out);
         }
@@ -289,7 +294,7 @@ impl Core {
         self.last_stamp_ns = s.stamp_ns;
 
         let k = s.sequence as usize;
-        let x = State::new(s.x, s.y, s.theta);
+        let x = State::new(s.x, s.y, self.heading.next(s.theta));
         match self.tracker.step(k, &x) {
             Ok(report) => {
                 // the command first: it is what the plant waits for

@@ -324,3 +324,39 @@ fn foreign_states_are_logged_rejected_and_never_answered_or_counted_in_the_sessi
     assert_eq!(seen.incidents.last().unwrap().value, 77.0);
     assert_eq!(seen.commands.len(), commands + 1);
 }
+
+#[test]
+fn a_wrapped_heading_gives_the_commands_of_the_continuous_one() {
+    // the robot drives a circle of radius 1 m at 1 m/s: its heading passes π after 3.1 s
+    let pose = |k: u64| {
+        let t = k as f64 * 0.05;
+        (t.sin(), 1.0 - t.cos(), t)
+    };
+    let run = |wrap: bool| {
+        let mut c = core();
+        let mut seen = Seen::default();
+        for k in 0..100 {
+            let (x, y, theta) = pose(k);
+            let theta = if wrap { sim::wrap_angle(theta) } else { theta };
+            let s = RobotState {
+                x,
+                y,
+                theta,
+                ..state(k)
+            };
+            c.on_state(k as f64 * 0.05, &s, &mut seen.sink());
+        }
+        assert_eq!(seen.kinds(), vec![K::SessionStart]);
+        seen.commands
+    };
+    let (continuous, wrapped) = (run(false), run(true));
+    assert!(pose(99).2 > std::f64::consts::PI, "the run crosses ±π");
+    assert_eq!(continuous.len(), 100);
+    for (a, b) in continuous.iter().zip(&wrapped) {
+        assert!(
+            (a.v - b.v).abs() < 1e-9 && (a.delta - b.delta).abs() < 1e-9,
+            "state {}: {a:?} vs {b:?}",
+            a.state_sequence
+        );
+    }
+}
