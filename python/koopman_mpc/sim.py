@@ -15,6 +15,7 @@ import numpy as np
 
 from ._native import (
     Plant,
+    Robot,
     default_dataset_config,
     default_plant_config,
     generate_dataset,
@@ -28,6 +29,7 @@ from ._native import (
 
 __all__ = [
     "Plant",
+    "Robot",
     "default_dataset_config",
     "default_plant_config",
     "generate_dataset",

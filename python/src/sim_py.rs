@@ -131,6 +131,114 @@ impl PyPlant {
     }
 }
 
+/// The simulated robot as a real one is (`sim::Robot`): the plant of `config` behind its
+/// command delay, lagging actuators and pose measurement (all off by default: then it is
+/// `Plant` stepped in place).
+#[pyclass(module = "koopman_mpc._native", name = "Robot")]
+pub struct PyRobot {
+    robot: sim::Robot,
+    k: usize,
+}
+
+#[pymethods]
+impl PyRobot {
+    /// `Robot(dt, config=None, disturbance=None, x0=None)`: `config` is a `PlantConfig` table
+    /// (dict or TOML text: `params`, `limits`, `substeps`, `robot` = `"ideal"` or
+    /// `"realistic"`, `measurement`, `delay`, `actuators`, `seed`), `disturbance` a
+    /// `DisturbanceConfig` table, `x0` the initial true state (3,) (default the origin).
+    #[new]
+    #[pyo3(signature = (dt, config=None, disturbance=None, x0=None))]
+    fn new(
+        dt: f64,
+        config: Option<&Bound<'_, PyAny>>,
+        disturbance: Option<&Bound<'_, PyAny>>,
+        x0: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<Self> {
+        let plant = PyPlant::new(dt, config, disturbance)?.plant;
+        let x0 = match x0 {
+            Some(x) if !x.is_none() => state_arg(x, "x0")?,
+            _ => State::zeros(),
+        };
+        Ok(Self {
+            robot: sim::Robot::new(plant, x0),
+            k: 0,
+        })
+    }
+
+    /// Steps taken so far.
+    #[getter]
+    fn k(&self) -> usize {
+        self.k
+    }
+
+    /// The true state `x_k` (3,).
+    #[getter]
+    fn state<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+        to_numpy(py, self.robot.state().as_slice().to_vec(), &[3])
+    }
+
+    /// The reported pose `y_k` (3,): noisy, its heading wrapped where configured.
+    #[getter]
+    fn measured<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+        to_numpy(py, self.robot.measured().as_slice().to_vec(), &[3])
+    }
+
+    /// The actuators' value `a_k` (2,): the reported `v, δ`.
+    #[getter]
+    fn actuators<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+        to_numpy(py, self.robot.actuators().as_slice().to_vec(), &[2])
+    }
+
+    /// The commands sent but not yet arrived (d, 2), oldest first.
+    #[getter]
+    fn in_flight<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+        let data: Vec<f64> = self.robot.in_flight().flat_map(|u| [u[0], u[1]]).collect();
+        let d = data.len() / 2;
+        to_numpy(py, data, &[d, 2])
+    }
+
+    /// The imperfections, resolved from the preset and the tables, as a dict.
+    #[getter]
+    fn parts<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        to_python(py, self.robot.parts())
+    }
+
+    /// Sends the command `u` (2,) at step k (time `t`, default `k · dt`) and advances to
+    /// k + 1; returns the new reported pose (3,).
+    #[pyo3(signature = (u, t=None))]
+    fn step<'py>(
+        &mut self,
+        py: Python<'py>,
+        u: &Bound<'py, PyAny>,
+        t: Option<f64>,
+    ) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+        let u = input_arg(u, "u")?;
+        let t = match t {
+            Some(t) => finite_arg(t, "t")?,
+            None => self.k as f64 * self.robot.plant().dt(),
+        };
+        self.robot.step(&u, t);
+        self.k += 1;
+        self.measured(py)
+    }
+
+    fn __repr__(&self) -> String {
+        let p = self.robot.parts();
+        format!(
+            "Robot(dt={}, k={}, position_std={}, heading_std={}, heading={:?}, delay={}, \
+             time_constant={:?}, rate_limit={:?})",
+            self.robot.plant().dt(),
+            self.k,
+            p.measurement.position_std,
+            p.measurement.heading_std,
+            p.measurement.heading,
+            p.delay,
+            p.actuators.time_constant,
+            p.actuators.rate_limit
+        )
+    }
+}
+
 /// Reads a state argument of shape (3,).
 pub fn state_arg(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<State> {
     let a = array_arg(obj, name, &[Dim::Is(3)])?;
@@ -404,6 +512,7 @@ pub fn generate_far_test<'py>(
 /// Registers the sim functions and classes.
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyPlant>()?;
+    m.add_class::<PyRobot>()?;
     m.add_function(wrap_pyfunction!(wrap_angle, m)?)?;
     m.add_function(wrap_pyfunction!(plant_params, m)?)?;
     m.add_function(wrap_pyfunction!(nominal_params, m)?)?;

@@ -150,3 +150,63 @@ def test_bad_dataset_dict_is_refused():
         sim.split_dataset(nan)
     with pytest.raises(ValueError, match="missing key `dt`"):
         sim.split_dataset({"x": d["x"], "u": d["u"]})
+
+
+def test_the_default_robot_is_the_plant_stepped_in_place():
+    plant = sim.Plant(0.05)
+    robot = sim.Robot(0.05, x0=[0.1, -0.2, 3.0])
+    x = np.array([0.1, -0.2, 3.0])
+    for k in range(50):
+        u = [2.0 * np.sin(0.1 * k), 0.9 * np.cos(0.07 * k)]
+        np.testing.assert_array_equal(robot.measured, x)
+        robot.step(u)
+        x = plant.step(x, u, 0.05 * k)
+        np.testing.assert_array_equal(robot.state, x)
+        np.testing.assert_array_equal(robot.actuators, plant.applied_input(u))
+    assert robot.k == 50 and robot.in_flight.shape == (0, 2)
+
+
+def test_the_realistic_robot_by_hand():
+    robot = sim.Robot(0.05, {"robot": "realistic", "seed": 2})
+    assert robot.parts["delay"] == 1
+    assert robot.parts["measurement"]["heading"] == "wrapped"
+    u = [1.0, 0.2]
+    robot.step(u)
+    # the command is in flight: the robot stands still, the actuators at rest
+    np.testing.assert_array_equal(robot.state, 0.0)
+    np.testing.assert_array_equal(robot.actuators, 0.0)
+    np.testing.assert_array_equal(robot.in_flight, [u])
+    robot.step(u)
+    # it arrives: v rate-limited to 2 m/s² · 0.05 s, δ through the lag α = 1 − exp(−Ts/τ_δ)
+    alpha = 1.0 - np.exp(-0.05 / 0.1)
+    np.testing.assert_allclose(robot.actuators, [0.1, 0.2 * alpha], rtol=0, atol=1e-15)
+    assert robot.state[0] > 0.0
+    # noisy and seeded; another seed, another noise
+    again = sim.Robot(0.05, {"robot": "realistic", "seed": 2})
+    other = sim.Robot(0.05, {"robot": "realistic", "seed": 3})
+    for r in (again, other):
+        r.step(u)
+        r.step(u)
+    np.testing.assert_array_equal(again.measured, robot.measured)
+    assert not np.array_equal(other.measured, robot.measured)
+    assert 0 < np.linalg.norm(robot.measured - robot.state) < 0.1
+
+
+def test_a_wrapped_heading_and_bad_robot_tables():
+    robot = sim.Robot(0.05, {"measurement": {"heading": "wrapped"}}, x0=[0.0, 0.0, 3.0 * np.pi + 0.25])
+    assert robot.measured[2] == pytest.approx(-np.pi + 0.25)
+    assert robot.state[2] == 3.0 * np.pi + 0.25
+    with pytest.raises(km.SimError, match="plant.delay"):
+        sim.Robot(0.05, {"delay": 9})
+    with pytest.raises(km.SimError, match=r"plant.measurement.position_std"):
+        sim.Robot(0.05, {"measurement": {"position_std": -1.0}})
+    with pytest.raises(km.KmpcError, match="unknown field `positon_std`"):
+        sim.Robot(0.05, {"measurement": {"positon_std": 0.01}})
+
+
+def test_a_realistic_data_set_holds_measured_poses_and_the_commands_sent():
+    ideal = sim.generate_dataset({"trajectories": 6, "steps": 30, "seed": 1})
+    real = sim.generate_dataset({"trajectories": 6, "steps": 30, "seed": 1, "plant": {"robot": "realistic"}})
+    np.testing.assert_array_equal(real["u"], ideal["u"])
+    assert not np.array_equal(real["x"], ideal["x"])
+    assert np.all(np.abs(real["x"][:, 0, :2]) < 0.1) and np.any(real["x"][:, 0] != 0.0)

@@ -19,7 +19,12 @@ use std::time::Instant;
                   whose trajectories start at random poses far from the origin.\n\n\
                   Each file holds arrays x (N, S+1, 3) = [X, Y, θ], u (N, S, 2) = [v, δ], the \
                   scalar dt and the plant's parameters; numpy.load reads it without this project. \
-                  DIR/dataset.toml records the full configuration."
+                  DIR/dataset.toml records the full configuration.\n\n\
+                  With --robot realistic (or [plant] robot = \"realistic\" in --config) the \
+                  files hold what a real robot's log holds: the measured poses (noisy, the \
+                  heading made continuous along each trajectory) and the commands sent, which \
+                  reach the wheels a step late through lagging, rate-limited actuators \
+                  (docs/design.md, \"A realistic robot\")."
 )]
 pub struct DatasetArgs {
     /// Output directory (created if missing).
@@ -40,6 +45,9 @@ pub struct DatasetArgs {
     /// Trajectories in the far-from-origin test set (0 = none; default N/10).
     #[arg(long, allow_hyphen_values = true)]
     pub far_trajectories: Option<i64>,
+    /// The simulated robot: ideal (default) or realistic (docs/design.md).
+    #[arg(long, value_enum)]
+    pub robot: Option<crate::simulate::RobotArg>,
     /// A TOML file with a full [`DatasetConfig`] (command-line options override it).
     #[arg(long)]
     pub config: Option<PathBuf>,
@@ -81,6 +89,7 @@ pub fn run(args: &DatasetArgs) -> Result<()> {
     if let Some(seed) = args.seed {
         config.seed = seed;
     }
+    config.plant = crate::simulate::robot_plant(config.plant, args.robot, None)?;
     config.validate()?;
     let far_n = match args.far_trajectories {
         Some(v) if v < 0 => bail!("--far-trajectories must be 0 or more (got {v})"),

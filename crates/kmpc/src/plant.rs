@@ -6,7 +6,7 @@ use iceoryx2::waitset::{WaitSetGuard, WaitSetRunResult};
 use kmpc_bus::messages::{RobotState, STATE_FLAG_LAST};
 use kmpc_bus::{Bus, Command, Receiver, Sender};
 use kmpcd::config::{DaemonConfig, PlantMode};
-use sim::{Input, Plant, State};
+use sim::{Input, Plant, Robot as SimRobot, State};
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
@@ -30,7 +30,12 @@ pub enum ModeArg {
                   when the command answering the current state arrives, so a run is \
                   deterministic and reproduces `kmpc run`; in real-time mode it ticks every Ts \
                   and applies the latest command. The last of round(duration / Ts) states is \
-                  flagged; the plant exits after its answer. Reads the same file as kmpcd."
+                  flagged; the plant exits after its answer. Reads the same file as kmpcd.\n\n\
+                  [plant.sim] may make it a realistic robot (sim::PlantConfig: robot = \
+                  \"realistic\", or delay, [plant.sim.measurement], [plant.sim.actuators], \
+                  seed): it then publishes the measured pose (noisy, the heading wrapped) and \
+                  the actuators' v, δ, and applies each command a step late through lagging \
+                  actuators; --truth writes the true pose beside the published one."
 )]
 pub struct PlantArgs {
     /// The configuration (kmpcd.toml; its [plant], [bus] and controller.ts are used).
@@ -50,6 +55,11 @@ pub struct PlantArgs {
     /// and an empty sequence: none received yet, standing still).
     #[arg(long)]
     pub trace: Option<PathBuf>,
+    /// Write the true and the published pose of every state to this CSV at the end of the run
+    /// (`k,X,Y,theta,X_m,Y_m,theta_m,v,delta`: the true pose, the published one and the
+    /// actuators' v, δ).
+    #[arg(long)]
+    pub truth: Option<PathBuf>,
 }
 
 /// Commands of one daemon instance at a time ([`Command::session`]): once a command of a
@@ -119,10 +129,10 @@ pub struct PlantSummary {
 }
 
 struct Robot {
-    plant: Plant,
+    robot: SimRobot,
     ts: f64,
-    x: State,
-    applied: Input,
+    /// The true and the published pose of every state and the actuators, with `--truth`.
+    truth: Option<Vec<[f64; 9]>>,
     sender: Sender<RobotState>,
     gate: SessionGate,
     /// The applied commands, with `--trace`.
@@ -130,16 +140,24 @@ struct Robot {
 }
 
 impl Robot {
-    fn publish(&self, k: usize, last: bool) -> Result<()> {
+    fn publish(&mut self, k: usize, last: bool) -> Result<()> {
+        let (x, y, a) = (
+            self.robot.state(),
+            self.robot.measured(),
+            self.robot.actuators(),
+        );
+        if let Some(truth) = &mut self.truth {
+            truth.push([k as f64, x[0], x[1], x[2], y[0], y[1], y[2], a[0], a[1]]);
+        }
         Ok(self.sender.send(RobotState {
             stamp_ns: (k as f64 * self.ts * 1e9).round() as u64,
             sequence: k as u64,
             time: k as f64 * self.ts,
-            x: self.x[0],
-            y: self.x[1],
-            theta: self.x[2],
-            v: self.applied[0],
-            delta: self.applied[1],
+            x: y[0],
+            y: y[1],
+            theta: y[2],
+            v: a[0],
+            delta: a[1],
             flags: if last { STATE_FLAG_LAST } else { 0 },
         })?)
     }
@@ -150,9 +168,7 @@ impl Robot {
         }
         let c = c.copied().unwrap_or_default();
         let t = k as f64 * self.ts;
-        let u = Input::new(c.v, c.delta);
-        self.applied = self.plant.applied_input(&u, t);
-        self.x = self.plant.step(&self.x, &u, t);
+        self.robot.step(&Input::new(c.v, c.delta), t);
     }
 }
 
@@ -353,6 +369,19 @@ fn write_trace(path: &std::path::Path, trace: &[(usize, Option<Command>)]) -> Re
         .with_context(|| format!("cannot write the trace `{}`", path.display()))
 }
 
+/// The `--truth` CSV: the true and the published pose of every state.
+fn write_truth(path: &std::path::Path, rows: &[[f64; 9]]) -> Result<()> {
+    let mut text = String::from("k,X,Y,theta,X_m,Y_m,theta_m,v,delta\n");
+    for r in rows {
+        text.push_str(&format!(
+            "{},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e}\n",
+            r[0] as u64, r[1], r[2], r[3], r[4], r[5], r[6], r[7], r[8]
+        ));
+    }
+    crate::atomic_file::write_atomic(path, text.as_bytes())
+        .with_context(|| format!("cannot write the truth `{}`", path.display()))
+}
+
 /// Runs `kmpc plant`.
 pub fn run(args: &PlantArgs) -> Result<()> {
     let (mut config, _) = DaemonConfig::load(&args.config)?;
@@ -387,10 +416,9 @@ pub fn run(args: &PlantArgs) -> Result<()> {
     }
     let steps = config.plant_steps();
     let mut robot = Robot {
-        plant,
         ts,
-        x: State::from(config.plant.initial_state),
-        applied: Input::zeros(),
+        robot: SimRobot::new(plant, State::from(config.plant.initial_state)),
+        truth: args.truth.as_ref().map(|_| Vec::new()),
         sender,
         gate: SessionGate::default(),
         trace: args.trace.as_ref().map(|_| Vec::new()),
@@ -402,13 +430,16 @@ pub fn run(args: &PlantArgs) -> Result<()> {
         PlantMode::RealTime => real_time(&mut robot, &commands, steps)?,
     };
     let summary = PlantSummary {
-        final_state: [robot.x[0], robot.x[1], robot.x[2]],
+        final_state: robot.robot.state().into(),
         sessions: robot.gate.sessions,
         stale_session: robot.gate.refused,
         ..summary
     };
     if let (Some(path), Some(trace)) = (&args.trace, &robot.trace) {
         write_trace(path, trace)?;
+    }
+    if let (Some(path), Some(truth)) = (&args.truth, &robot.truth) {
+        write_truth(path, truth)?;
     }
     if args.json {
         println!("{}", serde_json::to_string(&summary)?);

@@ -2,18 +2,18 @@
 //! reference, the controller (periodic MPC, APST-MPC, ESO-APST-MPC, or the physics NMPC
 //! baseline) and a disturbance. Its presets and runners are in [`crate::scenario`], the
 //! `--config` overlay in [`crate::overlay`], the figure's panels in [`crate::panels`].
-use crate::overlay::{overlay_config, overlay_nmpc_config};
+use crate::overlay::{overlay_config_str, overlay_nmpc_config_str};
 use crate::panels::{error_panel, solve_time_panel, track_panel, trigger_panel};
 use crate::plot;
 use crate::scenario::{
     ControllerKind, NmpcParams, Scenario, describe_controller, describe_nmpc, resolve_model,
-    simulate, simulate_nmpc,
+    simulate_nmpc_on, simulate_on,
 };
-use crate::simulate::{disturbance_from_arg, reference_from_arg};
+use crate::simulate::{RobotArg, disturbance_from_arg, reference_from_arg, robot_plant};
 use anyhow::{Context, Result, bail};
 use apst_mpc::ClosedLoopRun;
 use clap::Args;
-use sim::ReferenceTrajectory;
+use sim::{PlantConfig, ReferenceTrajectory};
 use std::fmt::Write as _;
 use std::path::PathBuf;
 
@@ -38,7 +38,15 @@ use std::path::PathBuf;
                   Euler-step bilinear model of the nominal robot (L = 13). The model's dt must \
                   equal the controller's Ts (0.05 s).\n\n\
                   --config FILE.toml overlays keys of apst_mpc::ControllerConfig on the preset \
-                  (a table `[trigger]` with `max_interval = 8`, say); --epsilon is applied last.\n\n\
+                  (a table `[trigger]` with `max_interval = 8`, say); --epsilon is applied last. \
+                  Its table `[plant]` (sim::PlantConfig, as `[plant.sim]` of kmpcd.toml) sets \
+                  the simulated robot: `robot = \"realistic\"`, or the parts one by one \
+                  (`delay = 1`, `[plant.measurement]` with `position_std`, `heading_std`, \
+                  `heading = \"wrapped\"`, `[plant.measurement.outliers]`, `[plant.actuators]` \
+                  with `time_constant`, `rate_limit`), `seed`; --robot and --robot-seed \
+                  override it. Every error and metric is of the robot's true pose; the \
+                  controller sees the measured one (its heading made continuous at the \
+                  input); the CSV holds both (X, Y, θ true; X_m, Y_m, θ_m measured).\n\n\
                   --controller nmpc is the physics baseline the learned controllers are compared \
                   with: a nonlinear MPC (SQP, single shooting, exact RK4 sensitivities, up to 3 \
                   QPs per step on Clarabel) on the kinematic bicycle itself, with the same Ts, \
@@ -83,6 +91,15 @@ pub struct RunArgs {
     /// Seed of the disturbance.
     #[arg(long, default_value_t = 7)]
     pub seed: u64,
+    /// The simulated robot: ideal (the default: exact pose, continuous heading, commands
+    /// acting at once) or realistic (docs/design.md: pose noise σ = 1 cm and 0.01 rad, the
+    /// heading wrapped, one step of command delay, lagging rate-limited actuators); replaces
+    /// the --config file's `[plant]` robot.
+    #[arg(long, value_enum)]
+    pub robot: Option<RobotArg>,
+    /// Seed of the robot's measurement noise (`plant.seed`, default 0).
+    #[arg(long)]
+    pub robot_seed: Option<u64>,
     /// default, paper-linear, deep-koopman, analytic, or a model file.
     #[arg(long)]
     pub model: Option<String>,
@@ -122,17 +139,37 @@ pub fn parse_state(s: &str) -> Result<[f64; 3]> {
     }
 }
 
+/// The `--config` file split into its `[plant]` table (the simulated robot) and the rest
+/// (the controller's overlay, as TOML text); no file: the default plant and no overlay.
+fn split_config(path: Option<&std::path::Path>) -> Result<(PlantConfig, Option<String>)> {
+    let Some(path) = path else {
+        return Ok((PlantConfig::default(), None));
+    };
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("cannot read controller configuration `{}`", path.display()))?;
+    let mut table: toml::Table =
+        toml::from_str(&text).with_context(|| format!("`{}` is not valid TOML", path.display()))?;
+    let plant = match table.remove("plant") {
+        Some(p) => p
+            .try_into::<PlantConfig>()
+            .with_context(|| format!("`[plant]` of `{}`", path.display()))?,
+        None => PlantConfig::default(),
+    };
+    Ok((plant, Some(toml::to_string(&table)?)))
+}
+
 fn records_csv(run: &ClosedLoopRun) -> String {
     let mut s = String::from(
         "t,X,Y,θ,X_r,Y_r,θ_r,x_e,y_e,θ_e,cross_track,v,δ,solved,trigger,horizon,interval,status,\
-         iterations,solve_time_s,cost,d_hat_X,d_hat_Y,d_hat_θ,d_true_X,d_true_Y,d_true_θ\n",
+         iterations,solve_time_s,cost,d_hat_X,d_hat_Y,d_hat_θ,d_true_X,d_true_Y,d_true_θ,\
+         X_m,Y_m,θ_m\n",
     );
     for r in &run.records {
         let p = &r.report;
         let d = p.disturbance.unwrap_or([f64::NAN; 3]);
         let _ = writeln!(
             s,
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{:?},{},{},{},{},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{:?},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
             r.t,
             r.state[0],
             r.state[1],
@@ -160,6 +197,9 @@ fn records_csv(run: &ClosedLoopRun) -> String {
             r.true_disturbance[0],
             r.true_disturbance[1],
             r.true_disturbance[2],
+            r.measured[0],
+            r.measured[1],
+            r.measured[2],
         );
     }
     s
@@ -179,6 +219,8 @@ struct RunDescription {
     config: serde_json::Value,
     /// `--nmpc-params`, for nmpc.
     nmpc_params: Option<NmpcParams>,
+    /// The simulated robot.
+    plant: PlantConfig,
 }
 
 /// Runs `kmpc run`.
@@ -190,21 +232,28 @@ pub fn run(args: &RunArgs) -> Result<()> {
         duration: args.duration,
         settle_time: args.settle_time,
     };
+    let (plant, overlay) = split_config(args.config.as_deref())?;
+    let plant = robot_plant(plant, args.robot, args.robot_seed)?;
+    let name = args
+        .config
+        .as_ref()
+        .map(|p| p.display().to_string())
+        .unwrap_or_default();
     let Some(mut config) = args.controller.preset(args.epsilon) else {
-        return run_nmpc(args, &scenario);
+        return run_nmpc(args, &scenario, &plant, overlay.as_deref());
     };
     if args.nmpc_params.is_some() || args.nmpc_oracle_disturbance {
         bail!("--nmpc-params and --nmpc-oracle-disturbance apply to --controller nmpc only");
     }
-    if let Some(path) = &args.config {
-        config = overlay_config(&config, path)?;
+    if let Some(text) = &overlay {
+        config = overlay_config_str(&config, text, &name)?;
     }
     if let Some(e) = args.epsilon {
         config.trigger.epsilon = e;
     }
     config.validate().context("controller configuration")?;
     let model = resolve_model(args.model.as_deref(), config.ts)?;
-    let (trajectory, result) = simulate(&scenario, &config, &model.model)?;
+    let (trajectory, result) = simulate_on(&plant, &scenario, &config, &model.model)?;
     let description = RunDescription {
         controller: describe_controller(args.controller.name(), &config),
         model: model.name.clone(),
@@ -212,12 +261,19 @@ pub fn run(args: &RunArgs) -> Result<()> {
         model_line: model.describe(),
         config: serde_json::to_value(&config)?,
         nmpc_params: None,
+        plant,
     };
     print_run(args, &scenario, &trajectory, &result, &description)
 }
 
-/// `kmpc run --controller nmpc`.
-fn run_nmpc(args: &RunArgs, scenario: &Scenario) -> Result<()> {
+/// `kmpc run --controller nmpc` on the robot of `plant`, with the overlay `overlay` (the
+/// `--config` file without its `[plant]`).
+fn run_nmpc(
+    args: &RunArgs,
+    scenario: &Scenario,
+    plant: &PlantConfig,
+    overlay: Option<&str>,
+) -> Result<()> {
     if args.model.is_some() {
         bail!("--model does not apply to --controller nmpc (it predicts with the bicycle itself)");
     }
@@ -226,12 +282,12 @@ fn run_nmpc(args: &RunArgs, scenario: &Scenario) -> Result<()> {
     }
     let which = args.nmpc_params.unwrap_or(NmpcParams::Nominal);
     let mut config = which.config();
-    if let Some(path) = &args.config {
-        config = overlay_nmpc_config(&config, path)?;
+    if let (Some(text), Some(path)) = (overlay, &args.config) {
+        config = overlay_nmpc_config_str(&config, text, &path.display().to_string())?;
     }
     config.oracle_disturbance |= args.nmpc_oracle_disturbance;
     config.validate().context("NMPC configuration")?;
-    let (trajectory, result) = simulate_nmpc(scenario, &config)?;
+    let (trajectory, result) = simulate_nmpc_on(plant, scenario, &config)?;
     let p = &config.params;
     let description = RunDescription {
         controller: describe_nmpc(args.controller.name(), &config),
@@ -249,6 +305,7 @@ fn run_nmpc(args: &RunArgs, scenario: &Scenario) -> Result<()> {
         ),
         config: serde_json::to_value(config)?,
         nmpc_params: Some(which),
+        plant: *plant,
     };
     print_run(args, scenario, &trajectory, &result, &description)
 }
@@ -293,6 +350,8 @@ fn print_run(
                 "seed": args.seed,
                 "duration_s": args.duration,
                 "start": scenario.start,
+                "robot": description.plant.robot_parts(),
+                "plant": description.plant,
                 "metrics": m,
                 "final_state": result.final_state,
                 "config": description.config,
@@ -304,6 +363,7 @@ fn print_run(
             description.controller, args.duration, args.reference, args.disturbance, scenario.start
         );
         println!("model {}", description.model_line);
+        println!("robot {}", describe_robot(&description.plant));
         println!(
             "tracking (world frame):  max |x_e| {:.4} m, max |y_e| {:.4} m, position RMSE {:.4} m",
             m.max_abs_xe, m.max_abs_ye, m.rmse_position
@@ -330,9 +390,33 @@ fn print_run(
     Ok(())
 }
 
+/// One line about the simulated robot's imperfections.
+fn describe_robot(plant: &PlantConfig) -> String {
+    let p = plant.robot_parts();
+    if p.is_ideal() {
+        return "ideal (exact pose, continuous heading, commands acting at once)".into();
+    }
+    let m = &p.measurement;
+    let a = &p.actuators;
+    format!(
+        "{}: pose noise σ_p = {} m, σ_θ = {} rad, heading {:?}, outliers p = {}; delay {} steps; \
+         lag τ = {:?} s, rate limit {:?}; seed {}",
+        plant.robot.map(|r| r.name()).unwrap_or("custom"),
+        m.position_std,
+        m.heading_std,
+        m.heading,
+        m.outliers.probability,
+        p.delay,
+        a.time_constant,
+        a.rate_limit,
+        plant.seed
+    )
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::overlay::{overlay_config, overlay_nmpc_config};
     use crate::scenario::*;
     use apst_mpc::nmpc::NmpcConfig;
     use apst_mpc::{ControllerConfig, ObserverMode, Schedule};
@@ -391,6 +475,67 @@ mod tests {
         std::fs::write(&path, "horizon = 0\n").unwrap();
         let e = format!("{:#}", overlay_config(&base, &path).unwrap_err());
         assert!(e.contains("horizon"), "{e}");
+    }
+
+    #[test]
+    fn the_plant_table_and_the_robot_flag_configure_the_robot() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("c.toml");
+        std::fs::write(
+            &path,
+            "[plant]\nrobot = \"realistic\"\nseed = 3\n[plant.measurement]\nposition_std = 0.02\n\
+             [trigger]\nmax_interval = 8\n",
+        )
+        .unwrap();
+        let (plant, rest) = split_config(Some(&path)).unwrap();
+        assert_eq!(plant.robot, Some(sim::RobotPreset::Realistic));
+        assert_eq!(plant.seed, 3);
+        let parts = plant.robot_parts();
+        assert_eq!((parts.delay, parts.measurement.position_std), (1, 0.02));
+        let c = overlay_config_str(&ControllerConfig::apst(0.6), &rest.unwrap(), "c").unwrap();
+        assert_eq!(c.trigger.max_interval, 8);
+        std::fs::write(&path, "[plant]\nrobott = \"realistic\"\n").unwrap();
+        let e = format!("{:#}", split_config(Some(&path)).unwrap_err());
+        assert!(e.contains("robott") && e.contains("[plant]"), "{e}");
+        std::fs::write(&path, "[plant]\ndelay = 9\n").unwrap();
+        let (plant, _) = split_config(Some(&path)).unwrap();
+        let e = format!("{:#}", robot_plant(plant, None, None).unwrap_err());
+        assert!(e.contains("plant.delay") && e.contains("0 ..= 5"), "{e}");
+        // the flag names the whole robot; the seed flag sets the noise seed
+        let p = robot_plant(plant, Some(RobotArg::Realistic), Some(5)).unwrap();
+        assert_eq!(p.robot_parts(), sim::RobotPreset::Realistic.parts());
+        assert_eq!(p.seed, 5);
+        assert!(
+            robot_plant(p, Some(RobotArg::Ideal), None)
+                .unwrap()
+                .is_ideal()
+        );
+        assert_eq!(split_config(None).unwrap(), (PlantConfig::default(), None));
+    }
+
+    #[test]
+    fn under_the_preset_the_errors_are_of_the_true_pose_and_the_csv_has_both() {
+        let config = ControllerKind::Apst.preset(None).unwrap();
+        let model = resolve_model(Some("analytic"), config.ts).unwrap();
+        let scenario = Scenario {
+            reference: ReferenceConfig::by_name("circle").unwrap(),
+            disturbance: DisturbanceConfig::default(),
+            start: [0.0; 3],
+            duration: 2.0,
+            settle_time: 1.0,
+        };
+        let plant = robot_plant(PlantConfig::default(), Some(RobotArg::Realistic), None).unwrap();
+        let (_, run) = simulate_on(&plant, &scenario, &config, &model.model).unwrap();
+        for r in &run.records {
+            assert_eq!(r.error[0], r.state[0] - r.reference[0]);
+            assert!(r.measured[2] > -std::f64::consts::PI && r.measured[2] <= std::f64::consts::PI);
+        }
+        assert!(run.records.iter().all(|r| r.measured != r.state));
+        let csv = records_csv(&run);
+        assert!(csv.lines().next().unwrap().ends_with(",X_m,Y_m,θ_m"));
+        assert_eq!(csv.lines().nth(1).unwrap().split(',').count(), 30);
+        let (_, ideal) = simulate(&scenario, &config, &model.model).unwrap();
+        assert!(ideal.records.iter().all(|r| r.measured == r.state));
     }
 
     #[test]

@@ -183,11 +183,22 @@ pub fn simulate(
     config: &ControllerConfig,
     model: &KoopmanModel,
 ) -> Result<(ReferenceTrajectory, ClosedLoopRun)> {
+    simulate_on(&PlantConfig::default(), scenario, config, model)
+}
+
+/// [`simulate`] on the robot of `plant` (its parameters and imperfections: delay, actuators,
+/// measurement; `[plant]` of `kmpc run --config`).
+pub fn simulate_on(
+    plant: &PlantConfig,
+    scenario: &Scenario,
+    config: &ControllerConfig,
+    model: &KoopmanModel,
+) -> Result<(ReferenceTrajectory, ClosedLoopRun)> {
     check_duration(scenario)?;
     let trajectory = horizon_extended_reference(&scenario.reference, config, scenario.duration)?;
     let mut controller =
         Controller::new(config.clone(), model.clone()).context("building the controller")?;
-    let run = run_scenario(scenario, &trajectory, &mut controller)?;
+    let run = run_scenario(plant, scenario, &trajectory, &mut controller)?;
     Ok((trajectory, run))
 }
 
@@ -202,16 +213,18 @@ fn check_duration(scenario: &Scenario) -> Result<()> {
     Ok(())
 }
 
-/// The closed loop of `scenario` with `controller` following `trajectory`, on the plant with
-/// its true parameters and the scenario's disturbance.
+/// The closed loop of `scenario` with `controller` following `trajectory`, on the robot of
+/// `plant` and the scenario's disturbance.
 fn run_scenario<C: TrackingController>(
+    plant: &PlantConfig,
     scenario: &Scenario,
     trajectory: &ReferenceTrajectory,
     controller: &mut C,
 ) -> Result<ClosedLoopRun> {
     let ts = controller.ts();
-    let plant =
-        Plant::new(PlantConfig::default(), ts)?.with_disturbance(scenario.disturbance.build()?);
+    let plant = Plant::new(*plant, ts)
+        .context("invalid `plant`")?
+        .with_disturbance(scenario.disturbance.build()?);
     let run_config = RunConfig {
         steps: (scenario.duration / ts).round() as usize,
         initial_state: scenario.start,
@@ -244,10 +257,19 @@ pub fn simulate_nmpc(
     scenario: &Scenario,
     config: &NmpcConfig,
 ) -> Result<(ReferenceTrajectory, ClosedLoopRun)> {
+    simulate_nmpc_on(&PlantConfig::default(), scenario, config)
+}
+
+/// [`simulate_nmpc`] on the robot of `plant`.
+pub fn simulate_nmpc_on(
+    plant: &PlantConfig,
+    scenario: &Scenario,
+    config: &NmpcConfig,
+) -> Result<(ReferenceTrajectory, ClosedLoopRun)> {
     check_duration(scenario)?;
     let trajectory = nmpc_reference_trajectory(&scenario.reference, config, scenario.duration)?;
     let mut controller = Nmpc::new(*config).context("building the NMPC")?;
-    let run = run_scenario(scenario, &trajectory, &mut controller)?;
+    let run = run_scenario(plant, scenario, &trajectory, &mut controller)?;
     Ok((trajectory, run))
 }
 

@@ -1,9 +1,9 @@
 //! `kmpc simulate`: the robot driven open loop by a reference's feed-forward input.
 use anyhow::{Context, Result, bail};
-use clap::Args;
+use clap::{Args, ValueEnum};
 use sim::{
     BicycleParams, DisturbanceConfig, DisturbanceScenario, InputLimits, Plant, PlantConfig,
-    ReferenceConfig, State, reference::parse_points_csv, wrap_angle,
+    ReferenceConfig, Robot, RobotPreset, reference::parse_points_csv, wrap_angle,
 };
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -16,7 +16,11 @@ use std::path::{Path, PathBuf};
                   feed-forward input u_r(t) of a reference, computed from the nominal model, \
                   starting on the reference. The gap between the columns X,Y,θ and X_r,Y_r,θ_r \
                   shows the model mismatch (and the disturbance, if any) that feedback must \
-                  remove. Columns: t,X,Y,θ,v,δ,X_r,Y_r,θ_r (v, δ: the input the wheels see)."
+                  remove. Columns: t,X,Y,θ,v,δ,X_r,Y_r,θ_r,X_m,Y_m,θ_m (X, Y, θ: the true \
+                  pose; v, δ: the actuators' values, the input the wheels see; X_m, Y_m, θ_m: \
+                  the pose the robot reports). With --robot realistic the commands arrive a \
+                  step late through lagging actuators and the reported pose is noisy, its \
+                  heading wrapped."
 )]
 pub struct SimulateArgs {
     /// circle, double-lane-change, square, figure-eight, or csv:PATH (rows t,X,Y).
@@ -34,12 +38,63 @@ pub struct SimulateArgs {
     /// Seed of the disturbance.
     #[arg(long, default_value_t = 7)]
     pub seed: u64,
+    /// The simulated robot: ideal (default) or realistic (docs/design.md).
+    #[arg(long, value_enum)]
+    pub robot: Option<RobotArg>,
+    /// Seed of the robot's measurement noise.
+    #[arg(long)]
+    pub robot_seed: Option<u64>,
     /// Output CSV file.
     #[arg(long)]
     pub out: PathBuf,
     /// Print the summary as JSON.
     #[arg(long)]
     pub json: bool,
+}
+
+/// `--robot` of `kmpc run`, `simulate` and `dataset`: a preset of the robot's imperfections
+/// (sim::RobotPreset).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum RobotArg {
+    /// Exact pose, continuous heading, commands acting at once and in full.
+    Ideal,
+    /// docs/design.md "A realistic robot": pose noise σ = 1 cm and 0.01 rad, the heading
+    /// wrapped to (−π, π], one step of command delay, actuators lagging with τ = (0.2, 0.1) s
+    /// and rate-limited to (2 m/s², 2 rad/s).
+    Realistic,
+}
+
+impl RobotArg {
+    /// The preset.
+    pub fn preset(self) -> RobotPreset {
+        match self {
+            RobotArg::Ideal => RobotPreset::Ideal,
+            RobotArg::Realistic => RobotPreset::Realistic,
+        }
+    }
+}
+
+/// `plant` with `--robot` (replacing the preset and every part a table set: the flag names
+/// the whole robot) and `--robot-seed` applied, validated.
+pub fn robot_plant(
+    mut plant: PlantConfig,
+    robot: Option<RobotArg>,
+    seed: Option<u64>,
+) -> Result<PlantConfig> {
+    if let Some(r) = robot {
+        plant = PlantConfig {
+            robot: Some(r.preset()),
+            measurement: None,
+            delay: None,
+            actuators: None,
+            ..plant
+        };
+    }
+    if let Some(s) = seed {
+        plant.seed = s;
+    }
+    plant.validate().context("invalid `plant`")?;
+    Ok(plant)
 }
 
 /// Resolves `circle`, … or `csv:PATH` to a reference configuration.
@@ -91,24 +146,37 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
     let trajectory = reference
         .build()?
         .sample(args.dt, args.duration, &nominal, &limits)?;
-    let plant = Plant::new(PlantConfig::default(), args.dt)?.with_disturbance(disturbance);
+    let plant_config = robot_plant(PlantConfig::default(), args.robot, args.robot_seed)?;
+    let plant = Plant::new(plant_config, args.dt)?.with_disturbance(disturbance);
+    let mut robot = Robot::new(plant, trajectory.points[0].state);
 
-    let mut csv = String::with_capacity(trajectory.len() * 96);
-    csv.push_str("t,X,Y,θ,v,δ,X_r,Y_r,θ_r\n");
-    let mut x: State = trajectory.points[0].state;
+    let mut csv = String::with_capacity(trajectory.len() * 128);
+    csv.push_str("t,X,Y,θ,v,δ,X_r,Y_r,θ_r,X_m,Y_m,θ_m\n");
     let (mut max_pos, mut max_head) = (0.0f64, 0.0f64);
-    for (k, r) in trajectory.points.iter().enumerate() {
-        let applied = plant.applied_input(&r.input, r.t);
+    for r in &trajectory.points {
+        let (x, y) = (robot.state(), robot.measured());
+        // the step from k (past the last row too, for its input): the actuators' new value is
+        // the input the wheels see over it
+        robot.step(&r.input, r.t);
+        let applied = robot.actuators();
         let _ = writeln!(
             csv,
-            "{},{},{},{},{},{},{},{},{}",
-            r.t, x[0], x[1], x[2], applied[0], applied[1], r.state[0], r.state[1], r.state[2]
+            "{},{},{},{},{},{},{},{},{},{},{},{}",
+            r.t,
+            x[0],
+            x[1],
+            x[2],
+            applied[0],
+            applied[1],
+            r.state[0],
+            r.state[1],
+            r.state[2],
+            y[0],
+            y[1],
+            y[2]
         );
         max_pos = max_pos.max(((x[0] - r.state[0]).powi(2) + (x[1] - r.state[1]).powi(2)).sqrt());
         max_head = max_head.max(wrap_angle(x[2] - r.state[2]).abs());
-        if k + 1 < trajectory.len() {
-            x = plant.step(&x, &r.input, r.t);
-        }
     }
     if let Some(parent) = args.out.parent().filter(|p| !p.as_os_str().is_empty())
         && !parent.is_dir()
