@@ -10,8 +10,9 @@
 //!
 //! With the input map `w = [v, v tan δ / ℓ]` the Jacobian in `w` is `G ∂u/∂w` (chain rule through
 //! `δ = atan(ℓ w₂ / w₁)`), which needs `v₀ ≠ 0`.
+use crate::model::inverse_input_map_jacobian;
 use crate::{Feature, InputMap, KoopmanError, KoopmanModel, ModelKind, Observables, Provenance};
-use nalgebra::{DMatrix, Matrix2, Matrix3, Matrix3x2, Vector2};
+use nalgebra::{DMatrix, Matrix3, Matrix3x2};
 use sim::{BicycleParams, Input, State};
 
 /// `f(x, u)`, `∂f/∂x` and `∂f/∂u` at one point.
@@ -58,13 +59,6 @@ pub fn jacobians(p: &BicycleParams, x: &State, u: &Input) -> Jacobians {
         fx,
         fu,
     }
-}
-
-/// `∂u/∂w` of `u = g⁻¹(w) = [w₁, atan(ℓ w₂ / w₁)]` at `w`.
-pub fn inverse_input_map_jacobian(wheelbase: f64, w: &Vector2<f64>) -> Matrix2<f64> {
-    let q = wheelbase * w[1] / w[0];
-    let d = 1.0 / (1.0 + q * q);
-    Matrix2::new(1.0, 0.0, -q / w[0] * d, wheelbase / w[0] * d)
 }
 
 /// Where and how to linearize.

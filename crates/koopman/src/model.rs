@@ -210,14 +210,12 @@ impl InputMap {
     pub fn inverse_jacobian(&self, w: &Vector2<f64>) -> Matrix2<f64> {
         match *self {
             InputMap::Identity => Matrix2::identity(),
-            InputMap::SpeedYawRate { wheelbase } => {
-                crate::linearize::inverse_input_map_jacobian(wheelbase, w)
-            }
+            InputMap::SpeedYawRate { wheelbase } => inverse_input_map_jacobian(wheelbase, w),
             InputMap::RearSpeedYawRate {
                 wheelbase,
                 rear_axle_distance,
             } => {
-                let mut j = crate::linearize::inverse_input_map_jacobian(wheelbase, w);
+                let mut j = inverse_input_map_jacobian(wheelbase, w);
                 let lr_w2 = rear_axle_distance * w[1];
                 let speed = w[0].hypot(lr_w2);
                 let sign = w[0].signum();
@@ -483,6 +481,13 @@ impl KoopmanModel {
             .map(|e| e.norm())
             .fold(0.0, f64::max)
     }
+}
+
+/// `∂u/∂w` of `u = g⁻¹(w) = [w₁, atan(ℓ w₂ / w₁)]` at `w`.
+pub fn inverse_input_map_jacobian(wheelbase: f64, w: &Vector2<f64>) -> Matrix2<f64> {
+    let q = wheelbase * w[1] / w[0];
+    let d = 1.0 / (1.0 + q * q);
+    Matrix2::new(1.0, 0.0, -q / w[0] * d, wheelbase / w[0] * d)
 }
 
 #[cfg(test)]

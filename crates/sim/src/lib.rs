@@ -32,6 +32,7 @@ pub mod params;
 pub mod plant;
 pub mod reference;
 pub mod robot;
+pub mod robot_parts;
 
 pub use actuators::ActuatorConfig;
 pub use angle::{ContinuousHeading, unwrap_angle, wrap_angle};
@@ -46,7 +47,8 @@ pub use plant::{Plant, PlantConfig};
 pub use reference::{
     Reference, ReferenceConfig, ReferencePoint, ReferenceTrajectory, window_point,
 };
-pub use robot::{Robot, RobotParts, RobotPreset};
+pub use robot::Robot;
+pub use robot_parts::{RobotParts, RobotPreset};
 
 /// Physical state `x = [X, Y, θ]` (m, m, rad).
 pub type State = nalgebra::Vector3<f64>;

@@ -11,7 +11,7 @@
 use crate::actuators::ActuatorConfig;
 use crate::error::{check_positive, check_range};
 use crate::measurement::MeasurementConfig;
-use crate::robot::{RobotParts, RobotPreset};
+use crate::robot_parts::{RobotParts, RobotPreset};
 use crate::{BicycleParams, Disturbance, Input, InputLimits, SimError, State};
 use serde::{Deserialize, Serialize};
 
