@@ -188,6 +188,7 @@ pub fn linearize(config: &LinearizationConfig) -> Result<KoopmanModel, KoopmanEr
 #[cfg(test)]
 mod tests {
     use super::*;
+    use nalgebra::Vector2;
 
     fn points() -> Vec<(State, Input)> {
         vec![
