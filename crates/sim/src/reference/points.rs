@@ -335,6 +335,19 @@ impl PointsPath {
         let p: Vec<[f64; 2]> = points.iter().map(|q| [q[1], q[2]]).collect();
         let (knots, dp) = catmull_rom(&p);
         let ddp = second_derivatives(&knots, &p, &dp);
+        // coordinates so large that the curve's knots or tangents overflow (1e183 m: the
+        // fuzzer's) cannot be interpolated; refused at the first point where it happens
+        let overflow = (0..p.len()).find(|&i| {
+            !knots[i].is_finite()
+                || dp[i].iter().chain(&ddp[i]).any(|v| !v.is_finite())
+                || (i > 0 && knots[i] < knots[i - 1])
+        });
+        if let Some(i) = overflow {
+            return Err(SimError::BadPoints {
+                line: i + 1,
+                message: "coordinates too large to interpolate".into(),
+            });
+        }
         let du = monotone_slopes(&t, &knots);
         Ok(Self {
             t,

@@ -443,3 +443,15 @@ fn a_path_beyond_the_input_box_is_warned_about_with_the_time_and_the_value() {
     );
     assert!(warnings(&sparse_square(12.0), 48.0).is_empty());
 }
+
+#[test]
+fn a_path_with_a_huge_coordinate_is_refused_naming_its_line() {
+    // the fuzzer's reference_csv crash: a point at 1e183 m among points a metre apart
+    let text = "#usil1eJ0,0,33\n0.259,0312,1895\n0.5,0.6,1.00E183\n.7,1.9,1113";
+    let points = crate::reference::parse_points_csv(text).unwrap();
+    let err = ReferenceConfig::Points { points }.validate().unwrap_err();
+    assert!(
+        err.to_string().contains("too large to interpolate"),
+        "{err}"
+    );
+}
