@@ -485,6 +485,21 @@ mod tests {
     use kmpcd::tracker::build_tracker;
     use kmpcd::tracker::load_model;
 
+    /// `kmpc replay --verify LOG` with every other option at its default (settle time 0.5 s).
+    fn verify_args(log: &Path) -> ReplayArgs {
+        ReplayArgs {
+            log: log.to_path_buf(),
+            json: false,
+            csv: None,
+            plot: None,
+            verify: true,
+            allow_gaps: false,
+            settle_time: 0.5,
+            serve: None,
+            speed: 1.0,
+        }
+    }
+
     /// A daemon run without the bus: the core on the simulated plant, logged like kmpcd logs.
     fn logged_run(path: &Path, steps: usize) -> DaemonConfig {
         logged_run_with(path, steps, "", "", vec![])
@@ -624,15 +639,10 @@ mod tests {
         let path = dir.path().join("run.mcap");
         logged_run(&path, 30);
         let args = ReplayArgs {
-            log: path.clone(),
             json: true,
             csv: Some(dir.path().join("csv")),
             plot: Some(dir.path().join("run.png")),
-            verify: true,
-            allow_gaps: false,
-            settle_time: 0.5,
-            serve: None,
-            speed: 1.0,
+            ..verify_args(&path)
         };
         run(&args).unwrap();
         let states = std::fs::read_to_string(dir.path().join("csv/states.csv")).unwrap();
@@ -785,17 +795,7 @@ mod tests {
         assert!(!v.passed && v.mismatches > 0, "{v:?}");
         assert_eq!(v.provenance.log_version.as_deref(), Some("0.0.1"));
         assert_eq!(v.provenance.same_controller, Some(false));
-        let args = ReplayArgs {
-            log: path.clone(),
-            json: false,
-            csv: None,
-            plot: None,
-            verify: true,
-            allow_gaps: false,
-            settle_time: 0.5,
-            serve: None,
-            speed: 1.0,
-        };
+        let args = verify_args(&path);
         let e = format!("{:#}", run(&args).unwrap_err());
         assert!(e.contains("verification failed"), "{e}");
         assert!(e.contains("kmpcd 0.0.1"), "{e}");
@@ -840,17 +840,7 @@ mod tests {
         );
         let summary = summarize(&damaged, &log, 0.5);
         assert_eq!(summary.gaps, log.gaps);
-        let mut args = ReplayArgs {
-            log: damaged.clone(),
-            json: false,
-            csv: None,
-            plot: None,
-            verify: true,
-            allow_gaps: false,
-            settle_time: 0.5,
-            serve: None,
-            speed: 1.0,
-        };
+        let mut args = verify_args(&damaged);
         let e = format!("{:#}", run(&args).unwrap_err());
         assert!(
             e.starts_with("verification incomplete: the log has 1 gaps that lost messages"),
@@ -880,15 +870,9 @@ mod tests {
         .unwrap();
         for verify in [false, true] {
             let args = ReplayArgs {
-                log: model.clone(),
-                json: false,
                 csv: Some(dir.path().join("csv")),
-                plot: None,
                 verify,
-                allow_gaps: false,
-                settle_time: 0.5,
-                serve: None,
-                speed: 1.0,
+                ..verify_args(&model)
             };
             let e = run(&args).unwrap_err();
             assert!(kmpcd::log::is_not_an_mcap_log(&e), "{e:#}");
