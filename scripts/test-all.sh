@@ -25,6 +25,8 @@ step "the crate graph: the bus depends on iceoryx2 and serde only, clap and plot
 bash scripts/check-layers.sh
 
 step "cargo test --workspace"
+# CI explores the same property-test cases every run (a fixed seed); elsewhere each run draws new ones
+if [[ "${CI:-}" == "true" ]]; then export PROPTEST_RNG_SEED="${PROPTEST_RNG_SEED:-20261221}"; fi
 cargo test --workspace
 
 step "kmpc and kmpcd for the Python tests (the test profile: already built by cargo test)"

@@ -28,6 +28,10 @@ pub struct Compensator {
 }
 
 const MAX_SWEEPS: usize = 60;
+/// Columns count as orthogonal when `|γ| ≤ ORTHOGONALITY · √(αβ)`. The rounding of the dot
+/// product of two 3-vectors is up to about `3ε` of `√(αβ)`, so a bound of `ε` can rotate the same
+/// pair back and forth forever; `3ε` (LAPACK's `dgesvj` uses rows · ε) ends the sweeps.
+const ORTHOGONALITY: f64 = 3.0 * f64::EPSILON;
 
 impl Compensator {
     /// Builds the pseudo-inverse of `cb` (`3 × m`, `m ≥ 1`); singular values at or below
@@ -130,7 +134,7 @@ impl Compensator {
         }
         if alpha <= negligible
             || beta <= negligible
-            || gamma.abs() <= f64::EPSILON * (alpha * beta).sqrt()
+            || gamma.abs() <= ORTHOGONALITY * (alpha * beta).sqrt()
         {
             return false;
         }

@@ -76,6 +76,31 @@ fn update_tracks_a_time_varying_cb_in_place() {
     assert_eq!(comp.rank(), 1);
 }
 
+/// A full-rank `CB` whose last two columns, once orthogonal to rounding, show `|γ| ≈ 1.05 ε √(αβ)`:
+/// with a bound of `ε` the sweeps rotated that pair back and forth until they ran out.
+#[test]
+fn jacobi_sweeps_end_when_rounding_keeps_a_pair_just_above_epsilon() {
+    let a = DMatrix::from_row_slice(
+        3,
+        3,
+        &[
+            -0.7857468784711649,
+            -0.39846181683827414,
+            -0.46751212283004223,
+            -0.14313894901468988,
+            -1.5855469110575415,
+            1.9334361828112916,
+            1.8963672508869203,
+            1.5550781259169797,
+            -0.7373210755398678,
+        ],
+    );
+    let c = Compensator::new(&a, 1e-10).unwrap();
+    assert_eq!(c.rank(), 3);
+    let reference = a.clone().pseudo_inverse(1e-12).unwrap();
+    assert!((c.pseudo_inverse() - &reference).amax() < 1e-12 * reference.amax().max(1.0));
+}
+
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(128))]
 
