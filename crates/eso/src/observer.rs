@@ -92,11 +92,9 @@ impl EsoStatus {
 
 /// [`DisturbanceFrame::Both`]: the filter's random-walk variance of the world part per step
 /// (m²): a standard deviation of 1 mm per step, as large as the measurement's, so that a push
-/// that jumps is taken up by the world part quickly. Measured: on 2026-12-19 0.2 mm per step
-/// tracked slower than 0.4 and 0.8 mm; on 2026-12-20, with the relifted prediction, 1 mm
-/// (instead of 0.8) lowered the settled error under the paper's push on every reference
-/// (circle 1.08 → 1.04 mm) for at most 0.008 mm more without it (docs/design.md "Frame and use"); 1.6 mm
-/// lowered it further but left APST-MPC 18 % behind periodic MPC on the lane change.
+/// that jumps is taken up by the world part quickly. Smaller steps (0.2–0.8 mm) take up a push
+/// more slowly; 1.6 mm leaves APST-MPC behind periodic MPC on the lane change (the measurements
+/// are in docs/results.md and docs/design.md "Frame and use").
 pub const TWO_FRAME_WORLD_NOISE: f64 = 1.0e-6;
 /// [`DisturbanceFrame::Both`]: the same for the body part (0.8 mm per step: a mismatch changes
 /// with the path more slowly than a push can jump).

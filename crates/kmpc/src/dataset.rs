@@ -3,8 +3,8 @@ use crate::dataset_files::{FAR_TEST_FILE, split_path, write_dataset};
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
-use sim::{DatasetConfig, FarTestConfig, Split, dataset};
-use std::path::PathBuf;
+use sim::{Dataset, DatasetConfig, FarTestConfig, Split, Splits, dataset};
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 /// Options of `kmpc dataset`.
@@ -65,6 +65,43 @@ fn positive(name: &str, v: i64) -> Result<usize> {
 
 /// Runs `kmpc dataset`.
 pub fn run(args: &DatasetArgs) -> Result<()> {
+    let config = dataset_config(args)?;
+    let (far_n, far) = far_test_config(args, &config)?;
+    writable_dir(&args.out)?;
+    let started = Instant::now();
+    let total = config.trajectories + far_n;
+    let bar = ProgressBar::new(total as u64);
+    bar.set_style(
+        ProgressStyle::with_template("{msg:>10} [{bar:40}] {pos}/{len} trajectories ({eta})")
+            .expect("valid template")
+            .progress_chars("=> "),
+    );
+    bar.set_message("simulating");
+    let data = dataset::generate(&config, &|done| bar.set_position(done as u64))?;
+    let far_data = if far_n > 0 {
+        let offset = config.trajectories as u64;
+        Some(dataset::generate_far_test(&config, &far, &|done| {
+            bar.set_position(offset + done as u64)
+        })?)
+    } else {
+        None
+    };
+    bar.set_message("writing");
+    let splits = dataset::split(&data, &config);
+    write_splits(
+        &args.out,
+        &config,
+        &splits,
+        far_data.as_ref().map(|f| (f, far.seed)),
+    )?;
+    bar.finish_and_clear();
+    let seconds = started.elapsed().as_secs_f64();
+    report(args, &config, &splits, far_data.as_ref(), seconds);
+    Ok(())
+}
+
+/// The data set's configuration: the `--config` file (or the defaults) with the flags applied.
+fn dataset_config(args: &DatasetArgs) -> Result<DatasetConfig> {
     let mut config = match &args.config {
         Some(path) => {
             let text = std::fs::read_to_string(path)
@@ -91,6 +128,11 @@ pub fn run(args: &DatasetArgs) -> Result<()> {
     }
     config.plant = crate::simulate::robot_plant(config.plant, args.robot, None)?;
     config.validate()?;
+    Ok(config)
+}
+
+/// The far-from-training test set: `--far-trajectories` (default a tenth of the training set).
+fn far_test_config(args: &DatasetArgs, config: &DatasetConfig) -> Result<(usize, FarTestConfig)> {
     let far_n = match args.far_trajectories {
         Some(v) if v < 0 => bail!("--far-trajectories must be 0 or more (got {v})"),
         Some(v) => v as usize,
@@ -102,56 +144,53 @@ pub fn run(args: &DatasetArgs) -> Result<()> {
         ..FarTestConfig::default()
     };
 
-    std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("cannot create output directory `{}`", args.out.display()))?;
-    let probe = args.out.join(".kmpc-write-test");
+    Ok((far_n, far))
+}
+
+/// Creates `dir` and checks that it can be written before any simulation starts.
+fn writable_dir(dir: &Path) -> Result<()> {
+    std::fs::create_dir_all(dir)
+        .with_context(|| format!("cannot create output directory `{}`", dir.display()))?;
+    let probe = dir.join(".kmpc-write-test");
     std::fs::write(&probe, b"")
-        .with_context(|| format!("output directory `{}` is not writable", args.out.display()))?;
+        .with_context(|| format!("output directory `{}` is not writable", dir.display()))?;
     let _ = std::fs::remove_file(&probe);
 
-    let started = Instant::now();
-    let total = config.trajectories + if far_n > 0 { far_n } else { 0 };
-    let bar = ProgressBar::new(total as u64);
-    bar.set_style(
-        ProgressStyle::with_template("{msg:>10} [{bar:40}] {pos}/{len} trajectories ({eta})")
-            .expect("valid template")
-            .progress_chars("=> "),
-    );
-    bar.set_message("simulating");
-    let data = dataset::generate(&config, &|done| bar.set_position(done as u64))?;
-    let far_data = if far_n > 0 {
-        let offset = config.trajectories as u64;
-        Some(dataset::generate_far_test(&config, &far, &|done| {
-            bar.set_position(offset + done as u64)
-        })?)
-    } else {
-        None
-    };
-    bar.set_message("writing");
-    let splits = dataset::split(&data, &config);
-    for split in Split::ALL {
-        write_dataset(
-            &split_path(&args.out, split),
-            splits.get(split),
-            config.seed,
-        )?;
-    }
-    if let Some(f) = &far_data {
-        write_dataset(&args.out.join(FAR_TEST_FILE), f, far.seed)?;
-    }
-    let toml_text =
-        toml::to_string_pretty(&config).context("cannot serialize the configuration")?;
-    crate::atomic_file::write_atomic(&args.out.join("dataset.toml"), toml_text.as_bytes())?;
-    bar.finish_and_clear();
-    let seconds = started.elapsed().as_secs_f64();
+    Ok(())
+}
 
+/// Writes the splits, the far-test set and the configuration that made them.
+fn write_splits(
+    out: &Path,
+    config: &DatasetConfig,
+    splits: &Splits,
+    far: Option<(&Dataset, u64)>,
+) -> Result<()> {
+    for split in Split::ALL {
+        write_dataset(&split_path(out, split), splits.get(split), config.seed)?;
+    }
+    if let Some((f, seed)) = far {
+        write_dataset(&out.join(FAR_TEST_FILE), f, seed)?;
+    }
+    let toml_text = toml::to_string_pretty(config).context("cannot serialize the configuration")?;
+    crate::atomic_file::write_atomic(&out.join("dataset.toml"), toml_text.as_bytes())
+}
+
+/// Prints what was written, as text or `--json`.
+fn report(
+    args: &DatasetArgs,
+    config: &DatasetConfig,
+    splits: &Splits,
+    far_data: Option<&Dataset>,
+    seconds: f64,
+) {
     if args.json {
         let summary = serde_json::json!({
             "out": args.out,
             "train": splits.train.n,
             "val": splits.val.n,
             "test": splits.test.n,
-            "far_test": far_data.as_ref().map(|f| f.n).unwrap_or(0),
+            "far_test": far_data.map(|f| f.n).unwrap_or(0),
             "steps": config.steps,
             "dt": config.dt,
             "seed": config.seed,
@@ -165,7 +204,6 @@ pub fn run(args: &DatasetArgs) -> Result<()> {
             splits.val.n,
             splits.test.n,
             far_data
-                .as_ref()
                 .map(|f| format!(" / {} far-test", f.n))
                 .unwrap_or_default(),
             config.steps,
@@ -175,5 +213,4 @@ pub fn run(args: &DatasetArgs) -> Result<()> {
             seconds
         );
     }
-    Ok(())
 }

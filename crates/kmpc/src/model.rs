@@ -255,86 +255,8 @@ fn fit(args: &FitArgs) -> Result<()> {
     let started = Instant::now();
     let data = args.data.as_deref().map(read_train).transpose()?;
     let mut model = match args.method {
-        Method::Linearized => {
-            let dt = match (&data, args.dt) {
-                (_, Some(dt)) => dt,
-                (Some(d), None) => d.dt,
-                (None, None) => bail!("linearized: give --data DIR (for dt and u0) or --dt"),
-            };
-            let x0 = vector::<3>("x0", &args.x0)?
-                .map(State::from)
-                .unwrap_or_else(State::zeros);
-            let u0 = match (vector::<2>("u0", &args.u0)?, &data) {
-                (Some(u), _) => Input::from(u),
-                (None, Some(d)) => mean_input(d),
-                (None, None) => bail!("linearized without --data needs --u0 v,δ"),
-            };
-            let cfg = LinearizationConfig {
-                x0,
-                u0,
-                dt,
-                params: BicycleParams::nominal(),
-                input_map: match args.input_map {
-                    None => false,
-                    Some(InputMapArg::SpeedYawRate) => true,
-                    Some(InputMapArg::RearSpeedYawRate) => bail!(
-                        "--method linearized takes --input-map speed-yaw-rate only \
-                         (rear-speed-yaw-rate is for the EDMD methods)"
-                    ),
-                },
-            };
-            linearize(&cfg).context("linearization")?
-        }
-        Method::Edmd | Method::BilinearEdmd => {
-            let Some(data) = &data else {
-                bail!("{:?} needs --data DIR", args.method);
-            };
-            let mut dictionary = DictionaryConfig {
-                harmonics: 0,
-                ..Default::default()
-            };
-            for part in &args.dictionary {
-                match part {
-                    DictionaryPart::Heading => dictionary.harmonics = args.harmonics,
-                    DictionaryPart::Constant => dictionary.constant = true,
-                    DictionaryPart::Monomials => dictionary.monomial_degree = args.degree,
-                    DictionaryPart::Rbf => {
-                        dictionary.rbf_count = args.rbf_count;
-                        dictionary.rbf_width = args.rbf_width;
-                        dictionary.rbf_seed = args.seed;
-                        dictionary.rbf_bounds = bounding_box(data);
-                    }
-                }
-            }
-            let cfg = EdmdConfig {
-                dictionary,
-                structure: if args.method == Method::BilinearEdmd {
-                    Structure::Bilinear
-                } else {
-                    Structure::Linear
-                },
-                input_map: input_map_of(args.input_map),
-                regressors: match args.regressors {
-                    RegressorsArg::Features => Regressors::Features,
-                    RegressorsArg::All => Regressors::All,
-                },
-                output: match args.output {
-                    None => OutputMap::Auto,
-                    Some(OutputArg::Selection) => OutputMap::Selection,
-                    Some(OutputArg::LeastSquares) => OutputMap::LeastSquares,
-                },
-                ridge: args.ridge,
-                rcond: args.rcond,
-                threads: args.threads,
-            };
-            let bar = spinner(format!(
-                "fitting on {} trajectories × {} steps",
-                data.n, data.steps
-            ));
-            let model = edmd::fit(&cfg, data).context("EDMD fit")?;
-            bar.finish_and_clear();
-            model
-        }
+        Method::Linearized => fit_linearized(args, data.as_ref())?,
+        Method::Edmd | Method::BilinearEdmd => fit_edmd(args, data.as_ref())?,
     };
     let method = match args.method {
         Method::Linearized => "linearized",
@@ -353,6 +275,96 @@ fn fit(args: &FitArgs) -> Result<()> {
     }
     let seconds = started.elapsed().as_secs_f64();
     model_file::save(&args.out, &model)?;
+    report_fit(args, &model, method, seconds);
+    Ok(())
+}
+
+/// The local linearization (SPEC §2) at `--x0`/`--u0`, or at the data's mean input.
+fn fit_linearized(args: &FitArgs, data: Option<&Dataset>) -> Result<KoopmanModel> {
+    let dt = match (&data, args.dt) {
+        (_, Some(dt)) => dt,
+        (Some(d), None) => d.dt,
+        (None, None) => bail!("linearized: give --data DIR (for dt and u0) or --dt"),
+    };
+    let x0 = vector::<3>("x0", &args.x0)?
+        .map(State::from)
+        .unwrap_or_else(State::zeros);
+    let u0 = match (vector::<2>("u0", &args.u0)?, &data) {
+        (Some(u), _) => Input::from(u),
+        (None, Some(d)) => mean_input(d),
+        (None, None) => bail!("linearized without --data needs --u0 v,δ"),
+    };
+    let cfg = LinearizationConfig {
+        x0,
+        u0,
+        dt,
+        params: BicycleParams::nominal(),
+        input_map: match args.input_map {
+            None => false,
+            Some(InputMapArg::SpeedYawRate) => true,
+            Some(InputMapArg::RearSpeedYawRate) => bail!(
+                "--method linearized takes --input-map speed-yaw-rate only \
+                 (rear-speed-yaw-rate is for the EDMD methods)"
+            ),
+        },
+    };
+    linearize(&cfg).context("linearization")
+}
+
+/// EDMD (linear or bilinear) on the dictionary that `--dictionary` names.
+fn fit_edmd(args: &FitArgs, data: Option<&Dataset>) -> Result<KoopmanModel> {
+    let Some(data) = data else {
+        bail!("{:?} needs --data DIR", args.method);
+    };
+    let mut dictionary = DictionaryConfig {
+        harmonics: 0,
+        ..Default::default()
+    };
+    for part in &args.dictionary {
+        match part {
+            DictionaryPart::Heading => dictionary.harmonics = args.harmonics,
+            DictionaryPart::Constant => dictionary.constant = true,
+            DictionaryPart::Monomials => dictionary.monomial_degree = args.degree,
+            DictionaryPart::Rbf => {
+                dictionary.rbf_count = args.rbf_count;
+                dictionary.rbf_width = args.rbf_width;
+                dictionary.rbf_seed = args.seed;
+                dictionary.rbf_bounds = bounding_box(data);
+            }
+        }
+    }
+    let cfg = EdmdConfig {
+        dictionary,
+        structure: if args.method == Method::BilinearEdmd {
+            Structure::Bilinear
+        } else {
+            Structure::Linear
+        },
+        input_map: input_map_of(args.input_map),
+        regressors: match args.regressors {
+            RegressorsArg::Features => Regressors::Features,
+            RegressorsArg::All => Regressors::All,
+        },
+        output: match args.output {
+            None => OutputMap::Auto,
+            Some(OutputArg::Selection) => OutputMap::Selection,
+            Some(OutputArg::LeastSquares) => OutputMap::LeastSquares,
+        },
+        ridge: args.ridge,
+        rcond: args.rcond,
+        threads: args.threads,
+    };
+    let bar = spinner(format!(
+        "fitting on {} trajectories × {} steps",
+        data.n, data.steps
+    ));
+    let model = edmd::fit(&cfg, data).context("EDMD fit")?;
+    bar.finish_and_clear();
+    Ok(model)
+}
+
+/// Prints what `kmpc model fit` wrote, as text or `--json`.
+fn report_fit(args: &FitArgs, model: &KoopmanModel, method: &str, seconds: f64) {
     let rho = model.spectral_radius();
     if args.json {
         let s = serde_json::json!({
@@ -373,13 +385,12 @@ fn fit(args: &FitArgs) -> Result<()> {
             args.out.display(),
             model.lifted_dim(),
             model.structure().name(),
-            input_map_name(&model),
+            input_map_name(model),
             model.dt,
             rho,
             seconds
         );
     }
-    Ok(())
 }
 
 fn input_map_name(m: &KoopmanModel) -> String {

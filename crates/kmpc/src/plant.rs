@@ -339,91 +339,24 @@ fn real_time(
         let tick = waitset
             .attach_interval(Duration::from_secs_f64(robot.ts))
             .map_err(|e| anyhow!("cannot attach the tick: {e:?}"))?;
-        let mut summary = PlantSummary::default();
-        // the last command received (arrival order: a restarted daemon counts from 0 again);
-        // none yet: stand still
-        let mut latest: Option<Command> = None;
-        let mut k = 0usize;
         robot.publish(0, steps == 1)?;
-        // the current state and the previous one: (sequence, published at, answered)
-        let mut pending = [
-            (0u64, Instant::now(), false),
-            (u64::MAX, Instant::now(), true),
-        ];
-        let mut latencies: Vec<f64> = Vec::with_capacity(steps.min(1 << 20));
-        let mut last_tick = Instant::now();
-        let started = Instant::now();
-        let mut watchdog = CommandWatchdog::new(timeout);
-        let progress = Progress::new(steps, robot.ts);
-        summary.states += 1;
-        let mut failure = None;
-        while k + 1 < steps {
+        let mut run = RealTimeLoop::new(steps, timeout, robot.ts);
+        while run.k + 1 < steps {
             let r = waitset
                 .wait_and_process_once(|id| {
                     if id.has_event_from(guard) {
-                        let gate = &mut robot.gate;
-                        let taken = take_commands(commands, |c| {
-                            if gate.admit(&c) {
-                                if let Some(p) =
-                                    pending.iter_mut().find(|p| p.0 == c.state_sequence && !p.2)
-                                {
-                                    latencies.push(p.1.elapsed().as_secs_f64() * 1e6);
-                                    p.2 = true;
-                                }
-                                if watchdog.on_command(started.elapsed().as_secs_f64(), &c) {
-                                    eprintln!(
-                                        "kmpc plant: commands again (daemon session {}, answering state {}): resuming",
-                                        c.session, c.state_sequence
-                                    );
-                                }
-                                latest = Some(c);
-                            }
-                        });
-                        if let Err(e) = taken {
-                            failure = Some(e);
-                        }
-                    } else if id.has_event_from(&tick) {
-                        let gap = last_tick.elapsed().as_secs_f64();
-                        last_tick = Instant::now();
-                        summary.max_tick_gap_us = summary.max_tick_gap_us.max(gap * 1e6);
-                        if gap > 1.5 * robot.ts {
-                            summary.late_ticks += 1;
-                        }
-                        if latest.is_none_or(|c| c.state_sequence != k as u64) {
-                            summary.late += 1;
-                        }
-                        let now = started.elapsed().as_secs_f64();
-                        if let Some(silence) = watchdog.on_tick(now, k as u64 + 1) {
-                            summary.command_timeouts += 1;
-                            summary.max_silence_at_stop_s =
-                                Some(summary.max_silence_at_stop_s.unwrap_or(0.0).max(silence));
-                            eprintln!(
-                                "kmpc plant: no command for {silence:.3} s (safety.command_timeout = {timeout} s): stopping (v = 0, δ held at {:.4} rad) until a controller answers again",
-                                latest.map_or(0.0, |c| c.delta)
-                            );
-                        }
-                        let stop = latest.filter(|_| watchdog.stopped()).map(|c| stop_command(&c));
-                        robot.advance(k, stop.as_ref().or(latest.as_ref()));
-                        progress.tick(k + 1, &summary);
-                        summary.commands += 1;
-                        k += 1;
-                        if let Err(e) = robot.publish(k, k + 1 == steps) {
-                            failure = Some(e);
-                        }
-                        pending = [(k as u64, Instant::now(), false), pending[0]];
-                        summary.states += 1;
-                        if k + 1 >= steps {
-                            return CallbackProgression::Stop;
-                        }
+                        run.on_commands(robot, commands);
+                    } else if id.has_event_from(&tick) && run.on_tick(robot) {
+                        return CallbackProgression::Stop;
                     }
                     CallbackProgression::Continue
                 })
                 .map_err(|e| anyhow!("the WaitSet failed: {e:?}"))?;
-            if let Some(e) = failure.take() {
+            if let Some(e) = run.failure.take() {
                 return Err(e);
             }
             if is_signal(&r) {
-                summary.interrupted = true;
+                run.summary.interrupted = true;
                 break;
             }
         }
@@ -437,9 +370,129 @@ fn real_time(
             },
             Duration::from_secs_f64(robot.ts),
         );
-        summary.latency = crate::bench_bus::latency(latencies);
-        Ok(summary)
+        run.summary.latency = crate::bench_bus::latency(run.latencies);
+        Ok(run.summary)
     })
+}
+
+/// The state of [`real_time`]'s loop between WaitSet events.
+struct RealTimeLoop {
+    steps: usize,
+    timeout: f64,
+    summary: PlantSummary,
+    /// The last command received (arrival order: a restarted daemon counts from 0 again); none
+    /// yet: stand still.
+    latest: Option<Command>,
+    /// The state published last.
+    k: usize,
+    /// The current state and the previous one: (sequence, published at, answered).
+    pending: [(u64, Instant, bool); 2],
+    /// State → command latencies (µs).
+    latencies: Vec<f64>,
+    last_tick: Instant,
+    started: Instant,
+    watchdog: CommandWatchdog,
+    progress: Progress,
+    /// An error inside the WaitSet callback, returned after it.
+    failure: Option<anyhow::Error>,
+}
+
+impl RealTimeLoop {
+    fn new(steps: usize, timeout: f64, ts: f64) -> Self {
+        let now = Instant::now();
+        Self {
+            steps,
+            timeout,
+            summary: PlantSummary {
+                states: 1,
+                ..PlantSummary::default()
+            },
+            latest: None,
+            k: 0,
+            pending: [(0u64, now, false), (u64::MAX, now, true)],
+            latencies: Vec::with_capacity(steps.min(1 << 20)),
+            last_tick: now,
+            started: now,
+            watchdog: CommandWatchdog::new(timeout),
+            progress: Progress::new(steps, ts),
+            failure: None,
+        }
+    }
+
+    /// Takes the commands that arrived: the gate admits them, the latency of the first answer
+    /// to each pending state is recorded, and the watchdog hears of them.
+    fn on_commands(&mut self, robot: &mut Robot, commands: &Receiver<Command>) {
+        let gate = &mut robot.gate;
+        let taken = take_commands(commands, |c| {
+            if !gate.admit(&c) {
+                return;
+            }
+            if let Some(p) = self
+                .pending
+                .iter_mut()
+                .find(|p| p.0 == c.state_sequence && !p.2)
+            {
+                self.latencies.push(p.1.elapsed().as_secs_f64() * 1e6);
+                p.2 = true;
+            }
+            if self
+                .watchdog
+                .on_command(self.started.elapsed().as_secs_f64(), &c)
+            {
+                eprintln!(
+                    "kmpc plant: commands again (daemon session {}, answering state {}): resuming",
+                    c.session, c.state_sequence
+                );
+            }
+            self.latest = Some(c);
+        });
+        if let Err(e) = taken {
+            self.failure = Some(e);
+        }
+    }
+
+    /// One period: apply the latest command (a stop when the watchdog says so), step the robot
+    /// and publish its next state. True when the run is over.
+    fn on_tick(&mut self, robot: &mut Robot) -> bool {
+        let gap = self.last_tick.elapsed().as_secs_f64();
+        self.last_tick = Instant::now();
+        let summary = &mut self.summary;
+        summary.max_tick_gap_us = summary.max_tick_gap_us.max(gap * 1e6);
+        if gap > 1.5 * robot.ts {
+            summary.late_ticks += 1;
+        }
+        if self
+            .latest
+            .is_none_or(|c| c.state_sequence != self.k as u64)
+        {
+            summary.late += 1;
+        }
+        let now = self.started.elapsed().as_secs_f64();
+        if let Some(silence) = self.watchdog.on_tick(now, self.k as u64 + 1) {
+            summary.command_timeouts += 1;
+            summary.max_silence_at_stop_s =
+                Some(summary.max_silence_at_stop_s.unwrap_or(0.0).max(silence));
+            eprintln!(
+                "kmpc plant: no command for {silence:.3} s (safety.command_timeout = {} s): stopping (v = 0, δ held at {:.4} rad) until a controller answers again",
+                self.timeout,
+                self.latest.map_or(0.0, |c| c.delta)
+            );
+        }
+        let stop = self
+            .latest
+            .filter(|_| self.watchdog.stopped())
+            .map(|c| stop_command(&c));
+        robot.advance(self.k, stop.as_ref().or(self.latest.as_ref()));
+        self.progress.tick(self.k + 1, &self.summary);
+        self.summary.commands += 1;
+        self.k += 1;
+        if let Err(e) = robot.publish(self.k, self.k + 1 == self.steps) {
+            self.failure = Some(e);
+        }
+        self.pending = [(self.k as u64, Instant::now(), false), self.pending[0]];
+        self.summary.states += 1;
+        self.k + 1 >= self.steps
+    }
 }
 
 /// Progress of a long real-time run on stderr: a line every 10 s of robot time when the run

@@ -165,19 +165,7 @@ pub fn fit_observables(
     let l = observables.dim();
     let bilinear = config.structure == Structure::Bilinear;
     let identity = identity_positions(&observables);
-    let (rz, increments): (Vec<usize>, Vec<usize>) = match config.regressors {
-        Regressors::All => ((0..l).collect(), Vec::new()),
-        Regressors::Features => {
-            if identity != Some([0, 1, 2]) {
-                return Err(KoopmanError::InvalidConfig {
-                    field: "regressors".into(),
-                    value: "features".into(),
-                    allowed: "`all` unless X, Y, θ are the first three features".into(),
-                });
-            }
-            ((3..l).collect(), vec![0, 1, 2])
-        }
-    };
+    let targets = regression_targets(config.regressors, identity, l)?;
     let m = gram::accumulate(
         data,
         &observables,
@@ -185,10 +173,84 @@ pub fn fit_observables(
         bilinear,
         config.threads,
     );
-    let lay = m.layout;
-    let g = &m.gram;
+    let (theta, fit) = solve_regression(config, &m, &targets, bilinear);
+    let (a, b, n) = unpack_matrices(&theta, &targets, l, bilinear);
+    let selection = output_selection(config.output, identity)?;
+    let c = match selection {
+        Some(pos) => selection_matrix(pos, l),
+        None => {
+            // eq. 8: C = X Hᵀ (H Hᵀ)†
+            let lay = m.layout;
+            let hh = m.gram.view((0, 0), (l, l)).into_owned();
+            let xh = m.gram.view((lay.x(), 0), (3, l)).into_owned();
+            solve::least_squares(&hh, &xh, 0.0, config.rcond).0
+        }
+    };
+    let provenance = fit_provenance(config, &fit, m.samples, data.n, selection.is_some());
+    let model = KoopmanModel {
+        kind: ModelKind::Edmd,
+        input_map: config.input_map,
+        observables,
+        a,
+        b,
+        n,
+        c,
+        decoder: None,
+        dt: data.dt,
+        provenance,
+    };
+    model.validate()?;
+    Ok(model)
+}
 
-    // regressor positions in s
+/// Which lifted coordinates the regression explains, and how.
+struct RegressionTargets {
+    /// Coordinates `z_j` that appear as regressors (and whose columns of `A`, `N_i` are fitted).
+    regressors: Vec<usize>,
+    /// Coordinates fitted as increments `z_j⁺ − z_j` (X, Y, θ under `regressors = "features"`).
+    increments: Vec<usize>,
+}
+
+/// The regressor and increment coordinates for `regressors` (all features, or the features
+/// beyond X, Y, θ with those three fitted as increments).
+fn regression_targets(
+    regressors: Regressors,
+    identity: Option<[usize; 3]>,
+    l: usize,
+) -> Result<RegressionTargets, KoopmanError> {
+    match regressors {
+        Regressors::All => Ok(RegressionTargets {
+            regressors: (0..l).collect(),
+            increments: Vec::new(),
+        }),
+        Regressors::Features if identity == Some([0, 1, 2]) => Ok(RegressionTargets {
+            regressors: (3..l).collect(),
+            increments: vec![0, 1, 2],
+        }),
+        Regressors::Features => Err(KoopmanError::InvalidConfig {
+            field: "regressors".into(),
+            value: "features".into(),
+            allowed: "`all` unless X, Y, θ are the first three features".into(),
+        }),
+    }
+}
+
+/// The size and rank of the regression, for the provenance.
+struct RegressionFit {
+    regressor_count: usize,
+    rank: usize,
+}
+
+/// Solves the normal equations `Θ R = Q` of the regression `z⁺ ≈ Θ s` (regressors `s`: the chosen
+/// features, the inputs and, bilinear, the products `w_i z_j`) from the accumulated Gram matrix.
+fn solve_regression(
+    config: &EdmdConfig,
+    m: &gram::Moments,
+    targets: &RegressionTargets,
+    bilinear: bool,
+) -> (DMatrix<f64>, RegressionFit) {
+    let (lay, g) = (m.layout, &m.gram);
+    let rz = &targets.regressors;
     let mut reg: Vec<usize> = rz.clone();
     reg.extend([lay.w(), lay.w() + 1]);
     if bilinear {
@@ -197,23 +259,39 @@ pub fn fit_observables(
         }
     }
     let p = reg.len();
+    let l = lay.l;
     let r = DMatrix::from_fn(p, p, |a, b| g[(reg[a], reg[b])]);
     let q = DMatrix::from_fn(l, p, |j, b| {
         let v = g[(lay.next() + j, reg[b])];
-        if increments.contains(&j) {
+        if targets.increments.contains(&j) {
             v - g[(j, reg[b])]
         } else {
             v
         }
     });
     let (theta, rank) = solve::least_squares(&r, &q, config.ridge, config.rcond);
+    let fit = RegressionFit {
+        regressor_count: p,
+        rank,
+    };
+    (theta, fit)
+}
 
+/// `A`, `B` and (bilinear) `N_i` from the regression's coefficients `Θ = [A_rz | B | N_0,rz | N_1,rz]`;
+/// increments add the identity to `A`.
+fn unpack_matrices(
+    theta: &DMatrix<f64>,
+    targets: &RegressionTargets,
+    l: usize,
+    bilinear: bool,
+) -> (DMatrix<f64>, DMatrix<f64>, Vec<DMatrix<f64>>) {
+    let rz = &targets.regressors;
     let nz = rz.len();
     let mut a = DMatrix::zeros(l, l);
     for (c, &j) in rz.iter().enumerate() {
         a.set_column(j, &theta.column(c));
     }
-    for &j in &increments {
+    for &j in &targets.increments {
         a[(j, j)] += 1.0;
     }
     let b = theta.columns(nz, 2).into_owned();
@@ -230,70 +308,69 @@ pub fn fit_observables(
     } else {
         Vec::new()
     };
+    (a, b, n)
+}
 
-    let selection = match (config.output, identity) {
-        (OutputMap::LeastSquares, _) | (OutputMap::Auto, None) => None,
-        (_, Some(pos)) => Some(pos),
-        (OutputMap::Selection, None) => {
-            return Err(KoopmanError::InvalidConfig {
-                field: "output".into(),
-                value: "selection".into(),
-                allowed: "least-squares unless X, Y, θ are features".into(),
-            });
-        }
-    };
-    let c = match selection {
-        Some(pos) => {
-            let mut c = DMatrix::zeros(3, l);
-            for (i, &j) in pos.iter().enumerate() {
-                c[(i, j)] = 1.0;
-            }
-            c
-        }
-        None => {
-            // eq. 8: C = X Hᵀ (H Hᵀ)†
-            let hh = g.view((0, 0), (l, l)).into_owned();
-            let xh = g.view((lay.x(), 0), (3, l)).into_owned();
-            solve::least_squares(&hh, &xh, 0.0, config.rcond).0
-        }
-    };
+/// Where X, Y, θ sit among the features when `C` selects them, or `None` for eq. 8's
+/// least-squares output map.
+fn output_selection(
+    output: OutputMap,
+    identity: Option<[usize; 3]>,
+) -> Result<Option<[usize; 3]>, KoopmanError> {
+    match (output, identity) {
+        (OutputMap::LeastSquares, _) | (OutputMap::Auto, None) => Ok(None),
+        (_, Some(pos)) => Ok(Some(pos)),
+        (OutputMap::Selection, None) => Err(KoopmanError::InvalidConfig {
+            field: "output".into(),
+            value: "selection".into(),
+            allowed: "least-squares unless X, Y, θ are features".into(),
+        }),
+    }
+}
 
-    let method = if bilinear { "bilinear-edmd" } else { "edmd" };
-    let provenance = Provenance::from([
+/// The `3 × l` output map that picks the features at `pos`.
+fn selection_matrix(pos: [usize; 3], l: usize) -> DMatrix<f64> {
+    let mut c = DMatrix::zeros(3, l);
+    for (i, &j) in pos.iter().enumerate() {
+        c[(i, j)] = 1.0;
+    }
+    c
+}
+
+/// What the fit records about itself in the model file.
+fn fit_provenance(
+    config: &EdmdConfig,
+    fit: &RegressionFit,
+    samples: usize,
+    trajectories: usize,
+    selection: bool,
+) -> Provenance {
+    let method = if config.structure == Structure::Bilinear {
+        "bilinear-edmd"
+    } else {
+        "edmd"
+    };
+    let output = if selection {
+        "selection"
+    } else {
+        "least-squares (eq. 8)"
+    };
+    Provenance::from([
         ("method".to_string(), method.to_string()),
-        ("samples".to_string(), m.samples.to_string()),
-        ("trajectories".to_string(), data.n.to_string()),
+        ("samples".to_string(), samples.to_string()),
+        ("trajectories".to_string(), trajectories.to_string()),
         (
             "regressors".to_string(),
             format!("{:?}", config.regressors).to_lowercase(),
         ),
-        ("regressor_count".to_string(), p.to_string()),
-        ("regressor_rank".to_string(), rank.to_string()),
-        ("ridge".to_string(), config.ridge.to_string()),
         (
-            "output".to_string(),
-            if selection.is_some() {
-                "selection"
-            } else {
-                "least-squares (eq. 8)"
-            }
-            .to_string(),
+            "regressor_count".to_string(),
+            fit.regressor_count.to_string(),
         ),
-    ]);
-    let model = KoopmanModel {
-        kind: ModelKind::Edmd,
-        input_map: config.input_map,
-        observables,
-        a,
-        b,
-        n,
-        c,
-        decoder: None,
-        dt: data.dt,
-        provenance,
-    };
-    model.validate()?;
-    Ok(model)
+        ("regressor_rank".to_string(), fit.rank.to_string()),
+        ("ridge".to_string(), config.ridge.to_string()),
+        ("output".to_string(), output.to_string()),
+    ])
 }
 
 #[cfg(test)]

@@ -236,96 +236,16 @@ pub fn from_bytes(bytes: &[u8]) -> Result<KoopmanModel, KoopmanError> {
     let mut r = Reader {
         c: Container::from_bytes(bytes)?,
     };
-    let format = r.meta("format")?;
-    if format != FORMAT_NAME {
-        return Err(err(
-            "__metadata__.format",
-            format!("`{format}`, expected `{FORMAT_NAME}`"),
-        ));
-    }
-    let version = r.meta("format_version")?;
-    if version != FORMAT_VERSION.to_string() {
-        return Err(err(
-            "__metadata__.format_version",
-            format!("unsupported version `{version}` (this build reads version {FORMAT_VERSION})"),
-        ));
-    }
-    let kind = match r.meta("kind")? {
-        "linearized" => ModelKind::Linearized,
-        "edmd" => ModelKind::Edmd,
-        "deep-koopman" => ModelKind::DeepKoopman,
-        other => {
-            return Err(err(
-                "__metadata__.kind",
-                format!("`{other}`, expected linearized, edmd or deep-koopman"),
-            ));
-        }
-    };
-    let name = r.meta("structure")?;
-    let structure: Structure = name.parse().map_err(|_| {
-        err(
-            "__metadata__.structure",
-            format!("`{name}`, expected {}", Structure::expected()),
-        )
-    })?;
-    let n = r.meta_usize("state_dim")?;
-    if n != 3 {
-        return Err(KoopmanError::dimension("__metadata__.state_dim", 3, n));
-    }
-    let m = r.meta_usize("input_dim")?;
-    if m != 2 {
-        return Err(KoopmanError::dimension("__metadata__.input_dim", 2, m));
-    }
-    let l = r.meta_usize("lifted_dim")?;
-    if l == 0 {
-        return Err(KoopmanError::dimension("__metadata__.lifted_dim", "≥ 1", 0));
-    }
-    let dt_text = r.meta("dt")?;
-    let dt: f64 = dt_text
-        .parse()
-        .map_err(|_| err("__metadata__.dt", format!("`{dt_text}` is not a number")))?;
+    r.check_format()?;
+    let kind = r.kind()?;
+    let structure = r.structure()?;
+    let (m, l) = r.dimensions()?;
+    let dt = r.dt()?;
     let input_map: InputMap = r.meta_json("input_map")?;
     let obs_meta: ObservablesMeta = r.meta_json("observables")?;
     let dec_meta: Option<MlpMeta> = r.meta_json("decoder")?;
     let provenance: Provenance = r.meta_json("provenance")?;
-
-    let observables = match obs_meta {
-        ObservablesMeta::Dictionary { features } => Observables::Dictionary(features),
-        ObservablesMeta::Encoder {
-            input,
-            activation,
-            layers,
-        } => {
-            let net = r.mlp(
-                "encoder",
-                &MlpMeta {
-                    activation,
-                    layers: layers.clone(),
-                },
-            )?;
-            if layers[0] != input.width() {
-                return Err(KoopmanError::dimension(
-                    "__metadata__.observables.layers[0] (encoder input)",
-                    input.width(),
-                    layers[0],
-                ));
-            }
-            let w = input.width();
-            Observables::Encoder {
-                net,
-                input,
-                input_mean: r.vector("encoder.input_mean", w)?,
-                input_std: r.vector("encoder.input_std", w)?,
-            }
-        }
-    };
-    if observables.dim() != l {
-        return Err(KoopmanError::dimension(
-            "__metadata__.lifted_dim (vs. observables)",
-            observables.dim(),
-            l,
-        ));
-    }
+    let observables = r.observables(obs_meta, l)?;
     let decoder = dec_meta.map(|d| r.mlp("decoder", &d)).transpose()?;
     let a = r.matrix("a", l, l)?;
     let b = r.matrix("b", l, m)?;
@@ -360,6 +280,121 @@ pub fn from_bytes(bytes: &[u8]) -> Result<KoopmanModel, KoopmanError> {
     };
     model.validate()?;
     Ok(model)
+}
+
+impl Reader {
+    /// The format's name and version.
+    fn check_format(&self) -> Result<(), KoopmanError> {
+        let format = self.meta("format")?;
+        if format != FORMAT_NAME {
+            return Err(err(
+                "__metadata__.format",
+                format!("`{format}`, expected `{FORMAT_NAME}`"),
+            ));
+        }
+        let version = self.meta("format_version")?;
+        if version != FORMAT_VERSION.to_string() {
+            return Err(err(
+                "__metadata__.format_version",
+                format!(
+                    "unsupported version `{version}` (this build reads version {FORMAT_VERSION})"
+                ),
+            ));
+        }
+        Ok(())
+    }
+
+    fn kind(&self) -> Result<ModelKind, KoopmanError> {
+        match self.meta("kind")? {
+            "linearized" => Ok(ModelKind::Linearized),
+            "edmd" => Ok(ModelKind::Edmd),
+            "deep-koopman" => Ok(ModelKind::DeepKoopman),
+            other => Err(err(
+                "__metadata__.kind",
+                format!("`{other}`, expected linearized, edmd or deep-koopman"),
+            )),
+        }
+    }
+
+    fn structure(&self) -> Result<Structure, KoopmanError> {
+        let name = self.meta("structure")?;
+        name.parse().map_err(|_| {
+            err(
+                "__metadata__.structure",
+                format!("`{name}`, expected {}", Structure::expected()),
+            )
+        })
+    }
+
+    /// The input and lifted dimensions `(m, L)`, after checking the state's (3) and the input's (2).
+    fn dimensions(&self) -> Result<(usize, usize), KoopmanError> {
+        let n = self.meta_usize("state_dim")?;
+        if n != 3 {
+            return Err(KoopmanError::dimension("__metadata__.state_dim", 3, n));
+        }
+        let m = self.meta_usize("input_dim")?;
+        if m != 2 {
+            return Err(KoopmanError::dimension("__metadata__.input_dim", 2, m));
+        }
+        let l = self.meta_usize("lifted_dim")?;
+        if l == 0 {
+            return Err(KoopmanError::dimension("__metadata__.lifted_dim", "≥ 1", 0));
+        }
+        Ok((m, l))
+    }
+
+    fn dt(&self) -> Result<f64, KoopmanError> {
+        let dt_text = self.meta("dt")?;
+        dt_text
+            .parse()
+            .map_err(|_| err("__metadata__.dt", format!("`{dt_text}` is not a number")))
+    }
+
+    /// The dictionary or the encoder (its network and input normalization), of dimension `l`.
+    fn observables(
+        &mut self,
+        meta: ObservablesMeta,
+        l: usize,
+    ) -> Result<Observables, KoopmanError> {
+        let observables = match meta {
+            ObservablesMeta::Dictionary { features } => Observables::Dictionary(features),
+            ObservablesMeta::Encoder {
+                input,
+                activation,
+                layers,
+            } => {
+                let net = self.mlp(
+                    "encoder",
+                    &MlpMeta {
+                        activation,
+                        layers: layers.clone(),
+                    },
+                )?;
+                if layers[0] != input.width() {
+                    return Err(KoopmanError::dimension(
+                        "__metadata__.observables.layers[0] (encoder input)",
+                        input.width(),
+                        layers[0],
+                    ));
+                }
+                let w = input.width();
+                Observables::Encoder {
+                    net,
+                    input,
+                    input_mean: self.vector("encoder.input_mean", w)?,
+                    input_std: self.vector("encoder.input_std", w)?,
+                }
+            }
+        };
+        if observables.dim() != l {
+            return Err(KoopmanError::dimension(
+                "__metadata__.lifted_dim (vs. observables)",
+                observables.dim(),
+                l,
+            ));
+        }
+        Ok(observables)
+    }
 }
 
 #[cfg(test)]
