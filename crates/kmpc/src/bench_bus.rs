@@ -1,6 +1,7 @@
 //! `kmpc bench-bus`: the daemon's state-to-command latency over the bus, and the MCAP writer
 //! at 1 kHz.
 use crate::daemon::Daemon;
+use crate::latency::{Latency, latency};
 use anyhow::{Context, Result, anyhow, bail};
 use clap::Args;
 use iceoryx2::prelude::*;
@@ -66,34 +67,6 @@ pub struct ViewerBench {
     pub live_dropped: u64,
     /// Plans it dropped (kmpcd's count).
     pub live_plans_dropped: u64,
-}
-
-/// Latency percentiles (µs).
-#[derive(Debug, Clone, Copy, Default, Serialize, serde::Deserialize)]
-pub struct Latency {
-    /// Samples.
-    pub n: usize,
-    /// Median (µs).
-    pub p50_us: f64,
-    /// 99th percentile (µs).
-    pub p99_us: f64,
-    /// Largest (µs).
-    pub max_us: f64,
-}
-
-/// Percentiles of `v` (µs); all zero when it is empty.
-pub fn latency(mut v: Vec<f64>) -> Latency {
-    if v.is_empty() {
-        return Latency::default();
-    }
-    v.sort_by(f64::total_cmp);
-    let q = |q: f64| v[((q * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1];
-    Latency {
-        n: v.len(),
-        p50_us: q(0.5),
-        p99_us: q(0.99),
-        max_us: *v.last().unwrap(),
-    }
 }
 
 /// The logging benchmark's result.

@@ -47,7 +47,7 @@ pub struct DatasetArgs {
     pub far_trajectories: Option<i64>,
     /// The simulated robot: ideal (default) or realistic (docs/design.md).
     #[arg(long, value_enum)]
-    pub robot: Option<crate::simulate::RobotArg>,
+    pub robot: Option<crate::scenario_args::RobotArg>,
     /// A TOML file with a full [`DatasetConfig`] (command-line options override it).
     #[arg(long)]
     pub config: Option<PathBuf>,
@@ -126,7 +126,7 @@ fn dataset_config(args: &DatasetArgs) -> Result<DatasetConfig> {
     if let Some(seed) = args.seed {
         config.seed = seed;
     }
-    config.plant = crate::simulate::robot_plant(config.plant, args.robot, None)?;
+    config.plant = crate::scenario_args::robot_plant(config.plant, args.robot, None)?;
     config.validate()?;
     Ok(config)
 }

@@ -173,7 +173,7 @@ pub struct PlantSummary {
     /// Real time: from publishing a state to receiving the first command that answers it, for
     /// the states answered before the tick after the next one (later answers are not
     /// measured; they are `late` anyway).
-    pub latency: crate::bench_bus::Latency,
+    pub latency: crate::latency::Latency,
     /// Real time: the longest time between two ticks (µs; `Ts` when the plant keeps time).
     pub max_tick_gap_us: f64,
     /// Real time: ticks that came more than `Ts / 2` after their due time (`Ts` after the
@@ -370,7 +370,7 @@ fn real_time(
             },
             Duration::from_secs_f64(robot.ts),
         );
-        run.summary.latency = crate::bench_bus::latency(run.latencies);
+        run.summary.latency = crate::latency::latency(run.latencies);
         Ok(run.summary)
     })
 }

@@ -9,7 +9,7 @@ use crate::scenario::{
     ControllerKind, NmpcParams, Scenario, describe_controller, describe_nmpc, resolve_model,
     simulate_nmpc_on, simulate_on,
 };
-use crate::simulate::{RobotArg, disturbance_from_arg, reference_from_arg, robot_plant};
+use crate::scenario_args::{RobotArg, disturbance_from_arg, reference_from_arg, robot_plant};
 use anyhow::{Context, Result, bail};
 use apst_mpc::ClosedLoopRun;
 use clap::Args;
@@ -235,7 +235,7 @@ pub fn run(args: &RunArgs) -> Result<()> {
         duration: args.duration,
         settle_time: args.settle_time,
     };
-    for w in crate::simulate::input_box_warnings(&scenario.reference, args.duration)? {
+    for w in crate::scenario_args::input_box_warnings(&scenario.reference, args.duration)? {
         eprintln!("kmpc run: warning: {w}");
     }
     let (plant, overlay) = split_config(args.config.as_deref())?;

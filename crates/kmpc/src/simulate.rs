@@ -1,12 +1,10 @@
 //! `kmpc simulate`: the robot driven open loop by a reference's feed-forward input.
-use anyhow::{Context, Result, bail};
-use clap::{Args, ValueEnum};
-use sim::{
-    BicycleParams, DisturbanceConfig, DisturbanceScenario, InputLimits, Plant, PlantConfig,
-    ReferenceConfig, Robot, RobotPreset, reference::parse_points_csv, wrap_angle,
-};
+use crate::scenario_args::{RobotArg, disturbance_from_arg, reference_from_arg, robot_plant};
+use anyhow::{Result, bail};
+use clap::Args;
+use sim::{BicycleParams, InputLimits, Plant, PlantConfig, Robot, wrap_angle};
 use std::fmt::Write as _;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 /// Options of `kmpc simulate`.
 #[derive(Debug, Args)]
@@ -53,94 +51,6 @@ pub struct SimulateArgs {
     /// Print the summary as JSON.
     #[arg(long)]
     pub json: bool,
-}
-
-/// `--robot` of `kmpc run`, `simulate` and `dataset`: a preset of the robot's imperfections
-/// (sim::RobotPreset).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-pub enum RobotArg {
-    /// Exact pose, continuous heading, commands acting at once and in full.
-    Ideal,
-    /// docs/design.md "A realistic robot": pose noise σ = 1 cm and 0.01 rad, the heading
-    /// wrapped to (−π, π], one step of command delay, actuators lagging with τ = (0.2, 0.1) s
-    /// and rate-limited to (2 m/s², 2 rad/s).
-    Realistic,
-}
-
-impl RobotArg {
-    /// The preset.
-    pub fn preset(self) -> RobotPreset {
-        match self {
-            RobotArg::Ideal => RobotPreset::Ideal,
-            RobotArg::Realistic => RobotPreset::Realistic,
-        }
-    }
-}
-
-/// `plant` with `--robot` (replacing the preset and every part a table set: the flag names
-/// the whole robot) and `--robot-seed` applied, validated.
-pub fn robot_plant(
-    mut plant: PlantConfig,
-    robot: Option<RobotArg>,
-    seed: Option<u64>,
-) -> Result<PlantConfig> {
-    if let Some(r) = robot {
-        plant = PlantConfig {
-            robot: Some(r.preset()),
-            measurement: None,
-            delay: None,
-            actuators: None,
-            ..plant
-        };
-    }
-    if let Some(s) = seed {
-        plant.seed = s;
-    }
-    plant.validate().context("invalid `plant`")?;
-    Ok(plant)
-}
-
-/// Resolves `circle`, … or `csv:PATH` to a reference configuration.
-pub fn reference_from_arg(arg: &str) -> Result<ReferenceConfig> {
-    if let Some(path) = arg.strip_prefix("csv:") {
-        let text = std::fs::read_to_string(Path::new(path))
-            .with_context(|| format!("cannot read reference CSV `{path}`"))?;
-        let points = parse_points_csv(&text).with_context(|| format!("reference CSV `{path}`"))?;
-        let cfg = ReferenceConfig::Points { points };
-        cfg.validate()
-            .with_context(|| format!("reference CSV `{path}`"))?;
-        Ok(cfg)
-    } else {
-        Ok(ReferenceConfig::by_name(arg)?)
-    }
-}
-
-/// Where `reference`, sampled as the controllers sample it (`Ts = 0.05 s`, the nominal
-/// parameters, the default input box), asks for more speed or steering than the box gives over
-/// `duration` s: one sentence each, with the time and the value.
-pub fn input_box_warnings(reference: &ReferenceConfig, duration: f64) -> Result<Vec<String>> {
-    if !(duration.is_finite() && (0.0..=1e5).contains(&duration)) {
-        return Ok(Vec::new()); // the run's own check names --duration
-    }
-    Ok(reference.build()?.input_box_warnings(
-        0.05,
-        duration,
-        &BicycleParams::nominal(),
-        &InputLimits::default(),
-    )?)
-}
-
-/// Resolves `none` / `paper` to a disturbance configuration.
-pub fn disturbance_from_arg(arg: &str, seed: u64) -> Result<DisturbanceConfig> {
-    Ok(match arg {
-        "none" => DisturbanceConfig {
-            scenario: DisturbanceScenario::None,
-            seed,
-            ..DisturbanceConfig::default()
-        },
-        "paper" => DisturbanceConfig::paper(seed),
-        other => bail!("unknown disturbance `{other}` (allowed: none, paper)"),
-    })
 }
 
 /// Runs `kmpc simulate`.

@@ -1,7 +1,7 @@
 //! `kmpc soak`: the real-time plant and kmpcd at 20 Hz with MCAP logging, for a long run on
 //! a machine kept busy by CPU hogs; missed deadlines, latency, the daemon's memory, log drops.
-use crate::bench_bus::Latency;
 use crate::daemon::Daemon;
+use crate::latency::Latency;
 use crate::plant::PlantSummary;
 use anyhow::{Context, Result, anyhow, bail};
 use clap::{Args, ValueEnum};
