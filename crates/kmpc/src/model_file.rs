@@ -13,19 +13,15 @@ pub fn load(path: &Path) -> Result<KoopmanModel> {
         .with_context(|| format!("invalid model file `{}`", path.display()))
 }
 
-/// The horizon over which [`unstable_prediction_warning`] judges a model read outside a
+/// The horizon over which [`KoopmanModel::unstable_prediction_warning`] judges a model read outside a
 /// controller (`model show`, `model eval`, `eso certify`): the default controller's `N0`.
 pub const DEFAULT_HORIZON: usize = 25;
-
-/// The largest growth `ρ(A)^N` of a free prediction over the horizon that passes without a
-/// warning.
-pub const MAX_HORIZON_GROWTH: f64 = 10.0;
 
 /// Reads the model named on the command line: a built-in model (`default`, `paper-linear`,
 /// `deep-koopman`, `analytic`: `koopman::BuiltinModel`, as `kmpc run --model` and kmpcd's
 /// `[model] builtin`) or a model file. `ts` is the sample time of the analytic model (the files
 /// carry their own). Warns on stderr when the prediction is unstable over `horizon` steps
-/// ([`unstable_prediction_warning`]). Returns the model and where it came from, in words.
+/// ([`KoopmanModel::unstable_prediction_warning`]). Returns the model and where it came from, in words.
 pub fn load_named(name: &Path, ts: f64, horizon: usize) -> Result<(KoopmanModel, String)> {
     let builtin = name
         .to_str()
@@ -45,23 +41,10 @@ pub fn load_named(name: &Path, ts: f64, horizon: usize) -> Result<(KoopmanModel,
         ),
         None => (load(name)?, name.display().to_string()),
     };
-    if let Some(w) = unstable_prediction_warning(&model, horizon) {
+    if let Some(w) = model.unstable_prediction_warning(horizon) {
         eprintln!("warning: model `{}`: {w}", name.display());
     }
     Ok((model, source))
-}
-
-/// A warning when the model's free prediction `z(k + i) = A^i z(k)` grows by more than
-/// [`MAX_HORIZON_GROWTH`] over `horizon` steps (`ρ(A)^N`, the spectral radius of `A`): its
-/// plans then diverge within one horizon, and a controller on it falls back on most steps.
-pub fn unstable_prediction_warning(model: &KoopmanModel, horizon: usize) -> Option<String> {
-    let rho = model.spectral_radius();
-    let growth = rho.powi(horizon.min(i32::MAX as usize) as i32);
-    (growth.is_nan() || growth > MAX_HORIZON_GROWTH).then(|| {
-        format!(
-            "its prediction is unstable over the horizon: ρ(A) = {rho:.6}, ρ(A)^{horizon} = {growth:.3e} > {MAX_HORIZON_GROWTH} (expect failed solves and fallbacks; refit or check the file)"
-        )
-    })
 }
 
 /// Validates `model` and writes it atomically (a reader never sees half a file).
@@ -99,17 +82,17 @@ mod tests {
 
     #[test]
     fn an_unstable_prediction_is_warned_about_with_its_spectral_radius() {
-        assert_eq!(unstable_prediction_warning(&model(), 25), None);
+        assert_eq!(model().unstable_prediction_warning(25), None);
         let mut m = model();
         m.a[(0, 0)] = 1e6;
-        let w = unstable_prediction_warning(&m, 25).unwrap();
+        let w = m.unstable_prediction_warning(25).unwrap();
         assert_eq!(
             w,
             "its prediction is unstable over the horizon: ρ(A) = 1000000.000000, ρ(A)^25 = 1.000e150 > 10 (expect failed solves and fallbacks; refit or check the file)"
         );
         // a slow drift passes: 1.05^25 ≈ 3.4
         m.a[(0, 0)] = 1.05;
-        assert_eq!(unstable_prediction_warning(&m, 25), None);
+        assert_eq!(m.unstable_prediction_warning(25), None);
     }
 
     #[test]

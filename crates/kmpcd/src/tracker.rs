@@ -34,6 +34,14 @@ pub fn load_model(config: &DaemonConfig) -> Result<(KoopmanModel, Vec<u8>)> {
     }
 }
 
+/// Where a configuration's model comes from, in words: `` `path` `` or `built-in `name``.
+pub fn model_source(config: &DaemonConfig) -> String {
+    match &config.model.path {
+        Some(path) => format!("`{}`", path.display()),
+        None => format!("built-in `{}`", config.model.builtin),
+    }
+}
+
 /// The controller and reference of a configuration, on `model`.
 pub fn build_tracker(config: &DaemonConfig, model: KoopmanModel) -> Result<Tracker> {
     let controller = Controller::new(config.controller.clone(), model)

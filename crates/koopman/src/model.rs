@@ -481,7 +481,25 @@ impl KoopmanModel {
             .map(|e| e.norm())
             .fold(0.0, f64::max)
     }
+
+    /// A warning when the free prediction `z(k + i) = A^i z(k)` grows by more than
+    /// [`MAX_HORIZON_GROWTH`] over `horizon` steps (`ρ(A)^N`, `ρ` the spectral radius of `A`):
+    /// its plans then diverge within one horizon, and a controller on it falls back on most
+    /// steps.
+    pub fn unstable_prediction_warning(&self, horizon: usize) -> Option<String> {
+        let rho = self.spectral_radius();
+        let growth = rho.powi(horizon.min(i32::MAX as usize) as i32);
+        (growth.is_nan() || growth > MAX_HORIZON_GROWTH).then(|| {
+            format!(
+                "its prediction is unstable over the horizon: ρ(A) = {rho:.6}, ρ(A)^{horizon} = {growth:.3e} > {MAX_HORIZON_GROWTH} (expect failed solves and fallbacks; refit or check the file)"
+            )
+        })
+    }
 }
+
+/// The largest growth `ρ(A)^N` of a free prediction over the horizon that passes without
+/// [`KoopmanModel::unstable_prediction_warning`].
+pub const MAX_HORIZON_GROWTH: f64 = 10.0;
 
 /// `∂u/∂w` of `u = g⁻¹(w) = [w₁, atan(ℓ w₂ / w₁)]` at `w`.
 pub fn inverse_input_map_jacobian(wheelbase: f64, w: &Vector2<f64>) -> Matrix2<f64> {

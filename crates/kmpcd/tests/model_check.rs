@@ -1,0 +1,52 @@
+//! `kmpcd` warns at start when its model's free prediction is unstable over the horizon
+//! (`ρ(A)^N` beyond the bound), in the words `kmpc` uses for the same model.
+use std::path::Path;
+use std::process::Command;
+
+/// `kmpcd --check` on a configuration with `[model] path = model`: exit status and stderr.
+fn check(dir: &Path, model: &Path) -> (Option<i32>, String) {
+    let config = dir.join("kmpcd.toml");
+    std::fs::write(
+        &config,
+        format!("[model]\npath = \"{}\"\n", model.display()),
+    )
+    .unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_kmpcd"))
+        .args(["--check", "--config"])
+        .arg(&config)
+        .output()
+        .unwrap();
+    (
+        out.status.code(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+#[test]
+fn an_unstable_model_is_warned_about_and_a_stable_one_is_not() {
+    let dir = tempfile::tempdir().unwrap();
+    let builtin = koopman::BuiltinModel::from_name("default").unwrap();
+    let stable = builtin
+        .load(0.05, koopman::builtin::DEFAULT_HARMONICS)
+        .unwrap();
+    let stable_path = dir.path().join("stable.kmpc");
+    std::fs::write(&stable_path, koopman::format::to_bytes(&stable)).unwrap();
+    let (code, stderr) = check(dir.path(), &stable_path);
+    assert_eq!(code, Some(0), "{stderr}");
+    assert!(!stderr.contains("unstable"), "{stderr}");
+
+    let mut unstable = stable.clone();
+    unstable.a *= 2.0;
+    let rho = unstable.spectral_radius();
+    assert!(rho.powi(25) > koopman::model::MAX_HORIZON_GROWTH);
+    let unstable_path = dir.path().join("unstable.kmpc");
+    std::fs::write(&unstable_path, koopman::format::to_bytes(&unstable)).unwrap();
+    let (code, stderr) = check(dir.path(), &unstable_path);
+    assert_eq!(code, Some(0), "a warning, not an error: {stderr}");
+    let expected = format!(
+        "kmpcd: warning: model `{}`: {}\n",
+        unstable_path.display(),
+        unstable.unstable_prediction_warning(25).unwrap()
+    );
+    assert!(stderr.contains(&expected), "{stderr}\nexpected: {expected}");
+}
