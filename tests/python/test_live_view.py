@@ -263,3 +263,35 @@ def test_replay_serve_plays_an_old_log_with_its_json_poses():
     assert "/plan" not in topics
     assert len(poses) == 40
     assert json.loads(poses[-1])["frame_id"] == "world"
+
+
+def test_replay_serve_plays_past_a_damaged_chunk(tmp_path):
+    """A log with a damaged chunk in the middle plays the poses before and after the damage,
+    exactly those `kmpc replay` reads: the damaged chunk's are lost, none is played from bytes
+    that do not read back (the MCAP crate's stream would have played them)."""
+    fixture = ROOT / "tests/fixtures/faults-2026-12-20.mcap"
+    data = bytearray(fixture.read_bytes())
+    with open(fixture, "rb") as f:
+        log_summary = mcap_reader.make_reader(f).get_summary()
+    pose = next(c.id for c in log_summary.channels.values() if c.topic == "/pose")
+    with_poses = [c for c in log_summary.chunk_indexes if pose in c.message_index_offsets]
+    assert len(with_poses) >= 3
+    chunk = with_poses[len(with_poses) // 2]
+    mid = chunk.chunk_start_offset + chunk.chunk_length // 2
+    for i in range(mid, mid + 10):
+        data[i] ^= 0xFF
+    damaged = tmp_path / "damaged.mcap"
+    damaged.write_bytes(bytes(data))
+    summary = json.loads(subprocess.run(
+        [binary("kmpc"), "replay", "--json", str(damaged)],
+        check=True, capture_output=True, text=True,
+    ).stdout)
+    assert summary["gaps"], "the damage is reported as a gap"
+    readable = summary["messages"]["/pose"]
+    with open(fixture, "rb") as f:
+        poses_in_fixture = sum(
+            1 for _, ch, _ in mcap_reader.make_reader(f).iter_messages() if ch.topic == "/pose"
+        )
+    assert 0 < readable < poses_in_fixture
+    _, poses = asyncio.run(play(damaged, 50.0))
+    assert len(poses) == readable, "every pose replay reads, also those after the damage"

@@ -6,9 +6,6 @@ use super::server::{Server, ServerOptions};
 use anyhow::{Context, Result, bail};
 use foxglove::websocket::{ChannelView, Client, ServerListener};
 use foxglove::{PartialMetadata, RawChannel};
-use mcap::MessageStream;
-use mcap::read::{ChunkFlattener, Options};
-use mcap::records::Record;
 use std::collections::BTreeMap;
 use std::net::SocketAddr;
 use std::path::Path;
@@ -49,8 +46,9 @@ pub fn play(
     }
     let bytes =
         std::fs::read(path).with_context(|| format!("cannot read the log `{}`", path.display()))?;
-    // the reader refuses what is not a log and says how far a cut one goes
-    crate::log::reader::read_bytes(&bytes)
+    // the reader refuses what is not a log, and reads a cut or damaged one up to and past its
+    // damage as replay does
+    let (_, raw) = crate::log::reader::read_bytes_with_records(&bytes)
         .with_context(|| format!("cannot read the log `{}`", path.display()))?;
     let listener = Arc::new(FirstSubscription::default());
     let server = Server::start(ServerOptions {
@@ -62,35 +60,22 @@ pub fn play(
     })?;
     // every channel of the log first, also those without messages (a viewer subscribes to
     // what is advertised), then the messages
-    let mut schemas: BTreeMap<u16, (String, String, Vec<u8>)> = BTreeMap::new();
     let mut channels: BTreeMap<u16, Arc<RawChannel>> = BTreeMap::new();
-    let records = ChunkFlattener::new_with_options(&bytes, Options::IgnoreEndMagic.into())?;
-    // a log cut short plays up to its damage
-    for record in records.map_while(Result::ok) {
-        match record {
-            Record::Schema { header, data } => {
-                schemas.insert(header.id, (header.name, header.encoding, data.into_owned()));
-            }
-            Record::Channel(c) => {
-                let (name, encoding, data) = schemas.get(&c.schema_id).cloned().unwrap_or_default();
-                let channel = server.channel(
-                    &c.topic,
-                    &c.message_encoding,
-                    (&name, &encoding, data),
-                    c.metadata,
-                )?;
-                channels.insert(c.id, channel);
-            }
-            _ => {}
-        }
+    for c in raw.channels.into_values() {
+        let (name, encoding, data) = raw.schemas.get(&c.schema_id).cloned().unwrap_or_default();
+        let channel = server.channel(
+            &c.topic,
+            &c.message_encoding,
+            (&name, &encoding, data),
+            c.metadata,
+        )?;
+        channels.insert(c.id, channel);
     }
-    let mut messages = Vec::new();
-    let stream = MessageStream::new_with_options(&bytes, Options::IgnoreEndMagic.into())?;
-    for m in stream.map_while(Result::ok) {
-        if channels.contains_key(&m.channel.id) {
-            messages.push((m.channel.id, m.log_time, m.data.into_owned()));
-        }
-    }
+    let mut messages: Vec<(u16, u64, Vec<u8>)> = raw
+        .messages
+        .into_iter()
+        .filter(|(id, _, _)| channels.contains_key(id))
+        .collect();
     messages.sort_by_key(|(_, t, _)| *t);
     ready(server.addr());
     while !listener.0.load(Ordering::Acquire) {

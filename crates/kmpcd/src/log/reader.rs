@@ -217,11 +217,38 @@ fn record_length_limit(file_len: usize) -> usize {
 /// reads back, and otherwise at the next offset where one does. Channels whose definitions
 /// were in a damaged chunk are taken from the summary section, when the file has one.
 pub fn read_bytes(bytes: &[u8]) -> Result<LogContents> {
+    Ok(walk(bytes, Accumulator::default())?.finish())
+}
+
+/// The schemas, channels and messages of a log as they are, past damage as [`read_bytes`]
+/// reads it, for playing the log back (`kmpc replay --serve`).
+#[derive(Debug, Clone, Default)]
+pub struct RawRecords {
+    /// Schemas by id: name, encoding, data.
+    pub schemas: BTreeMap<u16, (String, String, Vec<u8>)>,
+    /// Channels by id.
+    pub channels: BTreeMap<u16, mcap::records::Channel>,
+    /// Messages in file order: channel id, log time (ns), data.
+    pub messages: Vec<(u16, u64, Vec<u8>)>,
+}
+
+/// [`read_bytes`] and the log's records as they are ([`RawRecords`]).
+pub fn read_bytes_with_records(bytes: &[u8]) -> Result<(LogContents, RawRecords)> {
+    let acc = Accumulator {
+        raw: Some(RawRecords::default()),
+        ..Accumulator::default()
+    };
+    let mut acc = walk(bytes, acc)?;
+    let raw = acc.raw.take().unwrap_or_default();
+    Ok((acc.finish(), raw))
+}
+
+/// Walks the records of `bytes` into `acc` (see [`read_bytes`]).
+fn walk(bytes: &[u8], mut acc: Accumulator) -> Result<Accumulator> {
     if !bytes.starts_with(MAGIC) {
         return Err(NotAnMcapLog::of(bytes).into());
     }
     let limit = record_length_limit(bytes.len());
-    let mut acc = Accumulator::default();
     let mut at = MAGIC.len();
     loop {
         let (reason, declared_next) = match frame(bytes, at) {
@@ -269,7 +296,7 @@ pub fn read_bytes(bytes: &[u8]) -> Result<LogContents> {
             }
         }
     }
-    Ok(acc.finish())
+    Ok(acc)
 }
 
 /// What is wrong with the record at `at`, in words.
@@ -346,6 +373,8 @@ struct Accumulator {
     last: Option<Stamp>,
     /// How many of the last gaps no message has followed yet.
     open_gaps: usize,
+    /// The records as they are, when asked for ([`read_bytes_with_records`]).
+    raw: Option<RawRecords>,
 }
 
 impl Accumulator {
@@ -434,6 +463,22 @@ impl Accumulator {
     }
 
     fn record(&mut self, record: Record) {
+        if let Some(raw) = &mut self.raw {
+            match &record {
+                Record::Schema { header, data } => {
+                    let schema = (header.name.clone(), header.encoding.clone(), data.to_vec());
+                    raw.schemas.entry(header.id).or_insert(schema);
+                }
+                Record::Channel(c) => {
+                    raw.channels.entry(c.id).or_insert_with(|| c.clone());
+                }
+                Record::Message { header, data } => {
+                    raw.messages
+                        .push((header.channel_id, header.log_time, data.to_vec()));
+                }
+                _ => {}
+            }
+        }
         let out = &mut self.out;
         match record {
             Record::Header(h) => out.library = Some(h.library),
