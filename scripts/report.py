@@ -9,7 +9,7 @@ Reads RESULTS_DIR/table3/table3.json (`kmpc model eval --json`), RESULTS_DIR/exp
 `kmpc run --json`, replay.json from `kmpc replay --json --verify`, the daemon's summary).
 
 REPORT.md opens with the experiment's first table (every controller on every reference, the
-product's default first), then the closed loop with our model (Tables 4-5, the paper's claims),
+product's default first) and the same on the realistic robot, then the closed loop with our model (Tables 4-5, the paper's claims),
 the physics NMPC baselines, the paper's model, Table 3, the bus run, and the study's setup,
 figures and every run.
 """
@@ -184,6 +184,7 @@ def main():
         out.append(intro)
     else:
         emit(take(sections, "Every controller"))
+        emit(take(sections, "On a realistic robot"))
         out.append("## About this report\n")
         out.append(intro)
         ours_section = take(sections, f"Model `{ours}`") if ours else None

@@ -14,7 +14,9 @@ mod report;
 #[cfg(test)]
 mod tests;
 
-use crate::scenario::{NamedModel, NmpcParams, Scenario, resolve_model, simulate, simulate_nmpc};
+use crate::scenario::{
+    NamedModel, NmpcParams, Scenario, resolve_model, simulate_nmpc_on, simulate_on,
+};
 use anyhow::{Context, Result, bail};
 use apst_mpc::closed_loop::horizon_extended_reference;
 use apst_mpc::config::{
@@ -25,7 +27,7 @@ use clap::{Args, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Serialize, Serializer};
 use sim::reference::Circle;
-use sim::{DisturbanceConfig, ReferenceConfig};
+use sim::{DisturbanceConfig, PlantConfig, ReferenceConfig, RobotPreset};
 use std::path::PathBuf;
 
 /// `kmpc experiment …`.
@@ -347,6 +349,15 @@ enum CaseId {
     Offset,
     /// The circle at 0.4 m/s, started on the reference.
     Slow,
+    /// `track` from the origin on the realistic robot (`--robot realistic`: noisy pose,
+    /// wrapped heading, a step of delay, lagging rate-limited actuators; noise seed `--seed`);
+    /// with the paper's disturbance when `disturbed`.
+    Realistic {
+        /// The reference.
+        track: Track,
+        /// With the paper's disturbance (seed `--seed`).
+        disturbed: bool,
+    },
 }
 
 impl CaseId {
@@ -365,6 +376,11 @@ impl CaseId {
             CaseId::OnReference => "circle-on-reference".into(),
             CaseId::Offset => "circle-offset-0.3".into(),
             CaseId::Slow => "circle-slow-0.4".into(),
+            CaseId::Realistic { track, disturbed } => format!(
+                "realistic-{}{}",
+                track.name(),
+                if disturbed { "-disturbed" } else { "" }
+            ),
         }
     }
 
@@ -379,13 +395,18 @@ impl CaseId {
             CaseId::OnReference => "circle, started on the reference".into(),
             CaseId::Offset => "circle, started 0.3 m off the reference".into(),
             CaseId::Slow => "circle at 0.4 m/s, started on the reference".into(),
+            CaseId::Realistic { track, disturbed } => format!(
+                "{}, realistic robot{}",
+                track.label(),
+                if disturbed { ", disturbance" } else { "" }
+            ),
         }
     }
 
     /// The learned-model controllers it runs (every case runs the NMPCs).
     fn controllers(self) -> &'static [Ctrl] {
         match self {
-            CaseId::FromOrigin { .. } => &Ctrl::LEARNED,
+            CaseId::FromOrigin { .. } | CaseId::Realistic { .. } => &Ctrl::LEARNED,
             CaseId::OnReference | CaseId::Offset | CaseId::Slow => &Ctrl::SEPARATING,
         }
     }
@@ -432,6 +453,9 @@ struct Plan {
     sweep_g_ref: Vec<f64>,
     /// The sweep's ε.
     sweep_epsilon: Vec<f64>,
+    /// The references run from the origin on the realistic robot, each without and with the
+    /// disturbance ([`CaseId::Realistic`]).
+    realistic: Vec<Track>,
 }
 
 impl Plan {
@@ -443,21 +467,26 @@ impl Plan {
             sweep_paths: SWEEP_PATHS.to_vec(),
             sweep_g_ref: SWEEP_G_REF.to_vec(),
             sweep_epsilon: SWEEP_EPSILON.to_vec(),
+            realistic: Track::ALL.to_vec(),
         }
     }
 
     /// Every case, in the study's order: each reference without and with the disturbance,
-    /// then the separating cases.
+    /// then the separating cases, then each realistic-robot reference without and with it.
     fn cases(&self) -> Vec<CaseId> {
         let separating: &[CaseId] = if self.separating {
             &CaseId::SEPARATING
         } else {
             &[]
         };
+        let realistic = self.realistic.iter().flat_map(|&track| {
+            [false, true].map(|disturbed| CaseId::Realistic { track, disturbed })
+        });
         self.tracks
             .iter()
             .flat_map(|t| [t.case(false), t.case(true)])
             .chain(separating.iter().copied())
+            .chain(realistic)
             .collect()
     }
 
@@ -480,11 +509,12 @@ struct SweepOutcome {
     metrics: Metrics,
 }
 
-/// One scenario of the study.
+/// One scenario of the study, and the robot it runs on.
 #[derive(Debug, Clone)]
 struct Case {
     id: CaseId,
     scenario: Scenario,
+    plant: PlantConfig,
 }
 
 /// Every case of `plan`, in [`Plan::cases`]' order, with its scenario.
@@ -517,10 +547,30 @@ fn cases(args: &PaperArgs, plan: &Plan) -> Result<Vec<Case>> {
                 CaseId::OnReference => base(circle.clone(), false, [r0[0], r0[1], r0[2]]),
                 CaseId::Offset => base(circle.clone(), false, [r0[0], r0[1] - 0.3, r0[2]]),
                 CaseId::Slow => base(slow.clone(), false, [s0[0], s0[1], s0[2]]),
+                CaseId::Realistic { track, disturbed } => {
+                    base(track.reference()?, disturbed, [0.0; 3])
+                }
             };
-            Ok(Case { id, scenario })
+            let plant = match id {
+                CaseId::Realistic { .. } => realistic_robot(args.seed),
+                _ => PlantConfig::default(),
+            };
+            Ok(Case {
+                id,
+                scenario,
+                plant,
+            })
         })
         .collect()
+}
+
+/// The realistic robot's preset (`kmpc run --robot realistic`) with noise seed `seed`.
+fn realistic_robot(seed: u64) -> PlantConfig {
+    PlantConfig {
+        robot: Some(RobotPreset::Realistic),
+        seed,
+        ..PlantConfig::default()
+    }
 }
 
 fn slow_circle() -> ReferenceConfig {
@@ -676,7 +726,7 @@ fn learned_runs(
                     .config(args.eso_epsilon)
                     .expect("a learned-model controller");
                 bar.set_message(format!("{} {} {}", model.name, case.id, ctrl.id()));
-                let (_, run) = simulate(&case.scenario, &config, &model.model)
+                let (_, run) = simulate_on(&case.plant, &case.scenario, &config, &model.model)
                     .with_context(|| format!("{} / {} / {}", model.name, case.id, ctrl.id()))?;
                 outcomes.push(Outcome::new(model.name.clone(), case.id, *ctrl, run));
                 bar.inc(1);
@@ -692,7 +742,8 @@ fn nmpc_runs(cases: &[Case], bar: &ProgressBar) -> Result<Vec<Outcome>> {
     for case in cases {
         for n in Ctrl::NMPC {
             bar.set_message(format!("{PHYSICS} {} {}", case.id, n.id()));
-            let (_, run) = simulate_nmpc(&case.scenario, &n.nmpc_config().expect("an NMPC"))
+            let config = n.nmpc_config().expect("an NMPC");
+            let (_, run) = simulate_nmpc_on(&case.plant, &case.scenario, &config)
                 .with_context(|| format!("{PHYSICS} / {} / {}", case.id, n.id()))?;
             outcomes.push(Outcome::new(PHYSICS.into(), case.id, n, run));
             bar.inc(1);
@@ -720,7 +771,7 @@ fn sweep_runs(
                     let mut config = ControllerConfig::apst(epsilon);
                     config.trigger.g_ref = g_ref;
                     bar.set_message(format!("{} {} sweep", model.name, case.id));
-                    let (_, run) = simulate(&case.scenario, &config, &model.model)?;
+                    let (_, run) = simulate_on(&case.plant, &case.scenario, &config, &model.model)?;
                     sweep.push(SweepOutcome {
                         model: model.name.clone(),
                         case: case.id,

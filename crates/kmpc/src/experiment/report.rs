@@ -35,6 +35,9 @@ pub(super) fn markdown(study: &Study, args: &PaperArgs, figs: &[String]) -> Stri
     let mut md = String::new();
     heading(&mut md, 1, "The paper's §5.2 on our plant");
     overview_section(&mut md, study, args);
+    if !study.plan.realistic.is_empty() {
+        realistic_section(&mut md, study, args);
+    }
     setup_section(&mut md, study, args);
     for (i, m) in study.model_names().iter().enumerate() {
         model_section(&mut md, study, args, m, i == 0);
@@ -116,12 +119,47 @@ fn overview_section(md: &mut String, study: &Study, args: &PaperArgs) {
     let mut head = vec!["controller".to_string()];
     head.extend(tracks.iter().map(|t| t.label().to_string()));
     let align = "l".repeat(head.len());
-    table(md, &align, &head, &overview(study, ours, args.seed));
+    let rows = overview(study, ours, args.seed, tracks, |t, d| t.case(d));
+    table(md, &align, &head, &rows);
 }
 
-/// The overview's rows: a title row per disturbance, then each controller.
-fn overview(study: &Study, model: &str, seed: u64) -> Vec<Vec<String>> {
-    let tracks = &study.plan.tracks;
+/// The second section: the overview's table on the realistic robot.
+fn realistic_section(md: &mut String, study: &Study, args: &PaperArgs) {
+    let ours = &study.models[0].name;
+    heading(md, 2, "On a realistic robot");
+    paragraph(
+        md,
+        &format!(
+            "The same runs on the realistic robot (`kmpc run --robot realistic`, \
+             docs/design.md \"A realistic robot\"): the pose measured with noise (σ = 1 cm, \
+             0.01 rad; noise seed {}, one seed per case), the heading reported wrapped to \
+             (−π, π], each command acting a step late through actuators that lag (τ = 0.2 s \
+             for v, 0.1 s for δ) and are rate-limited (2 m/s², 2 rad/s). The errors are those \
+             of the true pose. The physics NMPCs see the same measured pose; they know the \
+             bicycle, not the delay or the lag. Cells as in the first table (× the best \
+             physics NMPC on the same case).",
+            args.seed
+        ),
+    );
+    let tracks = &study.plan.realistic;
+    let mut head = vec!["controller".to_string()];
+    head.extend(tracks.iter().map(|t| t.label().to_string()));
+    let align = "l".repeat(head.len());
+    let rows = overview(study, ours, args.seed, tracks, |track, disturbed| {
+        CaseId::Realistic { track, disturbed }
+    });
+    table(md, &align, &head, &rows);
+}
+
+/// The overview's rows on `tracks` (`case` names the case of a track, with or without the
+/// disturbance): a title row per disturbance, then each controller.
+fn overview(
+    study: &Study,
+    model: &str,
+    seed: u64,
+    tracks: &[Track],
+    case: impl Fn(Track, bool) -> CaseId,
+) -> Vec<Vec<String>> {
     let mut rows = Vec::new();
     for disturbed in [false, true] {
         let title = if disturbed {
@@ -138,7 +176,7 @@ fn overview(study: &Study, model: &str, seed: u64) -> Vec<Vec<String>> {
             };
             let cells = tracks
                 .iter()
-                .map(|t| overview_cell(study, model, t.case(disturbed), c));
+                .map(|t| overview_cell(study, model, case(*t, disturbed), c));
             rows.push(std::iter::once(label).chain(cells).collect());
         }
     }

@@ -26,6 +26,7 @@ fn small_plan() -> Plan {
         sweep_paths: vec![Track::Circle],
         sweep_g_ref: vec![STAGE_COST_20_MICRONS, 1.0],
         sweep_epsilon: vec![0.3, 0.9],
+        realistic: vec![Track::Circle],
     }
 }
 
@@ -125,8 +126,17 @@ fn the_study_makes_every_planned_run_once_in_order() {
     assert_eq!(
         s.cases.iter().map(|c| c.id).collect::<Vec<_>>(),
         cases,
-        "the circle without and with the disturbance"
+        "the circle without and with the disturbance, on the ideal and the realistic robot"
     );
+    for c in &s.cases {
+        let realistic = matches!(c.id, CaseId::Realistic { .. });
+        assert_eq!(
+            c.plant.robot == Some(sim::RobotPreset::Realistic),
+            realistic,
+            "{}",
+            c.id
+        );
+    }
     // each model × case × learned controller, then the NMPCs once per case, each once
     let mut expected = Vec::new();
     for m in [OURS, PAPERS] {
@@ -172,6 +182,7 @@ fn the_report_has_its_sections_in_order_and_well_formed_tables() {
     let mut expected = vec![
         "# The paper's §5.2 on our plant".to_string(),
         format!("## Every controller on every reference (model `{OURS}`)"),
+        "## On a realistic robot".into(),
         "## Setup".into(),
     ];
     expected.extend(model(OURS, "ours"));
@@ -193,7 +204,7 @@ fn the_report_has_its_sections_in_order_and_well_formed_tables() {
     assert!(!md.contains("until") && !md.contains("2026"), "{md}");
     // tables() checks every table's rule and widths
     let t = tables(&md);
-    assert_eq!(t.len(), 11, "{:?}", t.keys());
+    assert_eq!(t.len(), 12, "{:?}", t.keys());
 }
 
 #[test]
@@ -233,12 +244,45 @@ fn every_run_row_is_its_metrics() {
 
 #[test]
 fn the_overview_cells_are_the_runs_beside_the_best_nmpc() {
+    check_overview(
+        &format!("Every controller on every reference (model `{OURS}`)"),
+        |disturbed| Track::Circle.case(disturbed),
+    );
+}
+
+#[test]
+fn the_realistic_robot_table_is_the_realistic_runs_beside_the_best_nmpc() {
+    check_overview("On a realistic robot", |disturbed| CaseId::Realistic {
+        track: Track::Circle,
+        disturbed,
+    });
+    // the realistic robot's runs are other runs than the ideal robot's
+    let s = study();
+    let ideal = s
+        .get(OURS, Track::Circle.case(false), Ctrl::Apst06)
+        .unwrap();
+    let real = s
+        .get(
+            OURS,
+            CaseId::Realistic {
+                track: Track::Circle,
+                disturbed: false,
+            },
+            Ctrl::Apst06,
+        )
+        .unwrap();
+    assert_ne!(
+        ideal.metrics.rmse_position_settled,
+        real.metrics.rmse_position_settled
+    );
+}
+
+/// The overview-shaped table under `## heading`: each controller's cell on the circle's case
+/// (`case(disturbed)`) is its run beside the best NMPC of that case.
+fn check_overview(heading: &str, case: impl Fn(bool) -> CaseId) {
     let s = study();
     let t = tables(&report());
-    let key = (
-        format!("Every controller on every reference (model `{OURS}`)"),
-        String::new(),
-    );
+    let key = (heading.to_string(), String::new());
     let rows = &t[&key][0];
     assert_eq!(rows[0], ["controller", "circle"]);
     // a title row, the controllers, a title row, the controllers
@@ -246,7 +290,7 @@ fn the_overview_cells_are_the_runs_beside_the_best_nmpc() {
     assert_eq!(rows[1][0], "**no disturbance**");
     assert_eq!(rows[12][0], "**with the paper's disturbance (seed 7)**");
     for (disturbed, first) in [(false, 2), (true, 13)] {
-        let case = Track::Circle.case(disturbed);
+        let case = case(disturbed);
         let best = Ctrl::NMPC
             .iter()
             .map(|c| {
@@ -544,6 +588,7 @@ fn figures_for_review() {
         sweep_paths: vec![],
         sweep_g_ref: vec![],
         sweep_epsilon: vec![],
+        realistic: vec![Track::Circle],
     };
     std::fs::create_dir_all(&args.out).unwrap();
     let study = run_study(&args, plan).unwrap();
