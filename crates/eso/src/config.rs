@@ -151,6 +151,12 @@ pub struct EsoConfig {
     pub pinv_tolerance: f64,
     /// World or body frame of `d̂`'s position part.
     pub frame: DisturbanceFrame,
+    /// The pose measurement's noise, standard deviations `[σ_p (m), σ_θ (rad)]`; `[0, 0]` (the
+    /// default) for an exact pose. With [`DisturbanceFrame::Both`] the filter's measurement
+    /// variance of the one-step disturbance grows by `2 σ_p²` (two noisy poses,
+    /// `y(k+1) − y_n(k)` with `y_n` the model's step from the noisy `y(k)`), so that its gain
+    /// follows the noise level instead of passing the noise into `d̂`.
+    pub measurement_noise: [f64; 2],
 }
 
 impl Default for EsoConfig {
@@ -161,6 +167,7 @@ impl Default for EsoConfig {
             feedback: Feedback::Linear,
             pinv_tolerance: 1e-6,
             frame: DisturbanceFrame::World,
+            measurement_noise: [0.0, 0.0],
         }
     }
 }
@@ -225,6 +232,15 @@ impl EsoConfig {
         let tol = self.pinv_tolerance;
         if !(tol.is_finite() && (0.0..1.0).contains(&tol)) {
             return Err(EsoError::invalid("pinv_tolerance", tol, "[0, 1)"));
+        }
+        for (i, sigma) in self.measurement_noise.iter().enumerate() {
+            if !(sigma.is_finite() && (0.0..=1.0).contains(sigma)) {
+                return Err(EsoError::invalid(
+                    format!("measurement_noise[{i}]"),
+                    sigma,
+                    "[0, 1] (a standard deviation: m, then rad)",
+                ));
+            }
         }
         Ok(())
     }

@@ -99,8 +99,16 @@ pub const TWO_FRAME_WORLD_NOISE: f64 = 1.0e-6;
 /// [`DisturbanceFrame::Both`]: the same for the body part (0.8 mm per step: a mismatch changes
 /// with the path more slowly than a push can jump).
 pub const TWO_FRAME_BODY_NOISE: f64 = 6.4e-7;
-/// [`DisturbanceFrame::Both`]: the one-step disturbance's measurement variance (m²).
+/// [`DisturbanceFrame::Both`]: the one-step disturbance's measurement variance (m²) for an
+/// exact pose: what the model's one step leaves unexplained.
 pub const TWO_FRAME_MEASUREMENT_NOISE: f64 = 1e-6;
+
+/// The two-frame filter's measurement variance: [`TWO_FRAME_MEASUREMENT_NOISE`] plus the
+/// pose noise of the two poses in `y(k+1) − y_n(k)`, `2 σ_p²` ([`EsoConfig::measurement_noise`]).
+pub fn two_frame_measurement_variance(config: &EsoConfig) -> f64 {
+    let sigma = config.measurement_noise[0];
+    TWO_FRAME_MEASUREMENT_NOISE + 2.0 * sigma * sigma
+}
 /// [`DisturbanceFrame::Both`]: the initial variance of each part (m² per step²: 10 cm).
 pub const TWO_FRAME_INITIAL_VARIANCE: f64 = 1e-2;
 
@@ -170,7 +178,7 @@ impl Eso {
                 TwoFrameFilter::new(
                     TWO_FRAME_WORLD_NOISE,
                     TWO_FRAME_BODY_NOISE,
-                    TWO_FRAME_MEASUREMENT_NOISE,
+                    two_frame_measurement_variance(config),
                     TWO_FRAME_INITIAL_VARIANCE,
                 )
             }),
@@ -569,5 +577,62 @@ mod tests {
             let (worst, _) = run(frame);
             assert!(worst > 1e-4, "{frame:?}: {worst}");
         }
+    }
+
+    /// Under 1 cm of pose noise, the two-frame filter told the noise level passes much less of
+    /// it into `d̂` than the one that assumes an exact pose, and still takes up a constant push.
+    #[test]
+    fn the_two_frame_filter_told_the_noise_passes_less_of_it_into_the_estimate() {
+        let sigma = 0.01;
+        assert_eq!(
+            two_frame_measurement_variance(&EsoConfig {
+                measurement_noise: [sigma, 0.01],
+                ..EsoConfig::default()
+            }),
+            TWO_FRAME_MEASUREMENT_NOISE + 2.0 * sigma * sigma
+        );
+        let push = Vector3::new(0.002, -0.001, 0.0);
+        let run = |noise: [f64; 2]| {
+            let mut eso = Eso::new(&EsoConfig {
+                frame: DisturbanceFrame::Both,
+                measurement_noise: noise,
+                ..EsoConfig::default()
+            })
+            .unwrap();
+            // a deterministic stand-in for Gaussian noise: the sum of four uniforms, scaled
+            let mut seed: u64 = 12345;
+            let mut uniform = move || {
+                seed = seed
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+            };
+            let mut gauss = move || (0..4).map(|_| uniform()).sum::<f64>() * 3f64.sqrt();
+            let mut x: Vector3<f64> = Vector3::zeros();
+            let (mut jitter, mut mean) = (0.0, Vector3::zeros());
+            let mut last = Vector3::zeros();
+            for k in 0..2000 {
+                let (s, c) = x[2].sin_cos();
+                let step = Vector3::new(0.05 * c, 0.05 * s, 0.02);
+                let y = x + Vector3::new(sigma * gauss(), sigma * gauss(), 0.0);
+                assert!(eso.update(&y, &(y + step)).is_accepted());
+                x += step + push;
+                let d = eso.disturbance_at(y[2]);
+                if k > 1000 {
+                    jitter += (d - last).xy().norm_squared();
+                    mean += d / 999.0;
+                }
+                last = d;
+            }
+            ((jitter / 999.0f64).sqrt(), mean)
+        };
+        let (told, told_mean) = run([sigma, 0.01]);
+        let (exact, _) = run([0.0, 0.0]);
+        assert!(
+            told < exact / 5.0,
+            "step-to-step change of d̂: {told} vs {exact}"
+        );
+        assert!(told < 3e-3, "{told}");
+        assert!((told_mean - push).xy().norm() < 1e-3, "{told_mean:?}");
     }
 }
