@@ -13,6 +13,9 @@ pub fn max_nodes(max_subscribers: usize) -> usize {
     PUBLISHERS_PER_SERVICE + max_subscribers + 1
 }
 
+/// The node kind of `kmpc reference send`.
+pub const REFERENCE_CLI_KIND: &str = "kmpc-reference";
+
 /// Bus settings shared by the daemon, the plant and any test program.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -33,6 +36,12 @@ pub struct BusConfig {
     /// Subscribers (and listeners) per service: the daemon or plant, loggers, viewers, tests.
     /// (Publishers are not configurable: one per service, [`PUBLISHERS_PER_SERVICE`].)
     pub max_subscribers: usize,
+    /// The node kinds whose reference paths the daemon takes: a path from the node
+    /// `<kind>/<robot>` ([`BusConfig::reference_node_name`]) of a kind listed here is checked
+    /// and may be switched to; one from any other node is refused. Empty: no path is taken at
+    /// run time. Default `["kmpc-reference", "kmpc-ros2"]` (`kmpc reference send`, the ROS 2
+    /// bridge).
+    pub reference_senders: Vec<String>,
 }
 
 impl Default for BusConfig {
@@ -44,6 +53,7 @@ impl Default for BusConfig {
             root_path: None,
             subscriber_buffer: 16,
             max_subscribers: 8,
+            reference_senders: vec![REFERENCE_CLI_KIND.into(), "kmpc-ros2".into()],
         }
     }
 }
@@ -91,6 +101,16 @@ impl BusConfig {
         }
         check_count("bus.subscriber_buffer", self.subscriber_buffer, 4096)?;
         check_count("bus.max_subscribers", self.max_subscribers, 64)?;
+        if self.reference_senders.len() > 16 {
+            return Err(BusError::invalid(
+                "bus.reference_senders",
+                format!("{} kinds", self.reference_senders.len()),
+                "at most 16 kinds",
+            ));
+        }
+        for kind in &self.reference_senders {
+            check_name("bus.reference_senders", kind, 64)?;
+        }
         Ok(())
     }
 
@@ -109,6 +129,19 @@ impl BusConfig {
         format!("kmpcd/{}", self.robot)
     }
 
+    /// Node name of a sender of reference paths of `kind` (e.g. `kmpc-reference/<robot>`).
+    pub fn reference_node_name(&self, kind: &str) -> String {
+        format!("{kind}/{}", self.robot)
+    }
+
+    /// True when the node `node_name` may send reference paths: it is `<kind>/<robot>` for a
+    /// kind of [`BusConfig::reference_senders`].
+    pub fn allows_reference_node(&self, node_name: &str) -> bool {
+        self.reference_senders
+            .iter()
+            .any(|kind| self.reference_node_name(kind) == node_name)
+    }
+
     /// Node name of the daemon's bus watch (a thread of the daemon that looks for dead and
     /// foreign nodes on the services).
     pub fn watch_node_name(&self) -> String {
@@ -125,6 +158,17 @@ mod tests {
         let c = BusConfig::default();
         c.validate().unwrap();
         assert_eq!(c.service_name("state"), "kmpc/robot/state");
+        assert!(c.allows_reference_node("kmpc-reference/robot"));
+        assert!(c.allows_reference_node("kmpc-ros2/robot"));
+        // another robot's sender, the plant, a name that only starts like an allowed one
+        assert!(!c.allows_reference_node("kmpc-reference/robot2"));
+        assert!(!c.allows_reference_node("kmpc-plant/robot"));
+        assert!(!c.allows_reference_node("kmpc-reference"));
+        let none = BusConfig {
+            reference_senders: vec![],
+            ..c
+        };
+        assert!(!none.allows_reference_node("kmpc-reference/robot"));
     }
 
     #[test]
@@ -160,6 +204,17 @@ mod tests {
                 .unwrap_err()
                 .to_string()
         );
+        // reference senders: names of the service's alphabet, a few of them
+        c.max_subscribers = 8;
+        c.reference_senders = vec!["a/b".into()];
+        assert!(
+            c.validate()
+                .unwrap_err()
+                .to_string()
+                .contains("bus.reference_senders")
+        );
+        c.reference_senders = vec!["ok".into(); 17];
+        assert!(c.validate().is_err());
         // publishers per service are fixed at one: the old key is refused, not ignored
         assert!(toml::from_str::<BusConfig>("max_publishers = 2").is_err());
     }

@@ -40,6 +40,32 @@ pub enum BusError {
         /// Ours ([`crate::config::PUBLISHERS_PER_SERVICE`]).
         expected: usize,
     },
+    /// A node kind that the `[bus] reference_senders` list does not name tried to send
+    /// reference paths (the daemon would refuse every one).
+    #[error(
+        "the node kind {kind:?} may not send reference paths: `bus.reference_senders` allows \
+         {allowed}"
+    )]
+    ReferenceKindRefused {
+        /// The kind asked for.
+        kind: String,
+        /// The kinds allowed, listed.
+        allowed: String,
+    },
+    /// A reference path with more points than a message holds.
+    #[error("a reference path of {points} points is too long: a message holds at most {max}")]
+    PathTooLong {
+        /// Points given.
+        points: usize,
+        /// [`crate::messages::REFERENCE_PATH_POINTS`].
+        max: usize,
+    },
+    /// Nobody reads the service a sample was meant for (the daemon is not running there).
+    #[error("nobody subscribes to {service:?}: is kmpcd running on this bus?")]
+    NoSubscriber {
+        /// The service's name.
+        service: String,
+    },
     /// An iceoryx2 call failed: what was tried, and iceoryx2's error.
     #[error("{what}: {detail}")]
     Iceoryx {

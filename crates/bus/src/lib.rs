@@ -9,9 +9,13 @@
 pub mod config;
 pub mod error;
 pub mod messages;
+pub mod reference;
 pub mod services;
 
 pub use config::BusConfig;
 pub use error::BusError;
-pub use messages::{Command, CommandMode, ControllerStatus, ReferencePoint, RobotState};
+pub use messages::{
+    Command, CommandMode, ControllerStatus, PathPoint, ReferencePath, ReferencePoint, RobotState,
+};
+pub use reference::PathSender;
 pub use services::{Bus, Receiver, Sender};

@@ -148,6 +148,78 @@ pub struct ReferencePoint {
     pub curvature: f64,
 }
 
+/// The most points a [`ReferencePath`] carries: 1024 (24 KiB of points, a 51 s path at one
+/// point per 0.05 s step, or any longer one at sparser points: the daemon interpolates between
+/// them). A longer path must be thinned or cut by its sender.
+pub const REFERENCE_PATH_POINTS: usize = 1024;
+
+/// One point of a [`ReferencePath`]: where the reference is at time `t`.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[repr(C)]
+#[type_name("kmpc::PathPoint")]
+pub struct PathPoint {
+    /// Time (s) since the step at which the daemon switches to the path.
+    pub t: f64,
+    /// `X` (m).
+    pub x: f64,
+    /// `Y` (m).
+    pub y: f64,
+}
+
+/// A new reference path for the daemon, published on `<prefix>/<robot>/reference_path`:
+/// timed `(t, X, Y)` points, as the rows of a CSV reference (`kind = "csv"`). The daemon
+/// interpolates them as it does that file's points (`sim::reference::PointsPath`), so the
+/// heading `θ_r`, the feed-forward `v_r, δ_r` and the curvature follow from the curve; and it
+/// switches to the path at the next control step, whose reference index becomes the path's
+/// `t = 0` (docs/bus.md, "A new reference").
+///
+/// Fixed size, as every payload: `len` of the [`REFERENCE_PATH_POINTS`] points are used, the
+/// rest are ignored.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("kmpc::ReferencePath")]
+pub struct ReferencePath {
+    /// The sender's clock when it sent the path (ns); informative.
+    pub stamp_ns: u64,
+    /// The sender's path counter, from 0: the daemon's log and messages name a path by it.
+    pub sequence: u64,
+    /// Points used, `2 ..= REFERENCE_PATH_POINTS` (any other value is refused).
+    pub len: u64,
+    /// The points, `len` of them, times strictly increasing.
+    pub points: [PathPoint; REFERENCE_PATH_POINTS],
+}
+
+impl ReferencePath {
+    /// The message of `points` (`[t, X, Y]` each); `None` when there are more than
+    /// [`REFERENCE_PATH_POINTS`]. The points are not checked here (the daemon checks them).
+    pub fn from_points(stamp_ns: u64, sequence: u64, points: &[[f64; 3]]) -> Option<Self> {
+        if points.len() > REFERENCE_PATH_POINTS {
+            return None;
+        }
+        let mut msg = Self {
+            stamp_ns,
+            sequence,
+            len: points.len() as u64,
+            points: [PathPoint::default(); REFERENCE_PATH_POINTS],
+        };
+        for (slot, [t, x, y]) in msg.points.iter_mut().zip(points) {
+            *slot = PathPoint {
+                t: *t,
+                x: *x,
+                y: *y,
+            };
+        }
+        Some(msg)
+    }
+
+    /// The used points as `[t, X, Y]`; `None` when `len` is out of range.
+    pub fn to_points(&self) -> Option<Vec<[f64; 3]>> {
+        let n = usize::try_from(self.len).ok()?;
+        (n <= REFERENCE_PATH_POINTS)
+            .then(|| self.points[..n].iter().map(|p| [p.t, p.x, p.y]).collect())
+    }
+}
+
 /// Solver outcome codes of [`ControllerStatus::solver_status`].
 pub mod solver_status {
     /// No problem was solved on this step (the plan was applied open loop).
@@ -251,7 +323,14 @@ mod tests {
         assert_eq!(std::mem::size_of::<Command>(), 8 * 8);
         assert_eq!(std::mem::size_of::<ReferencePoint>(), 9 * 8);
         assert_eq!(std::mem::size_of::<ControllerStatus>(), 17 * 8);
+        assert_eq!(std::mem::size_of::<PathPoint>(), 3 * 8);
+        assert_eq!(
+            std::mem::size_of::<ReferencePath>(),
+            3 * 8 + REFERENCE_PATH_POINTS * 3 * 8
+        );
         for align in [
+            std::mem::align_of::<PathPoint>(),
+            std::mem::align_of::<ReferencePath>(),
             std::mem::align_of::<RobotState>(),
             std::mem::align_of::<Command>(),
             std::mem::align_of::<ReferencePoint>(),
@@ -280,7 +359,25 @@ mod tests {
             assert_eq!(Command::type_name(), "kmpc::Command");
             assert_eq!(ReferencePoint::type_name(), "kmpc::ReferencePoint");
             assert_eq!(ControllerStatus::type_name(), "kmpc::ControllerStatus");
+            assert_eq!(ReferencePath::type_name(), "kmpc::ReferencePath");
         }
+    }
+
+    #[test]
+    fn a_reference_path_round_trips_its_points_and_refuses_too_many() {
+        let points = [[0.0, 1.0, 2.0], [1.5, 3.0, -4.0]];
+        let msg = ReferencePath::from_points(7, 3, &points).unwrap();
+        assert_eq!((msg.stamp_ns, msg.sequence, msg.len), (7, 3, 2));
+        assert_eq!(msg.to_points().unwrap(), points);
+        let full = vec![[0.0; 3]; REFERENCE_PATH_POINTS];
+        assert!(ReferencePath::from_points(0, 0, &full).is_some());
+        let over = vec![[0.0; 3]; REFERENCE_PATH_POINTS + 1];
+        assert!(ReferencePath::from_points(0, 0, &over).is_none());
+        let bad = ReferencePath {
+            len: REFERENCE_PATH_POINTS as u64 + 1,
+            ..msg
+        };
+        assert_eq!(bad.to_points(), None);
     }
 
     #[test]

@@ -12,7 +12,7 @@
 //! whose publisher each sample came from ([`Receiver::receive_from`], [`Receiver::owner_of`]),
 //! so that the daemon takes states from the plant's node only.
 use super::config::{BusConfig, PUBLISHERS_PER_SERVICE, max_nodes};
-use super::messages::{Command, ControllerStatus, ReferencePoint, RobotState};
+use super::messages::{Command, ControllerStatus, ReferencePath, ReferencePoint, RobotState};
 use crate::error::{BusError, Result};
 use iceoryx2::config::Config;
 use iceoryx2::node::NodeView;
@@ -32,6 +32,8 @@ pub const COMMAND: &str = "command";
 pub const REFERENCE: &str = "reference";
 /// Topic of the controller status.
 pub const STATUS: &str = "status";
+/// Topic of new reference paths (to the daemon).
+pub const REFERENCE_PATH: &str = "reference_path";
 
 /// The iceoryx2 configuration of `bus`: its global prefix and root path.
 pub fn iceoryx_config(bus: &BusConfig) -> Result<Config> {
@@ -66,11 +68,17 @@ pub struct Bus {
 
 /// Publishes samples of one topic and notifies the listeners.
 pub struct Sender<T: ZeroCopySend + Debug + Copy + 'static> {
+    service: PubSubFactory<ipc::Service, T, ()>,
     publisher: Publisher<ipc::Service, T, ()>,
     notifier: Notifier<ipc::Service>,
 }
 
 impl<T: ZeroCopySend + Debug + Copy + 'static> Sender<T> {
+    /// Subscribers connected to the service now (0: nobody would get a sample).
+    pub fn subscribers(&self) -> usize {
+        self.service.dynamic_config().number_of_subscribers()
+    }
+
     /// Publishes `msg` (a copy into shared memory) and wakes the listeners.
     pub fn send(&self, msg: T) -> Result<()> {
         self.publisher
@@ -339,6 +347,7 @@ impl Bus {
                     "cannot create a notifier on {topic:?}"
                 )))?;
         Ok(Sender {
+            service,
             publisher,
             notifier,
         })
@@ -402,6 +411,15 @@ impl Bus {
     /// Receiver of controller status.
     pub fn status_receiver(&self) -> Result<Receiver<ControllerStatus>> {
         self.receiver(STATUS)
+    }
+    /// Sender of new reference paths (`kmpc reference send`, a bridge: see
+    /// [`crate::reference::PathSender`], which also checks the node kind).
+    pub fn reference_path_sender(&self) -> Result<Sender<ReferencePath>> {
+        self.sender(REFERENCE_PATH)
+    }
+    /// Receiver of new reference paths (the daemon).
+    pub fn reference_path_receiver(&self) -> Result<Receiver<ReferencePath>> {
+        self.receiver(REFERENCE_PATH)
     }
 
     /// The census of the publish-subscribe service of `topic`, for [`ServiceCensus::portless`].
