@@ -11,16 +11,20 @@
 //! * the plant died: a stop; the next state starts a new session (controller reset);
 //! * every published command is finite and inside the input box (clamped otherwise);
 //! * a heading may come continuous or wrapped to (−π, π]: it is made continuous before the
-//!   controller sees it ([`sim::ContinuousHeading`], restarted with each session).
+//!   controller sees it ([`sim::ContinuousHeading`], restarted with each session);
+//! * a reference path sent at run time is checked when it arrives ([`reference`]): refused
+//!   with a reason (the old reference stays), or switched to at the next accepted state.
 use super::config::SafetyConfig;
 use super::incident::{Incident, IncidentKind};
 use super::tracker::{Tracker, reference_message, status_message};
 use apst_mpc::{PlanView, StepReport};
 use kmpc_bus::messages::{
     COMMAND_FLAG_CLAMPED, COMMAND_FLAG_SOLVED, Command, CommandMode, ControllerStatus,
-    ReferencePoint, RobotState, STATE_FLAG_LAST,
+    REFERENCE_PATH_POINTS, ReferencePath, ReferencePoint, RobotState, STATE_FLAG_LAST,
 };
-use sim::{ContinuousHeading, InputLimits, State};
+use sim::{ContinuousHeading, InputLimits, ReferenceTrajectory, State};
+
+pub mod reference;
 
 /// Something to publish and/or log.
 #[derive(Debug, Clone, Copy)]
@@ -45,6 +49,20 @@ pub enum Output<'a> {
     Command(Command),
     /// A fault or an event.
     Incident(Incident),
+    /// A reference path that arrived, with the verdict (before its incident, and before the
+    /// switch, which comes at the next accepted state).
+    ReferenceUpdate {
+        /// The path's sequence number (its sender's).
+        sequence: u64,
+        /// The sender's stamp (ns).
+        stamp_ns: u64,
+        /// Commands published before it arrived: where a replay feeds it back.
+        commands: u64,
+        /// Its points `[t, X, Y]` (empty when its length was out of range).
+        points: &'a [[f64; 3]],
+        /// Why it was refused; `None` when it was taken.
+        refused: Option<&'a str>,
+    },
     /// The plan of this step's solve (after its [`Output::Step`]).
     Plan {
         /// Plant clock of the step (ns).
@@ -81,6 +99,8 @@ pub struct Core {
     session: u64,
     last_error: Option<String>,
     heading: ContinuousHeading,
+    /// A reference path taken, waiting for the next step, and its sequence number.
+    pending_reference: Option<(ReferenceTrajectory, u64)>,
 }
 
 impl Core {
@@ -107,6 +127,7 @@ impl Core {
             session: 0,
             last_error: None,
             heading: ContinuousHeading::new(),
+            pending_reference: None,
         }
     }
 
@@ -233,17 +254,60 @@ impl Core {
     /// A state sample arrived at `now` (s, monotonic).
     pub fn on_state(&mut self, now: f64, s: &RobotState, out: &mut impl FnMut(Output)) {
         if !self.running {
-            self.running = true;
-            self.last_sequence = None;
-            self.last_time = f64::NEG_INFINITY;
-            self.last_state_at = now;
-            self.stale = Staleness::Fresh;
-            self.heading.reset();
-            self.incident(IncidentKind::SessionStart, s.stamp_ns, s.sequence, 0.0, out);
-            self.reset_tracker(s.stamp_ns, s.sequence, out);
+            self.start_session(now, s, out);
         }
+        if let Some((kind, value)) = self.rejection(now, s) {
+            out(Output::State {
+                msg: s,
+                accepted: false,
+            });
+            self.incident(kind, s.stamp_ns, s.sequence, value, out);
+            let u = self.last_safe;
+            self.command(CommandMode::Hold, u, s.stamp_ns, s.sequence, 0, out);
+            return;
+        }
+        self.accept(now, s, out);
+        self.switch_to_pending_reference(s, out);
+        let k = s.sequence as usize;
+        let x = State::new(s.x, s.y, self.heading.next(s.theta));
+        match self.tracker.step(k, &x) {
+            Ok(report) => {
+                // the command first: it is what the plant waits for
+                self.command_of_step(&report, s, out);
+                self.publish_step(&report, k, s, out);
+            }
+            Err(e) => self.controller_failed(e, s, out),
+        }
+        if s.flags & STATE_FLAG_LAST != 0 {
+            self.incident(
+                IncidentKind::PlantFinished,
+                s.stamp_ns,
+                s.sequence,
+                0.0,
+                out,
+            );
+            self.running = false;
+        }
+    }
+
+    /// The first state of a session: the checks and the heading start again, the controller
+    /// is reset when it had stepped.
+    fn start_session(&mut self, now: f64, s: &RobotState, out: &mut impl FnMut(Output)) {
+        self.running = true;
+        self.last_sequence = None;
+        self.last_time = f64::NEG_INFINITY;
+        self.last_state_at = now;
+        self.stale = Staleness::Fresh;
+        self.heading.reset();
+        self.incident(IncidentKind::SessionStart, s.stamp_ns, s.sequence, 0.0, out);
+        self.reset_tracker(s.stamp_ns, s.sequence, out);
+    }
+
+    /// Why the state is rejected, with the fault's value: a non-finite value, a sequence or
+    /// time that does not increase, or an implausible jump ahead (each as configured).
+    fn rejection(&self, now: f64, s: &RobotState) -> Option<(IncidentKind, f64)> {
         let values = [s.time, s.x, s.y, s.theta];
-        let rejected = if self.safety.reject_non_finite && values.iter().any(|v| !v.is_finite()) {
+        if self.safety.reject_non_finite && values.iter().any(|v| !v.is_finite()) {
             let bad = values
                 .iter()
                 .copied()
@@ -260,18 +324,12 @@ impl Core {
         } else {
             self.jump_ahead(now, s)
                 .map(|ahead| (IncidentKind::ImplausibleJump, ahead))
-        };
-        if let Some((kind, value)) = rejected {
-            out(Output::State {
-                msg: s,
-                accepted: false,
-            });
-            self.incident(kind, s.stamp_ns, s.sequence, value, out);
-            let u = self.last_safe;
-            self.command(CommandMode::Hold, u, s.stamp_ns, s.sequence, 0, out);
-            return;
         }
-        // logged before the state, so that a replay resets before stepping it
+    }
+
+    /// An accepted state: a resumed one resets the controller (logged before the state, so
+    /// that a replay resets before stepping it), then the state is output and remembered.
+    fn accept(&mut self, now: f64, s: &RobotState, out: &mut impl FnMut(Output)) {
         if self.stale != Staleness::Fresh {
             let idle = now - self.last_state_at;
             self.incident(
@@ -292,92 +350,155 @@ impl Core {
         self.last_time = s.time;
         self.last_state_at = now;
         self.last_stamp_ns = s.stamp_ns;
+    }
 
-        let k = s.sequence as usize;
-        let x = State::new(s.x, s.y, self.heading.next(s.theta));
-        match self.tracker.step(k, &x) {
-            Ok(report) => {
-                // the command first: it is what the plant waits for
-                let mut flags = if report.solved {
-                    COMMAND_FLAG_SOLVED
-                } else {
-                    0
-                };
-                let u = report.u;
-                if u.iter().any(|v| !v.is_finite()) {
-                    self.incident(
-                        IncidentKind::NonFiniteCommand,
-                        s.stamp_ns,
-                        s.sequence,
-                        f64::NAN,
-                        out,
-                    );
-                    let held = self.last_safe;
-                    self.command(CommandMode::Hold, held, s.stamp_ns, s.sequence, flags, out);
-                } else {
-                    let clamped = self.limits.clamp(&sim::Input::new(u[0], u[1]));
-                    let c = [clamped[0], clamped[1]];
-                    if c != u {
-                        flags |= COMMAND_FLAG_CLAMPED;
-                        let excess = (u[0] - c[0]).abs().max((u[1] - c[1]).abs());
-                        self.incident(
-                            IncidentKind::CommandClamped,
-                            s.stamp_ns,
-                            s.sequence,
-                            excess,
-                            out,
-                        );
-                    }
-                    self.last_safe = c;
-                    self.command(CommandMode::Control, c, s.stamp_ns, s.sequence, flags, out);
-                }
-                let reference = reference_message(&self.tracker.reference_at(k), k, s.stamp_ns);
-                let status = status_message(
-                    &report,
-                    s.stamp_ns,
-                    self.step_sequence,
-                    s.sequence,
-                    self.faults,
-                );
-                self.step_sequence += 1;
-                out(Output::Step {
-                    report: &report,
-                    reference,
-                    status,
-                });
-                if report.solved
-                    && let Some(plan) = self.tracker.controller().plan()
-                {
-                    out(Output::Plan {
-                        stamp_ns: s.stamp_ns,
-                        plan,
-                    });
-                }
-            }
-            Err(e) => {
-                // the message is for the loop's stderr (Core::take_error); the fault is logged
-                self.last_error = Some(format!("{e:#}"));
-                self.incident(
-                    IncidentKind::ControllerError,
-                    s.stamp_ns,
-                    s.sequence,
-                    0.0,
-                    out,
-                );
-                let u = self.stop_input();
-                self.command(CommandMode::Stop, u, s.stamp_ns, s.sequence, 0, out);
-            }
-        }
-        if s.flags & STATE_FLAG_LAST != 0 {
+    /// The command of a step's input: held when it is not finite, clamped into the input box
+    /// (a fault) when it is outside.
+    fn command_of_step(
+        &mut self,
+        report: &StepReport,
+        s: &RobotState,
+        out: &mut impl FnMut(Output),
+    ) {
+        let mut flags = if report.solved {
+            COMMAND_FLAG_SOLVED
+        } else {
+            0
+        };
+        let u = report.u;
+        if u.iter().any(|v| !v.is_finite()) {
             self.incident(
-                IncidentKind::PlantFinished,
+                IncidentKind::NonFiniteCommand,
                 s.stamp_ns,
                 s.sequence,
-                0.0,
+                f64::NAN,
                 out,
             );
-            self.running = false;
+            let held = self.last_safe;
+            self.command(CommandMode::Hold, held, s.stamp_ns, s.sequence, flags, out);
+            return;
         }
+        let clamped = self.limits.clamp(&sim::Input::new(u[0], u[1]));
+        let c = [clamped[0], clamped[1]];
+        if c != u {
+            flags |= COMMAND_FLAG_CLAMPED;
+            let excess = (u[0] - c[0]).abs().max((u[1] - c[1]).abs());
+            self.incident(
+                IncidentKind::CommandClamped,
+                s.stamp_ns,
+                s.sequence,
+                excess,
+                out,
+            );
+        }
+        self.last_safe = c;
+        self.command(CommandMode::Control, c, s.stamp_ns, s.sequence, flags, out);
+    }
+
+    /// The step's report with its reference point and status, then the plan of a solve.
+    fn publish_step(
+        &mut self,
+        report: &StepReport,
+        k: usize,
+        s: &RobotState,
+        out: &mut impl FnMut(Output),
+    ) {
+        let reference = reference_message(&self.tracker.reference_at(k), k, s.stamp_ns);
+        let status = status_message(
+            report,
+            s.stamp_ns,
+            self.step_sequence,
+            s.sequence,
+            self.faults,
+        );
+        self.step_sequence += 1;
+        out(Output::Step {
+            report,
+            reference,
+            status,
+        });
+        if report.solved
+            && let Some(plan) = self.tracker.controller().plan()
+        {
+            out(Output::Plan {
+                stamp_ns: s.stamp_ns,
+                plan,
+            });
+        }
+    }
+
+    /// The controller failed on the state: a fault and a stop.
+    fn controller_failed(
+        &mut self,
+        e: anyhow::Error,
+        s: &RobotState,
+        out: &mut impl FnMut(Output),
+    ) {
+        // the message is for the loop's stderr (Core::take_error); the fault is logged
+        self.last_error = Some(format!("{e:#}"));
+        self.incident(
+            IncidentKind::ControllerError,
+            s.stamp_ns,
+            s.sequence,
+            0.0,
+            out,
+        );
+        let u = self.stop_input();
+        self.command(CommandMode::Stop, u, s.stamp_ns, s.sequence, 0, out);
+    }
+
+    /// A reference path arrived (from a node allowed to send one): checked now
+    /// ([`reference::check_path`]); a refused path is a `reference-refused` fault and the
+    /// reference in use stays, a taken one waits for the next accepted state, whose step
+    /// becomes its first point's ([`Core::on_state`]). A path that comes while another waits
+    /// replaces it. Either way the path, the verdict and the commands published so far (the
+    /// replay feeds the path back after as many commands) are output first
+    /// ([`Output::ReferenceUpdate`]).
+    pub fn on_reference(&mut self, now: f64, path: &ReferencePath, out: &mut impl FnMut(Output)) {
+        let points = path.to_points();
+        let verdict = match &points {
+            None => Err(format!(
+                "`len` = {} is not 2 ..= {REFERENCE_PATH_POINTS}",
+                path.len
+            )),
+            Some(points) => reference::check_path(points, self.tracker.controller().config()),
+        };
+        out(Output::ReferenceUpdate {
+            sequence: path.sequence,
+            stamp_ns: path.stamp_ns,
+            commands: self.command_sequence,
+            points: points.as_deref().unwrap_or(&[]),
+            refused: verdict.as_ref().err().map(String::as_str),
+        });
+        match verdict {
+            Ok(trajectory) => self.pending_reference = Some((trajectory, path.sequence)),
+            // the reason is in the update output (for the loop's stderr and the log)
+            Err(_) => {
+                let stamp = self.estimated_stamp(now);
+                let seq = self.last_sequence.unwrap_or(0);
+                let value = path.sequence as f64;
+                self.incident(IncidentKind::ReferenceRefused, stamp, seq, value, out);
+            }
+        }
+    }
+
+    /// Switches to the path that waits, if one does, at the step of the accepted state `s`:
+    /// its first point is this step's; the controller is reset (its plan was made for the
+    /// old reference), so that this step solves for the new one.
+    fn switch_to_pending_reference(&mut self, s: &RobotState, out: &mut impl FnMut(Output)) {
+        let Some((trajectory, sequence)) = self.pending_reference.take() else {
+            return;
+        };
+        self.incident(
+            IncidentKind::ReferenceSwitched,
+            s.stamp_ns,
+            s.sequence,
+            sequence as f64,
+            out,
+        );
+        self.tracker
+            .switch_reference(trajectory, s.sequence as usize);
+        self.reset_tracker(s.stamp_ns, s.sequence, out);
     }
 
     /// The clock ticked (a missed state deadline or the periodic check) at `now`.

@@ -35,6 +35,17 @@ pub enum IncidentKind {
     /// Fault: writing the MCAP log failed (disk full, file too large, I/O error): the log ends
     /// at its last complete chunk, the control goes on (`value`: records dropped so far).
     LogFailed,
+    /// Fault: a reference path sent at run time was refused (too few points, a non-finite
+    /// value, times that do not increase, more than the input box gives); the old reference
+    /// stays. `value` is the path's sequence number; the reason is in the log's
+    /// `/reference/update` and on stderr.
+    ReferenceRefused,
+    /// Fault: a reference path came from a node whose kind `[bus] reference_senders` does not
+    /// list; it was not looked at. `value` is the node's process id.
+    ForeignReference,
+    /// Event: the controller switched to a reference path sent at run time, at the state
+    /// `state_sequence` (its first point's step); `value` is the path's sequence number.
+    ReferenceSwitched,
     /// Event: a new run of states began (first state, or after the plant finished or died).
     SessionStart,
     /// Event: the plant flagged its last state.
@@ -54,6 +65,7 @@ impl IncidentKind {
         !matches!(
             self,
             IncidentKind::SessionStart
+                | IncidentKind::ReferenceSwitched
                 | IncidentKind::PlantFinished
                 | IncidentKind::ControllerReset
                 | IncidentKind::StateResumed
@@ -76,6 +88,9 @@ impl IncidentKind {
             IncidentKind::CommandClamped => "command-clamped",
             IncidentKind::ControllerError => "controller-error",
             IncidentKind::LogFailed => "log-failed",
+            IncidentKind::ReferenceRefused => "reference-refused",
+            IncidentKind::ForeignReference => "foreign-reference",
+            IncidentKind::ReferenceSwitched => "reference-switched",
             IncidentKind::SessionStart => "session-start",
             IncidentKind::PlantFinished => "plant-finished",
             IncidentKind::ControllerReset => "controller-reset",

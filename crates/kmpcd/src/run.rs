@@ -12,13 +12,14 @@ use super::sources::{Origin, StateSources};
 use super::tracker::{build_tracker, load_model};
 use super::watch::BusWatch;
 use crate::live::view::LiveView;
+use crate::log::record::ReferenceUpdateRecord;
 use crate::log::writer::wall_ns;
 use crate::log::{CONFIG_ATTACHMENT, LogHeader, LogRecord, LogStats, LogWriter, MODEL_ATTACHMENT};
 use anyhow::{Result, anyhow, bail};
 use iceoryx2::prelude::*;
 use iceoryx2::waitset::WaitSetRunResult;
 use kmpc_bus::messages::{ControllerStatus, log_state};
-use kmpc_bus::{Bus, Command, Receiver, ReferencePoint, RobotState, Sender};
+use kmpc_bus::{Bus, Command, Receiver, ReferencePath, ReferencePoint, RobotState, Sender};
 use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
 
@@ -252,6 +253,26 @@ impl Outputs {
                 })
             }
             Output::Plan { .. } => Ok(()),
+            Output::ReferenceUpdate {
+                sequence,
+                points,
+                refused,
+                ..
+            } => {
+                match refused {
+                    Some(why) => eprintln!(
+                        "kmpcd: reference path {sequence} refused ({} points): {why}; the \
+                         reference stays",
+                        points.len()
+                    ),
+                    None => eprintln!(
+                        "kmpcd: reference path {sequence} taken ({} points): switching at the \
+                         next state",
+                        points.len()
+                    ),
+                }
+                Ok(())
+            }
             Output::Incident(i) => {
                 if i.kind.is_fault() {
                     eprintln!(
@@ -285,6 +306,22 @@ impl Outputs {
                 }
                 if let Some(v) = &self.live {
                     v.publish_plan(log_ns, stamp_ns, k, plan_points(&plan));
+                }
+            }
+            (
+                None,
+                Output::ReferenceUpdate {
+                    sequence,
+                    stamp_ns,
+                    commands,
+                    points,
+                    refused,
+                },
+            ) => {
+                if let Some(l) = &self.log {
+                    let u =
+                        ReferenceUpdateRecord::new(sequence, stamp_ns, commands, points, refused);
+                    l.log_reference_update(log_ns, u);
                 }
             }
             (None, _) => {}
@@ -324,6 +361,7 @@ struct Daemon<'a> {
     config: &'a DaemonConfig,
     core: Core,
     states: &'a Receiver<RobotState>,
+    paths: &'a Receiver<ReferencePath>,
     sources: StateSources,
     watch: BusWatch,
     outputs: Outputs,
@@ -342,7 +380,15 @@ impl Daemon<'_> {
     /// One wake-up: on a state notification (`state_event`), the states; on the check
     /// interval (`tick`) or the state deadline, the states too (a slow step must not look like
     /// a silent plant), the clock's tick, a failed log, foreign nodes and the plant's death.
-    fn on_wake(&mut self, state_event: bool, tick: bool) -> CallbackProgression {
+    fn on_wake(&mut self, state_event: bool, path_event: bool, tick: bool) -> CallbackProgression {
+        if path_event {
+            self.paths.drain_notifications();
+            if let Err(e) = self.receive_paths() {
+                self.failure = Some(e);
+                return CallbackProgression::Stop;
+            }
+            return CallbackProgression::Continue;
+        }
         if state_event {
             self.states.drain_notifications();
         }
@@ -382,6 +428,37 @@ impl Daemon<'_> {
                     }
                     self.core
                         .on_foreign_state(&s, StateSources::pid(&origin), &mut |o| out.emit(o))
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Every reference path waiting: to the core from a node of an allowed kind
+    /// (`[bus] reference_senders`), else a `foreign-reference` fault.
+    fn receive_paths(&mut self) -> Result<()> {
+        while let Some((path, publisher)) = self.paths.receive_from()? {
+            let owner = self.paths.owner_of(publisher);
+            let now = self.now();
+            let out = &mut self.outputs;
+            match owner {
+                Some(o) if self.config.bus.allows_reference_node(&o.name) => {
+                    self.core.on_reference(now, &path, &mut |o| out.emit(o))
+                }
+                owner => {
+                    let pid = owner.as_ref().map_or(0, |o| o.pid);
+                    eprintln!(
+                        "kmpcd: fault foreign-reference: a reference path from {} is not taken \
+                         (`bus.reference_senders` allows {:?})",
+                        owner.map_or("a publisher that is gone".into(), |o| o.to_string()),
+                        self.config.bus.reference_senders
+                    );
+                    self.core.report_fault(
+                        IncidentKind::ForeignReference,
+                        now,
+                        f64::from(pid),
+                        &mut |o| out.emit(o),
+                    );
                 }
             }
         }
@@ -441,6 +518,7 @@ pub fn run(config: &DaemonConfig, config_text: &str) -> Result<RunSummary> {
 
     let bus = Bus::new(&config.bus, &config.bus.daemon_node_name())?;
     let states = bus.state_receiver()?;
+    let paths = bus.reference_path_receiver()?;
     let plant_name = config.bus.plant_node_name();
     refuse_foreign_state_publishers(&states.publishers(), &plant_name, &config.bus)?;
     // each of these is refused, naming the holder, when another process publishes there
@@ -464,6 +542,9 @@ pub fn run(config: &DaemonConfig, config_text: &str) -> Result<RunSummary> {
     let state_guard = waitset
         .attach_deadline(states.listener(), deadline)
         .map_err(|e| anyhow!("cannot attach the state listener: {e:?}"))?;
+    let path_guard = waitset
+        .attach_notification(paths.listener())
+        .map_err(|e| anyhow!("cannot attach the reference path listener: {e:?}"))?;
     let tick_guard = waitset
         .attach_interval(Duration::from_secs_f64(config.safety.check_period))
         .map_err(|e| anyhow!("cannot attach the check interval: {e:?}"))?;
@@ -475,9 +556,10 @@ pub fn run(config: &DaemonConfig, config_text: &str) -> Result<RunSummary> {
     // the loop's thread only: the helper threads are started (they keep the normal policy)
     super::sched::apply_realtime(&config.realtime)?;
     eprintln!(
-        "kmpcd: ready: states on {:?}, commands on {:?}{}",
+        "kmpcd: ready: states on {:?}, commands on {:?}, reference paths on {:?}{}",
         config.bus.service_name(kmpc_bus::services::STATE),
         config.bus.service_name(kmpc_bus::services::COMMAND),
+        config.bus.service_name(kmpc_bus::services::REFERENCE_PATH),
         log.as_ref()
             .map(|l| format!(", log {}", l.path().display()))
             .unwrap_or_default()
@@ -486,6 +568,7 @@ pub fn run(config: &DaemonConfig, config_text: &str) -> Result<RunSummary> {
         config,
         core,
         states: &states,
+        paths: &paths,
         sources: StateSources::new(plant_name),
         watch,
         outputs: Outputs {
@@ -505,6 +588,7 @@ pub fn run(config: &DaemonConfig, config_text: &str) -> Result<RunSummary> {
         let result = waitset.wait_and_process_once(|id| {
             daemon.on_wake(
                 id.has_event_from(&state_guard),
+                id.has_event_from(&path_guard),
                 id.has_event_from(&tick_guard),
             )
         });

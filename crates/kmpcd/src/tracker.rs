@@ -51,6 +51,9 @@ pub struct Tracker {
     reference: ReferenceTrajectory,
     window: Vec<sim::ReferencePoint>,
     stepped: bool,
+    /// The step at which `reference` starts (0 for the configured one; a path switched to at
+    /// run time starts at the step of the switch).
+    origin: usize,
 }
 
 impl Tracker {
@@ -72,6 +75,7 @@ impl Tracker {
             window,
             reference,
             stepped: false,
+            origin: 0,
         };
         // every horizon's solvers are set up now, at the reference's start, so that the first
         // state does not wait for it (about 30 ms). With the default solver settings (no
@@ -88,9 +92,18 @@ impl Tracker {
         &self.controller
     }
 
-    /// The reference point `k` (held with zero input past the end).
+    /// The reference point of step `k` (held with zero input past the end; the first point
+    /// before the reference's start step).
     pub fn reference_at(&self, k: usize) -> sim::ReferencePoint {
-        self.reference.at(k)
+        self.reference.at(k.saturating_sub(self.origin))
+    }
+
+    /// Tracks `reference` from step `origin` on (its point 0 is step `origin`'s): a path
+    /// switched to at run time. It must be sampled at the controller's `Ts` and not be empty.
+    pub fn switch_reference(&mut self, reference: ReferenceTrajectory, origin: usize) {
+        debug_assert!(!reference.is_empty());
+        self.reference = reference;
+        self.origin = origin;
     }
 
     /// The whole reference path `[X, Y]`, one point per sample (allocates: for the setup).
@@ -118,7 +131,12 @@ impl Tracker {
     /// `(x_r, u_r)(k … k + N0)` exactly as the closed-loop runner builds it.
     pub fn step(&mut self, k: usize, x: &State) -> Result<StepReport> {
         let len = self.controller.window_len();
-        fill_window(&mut self.window, &self.reference, k, len);
+        fill_window(
+            &mut self.window,
+            &self.reference,
+            k.saturating_sub(self.origin),
+            len,
+        );
         self.stepped = true;
         self.controller
             .step(k, x, &self.window)

@@ -1,6 +1,7 @@
 use super::*;
 use crate::incident::IncidentKind as K;
 use apst_mpc::{Controller, ControllerConfig};
+use kmpc_bus::messages::ReferencePath;
 use sim::{BicycleParams, ReferenceConfig};
 
 fn core_with(safety: SafetyConfig) -> Core {
@@ -39,6 +40,9 @@ struct Seen {
     states: Vec<(u64, bool)>,
     steps: usize,
     plans: usize,
+    references: Vec<ReferencePoint>,
+    /// (sequence, commands before it, refusal)
+    updates: Vec<(u64, u64, Option<String>)>,
 }
 
 impl Seen {
@@ -47,8 +51,19 @@ impl Seen {
             Output::Command(c) => self.commands.push(c),
             Output::Incident(i) => self.incidents.push(i),
             Output::State { msg, accepted } => self.states.push((msg.sequence, accepted)),
-            Output::Step { .. } => self.steps += 1,
+            Output::Step { reference, .. } => {
+                self.steps += 1;
+                self.references.push(reference);
+            }
             Output::Plan { .. } => self.plans += 1,
+            Output::ReferenceUpdate {
+                sequence,
+                commands,
+                refused,
+                ..
+            } => self
+                .updates
+                .push((sequence, commands, refused.map(str::to_string))),
         }
     }
     fn kinds(&self) -> Vec<K> {
@@ -359,4 +374,139 @@ fn a_wrapped_heading_gives_the_commands_of_the_continuous_one() {
             a.state_sequence
         );
     }
+}
+
+fn path_message(sequence: u64, points: &[[f64; 3]]) -> ReferencePath {
+    ReferencePath::from_points(0, sequence, points).unwrap()
+}
+
+/// A slow straight path away from the circle: `(5, 5)` heading along +X at 0.25 m/s.
+const STRAIGHT: [[f64; 3]; 3] = [[0.0, 5.0, 5.0], [2.0, 5.5, 5.0], [4.0, 6.0, 5.0]];
+
+#[test]
+fn a_path_is_switched_to_at_the_next_state_from_its_first_point() {
+    let mut c = core();
+    let mut seen = Seen::default();
+    for k in 0..10 {
+        c.on_state(k as f64 * 0.05, &state(k), &mut seen.sink());
+    }
+    c.on_reference(0.47, &path_message(3, &STRAIGHT), &mut seen.sink());
+    assert_eq!(
+        seen.updates,
+        vec![(3, 10, None)],
+        "taken, after 10 commands"
+    );
+    // not yet switched: nothing changed until the next state
+    assert_eq!(seen.kinds(), vec![K::SessionStart]);
+    for k in 10..14 {
+        c.on_state(k as f64 * 0.05, &state(k), &mut seen.sink());
+    }
+    let switch = seen.incidents[1];
+    assert_eq!(
+        (switch.kind, switch.state_sequence, switch.value),
+        (K::ReferenceSwitched, 10, 3.0)
+    );
+    // a plan made for the circle is dropped: this step solves for the path
+    assert_eq!(seen.kinds()[2..], [K::ControllerReset]);
+    assert_eq!(c.faults(), 0);
+    let trajectory = reference::check_path(&STRAIGHT, c.tracker().controller().config()).unwrap();
+    for (j, r) in seen.references[10..].iter().enumerate() {
+        let p = trajectory.at(j);
+        assert_eq!(r.sequence, 10 + j as u64, "the step's index");
+        assert_eq!(
+            [r.x, r.y, r.theta, r.v],
+            [p.state[0], p.state[1], p.state[2], p.input[0]]
+        );
+    }
+    assert_eq!([seen.references[10].x, seen.references[10].y], [5.0, 5.0]);
+    assert_ne!(seen.references[9].y, 5.0, "the circle before the switch");
+}
+
+#[test]
+fn a_refused_path_is_a_fault_with_its_reason_and_the_reference_stays() {
+    let run = |paths: &[ReferencePath]| {
+        let mut c = core();
+        let mut seen = Seen::default();
+        for k in 0..20 {
+            if k == 8 {
+                for p in paths {
+                    c.on_reference(0.39, p, &mut seen.sink());
+                }
+            }
+            c.on_state(k as f64 * 0.05, &state(k), &mut seen.sink());
+        }
+        (c.faults(), seen)
+    };
+    let (_, plain) = run(&[]);
+    let mut nan = STRAIGHT;
+    nan[1][1] = f64::NAN;
+    let fast = [[0.0, 0.0, 0.0], [1.0, 50.0, 0.0]];
+    let mut backwards = STRAIGHT;
+    backwards[2][0] = 1.0;
+    let short = ReferencePath {
+        len: 1,
+        ..path_message(4, &STRAIGHT)
+    };
+    let oversized = ReferencePath {
+        len: 5000,
+        ..path_message(5, &STRAIGHT)
+    };
+    let refused = [
+        path_message(1, &nan),
+        path_message(2, &fast),
+        path_message(3, &backwards),
+        short,
+        oversized,
+    ];
+    let (faults, seen) = run(&refused);
+    assert_eq!(faults, 5);
+    let reasons: Vec<&str> = seen
+        .updates
+        .iter()
+        .map(|u| u.2.as_deref().unwrap())
+        .collect();
+    assert!(reasons[0].contains("point 2: non-finite"), "{}", reasons[0]);
+    assert!(
+        reasons[1].contains("input box cannot follow"),
+        "{}",
+        reasons[1]
+    );
+    assert!(reasons[2].contains("point 3") && reasons[2].contains("does not increase"));
+    assert!(reasons[3].contains("at least 2 points"), "{}", reasons[3]);
+    assert!(reasons[4].contains("`len` = 5000"), "{}", reasons[4]);
+    let refusals: Vec<_> = seen
+        .incidents
+        .iter()
+        .filter(|i| i.kind == K::ReferenceRefused)
+        .map(|i| i.value)
+        .collect();
+    assert_eq!(refusals, [1.0, 2.0, 3.0, 4.0, 5.0]);
+    assert!(!seen.kinds().contains(&K::ReferenceSwitched));
+    // the old reference stays: the same steps and commands, bit for bit, as without them
+    assert_eq!(seen.references, plain.references);
+    let answers = |s: &Seen| -> Vec<(u64, u64, u64)> {
+        s.commands
+            .iter()
+            .map(|c| (c.state_sequence, c.v.to_bits(), c.delta.to_bits()))
+            .collect()
+    };
+    assert_eq!(answers(&seen), answers(&plain));
+
+    // a path taken after a refused one still switches; a second one before the step wins
+    let mut c = core();
+    let mut seen = Seen::default();
+    c.on_state(0.0, &state(0), &mut seen.sink());
+    c.on_reference(0.01, &path_message(7, &fast), &mut seen.sink());
+    c.on_reference(0.02, &path_message(8, &STRAIGHT), &mut seen.sink());
+    let later: Vec<[f64; 3]> = STRAIGHT.iter().map(|p| [p[0], p[1], p[2] + 1.0]).collect();
+    c.on_reference(0.03, &path_message(9, &later), &mut seen.sink());
+    c.on_state(0.05, &state(1), &mut seen.sink());
+    let switches: Vec<_> = seen
+        .incidents
+        .iter()
+        .filter(|i| i.kind == K::ReferenceSwitched)
+        .map(|i| (i.state_sequence, i.value))
+        .collect();
+    assert_eq!(switches, [(1, 9.0)]);
+    assert_eq!(seen.references[1].y, 6.0);
 }

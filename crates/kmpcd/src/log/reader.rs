@@ -10,8 +10,8 @@
 //! A file that does not begin with MCAP's magic bytes is not a log at all: [`read`] refuses
 //! it with a [`NotAnMcapLog`] error (the command line exits with status 2 for it).
 use super::record::{
-    LoggedState, LoggedStep, parse_command, parse_incident, parse_reference, parse_state,
-    parse_step,
+    LoggedState, LoggedStep, ReferenceUpdateRecord, parse_command, parse_incident, parse_reference,
+    parse_state, parse_step,
 };
 use super::scan::{Frame, chunk_data, exact_length, frame, inner_records, le_u32, op, resync};
 use super::schemas;
@@ -47,6 +47,8 @@ pub struct LogContents {
     pub steps: Vec<(Stamp, LoggedStep)>,
     /// Faults and events, in order.
     pub incidents: Vec<(Stamp, Incident)>,
+    /// Reference paths sent at run time and the verdicts (`/reference/update`).
+    pub reference_updates: Vec<(Stamp, ReferenceUpdateRecord)>,
     /// Messages per topic (every channel, including the derived ones).
     pub messages: BTreeMap<String, u64>,
     /// Schema name of each topic.
@@ -500,6 +502,7 @@ impl Accumulator {
                 schemas::FAULTS,
                 schemas::EVENTS,
                 schemas::LOG_STATS,
+                schemas::REFERENCE_UPDATE,
             ];
             if !ours.contains(&topic) {
                 return Ok(());
@@ -513,6 +516,9 @@ impl Accumulator {
                 schemas::FAULTS | schemas::EVENTS => {
                     out.incidents.push((stamp, parse_incident(&v)?))
                 }
+                schemas::REFERENCE_UPDATE => out
+                    .reference_updates
+                    .push((stamp, ReferenceUpdateRecord::parse(&v)?)),
                 schemas::LOG_STATS => {
                     let n = |k: &str| v.get(k).and_then(serde_json::Value::as_u64).unwrap_or(0);
                     out.last_stats = Some((n("records"), n("dropped")));

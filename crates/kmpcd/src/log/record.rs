@@ -3,6 +3,7 @@ use crate::incident::Incident;
 use anyhow::{Context, Result, anyhow};
 use apst_mpc::StepReport;
 use kmpc_bus::messages::{Command, ReferencePoint, RobotState};
+use serde::Deserialize;
 use serde::de::DeserializeOwned;
 use serde_json::{Value, json};
 
@@ -65,8 +66,8 @@ pub struct PlanRecord {
 }
 
 impl LogRecord {
-    /// The record of a daemon output, logged at `log_ns`; `None` for a plan, which is not
-    /// plain data ([`PlanRecord`]).
+    /// The record of a daemon output, logged at `log_ns`; `None` for a plan and a reference
+    /// update, which are not plain data ([`PlanRecord`], [`ReferenceUpdateRecord`]).
     pub fn from_output(o: &crate::core::Output, log_ns: u64) -> Option<Self> {
         use crate::core::Output;
         Some(match *o {
@@ -89,7 +90,7 @@ impl LogRecord {
                 reference,
             },
             Output::Incident(incident) => LogRecord::Incident { log_ns, incident },
-            Output::Plan { .. } => return None,
+            Output::Plan { .. } | Output::ReferenceUpdate { .. } => return None,
         })
     }
 
@@ -101,6 +102,62 @@ impl LogRecord {
             | LogRecord::Step { log_ns, .. }
             | LogRecord::Incident { log_ns, .. } => *log_ns,
         }
+    }
+}
+
+/// A reference path that arrived at run time and the daemon's verdict: not plain data (its
+/// points are on the heap), so it travels beside the record queue ([`super::LogWriter`]),
+/// and a replay places it by `commands`, not by its position in the file.
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ReferenceUpdateRecord {
+    /// The path's sequence number.
+    pub sequence: u64,
+    /// The sender's stamp (ns).
+    pub stamp_ns: u64,
+    /// Commands the daemon had published when it arrived.
+    pub commands: u64,
+    /// The points `[t, X, Y]`.
+    #[serde(deserialize_with = "points_with_nan")]
+    pub points: Vec<[f64; 3]>,
+    /// Why it was refused (`None`: taken).
+    pub refused: Option<String>,
+}
+
+/// Points whose non-finite values were written as `null`.
+fn points_with_nan<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Vec<[f64; 3]>, D::Error> {
+    let raw = Vec::<[Option<f64>; 3]>::deserialize(d)?;
+    Ok(raw
+        .into_iter()
+        .map(|p| p.map(|v| v.unwrap_or(f64::NAN)))
+        .collect())
+}
+
+impl ReferenceUpdateRecord {
+    /// The record of a [`crate::core::Output::ReferenceUpdate`]'s fields.
+    pub fn new(
+        sequence: u64,
+        stamp_ns: u64,
+        commands: u64,
+        points: &[[f64; 3]],
+        refused: Option<&str>,
+    ) -> Self {
+        Self {
+            sequence,
+            stamp_ns,
+            commands,
+            points: points.to_vec(),
+            refused: refused.map(str::to_string),
+        }
+    }
+
+    /// Its JSON (non-finite numbers as `null`).
+    pub fn json(&self) -> Value {
+        json!(self)
+    }
+
+    /// Parses one.
+    pub fn parse(v: &Value) -> Result<Self> {
+        Ok(Self::deserialize(v)?)
     }
 }
 

@@ -71,8 +71,11 @@ pub const PLAN: &str = "/plan";
 /// Topic of the reference path (Foxglove).
 pub const REFERENCE_PATH: &str = "/reference/path";
 
+/// Topic of the reference paths sent at run time, with the verdict.
+pub const REFERENCE_UPDATE: &str = "/reference/update";
+
 /// Every channel, in the order they are registered.
-pub const CHANNELS: [ChannelSpec; 12] = [
+pub const CHANNELS: [ChannelSpec; 13] = [
     ChannelSpec {
         topic: STATE,
         schema_name: "kmpc.RobotState",
@@ -138,6 +141,12 @@ pub const CHANNELS: [ChannelSpec; 12] = [
         schema_name: "foxglove.SceneUpdate",
         description: "the whole reference path, as a line (entity `reference`), at the start",
         encoding: Encoding::Protobuf,
+    },
+    ChannelSpec {
+        topic: REFERENCE_UPDATE,
+        schema_name: "kmpc.ReferenceUpdate",
+        description: "each reference path sent at run time: its points, taken or refused (with the reason); a taken one is switched to at the next step (`reference-switched` on /events)",
+        encoding: Encoding::Json,
     },
     ChannelSpec {
         topic: LOG_STATS,
@@ -256,6 +265,16 @@ pub fn schema(name: &str) -> Value {
                 "stamp_ns": int("plant clock (ns)"),
                 "state_sequence": int("the state concerned"),
                 "value": num("seconds without a state, or the offending value"),
+            }),
+        ),
+        "kmpc.ReferenceUpdate" => object(
+            name,
+            json!({
+                "sequence": int("the path's sequence number (its sender's)"),
+                "stamp_ns": int("the sender's stamp (ns)"),
+                "commands": int("commands the daemon had published when it arrived"),
+                "points": {"type": "array", "items": vector(3, "[t (s), X (m), Y (m)]"), "description": "the path's points"},
+                "refused": {"type": ["string", "null"], "description": "why it was refused; null when it was taken"},
             }),
         ),
         "kmpc.LogStats" => object(

@@ -25,7 +25,7 @@
 use super::file::{Channels, LogFile, LogHeader, abandon, open};
 use super::plan::PlanReceiver;
 use super::queue::{DrainThread, Inbox, Queues};
-use super::record::LogRecord;
+use super::record::{LogRecord, ReferenceUpdateRecord};
 use super::schemas;
 use crate::config::LoggingConfig;
 use anyhow::{Context, Result};
@@ -59,6 +59,8 @@ pub struct LogStats {
 /// Handle of the writer thread.
 pub struct LogWriter {
     drain: DrainThread<LogRecord, LogStats>,
+    /// Reference paths that arrived (rare, not plain data: beside the record queue).
+    updates: std::sync::mpsc::Sender<(u64, ReferenceUpdateRecord)>,
     path: PathBuf,
     failure: Arc<OnceLock<String>>,
     kept: Option<PathBuf>,
@@ -68,6 +70,7 @@ pub struct LogWriter {
 struct Thread {
     w: LogFile,
     channels: Channels,
+    updates: Receiver<(u64, ReferenceUpdateRecord)>,
     stats: LogStats,
     /// Whether messages were written since the last close.
     dirty: bool,
@@ -87,6 +90,7 @@ impl Thread {
         loop {
             let open = self.drain(&inbox.records, next_flush, &inbox.dropped)?;
             self.drain_plans(&inbox.plans)?;
+            self.drain_updates()?;
             if Instant::now() >= next_flush {
                 self.close_chunk(&inbox.dropped)?;
                 next_flush = Instant::now() + period;
@@ -100,6 +104,7 @@ impl Thread {
         }
         // the sender went with the record queue's: what is left is in the queue
         self.drain_plans(&inbox.plans)?;
+        self.drain_updates()?;
         self.stats.dropped = inbox.dropped.load(Ordering::Relaxed);
         self.stats_message(&inbox.dropped)?;
         self.w.write_metadata(&Metadata {
@@ -163,6 +168,18 @@ impl Thread {
     fn drain_plans(&mut self, plans: &PlanReceiver) -> Result<()> {
         let (w, channels) = (&mut self.w, &mut self.channels);
         plans.drain(|p| channels.write(w, |e, emit| e.plan(p, emit)))?;
+        Ok(())
+    }
+
+    /// Writes the reference paths that arrived, on `/reference/update`.
+    fn drain_updates(&mut self) -> Result<()> {
+        while let Ok((log_ns, u)) = self.updates.try_recv() {
+            let v = u.json();
+            self.channels
+                .json(&mut self.w, schemas::REFERENCE_UPDATE, log_ns, &v)?;
+            self.stats.records += 1;
+            self.dirty = true;
+        }
         Ok(())
     }
 
@@ -247,6 +264,7 @@ impl LogWriter {
         let failure = Arc::new(OnceLock::new());
         let thread_failure = failure.clone();
         let (path_buf, config) = (path.to_path_buf(), config.clone());
+        let (updates, updates_rx) = std::sync::mpsc::channel();
         let setup = move || -> Result<(Option<PathBuf>, Thread)> {
             let (w, channels, kept) = open(&path_buf, &config, &header)?;
             if config.background
@@ -257,6 +275,7 @@ impl LogWriter {
             let thread = Thread {
                 w,
                 channels,
+                updates: updates_rx,
                 stats: LogStats::default(),
                 dirty: false,
                 chunk_robot_start: None,
@@ -275,6 +294,7 @@ impl LogWriter {
         )?;
         Ok(Self {
             drain,
+            updates,
             path: path.to_path_buf(),
             failure,
             kept,
@@ -298,6 +318,14 @@ impl LogWriter {
             return;
         }
         self.drain.send(record);
+    }
+
+    /// Queues a reference path that arrived, logged at `log_ns` (it allocates: a path is
+    /// rare); after a failure it counts as dropped.
+    pub fn log_reference_update(&self, log_ns: u64, update: ReferenceUpdateRecord) {
+        if self.failure.get().is_some() || self.updates.send((log_ns, update)).is_err() {
+            self.drain.count_drop();
+        }
     }
 
     /// Queues the plan of the solve at step `k` (its predicted positions) without waiting;
