@@ -476,10 +476,12 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use kmpc_bus::ReferencePath;
     use kmpc_bus::messages::{RobotState, STATE_FLAG_LAST};
     use kmpcd::config::DaemonConfig;
     use kmpcd::core::Core;
     use kmpcd::incident::IncidentKind;
+    use kmpcd::log::record::ReferenceUpdateRecord;
     use kmpcd::log::{BUILD_METADATA, BuildIdentity, LogHeader, LogRecord, LogWriter};
     use kmpcd::log::{CONFIG_ATTACHMENT, MODEL_ATTACHMENT};
     use kmpcd::tracker::build_tracker;
@@ -514,6 +516,19 @@ mod tests {
         extra: &str,
         hidden: &str,
         metadata: Vec<(String, BTreeMap<String, String>)>,
+    ) -> DaemonConfig {
+        logged_run_with_paths(path, steps, extra, hidden, metadata, &[])
+    }
+
+    /// [`logged_run_with`] with reference paths sent at run time: `(k, path)` arrives
+    /// before the state `k`.
+    fn logged_run_with_paths(
+        path: &Path,
+        steps: usize,
+        extra: &str,
+        hidden: &str,
+        metadata: Vec<(String, BTreeMap<String, String>)>,
+        paths: &[(usize, kmpc_bus::ReferencePath)],
     ) -> DaemonConfig {
         let head = "[model]\nbuiltin = \"analytic\"\n[controller]\nschedule = \"self-triggered\"\n";
         let text = format!("{head}{extra}");
@@ -567,9 +582,25 @@ mod tests {
                         plan.start as u64,
                         kmpcd::run::plan_points(&plan),
                     ),
+                    (
+                        None,
+                        kmpcd::core::Output::ReferenceUpdate {
+                            sequence,
+                            stamp_ns,
+                            commands,
+                            points,
+                            refused,
+                        },
+                    ) => log.log_reference_update(
+                        k as u64,
+                        ReferenceUpdateRecord::new(sequence, stamp_ns, commands, points, refused),
+                    ),
                     (None, _) => {}
                 }
             };
+            for (_, p) in paths.iter().filter(|(at, _)| *at == k) {
+                core.on_reference(p, &mut sink);
+            }
             core.on_state(k as f64 * 0.05, &s, &mut sink);
             if k == 10 {
                 core.on_tick(k as f64 * 0.05 + 0.2, &mut sink); // a stale episode: hold, reset
@@ -631,6 +662,68 @@ mod tests {
             .incidents
             .retain(|(_, i)| i.kind != IncidentKind::ControllerReset);
         assert!(!verify(&no_reset).unwrap().passed, "the reset matters");
+    }
+
+    #[test]
+    fn verify_reproduces_a_switch_to_a_path_sent_at_run_time_and_a_refusal() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("run.mcap");
+        let taken = [[0.0, 0.0, 0.0], [3.0, 0.6, 0.3], [6.0, 1.2, 0.6]];
+        let too_fast = [[0.0, 0.0, 0.0], [1.0, 40.0, 0.0]];
+        let paths = [
+            (20, ReferencePath::from_points(1, 0, &taken).unwrap()),
+            (30, ReferencePath::from_points(2, 1, &too_fast).unwrap()),
+        ];
+        logged_run_with_paths(&path, 50, "", "", vec![], &paths);
+        let log = kmpcd::log::read(&path).unwrap();
+        assert_eq!(log.reference_updates.len(), 2);
+        let (_, first) = &log.reference_updates[0];
+        assert_eq!(
+            (first.sequence, first.commands),
+            (0, 21),
+            "after the hold at 10"
+        );
+        assert_eq!(first.points, taken);
+        assert_eq!(first.refused, None);
+        let refused = log.reference_updates[1].1.refused.as_deref().unwrap();
+        assert!(refused.contains("input box cannot follow"), "{refused}");
+        let switch = log
+            .incidents
+            .iter()
+            .find(|(_, i)| i.kind == IncidentKind::ReferenceSwitched)
+            .unwrap()
+            .1;
+        assert_eq!(switch.state_sequence, 20);
+        let (_, r20) = log
+            .references
+            .iter()
+            .find(|(_, r)| r.sequence == 20)
+            .unwrap();
+        assert_eq!(
+            [r20.x, r20.y],
+            [0.0, 0.0],
+            "the path's first point at the switch"
+        );
+
+        let v = verify(&log).unwrap();
+        assert!(v.passed, "{v:#?}");
+        assert_eq!(v.reference_switches, 1);
+        assert_eq!(summarize(&path, &log, 0.5).faults["reference-refused"], 1);
+
+        // without the path the re-run keeps the circle: its reference points and commands
+        // differ from the log's from the switch on
+        let mut lost = log.clone();
+        lost.reference_updates.remove(0);
+        let v = verify(&lost).unwrap();
+        assert!(!v.passed);
+        assert!(
+            v.first_mismatches.iter().any(|m| m.contains("state 20")),
+            "{v:#?}"
+        );
+        // a path fed one command later switches one state later: caught
+        let mut late = log.clone();
+        late.reference_updates[0].1.commands += 1;
+        assert!(!verify(&late).unwrap().passed);
     }
 
     #[test]

@@ -18,12 +18,12 @@
 //! Before the mismatches it says who wrote the log against who re-runs it ([`provenance`]):
 //! only the controller that wrote a log can reproduce its commands bit for bit.
 use anyhow::{Context, Result};
-use kmpc_bus::messages::{Command, ReferencePoint};
+use kmpc_bus::messages::{Command, REFERENCE_PATH_POINTS, ReferencePath, ReferencePoint};
 use kmpcd::config::DaemonConfig;
 use kmpcd::core::{Core, Output};
 use kmpcd::incident::{Incident, IncidentKind};
 use kmpcd::log::reader::{LogContents, LogGap, Stamp};
-use kmpcd::log::record::LoggedState;
+use kmpcd::log::record::{LoggedState, ReferenceUpdateRecord};
 use kmpcd::log::{BUILD_METADATA, BuildIdentity, CONFIG_ATTACHMENT, MODEL_ATTACHMENT};
 use kmpcd::tracker::build_tracker;
 use serde::Serialize;
@@ -194,6 +194,8 @@ pub struct Verification {
     pub first_mismatches: Vec<String>,
     /// Controller resets replayed.
     pub resets: usize,
+    /// Switches to a reference path sent at run time, replayed.
+    pub reference_switches: usize,
     /// True when every control command and step report was reproduced.
     pub passed: bool,
     /// With mismatches: what they mean given [`Verification::provenance`].
@@ -275,6 +277,8 @@ fn inputs(log: &LogContents) -> Vec<Input<'_>> {
                 | IncidentKind::SessionStart
                 | IncidentKind::PlantFinished
                 | IncidentKind::ControllerReset
+                | IncidentKind::ReferenceRefused
+                | IncidentKind::ReferenceSwitched
                 | IncidentKind::StateResumed => {}
                 kind => out.push(Input::Reported(kind, i.value, t.log_ns)),
             },
@@ -291,8 +295,34 @@ fn step_value(report: &apst_mpc::StepReport) -> Result<Value> {
     Ok(serde_json::to_value(r)?)
 }
 
-/// Feeds the inputs through `core`; returns what it emitted.
-fn rerun(core: &mut Core, inputs: &[Input], resumed: &[f64]) -> Result<Vec<Emitted>> {
+/// Feeds the reference paths that arrived after the commands the core has published so far
+/// (module docs).
+fn feed_paths<'a>(
+    core: &mut Core,
+    paths: &mut std::iter::Peekable<impl Iterator<Item = &'a (Stamp, ReferenceUpdateRecord)>>,
+    sink: &mut impl FnMut(Output),
+) {
+    while let Some((_, u)) = paths.next_if(|(_, u)| u.commands <= core.commands()) {
+        // a path came in one message; a log that claims more points gets the message's
+        // worth with its own length, which the core refuses as the daemon would have
+        let n = u.points.len().min(REFERENCE_PATH_POINTS);
+        let Some(mut msg) = ReferencePath::from_points(u.stamp_ns, u.sequence, &u.points[..n])
+        else {
+            continue;
+        };
+        msg.len = u.points.len() as u64;
+        core.on_reference(&msg, sink);
+    }
+}
+
+/// Feeds the inputs, and the reference paths among them, through `core`; returns what it
+/// emitted.
+fn rerun(
+    core: &mut Core,
+    inputs: &[Input],
+    resumed: &[f64],
+    paths: &[(Stamp, ReferenceUpdateRecord)],
+) -> Result<Vec<Emitted>> {
     let mut emitted = Vec::new();
     let mut failure = None;
     let mut sink = |o: Output| match o {
@@ -305,8 +335,9 @@ fn rerun(core: &mut Core, inputs: &[Input], resumed: &[f64]) -> Result<Vec<Emitt
             Err(e) => failure = Some(e),
         },
         Output::Incident(i) => emitted.push(Emitted::Incident(i)),
-        // the plan follows from the step, whose report is compared
-        Output::Plan { .. } => {}
+        // the plan follows from the step, whose report is compared; a path's verdict, from
+        // its incident and the steps' reference points
+        Output::Plan { .. } | Output::ReferenceUpdate { .. } => {}
     };
     // the replay's clock: states at their log times (s since the first), the rest after the
     // last state by the idle time their incident logged
@@ -321,7 +352,9 @@ fn rerun(core: &mut Core, inputs: &[Input], resumed: &[f64]) -> Result<Vec<Emitt
     let (mut last_state_at, mut last_state_ns) = (0.0, first_ns);
     let mut resumed = resumed.iter();
     let mut stale = false;
+    let mut paths = paths.iter().peekable();
     for input in inputs {
+        feed_paths(core, &mut paths, &mut sink);
         match *input {
             Input::State(s, ns) => {
                 // a state after a stale episode resumes it: its instant is the one whose idle
@@ -364,6 +397,7 @@ fn rerun(core: &mut Core, inputs: &[Input], resumed: &[f64]) -> Result<Vec<Emitt
             }
         }
     }
+    feed_paths(core, &mut paths, &mut sink);
     if let Some(e) = failure {
         return Err(e);
     }
@@ -475,6 +509,7 @@ fn before_gap(log: &LogContents, gap: &LogGap) -> LogContents {
     part.references.retain(|(s, _)| keep(s));
     part.steps.retain(|(s, _)| keep(s));
     part.incidents.retain(|(s, _)| keep(s));
+    part.reference_updates.retain(|(s, _)| keep(s));
     part.gaps.clear();
     part.truncated = Some(format!("cut at the gap at byte {}", gap.bytes.0));
     part
@@ -508,7 +543,7 @@ fn rerun_log(log: &LogContents) -> Result<Vec<Emitted>> {
         .filter(|(_, i)| i.kind == IncidentKind::StateResumed)
         .map(|(_, i)| i.value)
         .collect();
-    rerun(&mut core, &inputs(log), &resumed)
+    rerun(&mut core, &inputs(log), &resumed, &log.reference_updates)
 }
 
 /// [`verify`] on a log without gaps (or one cut at its first).
@@ -603,6 +638,10 @@ fn verify_contents(log: &LogContents) -> Result<Verification> {
     v.resets = incidents
         .iter()
         .filter(|i| i.kind == IncidentKind::ControllerReset)
+        .count();
+    v.reference_switches = incidents
+        .iter()
+        .filter(|i| i.kind == IncidentKind::ReferenceSwitched)
         .count();
     v.passed = v.mismatches == 0 && v.commands_checked > 0;
     if v.mismatches > 0 {

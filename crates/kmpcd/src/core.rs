@@ -453,8 +453,8 @@ impl Core {
     /// becomes its first point's ([`Core::on_state`]). A path that comes while another waits
     /// replaces it. Either way the path, the verdict and the commands published so far (the
     /// replay feeds the path back after as many commands) are output first
-    /// ([`Output::ReferenceUpdate`]).
-    pub fn on_reference(&mut self, now: f64, path: &ReferencePath, out: &mut impl FnMut(Output)) {
+    /// ([`Output::ReferenceUpdate`]). The fault is reported at the last accepted state.
+    pub fn on_reference(&mut self, path: &ReferencePath, out: &mut impl FnMut(Output)) {
         let points = path.to_points();
         let verdict = match &points {
             None => Err(format!(
@@ -473,8 +473,9 @@ impl Core {
         match verdict {
             Ok(trajectory) => self.pending_reference = Some((trajectory, path.sequence)),
             // the reason is in the update output (for the loop's stderr and the log)
+            // at the last state's stamp, not the clock's: the verdict does not depend on when
             Err(_) => {
-                let stamp = self.estimated_stamp(now);
+                let stamp = self.last_stamp_ns;
                 let seq = self.last_sequence.unwrap_or(0);
                 let value = path.sequence as f64;
                 self.incident(IncidentKind::ReferenceRefused, stamp, seq, value, out);

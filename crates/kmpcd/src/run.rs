@@ -443,7 +443,7 @@ impl Daemon<'_> {
             let out = &mut self.outputs;
             match owner {
                 Some(o) if self.config.bus.allows_reference_node(&o.name) => {
-                    self.core.on_reference(now, &path, &mut |o| out.emit(o))
+                    self.core.on_reference(&path, &mut |o| out.emit(o))
                 }
                 owner => {
                     let pid = owner.as_ref().map_or(0, |o| o.pid);

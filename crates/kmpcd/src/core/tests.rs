@@ -390,7 +390,7 @@ fn a_path_is_switched_to_at_the_next_state_from_its_first_point() {
     for k in 0..10 {
         c.on_state(k as f64 * 0.05, &state(k), &mut seen.sink());
     }
-    c.on_reference(0.47, &path_message(3, &STRAIGHT), &mut seen.sink());
+    c.on_reference(&path_message(3, &STRAIGHT), &mut seen.sink());
     assert_eq!(
         seen.updates,
         vec![(3, 10, None)],
@@ -430,7 +430,7 @@ fn a_refused_path_is_a_fault_with_its_reason_and_the_reference_stays() {
         for k in 0..20 {
             if k == 8 {
                 for p in paths {
-                    c.on_reference(0.39, p, &mut seen.sink());
+                    c.on_reference(p, &mut seen.sink());
                 }
             }
             c.on_state(k as f64 * 0.05, &state(k), &mut seen.sink());
@@ -496,10 +496,10 @@ fn a_refused_path_is_a_fault_with_its_reason_and_the_reference_stays() {
     let mut c = core();
     let mut seen = Seen::default();
     c.on_state(0.0, &state(0), &mut seen.sink());
-    c.on_reference(0.01, &path_message(7, &fast), &mut seen.sink());
-    c.on_reference(0.02, &path_message(8, &STRAIGHT), &mut seen.sink());
+    c.on_reference(&path_message(7, &fast), &mut seen.sink());
+    c.on_reference(&path_message(8, &STRAIGHT), &mut seen.sink());
     let later: Vec<[f64; 3]> = STRAIGHT.iter().map(|p| [p[0], p[1], p[2] + 1.0]).collect();
-    c.on_reference(0.03, &path_message(9, &later), &mut seen.sink());
+    c.on_reference(&path_message(9, &later), &mut seen.sink());
     c.on_state(0.05, &state(1), &mut seen.sink());
     let switches: Vec<_> = seen
         .incidents
