@@ -26,6 +26,7 @@ pub mod model;
 pub mod overlay;
 pub mod panels;
 pub mod plant;
+pub mod reference_send;
 pub mod replay;
 pub mod run;
 pub mod scenario;
@@ -63,6 +64,9 @@ pub enum Command {
     Experiment(experiment::ExperimentArgs),
     /// Summarize a kmpcd log (MCAP); export CSV, or re-run the controller to verify it.
     Replay(replay::ReplayArgs),
+    /// Send a running kmpcd a new reference path: `kmpc reference send path.csv`.
+    #[command(subcommand)]
+    Reference(reference_send::ReferenceArgs),
     /// Benchmark the bus: kmpcd's state-to-command latency, MCAP logging at 1 kHz.
     BenchBus(bench_bus::BenchBusArgs),
     /// Soak: the real-time plant and kmpcd with logging under CPU hogs; missed deadlines.
@@ -82,6 +86,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Simulate(args) => simulate::run(&args),
         Command::Plant(args) => plant::run(&args),
         Command::Replay(args) => replay::run(&args),
+        Command::Reference(args) => reference_send::run(&args),
         Command::BenchBus(args) => bench_bus::run(&args),
         Command::Soak(args) => soak::run(&args),
         Command::Run(args) => run::run(&args),
