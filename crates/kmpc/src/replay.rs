@@ -365,11 +365,15 @@ fn print_summary(s: &ReplaySummary) {
     if let Some(v) = &s.verification {
         println!("provenance {}", v.provenance.notice);
         println!(
-            "verify     {}: {} commands and {} steps re-run ({} resets), {} mismatches",
+            "verify     {}: {} commands and {} steps re-run ({} resets{}), {} mismatches",
             if v.passed { "PASSED" } else { "FAILED" },
             v.commands_checked,
             v.steps_checked,
             v.resets,
+            match v.reference_switches {
+                0 => String::new(),
+                n => format!(", {n} reference switches"),
+            },
             v.mismatches
         );
         for m in &v.first_mismatches {

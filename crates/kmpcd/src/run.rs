@@ -507,6 +507,37 @@ impl Daemon<'_> {
     }
 }
 
+/// The receiver of reference paths; a node that holds their one publisher slot but may not
+/// send paths is warned about (it blocks those that may).
+fn path_receiver(bus: &Bus, settings: &kmpc_bus::BusConfig) -> Result<Receiver<ReferencePath>> {
+    let paths = bus.reference_path_receiver()?;
+    for o in paths.publishers() {
+        if !settings.allows_reference_node(&o.name) {
+            eprintln!(
+                "kmpcd: warning: {o} holds the publisher slot of {:?} but may not send \
+                 reference paths (`bus.reference_senders` = {:?}): its paths are refused, and \
+                 an allowed sender cannot publish until it is gone",
+                settings.service_name(kmpc_bus::services::REFERENCE_PATH),
+                settings.reference_senders
+            );
+        }
+    }
+    Ok(paths)
+}
+
+/// Says on stderr that the loop runs, and where.
+fn say_ready(config: &DaemonConfig, log: Option<&LogWriter>) {
+    let bus = &config.bus;
+    eprintln!(
+        "kmpcd: ready: states on {:?}, commands on {:?}, reference paths on {:?}{}",
+        bus.service_name(kmpc_bus::services::STATE),
+        bus.service_name(kmpc_bus::services::COMMAND),
+        bus.service_name(kmpc_bus::services::REFERENCE_PATH),
+        log.map(|l| format!(", log {}", l.path().display()))
+            .unwrap_or_default()
+    );
+}
+
 /// Runs the daemon until SIGINT or SIGTERM. `config_text` is logged as an attachment.
 pub fn run(config: &DaemonConfig, config_text: &str) -> Result<RunSummary> {
     let (model, model_bytes) = load_model(config)?;
@@ -518,7 +549,7 @@ pub fn run(config: &DaemonConfig, config_text: &str) -> Result<RunSummary> {
 
     let bus = Bus::new(&config.bus, &config.bus.daemon_node_name())?;
     let states = bus.state_receiver()?;
-    let paths = bus.reference_path_receiver()?;
+    let paths = path_receiver(&bus, &config.bus)?;
     let plant_name = config.bus.plant_node_name();
     refuse_foreign_state_publishers(&states.publishers(), &plant_name, &config.bus)?;
     // each of these is refused, naming the holder, when another process publishes there
@@ -555,15 +586,7 @@ pub fn run(config: &DaemonConfig, config_text: &str) -> Result<RunSummary> {
     )?;
     // the loop's thread only: the helper threads are started (they keep the normal policy)
     super::sched::apply_realtime(&config.realtime)?;
-    eprintln!(
-        "kmpcd: ready: states on {:?}, commands on {:?}, reference paths on {:?}{}",
-        config.bus.service_name(kmpc_bus::services::STATE),
-        config.bus.service_name(kmpc_bus::services::COMMAND),
-        config.bus.service_name(kmpc_bus::services::REFERENCE_PATH),
-        log.as_ref()
-            .map(|l| format!(", log {}", l.path().display()))
-            .unwrap_or_default()
-    );
+    say_ready(config, log.as_ref());
     let mut daemon = Daemon {
         config,
         core,
