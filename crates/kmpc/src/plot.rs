@@ -311,7 +311,14 @@ const TITLE_HEIGHT: u32 = 36;
 pub fn save_rows(path: &Path, title: &str, width: u32, rows: &[Row<'_>]) -> Result<()> {
     register_font();
     let height = rows.iter().map(|r| r.height).sum::<u32>() + TITLE_HEIGHT;
-    let root = BitMapBackend::new(path, (width, height)).into_drawing_area();
+    let mut rgb = vec![0u8; 3 * width as usize * height as usize];
+    draw_rows(&mut rgb, title, (width, height), rows)?;
+    write_png(path, (width, height), &rgb)
+}
+
+/// Draws `rows` under `title` into the RGB buffer `rgb` of `size` pixels.
+fn draw_rows(rgb: &mut [u8], title: &str, size: (u32, u32), rows: &[Row<'_>]) -> Result<()> {
+    let root = BitMapBackend::with_buffer(rgb, size).into_drawing_area();
     root.fill(&WHITE).map_err(|e| anyhow!("plot: {e}"))?;
     let root = root
         .titled(title, ("sans-serif", 22))
@@ -325,9 +332,25 @@ pub fn save_rows(path: &Path, title: &str, width: u32, rows: &[Row<'_>]) -> Resu
         }
         rest = bottom;
     }
-    root.present()
-        .map_err(|e| anyhow!("cannot write `{}`: {e}", path.display()))?;
+    root.present().map_err(|e| anyhow!("plot: {e}"))?;
     Ok(())
+}
+
+/// Encodes the RGB buffer `rgb` of `size` pixels as a PNG file at `path` (the png crate
+/// directly: plotters' own encoder would bring in the whole `image` crate with its JPEG
+/// decoder).
+fn write_png(path: &Path, (width, height): (u32, u32), rgb: &[u8]) -> Result<()> {
+    let write = || -> std::result::Result<(), Box<dyn std::error::Error>> {
+        let file = std::io::BufWriter::new(std::fs::File::create(path)?);
+        let mut encoder = png::Encoder::new(file, width, height);
+        encoder.set_color(png::ColorType::Rgb);
+        encoder.set_depth(png::BitDepth::Eight);
+        let mut writer = encoder.write_header()?;
+        writer.write_image_data(rgb)?;
+        writer.finish()?;
+        Ok(())
+    };
+    write().map_err(|e| anyhow!("cannot write `{}`: {e}", path.display()))
 }
 
 /// Writes a PNG of `panels` on a `rows × cols` grid, `cell` pixels each, under `title`.
