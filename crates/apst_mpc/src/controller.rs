@@ -43,7 +43,7 @@ use koopman::KoopmanModel;
 use nalgebra::{Vector2, Vector3};
 use plan::Plan;
 use sim::{Input, ReferencePoint, State};
-use solvers::{HorizonSolvers, Problem};
+use solvers::{HorizonSolvers, Problem, SAME_NOMINAL};
 use std::time::Instant;
 use workspace::Workspace;
 
@@ -338,7 +338,8 @@ impl Controller {
 
     /// Solves at horizon `n`, in stages: relinearize the problem along its nominal inputs
     /// (twice when the previous plan is stale and `relinearize` is on: along the targets,
-    /// then along the first solution), screen the terminal constraint, else solve the full
+    /// then along the first solution unless it is within [`SAME_NOMINAL`] of them), screen
+    /// the terminal constraint, else solve the full
     /// problem; on success evaluate the plan, replace the one in use and schedule the next
     /// solve (eqs. 37–39).
     fn solve(&mut self, s: &Sample<'_>, n: usize, report: &mut StepReport) -> SolveStatus {
@@ -363,10 +364,17 @@ impl Controller {
             if !status.is_usable() {
                 return status;
             }
+            solved = Some((e0, problem, status));
             if pass + 1 < passes {
+                if self
+                    .solvers
+                    .distance_to_nominal(n, problem, &self.ws.nominal)
+                    <= SAME_NOMINAL
+                {
+                    break;
+                }
                 self.follow_solution(n, problem);
             }
-            solved = Some((e0, problem, status));
         }
         let (e0, problem, status) = solved.expect("at least one pass");
         self.evaluate_plan(s.x, n, &e0, problem, report);

@@ -3,6 +3,16 @@
 use crate::InputSet;
 use crate::config::{ControllerConfig, TerminalMode};
 use crate::qp::{HorizonSolver, QpData, QpShape, SolveInfo, solver_settings};
+use nalgebra::Vector2;
+
+/// The largest `|w*_i − w̄_i|` (model units: m/s, rad/s) at which the first pass's solution
+/// counts as its own nominal: the second linearization pass (`relinearize`) would expand the
+/// model along nearly the same inputs, so it is not run. Its change to the plan is second order
+/// in this distance: at most 5.1·10⁻⁴ where the distance was under this bound (111 of 331
+/// triggered solves of the four references, with and without the paper's disturbance), and
+/// the tracking, solve counts and statuses of those eight runs unchanged
+/// (docs/benchmarks.md, "The self-triggered solve, the solver and the build").
+pub(super) const SAME_NOMINAL: f64 = 3e-2;
 
 /// One of a horizon's two problems.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -82,5 +92,63 @@ impl HorizonSolvers {
     /// The last solution `[W; s]` of horizon `n`'s `problem` (empty before its first solve).
     pub(super) fn solution(&self, n: usize, problem: Problem) -> &[f64] {
         self.get(n, problem).map(|s| s.solution()).unwrap_or(&[])
+    }
+
+    /// The largest `|w*_i − w̄_i|` (model units, over the stages and both inputs) between the
+    /// last solution of horizon `n`'s `problem` and the nominal inputs `nominal` its model was
+    /// linearized along; infinite before its first solve.
+    pub(super) fn distance_to_nominal(
+        &self,
+        n: usize,
+        problem: Problem,
+        nominal: &[Vector2<f64>],
+    ) -> f64 {
+        let sol = self.solution(n, problem);
+        if sol.len() < 2 * n || nominal.len() < n {
+            return f64::INFINITY;
+        }
+        nominal[..n]
+            .iter()
+            .enumerate()
+            .flat_map(|(i, w)| [(sol[2 * i] - w[0]).abs(), (sol[2 * i + 1] - w[1]).abs()])
+            .fold(0.0, f64::max)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::analytic::kinematic_bilinear;
+    use crate::report::TriggerReason;
+    use crate::{Controller, ControllerConfig, RunConfig, run_closed_loop};
+    use sim::{BicycleParams, Plant, PlantConfig, ReferenceConfig};
+
+    /// The second linearization pass runs where the first solution is far from the targets
+    /// (the first solve, from the origin off the circle) and not once the robot tracks.
+    #[test]
+    fn second_pass_only_away_from_the_nominal() {
+        let config = ControllerConfig::apst(0.6);
+        assert!(config.relinearize);
+        let model = kinematic_bilinear(5, config.ts, &BicycleParams::nominal());
+        let reference = ReferenceConfig::nominal_trajectory("circle", config.ts, 20.0).unwrap();
+        let plant = Plant::new(PlantConfig::default(), config.ts).unwrap();
+        let mut controller = Controller::new(config, model).unwrap();
+        let run =
+            run_closed_loop(&plant, &reference, &mut controller, &RunConfig::default()).unwrap();
+        let solves: Vec<_> = run
+            .records
+            .iter()
+            .map(|r| r.report)
+            .filter(|r| r.trigger != TriggerReason::None)
+            .collect();
+        assert!(solves.iter().all(|r| r.solved));
+        assert_eq!(solves[0].qp_solves, 2, "the first solve relinearizes");
+        let settled = solves.iter().filter(|r| r.k >= 200);
+        let (one, all) = settled.fold((0, 0), |(o, a), r| {
+            (o + usize::from(r.qp_solves == 1), a + 1)
+        });
+        assert!(
+            all > 0 && 2 * one > all,
+            "{one} of {all} settled solves in one pass"
+        );
     }
 }
