@@ -1,6 +1,8 @@
 //! `kmpc bench`: the controller's speed targets (issue 6): one solve at N = 25 with the
 //! paper's dimensions (L = 13 lifted states, m = 2 inputs: median < 400 µs, p99 < 1 ms), and the
-//! 20-second circle with periodic MPC under 1 s of total optimization time.
+//! 20-second circle with periodic MPC under 1 s of total optimization time; and the same circle
+//! with periodic MPC and APST-MPC side by side: the time per solve, the QPs and iterations per
+//! solve, and the ratio of their total optimization times (the paper's Table 4 figure).
 use crate::scenario::{Scenario, resolve_model, simulate};
 use anyhow::Result;
 use apst_mpc::{ControllerConfig, TriggerReason};
@@ -16,9 +18,12 @@ use sim::{DisturbanceConfig, ReferenceConfig};
                         variables) tracking the 20 s circle from the origin, --repeats times: \
                         the distribution of the per-solve optimization time (building the \
                         condensed problem + Clarabel). (2) The same 20 s circle with periodic \
-                        MPC on --model: its total optimization time. Wall-clock times, and the \
-                        thread's CPU time per solve (less sensitive to other load); the load \
-                        average is printed because the machine is shared."
+                        MPC on --model: its total optimization time. (3) The same circle on \
+                        --model with periodic MPC and APST-MPC (ε = 0.6): per solve, the \
+                        optimization time (median), the QPs and iterations (mean); \
+                        the APST/MPC ratio of the total optimization times. Wall-clock times, \
+                        and the thread's CPU time per solve (less sensitive to other load); the \
+                        load average is printed because the machine is shared."
 )]
 pub struct BenchArgs {
     /// Model for the 20 s circle run (default, paper-linear, analytic or a file).
@@ -57,6 +62,8 @@ fn quantile(sorted: &[f64], q: f64) -> f64 {
 struct Report {
     solve_n25_l13: SolveStats,
     circle_periodic_total_s: Vec<CircleRun>,
+    circle_per_solve: Vec<PerSolve>,
+    apst_over_mpc_total_time: f64,
     load_average: Option<String>,
     targets: Targets,
 }
@@ -77,6 +84,19 @@ struct CircleRun {
     lifted_dim: usize,
     solves: usize,
     total_solve_time_s: f64,
+}
+
+/// One schedule's solves on the 20 s circle, the run with the median total of `--repeats`.
+/// Medians over the solves (a mean on a shared machine is its preemptions).
+#[derive(Debug, Serialize)]
+struct PerSolve {
+    schedule: String,
+    solves: usize,
+    total_solve_time_s: f64,
+    /// The controller's timer per solve: the condensed problem(s), Clarabel, the plan.
+    median_per_solve_s: f64,
+    qp_solves_per_solve: f64,
+    iterations_per_solve: f64,
 }
 
 #[derive(Debug, Serialize)]
@@ -152,7 +172,17 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         solves,
         total_solve_time_s: quantile(&totals, 0.5),
     });
+    let schedules = [
+        ("periodic", ControllerConfig::mpc()),
+        ("self-triggered", ControllerConfig::apst(0.6)),
+    ]
+    .into_iter()
+    .map(|(name, cfg)| per_solve(name, &scenario, &cfg, &model.model, args.repeats))
+    .collect::<Result<Vec<_>>>()?;
+    let ratio = schedules[1].total_solve_time_s / schedules[0].total_solve_time_s;
     let report = Report {
+        circle_per_solve: schedules,
+        apst_over_mpc_total_time: ratio,
         targets: Targets {
             median_below_400us: stats.median_s < 400e-6,
             p99_below_1ms: stats.p99_s < 1e-3,
@@ -198,9 +228,59 @@ pub fn run(args: &BenchArgs) -> Result<()> {
                 mark(c.total_solve_time_s < 1.0)
             );
         }
+        for p in &report.circle_per_solve {
+            println!(
+                "20 s circle, {} ({} solves, total {:.1} ms): per solve median {:.0} µs, {:.2} QPs, {:.1} iterations",
+                p.schedule,
+                p.solves,
+                p.total_solve_time_s * 1e3,
+                p.median_per_solve_s * 1e6,
+                p.qp_solves_per_solve,
+                p.iterations_per_solve
+            );
+        }
+        println!(
+            "APST/MPC total optimization time: {:.3} (the paper's claim ≤ 0.10)",
+            report.apst_over_mpc_total_time
+        );
         if let Some(l) = &report.load_average {
             println!("load average {l} (shared machine)");
         }
     }
     Ok(())
+}
+
+/// The circle of `scenario` with `config` on `model`, `repeats` times: the run with the median
+/// total optimization time, per solve.
+fn per_solve(
+    name: &str,
+    scenario: &Scenario,
+    config: &ControllerConfig,
+    model: &koopman::KoopmanModel,
+    repeats: usize,
+) -> Result<PerSolve> {
+    let mut runs = Vec::new();
+    for _ in 0..repeats.max(1) {
+        let (_, run) = simulate(scenario, config, model)?;
+        let solved: Vec<_> = run
+            .records
+            .iter()
+            .filter(|r| r.report.trigger != TriggerReason::None)
+            .map(|r| r.report)
+            .collect();
+        runs.push((run.metrics.total_solve_time, solved));
+    }
+    runs.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let (total, solved) = runs.swap_remove(runs.len() / 2);
+    let n = solved.len().max(1) as f64;
+    let mut times: Vec<f64> = solved.iter().map(|r| r.solve_time).collect();
+    times.sort_by(f64::total_cmp);
+    Ok(PerSolve {
+        schedule: name.into(),
+        solves: solved.len(),
+        total_solve_time_s: total,
+        median_per_solve_s: quantile(&times, 0.5),
+        qp_solves_per_solve: solved.iter().map(|r| f64::from(r.qp_solves)).sum::<f64>() / n,
+        iterations_per_solve: solved.iter().map(|r| f64::from(r.iterations)).sum::<f64>() / n,
+    })
 }
