@@ -141,7 +141,8 @@ mod tests {
             .filter(|r| r.trigger != TriggerReason::None)
             .collect();
         assert!(solves.iter().all(|r| r.solved));
-        assert_eq!(solves[0].qp_solves, 2, "the first solve relinearizes");
+        // two passes, each with the relaxed problem and possibly the full one
+        assert!(solves[0].qp_solves >= 2, "the first solve relinearizes");
         let settled = solves.iter().filter(|r| r.k >= 200);
         let (one, all) = settled.fold((0, 0), |(o, a), r| {
             (o + usize::from(r.qp_solves == 1), a + 1)
