@@ -219,5 +219,9 @@ PY
 if ! cargo metadata --no-deps --format-version 1 | python3 -c "$module_cycles"; then
   fail=1
 fi
-[ "$fail" = 0 ] && echo "layers: kmpc_bus ($bus_direct) <- kmpcd <- kmpc; clap and plotters in kmpc only; no module cycle"
+# no function in crates/*/src longer than 100 lines (tests aside): a longer one is asking to be split
+if ! python3 "$(dirname "$0")/function_lengths.py" --limit 100; then
+  fail=1
+fi
+[ "$fail" = 0 ] && echo "layers: kmpc_bus ($bus_direct) <- kmpcd <- kmpc; clap and plotters in kmpc only; no module cycle; no function over 100 lines"
 exit "$fail"

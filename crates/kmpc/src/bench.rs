@@ -1,9 +1,9 @@
-//! `kmpc bench`: the controller's speed targets (issue 6): one solve at N = 25 with the
+//! `kmpc bench`: the controller's speed targets: one solve at N = 25 with the
 //! paper's dimensions (L = 13 lifted states, m = 2 inputs: median < 400 µs, p99 < 1 ms), and the
 //! 20-second circle with periodic MPC under 1 s of total optimization time; and the same circle
 //! with periodic MPC and APST-MPC side by side: the time per solve, the QPs and iterations per
 //! solve, and the ratio of their total optimization times (the paper's Table 4 figure).
-use crate::scenario::{Scenario, resolve_model, simulate};
+use crate::scenario::{NamedModel, Scenario, resolve_model, simulate};
 use anyhow::Result;
 use apst_mpc::{ControllerConfig, TriggerReason};
 use clap::Args;
@@ -119,59 +119,15 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     let analytic = resolve_model(Some("analytic"), config.ts)?;
     // warm-up run (page faults, solver setup caches)
     simulate(&scenario, &config, &analytic.model)?;
-    let mut times = Vec::new();
-    let mut iterations = 0u64;
-    let cpu0 = thread_cpu_ns();
-    let mut analytic_totals = Vec::new();
-    for _ in 0..args.repeats.max(1) {
-        let (_, run) = simulate(&scenario, &config, &analytic.model)?;
-        for r in run
-            .records
-            .iter()
-            .filter(|r| r.report.trigger != TriggerReason::None)
-        {
-            times.push(r.report.solve_time);
-            iterations += u64::from(r.report.iterations);
-        }
-        analytic_totals.push(run.metrics.total_solve_time);
-    }
-    let cpu = match (cpu0, thread_cpu_ns()) {
-        (Some(a), Some(b)) => Some((b - a) as f64 * 1e-9),
-        _ => None,
-    };
-    times.sort_by(f64::total_cmp);
-    let n = times.len();
-    let stats = SolveStats {
-        solves: n,
-        median_s: quantile(&times, 0.5),
-        p99_s: quantile(&times, 0.99),
-        max_s: times.last().copied().unwrap_or(0.0),
-        mean_iterations: iterations as f64 / n.max(1) as f64,
-        // the whole loop's CPU time (plant and bookkeeping included) per solve: an upper bound
-        cpu_per_solve_s: cpu.map(|c| c / n.max(1) as f64),
-    };
-    analytic_totals.sort_by(f64::total_cmp);
+    let (stats, analytic_total) = one_solve_stats(&scenario, &config, &analytic, args.repeats)?;
     let mut circle = vec![CircleRun {
         model: "analytic".into(),
         lifted_dim: analytic.model.lifted_dim(),
         solves: 400,
-        total_solve_time_s: quantile(&analytic_totals, 0.5),
+        total_solve_time_s: analytic_total,
     }];
     let model = resolve_model(Some(&args.model), config.ts)?;
-    let mut totals = Vec::new();
-    let mut solves = 0;
-    for _ in 0..args.repeats.max(1) {
-        let (_, run) = simulate(&scenario, &config, &model.model)?;
-        totals.push(run.metrics.total_solve_time);
-        solves = run.metrics.solves;
-    }
-    totals.sort_by(f64::total_cmp);
-    circle.push(CircleRun {
-        model: model.name.clone(),
-        lifted_dim: model.model.lifted_dim(),
-        solves,
-        total_solve_time_s: quantile(&totals, 0.5),
-    });
+    circle.push(circle_run(&scenario, &config, &model, args.repeats)?);
     let schedules = [
         ("periodic", ControllerConfig::mpc()),
         ("self-triggered", ControllerConfig::apst(0.6)),
@@ -195,59 +151,130 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     if args.json {
         println!("{}", serde_json::to_string_pretty(&report)?);
     } else {
-        let s = &report.solve_n25_l13;
-        let mark = |ok: bool| if ok { "met" } else { "NOT met" };
-        println!(
-            "one solve, periodic MPC, N = 25, L = 13, m = 2 ({} solves of the 20 s circle × {}):",
-            s.solves,
-            args.repeats.max(1)
-        );
-        println!(
-            "  median {:.0} µs (target < 400 µs: {}), p99 {:.0} µs (target < 1 ms: {}), max {:.0} µs, {:.1} iterations",
-            s.median_s * 1e6,
-            mark(report.targets.median_below_400us),
-            s.p99_s * 1e6,
-            mark(report.targets.p99_below_1ms),
-            s.max_s * 1e6,
-            s.mean_iterations
-        );
-        if let Some(c) = s.cpu_per_solve_s {
-            println!(
-                "  thread CPU time per solve (whole loop): {:.0} µs",
-                c * 1e6
-            );
-        }
-        for c in &report.circle_periodic_total_s {
-            println!(
-                "20 s circle, periodic MPC, model {} (L = {}): {} solves, total optimization time {:.3} s (median of {}; target < 1 s: {})",
-                c.model,
-                c.lifted_dim,
-                c.solves,
-                c.total_solve_time_s,
-                args.repeats.max(1),
-                mark(c.total_solve_time_s < 1.0)
-            );
-        }
-        for p in &report.circle_per_solve {
-            println!(
-                "20 s circle, {} ({} solves, total {:.1} ms): per solve median {:.0} µs, {:.2} QPs, {:.1} iterations",
-                p.schedule,
-                p.solves,
-                p.total_solve_time_s * 1e3,
-                p.median_per_solve_s * 1e6,
-                p.qp_solves_per_solve,
-                p.iterations_per_solve
-            );
-        }
-        println!(
-            "APST/MPC total optimization time: {:.3} (the paper's claim ≤ 0.10)",
-            report.apst_over_mpc_total_time
-        );
-        if let Some(l) = &report.load_average {
-            println!("load average {l} (shared machine)");
-        }
+        print_text(&report, args.repeats.max(1));
     }
     Ok(())
+}
+
+/// Every solve of `repeats` runs of periodic MPC on `model` (the analytic one: N = 25, L = 13):
+/// the solve-time statistics, and the median run's total optimization time.
+fn one_solve_stats(
+    scenario: &Scenario,
+    config: &ControllerConfig,
+    model: &NamedModel,
+    repeats: usize,
+) -> Result<(SolveStats, f64)> {
+    let mut times = Vec::new();
+    let mut iterations = 0u64;
+    let cpu0 = thread_cpu_ns();
+    let mut totals = Vec::new();
+    for _ in 0..repeats.max(1) {
+        let (_, run) = simulate(scenario, config, &model.model)?;
+        for r in run
+            .records
+            .iter()
+            .filter(|r| r.report.trigger != TriggerReason::None)
+        {
+            times.push(r.report.solve_time);
+            iterations += u64::from(r.report.iterations);
+        }
+        totals.push(run.metrics.total_solve_time);
+    }
+    let cpu = match (cpu0, thread_cpu_ns()) {
+        (Some(a), Some(b)) => Some((b - a) as f64 * 1e-9),
+        _ => None,
+    };
+    times.sort_by(f64::total_cmp);
+    let n = times.len();
+    let stats = SolveStats {
+        solves: n,
+        median_s: quantile(&times, 0.5),
+        p99_s: quantile(&times, 0.99),
+        max_s: times.last().copied().unwrap_or(0.0),
+        mean_iterations: iterations as f64 / n.max(1) as f64,
+        // the whole loop's CPU time (plant and bookkeeping included) per solve: an upper bound
+        cpu_per_solve_s: cpu.map(|c| c / n.max(1) as f64),
+    };
+    totals.sort_by(f64::total_cmp);
+    Ok((stats, quantile(&totals, 0.5)))
+}
+
+/// The 20 s circle with `config` on `model`, `repeats` times: the median total optimization
+/// time.
+fn circle_run(
+    scenario: &Scenario,
+    config: &ControllerConfig,
+    model: &NamedModel,
+    repeats: usize,
+) -> Result<CircleRun> {
+    let mut totals = Vec::new();
+    let mut solves = 0;
+    for _ in 0..repeats.max(1) {
+        let (_, run) = simulate(scenario, config, &model.model)?;
+        totals.push(run.metrics.total_solve_time);
+        solves = run.metrics.solves;
+    }
+    totals.sort_by(f64::total_cmp);
+    Ok(CircleRun {
+        model: model.name.clone(),
+        lifted_dim: model.model.lifted_dim(),
+        solves,
+        total_solve_time_s: quantile(&totals, 0.5),
+    })
+}
+
+/// The report as text, each figure beside its target.
+fn print_text(report: &Report, repeats: usize) {
+    let s = &report.solve_n25_l13;
+    let mark = |ok: bool| if ok { "met" } else { "NOT met" };
+    println!(
+        "one solve, periodic MPC, N = 25, L = 13, m = 2 ({} solves of the 20 s circle × {}):",
+        s.solves, repeats
+    );
+    println!(
+        "  median {:.0} µs (target < 400 µs: {}), p99 {:.0} µs (target < 1 ms: {}), max {:.0} µs, {:.1} iterations",
+        s.median_s * 1e6,
+        mark(report.targets.median_below_400us),
+        s.p99_s * 1e6,
+        mark(report.targets.p99_below_1ms),
+        s.max_s * 1e6,
+        s.mean_iterations
+    );
+    if let Some(c) = s.cpu_per_solve_s {
+        println!(
+            "  thread CPU time per solve (whole loop): {:.0} µs",
+            c * 1e6
+        );
+    }
+    for c in &report.circle_periodic_total_s {
+        println!(
+            "20 s circle, periodic MPC, model {} (L = {}): {} solves, total optimization time {:.3} s (median of {}; target < 1 s: {})",
+            c.model,
+            c.lifted_dim,
+            c.solves,
+            c.total_solve_time_s,
+            repeats,
+            mark(c.total_solve_time_s < 1.0)
+        );
+    }
+    for p in &report.circle_per_solve {
+        println!(
+            "20 s circle, {} ({} solves, total {:.1} ms): per solve median {:.0} µs, {:.2} QPs, {:.1} iterations",
+            p.schedule,
+            p.solves,
+            p.total_solve_time_s * 1e3,
+            p.median_per_solve_s * 1e6,
+            p.qp_solves_per_solve,
+            p.iterations_per_solve
+        );
+    }
+    println!(
+        "APST/MPC total optimization time: {:.3} (the paper's claim ≤ 0.10)",
+        report.apst_over_mpc_total_time
+    );
+    if let Some(l) = &report.load_average {
+        println!("load average {l} (shared machine)");
+    }
 }
 
 /// The circle of `scenario` with `config` on `model`, `repeats` times: the run with the median

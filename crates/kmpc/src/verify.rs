@@ -548,26 +548,11 @@ fn rerun_log(log: &LogContents) -> Result<Vec<Emitted>> {
 
 /// [`verify`] on a log without gaps (or one cut at its first).
 fn verify_contents(log: &LogContents) -> Result<Verification> {
-    let emitted = rerun_log(log)?;
+    let rerun = Rerun::of(rerun_log(log)?);
     let mut v = Verification {
         provenance: provenance(log),
         ..Verification::default()
     };
-    let note = |v: &mut Verification, what: String| {
-        v.mismatches += 1;
-        if v.first_mismatches.len() < 5 {
-            v.first_mismatches.push(what);
-        }
-    };
-    let (mut states, mut commands, mut steps, mut incidents) = (vec![], vec![], vec![], vec![]);
-    for e in emitted {
-        match e {
-            Emitted::State(seq, accepted) => states.push((seq, accepted)),
-            Emitted::Command(c) => commands.push(c),
-            Emitted::Step(s, r) => steps.push((s, r)),
-            Emitted::Incident(i) => incidents.push(i),
-        }
-    }
     let cut = log.truncated.is_some();
     // counts: a log cut short may end before the last outputs of its last input
     let counts = |v: &mut Verification, what: &str, logged: usize, rerun: usize| {
@@ -578,15 +563,85 @@ fn verify_contents(log: &LogContents) -> Result<Verification> {
             );
         }
     };
-    counts(&mut v, "states", log.states.len(), states.len());
-    counts(&mut v, "commands", log.commands.len(), commands.len());
-    counts(&mut v, "controller steps", log.steps.len(), steps.len());
-    counts(&mut v, "incidents", log.incidents.len(), incidents.len());
+    counts(&mut v, "states", log.states.len(), rerun.states.len());
+    counts(&mut v, "commands", log.commands.len(), rerun.commands.len());
+    counts(
+        &mut v,
+        "controller steps",
+        log.steps.len(),
+        rerun.steps.len(),
+    );
+    counts(
+        &mut v,
+        "incidents",
+        log.incidents.len(),
+        rerun.incidents.len(),
+    );
+    compare_states(&mut v, log, &rerun.states);
+    for ((_, logged), rerun) in log.commands.iter().zip(&rerun.commands) {
+        v.commands_checked += 1;
+        if let Some(d) = command_difference(logged, rerun) {
+            note(&mut v, d);
+        }
+    }
+    compare_steps(&mut v, log, &rerun.steps)?;
+    for ((_, logged), rerun) in log.incidents.iter().zip(&rerun.incidents) {
+        if let Some(d) = incident_difference(logged, rerun) {
+            note(&mut v, d);
+        }
+    }
+    let count = |kind: IncidentKind| rerun.incidents.iter().filter(|i| i.kind == kind).count();
+    v.resets = count(IncidentKind::ControllerReset);
+    v.reference_switches = count(IncidentKind::ReferenceSwitched);
+    v.passed = v.mismatches == 0 && v.commands_checked > 0;
+    if v.mismatches > 0 {
+        v.explanation = Some(explain_mismatches(&v.provenance));
+    }
+    Ok(v)
+}
 
+/// One mismatch more; the first five are kept in words.
+fn note(v: &mut Verification, what: String) {
+    v.mismatches += 1;
+    if v.first_mismatches.len() < 5 {
+        v.first_mismatches.push(what);
+    }
+}
+
+/// What the re-run emitted, by kind.
+struct Rerun {
+    states: Vec<(u64, bool)>,
+    commands: Vec<Command>,
+    steps: Vec<(Value, ReferencePoint)>,
+    incidents: Vec<Incident>,
+}
+
+impl Rerun {
+    fn of(emitted: Vec<Emitted>) -> Self {
+        let mut r = Rerun {
+            states: vec![],
+            commands: vec![],
+            steps: vec![],
+            incidents: vec![],
+        };
+        for e in emitted {
+            match e {
+                Emitted::State(seq, accepted) => r.states.push((seq, accepted)),
+                Emitted::Command(c) => r.commands.push(c),
+                Emitted::Step(s, p) => r.steps.push((s, p)),
+                Emitted::Incident(i) => r.incidents.push(i),
+            }
+        }
+        r
+    }
+}
+
+/// Each logged state against the re-run's: the same sequence, accepted or rejected alike.
+fn compare_states(v: &mut Verification, log: &LogContents, states: &[(u64, bool)]) {
     for ((_, logged), (seq, accepted)) in log.states.iter().zip(&states) {
         if logged.msg.sequence != *seq || logged.accepted != *accepted {
             note(
-                &mut v,
+                v,
                 format!(
                     "state {}: logged {}, re-run {} state {seq}",
                     logged.msg.sequence,
@@ -600,20 +655,22 @@ fn verify_contents(log: &LogContents) -> Result<Verification> {
             );
         }
     }
-    for ((_, logged), rerun) in log.commands.iter().zip(&commands) {
-        v.commands_checked += 1;
-        if let Some(d) = command_difference(logged, rerun) {
-            note(&mut v, d);
-        }
-    }
+}
+
+/// Each logged controller step and reference point against the re-run's.
+fn compare_steps(
+    v: &mut Verification,
+    log: &LogContents,
+    steps: &[(Value, ReferencePoint)],
+) -> Result<()> {
     for (((_, logged), (_, reference)), (rerun, rerun_reference)) in
-        log.steps.iter().zip(&log.references).zip(&steps)
+        log.steps.iter().zip(&log.references).zip(steps)
     {
         v.steps_checked += 1;
         let logged_value = step_value(&logged.report)?;
         if &logged_value != rerun {
             note(
-                &mut v,
+                v,
                 format!(
                     "state {}: logged step {logged_value} differs from the re-run {rerun}",
                     logged.state_sequence
@@ -622,7 +679,7 @@ fn verify_contents(log: &LogContents) -> Result<Verification> {
         }
         if reference != rerun_reference {
             note(
-                &mut v,
+                v,
                 format!(
                     "state {}: logged reference point {} differs from the re-run's {}",
                     logged.state_sequence, reference.sequence, rerun_reference.sequence
@@ -630,24 +687,7 @@ fn verify_contents(log: &LogContents) -> Result<Verification> {
             );
         }
     }
-    for ((_, logged), rerun) in log.incidents.iter().zip(&incidents) {
-        if let Some(d) = incident_difference(logged, rerun) {
-            note(&mut v, d);
-        }
-    }
-    v.resets = incidents
-        .iter()
-        .filter(|i| i.kind == IncidentKind::ControllerReset)
-        .count();
-    v.reference_switches = incidents
-        .iter()
-        .filter(|i| i.kind == IncidentKind::ReferenceSwitched)
-        .count();
-    v.passed = v.mismatches == 0 && v.commands_checked > 0;
-    if v.mismatches > 0 {
-        v.explanation = Some(explain_mismatches(&v.provenance));
-    }
-    Ok(v)
+    Ok(())
 }
 
 #[cfg(test)]

@@ -180,6 +180,34 @@ fn vector(n: usize, description: &str) -> Value {
     json!({"type": "array", "items": {"type": ["number", "null"]}, "minItems": n, "maxItems": n, "description": description})
 }
 
+/// The schema of `apst_mpc::StepReport`, the controller step's `report`.
+fn step_report_schema() -> Value {
+    json!({
+        "type": "object",
+        "description": "apst_mpc::StepReport",
+        "properties": {
+            "k": int("step index k"),
+            "u": vector(2, "command [v, δ]"),
+            "w": vector(2, "model input"),
+            "solved": {"type": "boolean"},
+            "trigger": {"type": "string", "description": "why it solved (none, initial, periodic, scheduled, tube, retry, plan-exhausted)"},
+            "horizon": int("horizon N"),
+            "interval": int("interval I"),
+            "solver_status": {"type": "string"},
+            "qp_solves": int("Clarabel solves (2: terminal screening solved the relaxation, then the full problem)"),
+            "iterations": int("interior-point iterations"),
+            "solve_time": num("optimization time (s)"),
+            "solver_time": num("Clarabel's solve time (s)"),
+            "cost": num("optimal cost J*"),
+            "terminal_slack": num("terminal slack"),
+            "fallback": {"type": ["object", "null"]},
+            "disturbance": {"type": ["array", "null"], "items": {"type": ["number", "null"]}},
+            "compensation": vector(2, "(C B)† d̂"),
+        },
+        "required": ["k", "u", "solved", "horizon", "interval", "solver_status", "iterations", "solve_time"],
+    })
+}
+
 /// The JSON Schema of one of our schema names (`null` for another name).
 pub fn schema(name: &str) -> Value {
     match name {
@@ -224,30 +252,7 @@ pub fn schema(name: &str) -> Value {
                 "stamp_ns": int("plant clock (ns)"),
                 "sequence": int("step counter since the controller's (re)start"),
                 "state_sequence": int("the state of this step"),
-                "report": {
-                    "type": "object",
-                    "description": "apst_mpc::StepReport",
-                    "properties": {
-                        "k": int("step index k"),
-                        "u": vector(2, "command [v, δ]"),
-                        "w": vector(2, "model input"),
-                        "solved": {"type": "boolean"},
-                        "trigger": {"type": "string", "description": "why it solved (none, initial, periodic, scheduled, tube, retry, plan-exhausted)"},
-                        "horizon": int("horizon N"),
-                        "interval": int("interval I"),
-                        "solver_status": {"type": "string"},
-                        "qp_solves": int("Clarabel solves (2: terminal screening solved the relaxation, then the full problem)"),
-                        "iterations": int("interior-point iterations"),
-                        "solve_time": num("optimization time (s)"),
-                        "solver_time": num("Clarabel's solve time (s)"),
-                        "cost": num("optimal cost J*"),
-                        "terminal_slack": num("terminal slack"),
-                        "fallback": {"type": ["object", "null"]},
-                        "disturbance": {"type": ["array", "null"], "items": {"type": ["number", "null"]}},
-                        "compensation": vector(2, "(C B)† d̂"),
-                    },
-                    "required": ["k", "u", "solved", "horizon", "interval", "solver_status", "iterations", "solve_time"],
-                },
+                "report": step_report_schema(),
             }),
         ),
         "kmpc.DisturbanceEstimate" => object(
