@@ -6,6 +6,7 @@
 //! ESO (paper §3, docs/design.md#observer). Presets: [`ControllerConfig::mpc`],
 //! [`ControllerConfig::apst`], [`ControllerConfig::eso_apst`] and [`ControllerConfig::paper`].
 use crate::MpcError;
+pub use crate::actuation::ActuationConfig;
 use crate::error::{check_positive, check_range};
 use serde::{Deserialize, Serialize};
 use sim::InputLimits;
@@ -475,6 +476,13 @@ pub struct ControllerConfig {
     /// sequential quadratic programming). A plan that ran open loop for ten steps is a poor
     /// nominal (docs/results.md, "Tracking").
     pub relinearize: bool,
+    /// The robot's command delay, actuator lag and rate limits, when the controller models
+    /// them (`[controller.actuation]`, docs/design.md#actuation): the problem is then solved
+    /// from the state the commands in flight lead to, its inputs are the actuators' values
+    /// (rate-limited), and the command sent is the inverse filter of the first. None (the
+    /// default): commands act at once and in full.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub actuation: Option<ActuationConfig>,
 }
 
 impl Default for ControllerConfig {
@@ -499,6 +507,7 @@ impl Default for ControllerConfig {
             feedforward: Feedforward::Model,
             feedback: Feedback::default(),
             relinearize: true,
+            actuation: None,
         }
     }
 }
@@ -589,6 +598,9 @@ impl ControllerConfig {
             for (i, v) in r.iter().enumerate() {
                 check_positive(&format!("rate_limit[{i}]"), *v, 1e3)?;
             }
+        }
+        if let Some(a) = &self.actuation {
+            a.validate()?;
         }
         check_positive("terminal.radius", self.terminal.radius, 1e3)?;
         for (i, w) in self.terminal.weight.iter().enumerate() {
@@ -684,6 +696,15 @@ mod tests {
                 Box::new(|c| c.rate_limit = Some([0.1, -1.0])),
                 "rate_limit[1]",
             ),
+            (
+                Box::new(|c| {
+                    c.actuation = Some(ActuationConfig {
+                        tau: [0.2, 11.0],
+                        ..ActuationConfig::default()
+                    })
+                }),
+                "actuation.tau[1]",
+            ),
             (Box::new(|c| c.terminal.radius = -1.0), "terminal.radius"),
             (Box::new(|c| c.solver.time_limit = 0.0), "solver.time_limit"),
         ];
@@ -730,5 +751,34 @@ mod tests {
         assert_eq!(partial.trigger.epsilon, 0.9);
         assert_eq!(partial.horizon, 25);
         assert!(toml::from_str::<ControllerConfig>("[trigger]\nepsilonn = 0.9\n").is_err());
+    }
+
+    #[test]
+    fn the_actuation_table() {
+        assert_eq!(ControllerConfig::default().actuation, None);
+        let c: ControllerConfig =
+            toml::from_str("[actuation]\ndelay_steps = 1\ntau = [0.2, 0.1]\nrate = [2.0, 2.0]\n")
+                .unwrap();
+        let a = c.actuation.unwrap();
+        assert_eq!(
+            (a.delay_steps, a.tau, a.rate),
+            (1, [0.2, 0.1], Some([2.0, 2.0]))
+        );
+        let back: ControllerConfig = toml::from_str(&toml::to_string(&c).unwrap()).unwrap();
+        assert_eq!(back, c);
+        // the missing fields take the ideal actuators' values; an unknown one is refused
+        let c: ControllerConfig = toml::from_str("[actuation]\ndelay_steps = 2\n").unwrap();
+        assert_eq!(c.actuation.unwrap().tau, [0.0; 2]);
+        assert!(toml::from_str::<ControllerConfig>("[actuation]\ndelay = 1\n").is_err());
+        let mut c = ControllerConfig::default();
+        c.actuation = Some(ActuationConfig {
+            delay_steps: 9,
+            ..ActuationConfig::default()
+        });
+        let e = c.validate().unwrap_err().to_string();
+        assert!(
+            e.contains("actuation.delay_steps") && e.contains("0 ..= 5"),
+            "{e}"
+        );
     }
 }

@@ -26,6 +26,8 @@
 //!   [`TrackingController`].
 //! * [`nmpc`]: the physics baseline, a nonlinear MPC on the kinematic bicycle (SQP over the same
 //!   condensed QP).
+//! * [`actuation`]: the controller's model of the robot's command delay, actuator lag and
+//!   rate limits: the prediction over the commands in flight and the inverse filter.
 //! * [`analytic`]: an analytic bilinear lifted model for tests and benchmarks.
 //!
 //! docs/design.md states the formulation, docs/results.md what it measures.
@@ -35,6 +37,7 @@
 // index loops over stages and components mirror the equations (block rows 3i + r, columns 2j + m)
 #![allow(clippy::needless_range_loop)]
 
+pub mod actuation;
 pub mod analytic;
 pub mod closed_loop;
 pub mod config;
@@ -59,9 +62,9 @@ pub use closed_loop::{
     ClosedLoopRun, Metrics, RunConfig, StepRecord, TrackingController, run_closed_loop,
 };
 pub use config::{
-    BilinearPrediction, ControllerConfig, Feedback, FeedbackMode, Feedforward, HorizonConfig,
-    HorizonRule, InputSpace, ObserverConfig, ObserverMode, Schedule, SolverConfig, TerminalConfig,
-    TerminalMode, TriggerConfig, Weights,
+    ActuationConfig, BilinearPrediction, ControllerConfig, Feedback, FeedbackMode, Feedforward,
+    HorizonConfig, HorizonRule, InputSpace, ObserverConfig, ObserverMode, Schedule, SolverConfig,
+    TerminalConfig, TerminalMode, TriggerConfig, Weights,
 };
 pub use controller::{Controller, PlanView};
 pub use error::MpcError;
