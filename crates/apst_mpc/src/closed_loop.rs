@@ -118,7 +118,7 @@ pub fn fill_window(
 
 /// The reference that the controller of `config` tracks in a run of `duration` s:
 /// `(x_r, u_r)(k Ts)` for the nominal bicycle and the default input box (docs/design.md,
-/// "References"), sampled `N + 1` steps past the run's end so that every window of the run
+/// "References"), sampled `N + 1 + d` steps past the run's end so that every window of the run
 /// ([`fill_window`]) lies on the reference itself. `kmpc run`, `kmpc experiment` and the daemon
 /// (`[reference]` of kmpcd.toml) all sample it here, so that they track the same points.
 pub fn horizon_extended_reference(
@@ -126,7 +126,8 @@ pub fn horizon_extended_reference(
     config: &ControllerConfig,
     duration: f64,
 ) -> Result<ReferenceTrajectory, MpcError> {
-    let extra = (config.horizon + 1) as f64 * config.ts;
+    let delay = config.actuation.map_or(0, |a| a.delay_steps);
+    let extra = (config.horizon + 1 + delay) as f64 * config.ts;
     Ok(reference.build()?.sample(
         config.ts,
         duration + extra,
@@ -246,6 +247,11 @@ pub trait TrackingController {
     /// [`TrackingController::step`]. Only an oracle baseline uses it
     /// ([`crate::nmpc::NmpcConfig::oracle_disturbance`]); the default ignores it.
     fn observe_true_disturbance(&mut self, _d: &State) {}
+
+    /// The robot's reported actuators `a_k = [v, δ]` at this step, told before
+    /// [`TrackingController::step`] ([`Controller::observe_actuators`]); the default ignores
+    /// them.
+    fn observe_actuators(&mut self, _a: &sim::Input) {}
 }
 
 impl TrackingController for Controller {
@@ -254,7 +260,7 @@ impl TrackingController for Controller {
     }
 
     fn window_len(&self) -> usize {
-        self.config().horizon + 1
+        Controller::window_len(self)
     }
 
     fn prepare(&mut self, x: &State, reference: &[ReferencePoint]) -> Result<usize, MpcError> {
@@ -269,13 +275,17 @@ impl TrackingController for Controller {
     ) -> Result<StepReport, MpcError> {
         Controller::step(self, k, x, reference)
     }
+
+    fn observe_actuators(&mut self, a: &sim::Input) {
+        Controller::observe_actuators(self, a)
+    }
 }
 
 /// Runs `config.steps` steps of `controller` on `plant` following `reference` (sampled at the
 /// controller's `Ts`, like the plant), after [`TrackingController::prepare`] at the initial
 /// state. The plant is the [`Robot`] of its configuration (delay, actuators, measurement;
 /// the ideal plant without them): the controller sees the measured pose, with its heading
-/// made continuous, and the records hold both poses.
+/// made continuous, and the actuators' reported `v, δ`; the records hold both poses.
 pub fn run_closed_loop<C: TrackingController + ?Sized>(
     plant: &Plant,
     reference: &ReferenceTrajectory,
@@ -323,6 +333,7 @@ pub fn run_closed_loop<C: TrackingController + ?Sized>(
         fill_window(&mut window, reference, k, window_len);
         controller.observe_true_disturbance(&plant.disturbance().state_at(t));
         let (x, y) = (robot.state(), robot.measured());
+        controller.observe_actuators(&robot.actuators());
         let report = controller.step(k, &seen(y, &mut heading), &window)?;
         let r = window[0].state;
         let d = plant.disturbance().state_at(t);

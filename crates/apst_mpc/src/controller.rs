@@ -11,6 +11,14 @@
 //!    `w = w_n − (C B_k)† d̂` (eq. 41) every step; clamped to `𝕌`, mapped to `u = [v, δ]`.
 //! 4. The observer update with `y_n(k) = C(A φ(y(k)) + B(z_k) w(k))` for the applied `w(k)`.
 //!
+//! With an actuation model (`[controller.actuation]`, [`crate::actuation`]) the step first
+//! predicts the state `x_{k+d}` and the actuators `a_{k+d}` over the commands in flight; the
+//! problem is solved from there against the reference shifted by `d`, its inputs are the
+//! actuators' values `a_{k+d+1} …` (rate-limited from `a_{k+d}`), the plan is indexed and the
+//! tube checked at `k + d`, and the command sent is the inverse filter of the plan's first
+//! input. The observer is fed the actuators' value that drives the plant over step `k`
+//! (`a_{k+1}`, from the oldest command in flight), not the command just sent.
+//!
 //! A failed solve (any status but `Solved`/`AlmostSolved`, non-finite data or solution) falls
 //! back to the rest of the previous plan, then to a safe stop (`v = 0`, steering held), and is
 //! reported; the next step solves again. Time enters only as the step index `k` (and the
@@ -28,6 +36,7 @@ mod workspace;
 
 pub use plan::PlanView;
 
+use crate::actuation::Actuation;
 use crate::config::{
     ControllerConfig, FeedbackMode, Feedforward, InputSpace, ObserverMode, Schedule,
 };
@@ -56,6 +65,27 @@ struct LastInput {
     w: Option<Vector2<f64>>,
     /// The steering angle.
     delta: f64,
+}
+
+/// The QP's rate limit `|w_i − w_{i−1}| ≤ Δ` (model units) from the actuators' rate limits
+/// `rate · Ts`: the speed's as it is; a yaw rate `ω = v tan δ / ℓ` changes by at most
+/// `(tan δmax Δv + v_max Δδ / cos² δmax) / ℓ` per step. None without rate limits.
+pub fn actuator_rate_limit(
+    act: &Actuation,
+    limits: &sim::InputLimits,
+    map: koopman::InputMap,
+) -> Option<[f64; 2]> {
+    let [dv, dd] = act.max_step();
+    if !(dv.is_finite() && dd.is_finite()) {
+        return None;
+    }
+    Some(match map.wheelbase() {
+        None => [dv, dd],
+        Some(l) => {
+            let (t, c) = (limits.delta_max.tan(), limits.delta_max.cos());
+            [dv, (t * dv + limits.v_max * dd / (c * c)) / l]
+        }
+    })
 }
 
 /// When and how the next solve runs.
@@ -116,6 +146,10 @@ pub struct Controller {
     last: LastInput,
     next: NextSolve,
     ws: Workspace,
+    /// The actuation model, when configured and not ideal.
+    actuation: Option<Actuation>,
+    /// With it, the actuators' `a_{k+d}` that this step's problem starts from.
+    start_actuators: Input,
 }
 
 impl std::fmt::Debug for Controller {
@@ -141,6 +175,14 @@ impl Controller {
             });
         }
         let n0 = config.horizon;
+        let mut config = config;
+        let actuation = config
+            .actuation
+            .filter(|a| !a.is_ideal())
+            .map(|a| Actuation::new(&a, config.ts, config.limits));
+        if let (Some(act), None) = (&actuation, config.rate_limit) {
+            config.rate_limit = actuator_rate_limit(act, &config.limits, model.input_map);
+        }
         let (eso, compensator) = match config.observer.mode {
             ObserverMode::Off => (None, None),
             mode => {
@@ -176,12 +218,15 @@ impl Controller {
             },
             next: NextSolve::initial(n0),
             ws: Workspace::new(&model, n0),
+            actuation,
+            start_actuators: Input::zeros(),
             config,
             model,
         })
     }
 
-    /// The configuration.
+    /// The configuration (with an actuation model that has rate limits and no `rate_limit`
+    /// of its own, the QP's rate limit from the actuators' rates: [`actuator_rate_limit`]).
     pub fn config(&self) -> &ControllerConfig {
         &self.config
     }
@@ -226,11 +271,33 @@ impl Controller {
         if let Some(e) = &mut self.eso {
             e.reset(&Vector3::from_element(f64::NAN)); // uninitialized until the next sample
         }
+        if let Some(a) = &mut self.actuation {
+            a.reset();
+        }
+    }
+
+    /// The delay `d` (steps) of the actuation model; 0 without one.
+    pub fn delay_steps(&self) -> usize {
+        self.actuation.as_ref().map_or(0, |a| a.delay_steps())
+    }
+
+    /// Points of the reference window [`Controller::step`] reads: `N0 + 1 + d`.
+    pub fn window_len(&self) -> usize {
+        self.config.horizon + 1 + self.delay_steps()
+    }
+
+    /// The robot reported its actuators `a_k = [v, δ]` (wheel and steering encoders) at this
+    /// step, before [`Controller::step`]: with an actuation model they replace its estimate;
+    /// without one they are not needed.
+    pub fn observe_actuators(&mut self, a: &Input) {
+        if let Some(act) = &mut self.actuation {
+            act.measure(a);
+        }
     }
 
     /// One control step at sample `k` from the measured state `x` and the reference window
-    /// `reference[i] = (x_r, u_r)(k + i)`, `i = 0 … N0` (shorter windows hold the last point,
-    /// with zero input). See the module docs.
+    /// `reference[i] = (x_r, u_r)(k + i)`, `i = 0 … N0 + d` ([`Controller::window_len`];
+    /// shorter windows hold the last point, with zero input). See the module docs.
     pub fn step(
         &mut self,
         k: usize,
@@ -241,12 +308,16 @@ impl Controller {
             return Err(MpcError::EmptyReference);
         }
         let finite = x.iter().all(|v| v.is_finite());
+        let measured = x;
+        let predicted = self.predict_actuation(x, finite);
+        let x = &predicted;
+        let reference = &reference[self.delay_steps().min(reference.len() - 1)..];
         let s = Sample {
             k,
             x,
             reference,
             finite,
-            d_hat: self.observe(x, finite),
+            d_hat: self.observe(measured, x, finite),
             plan_index: self.plan.index(k),
         };
         let trigger = decide_trigger(&TriggerState {
@@ -266,16 +337,47 @@ impl Controller {
             self.solve_or_fall_back(&s, &mut report)
         };
         let w_applied = self.apply_input(w_nominal, s.d_hat, finite, &mut report);
-        self.update_observer(x, finite, &w_applied);
+        let w_acting = self.send(w_applied, &mut report);
+        self.update_observer(measured, finite, &w_acting);
         Ok(report)
     }
 
+    /// With an actuation model: the state `x_{k+d}` that the commands in flight lead to from
+    /// the measured `x` (the model's one-step map, relifted each step), and the inputs the
+    /// problem starts from set to the actuators' `a_{k+d}`. Without one (or a non-finite `x`),
+    /// `x` itself.
+    fn predict_actuation(&mut self, x: &State, finite: bool) -> State {
+        let Some(act) = self.actuation.as_ref().filter(|_| finite) else {
+            return *x;
+        };
+        let (model, set, ws) = (&self.model, &self.set, &mut self.ws);
+        let (xd, a) = act.predict(x, |x, a| {
+            model.lift_into(x, &mut ws.lift, &mut ws.z_base);
+            model.step_into(&ws.z_base, &set.to_model(a), &mut ws.z_next);
+            ws.y_next.gemv(1.0, &model.c, &ws.z_next, 0.0);
+            ws.y_next
+        });
+        let w = set.to_model(&a);
+        self.start_actuators = a;
+        self.last = LastInput {
+            u: Some(match self.config.weights.input_space {
+                InputSpace::Robot => a,
+                InputSpace::Model => w,
+            }),
+            w: Some(w),
+            delta: a[1],
+        };
+        xd
+    }
+
     /// Algorithm 2's first step: `d̂(k)` in the world frame (a body-frame estimate turned to
-    /// the measured heading; its parts kept for the prediction and the targets) and the lifted
-    /// state `z₀ = φ(x)`. The observer starts at the first finite state.
-    fn observe(&mut self, x: &State, finite: bool) -> Option<Vector3<f64>> {
+    /// the heading of `x`, the state the problem starts from; its parts kept for the
+    /// prediction and the targets) and the lifted state `z₀ = φ(x)`; with an actuation model
+    /// also `φ(measured)` for the observer. The observer starts at the first finite
+    /// measured state.
+    fn observe(&mut self, measured: &State, x: &State, finite: bool) -> Option<Vector3<f64>> {
         if let Some(e) = self.eso.as_mut().filter(|e| !e.is_initialized() && finite) {
-            e.reset(x);
+            e.reset(measured);
         }
         if let Some(e) = &self.eso {
             let (world, body) = e.disturbance_parts();
@@ -290,6 +392,10 @@ impl Controller {
         });
         if finite {
             self.model.lift_into(x, &mut self.ws.lift, &mut self.ws.z0);
+            if self.actuation.is_some() {
+                let ws = &mut self.ws;
+                self.model.lift_into(measured, &mut ws.lift, &mut ws.z_measured);
+            }
         }
         d_hat
     }
@@ -435,12 +541,41 @@ impl Controller {
         w_applied
     }
 
+    /// With an actuation model, the command sent: the inverse filter of the planned actuator
+    /// value `w` (model units; a safe stop is sent as it is), joining the commands in flight;
+    /// the report's `u` is the command, its `w` the planned actuators' model input. Returns
+    /// the model input of the actuators that drive the plant over this step. Without one, `w`.
+    fn send(&mut self, w: Vector2<f64>, report: &mut StepReport) -> Vector2<f64> {
+        let Some(act) = &mut self.actuation else {
+            return w;
+        };
+        let planned = Input::new(report.u[0], report.u[1]);
+        let stop = report
+            .fallback
+            .is_some_and(|f| f.kind == FallbackKind::SafeStop);
+        let u = if stop {
+            planned
+        } else {
+            act.command(&self.start_actuators, &planned)
+        };
+        let acting = act.acting(&u);
+        act.sent(&u);
+        report.u = [u[0], u[1]];
+        self.set.to_model(&acting)
+    }
+
     /// The observer's update (eqs. 21–23) with `y_n(k) = C(A φ(y(k)) + B(z_k) w(k))` for the
-    /// input actually applied.
+    /// input that drives the plant over the step (with an actuation model, the actuators'
+    /// `a_{k+1}`, and `z_k = φ` of the measured state).
     fn update_observer(&mut self, x: &State, finite: bool, w_applied: &Vector2<f64>) {
         if let (Some(e), true) = (&mut self.eso, finite) {
             let ws = &mut self.ws;
-            self.model.step_into(&ws.z0, w_applied, &mut ws.z_next);
+            let z = if self.actuation.is_some() {
+                &ws.z_measured
+            } else {
+                &ws.z0
+            };
+            self.model.step_into(z, w_applied, &mut ws.z_next);
             ws.y_next.gemv(1.0, &self.model.c, &ws.z_next, 0.0);
             let _ = e.update(x, &ws.y_next);
         }
@@ -486,6 +621,7 @@ impl Controller {
             ));
         }
         self.model.lift_into(x, &mut self.ws.lift, &mut self.ws.z0);
+        let reference = &reference[self.delay_steps().min(reference.len() - 1)..];
         let s = Sample {
             k: self.plan.start,
             x,

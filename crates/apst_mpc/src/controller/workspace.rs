@@ -11,8 +11,11 @@ use nalgebra::{DMatrix, DVector, Vector2, Vector3};
 pub(super) struct Workspace {
     /// The lift's own buffers.
     pub(super) lift: ModelWorkspace,
-    /// `z₀ = φ(x)` of the step's measured state.
+    /// `z₀ = φ(x)` of the state the step's problem starts from (the measured one, or with an
+    /// actuation model the one the commands in flight lead to).
     pub(super) z0: DVector<f64>,
+    /// With an actuation model, `φ` of the measured state (the observer's).
+    pub(super) z_measured: DVector<f64>,
     /// The lifted buffers of the offset-free prediction: `φ(x_i + d̂_i)`, `φ(x_i)`, and
     /// `Δz_i = φ(x_i + d̂_i) − φ(x_i)` (one for the world frame, one per stage).
     pub(super) z_shift: DVector<f64>,
@@ -59,6 +62,7 @@ impl Workspace {
         Self {
             lift: model.workspace(),
             z0: DVector::zeros(l),
+            z_measured: DVector::zeros(l),
             z_shift: DVector::zeros(l),
             z_base: DVector::zeros(l),
             dz: DVector::zeros(l),
