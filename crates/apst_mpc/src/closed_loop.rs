@@ -259,8 +259,9 @@ impl TrackingController for Controller {
         self.config().ts
     }
 
+    /// `N0 + 1 + d`: the reference shifted by the actuation model's delay `d`.
     fn window_len(&self) -> usize {
-        Controller::window_len(self)
+        self.config().horizon + 1 + self.delay_steps()
     }
 
     fn prepare(&mut self, x: &State, reference: &[ReferencePoint]) -> Result<usize, MpcError> {

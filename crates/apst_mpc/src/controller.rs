@@ -281,11 +281,6 @@ impl Controller {
         self.actuation.as_ref().map_or(0, |a| a.delay_steps())
     }
 
-    /// Points of the reference window [`Controller::step`] reads: `N0 + 1 + d`.
-    pub fn window_len(&self) -> usize {
-        self.config.horizon + 1 + self.delay_steps()
-    }
-
     /// The robot reported its actuators `a_k = [v, δ]` (wheel and steering encoders) at this
     /// step, before [`Controller::step`]: with an actuation model they replace its estimate;
     /// without one they are not needed.
@@ -296,7 +291,7 @@ impl Controller {
     }
 
     /// One control step at sample `k` from the measured state `x` and the reference window
-    /// `reference[i] = (x_r, u_r)(k + i)`, `i = 0 … N0 + d` ([`Controller::window_len`];
+    /// `reference[i] = (x_r, u_r)(k + i)`, `i = 0 … N0 + d` (`TrackingController::window_len`;
     /// shorter windows hold the last point, with zero input). See the module docs.
     pub fn step(
         &mut self,
@@ -394,7 +389,8 @@ impl Controller {
             self.model.lift_into(x, &mut self.ws.lift, &mut self.ws.z0);
             if self.actuation.is_some() {
                 let ws = &mut self.ws;
-                self.model.lift_into(measured, &mut ws.lift, &mut ws.z_measured);
+                self.model
+                    .lift_into(measured, &mut ws.lift, &mut ws.z_measured);
             }
         }
         d_hat

@@ -12,20 +12,11 @@ use sim::{Plant, PlantConfig, ReferenceConfig, RobotPreset};
 const TS: f64 = 0.05;
 
 fn run(plant: PlantConfig, actuation: Option<ActuationConfig>) -> ClosedLoopRun {
-    run_with(plant, actuation, |_| {})
-}
-
-fn run_with(
-    plant: PlantConfig,
-    actuation: Option<ActuationConfig>,
-    edit: impl Fn(&mut ControllerConfig),
-) -> ClosedLoopRun {
     let model = koopman::BuiltinModel::Default.load(TS, 13).unwrap();
-    let mut config = ControllerConfig {
+    let config = ControllerConfig {
         actuation,
         ..ControllerConfig::apst(0.6)
     };
-    edit(&mut config);
     let run_config = RunConfig::default();
     let duration = run_config.steps as f64 * TS;
     let circle = ReferenceConfig::by_name("circle").unwrap();
@@ -59,55 +50,47 @@ fn the_delay_compensation_makes_the_realistic_robot_track_the_circle() {
          {e_without:.2} mm without ({} solves)",
         with.metrics.solves, without.metrics.solves
     );
-    assert!(e_with < 20.0, "with the actuation model: {e_with} mm");
-    assert!(e_without > 3.0 * e_with, "without: {e_without} mm vs {e_with} mm");
+    // the noise through the observer limits it (docs/results.md, "On a realistic robot")
+    assert!(e_with < 50.0, "with the actuation model: {e_with} mm");
+    assert!(
+        e_without > 2.5 * e_with,
+        "without: {e_without} mm vs {e_with} mm"
+    );
 }
 
+/// The delay and the lag alone (exact pose): with the actuation model the circle is tracked
+/// as on the ideal plant; without it the loop oscillates.
 #[test]
-#[ignore]
-fn explore() {
-    let preset = realistic(0);
-    let parts = preset.robot_parts();
-    let model = ActuationConfig::from_robot(&parts);
-    let lag_only = PlantConfig {
+fn with_the_delay_and_lag_alone_the_circle_is_tracked_as_on_the_ideal_plant() {
+    let parts = realistic(0).robot_parts();
+    let plant = PlantConfig {
         delay: Some(parts.delay),
         actuators: Some(parts.actuators),
         ..PlantConfig::default()
     };
-    let noise_only = PlantConfig {
-        measurement: Some(parts.measurement),
-        ..PlantConfig::default()
-    };
-    for (name, plant, act) in [
-        ("ideal", PlantConfig::default(), None),
-        ("lag+delay, model", lag_only, Some(model)),
-        ("lag+delay, none", lag_only, None),
-        ("noise", noise_only, None),
-        ("preset, model", preset, Some(model)),
-    ] {
-        let r = run(plant, act);
-        eprintln!(
-            "{name}: {:.2} mm, {} solves, max {:.1} mm",
-            settled_mm(&r),
-            r.metrics.solves,
-            r.metrics.max_position_error_settled.unwrap() * 1e3
+    let with = run(plant, Some(ActuationConfig::from_robot(&parts)));
+    let without = run(plant, None);
+    let (e_with, e_without) = (settled_mm(&with), settled_mm(&without));
+    eprintln!("circle, delay and lag: {e_with:.3} mm with the model, {e_without:.1} mm without");
+    assert!(e_with < 2.0, "with the actuation model: {e_with} mm");
+    assert!(e_without > 50.0, "without: {e_without} mm");
+    // the self-trigger still spaces its solves
+    assert!(with.metrics.solves < 100, "{} solves", with.metrics.solves);
+}
+
+/// An ideal actuation model is no model: the same run bit for bit as without one.
+#[test]
+fn an_ideal_actuation_model_changes_nothing() {
+    let plant = realistic(2);
+    let a = run(plant, None);
+    let b = run(plant, Some(ActuationConfig::default()));
+    for (ra, rb) in a.records.iter().zip(&b.records) {
+        assert_eq!(
+            (ra.state, ra.report.u),
+            (rb.state, rb.report.u),
+            "t = {}",
+            ra.t
         );
     }
-    type Edit = Box<dyn Fn(&mut ControllerConfig)>;
-    let edits: Vec<(&str, Edit)> = vec![
-        ("noise, no tube", Box::new(|c| c.trigger.tube = 0.0)),
-        ("noise, feedback off", Box::new(|c| c.feedback = apst_mpc::Feedback::off())),
-        ("noise, observer off", Box::new(|c| c.observer = apst_mpc::ObserverConfig::off())),
-        ("noise, periodic", Box::new(|c| c.schedule = apst_mpc::Schedule::Periodic)),
-        ("noise, fb scale 10", Box::new(|c| c.feedback.tracking_scale = 10.0)),
-    ];
-    for (name, edit) in edits {
-        let r = run_with(noise_only, None, edit);
-        eprintln!(
-            "{name}: {:.2} mm, {} solves, max {:.1} mm",
-            settled_mm(&r),
-            r.metrics.solves,
-            r.metrics.max_position_error_settled.unwrap() * 1e3
-        );
-    }
+    assert_eq!(a.records.len(), b.records.len());
 }

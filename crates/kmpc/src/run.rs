@@ -47,6 +47,13 @@ use std::path::PathBuf;
                   override it. Every error and metric is of the robot's true pose; the \
                   controller sees the measured one (its heading made continuous at the \
                   input); the CSV holds both (X, Y, θ true; X_m, Y_m, θ_m measured).\n\n\
+                  On a robot whose commands are delayed or whose actuators lag (--robot \
+                  realistic, or `delay`, `[plant.actuators]`), the learned-model controllers \
+                  model that actuation unless --config sets `[actuation]` itself \
+                  (apst_mpc::ActuationConfig: `delay_steps`, `tau`, `rate`; \
+                  docs/design.md#actuation): they plan from the state the commands in flight \
+                  lead to and send the command that makes the lagging actuators reach the plan. \
+                  --no-actuation-model turns that off, for the comparison.\n\n\
                   --controller nmpc is the physics baseline the learned controllers are compared \
                   with: a nonlinear MPC (SQP, single shooting, exact RK4 sensitivities, up to 3 \
                   QPs per step on Clarabel) on the kinematic bicycle itself, with the same Ts, \
@@ -103,6 +110,10 @@ pub struct RunArgs {
     /// Seed of the robot's measurement noise (`plant.seed`, default 0).
     #[arg(long)]
     pub robot_seed: Option<u64>,
+    /// Do not give the learned-model controller the simulated robot's delay, lag and rate
+    /// limits (by default it models them when --config sets no `[actuation]`).
+    #[arg(long)]
+    pub no_actuation_model: bool,
     /// default, paper-linear, deep-koopman, analytic, or a model file.
     #[arg(long)]
     pub model: Option<String>,
@@ -257,6 +268,9 @@ pub fn run(args: &RunArgs) -> Result<()> {
     if let Some(e) = args.epsilon {
         config.trigger.epsilon = e;
     }
+    if config.actuation.is_none() && !args.no_actuation_model {
+        config.actuation = robot_actuation(&plant);
+    }
     config.validate().context("controller configuration")?;
     let model = resolve_model(args.model.as_deref(), config.ts)?;
     let (trajectory, result) = simulate_on(&plant, &scenario, &config, &model.model)?;
@@ -409,6 +423,12 @@ fn print_run(
     Ok(())
 }
 
+/// The actuation model of the simulated robot `plant` (its delay, lags and rate limits), none
+/// when its commands act at once and in full.
+fn robot_actuation(plant: &PlantConfig) -> Option<apst_mpc::ActuationConfig> {
+    Some(apst_mpc::ActuationConfig::from_robot(&plant.robot_parts())).filter(|a| !a.is_ideal())
+}
+
 /// One line about the simulated robot's imperfections.
 fn describe_robot(plant: &PlantConfig) -> String {
     let p = plant.robot_parts();
@@ -530,6 +550,31 @@ mod tests {
                 .is_ideal()
         );
         assert_eq!(split_config(None).unwrap(), (PlantConfig::default(), None));
+    }
+
+    #[test]
+    fn the_realistic_robot_gives_the_controller_its_actuation() {
+        let realistic = robot_plant(PlantConfig::default(), Some(RobotArg::Realistic), None);
+        let a = robot_actuation(&realistic.unwrap()).unwrap();
+        assert_eq!(
+            (a.delay_steps, a.tau, a.rate),
+            (1, [0.2, 0.1], Some([2.0, 2.0]))
+        );
+        assert_eq!(robot_actuation(&PlantConfig::default()), None);
+        // noise alone is no actuation to model
+        let noisy = PlantConfig {
+            measurement: Some(sim::RobotPreset::Realistic.parts().measurement),
+            ..PlantConfig::default()
+        };
+        assert_eq!(robot_actuation(&noisy), None);
+        let text = describe_controller(
+            "apst",
+            &ControllerConfig {
+                actuation: Some(a),
+                ..ControllerConfig::apst(0.6)
+            },
+        );
+        assert!(text.contains("actuation model d = 1"), "{text}");
     }
 
     #[test]

@@ -299,6 +299,13 @@ pub fn describe_controller(kind: &str, c: &ControllerConfig) -> String {
         ObserverMode::Compensation => s.push_str(", ESO with input compensation"),
         ObserverMode::OffsetFree => s.push_str(", ESO offset-free"),
     }
+    if let Some(a) = c.actuation.filter(|a| !a.is_ideal()) {
+        let _ = write!(
+            s,
+            ", actuation model d = {}, τ = {:?} s, rate {:?}",
+            a.delay_steps, a.tau, a.rate
+        );
+    }
     let _ = write!(
         s,
         ", terminal {:?} Γ = {})",

@@ -295,6 +295,7 @@ impl Core {
 
         let k = s.sequence as usize;
         let x = State::new(s.x, s.y, self.heading.next(s.theta));
+        self.tracker.observe_actuators(s.v, s.delta);
         match self.tracker.step(k, &x) {
             Ok(report) => {
                 // the command first: it is what the plant waits for

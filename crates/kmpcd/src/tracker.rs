@@ -114,6 +114,14 @@ impl Tracker {
         self.stepped = false;
     }
 
+    /// The robot's reported actuators `v, δ` (its state message) before [`Tracker::step`]:
+    /// a controller with an actuation model (`[controller.actuation]`) takes them for its
+    /// actuators' estimate; non-finite values are ignored.
+    pub fn observe_actuators(&mut self, v: f64, delta: f64) {
+        self.controller
+            .observe_actuators(&sim::Input::new(v, delta));
+    }
+
     /// One control step at sample `k` from the measured state `x`, with the reference window
     /// `(x_r, u_r)(k … k + N0)` exactly as the closed-loop runner builds it.
     pub fn step(&mut self, k: usize, x: &State) -> Result<StepReport> {
