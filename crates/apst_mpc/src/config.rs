@@ -770,11 +770,13 @@ mod tests {
         let c: ControllerConfig = toml::from_str("[actuation]\ndelay_steps = 2\n").unwrap();
         assert_eq!(c.actuation.unwrap().tau, [0.0; 2]);
         assert!(toml::from_str::<ControllerConfig>("[actuation]\ndelay = 1\n").is_err());
-        let mut c = ControllerConfig::default();
-        c.actuation = Some(ActuationConfig {
-            delay_steps: 9,
-            ..ActuationConfig::default()
-        });
+        let c = ControllerConfig {
+            actuation: Some(ActuationConfig {
+                delay_steps: 9,
+                ..ActuationConfig::default()
+            }),
+            ..ControllerConfig::default()
+        };
         let e = c.validate().unwrap_err().to_string();
         assert!(
             e.contains("actuation.delay_steps") && e.contains("0 ..= 5"),

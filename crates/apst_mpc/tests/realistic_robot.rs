@@ -13,10 +13,13 @@ const TS: f64 = 0.05;
 
 fn run(plant: PlantConfig, actuation: Option<ActuationConfig>) -> ClosedLoopRun {
     let model = koopman::BuiltinModel::Default.load(TS, 13).unwrap();
-    let config = ControllerConfig {
+    let mut config = ControllerConfig {
         actuation,
         ..ControllerConfig::apst(0.6)
     };
+    // no solve may stop at the wall-clock limit on a loaded machine: the runs are then
+    // reproducible bit for bit
+    config.solver.time_limit = 60.0;
     let run_config = RunConfig::default();
     let duration = run_config.steps as f64 * TS;
     let circle = ReferenceConfig::by_name("circle").unwrap();
