@@ -60,6 +60,7 @@
 //! allocated per step (all buffers are made by [`Nmpc::new`], the solver by
 //! [`Nmpc::prepare`] or at the first step), and a run is deterministic apart from the timing
 //! fields.
+use crate::actuation::{Actuation, ActuationConfig};
 use crate::closed_loop::TrackingController;
 use crate::config::{SolverConfig, TerminalMode, Weights};
 use crate::error::{check_positive, check_range};
@@ -102,6 +103,12 @@ pub struct NmpcConfig {
     /// closed-loop runner reports it ([`TrackingController::observe_true_disturbance`]): the
     /// yardstick of disturbance rejection.
     pub oracle_disturbance: bool,
+    /// The robot's command delay, actuator lags and rate limits, when the NMPC models them
+    /// (the same [`crate::actuation`] model as the learned controller's): it solves from the
+    /// state the commands in flight lead to, against the reference shifted by the delay, and
+    /// sends the inverse filter of its first input. None by default.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub actuation: Option<ActuationConfig>,
 }
 
 impl Default for NmpcConfig {
@@ -120,6 +127,7 @@ impl Default for NmpcConfig {
             step_tolerance: 1e-3,
             solver: SolverConfig::default(),
             oracle_disturbance: false,
+            actuation: None,
         }
     }
 }
@@ -161,6 +169,9 @@ impl NmpcConfig {
             ));
         }
         check_range("step_tolerance", self.step_tolerance, 0.0, 10.0)?;
+        if let Some(a) = &self.actuation {
+            a.validate()?;
+        }
         self.solver.validate()
     }
 }
@@ -252,6 +263,8 @@ pub struct Nmpc {
     last_delta: f64,
     /// The plant's disturbance told by the runner (oracle mode), else zero.
     known_disturbance: State,
+    /// The actuation model, when configured and not ideal.
+    actuation: Option<Actuation>,
 }
 
 impl std::fmt::Debug for Nmpc {
@@ -301,6 +314,10 @@ impl Nmpc {
             last_u: None,
             last_delta: 0.0,
             known_disturbance: State::zeros(),
+            actuation: config
+                .actuation
+                .filter(|a| !a.is_ideal())
+                .map(|a| Actuation::new(&a, config.ts, config.limits)),
             config,
         })
     }
@@ -330,6 +347,33 @@ impl Nmpc {
         self.plan_start = 0;
         self.last_u = None;
         self.last_delta = 0.0;
+        if let Some(a) = &mut self.actuation {
+            a.reset();
+        }
+    }
+
+    /// The delay `d` (steps) of the actuation model; 0 without one.
+    pub fn delay_steps(&self) -> usize {
+        self.actuation.as_ref().map_or(0, |a| a.delay_steps())
+    }
+
+    /// With an actuation model: the state `x_{k+d}` the commands in flight lead to from `x`
+    /// (the bicycle's own steps), the last input set to the actuators' `a_{k+d}`, and that
+    /// value. Without one, `x`.
+    fn predict_actuation(&mut self, x: &State) -> (State, Option<Input>) {
+        let Some(act) = self
+            .actuation
+            .as_ref()
+            .filter(|_| x.iter().all(|v| v.is_finite()))
+        else {
+            return (*x, None);
+        };
+        let c = &self.config;
+        let d = self.known_disturbance;
+        let (xd, a) = act.predict(x, |x, a| model_step(&c.params, x, a, &d, c.ts, c.substeps));
+        self.last_u = Some(a);
+        self.last_delta = a[1];
+        (xd, Some(a))
     }
 
     /// Sets up Clarabel's solver from the problem at `x` and the reference window and solves it
@@ -382,6 +426,9 @@ impl Nmpc {
         }
         let n = self.config.horizon;
         let finite = x.iter().all(|v| v.is_finite());
+        let (predicted, start_actuators) = self.predict_actuation(x);
+        let x = &predicted;
+        let reference = &reference[self.delay_steps().min(reference.len() - 1)..];
         let plan_index = if self.plan_valid {
             k.checked_sub(self.plan_start).filter(|i| *i < n)
         } else {
@@ -430,7 +477,14 @@ impl Nmpc {
             Some(u) => self.set.clamp(&u),
             None => self.set.clamp(&Vector2::new(0.0, self.last_delta)),
         };
-        report.u = [u[0], u[1]];
+        let command = match (&mut self.actuation, start_actuators, chosen) {
+            (Some(act), Some(a), Some(_)) => act.command(&a, &u),
+            _ => u,
+        };
+        if let Some(act) = &mut self.actuation {
+            act.sent(&command);
+        }
+        report.u = [command[0], command[1]];
         report.w = report.u;
         self.last_u = Some(u);
         self.last_delta = u[1];
@@ -655,7 +709,7 @@ impl TrackingController for Nmpc {
     }
 
     fn window_len(&self) -> usize {
-        self.config.horizon + 1
+        self.config.horizon + 1 + self.delay_steps()
     }
 
     fn prepare(&mut self, x: &State, reference: &[ReferencePoint]) -> Result<usize, MpcError> {
@@ -674,6 +728,12 @@ impl TrackingController for Nmpc {
     fn observe_true_disturbance(&mut self, d: &State) {
         if self.config.oracle_disturbance && d.iter().all(|v| v.is_finite()) {
             self.known_disturbance = *d;
+        }
+    }
+
+    fn observe_actuators(&mut self, a: &Input) {
+        if let Some(act) = &mut self.actuation {
+            act.measure(a);
         }
     }
 }

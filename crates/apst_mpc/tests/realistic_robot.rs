@@ -97,3 +97,39 @@ fn an_ideal_actuation_model_changes_nothing() {
     }
     assert_eq!(a.records.len(), b.records.len());
 }
+
+/// The physics NMPC (the yardstick) with the same actuation model: on the true bicycle with
+/// the delay and lag alone it tracks the circle; without the model it does much worse.
+#[test]
+fn the_nmpc_models_the_same_delay_and_lag() {
+    use apst_mpc::nmpc::{Nmpc, NmpcConfig};
+    let parts = realistic(0).robot_parts();
+    let plant = Plant::new(
+        PlantConfig {
+            delay: Some(parts.delay),
+            actuators: Some(parts.actuators),
+            ..PlantConfig::default()
+        },
+        TS,
+    )
+    .unwrap();
+    let run = |actuation: Option<ActuationConfig>| {
+        let mut config = NmpcConfig::with_params(sim::BicycleParams::plant());
+        config.actuation = actuation;
+        config.solver.time_limit = 60.0;
+        let run_config = RunConfig::default();
+        let duration = run_config.steps as f64 * TS;
+        let reference = ReferenceConfig::by_name("circle")
+            .unwrap()
+            .build()
+            .unwrap()
+            .sample(TS, duration + 2.0, &config.params, &config.limits)
+            .unwrap();
+        let mut c = Nmpc::new(config).unwrap();
+        settled_mm(&run_closed_loop(&plant, &reference, &mut c, &run_config).unwrap())
+    };
+    let (with, without) = (run(Some(ActuationConfig::from_robot(&parts))), run(None));
+    eprintln!("nmpc, circle, delay and lag: {with:.3} mm with the model, {without:.2} mm without");
+    assert!(with < 1.0, "with the actuation model: {with} mm");
+    assert!(without > 3.0 * with, "without: {without} mm");
+}

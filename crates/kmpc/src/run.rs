@@ -49,7 +49,7 @@ use std::path::PathBuf;
                   input); the CSV holds both (X, Y, θ true; X_m, Y_m, θ_m measured).\n\n\
                   On a robot whose commands are delayed or whose actuators lag (--robot \
                   realistic, or `delay`, `[plant.actuators]`), the learned-model controllers \
-                  model that actuation unless --config sets `[actuation]` itself \
+                  (and the NMPC) model that actuation unless --config sets `[actuation]` itself \
                   (apst_mpc::ActuationConfig: `delay_steps`, `tau`, `rate`; \
                   docs/design.md#actuation): they plan from the state the commands in flight \
                   lead to and send the command that makes the lagging actuators reach the plan. \
@@ -306,6 +306,9 @@ fn run_nmpc(
         config = overlay_nmpc_config_str(&config, text, &path.display().to_string())?;
     }
     config.oracle_disturbance |= args.nmpc_oracle_disturbance;
+    if config.actuation.is_none() && !args.no_actuation_model {
+        config.actuation = robot_actuation(plant);
+    }
     config.validate().context("NMPC configuration")?;
     let (trajectory, result) = simulate_nmpc_on(plant, scenario, &config)?;
     let p = &config.params;

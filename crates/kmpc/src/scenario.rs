@@ -237,7 +237,8 @@ pub fn nmpc_reference_trajectory(
     config: &NmpcConfig,
     duration: f64,
 ) -> Result<ReferenceTrajectory> {
-    let extra = (config.horizon + 1) as f64 * config.ts;
+    let delay = config.actuation.map_or(0, |a| a.delay_steps);
+    let extra = (config.horizon + 1 + delay) as f64 * config.ts;
     Ok(reference
         .build()?
         .sample(config.ts, duration + extra, &config.params, &config.limits)?)
@@ -268,8 +269,20 @@ pub fn simulate_nmpc_on(
 pub fn describe_nmpc(kind: &str, c: &NmpcConfig) -> String {
     let p = &c.params;
     format!(
-        "{kind} (N = {}, SQP ≤ {} QPs per step, bicycle ℓ = {} m, ℓr = {} m, K = {}, RK4 × {})",
-        c.horizon, c.iterations, p.wheelbase, p.rear_axle_distance, p.understeer_gain, c.substeps
+        "{kind} (N = {}, SQP ≤ {} QPs per step, bicycle ℓ = {} m, ℓr = {} m, K = {}, RK4 × {}{})",
+        c.horizon,
+        c.iterations,
+        p.wheelbase,
+        p.rear_axle_distance,
+        p.understeer_gain,
+        c.substeps,
+        match c.actuation.filter(|a| !a.is_ideal()) {
+            Some(a) => format!(
+                ", actuation model d = {}, τ = {:?} s, rate {:?}",
+                a.delay_steps, a.tau, a.rate
+            ),
+            None => String::new(),
+        }
     )
     .trim()
     .to_string()
