@@ -1,0 +1,135 @@
+//! The controller on the realistic robot (SPEC §4b, `robot = "realistic"`): one step of command
+//! delay, lagging and rate-limited actuators, a noisy pose with a wrapped heading. With the
+//! actuation model (`[controller.actuation]` of the preset) the default APST-MPC tracks the
+//! circle; without it the delay and lag make it oscillate. The prediction model is the built-in
+//! `default` model (bilinear EDMD with the input map), the one `kmpc run` uses.
+use apst_mpc::{
+    ActuationConfig, ClosedLoopRun, Controller, ControllerConfig, RunConfig,
+    closed_loop::horizon_extended_reference, run_closed_loop,
+};
+use sim::{Plant, PlantConfig, ReferenceConfig, RobotPreset};
+
+const TS: f64 = 0.05;
+
+fn run(plant: PlantConfig, actuation: Option<ActuationConfig>) -> ClosedLoopRun {
+    let model = koopman::BuiltinModel::Default.load(TS, 13).unwrap();
+    let mut config = ControllerConfig {
+        actuation,
+        ..ControllerConfig::apst(0.6)
+    };
+    // no solve may stop at the wall-clock limit on a loaded machine: the runs are then
+    // reproducible bit for bit
+    config.solver.time_limit = 60.0;
+    let run_config = RunConfig::default();
+    let duration = run_config.steps as f64 * TS;
+    let circle = ReferenceConfig::by_name("circle").unwrap();
+    let reference = horizon_extended_reference(&circle, &config, duration).unwrap();
+    let mut c = Controller::new(config, model).unwrap();
+    let plant = Plant::new(plant, TS).unwrap();
+    run_closed_loop(&plant, &reference, &mut c, &run_config).unwrap()
+}
+
+fn realistic(seed: u64) -> PlantConfig {
+    PlantConfig {
+        robot: Some(RobotPreset::Realistic),
+        seed,
+        ..PlantConfig::default()
+    }
+}
+
+fn settled_mm(run: &ClosedLoopRun) -> f64 {
+    run.metrics.rmse_position_settled.unwrap() * 1e3
+}
+
+#[test]
+fn the_delay_compensation_makes_the_realistic_robot_track_the_circle() {
+    let plant = realistic(0);
+    let model = ActuationConfig::from_robot(&plant.robot_parts());
+    let with = run(plant, Some(model));
+    let without = run(plant, None);
+    let (e_with, e_without) = (settled_mm(&with), settled_mm(&without));
+    eprintln!(
+        "circle, realistic robot: {e_with:.2} mm with the actuation model ({} solves), \
+         {e_without:.2} mm without ({} solves)",
+        with.metrics.solves, without.metrics.solves
+    );
+    // the noise through the observer limits it (docs/results.md, "On a realistic robot")
+    assert!(e_with < 50.0, "with the actuation model: {e_with} mm");
+    assert!(
+        e_without > 2.5 * e_with,
+        "without: {e_without} mm vs {e_with} mm"
+    );
+}
+
+/// The delay and the lag alone (exact pose): with the actuation model the circle is tracked
+/// as on the ideal plant; without it the loop oscillates.
+#[test]
+fn with_the_delay_and_lag_alone_the_circle_is_tracked_as_on_the_ideal_plant() {
+    let parts = realistic(0).robot_parts();
+    let plant = PlantConfig {
+        delay: Some(parts.delay),
+        actuators: Some(parts.actuators),
+        ..PlantConfig::default()
+    };
+    let with = run(plant, Some(ActuationConfig::from_robot(&parts)));
+    let without = run(plant, None);
+    let (e_with, e_without) = (settled_mm(&with), settled_mm(&without));
+    eprintln!("circle, delay and lag: {e_with:.3} mm with the model, {e_without:.1} mm without");
+    assert!(e_with < 2.0, "with the actuation model: {e_with} mm");
+    assert!(e_without > 50.0, "without: {e_without} mm");
+    // the self-trigger still spaces its solves
+    assert!(with.metrics.solves < 100, "{} solves", with.metrics.solves);
+}
+
+/// An ideal actuation model is no model: the same run bit for bit as without one.
+#[test]
+fn an_ideal_actuation_model_changes_nothing() {
+    let plant = realistic(2);
+    let a = run(plant, None);
+    let b = run(plant, Some(ActuationConfig::default()));
+    for (ra, rb) in a.records.iter().zip(&b.records) {
+        assert_eq!(
+            (ra.state, ra.report.u),
+            (rb.state, rb.report.u),
+            "t = {}",
+            ra.t
+        );
+    }
+    assert_eq!(a.records.len(), b.records.len());
+}
+
+/// The physics NMPC (the yardstick) with the same actuation model: on the true bicycle with
+/// the delay and lag alone it tracks the circle; without the model it does much worse.
+#[test]
+fn the_nmpc_models_the_same_delay_and_lag() {
+    use apst_mpc::nmpc::{Nmpc, NmpcConfig};
+    let parts = realistic(0).robot_parts();
+    let plant = Plant::new(
+        PlantConfig {
+            delay: Some(parts.delay),
+            actuators: Some(parts.actuators),
+            ..PlantConfig::default()
+        },
+        TS,
+    )
+    .unwrap();
+    let run = |actuation: Option<ActuationConfig>| {
+        let mut config = NmpcConfig::with_params(sim::BicycleParams::plant());
+        config.actuation = actuation;
+        config.solver.time_limit = 60.0;
+        let run_config = RunConfig::default();
+        let duration = run_config.steps as f64 * TS;
+        let reference = ReferenceConfig::by_name("circle")
+            .unwrap()
+            .build()
+            .unwrap()
+            .sample(TS, duration + 2.0, &config.params, &config.limits)
+            .unwrap();
+        let mut c = Nmpc::new(config).unwrap();
+        settled_mm(&run_closed_loop(&plant, &reference, &mut c, &run_config).unwrap())
+    };
+    let (with, without) = (run(Some(ActuationConfig::from_robot(&parts))), run(None));
+    eprintln!("nmpc, circle, delay and lag: {with:.3} mm with the model, {without:.2} mm without");
+    assert!(with < 1.0, "with the actuation model: {with} mm");
+    assert!(without > 3.0 * with, "without: {without} mm");
+}
