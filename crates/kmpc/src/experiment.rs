@@ -15,7 +15,8 @@ mod report;
 mod tests;
 
 use crate::scenario::{
-    NamedModel, NmpcParams, Scenario, resolve_model, simulate_nmpc_on, simulate_on,
+    NamedModel, NmpcParams, Scenario, resolve_model, robot_actuation, robot_measurement_noise,
+    simulate_nmpc_on, simulate_on,
 };
 use anyhow::{Context, Result, bail};
 use apst_mpc::closed_loop::horizon_extended_reference;
@@ -722,9 +723,15 @@ fn learned_runs(
     for model in models {
         for case in cases {
             for ctrl in case.id.controllers() {
-                let config = ctrl
+                let mut config = ctrl
                     .config(args.eso_epsilon)
                     .expect("a learned-model controller");
+                // on a realistic robot the controller is told its actuation and noise, as
+                // `kmpc run --robot realistic` tells it
+                config.actuation = robot_actuation(&case.plant);
+                if config.observer.mode != apst_mpc::ObserverMode::Off {
+                    config.observer.eso.measurement_noise = robot_measurement_noise(&case.plant);
+                }
                 bar.set_message(format!("{} {} {}", model.name, case.id, ctrl.id()));
                 let (_, run) = simulate_on(&case.plant, &case.scenario, &config, &model.model)
                     .with_context(|| format!("{} / {} / {}", model.name, case.id, ctrl.id()))?;
@@ -742,7 +749,8 @@ fn nmpc_runs(cases: &[Case], bar: &ProgressBar) -> Result<Vec<Outcome>> {
     for case in cases {
         for n in Ctrl::NMPC {
             bar.set_message(format!("{PHYSICS} {} {}", case.id, n.id()));
-            let config = n.nmpc_config().expect("an NMPC");
+            let mut config = n.nmpc_config().expect("an NMPC");
+            config.actuation = robot_actuation(&case.plant);
             let (_, run) = simulate_nmpc_on(&case.plant, &case.scenario, &config)
                 .with_context(|| format!("{PHYSICS} / {} / {}", case.id, n.id()))?;
             outcomes.push(Outcome::new(PHYSICS.into(), case.id, n, run));

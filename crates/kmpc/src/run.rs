@@ -7,7 +7,7 @@ use crate::panels::{error_panel, solve_time_panel, track_panel, trigger_panel};
 use crate::plot;
 use crate::scenario::{
     ControllerKind, NmpcParams, Scenario, describe_controller, describe_nmpc, resolve_model,
-    simulate_nmpc_on, simulate_on,
+    robot_actuation, robot_measurement_noise, simulate_nmpc_on, simulate_on,
 };
 use crate::scenario_args::{RobotArg, disturbance_from_arg, reference_from_arg, robot_plant};
 use anyhow::{Context, Result, bail};
@@ -114,6 +114,10 @@ pub struct RunArgs {
     /// limits (by default it models them when --config sets no `[actuation]`).
     #[arg(long)]
     pub no_actuation_model: bool,
+    /// Do not tell the observer the simulated robot's pose noise (by default a noisy robot's
+    /// σ_p, σ_θ go to `[observer.eso] measurement_noise` when --config leaves it at zero).
+    #[arg(long)]
+    pub no_noise_model: bool,
     /// default, paper-linear, deep-koopman, analytic, or a model file.
     #[arg(long)]
     pub model: Option<String>,
@@ -271,6 +275,9 @@ pub fn run(args: &RunArgs) -> Result<()> {
     if config.actuation.is_none() && !args.no_actuation_model {
         config.actuation = robot_actuation(&plant);
     }
+    if config.observer.eso.measurement_noise == [0.0, 0.0] && !args.no_noise_model {
+        config.observer.eso.measurement_noise = robot_measurement_noise(&plant);
+    }
     config.validate().context("controller configuration")?;
     let model = resolve_model(args.model.as_deref(), config.ts)?;
     let (trajectory, result) = simulate_on(&plant, &scenario, &config, &model.model)?;
@@ -424,12 +431,6 @@ fn print_run(
         }
     }
     Ok(())
-}
-
-/// The actuation model of the simulated robot `plant` (its delay, lags and rate limits), none
-/// when its commands act at once and in full.
-fn robot_actuation(plant: &PlantConfig) -> Option<apst_mpc::ActuationConfig> {
-    Some(apst_mpc::ActuationConfig::from_robot(&plant.robot_parts())).filter(|a| !a.is_ideal())
 }
 
 /// One line about the simulated robot's imperfections.

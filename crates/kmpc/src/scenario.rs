@@ -168,6 +168,19 @@ pub struct Scenario {
     pub settle_time: f64,
 }
 
+/// The actuation model of the simulated robot `plant` (its delay, lags and rate limits), none
+/// when its commands act at once and in full.
+pub fn robot_actuation(plant: &PlantConfig) -> Option<apst_mpc::ActuationConfig> {
+    Some(apst_mpc::ActuationConfig::from_robot(&plant.robot_parts())).filter(|a| !a.is_ideal())
+}
+
+/// The simulated robot's pose noise `[σ_p, σ_θ]` (`[0, 0]` for an exact pose), for the
+/// observer's `measurement_noise`.
+pub fn robot_measurement_noise(plant: &PlantConfig) -> [f64; 2] {
+    let m = plant.robot_parts().measurement;
+    [m.position_std, m.heading_std]
+}
+
 /// Runs `scenario` with `config` and `model` on the plant with its true parameters.
 pub fn simulate(
     scenario: &Scenario,

@@ -638,7 +638,7 @@ impl Rerun {
 
 /// Each logged state against the re-run's: the same sequence, accepted or rejected alike.
 fn compare_states(v: &mut Verification, log: &LogContents, states: &[(u64, bool)]) {
-    for ((_, logged), (seq, accepted)) in log.states.iter().zip(&states) {
+    for ((_, logged), (seq, accepted)) in log.states.iter().zip(states) {
         if logged.msg.sequence != *seq || logged.accepted != *accepted {
             note(
                 v,

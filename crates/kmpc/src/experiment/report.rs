@@ -135,9 +135,10 @@ fn realistic_section(md: &mut String, study: &Study, args: &PaperArgs) {
              0.01 rad; noise seed {}, one seed per case), the heading reported wrapped to \
              (−π, π], each command acting a step late through actuators that lag (τ = 0.2 s \
              for v, 0.1 s for δ) and are rate-limited (2 m/s², 2 rad/s). The errors are those \
-             of the true pose. The physics NMPCs see the same measured pose; they know the \
-             bicycle, not the delay or the lag. Cells as in the first table (× the best \
-             physics NMPC on the same case).",
+             of the true pose. Every controller sees the same measured pose and is told the \
+             robot's delay, lags and rate limits (its actuation model, as `kmpc run --robot \
+             realistic` does); the learned ones' observers are told the noise level. Cells \
+             as in the first table (× the best physics NMPC on the same case).",
             args.seed
         ),
     );
