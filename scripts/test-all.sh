@@ -12,8 +12,8 @@ if command -v rustup >/dev/null 2>&1; then
   rustup component add rustfmt clippy >/dev/null 2>&1 || true
 fi
 
-step "python test dependencies (numpy, pytest, mcap, lz4; iceoryx2 for the intruder of tests/e2e; websockets and foxglove-schemas-protobuf for the live view and the Foxglove messages)"
-python3 -m pip install --quiet --disable-pip-version-check numpy pytest mcap lz4 iceoryx2==0.10.0 websockets foxglove-schemas-protobuf
+step "python test dependencies (numpy, pytest, mcap, lz4; iceoryx2 for the intruder of tests/e2e; websockets and foxglove-schemas-protobuf for the live view and the Foxglove messages; rosbags for the rosbag2 import)"
+python3 -m pip install --quiet --disable-pip-version-check numpy pytest mcap lz4 iceoryx2==0.10.0 websockets foxglove-schemas-protobuf rosbags==0.11.9
 
 step "cargo fmt --check"
 cargo fmt --all --check

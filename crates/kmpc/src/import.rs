@@ -1,5 +1,6 @@
 //! `kmpc import`: logs of a real robot (CSV of states and inputs) as a data set.
 use crate::dataset_files::{split_path, write_dataset_with};
+use crate::rosbag::{BagOptions, BagSummary, CommandKind, StampSource};
 use anyhow::{Context, Result, anyhow, bail};
 use clap::Args;
 use sim::reference::csv::{CsvError, CsvTable};
@@ -10,19 +11,56 @@ use std::path::{Path, PathBuf};
 /// Options of `kmpc import`.
 #[derive(Debug, Args)]
 #[command(
-    about = "Turn logs of your own robot (CSV of states and inputs) into a data set like `kmpc dataset`'s",
+    about = "Turn logs of your own robot (CSV of states and inputs, or rosbag2 recordings) into a data set like `kmpc dataset`'s",
     after_long_help = "Turn logs of your own robot into a data set that `kmpc model fit` and the Python \
                   trainer read. Each CSV has a header with the columns t,X,Y,theta,v,delta (any \
                   order; θ and δ are accepted too) and optionally `trajectory` (an id: rows with \
                   the same id form one run, in time order). The input on row k is the one applied \
                   from t_k to t_k+1. Samples must be evenly spaced (within 1 %). Every run is cut \
                   into windows of --steps steps (the rest is dropped), and the windows are split \
-                  80/10/10 by --seed into DIR/train.npz, val.npz and test.npz."
+                  80/10/10 by --seed into DIR/train.npz, val.npz and test.npz.\n\n\
+                  A rosbag2 recording in MCAP storage (`ros2 bag record -s mcap`, the default \
+                  since Iron; --rosbag takes the .mcap file or the bag's directory) is read from \
+                  its odometry (--odom, nav_msgs/msg/Odometry: X, Y, the yaw of the quaternion, \
+                  timed by header.stamp) and its commands: --cmd (geometry_msgs/msg/Twist or \
+                  TwistStamped: v = linear.x, δ = atan(angular.z · ℓ / v) with ℓ = --wheelbase; \
+                  below |v| = 0.001 m/s δ is held from the previous command, and turns in place \
+                  are counted) or --ackermann (ackermann_msgs/msg/AckermannDriveStamped: speed, \
+                  steering_angle). It is resampled every --ts seconds: the pose interpolated, \
+                  the command in effect at mid-step held. A pause longer than --max-gap in the \
+                  odometry or the commands ends a run. CSV logs and bags may be imported \
+                  together when their sample times agree."
 )]
 pub struct ImportArgs {
     /// CSV log files.
-    #[arg(required = true)]
+    #[arg(required_unless_present = "rosbags")]
     pub logs: Vec<PathBuf>,
+    /// A rosbag2 recording in MCAP storage: a .mcap file or the bag's directory (repeat for
+    /// several; each is its own run).
+    #[arg(long = "rosbag", value_name = "BAG")]
+    pub rosbags: Vec<PathBuf>,
+    /// The bag's odometry topic (nav_msgs/msg/Odometry).
+    #[arg(long, default_value = "/odom")]
+    pub odom: String,
+    /// The bag's command topic, geometry_msgs/msg/Twist or TwistStamped (needs --wheelbase).
+    #[arg(long, conflicts_with = "ackermann")]
+    pub cmd: Option<String>,
+    /// The bag's command topic, ackermann_msgs/msg/AckermannDriveStamped.
+    #[arg(long)]
+    pub ackermann: Option<String>,
+    /// The wheelbase ℓ (m) that turns a Twist's yaw rate into a steering angle.
+    #[arg(long)]
+    pub wheelbase: Option<f64>,
+    /// The data set's sample time (s) that a bag is resampled to.
+    #[arg(long)]
+    pub ts: Option<f64>,
+    /// The longest pause (s) in a bag's odometry or commands inside one run.
+    #[arg(long, default_value_t = 0.5)]
+    pub max_gap: f64,
+    /// How a bag's messages are timed: `header` (header.stamp; a Twist has none: when it was
+    /// recorded) or `log` (when the recorder received each message).
+    #[arg(long, value_enum, default_value = "header")]
+    pub stamps: StampSource,
     /// Output directory.
     #[arg(long)]
     pub out: PathBuf,
@@ -91,6 +129,81 @@ pub fn parse_runs(text: &str, file: &str, runs: &mut BTreeMap<String, Run>) -> R
     Ok(())
 }
 
+/// The bag reader's options from the command line; an error names the flag.
+fn bag_options(args: &ImportArgs) -> Result<BagOptions> {
+    let ts = args
+        .ts
+        .ok_or_else(|| anyhow!("--rosbag needs --ts: the data set's sample time (s)"))?;
+    if !(ts.is_finite() && (1e-4..=10.0).contains(&ts)) {
+        bail!("invalid --ts {ts}: allowed 0.0001 ..= 10 s");
+    }
+    if !(args.max_gap.is_finite() && args.max_gap >= ts && args.max_gap <= 3600.0) {
+        bail!(
+            "invalid --max-gap {}: allowed --ts ({ts} s) ..= 3600 s",
+            args.max_gap
+        );
+    }
+    let (cmd, kind) = match (&args.cmd, &args.ackermann) {
+        (Some(topic), None) => {
+            let wheelbase = args.wheelbase.ok_or_else(|| {
+                anyhow!(
+                    "--cmd (a Twist) needs --wheelbase: the ℓ (m) of δ = atan(angular.z · ℓ / v)"
+                )
+            })?;
+            if !(wheelbase.is_finite() && wheelbase > 0.0 && wheelbase <= 100.0) {
+                bail!("invalid --wheelbase {wheelbase}: allowed > 0 ..= 100 m");
+            }
+            (topic.clone(), CommandKind::Twist { wheelbase })
+        }
+        (None, Some(topic)) => (topic.clone(), CommandKind::Ackermann),
+        _ => bail!(
+            "--rosbag needs one command topic: --cmd TOPIC (geometry_msgs/msg/Twist or \
+             TwistStamped) or --ackermann TOPIC (ackermann_msgs/msg/AckermannDriveStamped)"
+        ),
+    };
+    if cmd == args.odom {
+        bail!("the command topic and --odom are both `{cmd}`");
+    }
+    Ok(BagOptions {
+        odom: args.odom.clone(),
+        cmd,
+        kind,
+        ts_ns: (ts * 1e9).round() as i64,
+        max_gap_ns: (args.max_gap * 1e9).round() as i64,
+        stamps: args.stamps,
+    })
+}
+
+/// Reads every `--rosbag` into `runs` (keyed by the bag's path, `#i` for its i-th run when
+/// the recording pauses).
+fn read_bags(args: &ImportArgs, runs: &mut BTreeMap<String, Run>) -> Result<Vec<BagSummary>> {
+    if args.rosbags.is_empty() {
+        return Ok(Vec::new());
+    }
+    let options = bag_options(args)?;
+    let mut bags = Vec::new();
+    for path in &args.rosbags {
+        let (segments, summary) = crate::rosbag::read_bag(path, &options)?;
+        let many = segments.len() > 1;
+        for (i, s) in segments.into_iter().enumerate() {
+            let id = match many {
+                true => format!("{}#{i}", path.display()),
+                false => path.display().to_string(),
+            };
+            runs.insert(
+                id,
+                Run {
+                    t: s.t,
+                    x: s.x,
+                    u: s.u,
+                },
+            );
+        }
+        bags.push(summary);
+    }
+    Ok(bags)
+}
+
 /// Runs `kmpc import`.
 pub fn run(args: &ImportArgs) -> Result<()> {
     if args.steps < 1 {
@@ -101,6 +214,7 @@ pub fn run(args: &ImportArgs) -> Result<()> {
     for path in &args.logs {
         read_runs(path, &mut runs)?;
     }
+    let bags = read_bags(args, &mut runs)?;
     let mut dt: Option<f64> = None;
     let (mut x, mut u) = (Vec::new(), Vec::new());
     let mut windows = 0;
@@ -169,12 +283,26 @@ pub fn run(args: &ImportArgs) -> Result<()> {
         )?;
     }
     if args.json {
-        println!(
-            "{}",
-            serde_json::json!({"out": args.out, "runs": runs.len(), "windows": windows, "steps": steps, "dt": dt,
-                "train": splits.train.n, "val": splits.val.n, "test": splits.test.n})
-        );
+        let mut summary = serde_json::json!({"out": args.out, "runs": runs.len(), "windows": windows, "steps": steps, "dt": dt,
+                "train": splits.train.n, "val": splits.val.n, "test": splits.test.n});
+        if !bags.is_empty() {
+            summary["rosbags"] = serde_json::to_value(&bags)?;
+        }
+        println!("{summary}");
     } else {
+        for b in &bags {
+            println!(
+                "rosbag {}: {} odometry and {} command messages ({}), {} runs of {} samples in all ({} grid points left out by gaps), {} turns in place",
+                b.path.display(),
+                b.odometry,
+                b.commands,
+                b.command_type,
+                b.runs,
+                b.samples,
+                b.dropped,
+                b.turn_in_place
+            );
+        }
         println!(
             "imported {} runs as {windows} windows of {steps} steps at dt = {dt:.4} s: {} train / {} val / {} test in {}",
             runs.len(),
@@ -192,6 +320,25 @@ mod tests {
     use super::*;
     use crate::dataset_files::read_split;
     use std::fmt::Write as _;
+
+    /// The options of a CSV-only import (the fields a test does not set).
+    fn no_bags() -> ImportArgs {
+        ImportArgs {
+            logs: Vec::new(),
+            rosbags: Vec::new(),
+            odom: "/odom".into(),
+            cmd: None,
+            ackermann: None,
+            wheelbase: None,
+            ts: None,
+            max_gap: 0.5,
+            stamps: StampSource::Header,
+            out: PathBuf::new(),
+            steps: 200,
+            seed: 0,
+            json: false,
+        }
+    }
 
     #[test]
     fn imports_runs_and_rejects_bad_logs() {
@@ -212,6 +359,7 @@ mod tests {
             steps: 10,
             seed: 1,
             json: false,
+            ..no_bags()
         })
         .unwrap();
         let parts: Vec<Dataset> = Split::ALL
@@ -231,7 +379,8 @@ mod tests {
                 out: out.clone(),
                 steps: 10,
                 seed: 1,
-                json: false
+                json: false,
+                ..no_bags()
             })
             .unwrap_err()
         );
@@ -244,7 +393,8 @@ mod tests {
                 out: out.clone(),
                 steps: 1,
                 seed: 1,
-                json: false
+                json: false,
+                ..no_bags()
             })
             .unwrap_err()
         );
@@ -261,7 +411,8 @@ mod tests {
                 out,
                 steps: 1,
                 seed: 1,
-                json: false
+                json: false,
+                ..no_bags()
             })
             .unwrap_err()
         );

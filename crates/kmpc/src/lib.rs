@@ -27,6 +27,7 @@ pub mod overlay;
 pub mod panels;
 pub mod plant;
 pub mod replay;
+pub mod rosbag;
 pub mod run;
 pub mod scenario;
 pub mod simulate;
