@@ -4,6 +4,8 @@
 #   controller, the log or the command line (no clarabel, plotters or mcap anywhere below it);
 # - the daemon (kmpcd) has no command-line parser and no plotting;
 # - the command line (kmpc) is the only crate of the workspace that depends on clap or plotters.
+# - the ROS 2 bridge (kmpc-ros2, crates/ros2) is the only crate of the workspace with ros2-client
+#   (or its DDS, rustdds) anywhere below it.
 # - inside each crate, the top-level modules (the `mod`s of lib.rs or main.rs) use each other
 #   without a cycle: an edge A -> B is a `crate::B…` or `super::B…` path in A's files (a name
 #   the crate root re-exports from B counts as B), comments and `#[cfg(test)]` code aside.
@@ -32,6 +34,12 @@ for member in $members; do
   [ "$member" = kmpc ] && continue
   for crate in clap plotters; do
     if direct "$member" | grep -qx "$crate"; then echo "$member depends on $crate (only kmpc may)"; fail=1; fi
+  done
+done
+for member in $members; do
+  [ "$member" = kmpc-ros2 ] && continue
+  for crate in ros2-client rustdds; do
+    if below "$member" | grep -qx "$crate"; then echo "$member depends on $crate (only kmpc-ros2 may)"; fail=1; fi
   done
 done
 # the module graph of each crate: reads `cargo metadata --no-deps` on stdin, prints each cycle
@@ -219,5 +227,5 @@ PY
 if ! cargo metadata --no-deps --format-version 1 | python3 -c "$module_cycles"; then
   fail=1
 fi
-[ "$fail" = 0 ] && echo "layers: kmpc_bus ($bus_direct) <- kmpcd <- kmpc; clap and plotters in kmpc only; no module cycle"
+[ "$fail" = 0 ] && echo "layers: kmpc_bus ($bus_direct) <- kmpcd <- kmpc; clap and plotters in kmpc only; ros2-client in kmpc-ros2 only; no module cycle"
 exit "$fail"

@@ -12,8 +12,8 @@ if command -v rustup >/dev/null 2>&1; then
   rustup component add rustfmt clippy >/dev/null 2>&1 || true
 fi
 
-step "python test dependencies (numpy, pytest, mcap, lz4; iceoryx2 for the intruder of tests/e2e; websockets and foxglove-schemas-protobuf for the live view and the Foxglove messages; rosbags for the rosbag2 import)"
-python3 -m pip install --quiet --disable-pip-version-check numpy pytest mcap lz4 iceoryx2==0.10.0 websockets foxglove-schemas-protobuf rosbags==0.11.9
+step "python test dependencies (numpy, pytest, mcap, lz4; iceoryx2 for the intruder of tests/e2e; websockets and foxglove-schemas-protobuf for the live view and the Foxglove messages; rosbags for the rosbag2 import; cyclonedds for the ROS 2 peer of the bridge test)"
+python3 -m pip install --quiet --disable-pip-version-check numpy pytest mcap lz4 iceoryx2==0.10.0 websockets foxglove-schemas-protobuf rosbags==0.11.9 cyclonedds==11.0.1
 
 step "cargo fmt --check"
 cargo fmt --all --check
@@ -29,8 +29,8 @@ step "cargo test --workspace"
 if [[ "${CI:-}" == "true" ]]; then export PROPTEST_RNG_SEED="${PROPTEST_RNG_SEED:-20261221}"; fi
 cargo test --workspace
 
-step "kmpc and kmpcd for the Python tests (the test profile: already built by cargo test)"
-cargo build --profile test -p kmpc -p kmpcd
+step "kmpc, kmpcd and kmpc-ros2 for the Python tests (the test profile: already built by cargo test)"
+cargo build --profile test -p kmpc -p kmpcd -p kmpc-ros2
 
 step "pytest tests/python (data files, MCAP logs, the tutorial)"
 python3 -m pytest -q tests/python

@@ -514,6 +514,10 @@ pub struct DaemonConfig {
     pub live: Option<LiveConfig>,
     /// The simulated plant (`kmpc plant`).
     pub plant: PlantSection,
+    /// The ROS 2 bridge (`kmpc-ros2`, crates/ros2): kept as a table here, read and checked
+    /// (unknown keys refused) by the bridge, so that one file configures the run.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub ros2: Option<toml::Table>,
 }
 
 /// The largest CSV reference file read (64 MiB: a million points).
@@ -590,6 +594,7 @@ impl Default for DaemonConfig {
             realtime: RealtimeConfig::default(),
             live: None,
             plant: PlantSection::default(),
+            ros2: None,
         }
     }
 }

@@ -1,0 +1,667 @@
+//! The bridge's loop: one thread, one `mio` poll over the DDS readers and the bus's listener
+//! file descriptors (iceoryx2 event listeners are sockets), so a command goes out as soon as
+//! the daemon publishes it.
+use crate::config::{CommandKind, Ros2Config};
+use crate::convert::{Timeline, path_points, twist_of, yaw_of};
+use crate::diagnostics::controller_status;
+use crate::gate::{CommandGate, Verdict};
+use crate::msgs::{self, types};
+use anyhow::{Context as _, Result, anyhow};
+use iceoryx2::prelude::FileDescriptorBased;
+use kmpc_bus::{
+    Bus, BusConfig, Command, CommandMode, ControllerStatus, Receiver, RobotState, Sender,
+};
+use mio::unix::SourceFd;
+use mio::{Events, Interest, Poll, Token};
+use ros2_client::{
+    Context, ContextOptions, MessageTypeName, Name, Node, NodeName, NodeOptions, Publisher,
+    QosProfile, Subscription,
+    qos::{Durability, History, WhenFull},
+};
+use std::collections::VecDeque;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+const ODOM: Token = Token(0);
+const PATH: Token = Token(1);
+const COMMANDS: Token = Token(2);
+const STATUS: Token = Token(3);
+
+/// What the bridge did, for `--json` and the exit line.
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct Summary {
+    /// Odometry messages received.
+    pub odometry: u64,
+    /// Odometry messages rejected (stamps backwards, non-finite values, undecodable).
+    pub odometry_rejected: u64,
+    /// States published on the bus.
+    pub states: u64,
+    /// Commands published on ROS 2 (the stops for no command included).
+    pub commands: u64,
+    /// Commands refused for an older daemon session.
+    pub stale_session: u64,
+    /// Stops for no command.
+    pub command_timeouts: u64,
+    /// Paths received / refused.
+    pub paths: u64,
+    /// See `paths`.
+    pub paths_refused: u64,
+    /// Diagnostics published.
+    pub diagnostics: u64,
+    /// From receiving an odometry message to publishing the command that answers it (µs):
+    /// p50, p99, max, count.
+    pub latency_us: Option<[f64; 4]>,
+}
+
+/// The command publisher of the configured kind.
+enum CommandOut {
+    Twist(Publisher<msgs::Twist>),
+    TwistStamped(Publisher<msgs::TwistStamped>),
+    Ackermann(Publisher<msgs::AckermannDriveStamped>),
+}
+
+/// Set by SIGINT/SIGTERM.
+static STOP: AtomicBool = AtomicBool::new(false);
+
+extern "C" fn on_signal(_: libc::c_int) {
+    STOP.store(true, Ordering::SeqCst);
+}
+
+fn install_signal_handlers() {
+    // SAFETY: the handler only stores to an atomic (async-signal-safe).
+    #[allow(unsafe_code)]
+    unsafe {
+        libc::signal(libc::SIGINT, on_signal as *const () as libc::sighandler_t);
+        libc::signal(libc::SIGTERM, on_signal as *const () as libc::sighandler_t);
+    }
+}
+
+fn topic_name(topic: &str) -> Result<Name> {
+    Name::parse(topic).map_err(|e| anyhow!("invalid ROS 2 topic name {topic:?}: {e:?}"))
+}
+
+fn reliable() -> QosProfile {
+    QosProfile::publisher_default()
+        .reliability_reliable(WhenFull::DEFAULT)
+        .durability(Durability::Volatile)
+        .history(History::KeepLast { depth: 10 })
+}
+
+/// The sensor-data QoS of ROS 2 (`rclcpp::SensorDataQoS`): best effort, keep last 5.
+fn sensor_data() -> QosProfile {
+    QosProfile::subscription_default()
+        .reliability_best_effort()
+        .durability(Durability::Volatile)
+        .history(History::KeepLast { depth: 5 })
+}
+
+/// The ROS 2 side: node, readers and writers.
+struct Ros {
+    node: Node,
+    odom: Subscription<msgs::Odometry>,
+    path: Subscription<msgs::Path>,
+    command: CommandOut,
+    diagnostics: Publisher<msgs::DiagnosticArray>,
+}
+
+impl Ros {
+    fn new(config: &Ros2Config) -> Result<Self> {
+        let context = Context::with_options(ContextOptions::new().domain_id(config.domain_id))
+            .map_err(|e| anyhow!("cannot start DDS on domain {}: {e:?}", config.domain_id))?;
+        let mut node = context
+            .new_node(
+                NodeName::new("/", &config.node_name)
+                    .map_err(|e| anyhow!("invalid `ros2.node_name`: {e:?}"))?,
+                NodeOptions::new().enable_rosout(false),
+            )
+            .map_err(|e| anyhow!("cannot create the ROS 2 node: {e:?}"))?;
+        let topic = |node: &Node, name: &str, t: (&str, &str), qos: &QosProfile| {
+            node.create_topic(&topic_name(name)?, MessageTypeName::new(t.0, t.1), qos)
+                .map_err(|e| anyhow!("cannot create topic {name}: {e:?}"))
+        };
+        let odom_topic = topic(&node, &config.odom_topic, types::ODOMETRY, &sensor_data())?;
+        let odom = node
+            .create_subscription(&odom_topic, None)
+            .map_err(|e| anyhow!("cannot subscribe {}: {e:?}", config.odom_topic))?;
+        let path_topic = topic(&node, &config.path_topic, types::PATH, &reliable())?;
+        let path = node
+            .create_subscription(&path_topic, None)
+            .map_err(|e| anyhow!("cannot subscribe {}: {e:?}", config.path_topic))?;
+        let kind = match config.command {
+            CommandKind::Twist => types::TWIST,
+            CommandKind::TwistStamped => types::TWIST_STAMPED,
+            CommandKind::Ackermann => types::ACKERMANN,
+        };
+        let command_topic = topic(&node, &config.command_topic, kind, &reliable())?;
+        let err = |e| anyhow!("cannot publish {}: {e:?}", config.command_topic);
+        let command = match config.command {
+            CommandKind::Twist => {
+                CommandOut::Twist(node.create_publisher(&command_topic, None).map_err(err)?)
+            }
+            CommandKind::TwistStamped => {
+                CommandOut::TwistStamped(node.create_publisher(&command_topic, None).map_err(err)?)
+            }
+            CommandKind::Ackermann => {
+                CommandOut::Ackermann(node.create_publisher(&command_topic, None).map_err(err)?)
+            }
+        };
+        let diag_topic = topic(
+            &node,
+            &config.diagnostics_topic,
+            types::DIAGNOSTICS,
+            &reliable(),
+        )?;
+        let diagnostics = node
+            .create_publisher(&diag_topic, None)
+            .map_err(|e| anyhow!("cannot publish {}: {e:?}", config.diagnostics_topic))?;
+        Ok(Self {
+            node,
+            odom,
+            path,
+            command,
+            diagnostics,
+        })
+    }
+}
+
+/// The bus side: the plant's node (the daemon takes states from it only).
+struct BusSide {
+    _bus: Bus,
+    states: Sender<RobotState>,
+    commands: Receiver<Command>,
+    status: Receiver<ControllerStatus>,
+}
+
+/// Says something on stderr at most `limit` times per kind (then once that it stops saying).
+struct Say {
+    counts: std::collections::HashMap<&'static str, u64>,
+}
+
+impl Say {
+    fn say(&mut self, kind: &'static str, text: impl FnOnce() -> String) {
+        let n = self.counts.entry(kind).or_default();
+        *n += 1;
+        if *n <= 5 {
+            eprintln!("kmpc-ros2: {}", text());
+        } else if *n == 6 {
+            eprintln!("kmpc-ros2: (more `{kind}` messages are counted, not printed)");
+        }
+    }
+}
+
+/// The bridge's state between events.
+struct Bridge {
+    config: Ros2Config,
+    ts: f64,
+    robot: String,
+    ros: Ros,
+    bus: BusSide,
+    timeline: Timeline,
+    gate: CommandGate,
+    started: Instant,
+    /// Recent states: (sequence, odometry stamp ns, received at).
+    recent: VecDeque<(u64, i64, Instant)>,
+    last_delta: f64,
+    next_state: u64,
+    last_diagnostics: Option<(Instant, u8)>,
+    latencies: Vec<f64>,
+    summary: Summary,
+    say: Say,
+}
+
+impl Bridge {
+    fn now(&self) -> f64 {
+        self.started.elapsed().as_secs_f64()
+    }
+
+    fn on_odometry(&mut self) {
+        loop {
+            let m = match self.ros.odom.take() {
+                Ok(Some((m, _))) => m,
+                Ok(None) => break,
+                Err(e) => {
+                    self.summary.odometry_rejected += 1;
+                    self.say.say("odometry", || {
+                        format!("an odometry message cannot be read ({e:?}): skipped")
+                    });
+                    continue;
+                }
+            };
+            self.summary.odometry += 1;
+            let received = Instant::now();
+            let p = m.pose.pose.position;
+            let yaw = yaw_of(&m.pose.pose.orientation);
+            let v = m.twist.twist.linear.x;
+            if ![p.x, p.y, yaw, v].iter().all(|x| x.is_finite()) {
+                self.summary.odometry_rejected += 1;
+                self.say.say("odometry", || {
+                    format!(
+                        "odometry rejected: {} ({}, {}, yaw {yaw}, v {v})",
+                        crate::convert::OdometryReject::NonFinite,
+                        p.x,
+                        p.y
+                    )
+                });
+                continue;
+            }
+            let stamp = m.header.stamp.ns();
+            let k = match self.timeline.on_stamp(stamp) {
+                Ok(Some(k)) => k,
+                Ok(None) => continue,
+                Err(e) => {
+                    self.summary.odometry_rejected += 1;
+                    self.say
+                        .say("odometry", || format!("odometry rejected: {e}"));
+                    continue;
+                }
+            };
+            self.next_state = k + 1;
+            let state = RobotState {
+                stamp_ns: u64::try_from(stamp).unwrap_or(0),
+                sequence: k,
+                time: k as f64 * self.ts,
+                x: p.x,
+                y: p.y,
+                theta: yaw,
+                v,
+                delta: self.last_delta,
+                flags: 0,
+            };
+            if let Err(e) = self.bus.states.send(state) {
+                self.say
+                    .say("bus", || format!("cannot publish the state: {e}"));
+                continue;
+            }
+            self.summary.states += 1;
+            if self.recent.len() == 64 {
+                self.recent.pop_front();
+            }
+            self.recent.push_back((k, stamp, received));
+            if self.gate.stopped() {
+                // a stopped robot keeps getting stops, for drivers with their own timeout
+                self.publish(0.0, self.last_delta, stamp);
+            }
+        }
+    }
+
+    fn publish(&mut self, v: f64, delta: f64, stamp_ns: i64) {
+        let header = msgs::Header {
+            stamp: msgs::Time::from_ns(stamp_ns),
+            frame_id: self.config.base_frame.clone(),
+        };
+        let (lin, omega) = twist_of(v, delta, self.config.wheelbase);
+        let twist = msgs::Twist {
+            linear: msgs::Vector3 {
+                x: lin,
+                y: 0.0,
+                z: 0.0,
+            },
+            angular: msgs::Vector3 {
+                x: 0.0,
+                y: 0.0,
+                z: omega,
+            },
+        };
+        let sent = match &self.ros.command {
+            CommandOut::Twist(p) => p.publish(twist).map_err(|e| format!("{e:?}")),
+            CommandOut::TwistStamped(p) => p
+                .publish(msgs::TwistStamped { header, twist })
+                .map_err(|e| format!("{e:?}")),
+            CommandOut::Ackermann(p) => p
+                .publish(msgs::AckermannDriveStamped {
+                    header,
+                    drive: msgs::AckermannDrive {
+                        steering_angle: delta as f32,
+                        speed: v as f32,
+                        ..msgs::AckermannDrive::default()
+                    },
+                })
+                .map_err(|e| format!("{e:?}")),
+        };
+        match sent {
+            Ok(()) => self.summary.commands += 1,
+            Err(e) => self
+                .say
+                .say("publish", || format!("cannot publish the command: {e}")),
+        }
+    }
+
+    fn on_commands(&mut self) {
+        self.bus.commands.drain_notifications();
+        loop {
+            let c = match self.bus.commands.receive() {
+                Ok(Some(c)) => c,
+                Ok(None) => break,
+                Err(e) => {
+                    self.say
+                        .say("bus", || format!("cannot receive a command: {e}"));
+                    break;
+                }
+            };
+            let now = self.now();
+            match self.gate.on_command(now, &c) {
+                Verdict::StaleSession => {
+                    self.summary.stale_session += 1;
+                    self.say.say("session", || {
+                        format!(
+                            "refused command {} of an older daemon session {}",
+                            c.sequence, c.session
+                        )
+                    });
+                    continue;
+                }
+                Verdict::BeforeStop => continue,
+                Verdict::Resume => eprintln!(
+                    "kmpc-ros2: commands again (daemon session {}, answering state {}): resuming",
+                    c.session, c.state_sequence
+                ),
+                Verdict::Apply => {}
+            }
+            let (v, delta) = match CommandMode::from_u64(c.mode) {
+                CommandMode::Stop => (0.0, c.delta),
+                _ => (c.v, c.delta),
+            };
+            if !(v.is_finite() && delta.is_finite()) {
+                self.say.say("command", || {
+                    format!("non-finite command {} ({v}, {delta}): not sent", c.sequence)
+                });
+                continue;
+            }
+            let answered = self
+                .recent
+                .iter()
+                .find(|r| r.0 == c.state_sequence)
+                .copied();
+            let stamp = answered
+                .map(|r| r.1)
+                .or_else(|| self.recent.back().map(|r| r.1))
+                .unwrap_or(0);
+            self.last_delta = delta;
+            self.publish(v, delta, stamp);
+            if let Some((_, _, at)) = answered
+                && c.mode == CommandMode::Control as u64
+                && self.latencies.len() < 1 << 22
+            {
+                self.latencies.push(at.elapsed().as_secs_f64() * 1e6);
+            }
+        }
+    }
+
+    fn on_tick(&mut self) {
+        let now = self.now();
+        if let Some(silence) = self.gate.on_tick(now, self.next_state) {
+            eprintln!(
+                "kmpc-ros2: no command for {silence:.3} s: stopping the robot (v = 0, δ held at {:.4} rad) until a controller answers again",
+                self.last_delta
+            );
+            let stamp = self.recent.back().map_or(0, |r| r.1);
+            self.publish(0.0, self.last_delta, stamp);
+        }
+    }
+
+    fn on_status(&mut self) {
+        self.bus.status.drain_notifications();
+        let mut newest = None;
+        while let Ok(Some(s)) = self.bus.status.receive() {
+            newest = Some(s);
+        }
+        let Some(s) = newest else { return };
+        let status = controller_status(&s, &self.robot);
+        // at 1 Hz, and at once when the level changes
+        let due = self.last_diagnostics.is_none_or(|(at, level)| {
+            at.elapsed() >= Duration::from_secs(1) || level != status.level
+        });
+        if !due {
+            return;
+        }
+        self.last_diagnostics = Some((Instant::now(), status.level));
+        let bridge = self.bridge_status();
+        let msg = msgs::DiagnosticArray {
+            header: msgs::Header {
+                stamp: msgs::Time::from_ns(self.recent.back().map_or(0, |r| r.1)),
+                frame_id: String::new(),
+            },
+            status: vec![status, bridge],
+        };
+        match self.ros.diagnostics.publish(msg) {
+            Ok(()) => self.summary.diagnostics += 1,
+            Err(e) => self
+                .say
+                .say("publish", || format!("cannot publish diagnostics: {e:?}")),
+        }
+    }
+
+    fn bridge_status(&self) -> msgs::DiagnosticStatus {
+        let kv = |key: &str, value: u64| msgs::KeyValue {
+            key: key.into(),
+            value: value.to_string(),
+        };
+        let s = &self.summary;
+        let (level, message) = if self.gate.stopped() {
+            (
+                crate::diagnostics::ERROR,
+                "stopped: no command from kmpcd".to_string(),
+            )
+        } else {
+            (crate::diagnostics::OK, "bridging".to_string())
+        };
+        msgs::DiagnosticStatus {
+            level,
+            name: "kmpc: ros2 bridge".into(),
+            message,
+            hardware_id: self.robot.clone(),
+            values: vec![
+                kv("odometry", s.odometry),
+                kv("odometry rejected", s.odometry_rejected),
+                kv("states", s.states),
+                kv("commands", s.commands),
+                kv("stale session", s.stale_session),
+                kv("stops for no command", self.gate.timeouts),
+                kv("paths", s.paths),
+                kv("paths refused", s.paths_refused),
+            ],
+        }
+    }
+
+    fn on_path(&mut self) {
+        loop {
+            let m = match self.ros.path.take() {
+                Ok(Some((m, _))) => m,
+                Ok(None) => break,
+                Err(e) => {
+                    self.summary.paths_refused += 1;
+                    self.say
+                        .say("path", || format!("a Path cannot be read ({e:?}): skipped"));
+                    continue;
+                }
+            };
+            self.summary.paths += 1;
+            let poses: Vec<(i64, f64, f64)> = m
+                .poses
+                .iter()
+                .map(|p| (p.header.stamp.ns(), p.pose.position.x, p.pose.position.y))
+                .collect();
+            match path_points(&poses, self.config.path_speed) {
+                Ok(points) => {
+                    self.summary.paths_refused += 1;
+                    self.say.say("path", || {
+                        format!(
+                            "a Path of {} reference points ({:.2} s) on {}: this build has no reference service on the bus to hand it to kmpcd; ignored, the reference stays",
+                            points.len(),
+                            points[points.len() - 1][0],
+                            self.config.path_topic
+                        )
+                    });
+                }
+                Err(e) => {
+                    self.summary.paths_refused += 1;
+                    self.say.say("path", || {
+                        format!("Path refused ({e}); the reference stays")
+                    });
+                }
+            }
+        }
+    }
+}
+
+/// Registers an iceoryx2 listener's socket with the poll.
+fn register_listener<T>(poll: &Poll, rx: &Receiver<T>, token: Token) -> Result<()>
+where
+    T: iceoryx2::prelude::ZeroCopySend + std::fmt::Debug + Copy + 'static,
+{
+    // SAFETY: the descriptor is only registered with the poll, which never closes it; the
+    // listener (and so the descriptor) outlives the poll's use of it in `run`.
+    #[allow(unsafe_code)]
+    let fd = unsafe { rx.listener().file_descriptor().native_handle() };
+    poll.registry()
+        .register(&mut SourceFd(&fd), token, Interest::READABLE)
+        .context("cannot poll the bus listener")
+}
+
+/// Runs the bridge until SIGINT/SIGTERM.
+pub fn run(bus: &BusConfig, ts: f64, command_timeout: f64, config: Ros2Config) -> Result<Summary> {
+    let b = Bus::new(bus, &bus.plant_node_name()).context("cannot join the bus")?;
+    let bus_side = BusSide {
+        states: b.state_sender()?,
+        commands: b.command_receiver()?,
+        status: b.status_receiver()?,
+        _bus: b,
+    };
+    let mut ros = Ros::new(&config)?;
+    install_signal_handlers();
+    let mut poll = Poll::new().context("cannot create a poll")?;
+    poll.registry()
+        .register(&mut ros.odom, ODOM, Interest::READABLE)
+        .context("cannot poll the odometry")?;
+    poll.registry()
+        .register(&mut ros.path, PATH, Interest::READABLE)
+        .context("cannot poll the path")?;
+    register_listener(&poll, &bus_side.commands, COMMANDS)?;
+    register_listener(&poll, &bus_side.status, STATUS)?;
+    let mut bridge = Bridge {
+        robot: bus.robot.clone(),
+        ts,
+        timeline: Timeline::new(ts),
+        gate: CommandGate::new(command_timeout),
+        started: Instant::now(),
+        recent: VecDeque::with_capacity(64),
+        last_delta: 0.0,
+        next_state: 0,
+        last_diagnostics: None,
+        latencies: Vec::with_capacity(1 << 16),
+        summary: Summary::default(),
+        say: Say {
+            counts: Default::default(),
+        },
+        ros,
+        bus: bus_side,
+        config,
+    };
+    eprintln!(
+        "kmpc-ros2: ready: {} (best effort) -> bus {} ; bus {} -> {} ({:?}, reliable), domain {}, node {}",
+        bridge.config.odom_topic,
+        bus.service_name("state"),
+        bus.service_name("command"),
+        bridge.config.command_topic,
+        bridge.config.command,
+        bridge.config.domain_id,
+        bridge.ros.node.fully_qualified_name()
+    );
+    let mut events = Events::with_capacity(16);
+    let tick = Duration::from_secs_f64(ts / 2.0);
+    while !STOP.load(Ordering::SeqCst) {
+        match poll.poll(&mut events, Some(tick)) {
+            Ok(()) => {}
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
+            Err(e) => return Err(e).context("poll failed"),
+        }
+        // odometry first: a command answers a state
+        bridge.on_odometry();
+        bridge.on_commands();
+        for event in events.iter() {
+            match event.token() {
+                STATUS => bridge.on_status(),
+                PATH => bridge.on_path(),
+                _ => {}
+            }
+        }
+        bridge.on_tick();
+    }
+    bridge.summary.stale_session = bridge.gate.stale_sessions;
+    bridge.summary.command_timeouts = bridge.gate.timeouts;
+    bridge.summary.latency_us = percentiles(&mut bridge.latencies);
+    Ok(bridge.summary)
+}
+
+/// p50, p99, max and count of `v` (µs).
+fn percentiles(v: &mut [f64]) -> Option<[f64; 4]> {
+    if v.is_empty() {
+        return None;
+    }
+    v.sort_by(f64::total_cmp);
+    let at = |q: f64| v[((v.len() - 1) as f64 * q).round() as usize];
+    Some([at(0.5), at(0.99), v[v.len() - 1], v.len() as f64])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::convert::quaternion_of;
+    use ros2_client::dds::rustdds::cdr_encoding;
+
+    fn odometry(stamp_ns: i64, x: f64, y: f64, yaw: f64, v: f64) -> msgs::Odometry {
+        msgs::Odometry {
+            header: msgs::Header {
+                stamp: msgs::Time::from_ns(stamp_ns),
+                frame_id: "odom".into(),
+            },
+            child_frame_id: "base_link".into(),
+            pose: msgs::PoseWithCovariance {
+                pose: msgs::Pose {
+                    position: msgs::Point { x, y, z: 0.0 },
+                    orientation: quaternion_of(yaw),
+                },
+                ..Default::default()
+            },
+            twist: msgs::TwistWithCovariance {
+                twist: msgs::Twist {
+                    linear: msgs::Vector3 {
+                        x: v,
+                        y: 0.0,
+                        z: 0.0,
+                    },
+                    ..Default::default()
+                },
+                ..Default::default()
+            },
+        }
+    }
+
+    #[test]
+    fn odometry_has_the_cdr_layout_of_nav_msgs() {
+        // header (8 + 4 + "odom\0" = 17, padded to 20), child_frame_id (4 + 10 = 34, padded
+        // to 40), pose 7 doubles + 36, twist 6 + 36: 40 + 8 * 85 = 720 bytes
+        let m = odometry(1_500_000_000, 1.0, 2.0, 0.5, 0.25);
+        let bytes = cdr_encoding::to_vec::<_, byteorder::LittleEndian>(&m).unwrap();
+        assert_eq!(bytes.len(), 720);
+        let f = |at: usize| f64::from_le_bytes(bytes[at..at + 8].try_into().unwrap());
+        assert_eq!((f(40), f(48)), (1.0, 2.0));
+        assert_eq!(
+            f(40 + 8 * 43),
+            0.25,
+            "twist.linear.x after the pose covariance"
+        );
+        let back: msgs::Odometry = cdr_encoding::from_bytes::<_, byteorder::LittleEndian>(&bytes)
+            .unwrap()
+            .0;
+        assert_eq!(back, m);
+        assert!((yaw_of(&back.pose.pose.orientation) - 0.5).abs() < 1e-15);
+    }
+
+    #[test]
+    fn percentiles_of_latencies() {
+        assert_eq!(percentiles(&mut []), None);
+        let mut v: Vec<f64> = (1..=100).rev().map(f64::from).collect();
+        assert_eq!(percentiles(&mut v), Some([51.0, 99.0, 100.0, 100.0]));
+    }
+}
