@@ -29,6 +29,7 @@ pub mod panels;
 pub mod plant;
 pub mod reference_send;
 pub mod replay;
+pub mod rosbag;
 pub mod run;
 pub mod scenario;
 pub mod scenario_args;
