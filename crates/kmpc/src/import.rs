@@ -4,7 +4,7 @@ use crate::rosbag::{BagOptions, BagSummary, CommandKind, StampSource};
 use anyhow::{Context, Result, anyhow, bail};
 use clap::Args;
 use sim::reference::csv::{CsvError, CsvTable};
-use sim::{Dataset, DatasetConfig, PlantConfig, Split, dataset};
+use sim::{Dataset, DatasetConfig, PlantConfig, Split, Splits, dataset};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
@@ -215,10 +215,36 @@ pub fn run(args: &ImportArgs) -> Result<()> {
         read_runs(path, &mut runs)?;
     }
     let bags = read_bags(args, &mut runs)?;
+    let data = windows_of(&runs, steps)?;
+    data.validate()?;
+    let config = DatasetConfig {
+        trajectories: data.n,
+        steps,
+        dt: data.dt,
+        seed: args.seed,
+        ..DatasetConfig::default()
+    };
+    let splits = dataset::split(&data, &config);
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("cannot create output directory `{}`", args.out.display()))?;
+    for split in Split::ALL {
+        write_dataset_with(
+            &split_path(&args.out, split),
+            splits.get(split),
+            args.seed,
+            false,
+        )?;
+    }
+    report(args, &runs, &bags, &data, &splits)
+}
+
+/// The runs cut into windows of `steps` steps (the rest of each run left out), as one data set;
+/// every run must be evenly sampled, all at the same sample time.
+fn windows_of(runs: &BTreeMap<String, Run>, steps: usize) -> Result<Dataset> {
     let mut dt: Option<f64> = None;
     let (mut x, mut u) = (Vec::new(), Vec::new());
     let mut windows = 0;
-    for (id, run) in &runs {
+    for (id, run) in runs {
         if run.t.len() < 2 {
             continue;
         }
@@ -255,42 +281,34 @@ pub fn run(args: &ImportArgs) -> Result<()> {
         bail!("no run is longer than --steps {steps} samples: nothing to import");
     }
     let dt = dt.expect("a window implies a sample time");
-    let data = Dataset {
+    Ok(Dataset {
         n: windows,
         steps,
         dt,
         plant: PlantConfig::default(),
         x,
         u,
-    };
-    data.validate()?;
-    let config = DatasetConfig {
-        trajectories: windows,
-        steps,
-        dt,
-        seed: args.seed,
-        ..DatasetConfig::default()
-    };
-    let splits = dataset::split(&data, &config);
-    std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("cannot create output directory `{}`", args.out.display()))?;
-    for split in Split::ALL {
-        write_dataset_with(
-            &split_path(&args.out, split),
-            splits.get(split),
-            args.seed,
-            false,
-        )?;
-    }
+    })
+}
+
+/// Prints what was imported, as text or `--json`.
+fn report(
+    args: &ImportArgs,
+    runs: &BTreeMap<String, Run>,
+    bags: &[BagSummary],
+    data: &Dataset,
+    splits: &Splits,
+) -> Result<()> {
+    let (windows, steps, dt) = (data.n, data.steps, data.dt);
     if args.json {
         let mut summary = serde_json::json!({"out": args.out, "runs": runs.len(), "windows": windows, "steps": steps, "dt": dt,
                 "train": splits.train.n, "val": splits.val.n, "test": splits.test.n});
         if !bags.is_empty() {
-            summary["rosbags"] = serde_json::to_value(&bags)?;
+            summary["rosbags"] = serde_json::to_value(bags)?;
         }
         println!("{summary}");
     } else {
-        for b in &bags {
+        for b in bags {
             println!(
                 "rosbag {}: {} odometry and {} command messages ({}), {} runs of {} samples in all ({} grid points left out by gaps), {} turns in place",
                 b.path.display(),
