@@ -43,6 +43,7 @@ ADVERTISED = {
     "/plan": ("protobuf", "foxglove.SceneUpdate"),
     "/reference/path": ("protobuf", "foxglove.SceneUpdate"),
     "/log/stats": ("json", "kmpc.LogStats"),
+    "/reference/update": ("json", "kmpc.ReferenceUpdate"),
 }
 
 

@@ -38,6 +38,7 @@ CHANNELS = {
     "/plan": "foxglove.SceneUpdate",
     "/reference/path": "foxglove.SceneUpdate",
     "/log/stats": "kmpc.LogStats",
+    "/reference/update": "kmpc.ReferenceUpdate",
 }
 
 PROTOBUF = {"/pose", "/reference/pose", "/plan", "/reference/path"}

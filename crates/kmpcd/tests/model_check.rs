@@ -50,3 +50,39 @@ fn an_unstable_model_is_warned_about_and_a_stable_one_is_not() {
     );
     assert!(stderr.contains(&expected), "{stderr}\nexpected: {expected}");
 }
+
+/// `configs/kmpcd-realistic-robot.toml`, the documented configuration for a robot like the
+/// realistic preset, is valid and tells the controller exactly the preset's actuation and noise,
+/// with the product's self-triggered schedule.
+#[test]
+fn the_realistic_robot_configuration_matches_the_preset() {
+    let path =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/kmpcd-realistic-robot.toml");
+    let out = Command::new(env!("CARGO_BIN_EXE_kmpcd"))
+        .args(["--check", "--config"])
+        .arg(&path)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let (config, _) = kmpcd::DaemonConfig::load(&path).unwrap();
+    let preset = sim::RobotPreset::Realistic.parts();
+    let c = &config.controller;
+    assert!(c.is_self_triggered());
+    assert_eq!(
+        c.actuation,
+        Some(apst_mpc::ActuationConfig::from_robot(&preset))
+    );
+    assert_eq!(c.observer.eso.frame, eso::DisturbanceFrame::Both);
+    assert_eq!(
+        c.observer.eso.measurement_noise,
+        [
+            preset.measurement.position_std,
+            preset.measurement.heading_std
+        ]
+    );
+    assert_eq!(config.plant.sim.robot, Some(sim::RobotPreset::Realistic));
+}

@@ -207,6 +207,9 @@ struct Bridge {
     latencies: Vec<f64>,
     summary: Summary,
     say: Say,
+    /// The daemon's reference-path slot (`kmpc_bus::PathSender`, node kind `kmpc-ros2`), or
+    /// why the bridge could not take it.
+    paths: std::result::Result<kmpc_bus::PathSender, String>,
 }
 
 impl Bridge {
@@ -483,15 +486,26 @@ impl Bridge {
                 .collect();
             match path_points(&poses, self.config.path_speed) {
                 Ok(points) => {
-                    self.summary.paths_refused += 1;
-                    self.say.say("path", || {
-                        format!(
-                            "a Path of {} reference points ({:.2} s) on {}: this build has no reference service on the bus to hand it to kmpcd; ignored, the reference stays",
-                            points.len(),
-                            points[points.len() - 1][0],
-                            self.config.path_topic
-                        )
-                    });
+                    let stamp = u64::try_from(m.header.stamp.ns()).unwrap_or(0);
+                    let sent = match &mut self.paths {
+                        Ok(sender) => sender.send(stamp, &points).map_err(|e| e.to_string()),
+                        Err(why) => Err(why.clone()),
+                    };
+                    let (n, span) = (points.len(), points[points.len() - 1][0]);
+                    let topic = &self.config.path_topic;
+                    match sent {
+                        Ok(sequence) => eprintln!(
+                            "kmpc-ros2: a Path of {n} reference points ({span:.2} s) on {topic} sent to kmpcd as reference path {sequence} (it switches at its next step, or refuses it with a reason on its stderr)"
+                        ),
+                        Err(why) => {
+                            self.summary.paths_refused += 1;
+                            self.say.say("path", || {
+                                format!(
+                                    "a Path of {n} reference points ({span:.2} s) on {topic} could not be handed to kmpcd ({why}); the reference stays"
+                                )
+                            });
+                        }
+                    }
                 }
                 Err(e) => {
                     self.summary.paths_refused += 1;
@@ -556,7 +570,11 @@ pub fn run(bus: &BusConfig, ts: f64, command_timeout: f64, config: Ros2Config) -
         ros,
         bus: bus_side,
         config,
+        paths: kmpc_bus::PathSender::new(bus, "kmpc-ros2").map_err(|e| e.to_string()),
     };
+    if let Err(why) = &bridge.paths {
+        eprintln!("kmpc-ros2: Paths on the path topic will not reach kmpcd: {why}");
+    }
     eprintln!(
         "kmpc-ros2: ready: {} (best effort) -> bus {} ; bus {} -> {} ({:?}, reliable), domain {}, node {}",
         bridge.config.odom_topic,
