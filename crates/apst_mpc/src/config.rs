@@ -54,10 +54,10 @@ impl Weights {
         }
     }
 
-    /// Ours (the default): position weights of 10 (0.6 until 2026-12-19, 2.4 until the
-    /// relifted prediction of 2026-12-20: with a prediction that holds over the horizon the
-    /// heavier weight lowers every settled error, the input no less smooth, and the physics
-    /// NMPC at the same weights falls behind on every reference; docs/results.md, "Tracking"),
+    /// Ours (the default): position weights of 10 (with a prediction that holds over the
+    /// horizon the heavier weight lowers every settled error, the input no less smooth, and the
+    /// physics NMPC at the same weights falls behind on every reference; docs/results.md,
+    /// "Tracking"),
     /// a heading weight of 0.1 (the steady heading is the model's, and a
     /// sideways disturbance is rejected by a heading offset), a small level weight and a rate
     /// weight on the robot's input (docs/results.md, "Tracking").
@@ -272,9 +272,8 @@ pub struct TriggerConfig {
 /// first build's `G_ref`, with a centimetre-level steady offset).
 pub const STAGE_COST_2CM: f64 = 0.6 * 0.02 * 0.02;
 
-/// The stage-cost scale of a 0.1 mm position error under `τ1 = 0.6`: `0.6 · (0.1 mm)²`, the
-/// default `G_ref` from 2026-12-19 until the relifted prediction tracked the circle to 0.17 mm
-/// (kept for the report's sweep). The rule of eq. 37 shortens the interval as the predicted
+/// The stage-cost scale of a 0.1 mm position error under `τ1 = 0.6`: `0.6 · (0.1 mm)²` (one of
+/// the report's sweep). The rule of eq. 37 shortens the interval as the predicted
 /// cost falls: at `0.6 · (0.5 mm)²` the circle, tracked to 0.3 mm, was solved at 164 of 400
 /// steps, and at this one, tracked to 0.17 mm, at 74 (docs/results.md, "Tracking").
 pub const STAGE_COST_TENTH_MM: f64 = 0.6 * 0.1e-3 * 0.1e-3;
@@ -283,7 +282,8 @@ pub const STAGE_COST_TENTH_MM: f64 = 0.6 * 0.1e-3 * 0.1e-3;
 /// default `G_ref` since the relifted prediction ([`BilinearPrediction::Relifted`]).
 pub const STAGE_COST_20_MICRONS: f64 = 0.6 * 0.02e-3 * 0.02e-3;
 
-/// `0.6 · (0.5 mm)²`, the default `G_ref` until 2026-12-19 (kept for the report's sweep).
+/// The stage-cost scale of a 0.5 mm position error, `0.6 · (0.5 mm)²` (one of the report's
+/// sweep).
 pub const STAGE_COST_HALF_MM: f64 = 0.6 * 0.5e-3 * 0.5e-3;
 
 impl Default for TriggerConfig {
@@ -357,8 +357,8 @@ impl Default for ObserverConfig {
     /// Offset-free prediction with the position disturbance in both frames (ours): a push
     /// fixed in the world and a mismatch that turns with the robot, split by the two-frame
     /// filter (`eso::two_frame`). On a turn it leaves below 1 mm of steady error despite model
-    /// mismatch and under 2 mm under a constant push, where the robot's frame (the default
-    /// until 2026-12-19) leaves 5–7 mm and the world frame 3 mm of a large mismatch
+    /// mismatch and under 2 mm under a constant push, where the robot's frame alone leaves
+    /// 5–7 mm and the world frame 3 mm of a large mismatch
     /// (docs/design.md, "Frame and use").
     fn default() -> Self {
         Self {

@@ -1,4 +1,4 @@
-//! Tracking at the limit (issue 12): offset-free tracking despite model mismatch, the input
+//! Tracking at the limit: offset-free tracking despite model mismatch, the input
 //! cost in the robot's units, and the feedback between triggers. The prediction model is the
 //! analytic bilinear model of the *nominal* bicycle (ℓ = 0.50 m, ℓr = 0.25 m, K = 0, Euler
 //! steps), the plant the simulated robot with its true parameters (ℓ = 0.55 m, ℓr = 0.30 m,
