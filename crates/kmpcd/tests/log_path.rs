@@ -1,22 +1,13 @@
 //! `[logging] path` naming a directory, or a path under a file, is refused by `kmpcd --check`
 //! (and by the daemon, `LogWriter::start`): exit status 1, the field named, nothing moved.
+mod common;
+
 use std::path::Path;
-use std::process::Command;
 
 /// `kmpcd --check` on a configuration whose `[logging] path` is `log` (relative to `dir`):
 /// the exit status and stderr.
 fn check(dir: &Path, log: &str) -> (Option<i32>, String) {
-    let config = dir.join("kmpcd.toml");
-    std::fs::write(&config, format!("[logging]\npath = \"{log}\"\n")).unwrap();
-    let out = Command::new(env!("CARGO_BIN_EXE_kmpcd"))
-        .args(["--check", "--config"])
-        .arg(&config)
-        .output()
-        .unwrap();
-    (
-        out.status.code(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
+    common::check_text(dir, &format!("[logging]\npath = \"{log}\"\n"))
 }
 
 #[test]

@@ -1,25 +1,12 @@
 //! `kmpcd` warns at start when its model's free prediction is unstable over the horizon
 //! (`ρ(A)^N` beyond the bound), in the words `kmpc` uses for the same model.
+mod common;
+
 use std::path::Path;
-use std::process::Command;
 
 /// `kmpcd --check` on a configuration with `[model] path = model`: exit status and stderr.
 fn check(dir: &Path, model: &Path) -> (Option<i32>, String) {
-    let config = dir.join("kmpcd.toml");
-    std::fs::write(
-        &config,
-        format!("[model]\npath = \"{}\"\n", model.display()),
-    )
-    .unwrap();
-    let out = Command::new(env!("CARGO_BIN_EXE_kmpcd"))
-        .args(["--check", "--config"])
-        .arg(&config)
-        .output()
-        .unwrap();
-    (
-        out.status.code(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
+    common::check_text(dir, &format!("[model]\npath = \"{}\"\n", model.display()))
 }
 
 #[test]
@@ -58,16 +45,8 @@ fn an_unstable_model_is_warned_about_and_a_stable_one_is_not() {
 fn the_realistic_robot_configuration_matches_the_preset() {
     let path =
         Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/kmpcd-realistic-robot.toml");
-    let out = Command::new(env!("CARGO_BIN_EXE_kmpcd"))
-        .args(["--check", "--config"])
-        .arg(&path)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let (code, stderr) = common::check_config(&path);
+    assert_eq!(code, Some(0), "{stderr}");
     let (config, _) = kmpcd::DaemonConfig::load(&path).unwrap();
     let preset = sim::RobotPreset::Realistic.parts();
     let c = &config.controller;
