@@ -581,17 +581,22 @@ mod tests {
         assert!(text.contains("actuation model d = 1"), "{text}");
     }
 
-    #[test]
-    fn under_the_preset_the_errors_are_of_the_true_pose_and_the_csv_has_both() {
-        let config = ControllerKind::Apst.preset(None).unwrap();
-        let model = resolve_model(Some("analytic"), config.ts).unwrap();
-        let scenario = Scenario {
+    /// The circle from the origin for 2 s, settled from 1 s, without a disturbance.
+    fn two_second_circle() -> Scenario {
+        Scenario {
             reference: ReferenceConfig::by_name("circle").unwrap(),
             disturbance: DisturbanceConfig::default(),
             start: [0.0; 3],
             duration: 2.0,
             settle_time: 1.0,
-        };
+        }
+    }
+
+    #[test]
+    fn under_the_preset_the_errors_are_of_the_true_pose_and_the_csv_has_both() {
+        let config = ControllerKind::Apst.preset(None).unwrap();
+        let model = resolve_model(Some("analytic"), config.ts).unwrap();
+        let scenario = two_second_circle();
         let plant = robot_plant(PlantConfig::default(), Some(RobotArg::Realistic), None).unwrap();
         let (_, run) = simulate_on(&plant, &scenario, &config, &model.model).unwrap();
         for r in &run.records {
@@ -617,13 +622,7 @@ mod tests {
     fn the_analytic_model_runs_a_short_loop() {
         let config = ControllerKind::Apst.preset(Some(0.3)).unwrap();
         let model = resolve_model(Some("analytic"), config.ts).unwrap();
-        let scenario = Scenario {
-            reference: ReferenceConfig::by_name("circle").unwrap(),
-            disturbance: DisturbanceConfig::default(),
-            start: [0.0; 3],
-            duration: 2.0,
-            settle_time: 1.0,
-        };
+        let scenario = two_second_circle();
         let (_, run) = simulate(&scenario, &config, &model.model).unwrap();
         assert_eq!(run.metrics.steps, 40);
         assert!(run.metrics.solves >= 1 && run.metrics.solves < 40);
@@ -634,13 +633,7 @@ mod tests {
     #[test]
     fn nmpc_runs_a_short_loop_and_its_overlay_is_checked() {
         assert!(ControllerKind::Nmpc.preset(None).is_none());
-        let scenario = Scenario {
-            reference: ReferenceConfig::by_name("circle").unwrap(),
-            disturbance: DisturbanceConfig::default(),
-            start: [0.0; 3],
-            duration: 2.0,
-            settle_time: 1.0,
-        };
+        let scenario = two_second_circle();
         for which in [NmpcParams::Nominal, NmpcParams::Plant] {
             let config = which.config();
             assert_eq!(config.params, which.params());
