@@ -125,16 +125,11 @@ fn run(args: &Args) -> Result<()> {
     if let Some(path) = config.logging.path.as_ref().filter(|_| args.check) {
         kmpcd::log::rotate::check_path(path)?;
     }
-    // the model is read once here for its warning (and, with --check, the controller built);
-    // the daemon reads it again when it starts
-    let (model, _) = kmpcd::tracker::load_model(&config)?;
-    if let Some(w) = model.unstable_prediction_warning(config.controller.horizon) {
-        eprintln!(
-            "kmpcd: warning: model {}: {w}",
-            kmpcd::tracker::model_source(&config)
-        );
-    }
     if args.check {
+        let (model, _) = kmpcd::tracker::load_model(&config)?;
+        if let Some(w) = kmpcd::tracker::model_warning(&config, &model) {
+            eprintln!("{w}");
+        }
         kmpcd::tracker::build_tracker(&config, model)?;
         println!("{}: valid", args.config.display());
         return Ok(());

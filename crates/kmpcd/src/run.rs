@@ -541,6 +541,9 @@ fn say_ready(config: &DaemonConfig, log: Option<&LogWriter>) {
 /// Runs the daemon until SIGINT or SIGTERM. `config_text` is logged as an attachment.
 pub fn run(config: &DaemonConfig, config_text: &str) -> Result<RunSummary> {
     let (model, model_bytes) = load_model(config)?;
+    if let Some(w) = super::tracker::model_warning(config, &model) {
+        eprintln!("{w}");
+    }
     let tracker = build_tracker(config, model)?;
     let mut core = Core::new(tracker, config.safety);
     let session = session_id();

@@ -42,6 +42,14 @@ pub fn model_source(config: &DaemonConfig) -> String {
     }
 }
 
+/// The start-up warning when `model`'s free prediction is unstable over the configured horizon
+/// (`KoopmanModel::unstable_prediction_warning`), as one line naming where the model came from.
+pub fn model_warning(config: &DaemonConfig, model: &KoopmanModel) -> Option<String> {
+    model
+        .unstable_prediction_warning(config.controller.horizon)
+        .map(|w| format!("kmpcd: warning: model {}: {w}", model_source(config)))
+}
+
 /// The controller and reference of a configuration, on `model`.
 pub fn build_tracker(config: &DaemonConfig, model: KoopmanModel) -> Result<Tracker> {
     let controller = Controller::new(config.controller.clone(), model)
