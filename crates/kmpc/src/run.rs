@@ -3,8 +3,6 @@
 //! baseline) and a disturbance. Its presets and runners are in [`crate::scenario`], the
 //! `--config` overlay in [`crate::overlay`], the figure's panels in [`crate::panels`].
 use crate::overlay::{overlay_config_str, overlay_nmpc_config_str};
-use crate::panels::{error_panel, solve_time_panel, track_panel, trigger_panel};
-use crate::plot;
 use crate::scenario::{
     ControllerKind, NmpcParams, Scenario, describe_controller, describe_nmpc, resolve_model,
     robot_actuation, robot_measurement_noise, simulate_nmpc_on, simulate_on,
@@ -351,18 +349,11 @@ fn print_run(
     let m = &result.metrics;
     if let Some(path) = &args.plot {
         let name = args.controller.name();
-        let runs = [(name, result)];
-        let panels = [
-            track_panel("track", trajectory, m.steps, &runs),
-            error_panel("position error", &runs),
-            trigger_panel("solves (dots) and their horizon", &runs),
-            solve_time_panel("optimization time per solve", &runs),
-        ];
         let title = format!(
             "kmpc run: {}, {name}, model {}",
             args.reference, description.model
         );
-        plot::save(path, &title, &panels, (2, 2), (620, 440))?;
+        crate::panels::save_run_figure(path, &title, trajectory, m.steps, name, result)?;
     }
     if let Some(path) = &args.csv {
         crate::atomic_file::write_atomic(path, records_csv(result).as_bytes())?;

@@ -313,3 +313,30 @@ fn a_plant_without_a_daemon_says_what_it_waits_for() {
          error: no command answered state 0 within 0.2 s (is kmpcd running on the same bus?)\n"
     );
 }
+
+/// `kmpc run --plot` draws the same figure as `replay --plot`: the track, the error (linear
+/// and log), the commands v and δ, and the solves: four rows, 1240 px wide, taller than the
+/// 2×2 grid of 880 px it replaced.
+#[test]
+fn a_run_plot_has_the_command_panels_of_the_replay_figure() {
+    let dir = tempfile::tempdir().unwrap();
+    let (code, _, err) = kmpc(
+        dir.path(),
+        &[
+            "run",
+            "--reference",
+            "circle",
+            "--duration",
+            "2",
+            "--plot",
+            "run.png",
+        ],
+    );
+    assert_eq!(code, 0, "{err}");
+    let png = std::fs::read(dir.path().join("run.png")).unwrap();
+    assert_eq!(&png[1..4], b"PNG");
+    let width = u32::from_be_bytes(png[16..20].try_into().unwrap());
+    let height = u32::from_be_bytes(png[20..24].try_into().unwrap());
+    assert_eq!(width, 1240);
+    assert!(height > 1300, "height {height}: not the four-row figure");
+}
