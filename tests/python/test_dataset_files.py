@@ -3,33 +3,21 @@
 The plant is re-implemented here independently (numpy, RK4 with the file's sub-steps) to check
 that every state follows from the previous one and the input.
 """
-import os
 import pathlib
 import subprocess
 
 import numpy as np
 import pytest
 
-ROOT = pathlib.Path(__file__).resolve().parents[2]
+from binaries import binary
 
-
-def kmpc() -> str:
-    exe = os.environ.get("KMPC")
-    if exe:
-        return exe
-    target = pathlib.Path(os.environ.get("CARGO_TARGET_DIR", ROOT / "target"))
-    for profile in ("release", "debug"):
-        candidate = target / profile / "kmpc"
-        if candidate.exists():
-            return str(candidate)
-    pytest.skip("kmpc is not built (cargo build -p kmpc)")
 
 
 @pytest.fixture(scope="module")
 def dataset(tmp_path_factory):
     out = tmp_path_factory.mktemp("ds")
     subprocess.run(
-        [kmpc(), "dataset", "--out", str(out), "--trajectories", "60", "--steps", "50", "--seed", "3"],
+        [binary("kmpc"), "dataset", "--out", str(out), "--trajectories", "60", "--steps", "50", "--seed", "3"],
         check=True,
     )
     return out

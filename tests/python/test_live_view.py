@@ -22,6 +22,8 @@ import time
 
 import pytest
 
+from binaries import binary
+
 websockets = pytest.importorskip("websockets")
 pytest.importorskip("foxglove_schemas_protobuf")
 mcap_reader = pytest.importorskip("mcap.reader")
@@ -45,15 +47,6 @@ ADVERTISED = {
     "/log/stats": ("json", "kmpc.LogStats"),
     "/reference/update": ("json", "kmpc.ReferenceUpdate"),
 }
-
-
-def binary(name: str) -> str:
-    target = pathlib.Path(os.environ.get("CARGO_TARGET_DIR", ROOT / "target"))
-    for profile in ("debug", "release"):
-        candidate = target / profile / name
-        if candidate.exists():
-            return str(candidate)
-    pytest.skip(f"{name} is not built (cargo build -p kmpc -p kmpcd)")
 
 
 async def read_lines(stream, until: str, timeout: float) -> list:

@@ -15,6 +15,8 @@ import time
 
 import pytest
 
+from binaries import binary
+
 mcap_reader = pytest.importorskip("mcap.reader")
 from mcap.stream_reader import StreamReader  # noqa: E402
 from mcap.records import Attachment, Chunk, DataEnd, Footer, Metadata, Schema  # noqa: E402
@@ -23,7 +25,6 @@ pytest.importorskip("foxglove_schemas_protobuf")
 from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame  # noqa: E402
 from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate  # noqa: E402
 
-ROOT = pathlib.Path(__file__).resolve().parents[2]
 
 CHANNELS = {
     "/state": "kmpc.RobotState",
@@ -42,15 +43,6 @@ CHANNELS = {
 }
 
 PROTOBUF = {"/pose", "/reference/pose", "/plan", "/reference/path"}
-
-
-def binary(name: str) -> str:
-    target = pathlib.Path(os.environ.get("CARGO_TARGET_DIR", ROOT / "target"))
-    for profile in ("debug", "release"):
-        candidate = target / profile / name
-        if candidate.exists():
-            return str(candidate)
-    pytest.skip(f"{name} is not built (cargo build -p kmpc -p kmpcd)")
 
 
 @pytest.fixture(scope="module")

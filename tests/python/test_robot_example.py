@@ -16,19 +16,12 @@ import time
 
 import pytest
 
+from binaries import binary
+
 pytest.importorskip("iceoryx2")
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 EXAMPLE = ROOT / "crates/bus/examples/robot.py"
-
-
-def binary(name: str) -> str:
-    target = pathlib.Path(os.environ.get("CARGO_TARGET_DIR", ROOT / "target"))
-    for profile in ("debug", "release"):
-        candidate = target / profile / name
-        if candidate.exists():
-            return str(candidate)
-    pytest.skip(f"{name} is not built (cargo build -p kmpcd)")
 
 
 def test_the_doc_shows_the_example_file():

@@ -9,19 +9,11 @@ import pathlib
 import re
 import subprocess
 
-import pytest
+
+from binaries import bin_dir
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 TUTORIAL = ROOT / "docs" / "tutorial.md"
-
-
-def bin_dir() -> pathlib.Path:
-    target = pathlib.Path(os.environ.get("CARGO_TARGET_DIR", ROOT / "target"))
-    for profile in ("release", "debug"):
-        d = target / profile
-        if (d / "kmpc").exists() and (d / "kmpcd").exists():
-            return d
-    pytest.skip("kmpc and kmpcd are not built (cargo build -p kmpc -p kmpcd)")
 
 
 def blocks(kind: str):
@@ -41,7 +33,7 @@ def test_tutorial_runs_as_written(tmp_path):
             toml.replace("[bus]\n", f'[bus]\niceoryx_prefix = "{prefix}"\n', 1)
         )
     script = "set -euo pipefail\n" + "\n".join(blocks("sh"))
-    env = dict(os.environ, PATH=f"{bin_dir()}:{os.environ['PATH']}")
+    env = dict(os.environ, PATH=f"{bin_dir('kmpc', 'kmpcd')}:{os.environ['PATH']}")
     env.pop("KMPC_MODEL_DIR", None)
     try:
         result = subprocess.run(

@@ -1,0 +1,31 @@
+"""The project's binaries for the Python tests: this checkout's newest build of them.
+
+`target/release` and `target/debug` (under `CARGO_TARGET_DIR` when set) may both hold a build;
+the newer one is taken, so that a release build left from an older checkout never stands in for
+the code under test. `KMPC_BIN_DIR` names the directory outright; `KMPC` names the `kmpc`
+binary itself (scripts/table3.sh and scripts/make-models.sh take it too).
+"""
+import os
+import pathlib
+
+import pytest
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+
+
+def bin_dir(*names: str) -> pathlib.Path:
+    """The build directory that holds every one of `names`; of two, the newer build."""
+    if os.environ.get("KMPC_BIN_DIR"):
+        return pathlib.Path(os.environ["KMPC_BIN_DIR"])
+    target = pathlib.Path(os.environ.get("CARGO_TARGET_DIR", ROOT / "target"))
+    built = [target / p for p in ("release", "debug") if all((target / p / n).exists() for n in names)]
+    if not built:
+        pytest.skip(f"{', '.join(names)} not built (cargo build {' '.join('-p ' + n for n in names)})")
+    return max(built, key=lambda d: max((d / n).stat().st_mtime for n in names))
+
+
+def binary(name: str) -> str:
+    """The path of the binary `name` (`kmpc`, `kmpcd`, `kmpc-ros2`)."""
+    if name == "kmpc" and os.environ.get("KMPC"):
+        return os.environ["KMPC"]
+    return str(bin_dir(name) / name)
