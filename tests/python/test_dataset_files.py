@@ -3,14 +3,12 @@
 The plant is re-implemented here independently (numpy, RK4 with the file's sub-steps) to check
 that every state follows from the previous one and the input.
 """
-import pathlib
 import subprocess
 
 import numpy as np
 import pytest
 
 from binaries import binary
-
 
 
 @pytest.fixture(scope="module")
