@@ -399,6 +399,12 @@ pub struct SolverConfig {
     pub equilibrate: bool,
     /// Iterative refinement of the KKT solves (Clarabel's default: on).
     pub iterative_refinement: bool,
+    /// Before Clarabel, try the QP's unconstrained minimizer `w = −P⁻¹ q` (one Cholesky
+    /// factorization of the dense `2N × 2N` Hessian): where it satisfies every constraint
+    /// (`b − A w` in the cones) it is the exact solution of the convex problem, and Clarabel
+    /// is not run ([`crate::qp::HorizonSolver::solve`]). Not with the soft terminal
+    /// constraint (its slack has no quadratic cost).
+    pub unconstrained_first: bool,
 }
 
 impl Default for SolverConfig {
@@ -415,6 +421,7 @@ impl Default for SolverConfig {
             tolerance: 1e-4,
             equilibrate: false,
             iterative_refinement: false,
+            unconstrained_first: true,
         }
     }
 }

@@ -531,6 +531,68 @@ pub struct HorizonSolver {
     pub data: QpData,
     solver: Option<DefaultSolver<f64>>,
     settings: DefaultSettings<f64>,
+    /// The unconstrained minimizer's step ([`SolverConfig::unconstrained_first`]), with its
+    /// buffers allocated once.
+    direct: Option<Direct>,
+}
+
+/// The unconstrained minimizer `w = −P⁻¹ q` and its feasibility check, in preallocated
+/// buffers: the Cholesky factor (`2N × 2N`), `w`, and `s = b − A w`.
+struct Direct {
+    factor: DMatrix<f64>,
+    w: DVector<f64>,
+    s: Vec<f64>,
+    /// True when the last solve's solution is `w` (Clarabel was not run).
+    used: bool,
+}
+
+impl Direct {
+    fn new(data: &QpData) -> Self {
+        let nw = 2 * data.shape.n;
+        Self {
+            factor: DMatrix::zeros(nw, nw),
+            w: DVector::zeros(nw),
+            s: vec![0.0; data.shape.rows()],
+            used: false,
+        }
+    }
+
+    /// `w = −P⁻¹ q` when `P` is positive definite and `b − A w` lies in every cone; `false`
+    /// (and `w` not to be used) otherwise. Allocates only if a factorization fails.
+    fn try_solve(&mut self, data: &QpData) -> bool {
+        self.used = false;
+        self.factor.copy_from(&data.hessian);
+        let m = std::mem::replace(&mut self.factor, DMatrix::zeros(0, 0));
+        let Some(chol) = m.cholesky() else {
+            let nw = 2 * data.shape.n;
+            self.factor = DMatrix::zeros(nw, nw);
+            return false;
+        };
+        self.w.copy_from(&data.gradient);
+        self.w.neg_mut();
+        chol.solve_mut(&mut self.w);
+        self.factor = chol.unpack();
+        if !self.w.iter().all(|v| v.is_finite()) {
+            return false;
+        }
+        // s = b − A w, column by column of A's fixed pattern
+        self.s.copy_from_slice(&data.b);
+        for (col, w) in self.w.iter().enumerate() {
+            for k in data.a_colptr[col]..data.a_colptr[col + 1] {
+                self.s[data.a_rowval[k]] -= data.a_nz[k] * w;
+            }
+        }
+        let nonneg = data.shape.nonneg_rows();
+        let soc_ok = match data.shape.soc_rows() {
+            0 => true,
+            _ => {
+                let t = &self.s[nonneg..];
+                t[0] >= (t[1] * t[1] + t[2] * t[2] + t[3] * t[3]).sqrt()
+            }
+        };
+        self.used = soc_ok && self.s[..nonneg].iter().all(|&v| v >= 0.0);
+        self.used
+    }
 }
 
 impl std::fmt::Debug for HorizonSolver {
@@ -578,7 +640,17 @@ impl HorizonSolver {
             data,
             solver: None,
             settings,
+            direct: None,
         }
+    }
+
+    /// With `on`, each [`HorizonSolver::solve`] first tries the unconstrained minimizer
+    /// ([`SolverConfig::unconstrained_first`]); it is never tried with a soft terminal
+    /// constraint (a slack without quadratic cost).
+    pub fn with_unconstrained_first(mut self, on: bool) -> Self {
+        let possible = self.data.shape.terminal != TerminalMode::Soft;
+        self.direct = (on && possible).then(|| Direct::new(&self.data));
+        self
     }
 
     /// True once Clarabel's solver exists.
@@ -623,6 +695,17 @@ impl HorizonSolver {
         if !self.data.is_finite() {
             return not_solved(SolveStatus::NonFiniteData);
         }
+        // once Clarabel exists (set up, its first solve done: nothing allocated later)
+        if let (Some(direct), Some(_)) = (&mut self.direct, &self.solver) {
+            let t0 = std::time::Instant::now();
+            if direct.try_solve(&self.data) {
+                return SolveInfo {
+                    status: SolveStatus::Solved,
+                    iterations: 0,
+                    solver_time: t0.elapsed().as_secs_f64(),
+                };
+            }
+        }
         match &mut self.solver {
             None => {
                 if let Err(status) = self.setup() {
@@ -654,6 +737,9 @@ impl HorizonSolver {
 
     /// The last solution `x = [W; s]` (empty before the first solve).
     pub fn solution(&self) -> &[f64] {
+        if let Some(direct) = self.direct.as_ref().filter(|d| d.used) {
+            return direct.w.as_slice();
+        }
         self.solver
             .as_ref()
             .map(|s| s.solution.x.as_slice())

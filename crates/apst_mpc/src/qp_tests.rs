@@ -5,7 +5,7 @@ use crate::analytic::{TestRng, random_model};
 use crate::config::{BilinearPrediction, SolverConfig, TerminalMode, Weights};
 use crate::input_cost::InputCost;
 use crate::prediction::Prediction;
-use crate::qp::{HorizonSolver, QpData, QpShape, solver_settings};
+use crate::qp::{HorizonSolver, QpData, QpShape, SolveStatus, solver_settings};
 use koopman::{InputMap, KoopmanModel};
 use nalgebra::{DMatrix, DVector, Vector2, Vector3};
 use sim::InputLimits;
@@ -402,4 +402,95 @@ fn box_rate_and_terminal_cone_hold_at_the_solution() {
     // the test must exercise the constraints, not just pass
     assert!(active_box > 10, "only {active_box} active bounds");
     assert!(active_cone > 0, "no binding terminal cone");
+}
+
+/// `unconstrained_first`: where no constraint binds, the second solve (Clarabel set up by the
+/// first) is the unconstrained minimizer itself: no interior-point iteration, and the
+/// least-squares optimum to 1e-9 (Clarabel's own solution is within its tolerance only).
+#[test]
+fn the_unconstrained_minimizer_is_taken_where_it_is_feasible() {
+    let wide = InputLimits {
+        v_max: 1e4,
+        delta_max: 1e4,
+    };
+    for seed in 0..4u64 {
+        let n = 5 + seed as usize;
+        let inst = instance(2000 + seed, n, seed % 2 == 0);
+        let set = InputSet::new(&wide, InputMap::Identity);
+        let shape = QpShape {
+            n,
+            rate_limit: None,
+            terminal: TerminalMode::Off,
+        };
+        let data = build(&inst, shape, &set);
+        let h = data.hessian.clone();
+        let g = data.gradient.clone();
+        let mut solver = HorizonSolver::new(data, solver_settings(&SolverConfig::default()))
+            .with_unconstrained_first(true);
+        assert!(
+            solver.solve().iterations > 0,
+            "the first solve sets Clarabel up"
+        );
+        let info = solver.solve();
+        assert_eq!((info.status, info.iterations), (SolveStatus::Solved, 0));
+        let w = DVector::from_column_slice(solver.solution());
+        // independent: the stationarity condition P w + q = 0, by LU
+        let w_ref = h.lu().solve(&(-g)).unwrap();
+        let diff = (&w - &w_ref).amax();
+        assert!(diff < 1e-9 * w_ref.amax().max(1.0), "seed {seed}: {diff}");
+    }
+}
+
+/// Where a constraint binds, the unconstrained minimizer is infeasible and Clarabel solves:
+/// the same iterations and the same bits as without `unconstrained_first`.
+#[test]
+fn a_binding_constraint_falls_back_to_clarabel_bit_for_bit() {
+    let tight = InputLimits {
+        v_max: 0.05,
+        delta_max: 0.05,
+    };
+    for seed in 0..4u64 {
+        let n = 5 + seed as usize;
+        let inst = instance(3000 + seed, n, true);
+        let set = InputSet::new(&tight, InputMap::Identity);
+        let shape = QpShape {
+            n,
+            rate_limit: Some([0.01, 0.01]),
+            terminal: TerminalMode::Hard,
+        };
+        let solve_twice = |first: bool| {
+            let data = build(&inst, shape, &set);
+            let mut solver = HorizonSolver::new(data, solver_settings(&SolverConfig::default()))
+                .with_unconstrained_first(first);
+            solver.solve();
+            let info = solver.solve();
+            (info.status, info.iterations, solver.solution().to_vec())
+        };
+        let (with, without) = (solve_twice(true), solve_twice(false));
+        assert!(
+            with.1 > 0,
+            "seed {seed}: a binding constraint, Clarabel must run"
+        );
+        assert_eq!(with, without, "seed {seed}");
+    }
+}
+
+/// With the soft terminal constraint (a slack with a linear cost only) the unconstrained
+/// minimizer does not exist; the option is ignored.
+#[test]
+fn the_soft_terminal_constraint_never_takes_the_unconstrained_minimizer() {
+    let inst = instance(4000, 6, false);
+    let set = InputSet::new(&InputLimits::default(), InputMap::Identity);
+    let shape = QpShape {
+        n: 6,
+        rate_limit: None,
+        terminal: TerminalMode::Soft,
+    };
+    let mut solver = HorizonSolver::new(
+        build(&inst, shape, &set),
+        solver_settings(&SolverConfig::default()),
+    )
+    .with_unconstrained_first(true);
+    solver.solve();
+    assert!(solver.solve().iterations > 0);
 }

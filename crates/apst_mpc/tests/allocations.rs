@@ -99,9 +99,17 @@ fn steady_state_steps_do_not_allocate() {
         per_solve <= 2,
         "Clarabel allocates {per_solve} times per solve"
     );
-    for mode in [ObserverMode::Compensation, ObserverMode::OffsetFree] {
+    // Clarabel at every QP (exactly its allocation per solve), then the default: the
+    // unconstrained minimizer first, which allocates nothing
+    let cases = [
+        (ObserverMode::Compensation, false),
+        (ObserverMode::OffsetFree, false),
+        (ObserverMode::Compensation, true),
+    ];
+    for (mode, unconstrained_first) in cases {
         let mut config = ControllerConfig::eso_apst(0.6);
         config.observer.mode = mode;
+        config.solver.unconstrained_first = unconstrained_first;
         let model = kinematic_bilinear(2, config.ts, &BicycleParams::nominal());
         let reference = ReferenceConfig::nominal_trajectory("circle", config.ts, 40.0).unwrap();
         let plant = Plant::new(PlantConfig::default(), config.ts).unwrap();
@@ -135,11 +143,15 @@ fn steady_state_steps_do_not_allocate() {
             qp_solves >= attempts,
             "{mode:?}: {qp_solves} QP solves, {attempts} attempts"
         );
-        assert_eq!(
-            count,
-            qp_solves * per_solve,
-            "{mode:?}: {count} allocations in 600 steps with {qp_solves} QP solves ({per_solve} each in Clarabel)"
+        let message = format!(
+            "{mode:?}, unconstrained first {unconstrained_first}: {count} allocations in 600 \
+             steps with {qp_solves} QP solves ({per_solve} each in Clarabel)"
         );
+        if unconstrained_first {
+            assert!(count < qp_solves * per_solve, "{message}");
+        } else {
+            assert_eq!(count, qp_solves * per_solve, "{message}");
+        }
     }
     // the physics NMPC too (in the same test: the counter is global), on the figure eight
     let config = apst_mpc::nmpc::NmpcConfig::default();

@@ -4,7 +4,7 @@
 //! with periodic MPC and APST-MPC side by side: the time per solve, the QPs and iterations per
 //! solve, and the ratio of their total optimization times (the paper's Table 4 figure).
 use crate::scenario::{NamedModel, Scenario, resolve_model, simulate};
-use anyhow::Result;
+use anyhow::{Context, Result};
 use apst_mpc::{ControllerConfig, TriggerReason};
 use clap::Args;
 use serde::Serialize;
@@ -35,6 +35,12 @@ pub struct BenchArgs {
     /// Print JSON.
     #[arg(long)]
     pub json: bool,
+    /// Instead of the timings above: write the relaxed QP of every solve of periodic MPC on
+    /// --model along the 20 s circle (dense P, q, A, b of `min ½wᵀPw + qᵀw s.t. Aw ≤ b`),
+    /// with Clarabel's solution and its median time over --repeats in-place solves, to this
+    /// JSON file, for another solver to take (`scripts/second_solver.py`).
+    #[arg(long, value_name = "FILE")]
+    pub export_qps: Option<std::path::PathBuf>,
 }
 
 /// The thread's accumulated CPU time (ns) from /proc (Linux), if available.
@@ -61,9 +67,13 @@ fn quantile(sorted: &[f64], q: f64) -> f64 {
 #[derive(Debug, Serialize)]
 struct Report {
     solve_n25_l13: SolveStats,
+    /// The same with `[solver] unconstrained_first = false`: Clarabel at every solve.
+    solve_n25_l13_clarabel_only: SolveStats,
     circle_periodic_total_s: Vec<CircleRun>,
     circle_per_solve: Vec<PerSolve>,
     apst_over_mpc_total_time: f64,
+    /// The ratio with Clarabel at every solve (`unconstrained_first = false`).
+    apst_over_mpc_total_time_clarabel_only: f64,
     load_average: Option<String>,
     targets: Targets,
 }
@@ -108,6 +118,19 @@ struct Targets {
 
 /// Runs `kmpc bench`.
 pub fn run(args: &BenchArgs) -> Result<()> {
+    if let Some(path) = &args.export_qps {
+        let model = resolve_model(Some(&args.model), ControllerConfig::mpc().ts)?;
+        let export = crate::bench_qps::export(&model, args.repeats)?;
+        let text = serde_json::to_string(&export)?;
+        crate::atomic_file::write_atomic(path, text.as_bytes())
+            .with_context(|| format!("writing {}", path.display()))?;
+        eprintln!(
+            "kmpc bench: {} QPs written to {}",
+            export.qps.len(),
+            path.display()
+        );
+        return Ok(());
+    }
     let config = ControllerConfig::mpc();
     let scenario = Scenario {
         reference: ReferenceConfig::by_name("circle")?,
@@ -120,6 +143,9 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     // warm-up run (page faults, solver setup caches)
     simulate(&scenario, &config, &analytic.model)?;
     let (stats, analytic_total) = one_solve_stats(&scenario, &config, &analytic, args.repeats)?;
+    let periodic_clarabel = clarabel_only(&config);
+    let (stats_clarabel, _) =
+        one_solve_stats(&scenario, &periodic_clarabel, &analytic, args.repeats)?;
     let mut circle = vec![CircleRun {
         model: "analytic".into(),
         lifted_dim: analytic.model.lifted_dim(),
@@ -128,17 +154,25 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     }];
     let model = resolve_model(Some(&args.model), config.ts)?;
     circle.push(circle_run(&scenario, &config, &model, args.repeats)?);
-    let schedules = [
-        ("periodic", ControllerConfig::mpc()),
-        ("self-triggered", ControllerConfig::apst(0.6)),
-    ]
-    .into_iter()
-    .map(|(name, cfg)| per_solve(name, &scenario, &cfg, &model.model, args.repeats))
-    .collect::<Result<Vec<_>>>()?;
-    let ratio = schedules[1].total_solve_time_s / schedules[0].total_solve_time_s;
+    let ratio = |configs: [ControllerConfig; 2]| -> Result<(Vec<PerSolve>, f64)> {
+        let schedules = ["periodic", "self-triggered"]
+            .into_iter()
+            .zip(configs)
+            .map(|(name, cfg)| per_solve(name, &scenario, &cfg, &model.model, args.repeats))
+            .collect::<Result<Vec<_>>>()?;
+        let r = schedules[1].total_solve_time_s / schedules[0].total_solve_time_s;
+        Ok((schedules, r))
+    };
+    let (schedules, ratio_now) = ratio([ControllerConfig::mpc(), ControllerConfig::apst(0.6)])?;
+    let (_, ratio_clarabel) = ratio([
+        clarabel_only(&ControllerConfig::mpc()),
+        clarabel_only(&ControllerConfig::apst(0.6)),
+    ])?;
     let report = Report {
         circle_per_solve: schedules,
-        apst_over_mpc_total_time: ratio,
+        apst_over_mpc_total_time: ratio_now,
+        apst_over_mpc_total_time_clarabel_only: ratio_clarabel,
+        solve_n25_l13_clarabel_only: stats_clarabel,
         targets: Targets {
             median_below_400us: stats.median_s < 400e-6,
             p99_below_1ms: stats.p99_s < 1e-3,
@@ -154,6 +188,13 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         print_text(&report, args.repeats.max(1));
     }
     Ok(())
+}
+
+/// `config` with Clarabel at every solve (`[solver] unconstrained_first = false`).
+fn clarabel_only(config: &ControllerConfig) -> ControllerConfig {
+    let mut c = config.clone();
+    c.solver.unconstrained_first = false;
+    c
 }
 
 /// Every solve of `repeats` runs of periodic MPC on `model` (the analytic one: N = 25, L = 13):
@@ -240,6 +281,13 @@ fn print_text(report: &Report, repeats: usize) {
         s.max_s * 1e6,
         s.mean_iterations
     );
+    let c = &report.solve_n25_l13_clarabel_only;
+    println!(
+        "  Clarabel at every solve (unconstrained_first = false): median {:.0} µs, p99 {:.0} µs, {:.1} iterations",
+        c.median_s * 1e6,
+        c.p99_s * 1e6,
+        c.mean_iterations
+    );
     if let Some(c) = s.cpu_per_solve_s {
         println!(
             "  thread CPU time per solve (whole loop): {:.0} µs",
@@ -269,8 +317,9 @@ fn print_text(report: &Report, repeats: usize) {
         );
     }
     println!(
-        "APST/MPC total optimization time: {:.3} (the paper's claim ≤ 0.10)",
-        report.apst_over_mpc_total_time
+        "APST/MPC total optimization time: {:.3} (the paper's claim ≤ 0.10); Clarabel at every \
+         solve: {:.3}",
+        report.apst_over_mpc_total_time, report.apst_over_mpc_total_time_clarabel_only
     );
     if let Some(l) = &report.load_average {
         println!("load average {l} (shared machine)");

@@ -16,6 +16,7 @@ pub mod plot;
 
 pub mod bench;
 pub mod bench_bus;
+pub mod bench_qps;
 pub mod bench_viewer;
 pub mod daemon;
 pub mod dataset;

@@ -340,3 +340,53 @@ fn a_run_plot_has_the_command_panels_of_the_replay_figure() {
     assert_eq!(width, 1240);
     assert!(height > 1300, "height {height}: not the four-row figure");
 }
+
+/// `kmpc bench --export-qps`: every solve of periodic MPC on the 20-s circle as a plain QP
+/// (`min ½wᵀPw + qᵀw s.t. Aw ≤ b`), with Clarabel's solution, which satisfies it, and the
+/// controller's own solve beside it (the unconstrained minimizer where it is feasible).
+#[test]
+fn bench_exports_the_controllers_qps_for_another_solver() {
+    let dir = tempfile::tempdir().unwrap();
+    let (code, _, err) = kmpc(
+        dir.path(),
+        &["bench", "--export-qps", "qps.json", "--repeats", "1"],
+    );
+    assert_eq!(code, 0, "{err}");
+    assert!(
+        err.contains("kmpc bench: 400 QPs written to qps.json"),
+        "{err}"
+    );
+    let text = std::fs::read_to_string(dir.path().join("qps.json")).unwrap();
+    let export: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let qps = export["qps"].as_array().unwrap();
+    assert_eq!(qps.len(), 400);
+    let mut unconstrained = 0;
+    for qp in qps {
+        let vec = |key: &str| -> Vec<f64> {
+            qp[key]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|v| v.as_f64().unwrap())
+                .collect()
+        };
+        let (w, b) = (vec("solution"), vec("b"));
+        assert_eq!(w.len(), 50);
+        let a = qp["a"].as_array().unwrap();
+        assert_eq!((a.len(), b.len()), (100, 100));
+        for (row, bound) in a.iter().zip(&b) {
+            let aw: f64 = row
+                .as_array()
+                .unwrap()
+                .iter()
+                .zip(&w)
+                .map(|(x, y)| x.as_f64().unwrap() * y)
+                .sum();
+            assert!(aw <= bound + 1e-6, "k = {}: {aw} > {bound}", qp["k"]);
+        }
+        assert_eq!(qp["status"], "solved");
+        unconstrained += usize::from(qp["unconstrained"].as_bool().unwrap());
+        assert!(qp["ours_max_difference"].as_f64().unwrap() < 0.05);
+    }
+    assert!(unconstrained > 300, "{unconstrained} of 400 unconstrained");
+}

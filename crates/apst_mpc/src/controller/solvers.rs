@@ -78,6 +78,7 @@ impl HorizonSolvers {
                 ),
                 solver_settings(&config.solver),
             )
+            .with_unconstrained_first(config.solver.unconstrained_first)
         })
     }
 
@@ -112,6 +113,25 @@ impl HorizonSolvers {
             .enumerate()
             .flat_map(|(i, w)| [(sol[2 * i] - w[0]).abs(), (sol[2 * i + 1] - w[1]).abs()])
             .fold(0.0, f64::max)
+    }
+}
+
+impl crate::Controller {
+    /// Horizon `n`'s QP (eq. 32) as last filled: with the configured terminal constraint, or,
+    /// when `relaxed`, without it (terminal screening's problem: a plain QP, input and rate
+    /// rows only). `None` before that problem's solver exists or past `N0`. For benchmarks that
+    /// hand the same QP to another solver (`kmpc bench --export-qps`).
+    pub fn qp_data(&self, n: usize, relaxed: bool) -> Option<&QpData> {
+        let problem = if relaxed {
+            Problem::Relaxed
+        } else {
+            Problem::Full
+        };
+        self.solvers
+            .slots
+            .get(n)
+            .and_then(|slot| slot[problem as usize].as_ref())
+            .map(|s| &s.data)
     }
 }
 

@@ -1,0 +1,182 @@
+//! `kmpc bench --export-qps FILE`: the QPs that periodic MPC solves on the 20-s circle, written
+//! out so that another solver can take the same problems (`scripts/second_solver.py` hands
+//! them to DAQP and OSQP in the same run). Each is terminal screening's relaxed problem of
+//! eq. 32 — the plain QP `min ½ wᵀ P w + qᵀ w  s.t.  A w ≤ b` over the `2N` inputs, the input
+//! box and the rate rows — as the controller last filled it at that step, with Clarabel's
+//! time on it here: the controller's in-place path (update `P, q, A, b`, then solve), the
+//! median of `repeats` solves.
+use crate::scenario::NamedModel;
+use anyhow::{Context, Result, bail};
+use apst_mpc::closed_loop::{TrackingController, horizon_extended_reference};
+use apst_mpc::config::SolverConfig;
+use apst_mpc::qp::{HorizonSolver, QpData, solver_settings};
+use apst_mpc::{Controller, ControllerConfig, MpcError, RunConfig, StepReport, TriggerReason};
+use serde::Serialize;
+use sim::{Plant, PlantConfig, ReferenceConfig, ReferencePoint, State};
+use std::time::Instant;
+
+/// One exported QP.
+#[derive(Debug, Serialize)]
+pub struct ExportedQp {
+    /// The control step it was solved at.
+    pub k: usize,
+    /// Horizon `N` (`2N` variables).
+    pub horizon: usize,
+    /// `P`, dense, row-major (`2N × 2N`).
+    pub p: Vec<Vec<f64>>,
+    /// `q` (`2N`).
+    pub q: Vec<f64>,
+    /// `A`, dense, row-major (rows of `A w ≤ b`).
+    pub a: Vec<Vec<f64>>,
+    /// `b`.
+    pub b: Vec<f64>,
+    /// Clarabel's solution `w*` here (`unconstrained_first` off).
+    pub solution: Vec<f64>,
+    /// `½ w*ᵀ P w* + qᵀ w*`.
+    pub objective: f64,
+    /// Clarabel's interior-point iterations.
+    pub iterations: u32,
+    /// Clarabel's status name.
+    pub status: &'static str,
+    /// Clarabel alone ([`apst_mpc::config::SolverConfig::unconstrained_first`] off): the
+    /// median wall-clock time of one in-place update and solve (s).
+    pub clarabel_s: f64,
+    /// The controller's solve (the unconstrained minimizer first): its median time (s).
+    pub ours_s: f64,
+    /// True when the unconstrained minimizer was feasible: the controller did not run Clarabel.
+    pub unconstrained: bool,
+    /// The largest `|w_i|` difference between the controller's solution and Clarabel's.
+    pub ours_max_difference: f64,
+}
+
+/// The file `--export-qps` writes.
+#[derive(Debug, Serialize)]
+pub struct QpExport {
+    /// Where the problems come from.
+    pub source: String,
+    /// Clarabel's settings (the controller's `[solver]`): tolerance on the gaps.
+    pub clarabel_tolerance: f64,
+    /// Solves per problem behind each `clarabel_s`.
+    pub repeats: usize,
+    /// The problems, in step order.
+    pub qps: Vec<ExportedQp>,
+}
+
+/// The Koopman controller that keeps a copy of the relaxed QP of every step that solved.
+struct Recording {
+    inner: Controller,
+    qps: Vec<(usize, QpData)>,
+}
+
+impl TrackingController for Recording {
+    fn ts(&self) -> f64 {
+        TrackingController::ts(&self.inner)
+    }
+    fn window_len(&self) -> usize {
+        TrackingController::window_len(&self.inner)
+    }
+    fn prepare(&mut self, x: &State, reference: &[ReferencePoint]) -> Result<usize, MpcError> {
+        self.inner.prepare(x, reference)
+    }
+    fn step(
+        &mut self,
+        k: usize,
+        x: &State,
+        reference: &[ReferencePoint],
+    ) -> Result<StepReport, MpcError> {
+        let report = self.inner.step(k, x, reference)?;
+        if report.trigger != TriggerReason::None
+            && let Some(data) = self.inner.qp_data(report.horizon, true)
+        {
+            self.qps.push((k, data.clone()));
+        }
+        Ok(report)
+    }
+}
+
+/// Runs periodic MPC on `model` along the 20-s circle from the origin and times Clarabel on
+/// each of its relaxed QPs, `repeats` solves each.
+pub fn export(model: &NamedModel, repeats: usize) -> Result<QpExport> {
+    let config = ControllerConfig::mpc();
+    if !config.terminal.screening {
+        bail!("the periodic preset does not screen its terminal constraint: no relaxed QP");
+    }
+    let reference = ReferenceConfig::by_name("circle")?;
+    let trajectory = horizon_extended_reference(&reference, &config, 20.0)?;
+    let plant = Plant::new(PlantConfig::default(), config.ts)?;
+    let mut recording = Recording {
+        inner: Controller::new(config.clone(), model.model.clone())
+            .context("building the controller")?,
+        qps: Vec::new(),
+    };
+    apst_mpc::run_closed_loop(&plant, &trajectory, &mut recording, &RunConfig::default())?;
+    let qps = recording
+        .qps
+        .into_iter()
+        .map(|(k, data)| time_one(k, data, &config.solver, repeats.max(1)))
+        .collect();
+    Ok(QpExport {
+        source: format!(
+            "periodic MPC (N = {}), model {}, 20 s circle from the origin: the relaxed QP of \
+             every solve",
+            config.horizon, model.name
+        ),
+        clarabel_tolerance: config.solver.tolerance,
+        repeats: repeats.max(1),
+        qps,
+    })
+}
+
+/// Clarabel on one problem: set up once, then `repeats` in-place updates and solves.
+fn time_one(k: usize, data: QpData, settings: &SolverConfig, repeats: usize) -> ExportedQp {
+    let (p, a) = (data.p_dense(), data.a_dense());
+    let (q, b) = (data.q().to_vec(), data.b().to_vec());
+    let horizon = data.shape().n;
+    let time = |direct: bool| {
+        let mut solver = HorizonSolver::new(data.clone(), solver_settings(settings))
+            .with_unconstrained_first(direct);
+        let mut info = solver.solve();
+        let mut times = Vec::with_capacity(repeats);
+        for _ in 0..repeats {
+            let t0 = Instant::now();
+            info = solver.solve();
+            times.push(t0.elapsed().as_secs_f64());
+        }
+        times.sort_by(f64::total_cmp);
+        (solver, info, times[times.len() / 2])
+    };
+    let (solver, info, clarabel_s) = time(false);
+    let (ours, ours_info, ours_s) = time(true);
+    let direct = ours_info.iterations == 0;
+    let gap = solver
+        .solution()
+        .iter()
+        .zip(ours.solution())
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0, f64::max);
+    let w = solver.solution().to_vec();
+    let pw = &p * nalgebra::DVector::from_column_slice(&w);
+    let objective = 0.5 * w.iter().zip(pw.iter()).map(|(a, b)| a * b).sum::<f64>()
+        + q.iter().zip(&w).map(|(a, b)| a * b).sum::<f64>();
+    let rows = |m: &nalgebra::DMatrix<f64>| {
+        (0..m.nrows())
+            .map(|i| m.row(i).iter().copied().collect())
+            .collect()
+    };
+    ExportedQp {
+        k,
+        horizon,
+        p: rows(&p),
+        q,
+        a: rows(&a),
+        b,
+        solution: w,
+        objective,
+        iterations: info.iterations,
+        status: info.status.name(),
+        clarabel_s,
+        ours_s,
+        unconstrained: direct,
+        ours_max_difference: gap,
+    }
+}
