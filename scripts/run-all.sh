@@ -64,7 +64,10 @@ fi
 KMPC="$KMPC" DATA="$DATA" OUT="$OUT" EXTRA_MODELS="$EXTRA_MODELS" bash scripts/table3.sh
 
 stage "Tables 4-5: the closed-loop study of §5.2 (kmpc experiment paper)"
-"$KMPC" experiment paper --out "$RESULTS/experiment" --duration "$DURATION"
+EXPERIMENT_ARGS=(--out "$RESULTS/experiment" --duration "$DURATION")
+# the quick report: the realistic robot's sweeps on fewer points and one noise seed
+[[ $QUICK == 1 ]] && EXPERIMENT_ARGS+=(--quick)
+"$KMPC" experiment paper "${EXPERIMENT_ARGS[@]}"
 
 stage "the last case over the bus: ESO-APST-MPC on the square under the paper's disturbance"
 B="$RESULTS/bus"

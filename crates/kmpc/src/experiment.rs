@@ -11,6 +11,8 @@
 //! (`CaseId`) are enums; their string ids exist only in the report and the JSON.
 mod figures;
 mod report;
+mod robot_report;
+mod robot_sweep;
 #[cfg(test)]
 mod tests;
 
@@ -26,6 +28,7 @@ use apst_mpc::config::{
 use apst_mpc::{ClosedLoopRun, ControllerConfig, Metrics, TriggerReason};
 use clap::{Args, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
+use robot_sweep::{RobotRun, RobotSweepPlan};
 use serde::{Serialize, Serializer};
 use sim::reference::Circle;
 use sim::{DisturbanceConfig, PlantConfig, ReferenceConfig, RobotPreset};
@@ -52,7 +55,10 @@ pub enum ExperimentArgs {
                         in the tables); plus a start on the reference, a 0.3 m start offset and a \
                         slow 0.4 m/s circle, which separate the models. The learned controllers \
                         run with our model (--model) and with the paper's input-linear model \
-                        (--paper-model). Writes DIR/report.md (opening with every controller on \
+                        (--paper-model). On the realistic robot it also sweeps the command \
+                        delay and the pose noise on the circle, and repeats the disturbed \
+                        references over noise seeds (--noise-seeds; --quick: one seed and \
+                        fewer points). Writes DIR/report.md (opening with every controller on \
                         every reference, our model), DIR/results.json and DIR/*.png. Models \
                         resolve as in `kmpc run --help`."
 )]
@@ -78,6 +84,14 @@ pub struct PaperArgs {
     /// ε of the ESO-APST-MPC runs (the paper's compensation form).
     #[arg(long, default_value_t = 0.6)]
     pub eso_epsilon: f64,
+    /// Noise seeds of the realistic robot's sweeps (--seed, --seed + 1, …), each point the
+    /// mean over them.
+    #[arg(long, default_value_t = 5, value_parser = clap::value_parser!(u64).range(1..=100))]
+    pub noise_seeds: u64,
+    /// The realistic robot's sweeps on fewer points (delay 0, 1, 3 steps; σ_p 0, 1, 2 cm)
+    /// and one noise seed (`scripts/run-all.sh --quick`).
+    #[arg(long)]
+    pub quick: bool,
 }
 
 impl PaperArgs {
@@ -85,7 +99,7 @@ impl PaperArgs {
     /// the shell would split or expand is single-quoted).
     pub fn to_command_line(&self) -> String {
         let out = self.out.display().to_string();
-        let options: [(&str, String); 7] = [
+        let options: [(&str, String); 8] = [
             ("--model", self.model.clone()),
             ("--paper-model", self.paper_model.clone()),
             ("--out", out),
@@ -93,6 +107,7 @@ impl PaperArgs {
             ("--duration", self.duration.to_string()),
             ("--settle-time", self.settle_time.to_string()),
             ("--eso-epsilon", self.eso_epsilon.to_string()),
+            ("--noise-seeds", self.noise_seeds.to_string()),
         ];
         let mut line = String::from("kmpc experiment paper");
         for (name, value) in options {
@@ -100,6 +115,9 @@ impl PaperArgs {
             line.push_str(name);
             line.push(' ');
             line.push_str(&shell_word(&value));
+        }
+        if self.quick {
+            line.push_str(" --quick");
         }
         line
     }
@@ -333,6 +351,12 @@ impl Track {
     }
 }
 
+impl Serialize for Track {
+    fn serialize<S: Serializer>(&self, s: S) -> std::result::Result<S::Ok, S::Error> {
+        s.serialize_str(self.name())
+    }
+}
+
 /// One case of the study: a reference from the origin (without or with the paper's
 /// disturbance), or one of the cases that separate the models (docs/design.md#bilinear).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -457,6 +481,8 @@ struct Plan {
     /// The references run from the origin on the realistic robot, each without and with the
     /// disturbance ([`CaseId::Realistic`]).
     realistic: Vec<Track>,
+    /// The realistic robot's sweeps (delay, pose noise) and seeds.
+    robot: RobotSweepPlan,
 }
 
 impl Plan {
@@ -469,6 +495,7 @@ impl Plan {
             sweep_g_ref: SWEEP_G_REF.to_vec(),
             sweep_epsilon: SWEEP_EPSILON.to_vec(),
             realistic: Track::ALL.to_vec(),
+            robot: RobotSweepPlan::full(5),
         }
     }
 
@@ -496,7 +523,7 @@ impl Plan {
         let cases = self.cases();
         let learned: usize = cases.iter().map(|c| c.controllers().len()).sum();
         let sweep = self.sweep_paths.len() * self.sweep_g_ref.len() * self.sweep_epsilon.len();
-        (learned + sweep) * models + cases.len() * Ctrl::NMPC.len()
+        (learned + sweep) * models + cases.len() * Ctrl::NMPC.len() + self.robot.runs()
     }
 }
 
@@ -520,17 +547,7 @@ struct Case {
 
 /// Every case of `plan`, in [`Plan::cases`]' order, with its scenario.
 fn cases(args: &PaperArgs, plan: &Plan) -> Result<Vec<Case>> {
-    let base = |reference: ReferenceConfig, disturbed: bool, start: [f64; 3]| Scenario {
-        reference,
-        disturbance: if disturbed {
-            DisturbanceConfig::paper(args.seed)
-        } else {
-            DisturbanceConfig::default()
-        },
-        start,
-        duration: args.duration,
-        settle_time: args.settle_time,
-    };
+    let base = |reference, disturbed, start| scenario(args, reference, disturbed, start);
     let circle = Track::Circle.reference()?;
     // the circle's and the slow circle's first reference states
     let r0 = horizon_extended_reference(&circle, &ControllerConfig::mpc(), 1.0)?.points[0].state;
@@ -563,6 +580,27 @@ fn cases(args: &PaperArgs, plan: &Plan) -> Result<Vec<Case>> {
             })
         })
         .collect()
+}
+
+/// `reference` from `start`, with the paper's disturbance (seed `--seed`) when `disturbed`,
+/// for `--duration`, settled from `--settle-time`.
+fn scenario(
+    args: &PaperArgs,
+    reference: ReferenceConfig,
+    disturbed: bool,
+    start: [f64; 3],
+) -> Scenario {
+    Scenario {
+        reference,
+        disturbance: if disturbed {
+            DisturbanceConfig::paper(args.seed)
+        } else {
+            DisturbanceConfig::default()
+        },
+        start,
+        duration: args.duration,
+        settle_time: args.settle_time,
+    }
 }
 
 /// The realistic robot's preset (`kmpc run --robot realistic`) with noise seed `seed`.
@@ -629,6 +667,8 @@ struct Study {
     outcomes: Vec<Outcome>,
     /// The normalization sweep: each model × the plan's sweep paths × `G_ref` × ε.
     sweep: Vec<SweepOutcome>,
+    /// The realistic robot's sweeps and seeds (our model and the NMPCs).
+    robot: Vec<RobotRun>,
 }
 
 impl Study {
@@ -668,7 +708,13 @@ pub fn run(args: &ExperimentArgs) -> Result<()> {
         ExperimentArgs::Paper(a) => {
             std::fs::create_dir_all(&a.out)
                 .with_context(|| format!("cannot create `{}`", a.out.display()))?;
-            let study = run_study(a, Plan::full())?;
+            let mut plan = Plan::full();
+            plan.robot = if a.quick {
+                RobotSweepPlan::quick()
+            } else {
+                RobotSweepPlan::full(a.noise_seeds as usize)
+            };
+            let study = run_study(a, plan)?;
             report::write_report(&study, a)
         }
     }
@@ -702,6 +748,7 @@ fn run_study(args: &PaperArgs, plan: Plan) -> Result<Study> {
     let mut outcomes = learned_runs(args, &models, &cases, &bar)?;
     outcomes.extend(nmpc_runs(&cases, &bar)?);
     let sweep = sweep_runs(&plan, &models, &cases, &bar)?;
+    let robot = robot_sweep::robot_runs(args, &plan.robot, &models[0], &bar)?;
     bar.finish_and_clear();
     Ok(Study {
         plan,
@@ -709,6 +756,7 @@ fn run_study(args: &PaperArgs, plan: Plan) -> Result<Study> {
         cases,
         outcomes,
         sweep,
+        robot,
     })
 }
 
@@ -723,15 +771,7 @@ fn learned_runs(
     for model in models {
         for case in cases {
             for ctrl in case.id.controllers() {
-                let mut config = ctrl
-                    .config(args.eso_epsilon)
-                    .expect("a learned-model controller");
-                // on a realistic robot the controller is told its actuation and noise, as
-                // `kmpc run --robot realistic` tells it
-                config.actuation = robot_actuation(&case.plant);
-                if config.observer.mode != apst_mpc::ObserverMode::Off {
-                    config.observer.eso.measurement_noise = robot_measurement_noise(&case.plant);
-                }
+                let config = learned_config(*ctrl, args.eso_epsilon, &case.plant);
                 bar.set_message(format!("{} {} {}", model.name, case.id, ctrl.id()));
                 let (_, run) = simulate_on(&case.plant, &case.scenario, &config, &model.model)
                     .with_context(|| format!("{} / {} / {}", model.name, case.id, ctrl.id()))?;
@@ -743,14 +783,34 @@ fn learned_runs(
     Ok(outcomes)
 }
 
+/// The configuration of the learned-model controller `ctrl` on the robot of `plant`: on a
+/// realistic robot it is told its actuation and noise, as `kmpc run --robot realistic` tells it.
+fn learned_config(ctrl: Ctrl, eso_epsilon: f64, plant: &PlantConfig) -> ControllerConfig {
+    let mut config = ctrl
+        .config(eso_epsilon)
+        .expect("a learned-model controller");
+    config.actuation = robot_actuation(plant);
+    if config.observer.mode != apst_mpc::ObserverMode::Off {
+        config.observer.eso.measurement_noise = robot_measurement_noise(plant);
+    }
+    config
+}
+
+/// The configuration of the NMPC `ctrl` on the robot of `plant`: told its actuation, as
+/// `kmpc run --controller nmpc --robot realistic` tells it.
+fn nmpc_config_on(ctrl: Ctrl, plant: &PlantConfig) -> apst_mpc::nmpc::NmpcConfig {
+    let mut config = ctrl.nmpc_config().expect("an NMPC");
+    config.actuation = robot_actuation(plant);
+    config
+}
+
 /// The physics baselines: no learned model, so once per case.
 fn nmpc_runs(cases: &[Case], bar: &ProgressBar) -> Result<Vec<Outcome>> {
     let mut outcomes = Vec::new();
     for case in cases {
         for n in Ctrl::NMPC {
             bar.set_message(format!("{PHYSICS} {} {}", case.id, n.id()));
-            let mut config = n.nmpc_config().expect("an NMPC");
-            config.actuation = robot_actuation(&case.plant);
+            let config = nmpc_config_on(n, &case.plant);
             let (_, run) = simulate_nmpc_on(&case.plant, &case.scenario, &config)
                 .with_context(|| format!("{PHYSICS} / {} / {}", case.id, n.id()))?;
             outcomes.push(Outcome::new(PHYSICS.into(), case.id, n, run));

@@ -32,6 +32,8 @@ pub enum Style {
     Thin,
     /// Small dots.
     Points,
+    /// A polyline with a dot on each point: a few measured values (a sweep).
+    Marked,
 }
 
 /// One named series.
@@ -87,6 +89,11 @@ pub struct Panel {
     /// Whole-number values on the y axis (a horizon): the range widened by half a step on
     /// each side of the data and a tick on whole numbers only.
     pub integer_y: bool,
+    /// Whole-number values on the x axis (a count of steps): labels on whole numbers only.
+    pub integer_x: bool,
+    /// The legend in the lower right corner instead of the upper right (where the data
+    /// rise to the right).
+    pub legend_lower: bool,
 }
 
 /// The reference's band.
@@ -198,19 +205,21 @@ pub fn draw_panel(area: &DrawingArea<BitMapBackend<'_>, Shift>, panel: &Panel) -
         let mut chart = builder
             .build_cartesian_2d(x0..x1, y0..y1)
             .map_err(|e| anyhow!("plot: {e}"))?;
-        let whole = |v: &f64| {
-            if (v - v.round()).abs() < 1e-9 {
-                format!("{v:.0}")
-            } else {
-                String::new()
-            }
-        };
-        fill(&mut chart, panel, ticks, &whole)
+        fill(&mut chart, panel, ticks, &|v: &f64| whole_number(*v))
     } else {
         let mut chart = builder
             .build_cartesian_2d(x0..x1, y0..y1)
             .map_err(|e| anyhow!("plot: {e}"))?;
         fill(&mut chart, panel, 10, &short_number)
+    }
+}
+
+/// A tick label on whole numbers only: `v` without decimals, or nothing between them.
+fn whole_number(v: f64) -> String {
+    if (v - v.round()).abs() < 1e-9 {
+        format!("{v:.0}")
+    } else {
+        String::new()
     }
 }
 
@@ -231,7 +240,14 @@ fn fill<'a, 'b: 'a, Y>(
 where
     Y: Ranged<ValueType = f64> + ValueFormatter<f64>,
 {
+    let whole_x = |v: &f64| whole_number(*v);
+    let x = chart.x_range();
     let mut mesh = chart.configure_mesh();
+    if panel.integer_x {
+        // a label on each whole number, none between them
+        let ticks = ((x.end - x.start).round() as usize + 1).clamp(2, 11);
+        mesh.x_labels(ticks).x_label_formatter(&whole_x);
+    }
     mesh.x_desc(&panel.x_label)
         .y_desc(&panel.y_label)
         .y_labels(y_ticks)
@@ -263,11 +279,21 @@ where
             Style::Points => {
                 chart.draw_series(points(s).into_iter().map(|p| Circle::new(p, 2, c.filled())))
             }
+            Style::Marked => {
+                chart
+                    .draw_series(points(s).into_iter().map(|p| Circle::new(p, 4, c.filled())))
+                    .map_err(|e| anyhow!("plot: {e}"))?;
+                chart.draw_series(LineSeries::new(points(s), c.stroke_width(2)))
+            }
             _ => chart.draw_series(LineSeries::new(points(s), c.stroke_width(2))),
         }
         .map_err(|e| anyhow!("plot: {e}"))?;
-        anno.label(&s.name)
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(3)));
+        // a series without a name (the single values under a mean) has no legend entry
+        if !s.name.is_empty() {
+            anno.label(&s.name).legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(3))
+            });
+        }
     }
     // and its dashes last, on top of them
     for s in panel.series.iter().filter(|s| s.style == Style::Thin) {
@@ -289,7 +315,11 @@ where
             .background_style(WHITE.mix(0.85))
             .border_style(RGBColor(160, 160, 160))
             .label_font(("sans-serif", 13))
-            .position(SeriesLabelPosition::UpperRight)
+            .position(if panel.legend_lower {
+                SeriesLabelPosition::LowerRight
+            } else {
+                SeriesLabelPosition::UpperRight
+            })
             .draw()
             .map_err(|e| anyhow!("plot: {e}"))?;
     }
@@ -447,6 +477,29 @@ mod tests {
         p.series[0].points = vec![(0.0, 5.0), (1.0, 6.0)];
         let (_, (y0, y1)) = bounds(&p);
         assert!(y1 / y0 >= 10.0 - 1e-9, "{y0} {y1}");
+    }
+
+    #[test]
+    fn whole_number_labels_leave_out_the_values_between() {
+        assert_eq!(whole_number(2.0), "2");
+        assert_eq!(whole_number(0.5), "");
+        assert_eq!(whole_number(2.999), "");
+    }
+
+    #[test]
+    fn a_sweep_with_marked_lines_and_a_whole_number_axis_renders() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("sweep.png");
+        let mut p = points(&[(0.0, 3.0), (1.0, 5.0), (2.0, 40.0), (3.0, 90.0)]);
+        p.series[0].style = Style::Marked;
+        p.series[0].name = "mean".into();
+        p.series
+            .push(Series::new("", vec![(1.0, 4.0)], Style::Points, 1));
+        p.integer_x = true;
+        p.log_y = true;
+        save(&path, "sweep", &[p], (1, 1), (500, 300)).unwrap();
+        let bytes = std::fs::read(&path).unwrap();
+        assert_eq!(&bytes[1..4], b"PNG");
     }
 
     #[test]

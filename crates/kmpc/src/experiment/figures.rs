@@ -1,5 +1,7 @@
 //! The figures of `kmpc experiment paper`, like the paper's Figs. 7, 8, 11 and 13–16, and the
 //! two models' tracks side by side: PNGs in the output directory, from a finished [`Study`].
+use super::robot_report::{DELAY_FIGURE, NOISE_FIGURE, seeds_words};
+use super::robot_sweep::{CTRLS, RobotCase, RobotPoint, SeedStats, over_seeds};
 use super::{CaseId, Ctrl, PHYSICS, PaperArgs, Study, Track, slow_circle};
 use crate::panels::{error_log_panel, error_panel, solve_time_panel, track_panel, trigger_strips};
 use crate::plot::{self, Panel, Row, Series, Style};
@@ -18,7 +20,106 @@ pub(super) fn write_figures(study: &Study, args: &PaperArgs) -> Result<Vec<Strin
     if study.plan.separating {
         figs.push(model_figure(study, &names, &args.out, args)?);
     }
+    figs.extend(robot_figures(study, args)?);
     Ok(figs)
+}
+
+/// The realistic robot's sweeps on the circle: the settled RMSE against the command delay and
+/// against the pose noise, where the plan runs them.
+fn robot_figures(study: &Study, args: &PaperArgs) -> Result<Vec<String>> {
+    let plan = &study.plan.robot;
+    let seeds = seeds_words(args, plan.seeds);
+    let sweeps = [
+        (
+            DELAY_FIGURE,
+            plan.delay_points(),
+            format!("circle, realistic robot: settled RMSE against the command delay; {seeds}"),
+            "command delay d (steps of 50 ms)",
+        ),
+        (
+            NOISE_FIGURE,
+            plan.noise_points(),
+            format!("circle, realistic robot: settled RMSE against the pose noise; {seeds}"),
+            "position noise σ_p (cm); σ_θ = σ_p · 1 rad/m",
+        ),
+    ];
+    let mut written = Vec::new();
+    for (name, points, title, x_label) in sweeps {
+        if points.is_empty() {
+            continue;
+        }
+        let x = |p: &RobotPoint| {
+            if name == DELAY_FIGURE {
+                p.delay as f64
+            } else {
+                100.0 * p.position_std
+            }
+        };
+        let mut panel = sweep_panel(study, &points, x);
+        panel.title = format!("settled RMSE of the true pose, t ≥ {} s", args.settle_time);
+        panel.x_label = x_label.into();
+        panel.integer_x = name == DELAY_FIGURE;
+        let cell = (1000, 520);
+        plot::save(&args.out.join(name), &title, &[panel], (1, 1), cell)?;
+        written.push(name.to_string());
+    }
+    Ok(written)
+}
+
+/// The settled RMSE (mm) of each sweep controller at `points` (`x`: a point's abscissa):
+/// the mean over the seeds as a line, and each seed as a dot where there are several; a
+/// logarithmic axis where the values span more than a decade.
+pub(super) fn sweep_panel(
+    study: &Study,
+    points: &[RobotPoint],
+    x: impl Fn(&RobotPoint) -> f64,
+) -> Panel {
+    let mut series = Vec::new();
+    for (i, c) in CTRLS.iter().enumerate() {
+        let stats: Vec<(f64, SeedStats)> = points
+            .iter()
+            .filter_map(|p| {
+                let case = RobotCase {
+                    track: Track::Circle,
+                    disturbed: false,
+                    point: *p,
+                };
+                let s = over_seeds(&study.robot, &case, *c, |m| m.rmse_position_settled)?;
+                Some((x(p), s))
+            })
+            .collect();
+        let mean = stats.iter().map(|(x, s)| (*x, 1e3 * s.mean)).collect();
+        series.push(Series::new(c.legend(), mean, Style::Marked, i + 1));
+        if study.plan.robot.seeds > 1 {
+            let dots = stats
+                .iter()
+                .flat_map(|(x, s)| s.values.iter().map(move |v| (*x, 1e3 * v)))
+                .collect();
+            series.push(Series::new("", dots, Style::Points, i + 1));
+        }
+    }
+    let values: Vec<f64> = series
+        .iter()
+        .flat_map(|s| s.points.iter().map(|p| p.1))
+        .filter(|v| *v > 0.0 && v.is_finite())
+        .collect();
+    let (lo, hi) = values.iter().fold((f64::INFINITY, 0.0_f64), |(lo, hi), v| {
+        (lo.min(*v), hi.max(*v))
+    });
+    let log_y = hi > 10.0 * lo;
+    Panel {
+        y_label: if log_y {
+            "settled RMSE (mm, log scale)".into()
+        } else {
+            "settled RMSE (mm)".into()
+        },
+        series,
+        log_y,
+        // the errors grow with the delay and the noise: the lower right is free
+        legend_lower: true,
+        y_range: (!log_y).then_some((0.0, 1.1 * hi.max(1e-3))),
+        ..Panel::default()
+    }
 }
 
 fn disturbance_panels(run: &ClosedLoopRun, ts: f64) -> Vec<Panel> {

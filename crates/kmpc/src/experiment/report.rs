@@ -37,6 +37,7 @@ pub(super) fn markdown(study: &Study, args: &PaperArgs, figs: &[String]) -> Stri
     overview_section(&mut md, study, args);
     if !study.plan.realistic.is_empty() {
         realistic_section(&mut md, study, args);
+        super::robot_report::robot_sections(&mut md, study, args, figs);
     }
     setup_section(&mut md, study, args);
     for (i, m) in study.model_names().iter().enumerate() {
@@ -57,18 +58,18 @@ pub(super) fn markdown(study: &Study, args: &PaperArgs, figs: &[String]) -> Stri
 }
 
 /// `# text` at `level`, then a blank line.
-fn heading(md: &mut String, level: usize, text: &str) {
+pub(super) fn heading(md: &mut String, level: usize, text: &str) {
     let _ = writeln!(md, "{} {text}\n", "#".repeat(level));
 }
 
 /// `text` as a paragraph (a blank line after it).
-fn paragraph(md: &mut String, text: &str) {
+pub(super) fn paragraph(md: &mut String, text: &str) {
     let _ = writeln!(md, "{text}\n");
 }
 
 /// A Markdown table: the header `head`, the rule (`align`: one `l` or `r` per column, left-
 /// or right-aligned), the `rows`, then a blank line.
-fn table<S: AsRef<str>>(md: &mut String, align: &str, head: &[S], rows: &[Vec<String>]) {
+pub(super) fn table<S: AsRef<str>>(md: &mut String, align: &str, head: &[S], rows: &[Vec<String>]) {
     debug_assert_eq!(align.len(), head.len());
     let line = |md: &mut String, cells: &mut dyn Iterator<Item = &str>| {
         md.push('|');
@@ -324,7 +325,7 @@ const PAPER_TABLE4: [(Ctrl, f64); 4] = [
     (Ctrl::Apst09, 1580.0),
 ];
 /// The paper's Table 5 (max |x_e|, |y_e| of its MPC, then of its ESO-APST-MPC; m).
-const PAPER_TABLE5: [(Track, Option<[f64; 4]>); 4] = [
+pub(super) const PAPER_TABLE5: [(Track, Option<[f64; 4]>); 4] = [
     (Track::Circle, Some([0.1354, 0.1991, 0.0333, 0.0724])),
     (
         Track::DoubleLaneChange,
@@ -800,7 +801,7 @@ fn pct(a: f64, b: f64) -> String {
 }
 
 /// A length in millimetres to three significant digits.
-fn mm(x: f64) -> String {
+pub(super) fn mm(x: f64) -> String {
     let v = x * 1e3;
     if !v.is_finite() {
         "–".into()
@@ -818,7 +819,7 @@ fn mm(x: f64) -> String {
 }
 
 /// A ratio to two or three significant digits.
-fn ratio(r: f64) -> String {
+pub(super) fn ratio(r: f64) -> String {
     if !r.is_finite() {
         "–".into()
     } else if r >= 10.0 {
@@ -870,6 +871,10 @@ fn results_json(study: &Study, args: &PaperArgs) -> serde_json::Value {
         "nmpc_controllers": nmpcs,
         "runs": study.outcomes,
         "normalization_sweep": study.sweep,
+        "realistic_robot_sweeps": {
+            "noise_seeds": study.plan.robot.seeds,
+            "runs": study.robot,
+        },
     })
 }
 

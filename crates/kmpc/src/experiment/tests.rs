@@ -1,6 +1,8 @@
 //! A small study (the circle without and with the disturbance, 3 s per run, a two-point sweep)
 //! and its report: every table is checked against the runs it came from.
+use super::robot_sweep::RobotPoint;
 use super::*;
+use crate::plot;
 use std::collections::BTreeMap;
 use std::sync::OnceLock;
 
@@ -16,6 +18,8 @@ fn small_args(out: PathBuf) -> PaperArgs {
         duration: 3.0,
         settle_time: 1.0,
         eso_epsilon: 0.6,
+        noise_seeds: 2,
+        quick: false,
     }
 }
 
@@ -27,6 +31,18 @@ fn small_plan() -> Plan {
         sweep_g_ref: vec![STAGE_COST_20_MICRONS, 1.0],
         sweep_epsilon: vec![0.3, 0.9],
         realistic: vec![Track::Circle],
+        robot: small_robot_plan(),
+    }
+}
+
+/// Two delays and two noise levels (each besides the preset's), the disturbed circle, two
+/// noise seeds.
+fn small_robot_plan() -> RobotSweepPlan {
+    RobotSweepPlan {
+        delays: vec![0, 2],
+        position_stds: vec![0.0, 0.02],
+        disturbed: vec![Track::Circle],
+        seeds: 2,
     }
 }
 
@@ -121,7 +137,10 @@ fn report() -> String {
 fn the_study_makes_every_planned_run_once_in_order() {
     let s = study();
     let plan = small_plan();
-    assert_eq!(s.outcomes.len() + s.sweep.len(), plan.runs(2));
+    assert_eq!(
+        s.outcomes.len() + s.sweep.len() + s.robot.len(),
+        plan.runs(2)
+    );
     let cases = plan.cases();
     assert_eq!(
         s.cases.iter().map(|c| c.id).collect::<Vec<_>>(),
@@ -183,6 +202,9 @@ fn the_report_has_its_sections_in_order_and_well_formed_tables() {
         "# The paper's §5.2 on our plant".to_string(),
         format!("## Every controller on every reference (model `{OURS}`)"),
         "## On a realistic robot".into(),
+        "### Table 5 on the realistic robot, with the paper's disturbance".into(),
+        "### Settled RMSE against the command delay".into(),
+        "### Settled RMSE against the pose noise".into(),
         "## Setup".into(),
     ];
     expected.extend(model(OURS, "ours"));
@@ -197,14 +219,15 @@ fn the_report_has_its_sections_in_order_and_well_formed_tables() {
     assert!(!md.contains("Cases that separate the models"));
     // the command that runs it again, in the overview and the setup
     let command = "kmpc experiment paper --model default --paper-model paper-linear \
-                   --out /results/small --seed 7 --duration 3 --settle-time 1 --eso-epsilon 0.6";
+                   --out /results/small --seed 7 --duration 3 --settle-time 1 --eso-epsilon 0.6 \
+                   --noise-seeds 2";
     assert_eq!(md.matches(command).count(), 2);
     assert!(md.contains("- [a.png](a.png)"));
     // no history in the report: it says what is
     assert!(!md.contains("until") && !md.contains("2026"), "{md}");
     // tables() checks every table's rule and widths
     let t = tables(&md);
-    assert_eq!(t.len(), 12, "{:?}", t.keys());
+    assert_eq!(t.len(), 15, "{:?}", t.keys());
 }
 
 #[test]
@@ -485,6 +508,22 @@ fn write_report_writes_the_markdown_the_json_and_the_figures() {
         first["metrics"]["solves"],
         study().outcomes[0].metrics.solves
     );
+    // the sweeps' figures: embedded in their sections, 1000 × 520 pixels under a title
+    for f in [robot_report::DELAY_FIGURE, robot_report::NOISE_FIGURE] {
+        assert_eq!(md.matches(&format!("]({f})")).count(), 2, "{f}");
+        let bytes = std::fs::read(dir.path().join(f)).unwrap();
+        let be = |b: &[u8]| u32::from_be_bytes(b.try_into().unwrap());
+        assert_eq!((be(&bytes[16..20]), be(&bytes[20..24])), (1000, 520 + 36));
+    }
+    let sweeps = &json["realistic_robot_sweeps"];
+    assert_eq!(sweeps["noise_seeds"], 2);
+    assert_eq!(
+        sweeps["runs"].as_array().unwrap().len(),
+        small_robot_plan().runs()
+    );
+    assert_eq!(sweeps["runs"][0]["case"]["track"], "circle");
+    assert_eq!(sweeps["runs"][0]["case"]["point"]["delay"], 0);
+    assert_eq!(sweeps["runs"][0]["controller"], "apst-0.6");
     // every figure the report links is there and is a PNG
     let figs: Vec<&str> = md
         .lines()
@@ -546,6 +585,8 @@ fn the_command_line_parses_back_to_the_same_options() {
             duration: 12.5,
             settle_time: 2.0,
             eso_epsilon: 0.35,
+            noise_seeds: 3,
+            quick: out.contains(' '),
         };
         let line = args.to_command_line();
         let Top::Experiment(ExperimentArgs::Paper(back)) =
@@ -558,12 +599,14 @@ fn the_command_line_parses_back_to_the_same_options() {
             (back.seed, back.duration, back.settle_time, back.eso_epsilon),
             (11, 12.5, 2.0, 0.35)
         );
+        assert_eq!((back.noise_seeds, back.quick), (3, args.quick));
     }
     let plain = small_args("results/experiment".into()).to_command_line();
     assert_eq!(
         plain,
         "kmpc experiment paper --model default --paper-model paper-linear --out \
-         results/experiment --seed 7 --duration 3 --settle-time 1 --eso-epsilon 0.6"
+         results/experiment --seed 7 --duration 3 --settle-time 1 --eso-epsilon 0.6 \
+         --noise-seeds 2"
     );
 }
 
@@ -589,6 +632,7 @@ fn figures_for_review() {
         sweep_g_ref: vec![],
         sweep_epsilon: vec![],
         realistic: vec![Track::Circle],
+        robot: RobotSweepPlan::quick(),
     };
     std::fs::create_dir_all(&args.out).unwrap();
     let study = run_study(&args, plan).unwrap();
@@ -599,4 +643,255 @@ fn figures_for_review() {
 /// A metric the small study must have measured (every run has settled steps and solves).
 fn v(x: Option<f64>) -> f64 {
     x.expect("the small study measures every metric")
+}
+
+#[test]
+fn the_robot_sweeps_run_each_case_seed_and_controller_once_in_order() {
+    let s = study();
+    let plan = small_robot_plan();
+    let preset = RobotPoint::preset();
+    assert_eq!((preset.delay, preset.position_std), (1, 0.01));
+    let point = |delay, position_std| RobotPoint {
+        delay,
+        position_std,
+    };
+    let circle = |p| robot_sweep::RobotCase {
+        track: Track::Circle,
+        disturbed: false,
+        point: p,
+    };
+    // the delay sweep, then the noise sweep less the preset (run already), then Table 5
+    let cases = plan.cases();
+    assert_eq!(
+        cases,
+        [
+            circle(point(0, 0.01)),
+            circle(point(2, 0.01)),
+            circle(point(1, 0.0)),
+            circle(point(1, 0.02)),
+            robot_sweep::RobotCase {
+                track: Track::Circle,
+                disturbed: true,
+                point: preset,
+            },
+        ]
+    );
+    let mut expected = Vec::new();
+    for c in &cases {
+        for seed in [7u64, 8] {
+            expected.extend(robot_sweep::CTRLS.map(|k| (*c, seed, k)));
+        }
+    }
+    let got: Vec<_> = s
+        .robot
+        .iter()
+        .map(|r| (r.case, r.seed, r.controller))
+        .collect();
+    assert_eq!(got, expected);
+    for r in &s.robot {
+        assert_eq!(r.metrics.steps, 60, "3 s at Ts = 0.05 s");
+        assert!(v(r.metrics.rmse_position_settled).is_finite());
+    }
+    // two seeds are two noise sequences
+    let of = |seed| {
+        s.robot
+            .iter()
+            .find(|r| r.seed == seed && r.controller == Ctrl::Apst06)
+            .unwrap()
+            .metrics
+    };
+    assert_ne!(of(7).rmse_position_settled, of(8).rmse_position_settled);
+    // the preset's point on seed --seed is the realistic table's run, bit for bit
+    let table5 = s
+        .robot
+        .iter()
+        .find(|r| r.case.disturbed && r.seed == 7 && r.controller == Ctrl::Apst06)
+        .unwrap();
+    let realistic = CaseId::Realistic {
+        track: Track::Circle,
+        disturbed: true,
+    };
+    assert_eq!(
+        table5.metrics.rmse_position_settled,
+        s.get(OURS, realistic, Ctrl::Apst06)
+            .unwrap()
+            .metrics
+            .rmse_position_settled
+    );
+}
+
+#[test]
+fn a_sweep_robot_is_the_preset_with_its_delay_and_noise() {
+    let preset = RobotPreset::Realistic.parts();
+    assert_eq!(RobotPoint::preset().plant(7).robot_parts(), preset);
+    assert_eq!(
+        RobotPoint::preset().plant(7).robot_parts(),
+        realistic_robot(7).robot_parts()
+    );
+    let p = RobotPoint {
+        delay: 3,
+        position_std: 0.015,
+    }
+    .plant(9);
+    assert_eq!(p.seed, 9);
+    let parts = p.robot_parts();
+    assert_eq!(parts.delay, 3);
+    assert_eq!(parts.actuators, preset.actuators);
+    let m = parts.measurement;
+    assert_eq!(m.heading, sim::HeadingReport::Wrapped);
+    assert_eq!(m.position_std, 0.015);
+    assert!((m.heading_std - 0.015).abs() < 1e-15, "σ_θ in proportion");
+    // the controllers are told the robot's delay and its noise
+    let apst = learned_config(Ctrl::Apst06, 0.6, &p);
+    assert_eq!(apst.actuation.unwrap().delay_steps, 3);
+    assert_eq!(apst.observer.eso.measurement_noise, [0.015, m.heading_std]);
+    let nmpc = nmpc_config_on(Ctrl::NmpcPlant, &p);
+    assert_eq!(nmpc.actuation.unwrap().delay_steps, 3);
+    let full = RobotSweepPlan::full(5);
+    assert_eq!(full.cases().len(), 4 + 5 - 1 + 4);
+    assert_eq!(full.runs(), 12 * 5 * 3);
+    assert_eq!(RobotSweepPlan::quick().runs(), (3 + 3 - 1 + 4) * 3);
+}
+
+/// The cells of a sweep table's row: each controller's "mean (min–max)" in mm.
+fn sweep_cells(row: &[String]) -> Vec<(f64, f64, f64)> {
+    row[1..4]
+        .iter()
+        .map(|c| {
+            let (mean, range) = c.split_once(" (").unwrap_or_else(|| panic!("{c:?}"));
+            let (lo, hi) = range.trim_end_matches(')').split_once('–').unwrap();
+            (num(mean), num(lo), num(hi))
+        })
+        .collect()
+}
+
+/// `cell` (mm, printed by `report::mm` to three significant digits) is `b` m.
+fn close_mm(cell: f64, b: f64) {
+    assert!(
+        (cell - 1e3 * b).abs() <= 1e-2 * (1e3 * b).abs() + 1e-4,
+        "{cell} mm is not {b} m"
+    );
+}
+
+#[test]
+fn the_sweep_tables_are_the_mean_and_range_over_the_seeds() {
+    let s = study();
+    let t = tables(&report());
+    for (title, first, points) in [
+        (
+            "Settled RMSE against the command delay",
+            "command delay d (steps)",
+            small_robot_plan().delay_points(),
+        ),
+        (
+            "Settled RMSE against the pose noise",
+            "σ_p (cm) / σ_θ (rad)",
+            small_robot_plan().noise_points(),
+        ),
+    ] {
+        let key = ("On a realistic robot".to_string(), title.to_string());
+        let rows = &t[&key][0];
+        assert_eq!(rows[0][0], first);
+        assert_eq!(rows[0][1], "APST-MPC ε = 0.6 (ours): settled RMSE (mm)");
+        assert_eq!(rows.len() - 1, points.len());
+        for (row, p) in rows[1..].iter().zip(&points) {
+            let case = robot_sweep::RobotCase {
+                track: Track::Circle,
+                disturbed: false,
+                point: *p,
+            };
+            let cells = sweep_cells(row);
+            for (cell, c) in cells.iter().zip(robot_sweep::CTRLS) {
+                let values: Vec<f64> = s
+                    .robot
+                    .iter()
+                    .filter(|r| r.case == case && r.controller == c)
+                    .map(|r| v(r.metrics.rmse_position_settled))
+                    .collect();
+                assert_eq!(values.len(), 2);
+                close_mm(cell.0, (values[0] + values[1]) / 2.0);
+                close_mm(cell.1, values[0].min(values[1]));
+                close_mm(cell.2, values[0].max(values[1]));
+            }
+            let r = num(row[4].trim_start_matches("× "));
+            // two or three significant digits of a ratio of rounded means
+            assert!(
+                (r / (cells[0].0 / cells[2].0) - 1.0).abs() < 0.06,
+                "{row:?}"
+            );
+        }
+        // the delay's first column is the delay; the noise's, σ_p in cm and σ_θ
+        if first.starts_with("command") {
+            assert_eq!([&rows[1][0], &rows[2][0]], ["0", "2"]);
+        } else {
+            assert_eq!([&rows[1][0], &rows[2][0]], ["0 / 0", "2 / 0.02"]);
+        }
+    }
+}
+
+#[test]
+fn the_realistic_table_5_is_beside_the_papers_real_robot() {
+    let s = study();
+    let t = tables(&report());
+    let key = (
+        "On a realistic robot".to_string(),
+        "Table 5 on the realistic robot, with the paper's disturbance".to_string(),
+    );
+    let rows = &t[&key][0];
+    assert_eq!(rows.len(), 2, "the circle only");
+    let row = &rows[1];
+    assert_eq!(row[0], "circle");
+    assert_eq!(row[5], "0.0333 / 0.0724", "the paper's real robot");
+    let runs: Vec<&RobotRun> = s
+        .robot
+        .iter()
+        .filter(|r| r.case.disturbed && r.controller == Ctrl::Apst06)
+        .collect();
+    assert_eq!(runs.len(), 2);
+    let x: Vec<f64> = runs
+        .iter()
+        .map(|r| v(r.metrics.max_abs_xe_settled))
+        .collect();
+    let y: Vec<f64> = runs
+        .iter()
+        .map(|r| v(r.metrics.max_abs_ye_settled))
+        .collect();
+    let (mx, my) = ((x[0] + x[1]) / 2.0, (y[0] + y[1]) / 2.0);
+    let (cx, cy) = row[1].split_once(" / ").unwrap();
+    printed(cx, mx, 4);
+    printed(cy, my, 4);
+    let (wx, wy) = row[2].split_once(" / ").unwrap();
+    printed(wx, x[0].max(x[1]), 4);
+    printed(wy, y[0].max(y[1]), 4);
+    let expected = match (mx <= 0.0333, my <= 0.0724) {
+        (true, true) => "met",
+        (false, true) => "missed (x_e)",
+        (true, false) => "missed (y_e)",
+        (false, false) => "missed (x_e and y_e)",
+    };
+    assert_eq!(row[6], expected);
+}
+
+#[test]
+fn a_sweep_figure_is_logarithmic_only_where_its_values_span_a_decade() {
+    let s = study();
+    let points = small_robot_plan().noise_points();
+    let panel = figures::sweep_panel(s, &points, |p| 100.0 * p.position_std);
+    // a mean line per controller, and its seeds' dots
+    assert_eq!(panel.series.len(), 2 * robot_sweep::CTRLS.len());
+    assert_eq!(panel.series[0].name, Ctrl::Apst06.legend());
+    assert_eq!(panel.series[0].style, plot::Style::Marked);
+    assert_eq!(panel.series[1].name, "");
+    assert_eq!(panel.series[1].points.len(), 2 * points.len());
+    assert_eq!(panel.series[0].points[1].0, 2.0, "σ_p in cm");
+    let values: Vec<f64> = panel
+        .series
+        .iter()
+        .flat_map(|s| s.points.iter().map(|p| p.1))
+        .collect();
+    let (lo, hi) = values
+        .iter()
+        .fold((f64::INFINITY, 0.0_f64), |(a, b), v| (a.min(*v), b.max(*v)));
+    assert_eq!(panel.log_y, hi > 10.0 * lo, "{lo} {hi}");
+    assert_eq!(panel.y_label.contains("log scale"), panel.log_y);
 }
