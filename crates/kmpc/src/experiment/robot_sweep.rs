@@ -104,17 +104,6 @@ impl RobotSweepPlan {
         }
     }
 
-    /// No runs.
-    #[cfg(test)]
-    pub fn none() -> Self {
-        Self {
-            delays: vec![],
-            position_stds: vec![],
-            disturbed: vec![],
-            seeds: 1,
-        }
-    }
-
     /// The delay sweep's robots, in order.
     pub fn delay_points(&self) -> Vec<RobotPoint> {
         let p = RobotPoint::preset();
