@@ -90,9 +90,18 @@ pub(super) fn robot_sections(md: &mut String, study: &Study, args: &PaperArgs, f
             ),
         );
         sweep_table(md, study, "σ_p (cm) / σ_θ (rad)", &points, |p| {
-            format!("{} / {}", 100.0 * p.position_std, p.heading_std())
+            format!(
+                "{} / {}",
+                to_millionths(100.0 * p.position_std),
+                to_millionths(p.heading_std())
+            )
         });
     }
+}
+
+/// `x` rounded to a millionth, without trailing zeros (`0.015`, not `0.014999999999999998`).
+pub(super) fn to_millionths(x: f64) -> f64 {
+    (x * 1e6).round() / 1e6
 }
 
 /// `![alt](name)` where the figure was written.

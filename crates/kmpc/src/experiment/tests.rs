@@ -747,6 +747,13 @@ fn a_sweep_robot_is_the_preset_with_its_delay_and_noise() {
     assert_eq!(apst.observer.eso.measurement_noise, [0.015, m.heading_std]);
     let nmpc = nmpc_config_on(Ctrl::NmpcPlant, &p);
     assert_eq!(nmpc.actuation.unwrap().delay_steps, 3);
+    // σ_θ in the noise table's first column, to a millionth
+    let sigma = RobotPoint {
+        delay: 1,
+        position_std: 0.015,
+    };
+    let shown = robot_report::to_millionths(sigma.heading_std());
+    assert_eq!(format!("{shown}"), "0.015");
     let full = RobotSweepPlan::full(5);
     assert_eq!(full.cases().len(), 4 + 5 - 1 + 4);
     assert_eq!(full.runs(), 12 * 5 * 3);
