@@ -351,6 +351,10 @@ pub struct ObserverConfig {
     pub mode: ObserverMode,
     /// The observer (docs/design.md#observer).
     pub eso: eso::EsoConfig,
+    /// The pose filter in front of the controller (docs/design.md, "The pose filter"): on
+    /// the channels whose `eso.measurement_noise` is non-zero the controller plans, checks
+    /// its tube and runs the observer from the filtered pose.
+    pub filter: eso::PoseFilterConfig,
 }
 
 impl Default for ObserverConfig {
@@ -367,6 +371,7 @@ impl Default for ObserverConfig {
                 frame: eso::DisturbanceFrame::Both,
                 ..eso::EsoConfig::default()
             },
+            filter: eso::PoseFilterConfig::default(),
         }
     }
 }
@@ -377,6 +382,7 @@ impl ObserverConfig {
         Self {
             mode: ObserverMode::Off,
             eso: eso::EsoConfig::default(),
+            filter: eso::PoseFilterConfig::default(),
         }
     }
 }
@@ -554,6 +560,7 @@ impl ControllerConfig {
         c.observer = ObserverConfig {
             mode: ObserverMode::Compensation,
             eso: eso::EsoConfig::default(),
+            filter: eso::PoseFilterConfig::default(),
         };
         c.trigger.max_interval = 5;
         c
@@ -639,6 +646,10 @@ impl ControllerConfig {
             .eso
             .validate()
             .map_err(|e| MpcError::from(e).in_table("observer.eso"))?;
+        self.observer
+            .filter
+            .validate()
+            .map_err(|e| MpcError::from(e).in_table("observer"))?;
         self.solver.validate()?;
         check_positive("speed_epsilon", self.speed_epsilon, 1.0)?;
         check_positive("feedback.tracking_scale", self.feedback.tracking_scale, 1e6)?;

@@ -29,6 +29,7 @@
 //! its nominal inputs and screen the terminal constraint ([`problem`]), solve it, evaluate the
 //! plan and schedule the next solve ([`plan`]). The stages borrow the step's buffers from one
 //! [`workspace::Workspace`] allocated at construction.
+mod estimation;
 mod plan;
 mod problem;
 mod solvers;
@@ -37,9 +38,7 @@ mod workspace;
 pub use plan::PlanView;
 
 use crate::actuation::Actuation;
-use crate::config::{
-    ControllerConfig, FeedbackMode, Feedforward, InputSpace, ObserverMode, Schedule,
-};
+use crate::config::{ControllerConfig, FeedbackMode, Feedforward, InputSpace, Schedule};
 use crate::feedback::PlanFeedback;
 use crate::prediction::Prediction;
 use crate::qp::SolveStatus;
@@ -48,6 +47,7 @@ use crate::report::{Fallback, FallbackKind, StepReport, TriggerReason};
 use crate::targets::ModelTargets;
 use crate::trigger::{TriggerState, decide_trigger};
 use crate::{InputSet, MpcError};
+use estimation::Estimation;
 use koopman::KoopmanModel;
 use nalgebra::{Vector2, Vector3};
 use plan::Plan;
@@ -138,10 +138,8 @@ pub struct Controller {
     solvers: HorizonSolvers,
     targets: Option<ModelTargets>,
     feedback: PlanFeedback,
-    eso: Option<eso::Eso>,
-    compensator: Option<eso::Compensator>,
-    /// The observer's `d̂(k)`: world part and body part.
-    disturbance: OutputDisturbance,
+    /// The pose filter, the observer and its compensator.
+    estimation: Estimation,
     plan: Plan,
     last: LastInput,
     next: NextSolve,
@@ -183,33 +181,14 @@ impl Controller {
         if let (Some(act), None) = (&actuation, config.rate_limit) {
             config.rate_limit = actuator_rate_limit(act, &config.limits, model.input_map);
         }
-        let (eso, compensator) = match config.observer.mode {
-            ObserverMode::Off => (None, None),
-            mode => {
-                let e = eso::Eso::new(&config.observer.eso).map_err(MpcError::Observer)?;
-                let c = if mode == ObserverMode::Compensation {
-                    Some(
-                        eso::Compensator::new(&model.cb(), config.observer.eso.pinv_tolerance)
-                            .map_err(MpcError::Observer)?,
-                    )
-                } else {
-                    None
-                };
-                (Some(e), c)
-            }
-        };
+        let estimation = Estimation::new(&config, &model)?;
         Ok(Self {
             set: InputSet::new(&config.limits, model.input_map),
             prediction: Prediction::new(&model, n0),
             solvers: HorizonSolvers::new(n0),
             targets: (config.feedforward == Feedforward::Model).then(|| ModelTargets::new(&model)),
             feedback: PlanFeedback::new(&model, n0),
-            eso,
-            compensator,
-            disturbance: OutputDisturbance {
-                world: Vector3::zeros(),
-                body: Vector2::zeros(),
-            },
+            estimation,
             plan: Plan::empty(n0),
             last: LastInput {
                 u: None,
@@ -268,9 +247,7 @@ impl Controller {
             delta: 0.0,
         };
         self.next = NextSolve::initial(self.config.horizon);
-        if let Some(e) = &mut self.eso {
-            e.reset(&Vector3::from_element(f64::NAN)); // uninitialized until the next sample
-        }
+        self.estimation.reset();
         if let Some(a) = &mut self.actuation {
             a.reset();
         }
@@ -303,8 +280,10 @@ impl Controller {
             return Err(MpcError::EmptyReference);
         }
         let finite = x.iter().all(|v| v.is_finite());
-        let measured = x;
-        let predicted = self.predict_actuation(x, finite);
+        // the pose filter's estimate (the measured pose itself when it is off)
+        let filtered = self.estimation.pose_filter.correct(x);
+        let measured = &filtered;
+        let predicted = self.predict_actuation(measured, finite);
         let x = &predicted;
         let reference = &reference[self.delay_steps().min(reference.len() - 1)..];
         let s = Sample {
@@ -371,14 +350,15 @@ impl Controller {
     /// also `φ(measured)` for the observer. The observer starts at the first finite
     /// measured state.
     fn observe(&mut self, measured: &State, x: &State, finite: bool) -> Option<Vector3<f64>> {
-        if let Some(e) = self.eso.as_mut().filter(|e| !e.is_initialized() && finite) {
+        let est = &mut self.estimation;
+        if let Some(e) = est.eso.as_mut().filter(|e| !e.is_initialized() && finite) {
             e.reset(measured);
         }
-        if let Some(e) = &self.eso {
+        if let Some(e) = &est.eso {
             let (world, body) = e.disturbance_parts();
-            self.disturbance = OutputDisturbance { world, body };
+            est.disturbance = OutputDisturbance { world, body };
         }
-        let d_hat = self.eso.as_ref().map(|e| {
+        let d_hat = est.eso.as_ref().map(|e| {
             if finite {
                 e.disturbance_at(x[2])
             } else {
@@ -506,7 +486,7 @@ impl Controller {
         let last = self.last;
         let w = match w_nominal {
             Some(mut w) => {
-                if let (Some(comp), Some(d), true) = (&mut self.compensator, d_hat, finite) {
+                if let (Some(comp), Some(d), true) = (&mut self.estimation.compensator, d_hat, finite) {
                     let ws = &mut self.ws;
                     self.model.input_matrix_at(&ws.z0, &mut ws.b_at);
                     ws.cb.gemm(1.0, &self.model.c, &ws.b_at, 0.0);
@@ -570,19 +550,21 @@ impl Controller {
 
     /// The observer's update (eqs. 21–23) with `y_n(k) = C(A φ(y(k)) + B(z_k) w(k))` for the
     /// input that drives the plant over the step (with an actuation model, the actuators'
-    /// `a_{k+1}`, and `z_k = φ` of the measured state).
+    /// `a_{k+1}`, and `z_k = φ` of the measured state; with the pose filter, `y(k)` is its
+    /// estimate), then the pose filter's prediction for the next sample.
     fn update_observer(&mut self, x: &State, finite: bool, w_applied: &Vector2<f64>) {
-        if let (Some(e), true) = (&mut self.eso, finite) {
-            let ws = &mut self.ws;
-            let z = if self.actuation.is_some() {
-                &ws.z_measured
-            } else {
-                &ws.z0
-            };
-            self.model.step_into(z, w_applied, &mut ws.z_next);
-            ws.y_next.gemv(1.0, &self.model.c, &ws.z_next, 0.0);
-            let _ = e.update(x, &ws.y_next);
+        if !(finite && self.estimation.needs_prediction()) {
+            return;
         }
+        let ws = &mut self.ws;
+        let z = if self.actuation.is_some() {
+            &ws.z_measured
+        } else {
+            &ws.z0
+        };
+        self.model.step_into(z, w_applied, &mut ws.z_next);
+        ws.y_next.gemv(1.0, &self.model.c, &ws.z_next, 0.0);
+        self.estimation.update(x, &ws.y_next);
     }
 
     /// The plan's input at index `i`, with the feedback between triggers when it is on

@@ -12,11 +12,21 @@ use sim::{Plant, PlantConfig, ReferenceConfig, RobotPreset};
 const TS: f64 = 0.05;
 
 fn run(plant: PlantConfig, actuation: Option<ActuationConfig>) -> ClosedLoopRun {
+    run_with(plant, actuation, |_| {})
+}
+
+/// [`run`] with the controller's configuration edited by `edit`.
+fn run_with(
+    plant: PlantConfig,
+    actuation: Option<ActuationConfig>,
+    edit: impl FnOnce(&mut ControllerConfig),
+) -> ClosedLoopRun {
     let model = koopman::BuiltinModel::Default.load(TS, 13).unwrap();
     let mut config = ControllerConfig {
         actuation,
         ..ControllerConfig::apst(0.6)
     };
+    edit(&mut config);
     // no solve may stop at the wall-clock limit on a loaded machine: the runs are then
     // reproducible bit for bit
     config.solver.time_limit = 60.0;
@@ -132,4 +142,30 @@ fn the_nmpc_models_the_same_delay_and_lag() {
     eprintln!("nmpc, circle, delay and lag: {with:.3} mm with the model, {without:.2} mm without");
     assert!(with < 1.0, "with the actuation model: {with} mm");
     assert!(without > 3.0 * with, "without: {without} mm");
+}
+
+/// The pose filter under the preset (the observer told the noise level, as `kmpc run --robot
+/// realistic` does): the plan starts from the filtered pose and the tube is checked on it, so
+/// that the circle is tracked closer with a fraction of the solves; with the filter switched
+/// off the noise reaches the plan and fires the tube almost every step.
+#[test]
+fn the_pose_filter_keeps_the_noise_out_of_the_plan_and_the_trigger() {
+    let plant = realistic(0);
+    let parts = plant.robot_parts();
+    let actuation = Some(ActuationConfig::from_robot(&parts));
+    let noise = [parts.measurement.position_std, parts.measurement.heading_std];
+    let with = run_with(plant, actuation, |c| c.observer.eso.measurement_noise = noise);
+    let without = run_with(plant, actuation, |c| {
+        c.observer.eso.measurement_noise = noise;
+        c.observer.filter.enabled = false;
+    });
+    let (e_with, e_without) = (settled_mm(&with), settled_mm(&without));
+    let (n_with, n_without) = (with.metrics.solves, without.metrics.solves);
+    eprintln!(
+        "circle, realistic robot: {e_with:.2} mm, {n_with} solves with the pose filter; \
+         {e_without:.2} mm, {n_without} solves without"
+    );
+    assert!(e_with < 6.0, "with the filter: {e_with} mm");
+    assert!(e_with < 0.8 * e_without, "{e_with} mm vs {e_without} mm");
+    assert!(n_with < 100 && n_without > 250, "{n_with} vs {n_without} solves");
 }

@@ -42,6 +42,7 @@ pub mod config;
 mod error;
 pub mod lyapunov;
 pub mod observer;
+pub mod pose_filter;
 pub mod two_frame;
 
 pub use certificate::{Certificate, CertificateRegion, DisturbanceInput};
@@ -50,4 +51,5 @@ pub use config::{DisturbanceFrame, EsoConfig, EsoForm, Feedback, GainDesign, Gai
 pub use error::EsoError;
 pub use lyapunov::{solve_discrete_lyapunov, spectral_radius};
 pub use observer::{Eso, EsoStatus, RejectReason};
+pub use pose_filter::{PoseFilter, PoseFilterConfig};
 pub use two_frame::TwoFrameFilter;

@@ -49,7 +49,7 @@ impl Controller {
         let at = |i: usize| sim::window_point(reference, i);
         // the world part turned into the step's frame; the body part, which turns with the
         // robot, is the same in every step's frame
-        let (dw, db) = (self.disturbance.world, self.disturbance.body);
+        let (dw, db) = (self.estimation.disturbance.world, self.estimation.disturbance.body);
         let d_frame = |heading: f64| -> Vector3<f64> {
             match (self.config.observer.mode, d_hat) {
                 (ObserverMode::OffsetFree, Some(_)) => {
@@ -145,7 +145,7 @@ impl Controller {
         let offset_free = self.config.observer.mode == ObserverMode::OffsetFree;
         match (self.config.prediction, d_hat.filter(|_| offset_free)) {
             (BilinearPrediction::Relifted, d) => {
-                let d: Option<OutputDisturbance> = d.map(|_| self.disturbance);
+                let d: Option<OutputDisturbance> = d.map(|_| self.estimation.disturbance);
                 self.prediction.update_relifted(
                     &self.model,
                     x,
@@ -189,7 +189,7 @@ impl Controller {
                 }
             }
             DisturbanceFrame::Body | DisturbanceFrame::Both => {
-                let (w, b) = (self.disturbance.world, self.disturbance.body);
+                let (w, b) = (self.estimation.disturbance.world, self.estimation.disturbance.body);
                 for i in 0..n {
                     let turn = ws.window.heading[i] - ws.window.heading[0];
                     let (s, c) = (x[2] + turn).sin_cos();
