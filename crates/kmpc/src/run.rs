@@ -115,7 +115,9 @@ pub struct RunArgs {
     #[arg(long)]
     pub no_actuation_model: bool,
     /// Do not tell the observer the simulated robot's pose noise (by default a noisy robot's
-    /// σ_p, σ_θ go to `[observer.eso] measurement_noise` when --config leaves it at zero).
+    /// σ_p, σ_θ go to `[observer.eso] measurement_noise` when --config leaves it at zero,
+    /// which also sets the gains of the pose filter in front of the controller,
+    /// docs/design.md "The pose filter"); without it the measured pose is used as it is.
     #[arg(long)]
     pub no_noise_model: bool,
     /// default, paper-linear, deep-koopman, analytic, or a model file.
