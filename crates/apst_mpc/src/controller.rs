@@ -486,7 +486,9 @@ impl Controller {
         let last = self.last;
         let w = match w_nominal {
             Some(mut w) => {
-                if let (Some(comp), Some(d), true) = (&mut self.estimation.compensator, d_hat, finite) {
+                if let (Some(comp), Some(d), true) =
+                    (&mut self.estimation.compensator, d_hat, finite)
+                {
                     let ws = &mut self.ws;
                     self.model.input_matrix_at(&ws.z0, &mut ws.b_at);
                     ws.cb.gemm(1.0, &self.model.c, &ws.b_at, 0.0);

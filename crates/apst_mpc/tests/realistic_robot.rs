@@ -153,8 +153,13 @@ fn the_pose_filter_keeps_the_noise_out_of_the_plan_and_the_trigger() {
     let plant = realistic(0);
     let parts = plant.robot_parts();
     let actuation = Some(ActuationConfig::from_robot(&parts));
-    let noise = [parts.measurement.position_std, parts.measurement.heading_std];
-    let with = run_with(plant, actuation, |c| c.observer.eso.measurement_noise = noise);
+    let noise = [
+        parts.measurement.position_std,
+        parts.measurement.heading_std,
+    ];
+    let with = run_with(plant, actuation, |c| {
+        c.observer.eso.measurement_noise = noise
+    });
     let without = run_with(plant, actuation, |c| {
         c.observer.eso.measurement_noise = noise;
         c.observer.filter.enabled = false;
@@ -167,5 +172,8 @@ fn the_pose_filter_keeps_the_noise_out_of_the_plan_and_the_trigger() {
     );
     assert!(e_with < 6.0, "with the filter: {e_with} mm");
     assert!(e_with < 0.8 * e_without, "{e_with} mm vs {e_without} mm");
-    assert!(n_with < 100 && n_without > 250, "{n_with} vs {n_without} solves");
+    assert!(
+        n_with < 100 && n_without > 250,
+        "{n_with} vs {n_without} solves"
+    );
 }

@@ -289,7 +289,10 @@ mod tests {
             ..PoseFilterConfig::default()
         };
         let e = bad.validate().unwrap_err().to_string();
-        assert!(e.contains("filter.process_noise[1]") && e.contains("(0, 1]"), "{e}");
+        assert!(
+            e.contains("filter.process_noise[1]") && e.contains("(0, 1]"),
+            "{e}"
+        );
         let text = r#"{"enabled": true, "process_noise": [0.001, 0.001], "gain": 1}"#;
         assert!(serde_json::from_str::<PoseFilterConfig>(text).is_err());
     }

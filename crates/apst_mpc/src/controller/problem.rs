@@ -49,7 +49,10 @@ impl Controller {
         let at = |i: usize| sim::window_point(reference, i);
         // the world part turned into the step's frame; the body part, which turns with the
         // robot, is the same in every step's frame
-        let (dw, db) = (self.estimation.disturbance.world, self.estimation.disturbance.body);
+        let OutputDisturbance {
+            world: dw,
+            body: db,
+        } = self.estimation.disturbance;
         let d_frame = |heading: f64| -> Vector3<f64> {
             match (self.config.observer.mode, d_hat) {
                 (ObserverMode::OffsetFree, Some(_)) => {
@@ -189,7 +192,7 @@ impl Controller {
                 }
             }
             DisturbanceFrame::Body | DisturbanceFrame::Both => {
-                let (w, b) = (self.estimation.disturbance.world, self.estimation.disturbance.body);
+                let OutputDisturbance { world: w, body: b } = self.estimation.disturbance;
                 for i in 0..n {
                     let turn = ws.window.heading[i] - ws.window.heading[0];
                     let (s, c) = (x[2] + turn).sin_cos();
