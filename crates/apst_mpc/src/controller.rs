@@ -2,6 +2,8 @@
 //!
 //! One [`Controller::step`] per sample `k`:
 //!
+//! 0. With a configured pose noise, the pose filter's estimate ([`eso::pose_filter`]) takes
+//!    the measured state's place in every step below (docs/design.md, "The pose filter").
 //! 1. `d̂(k)` from the observer (if any).
 //! 2. Solve when due: always for the periodic schedule; for the self-triggered one at the
 //!    trigger time `k_{j+1} = k_j + I` (eq. 34), when the plan is used up, after a failed
