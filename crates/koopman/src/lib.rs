@@ -23,6 +23,7 @@ pub mod linearize;
 pub mod mlp;
 pub mod model;
 pub mod observables;
+pub mod robot_logs;
 
 pub use builtin::BuiltinModel;
 pub use error::KoopmanError;
