@@ -4,7 +4,7 @@ use crate::model_file;
 use anyhow::{Context, Result, bail};
 use clap::{Args, Subcommand, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
-use koopman::edmd::{self, DictionaryConfig, EdmdConfig, OutputMap, Regressors};
+use koopman::edmd::{self, DictionaryConfig, EdmdConfig, Estimator, OutputMap, Regressors};
 use koopman::eval::{RolloutMetrics, evaluate};
 use koopman::linearize::{LinearizationConfig, linearize};
 use koopman::{InputMap, KoopmanModel, Structure};
@@ -14,6 +14,9 @@ use sim::{BicycleParams, Dataset, Input, Split, State};
 const DEFAULT_TS: f64 = 0.05;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
+
+mod logs;
+pub use logs::{ActuationArg, ActuationArgs, SmoothArgs};
 
 /// The `kmpc model` subcommands.
 #[derive(Debug, Subcommand)]
@@ -59,6 +62,16 @@ pub enum RegressorsArg {
     All,
 }
 
+/// `--estimator` of `kmpc model fit`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum EstimatorArg {
+    /// Least squares (eq. 7).
+    LeastSquares,
+    /// Instrumental variables: the regressors built from the pose of the step before as
+    /// instruments (consistent under white pose noise, where least squares is biased).
+    InstrumentalVariables,
+}
+
 /// How C is found.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum OutputArg {
@@ -88,7 +101,16 @@ pub enum InputMapArg {
     ridge. --input-map makes the model's input w = [v, v tan δ / ℓ] (ℓ nominal) instead of \
     u = [v, δ]; --input-map rear-speed-yaw-rate makes it w = [v cos β, v cos β tan δ / ℓ] \
     (β = atan(ℓr tan δ / ℓ), ℓ and ℓr nominal: the rear axle's speed and the yaw rate), with \
-    which the kinematic bicycle is exactly bilinear in [cos θ, sin θ] × w (EDMD methods only)."
+    which the kinematic bicycle is exactly bilinear in [cos θ, sin θ] × w (EDMD methods only).\n\n\
+    A robot's own log (kmpc dataset --robot realistic, an imported CSV) holds the measured, noisy \
+    poses and the commands sent. --actuation realistic (or --command-delay, --actuator-lag, \
+    --actuator-rate) replays the commands through the robot's delay, lag and rate limit and fits \
+    on the actuators' values that acted, which is the model the controller's actuation model \
+    wants (docs/design.md#actuation); the log must start at a standstill. --smooth W smooths \
+    each trajectory's poses with a Savitzky-Golay filter (window W, degree --smooth-order) \
+    before the fit: least squares on noisy poses is biased (errors in variables), and the \
+    offline fit may look ahead; --estimator instrumental-variables instead uses the regressors \
+    of the step before as instruments. Give `kmpc model eval` the same --actuation."
 )]
 pub struct FitArgs {
     /// Method.
@@ -129,6 +151,9 @@ pub struct FitArgs {
     /// How C is found (default: selection when X, Y, θ are features).
     #[arg(long, value_enum)]
     pub output: Option<OutputArg>,
+    /// How the regression is solved (EDMD methods; instrumental-variables for noisy poses).
+    #[arg(long, value_enum, default_value = "least-squares")]
+    pub estimator: EstimatorArg,
     /// Ridge λ ≥ 0 on the unit-scaled Gram matrix.
     #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
     pub ridge: f64,
@@ -147,6 +172,12 @@ pub struct FitArgs {
     /// Sample time (s) of a linearization made without --data.
     #[arg(long)]
     pub dt: Option<f64>,
+    /// The robot's actuation to reconstruct from the commands.
+    #[command(flatten)]
+    pub actuation: ActuationArgs,
+    /// Smoothing of the measured poses.
+    #[command(flatten)]
+    pub smooth: SmoothArgs,
     /// Print the summary as JSON.
     #[arg(long)]
     pub json: bool,
@@ -158,7 +189,11 @@ pub struct FitArgs {
     after_long_help = "Open-loop multi-step prediction on DIR/test.npz (and DIR/far_test.npz \
     when present): from each trajectory's first state the model is lifted once and rolled out \
     under the recorded inputs. Reports the RMSE of the heading (Table 3's metric, eq. 49) and of \
-    X and Y over steps 1..=H and over the first --short-horizon steps, one row per model and set."
+    X and Y over steps 1..=H and over the first --short-horizon steps, one row per model and set. \
+    With --actuation (as given to `kmpc model fit`) the recorded commands are replayed through \
+    the robot's actuation model first and the models are driven by the actuators' values; to \
+    measure against the true poses of a noisy robot, evaluate on a data set of the same robot \
+    with its measurement noise off (docs/results.md, Table 3)."
 )]
 pub struct EvalArgs {
     /// Model: a built-in name (default, paper-linear, deep-koopman, analytic) or a file
@@ -180,6 +215,9 @@ pub struct EvalArgs {
     /// Threads (the result does not depend on it).
     #[arg(long, default_value_t = 2)]
     pub threads: usize,
+    /// The robot's actuation to reconstruct from the commands.
+    #[command(flatten)]
+    pub actuation: ActuationArgs,
     /// Print the rows as JSON.
     #[arg(long)]
     pub json: bool,
@@ -219,6 +257,13 @@ fn read_train(dir: &Path) -> Result<Dataset> {
         .with_context(|| format!("reading the training split of `{}`", dir.display()))
 }
 
+/// The training split as the fit sees it: the actuators' values reconstructed and the poses
+/// smoothed where the options say so.
+fn prepared_train(args: &FitArgs, dir: &Path) -> Result<Dataset> {
+    let data = args.actuation.apply(read_train(dir)?)?;
+    args.smooth.apply(data)
+}
+
 fn vector<const N: usize>(name: &str, v: &Option<Vec<f64>>) -> Result<Option<[f64; N]>> {
     match v {
         None => Ok(None),
@@ -253,7 +298,13 @@ fn bounding_box(d: &Dataset) -> [[f64; 2]; 3] {
 
 fn fit(args: &FitArgs) -> Result<()> {
     let started = Instant::now();
-    let data = args.data.as_deref().map(read_train).transpose()?;
+    let actuation = args.actuation.describe()?;
+    let smoother = args.smooth.smoother()?;
+    let data = args
+        .data
+        .as_deref()
+        .map(|d| prepared_train(args, d))
+        .transpose()?;
     let mut model = match args.method {
         Method::Linearized => fit_linearized(args, data.as_ref())?,
         Method::Edmd | Method::BilinearEdmd => fit_edmd(args, data.as_ref())?,
@@ -272,6 +323,13 @@ fn fit(args: &FitArgs) -> Result<()> {
     );
     if let Some(d) = &args.data {
         p.insert("data".into(), d.display().to_string());
+    }
+    p.insert("actuation".into(), actuation);
+    if let Some(s) = smoother {
+        p.insert(
+            "smoothing".into(),
+            format!("Savitzky-Golay, window {}, degree {}", s.window(), s.order),
+        );
     }
     let seconds = started.elapsed().as_secs_f64();
     model_file::save(&args.out, &model)?;
@@ -349,6 +407,10 @@ fn fit_edmd(args: &FitArgs, data: Option<&Dataset>) -> Result<KoopmanModel> {
             None => OutputMap::Auto,
             Some(OutputArg::Selection) => OutputMap::Selection,
             Some(OutputArg::LeastSquares) => OutputMap::LeastSquares,
+        },
+        estimator: match args.estimator {
+            EstimatorArg::LeastSquares => Estimator::LeastSquares,
+            EstimatorArg::InstrumentalVariables => Estimator::InstrumentalVariables,
         },
         ridge: args.ridge,
         rcond: args.rcond,
@@ -448,11 +510,15 @@ fn eval(args: &EvalArgs) -> Result<()> {
             model_file::load_named(p, DEFAULT_TS, model_file::DEFAULT_HORIZON).map(|(m, _)| (p, m))
         })
         .collect::<Result<Vec<_>>>()?;
-    let test = read_split(&args.data, Split::Test)?;
+    args.actuation.model()?;
+    let test = args.actuation.apply(read_split(&args.data, Split::Test)?)?;
     let mut sets = vec![("test", test)];
     let far_path = args.data.join(FAR_TEST_FILE);
     if !args.no_far && far_path.exists() {
-        sets.push(("far-test", read_far_test(&args.data)?));
+        sets.push((
+            "far-test",
+            args.actuation.apply(read_far_test(&args.data)?)?,
+        ));
     }
     let mut rows = Vec::new();
     for (path, model) in &models {

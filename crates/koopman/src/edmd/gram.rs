@@ -5,7 +5,11 @@
 //! s = [ z ; w ; (w₁ z ; w₂ z) ; z⁺ ; x ]      z = φ(x_k), z⁺ = φ(x_{k+1}), w = g(u_k)
 //! ```
 //!
-//! over every consecutive pair `(k, k+1)` *within* a trajectory (never across two). Samples are
+//! over every consecutive pair `(k, k+1)` *within* a trajectory (never across two). For the
+//! instrumental-variable estimator the sample also carries the instruments
+//! `ζ = [z₋ ; w ; (w₁ z₋ ; w₂ z₋)]`, `z₋ = φ(x_{k−1})`: the regressors with the pose of the step
+//! before, whose measurement noise is independent of the noise in `x_k` and `x_{k+1}` (then the
+//! first pair of each trajectory, which has no step before, is left out). Samples are
 //! packed as columns of a block and added with one matrix product per block. The trajectories are
 //! cut into a fixed number of contiguous parts whose sums are added in order, so the result has
 //! the same bits for any number of threads.
@@ -25,6 +29,8 @@ pub struct Layout {
     pub l: usize,
     /// Whether the `w ⊗ z` block is present.
     pub bilinear: bool,
+    /// Whether the instruments `ζ` follow `x` (instrumental variables).
+    pub instrument: bool,
 }
 
 impl Layout {
@@ -44,10 +50,15 @@ impl Layout {
     pub fn x(&self) -> usize {
         self.next() + self.l
     }
+    /// Offset of the instruments `ζ` (laid out as `[z; w; w ⊗ z]`, so the instrument of the
+    /// regressor at `r < next()` is at `instrument() + r`).
+    pub fn instrument(&self) -> usize {
+        self.x() + 3
+    }
     /// Length of `s`.
     #[allow(clippy::len_without_is_empty)] // never empty: it always holds w and x
     pub fn len(&self) -> usize {
-        self.x() + 3
+        self.instrument() + if self.instrument { self.next() } else { 0 }
     }
 }
 
@@ -62,17 +73,20 @@ pub struct Moments {
     pub samples: usize,
 }
 
-/// Accumulates the moments of `data` lifted by `observables` (model input `input_map`).
+/// Accumulates the moments of `data` lifted by `observables` (model input `input_map`), with
+/// the instruments when `instrument`.
 pub fn accumulate(
     data: &Dataset,
     observables: &Observables,
     input_map: &InputMap,
     bilinear: bool,
+    instrument: bool,
     threads: usize,
 ) -> Moments {
     let layout = Layout {
         l: observables.dim(),
         bilinear,
+        instrument,
     };
     let q = layout.len();
     let parts = PARTS.min(data.n.max(1));
@@ -101,7 +115,7 @@ pub fn accumulate(
     for s in &sums {
         gram += s;
     }
-    let samples = data.n * data.steps;
+    let samples = data.n * (data.steps - usize::from(instrument).min(data.steps));
     if samples > 0 {
         gram /= samples as f64;
     }
@@ -141,20 +155,14 @@ fn part_gram(
             let x = data.state(i, k);
             observables.lift_into(&x, &mut ws, &mut lifted[k * l..(k + 1) * l]);
         }
-        for k in 0..steps {
+        for k in usize::from(layout.instrument)..steps {
             let col = &mut block[used * q..(used + 1) * q];
-            let z = &lifted[k * l..(k + 1) * l];
             let w = input_map.to_model(&data.input(i, k));
-            col[..l].copy_from_slice(z);
-            col[layout.w()] = w[0];
-            col[layout.w() + 1] = w[1];
-            if layout.bilinear {
-                for j in 0..2 {
-                    let o = layout.wz(j);
-                    for (c, zv) in col[o..o + l].iter_mut().zip(z) {
-                        *c = w[j] * zv;
-                    }
-                }
+            fill_regressors(layout, &lifted[k * l..(k + 1) * l], &w, col);
+            if layout.instrument {
+                let o = layout.instrument();
+                let z_before = &lifted[(k - 1) * l..k * l];
+                fill_regressors(layout, z_before, &w, &mut col[o..o + layout.next()]);
             }
             let o = layout.next();
             col[o..o + l].copy_from_slice(&lifted[(k + 1) * l..(k + 2) * l]);
@@ -171,6 +179,22 @@ fn part_gram(
     gram
 }
 
+/// `[z; w; (w₁ z; w₂ z)]` into the first `layout.next()` entries of `col`.
+fn fill_regressors(layout: Layout, z: &[f64], w: &nalgebra::Vector2<f64>, col: &mut [f64]) {
+    let l = layout.l;
+    col[..l].copy_from_slice(z);
+    col[layout.w()] = w[0];
+    col[layout.w() + 1] = w[1];
+    if layout.bilinear {
+        for j in 0..2 {
+            let o = layout.wz(j);
+            for (c, zv) in col[o..o + l].iter_mut().zip(z) {
+                *c = w[j] * zv;
+            }
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -182,7 +206,7 @@ mod tests {
         let obs =
             Observables::Dictionary(crate::edmd::DictionaryConfig::default().features().unwrap());
         let map = InputMap::SpeedYawRate { wheelbase: 0.5 };
-        let m = accumulate(&data, &obs, &map, true, 2);
+        let m = accumulate(&data, &obs, &map, true, false, 2);
         let q = m.layout.len();
         let mut direct = DMatrix::zeros(q, q);
         for i in 0..data.n {
@@ -205,6 +229,45 @@ mod tests {
         assert!((m.gram - direct).abs().max() < 1e-12);
     }
 
+    #[test]
+    fn the_instruments_are_the_regressors_of_the_step_before() {
+        let data = random_dataset(4, 6, 5);
+        let obs =
+            Observables::Dictionary(crate::edmd::DictionaryConfig::default().features().unwrap());
+        let map = InputMap::SpeedYawRate { wheelbase: 0.5 };
+        let m = accumulate(&data, &obs, &map, true, true, 2);
+        let lay = m.layout;
+        assert_eq!(m.samples, 4 * 5);
+        let regressors = |z: &[f64], w: &nalgebra::Vector2<f64>| {
+            let mut s = z.to_vec();
+            s.extend([w[0], w[1]]);
+            s.extend(z.iter().map(|v| v * w[0]));
+            s.extend(z.iter().map(|v| v * w[1]));
+            s
+        };
+        let p = lay.next();
+        let (mut cross, mut ss) = (DMatrix::zeros(p, p), DMatrix::zeros(p, p));
+        for i in 0..data.n {
+            for k in 1..data.steps {
+                let w = map.to_model(&data.input(i, k));
+                let s =
+                    nalgebra::DVector::from_vec(regressors(&obs_lift(&obs, &data.state(i, k)), &w));
+                let zeta = nalgebra::DVector::from_vec(regressors(
+                    &obs_lift(&obs, &data.state(i, k - 1)),
+                    &w,
+                ));
+                cross += &s * zeta.transpose();
+                ss += &s * s.transpose();
+            }
+        }
+        cross /= m.samples as f64;
+        ss /= m.samples as f64;
+        let got = m.gram.view((0, lay.instrument()), (p, p));
+        assert!((got - &cross).abs().max() < 1e-12);
+        assert!((m.gram.view((0, 0), (p, p)) - &ss).abs().max() < 1e-12);
+        assert_eq!(lay.len(), lay.instrument() + p);
+    }
+
     fn obs_lift(obs: &Observables, x: &sim::State) -> Vec<f64> {
         let mut ws = obs.workspace();
         let mut out = vec![0.0; obs.dim()];
@@ -217,9 +280,9 @@ mod tests {
         let data = random_dataset(40, 60, 9);
         let obs =
             Observables::Dictionary(crate::edmd::DictionaryConfig::default().features().unwrap());
-        let g1 = accumulate(&data, &obs, &InputMap::Identity, true, 1).gram;
+        let g1 = accumulate(&data, &obs, &InputMap::Identity, true, true, 1).gram;
         for t in [2, 3, 7, 64] {
-            let g = accumulate(&data, &obs, &InputMap::Identity, true, t).gram;
+            let g = accumulate(&data, &obs, &InputMap::Identity, true, true, t).gram;
             assert!(
                 g.iter()
                     .zip(g1.iter())

@@ -12,6 +12,13 @@
 //!   `x_{k+1} − x_k` (so `A` has an identity block there) and no row uses `X, Y, θ` as a
 //!   regressor: the remaining regressors are `[h; w; w ⊗ h]` with `h = z₃..` the other features.
 //!   This is eq. 7 with `G` restricted to those rows and `V` shifted by the identity part.
+//! * Estimator ([`Estimator`]): least squares (eq. 7), or instrumental variables for noisy
+//!   poses. With measurement noise `e_k` in `x_k`, the regressors `s_k` (built from `x_k`) and
+//!   the target `z_{k+1}` (or the increment `x_{k+1} − x_k`, which holds `−e_k`) share noise, so
+//!   least squares is biased (errors in variables). The instruments `ζ_k` are the same
+//!   regressors built from the pose of the step before, `x_{k−1}`, whose noise is independent
+//!   of both; `E[(t − Θ s) ζᵀ] = 0` gives `Θ = Q_ζ R_ζ⁻¹` with `R_ζ = S Zᵀ`, `Q_ζ = T Zᵀ`
+//!   (consistent when the noise is white from sample to sample).
 //! * Output ([`OutputMap`]): `C = X H†` (eq. 8, `H = [φ(x₁) … φ(x_M)]`), or, when `X, Y, θ` are
 //!   features, the exact selection `C = [I 0]` (default: then `C φ(x) = x` exactly).
 mod dictionary;
@@ -36,6 +43,27 @@ pub enum Regressors {
     Features,
     /// All of `z` (eq. 7 as written).
     All,
+}
+
+/// How the regression `z⁺ ≈ Θ s` is solved (see the module docs).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Estimator {
+    /// Least squares, `Θ = V Gᵀ (G Gᵀ)†` (eq. 7).
+    #[default]
+    LeastSquares,
+    /// Instrumental variables: the regressors of the step before as instruments.
+    InstrumentalVariables,
+}
+
+impl Estimator {
+    /// The name in configurations and on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Estimator::LeastSquares => "least-squares",
+            Estimator::InstrumentalVariables => "instrumental-variables",
+        }
+    }
 }
 
 /// How `C` is obtained.
@@ -64,6 +92,8 @@ pub struct EdmdConfig {
     pub regressors: Regressors,
     /// How `C` is obtained.
     pub output: OutputMap,
+    /// Least squares or instrumental variables.
+    pub estimator: Estimator,
     /// Ridge `λ ≥ 0`, added to the unit-scaled Gram matrix (so it is relative).
     pub ridge: f64,
     /// Relative cut-off of the pseudo-inverse's singular values.
@@ -80,6 +110,7 @@ impl Default for EdmdConfig {
             input_map: InputMap::Identity,
             regressors: Regressors::Features,
             output: OutputMap::Auto,
+            estimator: Estimator::LeastSquares,
             ridge: 0.0,
             rcond: 1e-12,
             threads: 2,
@@ -126,7 +157,7 @@ fn identity_positions(obs: &Observables) -> Option<[usize; 3]> {
     }
 }
 
-fn check_data(data: &Dataset) -> Result<(), KoopmanError> {
+fn check_data(data: &Dataset, estimator: Estimator) -> Result<(), KoopmanError> {
     data.validate().map_err(|e| match e {
         sim::SimError::InvalidConfig {
             field,
@@ -150,6 +181,16 @@ fn check_data(data: &Dataset) -> Result<(), KoopmanError> {
             allowed: "at least one pair of consecutive states".into(),
         });
     }
+    if estimator == Estimator::InstrumentalVariables && data.steps < 2 {
+        return Err(KoopmanError::InvalidConfig {
+            field: "estimator".into(),
+            value: format!(
+                "instrumental-variables on trajectories of {} step",
+                data.steps
+            ),
+            allowed: "trajectories of at least 2 steps (the instrument is the step before)".into(),
+        });
+    }
     Ok(())
 }
 
@@ -161,7 +202,7 @@ pub fn fit_observables(
 ) -> Result<KoopmanModel, KoopmanError> {
     config.validate()?;
     observables.validate()?;
-    check_data(data)?;
+    check_data(data, config.estimator)?;
     let l = observables.dim();
     let bilinear = config.structure == Structure::Bilinear;
     let identity = identity_positions(&observables);
@@ -171,6 +212,7 @@ pub fn fit_observables(
         &observables,
         &config.input_map,
         bilinear,
+        config.estimator == Estimator::InstrumentalVariables,
         config.threads,
     );
     let (theta, fit) = solve_regression(config, &m, &targets, bilinear);
@@ -242,7 +284,8 @@ struct RegressionFit {
 }
 
 /// Solves the normal equations `Θ R = Q` of the regression `z⁺ ≈ Θ s` (regressors `s`: the chosen
-/// features, the inputs and, bilinear, the products `w_i z_j`) from the accumulated Gram matrix.
+/// features, the inputs and, bilinear, the products `w_i z_j`) from the accumulated Gram matrix;
+/// with instruments `ζ`, `R = E[s ζᵀ]` and `Q = E[t ζᵀ]` (the module docs).
 fn solve_regression(
     config: &EdmdConfig,
     m: &gram::Moments,
@@ -260,11 +303,17 @@ fn solve_regression(
     }
     let p = reg.len();
     let l = lay.l;
-    let r = DMatrix::from_fn(p, p, |a, b| g[(reg[a], reg[b])]);
+    // the instrument of each regressor (the regressor itself for least squares)
+    let inst: Vec<usize> = if lay.instrument {
+        reg.iter().map(|r| lay.instrument() + r).collect()
+    } else {
+        reg.clone()
+    };
+    let r = DMatrix::from_fn(p, p, |a, b| g[(reg[a], inst[b])]);
     let q = DMatrix::from_fn(l, p, |j, b| {
-        let v = g[(lay.next() + j, reg[b])];
+        let v = g[(lay.next() + j, inst[b])];
         if targets.increments.contains(&j) {
-            v - g[(j, reg[b])]
+            v - g[(j, inst[b])]
         } else {
             v
         }
@@ -369,6 +418,7 @@ fn fit_provenance(
         ),
         ("regressor_rank".to_string(), fit.rank.to_string()),
         ("ridge".to_string(), config.ridge.to_string()),
+        ("estimator".to_string(), config.estimator.name().to_string()),
         ("output".to_string(), output.to_string()),
     ])
 }

@@ -4,7 +4,8 @@
 //! ridge and the pseudo-inverse's cut-off independent of units:
 //! `Θ = Q D (D R D + λ I)† D`, `R = G Gᵀ / M`, `Q = V Gᵀ / M`. Singular values below
 //! `rcond · σ_max` are treated as zero (Moore–Penrose). A regressor that is zero on every sample
-//! gets a zero coefficient.
+//! gets a zero coefficient. The same solve serves the instrumental-variable estimator, whose
+//! `R = E[s ζᵀ]` is square but not symmetric (`Θ = Q R⁻¹` where it is invertible).
 use nalgebra::DMatrix;
 
 /// `Θ` and the numerical rank of the scaled Gram matrix.
@@ -17,7 +18,9 @@ pub fn least_squares(
     let p = r.nrows();
     let d: Vec<f64> = (0..p)
         .map(|i| {
-            let v = r[(i, i)];
+            // |·|: an instrumental-variable R = E[s ζᵀ] is not symmetric; for a Gram matrix
+            // the diagonal is ≥ 0 and this is the same
+            let v = r[(i, i)].abs();
             if v > 0.0 { 1.0 / v.sqrt() } else { 0.0 }
         })
         .collect();

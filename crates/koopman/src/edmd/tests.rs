@@ -314,3 +314,53 @@ fn bad_data_and_options_are_refused_with_the_field() {
         "{e}"
     );
 }
+
+#[test]
+fn instrumental_variables_are_exact_on_clean_data_and_unbiased_on_noisy_poses() {
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let a = DMatrix::<f64>::from_diagonal(&DVector::from_vec(vec![0.9, 0.8, 0.7]))
+        + stable_matrix(&mut rng, 3, 3, 0.05);
+    let b = stable_matrix(&mut rng, 3, 2, 1.0);
+    let (a3, b3) = (
+        nalgebra::Matrix3::from_iterator(a.iter().copied()),
+        nalgebra::Matrix3x2::from_iterator(b.iter().copied()),
+    );
+    let clean = simulate(400, 50, 12, |x, u| a3 * x + b3 * u);
+    let ls_cfg = EdmdConfig {
+        dictionary: identity_only(),
+        regressors: Regressors::All,
+        ..Default::default()
+    };
+    let iv_cfg = EdmdConfig {
+        estimator: Estimator::InstrumentalVariables,
+        ..ls_cfg.clone()
+    };
+    let exact = fit(&iv_cfg, &clean).unwrap();
+    assert!((&exact.a - &a).abs().max() < 1e-9, "A = {}", exact.a);
+    assert!((&exact.b - &b).abs().max() < 1e-9, "B = {}", exact.b);
+    assert_eq!(exact.provenance["estimator"], "instrumental-variables");
+    // white measurement noise σ = 0.2 on every state: least squares shrinks A towards zero
+    // (errors in variables), the instruments x_{k−1} do not
+    let mut noisy = clean.clone();
+    let mut noise = ChaCha8Rng::seed_from_u64(13);
+    for v in &mut noisy.x {
+        let (u1, u2): (f64, f64) = (noise.random_range(1e-12..1.0), noise.random_range(0.0..1.0));
+        *v += 0.2 * (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos();
+    }
+    let ls = fit(&ls_cfg, &noisy).unwrap();
+    let iv = fit(&iv_cfg, &noisy).unwrap();
+    let (e_ls, e_iv) = ((&ls.a - &a).abs().max(), (&iv.a - &a).abs().max());
+    assert!(e_ls > 0.01, "least squares' bias {e_ls}");
+    assert!(e_iv < e_ls / 3.0, "IV {e_iv} vs least squares {e_ls}");
+    // one step is too short for an instrument
+    let mut short = clean.clone();
+    short.steps = 1;
+    short.x.truncate(2 * 3);
+    short.u.truncate(2);
+    short.n = 1;
+    let e = fit(&iv_cfg, &short).unwrap_err().to_string();
+    assert!(
+        e.contains("estimator") && e.contains("at least 2 steps"),
+        "{e}"
+    );
+}
