@@ -29,7 +29,14 @@ use std::path::{Path, PathBuf};
                   steering_angle). It is resampled every --ts seconds: the pose interpolated, \
                   the command in effect at mid-step held. A pause longer than --max-gap in the \
                   odometry or the commands ends a run. CSV logs and bags may be imported \
-                  together when their sample times agree."
+                  together when their sample times agree.\n\n\
+                  A heading reported in (−π, π] (a yaw from a quaternion) is made continuous \
+                  along each run. When v, delta are the commands sent to a robot whose actuators \
+                  lag (a real robot's log), --actuation realistic (or --command-delay, \
+                  --actuator-lag, --actuator-rate) replays each whole run's commands through \
+                  that actuation model, from a standstill at the run's start, and writes the \
+                  actuators' values that acted over each step as the inputs, before the runs are \
+                  cut into windows (docs/tutorial.md)."
 )]
 pub struct ImportArgs {
     /// CSV log files.
@@ -70,6 +77,9 @@ pub struct ImportArgs {
     /// Seed of the split.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// The robot's actuation to reconstruct from the commands sent.
+    #[command(flatten)]
+    pub actuation: crate::model::ActuationArgs,
     /// Print the summary as JSON.
     #[arg(long)]
     pub json: bool,
@@ -215,6 +225,7 @@ pub fn run(args: &ImportArgs) -> Result<()> {
         read_runs(path, &mut runs)?;
     }
     let bags = read_bags(args, &mut runs)?;
+    prepare_runs(&mut runs, &args.actuation)?;
     let data = windows_of(&runs, steps)?;
     data.validate()?;
     let config = DatasetConfig {
@@ -236,6 +247,40 @@ pub fn run(args: &ImportArgs) -> Result<()> {
         )?;
     }
     report(args, &runs, &bags, &data, &splits)
+}
+
+/// Each run's heading made continuous and, with an actuation model, its commands replaced by
+/// the actuators' values that acted over each step (the whole run replayed from a standstill,
+/// so that a window's inputs do not restart from zero).
+fn prepare_runs(
+    runs: &mut BTreeMap<String, Run>,
+    actuation: &crate::model::ActuationArgs,
+) -> Result<()> {
+    let model = actuation.model()?;
+    for (id, run) in runs.iter_mut() {
+        let mut heading = sim::ContinuousHeading::new();
+        for x in &mut run.x {
+            x[2] = heading.next(x[2]);
+        }
+        if model.is_identity() || run.t.len() < 2 {
+            continue;
+        }
+        let steps = run.t.len() - 1;
+        let one = Dataset {
+            n: 1,
+            steps,
+            dt: (run.t[steps] - run.t[0]) / steps as f64,
+            plant: PlantConfig::default(),
+            x: run.x.iter().flatten().copied().collect(),
+            u: run.u[..steps].iter().flatten().copied().collect(),
+        };
+        let rebuilt = koopman::robot_logs::reconstruct_actuators(&model, &one)
+            .with_context(|| format!("`{id}`: reconstructing the actuators' values"))?;
+        for (k, u) in run.u[..steps].iter_mut().enumerate() {
+            *u = [rebuilt.u[2 * k], rebuilt.u[2 * k + 1]];
+        }
+    }
+    Ok(())
 }
 
 /// The runs cut into windows of `steps` steps (the rest of each run left out), as one data set;
@@ -354,6 +399,7 @@ mod tests {
             out: PathBuf::new(),
             steps: 200,
             seed: 0,
+            actuation: Default::default(),
             json: false,
         }
     }
@@ -435,5 +481,53 @@ mod tests {
             .unwrap_err()
         );
         assert!(e.contains("evenly spaced"), "{e}");
+    }
+
+    #[test]
+    fn a_robots_log_gets_a_continuous_heading_and_the_actuators_of_the_whole_run() {
+        let dir = tempfile::tempdir().unwrap();
+        // one run of 31 samples whose heading turns through π, reported wrapped
+        let mut csv = String::from("t,X,Y,theta,v,delta\n");
+        for k in 0..31 {
+            let theta = sim::wrap_angle(3.0 + 0.02 * k as f64);
+            let _ = writeln!(
+                csv,
+                "{},{},0,{theta},1.0,0.2",
+                k as f64 * 0.05,
+                0.05 * k as f64
+            );
+        }
+        let log = dir.path().join("robot.csv");
+        std::fs::write(&log, &csv).unwrap();
+        let out = dir.path().join("ds");
+        let actuation = crate::model::ActuationArgs {
+            actuation: Some(crate::model::ActuationArg::Realistic),
+            ..Default::default()
+        };
+        run(&ImportArgs {
+            logs: vec![log],
+            out: out.clone(),
+            steps: 10,
+            actuation,
+            ..no_bags()
+        })
+        .unwrap();
+        let (mut windows, mut from_rest) = (0, 0);
+        for split in Split::ALL {
+            let d = read_split(&out, split).unwrap();
+            for i in 0..d.n {
+                windows += 1;
+                // the commands in flight start at zero once per run, not once per window
+                if d.input(i, 0)[0] == 0.0 {
+                    from_rest += 1;
+                }
+                for k in 0..d.steps {
+                    let step = d.state(i, k + 1)[2] - d.state(i, k)[2];
+                    assert!((step - 0.02).abs() < 1e-9, "heading step {step}");
+                    assert!(d.input(i, k)[0] < 1.0, "a lagging speed");
+                }
+            }
+        }
+        assert_eq!((windows, from_rest), (3, 1));
     }
 }

@@ -196,7 +196,7 @@ pub struct FitArgs {
     with its measurement noise off (docs/results.md, Table 3)."
 )]
 pub struct EvalArgs {
-    /// Model: a built-in name (default, paper-linear, deep-koopman, analytic) or a file
+    /// Model: a built-in name (default, paper-linear, deep-koopman, analytic, realistic) or a file
     /// (repeat for several).
     #[arg(long, required = true)]
     pub model: Vec<PathBuf>,
@@ -226,7 +226,7 @@ pub struct EvalArgs {
 /// Options of `kmpc model show`.
 #[derive(Debug, Args)]
 pub struct ShowArgs {
-    /// Model: a built-in name (default, paper-linear, deep-koopman, analytic) or a file.
+    /// Model: a built-in name (default, paper-linear, deep-koopman, analytic, realistic) or a file.
     pub model: PathBuf,
     /// Print as JSON.
     #[arg(long)]
@@ -814,5 +814,156 @@ mod tests {
         .unwrap();
         let e = err(&["fit", "--method", "edmd", "--data", d2, "--out", m]);
         assert!(e.contains("train.npz") && e.contains("`u`"), "{e}");
+    }
+
+    fn realistic_data(dir: &Path) {
+        let cfg = DatasetConfig {
+            trajectories: 40,
+            steps: 30,
+            dt: 0.05,
+            plant: sim::PlantConfig {
+                robot: Some(sim::RobotPreset::Realistic),
+                ..sim::PlantConfig::default()
+            },
+            ..DatasetConfig::default()
+        };
+        let data = dataset::generate(&cfg, &|_| {}).unwrap();
+        let splits = dataset::split(&data, &cfg);
+        for s in Split::ALL {
+            write_dataset(&split_path(dir, s), splits.get(s), 0).unwrap();
+        }
+    }
+
+    #[test]
+    fn fits_from_a_noisy_log_with_the_actuators_reconstructed() {
+        let dir = tempfile::tempdir().unwrap();
+        let d = dir.path().to_str().unwrap();
+        realistic_data(dir.path());
+        let out = dir.path().join("r.safetensors");
+        let m = out.to_str().unwrap();
+        let fit = [
+            "fit",
+            "--method",
+            "bilinear-edmd",
+            "--input-map",
+            "rear-speed-yaw-rate",
+        ];
+        for extra in [
+            vec![
+                "--actuation",
+                "realistic",
+                "--smooth",
+                "7",
+                "--smooth-order",
+                "2",
+            ],
+            vec![
+                "--actuation",
+                "realistic",
+                "--estimator",
+                "instrumental-variables",
+            ],
+            vec![
+                "--command-delay",
+                "2",
+                "--actuator-lag",
+                "0.3,0.1",
+                "--actuator-rate",
+                "1,3",
+            ],
+        ] {
+            let mut args = fit.to_vec();
+            args.extend(["--data", d, "--out", m, "--json"]);
+            args.extend(extra);
+            kmpc(&args).unwrap();
+        }
+        let model = crate::model_file::load(&out).unwrap();
+        assert_eq!(
+            model.provenance["actuation"],
+            "delay 2 steps, lag [0.3, 0.1] s, rate Some([1.0, 3.0])"
+        );
+        let mut args = fit.to_vec();
+        args.extend([
+            "--data",
+            d,
+            "--out",
+            m,
+            "--actuation",
+            "realistic",
+            "--smooth",
+            "5",
+        ]);
+        kmpc(&args).unwrap();
+        let model = crate::model_file::load(&out).unwrap();
+        assert!(model.provenance["smoothing"].contains("window 5, degree 3"));
+        assert!(model.provenance["actuation"].starts_with("delay 1 steps"));
+        kmpc(&[
+            "eval",
+            "--data",
+            d,
+            "--model",
+            m,
+            "--actuation",
+            "realistic",
+        ])
+        .unwrap();
+        kmpc(&[
+            "eval",
+            "--data",
+            d,
+            "--model",
+            m,
+            "--actuation",
+            "none",
+            "--json",
+        ])
+        .unwrap();
+    }
+
+    #[test]
+    fn bad_log_options_are_named() {
+        let dir = tempfile::tempdir().unwrap();
+        let d = dir.path().to_str().unwrap();
+        realistic_data(dir.path());
+        let m = dir.path().join("m.safetensors");
+        let m = m.to_str().unwrap();
+        let base = ["fit", "--method", "edmd", "--data", d, "--out", m];
+        let bad = |extra: &[&str]| {
+            let mut args = base.to_vec();
+            args.extend_from_slice(extra);
+            err(&args)
+        };
+        for (extra, want) in [
+            (vec!["--smooth", "4"], "--smooth must be an odd window"),
+            (vec!["--smooth", "1"], "--smooth must be an odd window"),
+            (vec!["--smooth", "-3"], "--smooth must be an odd window"),
+            (vec!["--smooth", "7", "--smooth-order", "6"], "smooth.order"),
+            (vec!["--smooth-order", "2"], "--smooth"),
+            (
+                vec!["--command-delay", "9"],
+                "--command-delay must be in 0..=5",
+            ),
+            (vec!["--actuator-lag", "0.1"], "--actuator-lag needs 2"),
+            (vec!["--actuator-lag", "-1,0"], "time_constant"),
+            (vec!["--actuator-rate", "0,1"], "rate_limit"),
+            (vec!["--actuation", "fast"], "realistic"),
+            (vec!["--estimator", "magic"], "instrumental-variables"),
+        ] {
+            let e = bad(&extra);
+            assert!(e.contains(want), "{extra:?}: {e}");
+        }
+        // a window longer than the trajectories (31 states)
+        let e = bad(&["--smooth", "33"]);
+        assert!(e.contains("at most the 31 states"), "{e}");
+        let e = err(&[
+            "eval",
+            "--data",
+            d,
+            "--model",
+            "default",
+            "--command-delay",
+            "7",
+        ]);
+        assert!(e.contains("--command-delay"), "{e}");
     }
 }

@@ -115,7 +115,7 @@ mod tests {
         );
         assert_eq!(
             e,
-            "`nonesuch` is neither a built-in model (default, paper-linear, deep-koopman, analytic) nor a model file"
+            "`nonesuch` is neither a built-in model (default, paper-linear, deep-koopman, analytic, realistic) nor a model file"
         );
         let e = format!(
             "{:#}",

@@ -217,7 +217,7 @@ fn every_command_that_reads_a_model_takes_the_built_in_names() {
     assert_eq!(
         err,
         "error: `nonesuch` is neither a built-in model (default, paper-linear, deep-koopman, \
-         analytic) nor a model file\n"
+         analytic, realistic) nor a model file\n"
     );
 }
 

@@ -838,7 +838,7 @@ mod tests {
         );
         assert_eq!(
             e("[model]\nbuiltin = \"magic\"\n"),
-            "invalid `model.builtin` = `magic`: allowed default, paper-linear, deep-koopman, analytic (or give `model.path`)"
+            "invalid `model.builtin` = `magic`: allowed default, paper-linear, deep-koopman, analytic, realistic (or give `model.path`)"
         );
         assert_eq!(
             e("[safety]\ncommand_timeout = 0.01\n"),

@@ -19,6 +19,10 @@ pub enum BuiltinModel {
     Default,
     /// `models/paper-linear.safetensors`: the paper's input-linear EDMD at `Ts = 0.05 s`.
     PaperLinear,
+    /// `models/realistic.safetensors`: the default's structure learned from the realistic
+    /// robot's own noisy log (measured poses, commands sent), the actuators' values
+    /// reconstructed from the commands and fitted by instrumental variables, at `Ts = 0.05 s`.
+    Realistic,
     /// `models/deep-koopman.safetensors`: a deep Koopman model trained at `Ts = 0.05 s`.
     DeepKoopman,
     /// The analytic bilinear model of the nominal robot.
@@ -31,11 +35,12 @@ pub const DEFAULT_HARMONICS: u32 = 5;
 
 impl BuiltinModel {
     /// Every built-in model.
-    pub const ALL: [BuiltinModel; 4] = [
+    pub const ALL: [BuiltinModel; 5] = [
         BuiltinModel::Default,
         BuiltinModel::PaperLinear,
         BuiltinModel::DeepKoopman,
         BuiltinModel::Analytic,
+        BuiltinModel::Realistic,
     ];
 
     /// The name on the command line and in configuration files.
@@ -43,6 +48,7 @@ impl BuiltinModel {
         match self {
             BuiltinModel::Default => "default",
             BuiltinModel::PaperLinear => "paper-linear",
+            BuiltinModel::Realistic => "realistic",
             BuiltinModel::DeepKoopman => "deep-koopman",
             BuiltinModel::Analytic => "analytic",
         }
@@ -70,6 +76,9 @@ impl BuiltinModel {
             BuiltinModel::Default => Some(include_bytes!("../../../models/default.safetensors")),
             BuiltinModel::PaperLinear => {
                 Some(include_bytes!("../../../models/paper-linear.safetensors"))
+            }
+            BuiltinModel::Realistic => {
+                Some(include_bytes!("../../../models/realistic.safetensors"))
             }
             BuiltinModel::DeepKoopman => {
                 Some(include_bytes!("../../../models/deep-koopman.safetensors"))
