@@ -110,7 +110,7 @@ impl SmoothArgs {
         let Some(w) = self.smooth else {
             return Ok(None);
         };
-        if w < 3 || w > 101 || w % 2 == 0 {
+        if !(3..=101).contains(&w) || w % 2 == 0 {
             bail!("--smooth must be an odd window of 3..=101 samples (got {w})");
         }
         let s = Smoother {
