@@ -15,10 +15,12 @@ import json
 import math
 import os
 import pathlib
+import queue
 import shutil
 import signal
 import subprocess
 import tempfile
+import threading
 import time
 from dataclasses import dataclass
 
@@ -28,7 +30,7 @@ pytest.importorskip("cyclonedds")
 from cyclonedds.core import Policy, Qos  # noqa: E402
 from cyclonedds.domain import DomainParticipant  # noqa: E402
 from cyclonedds.idl import IdlStruct  # noqa: E402
-from cyclonedds.idl.types import array, float64, int32, uint32  # noqa: E402
+from cyclonedds.idl.types import array, float64, int32, sequence, uint32  # noqa: E402
 from cyclonedds.pub import DataWriter  # noqa: E402
 from cyclonedds.sub import DataReader  # noqa: E402
 from cyclonedds.topic import Topic  # noqa: E402
@@ -37,6 +39,7 @@ from cyclonedds.util import duration  # noqa: E402
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 TS = 0.05
 TS_NS = 50_000_000
+BASE_NS = 1_700_000_000 * 1_000_000_000
 STEPS = 400
 WHEELBASE = 0.5  # [ros2] wheelbase: the Twist's conversion, not the plant's
 # the simulated plant (crates/sim: BicycleParams::plant, InputLimits::default, 4 RK4 sub-steps)
@@ -111,18 +114,32 @@ class Odometry(IdlStruct, typename="nav_msgs::msg::dds_::Odometry_"):
 
 
 @dataclass
+class PoseStamped(IdlStruct, typename="geometry_msgs::msg::dds_::PoseStamped_"):
+    header: Header
+    pose: Pose
+
+
+@dataclass
+class Path(IdlStruct, typename="nav_msgs::msg::dds_::Path_"):
+    header: Header
+    poses: sequence[PoseStamped]
+
+
+@dataclass
 class TwistStamped(IdlStruct, typename="geometry_msgs::msg::dds_::TwistStamped_"):
     header: Header
     twist: Twist
 
 
 def binary(name: str) -> str:
+    """The binary of the build the tests were built with: target/debug (what `cargo build` and
+    scripts/test-all.sh make), or the profile named by KMPC_PROFILE (e.g. `release`)."""
     target = pathlib.Path(os.environ.get("CARGO_TARGET_DIR", ROOT / "target"))
-    for profile in ("release", "debug"):
-        candidate = target / profile / name
-        if candidate.exists():
-            return str(candidate)
-    pytest.skip(f"{name} is not built (cargo build -p kmpc -p kmpcd -p kmpc-ros2)")
+    profile = os.environ.get("KMPC_PROFILE", "debug")
+    candidate = target / profile / name
+    if candidate.exists():
+        return str(candidate)
+    pytest.skip(f"{candidate} is not built (cargo build -p kmpc -p kmpcd -p kmpc-ros2)")
 
 
 def derivative(x, v, d):
@@ -167,7 +184,7 @@ class Sandbox:
         # iceoryx2's sockets live under the root: a short path (a socket path has 108 bytes)
         self.root = pathlib.Path(tempfile.mkdtemp(prefix="kr"))
 
-    def config(self, name: str, log: str) -> pathlib.Path:
+    def config(self, name: str, log: str, extra: str = "") -> pathlib.Path:
         path = self.tmp / name
         path.write_text(
             f"""[bus]
@@ -188,7 +205,7 @@ duration = 20.0
 domain_id = {self.domain}
 command = "twist-stamped"
 wheelbase = {WHEELBASE}
-"""
+{extra}"""
         )
         return path
 
@@ -208,9 +225,28 @@ wheelbase = {WHEELBASE}
             raise AssertionError(f"{args[0]} did not get ready: {''.join(lines)}")
         return p
 
+    def follow(self, p) -> "queue.Queue[str]":
+        """From now on `p`'s stderr lines go to the queue returned (and to `stop`'s result)."""
+        lines = queue.Queue()
+        p.followed = []
+
+        def read():
+            for line in p.stderr:
+                p.followed.append(line)
+                lines.put(line)
+
+        p.follower = threading.Thread(target=read, daemon=True)
+        p.follower.start()
+        return lines
+
     def stop(self, p, timeout=30):
         p.send_signal(signal.SIGTERM)
-        out, err = p.communicate(timeout=timeout)
+        if hasattr(p, "follower"):
+            p.wait(timeout=timeout)
+            p.follower.join(timeout=timeout)
+            out, err = p.stdout.read(), "".join(p.followed)
+        else:
+            out, err = p.communicate(timeout=timeout)
         assert p.returncode == 0, f"{p.args[0]} exited with {p.returncode}: {err[-3000:]}"
         return out, err
 
@@ -238,48 +274,74 @@ def replay_metrics(log: pathlib.Path):
     return json.loads(out.stdout)["metrics"]
 
 
-def ros_robot(domain: int):
-    """The robot over DDS: returns the states it went through and how many of its odometry
-    messages were answered."""
-    dp = DomainParticipant(domain)
-    odom_topic = Topic(dp, "rt/odom", Odometry)
-    cmd_topic = Topic(dp, "rt/cmd_vel", TwistStamped)
-    writer = DataWriter(dp, odom_topic, qos=Qos(Policy.Reliability.BestEffort, Policy.History.KeepLast(5)))
-    reader = DataReader(
-        dp, cmd_topic, qos=Qos(Policy.Reliability.Reliable(duration(seconds=1)), Policy.History.KeepLast(10))
-    )
-    deadline = time.monotonic() + 30
-    while time.monotonic() < deadline:
-        if (
-            writer.get_publication_matched_status().current_count > 0
-            and reader.get_subscription_matched_status().current_count > 0
-        ):
-            break
-        time.sleep(0.05)
-    else:
+class RosRobot:
+    """The robot over DDS: publishes odometry, applies the command that answers it; can send a
+    `nav_msgs/Path` (reliable) between two steps."""
+
+    def __init__(self, domain: int):
+        dp = DomainParticipant(domain)
+        self.writer = DataWriter(
+            dp, Topic(dp, "rt/odom", Odometry), qos=Qos(Policy.Reliability.BestEffort, Policy.History.KeepLast(5))
+        )
+        reliable = Qos(Policy.Reliability.Reliable(duration(seconds=1)), Policy.History.KeepLast(10))
+        self.reader = DataReader(dp, Topic(dp, "rt/cmd_vel", TwistStamped), qos=reliable)
+        self.path_writer = DataWriter(dp, Topic(dp, "rt/plan", Path), qos=reliable)
+        self.dp = dp
+        self.x, self.v_applied, self.delta = [0.0, 0.0, 0.0], 0.0, 0.0
+        self.states = []  # the state at each odometry message sent
+
+    def wait_for_bridge(self, *endpoints):
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline:
+            if all(e() > 0 for e in endpoints):
+                time.sleep(0.5)  # both sides' discovery settles
+                return
+            time.sleep(0.05)
         raise AssertionError("the bridge was not discovered within 30 s")
-    time.sleep(0.5)  # both sides' discovery settles
-    x, v_applied = [0.0, 0.0, 0.0], 0.0
-    base = 1_700_000_000 * 1_000_000_000
-    answered, delta = 0, 0.0
-    for k in range(STEPS):
-        t = base + k * TS_NS
-        writer.write(odometry(t, x, v_applied))
+
+    def discovered(self):
+        self.wait_for_bridge(
+            lambda: self.writer.get_publication_matched_status().current_count,
+            lambda: self.reader.get_subscription_matched_status().current_count,
+            lambda: self.path_writer.get_publication_matched_status().current_count,
+        )
+
+    def step(self, k: int) -> None:
+        """Odometry `k`, then the command whose stamp is its stamp, applied for one period."""
+        t = BASE_NS + k * TS_NS
+        self.states.append(list(self.x))
+        self.writer.write(odometry(t, self.x, self.v_applied))
         command = None
         wait_until = time.monotonic() + 10.0
         while command is None and time.monotonic() < wait_until:
-            for c in reader.take(N=16):
+            for c in self.reader.take(N=16):
                 if c.header.stamp.sec * 1_000_000_000 + c.header.stamp.nanosec == t:
                     command = c
             if command is None:
                 time.sleep(0.0002)
         assert command is not None, f"no command answered odometry {k} within 10 s"
-        answered += 1
         v, omega = command.twist.linear.x, command.twist.angular.z
         if abs(v) >= 1e-3:
-            delta = math.atan(omega * WHEELBASE / v)
-        x, v_applied = step(x, v, delta), v
-    return answered
+            self.delta = math.atan(omega * WHEELBASE / v)
+        self.x, self.v_applied = step(self.x, v, self.delta), v
+
+    def send_path(self, points) -> None:
+        """A `nav_msgs/Path` of `(X, Y)` poses with zero stamps, as planners publish them."""
+        now = BASE_NS + len(self.states) * TS_NS
+        poses = [
+            PoseStamped(Header(Time(0, 0), "odom"), Pose(Point(x, y, 0.0), Quaternion(0.0, 0.0, 0.0, 1.0)))
+            for x, y in points
+        ]
+        self.path_writer.write(Path(Header(Time(now // 1_000_000_000, now % 1_000_000_000), "odom"), poses))
+
+
+def ros_robot(domain: int) -> int:
+    """The circle: how many of the robot's odometry messages were answered."""
+    robot = RosRobot(domain)
+    robot.discovered()
+    for k in range(STEPS):
+        robot.step(k)
+    return len(robot.states)
 
 
 def test_cyclone_dds_robot_tracks_the_circle_like_the_iceoryx2_plant(sandbox):
@@ -313,3 +375,111 @@ def test_cyclone_dds_robot_tracks_the_circle_like_the_iceoryx2_plant(sandbox):
         f"settled RMSE {metrics['rmse_position_settled']:.5f} m (iceoryx2 plant "
         f"{yardstick['rmse_position_settled']:.5f} m); bridge {summary}"
     )
+
+
+SWITCH = 200  # the step at which the robot sends the new path
+ARC_RADIUS, PATH_SPEED, POSE_SPACING = 2.5, 1.0, 0.1
+SETTLE = 60  # steps after the switch before the new path's error counts (3 s)
+# the bound on the new path's settled error (m): the circle before the switch settles to
+# 0.3 mm, the new path measured 0.44 mm RMSE and 0.67 mm at most (docs/ros2.md)
+RMSE_NEW_PATH, MAX_NEW_PATH = 0.002, 0.005
+
+
+def arc(start, heading, s: float):
+    """The point `s` metres along the clockwise circle of radius ARC_RADIUS tangent to the
+    heading at `start` (the old circle turns counter-clockwise: this one turns the other way)."""
+    cx = start[0] + ARC_RADIUS * math.sin(heading)
+    cy = start[1] - ARC_RADIUS * math.cos(heading)
+    a = heading + math.pi / 2 - s / ARC_RADIUS
+    return cx + ARC_RADIUS * math.cos(a), cy + ARC_RADIUS * math.sin(a)
+
+
+def log_messages(path: pathlib.Path, topics):
+    """The JSON messages of `topics` in the kmpcd log, by topic, read with the `mcap` package."""
+    reader = pytest.importorskip("mcap.reader")
+    out = {t: [] for t in topics}
+    with open(path, "rb") as f:
+        for _, channel, message in reader.make_reader(f).iter_messages(topics=list(topics)):
+            out[channel.topic].append(json.loads(message.data))
+    return out
+
+
+def wait_for_line(lines: "queue.Queue[str]", text: str, timeout: float) -> str:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        try:
+            line = lines.get(timeout=max(0.0, deadline - time.monotonic()))
+        except queue.Empty:
+            break
+        if text in line:
+            return line
+    raise AssertionError(f"no line with {text!r} within {timeout} s")
+
+
+def test_a_path_sent_over_dds_mid_run_switches_the_reference_and_the_robot_follows_it(sandbox):
+    kmpcd, kmpc, bridge = binary("kmpcd"), binary("kmpc"), binary("kmpc-ros2")
+    config = sandbox.config("ros.toml", "ros.mcap", f"path_speed = {PATH_SPEED}\n")
+    daemon = sandbox.start([kmpcd, "--config", str(config)], ready="kmpcd: ready")
+    daemon_lines = sandbox.follow(daemon)
+    bridge_p = sandbox.start([bridge, "--config", str(config), "--json"], ready="kmpc-ros2: ready")
+    bridge_lines = sandbox.follow(bridge_p)
+    robot = RosRobot(sandbox.domain)
+    robot.discovered()
+    for k in range(SWITCH):
+        robot.step(k)
+    # a planner's path from where the robot is now: 13 m of a circle turning the other way,
+    # poses 0.1 m apart without stamps (timed by the bridge at path_speed)
+    start, heading = robot.x[:2], robot.x[2]
+    n = int(13.0 / POSE_SPACING) + 1
+    robot.send_path([arc(start, heading, i * POSE_SPACING) for i in range(n)])
+    wait_for_line(bridge_lines, "sent to kmpcd as reference path 0", 10.0)
+    wait_for_line(daemon_lines, "reference path 0 taken", 10.0)
+    for k in range(SWITCH, STEPS):
+        robot.step(k)
+    out, _ = sandbox.stop(bridge_p)
+    summary = json.loads(out.strip().splitlines()[-1])
+    sandbox.stop(daemon)
+    assert summary["paths"] == 1 and summary["paths_refused"] == 0, summary
+    assert summary["states"] == STEPS, summary
+
+    # the robot follows the new path: its error to the path's point at the time since the
+    # switch, from 3 s after it to the end
+    errors = [
+        math.dist(robot.states[k][:2], arc(start, heading, (k - SWITCH) * TS * PATH_SPEED))
+        for k in range(SWITCH + SETTLE, STEPS)
+    ]
+    rmse = math.sqrt(sum(e * e for e in errors) / len(errors))
+    # the circle's settled error before the switch, from the same run
+    circle = [
+        abs(math.dist(robot.states[k][:2], (0.0, 3.0)) - 2.0) for k in range(SWITCH - 100, SWITCH)
+    ]
+    # ... and how far the robot is from the old circle at the end: it left it
+    away = abs(math.dist(robot.states[-1][:2], (0.0, 3.0)) - 2.0)
+    print(
+        f"new path: settled RMSE {rmse:.5f} m, max {max(errors):.5f} m; the circle before the "
+        f"switch: max radial error {max(circle):.5f} m; off the old circle at the end {away:.3f} m"
+    )
+    assert rmse <= RMSE_NEW_PATH and max(errors) <= MAX_NEW_PATH, (rmse, max(errors))
+    assert away > 1.0, away
+
+    # the log has the path, its verdict and the switch at the step where it was sent, and the
+    # reference points from there on are the new path's
+    log = sandbox.tmp / "ros.mcap"
+    m = log_messages(log, ["/reference/update", "/events", "/reference"])
+    (update,) = m["/reference/update"]
+    assert update["refused"] is None and update["sequence"] == 0, update
+    assert len(update["points"]) == n
+    switches = [e for e in m["/events"] if e["kind"] == "reference-switched"]
+    assert [e["state_sequence"] for e in switches] == [SWITCH], switches
+    reference = {r["sequence"]: r for r in m["/reference"]}
+    for k in range(SWITCH, STEPS, 20):
+        r = reference[k]
+        want = arc(start, heading, (k - SWITCH) * TS * PATH_SPEED)
+        assert math.dist((r["x"], r["y"]), want) < 2e-3, (k, r, want)
+    # and replay --verify re-runs the daemon's core with the path fed back where it came
+    verify = subprocess.run(
+        [kmpc, "replay", str(log), "--verify", "--json"], capture_output=True, text=True
+    )
+    assert verify.returncode == 0, verify.stdout[-3000:] + verify.stderr[-3000:]
+    v = json.loads(verify.stdout)["verification"]
+    assert v["passed"] and v["reference_switches"] == 1, v
