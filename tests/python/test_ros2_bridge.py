@@ -27,7 +27,7 @@ from dataclasses import dataclass
 import pytest
 
 pytest.importorskip("cyclonedds")
-from cyclonedds.core import Policy, Qos  # noqa: E402
+from cyclonedds.core import InstanceState, Policy, Qos, ReadCondition, SampleState, ViewState, WaitSet  # noqa: E402
 from cyclonedds.domain import DomainParticipant  # noqa: E402
 from cyclonedds.idl import IdlStruct  # noqa: E402
 from cyclonedds.idl.types import array, float64, int32, sequence, uint32  # noqa: E402
@@ -184,23 +184,25 @@ class Sandbox:
         # iceoryx2's sockets live under the root: a short path (a socket path has 108 bytes)
         self.root = pathlib.Path(tempfile.mkdtemp(prefix="kr"))
 
-    def config(self, name: str, log: str, extra: str = "") -> pathlib.Path:
+    def config(self, name: str, log: str, extra: str = "", duration: float = 20.0, bench=False) -> pathlib.Path:
+        """The run's configuration; the tests' lets a solve take up to 60 s (a debug build on a
+        loaded machine still gives the answer the yardstick got), a benchmark's keeps the
+        solver's defaults."""
         path = self.tmp / name
+        solver = "" if bench else "[controller.solver]\ntime_limit = 60.0\n"
         path.write_text(
             f"""[bus]
 robot = "ros"
 iceoryx_prefix = "{self.prefix}"
 root_path = "{self.root}"
-[controller.solver]
-time_limit = 60.0
-[safety]
+{solver}[safety]
 hold_after_periods = 200.0
 stop_after = 20.0
 [logging]
 path = "{self.tmp / log}"
 [plant]
 mode = "lock-step"
-duration = 20.0
+duration = {duration}
 [ros2]
 domain_id = {self.domain}
 command = "twist-stamped"
@@ -285,10 +287,16 @@ class RosRobot:
         )
         reliable = Qos(Policy.Reliability.Reliable(duration(seconds=1)), Policy.History.KeepLast(10))
         self.reader = DataReader(dp, Topic(dp, "rt/cmd_vel", TwistStamped), qos=reliable)
+        # woken by a command's arrival (no polling)
+        self.waitset = WaitSet(dp)
+        self.waitset.attach(ReadCondition(self.reader, SampleState.Any | ViewState.Any | InstanceState.Any))
         self.path_writer = DataWriter(dp, Topic(dp, "rt/plan", Path), qos=reliable)
+        self.plan_reader = DataReader(dp, Topic(dp, "rt/kmpc/predicted_path", Path), qos=reliable)
+        self.plans = []  # the predicted paths received
         self.dp = dp
         self.x, self.v_applied, self.delta = [0.0, 0.0, 0.0], 0.0, 0.0
         self.states = []  # the state at each odometry message sent
+        self.round_trips_ns = []  # odometry written -> its command taken, per step
 
     def wait_for_bridge(self, *endpoints):
         deadline = time.monotonic() + 30
@@ -304,22 +312,27 @@ class RosRobot:
             lambda: self.writer.get_publication_matched_status().current_count,
             lambda: self.reader.get_subscription_matched_status().current_count,
             lambda: self.path_writer.get_publication_matched_status().current_count,
+            lambda: self.plan_reader.get_subscription_matched_status().current_count,
         )
 
     def step(self, k: int) -> None:
         """Odometry `k`, then the command whose stamp is its stamp, applied for one period."""
         t = BASE_NS + k * TS_NS
         self.states.append(list(self.x))
-        self.writer.write(odometry(t, self.x, self.v_applied))
+        message = odometry(t, self.x, self.v_applied)
+        sent = time.perf_counter_ns()
+        self.writer.write(message)
         command = None
-        wait_until = time.monotonic() + 10.0
-        while command is None and time.monotonic() < wait_until:
+        wait_until = sent + 10_000_000_000
+        while command is None and time.perf_counter_ns() < wait_until:
             for c in self.reader.take(N=16):
                 if c.header.stamp.sec * 1_000_000_000 + c.header.stamp.nanosec == t:
                     command = c
             if command is None:
-                time.sleep(0.0002)
+                self.waitset.wait(duration(milliseconds=100))
+        self.round_trips_ns.append(time.perf_counter_ns() - sent)
         assert command is not None, f"no command answered odometry {k} within 10 s"
+        self.plans.extend(self.plan_reader.take(N=16))
         v, omega = command.twist.linear.x, command.twist.angular.z
         if abs(v) >= 1e-3:
             self.delta = math.atan(omega * WHEELBASE / v)
@@ -335,13 +348,42 @@ class RosRobot:
         self.path_writer.write(Path(Header(Time(now // 1_000_000_000, now % 1_000_000_000), "odom"), poses))
 
 
-def ros_robot(domain: int) -> int:
-    """The circle: how many of the robot's odometry messages were answered."""
+def ros_robot(domain: int) -> RosRobot:
+    """The circle, every odometry message answered."""
     robot = RosRobot(domain)
     robot.discovered()
     for k in range(STEPS):
         robot.step(k)
-    return len(robot.states)
+    time.sleep(0.2)  # the last plan
+    robot.plans.extend(robot.plan_reader.take(N=16))
+    return robot
+
+
+def stamp_ns(t: Time) -> int:
+    return t.sec * 1_000_000_000 + t.nanosec
+
+
+def check_predicted_paths(robot: RosRobot, steps) -> None:
+    """One `nav_msgs/Path` on /kmpc/predicted_path per solve of the log's steps: stamped with
+    the odometry it was solved at, starting at that state, poses one period apart over the
+    horizon, on the circle."""
+    solves = [s for s in steps if s["report"]["solved"]]
+    assert len(robot.plans) == len(solves) > 0, (len(robot.plans), len(solves))
+    for plan, step in zip(robot.plans, solves):
+        k = step["state_sequence"]
+        assert stamp_ns(plan.header.stamp) == BASE_NS + k * TS_NS, (k, plan.header)
+        assert plan.header.frame_id == "odom"
+        assert len(plan.poses) == step["report"]["horizon"] + 1
+        first = plan.poses[0].pose
+        assert math.dist((first.position.x, first.position.y), robot.states[k][:2]) < 1e-12
+        q = first.orientation
+        yaw = math.atan2(2 * (q.w * q.z + q.x * q.y), 1 - 2 * (q.y * q.y + q.z * q.z))
+        assert abs(math.remainder(yaw - robot.states[k][2], 2 * math.pi)) < 1e-9
+        for i, pose in enumerate(plan.poses):
+            assert stamp_ns(pose.header.stamp) == BASE_NS + (k + i) * TS_NS
+            if k >= 100:  # settled: the plan is on the circle
+                radial = math.dist((pose.pose.position.x, pose.pose.position.y), (0.0, 3.0)) - 2.0
+                assert abs(radial) < 0.01, (k, i, radial)
 
 
 def test_cyclone_dds_robot_tracks_the_circle_like_the_iceoryx2_plant(sandbox):
@@ -360,13 +402,15 @@ def test_cyclone_dds_robot_tracks_the_circle_like_the_iceoryx2_plant(sandbox):
     second = sandbox.config("ros.toml", "ros.mcap")
     daemon = sandbox.start([kmpcd, "--config", str(second)], ready="kmpcd: ready")
     bridge_p = sandbox.start([bridge, "--config", str(second), "--json"], ready="kmpc-ros2: ready")
-    answered = ros_robot(sandbox.domain)
+    robot = ros_robot(sandbox.domain)
     out, err = sandbox.stop(bridge_p)
     summary = json.loads(out.strip().splitlines()[-1])
     sandbox.stop(daemon)
     metrics = replay_metrics(sandbox.tmp / "ros.mcap")
 
-    assert answered == STEPS
+    assert len(robot.states) == STEPS
+    assert summary["predicted_paths"] == len(robot.plans), summary
+    check_predicted_paths(robot, log_messages(sandbox.tmp / "ros.mcap", ["/controller/step"])["/controller/step"])
     assert summary["states"] == STEPS and summary["odometry_rejected"] == 0, summary
     assert metrics["steps"] == STEPS, metrics
     for key in ("rmse_position_settled", "max_position_error_settled"):
@@ -483,3 +527,67 @@ def test_a_path_sent_over_dds_mid_run_switches_the_reference_and_the_robot_follo
     assert verify.returncode == 0, verify.stdout[-3000:] + verify.stderr[-3000:]
     v = json.loads(verify.stdout)["verification"]
     assert v["passed"] and v["reference_switches"] == 1, v
+
+
+def percentiles_us(ns):
+    """p50, p99 and max (µs) as kmpc's latency summaries compute them (nearest rank)."""
+    v = sorted(ns)
+    at = lambda q: v[min(len(v), max(1, math.ceil(q * len(v)))) - 1] / 1000.0  # noqa: E731
+    return {"n": len(v), "p50_us": at(0.5), "p99_us": at(0.99), "max_us": v[-1] / 1000.0}
+
+
+def bench(steps: int) -> dict:
+    """Odometry -> command through DDS on loopback: the Cyclone DDS peer's round trip (its
+    odometry written -> the command answering it taken) and the bridge's part of it (odometry
+    received -> command published: the iceoryx2 bus both ways and the daemon's step), kmpcd on
+    the circle with a solve every step (periodic MPC, N = 25, logging on) for `steps` steps;
+    beside it `kmpc bench-bus`, the iceoryx2 path's benchmark (APST-MPC: steps with and without
+    a solve), in the same session."""
+    tmp = pathlib.Path(tempfile.mkdtemp(prefix="krbench"))
+    sb = Sandbox(tmp, "bench")
+    try:
+        seconds = steps * TS
+        extra = f"[reference]\nduration = {seconds}\n"
+        kmpcd, kmpc, bridge = binary("kmpcd"), binary("kmpc"), binary("kmpc-ros2")
+        iceoryx2 = subprocess.run(
+            [kmpc, "bench-bus", "--json", "--runs", "5", "--log-seconds", "0"],
+            capture_output=True,
+            text=True,
+            check=True,
+        )
+        second = sb.config("ros.toml", "ros.mcap", extra, seconds, bench=True)
+        daemon = sb.start([kmpcd, "--config", str(second)], ready="kmpcd: ready")
+        bridge_p = sb.start([bridge, "--config", str(second), "--json"], ready="kmpc-ros2: ready")
+        robot = RosRobot(sb.domain)
+        robot.discovered()
+        for k in range(steps):
+            robot.step(k)
+        out, _ = sb.stop(bridge_p)
+        sb.stop(daemon)
+        summary = json.loads(out.strip().splitlines()[-1])
+        steps_logged = log_messages(tmp / "ros.mcap", ["/controller/step"])["/controller/step"]
+        p50, p99, top, n = summary["latency_us"]
+        return {
+            "steps": steps,
+            "solves": sum(1 for s in steps_logged if s["report"]["solved"]),
+            "binaries": kmpcd,
+            "load_average": os.getloadavg(),
+            "dds_round_trip": percentiles_us(robot.round_trips_ns),
+            "bridge_odometry_to_command": {"n": int(n), "p50_us": p50, "p99_us": p99, "max_us": top},
+            "iceoryx2_bench_bus": {k: v for k, v in json.loads(iceoryx2.stdout).items() if k in ("solve", "no_solve")},
+        }
+    finally:
+        sb.close()
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    import argparse
+
+    parser = argparse.ArgumentParser(
+        description="Benchmark: odometry -> command through Cyclone DDS and kmpc-ros2 on loopback, "
+        "beside kmpc plant on the iceoryx2 bus, the same kmpcd (a solve every step). Prints JSON. "
+        "KMPC_PROFILE=release for the release binaries."
+    )
+    parser.add_argument("--bench", type=int, default=10_000, metavar="STEPS")
+    print(json.dumps(bench(parser.parse_args().bench), indent=2))

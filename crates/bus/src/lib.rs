@@ -15,7 +15,8 @@ pub mod services;
 pub use config::BusConfig;
 pub use error::BusError;
 pub use messages::{
-    Command, CommandMode, ControllerStatus, PathPoint, ReferencePath, ReferencePoint, RobotState,
+    Command, CommandMode, ControllerStatus, PathPoint, Plan, PlanPoint, ReferencePath,
+    ReferencePoint, RobotState,
 };
 pub use reference::PathSender;
 pub use services::{Bus, Receiver, Sender};

@@ -220,6 +220,69 @@ impl ReferencePath {
     }
 }
 
+/// The most points a [`Plan`] carries: the measured state and a horizon of up to 511 steps
+/// (the controller's horizon is at most 500).
+pub const PLAN_POINTS: usize = 512;
+
+/// One predicted output of a [`Plan`]: the pose `y*(k_j + i | k_j)`.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[repr(C)]
+#[type_name("kmpc::PlanPoint")]
+pub struct PlanPoint {
+    /// `X` (m).
+    pub x: f64,
+    /// `Y` (m).
+    pub y: f64,
+    /// `θ` (rad, continuous).
+    pub theta: f64,
+}
+
+/// The plan of a solve, published by the daemon on `<prefix>/<robot>/plan` after the step's
+/// command (only while somebody subscribes): the predicted outputs `y*(k_j + i | k_j)`,
+/// `i = 0 ..= N`, one control period `Ts` apart, `y*(k_j | k_j)` the measured state.
+///
+/// Fixed size, as every payload: `len` of the [`PLAN_POINTS`] points are used.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("kmpc::Plan")]
+pub struct Plan {
+    /// Plant clock of the state it was solved at (ns).
+    pub stamp_ns: u64,
+    /// The daemon's plan counter, from 0.
+    pub sequence: u64,
+    /// The step `k_j` it was solved at (the state's sequence, the reference index).
+    pub start: u64,
+    /// Steps to the next solve it scheduled (eq. 37's interval).
+    pub interval: u64,
+    /// Points used, `1 ..= PLAN_POINTS`.
+    pub len: u64,
+    /// The points, `len` of them.
+    pub points: [PlanPoint; PLAN_POINTS],
+}
+
+impl Default for Plan {
+    fn default() -> Self {
+        Self {
+            stamp_ns: 0,
+            sequence: 0,
+            start: 0,
+            interval: 0,
+            len: 0,
+            points: [PlanPoint::default(); PLAN_POINTS],
+        }
+    }
+}
+
+impl Plan {
+    /// The used points; empty when `len` is out of range.
+    pub fn used(&self) -> &[PlanPoint] {
+        usize::try_from(self.len)
+            .ok()
+            .and_then(|n| self.points.get(..n))
+            .unwrap_or(&[])
+    }
+}
+
 /// Solver outcome codes of [`ControllerStatus::solver_status`].
 pub mod solver_status {
     /// No problem was solved on this step (the plan was applied open loop).
@@ -324,12 +387,16 @@ mod tests {
         assert_eq!(std::mem::size_of::<ReferencePoint>(), 9 * 8);
         assert_eq!(std::mem::size_of::<ControllerStatus>(), 17 * 8);
         assert_eq!(std::mem::size_of::<PathPoint>(), 3 * 8);
+        assert_eq!(std::mem::size_of::<PlanPoint>(), 3 * 8);
+        assert_eq!(std::mem::size_of::<Plan>(), 5 * 8 + PLAN_POINTS * 3 * 8);
         assert_eq!(
             std::mem::size_of::<ReferencePath>(),
             3 * 8 + REFERENCE_PATH_POINTS * 3 * 8
         );
         for align in [
             std::mem::align_of::<PathPoint>(),
+            std::mem::align_of::<PlanPoint>(),
+            std::mem::align_of::<Plan>(),
             std::mem::align_of::<ReferencePath>(),
             std::mem::align_of::<RobotState>(),
             std::mem::align_of::<Command>(),
@@ -360,6 +427,8 @@ mod tests {
             assert_eq!(ReferencePoint::type_name(), "kmpc::ReferencePoint");
             assert_eq!(ControllerStatus::type_name(), "kmpc::ControllerStatus");
             assert_eq!(ReferencePath::type_name(), "kmpc::ReferencePath");
+            assert_eq!(Plan::type_name(), "kmpc::Plan");
+            assert_eq!(PlanPoint::type_name(), "kmpc::PlanPoint");
         }
     }
 
@@ -378,6 +447,19 @@ mod tests {
             ..msg
         };
         assert_eq!(bad.to_points(), None);
+    }
+
+    #[test]
+    fn a_plan_uses_its_first_len_points() {
+        let mut plan = Plan {
+            len: 2,
+            ..Plan::default()
+        };
+        plan.points[1].x = 3.0;
+        assert_eq!(plan.used().len(), 2);
+        assert_eq!(plan.used()[1].x, 3.0);
+        plan.len = PLAN_POINTS as u64 + 1;
+        assert!(plan.used().is_empty());
     }
 
     #[test]

@@ -12,7 +12,7 @@
 //! whose publisher each sample came from ([`Receiver::receive_from`], [`Receiver::owner_of`]),
 //! so that the daemon takes states from the plant's node only.
 use super::config::{BusConfig, PUBLISHERS_PER_SERVICE, max_nodes};
-use super::messages::{Command, ControllerStatus, ReferencePath, ReferencePoint, RobotState};
+use super::messages::{Command, ControllerStatus, Plan, ReferencePath, ReferencePoint, RobotState};
 use crate::error::{BusError, Result};
 use iceoryx2::config::Config;
 use iceoryx2::node::NodeView;
@@ -34,6 +34,8 @@ pub const REFERENCE: &str = "reference";
 pub const STATUS: &str = "status";
 /// Topic of new reference paths (to the daemon).
 pub const REFERENCE_PATH: &str = "reference_path";
+/// Topic of the plans of the solves.
+pub const PLAN: &str = "plan";
 
 /// The iceoryx2 configuration of `bus`: its global prefix and root path.
 pub fn iceoryx_config(bus: &BusConfig) -> Result<Config> {
@@ -420,6 +422,14 @@ impl Bus {
     /// Receiver of new reference paths (the daemon).
     pub fn reference_path_receiver(&self) -> Result<Receiver<ReferencePath>> {
         self.receiver(REFERENCE_PATH)
+    }
+    /// Sender of the solves' plans (the daemon).
+    pub fn plan_sender(&self) -> Result<Sender<Plan>> {
+        self.sender(PLAN)
+    }
+    /// Receiver of the solves' plans (a bridge, a viewer).
+    pub fn plan_receiver(&self) -> Result<Receiver<Plan>> {
+        self.receiver(PLAN)
     }
 
     /// The census of the publish-subscribe service of `topic`, for [`ServiceCensus::portless`].

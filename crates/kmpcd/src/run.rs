@@ -19,7 +19,9 @@ use anyhow::{Result, anyhow, bail};
 use iceoryx2::prelude::*;
 use iceoryx2::waitset::WaitSetRunResult;
 use kmpc_bus::messages::{ControllerStatus, log_state};
-use kmpc_bus::{Bus, Command, Receiver, ReferencePath, ReferencePoint, RobotState, Sender};
+use kmpc_bus::{
+    Bus, Command, Plan, PlanPoint, Receiver, ReferencePath, ReferencePoint, RobotState, Sender,
+};
 use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
 
@@ -199,12 +201,16 @@ fn open_live(config: &DaemonConfig, reference_path: Vec<[f64; 2]>) -> Result<Opt
     Ok(Some(view))
 }
 
-/// Where the core's outputs go: the bus (commands to the plant, references and status to
-/// viewers), the log and the live view. [`Outputs::emit`] sends each output once to each.
+/// Where the core's outputs go: the bus (commands to the plant, references, status and plans
+/// to viewers and bridges), the log and the live view. [`Outputs::emit`] sends each output
+/// once to each.
 struct Outputs {
     commands: Sender<Command>,
     references: Sender<ReferencePoint>,
     statuses: Sender<ControllerStatus>,
+    plans: Sender<Plan>,
+    /// The plan message, filled in place (allocated at setup).
+    plan: Box<Plan>,
     log: Option<LogWriter>,
     live: Option<LiveView>,
     /// States received.
@@ -252,7 +258,7 @@ impl Outputs {
                     })
                 })
             }
-            Output::Plan { .. } => Ok(()),
+            Output::Plan { stamp_ns, ref plan } => self.publish_plan(stamp_ns, plan),
             Output::ReferenceUpdate {
                 sequence,
                 points,
@@ -285,6 +291,33 @@ impl Outputs {
                 Ok(())
             }
         }
+    }
+
+    /// A solve's plan on the bus, while somebody subscribes (nothing is copied otherwise).
+    fn publish_plan(
+        &mut self,
+        stamp_ns: u64,
+        plan: &apst_mpc::PlanView<'_>,
+    ) -> kmpc_bus::error::Result<()> {
+        if self.plans.subscribers() == 0 {
+            return Ok(());
+        }
+        let m = &mut *self.plan;
+        let n = plan.y.len().min(kmpc_bus::messages::PLAN_POINTS);
+        for (slot, y) in m.points.iter_mut().zip(&plan.y[..n]) {
+            *slot = PlanPoint {
+                x: y[0],
+                y: y[1],
+                theta: y[2],
+            };
+        }
+        m.stamp_ns = stamp_ns;
+        m.start = plan.start as u64;
+        m.interval = plan.interval as u64;
+        m.len = n as u64;
+        let sent = self.plans.send(*m);
+        m.sequence += 1;
+        sent
     }
 
     /// The output's record, to the log and the live view.
@@ -559,6 +592,7 @@ pub fn run(config: &DaemonConfig, config_text: &str) -> Result<RunSummary> {
     let commands = bus.command_sender()?;
     let references = bus.reference_sender()?;
     let statuses = bus.status_sender()?;
+    let plans = bus.plan_sender()?;
     let header = log_header(
         config,
         config_text,
@@ -601,6 +635,8 @@ pub fn run(config: &DaemonConfig, config_text: &str) -> Result<RunSummary> {
             commands,
             references,
             statuses,
+            plans,
+            plan: Box::default(),
             log,
             live,
             states: 0,

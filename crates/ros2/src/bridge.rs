@@ -2,14 +2,14 @@
 //! file descriptors (iceoryx2 event listeners are sockets), so a command goes out as soon as
 //! the daemon publishes it.
 use crate::config::{CommandKind, Ros2Config};
-use crate::convert::{Timeline, path_points, twist_of, yaw_of};
+use crate::convert::{Timeline, path_points, quaternion_of, twist_of, yaw_of};
 use crate::diagnostics::controller_status;
 use crate::gate::{CommandGate, Verdict};
 use crate::msgs::{self, types};
 use anyhow::{Context as _, Result, anyhow};
 use iceoryx2::prelude::FileDescriptorBased;
 use kmpc_bus::{
-    Bus, BusConfig, Command, CommandMode, ControllerStatus, Receiver, RobotState, Sender,
+    Bus, BusConfig, Command, CommandMode, ControllerStatus, Plan, Receiver, RobotState, Sender,
 };
 use mio::unix::SourceFd;
 use mio::{Events, Interest, Poll, Token};
@@ -26,6 +26,7 @@ const ODOM: Token = Token(0);
 const PATH: Token = Token(1);
 const COMMANDS: Token = Token(2);
 const STATUS: Token = Token(3);
+const PLANS: Token = Token(4);
 
 /// What the bridge did, for `--json` and the exit line.
 #[derive(Debug, Clone, Default, serde::Serialize)]
@@ -48,6 +49,8 @@ pub struct Summary {
     pub paths_refused: u64,
     /// Diagnostics published.
     pub diagnostics: u64,
+    /// The daemon's plans published as `nav_msgs/Path`.
+    pub predicted_paths: u64,
     /// From receiving an odometry message to publishing the command that answers it (µs):
     /// p50, p99, max, count.
     pub latency_us: Option<[f64; 4]>,
@@ -102,6 +105,7 @@ struct Ros {
     path: Subscription<msgs::Path>,
     command: CommandOut,
     diagnostics: Publisher<msgs::DiagnosticArray>,
+    predicted_path: Publisher<msgs::Path>,
 }
 
 impl Ros {
@@ -154,12 +158,22 @@ impl Ros {
         let diagnostics = node
             .create_publisher(&diag_topic, None)
             .map_err(|e| anyhow!("cannot publish {}: {e:?}", config.diagnostics_topic))?;
+        let plan_topic = topic(
+            &node,
+            &config.predicted_path_topic,
+            types::PATH,
+            &reliable(),
+        )?;
+        let predicted_path = node
+            .create_publisher(&plan_topic, None)
+            .map_err(|e| anyhow!("cannot publish {}: {e:?}", config.predicted_path_topic))?;
         Ok(Self {
             node,
             odom,
             path,
             command,
             diagnostics,
+            predicted_path,
         })
     }
 }
@@ -170,6 +184,7 @@ struct BusSide {
     states: Sender<RobotState>,
     commands: Receiver<Command>,
     status: Receiver<ControllerStatus>,
+    plans: Receiver<Plan>,
 }
 
 /// Says something on stderr at most `limit` times per kind (then once that it stops saying).
@@ -434,6 +449,30 @@ impl Bridge {
         }
     }
 
+    /// The daemon's newest plan as a `nav_msgs/Path` in the odometry frame: pose `i` is the
+    /// prediction `i` periods after the odometry message it was solved at (its stamp).
+    fn on_plans(&mut self) {
+        self.bus.plans.drain_notifications();
+        loop {
+            let plan = match self.bus.plans.receive() {
+                Ok(Some(p)) => p,
+                Ok(None) => break,
+                Err(e) => {
+                    self.say
+                        .say("bus", || format!("cannot receive a plan: {e}"));
+                    break;
+                }
+            };
+            let msg = predicted_path(&plan, self.ts, &self.config.odom_frame);
+            match self.ros.predicted_path.publish(msg) {
+                Ok(()) => self.summary.predicted_paths += 1,
+                Err(e) => self.say.say("publish", || {
+                    format!("cannot publish the predicted path: {e:?}")
+                }),
+            }
+        }
+    }
+
     fn bridge_status(&self) -> msgs::DiagnosticStatus {
         let kv = |key: &str, value: u64| msgs::KeyValue {
             key: key.into(),
@@ -518,6 +557,35 @@ impl Bridge {
     }
 }
 
+/// A plan as a `nav_msgs/Path` in `frame`: the poses `ts` apart from the plan's stamp.
+fn predicted_path(plan: &Plan, ts: f64, frame: &str) -> msgs::Path {
+    let stamp = i64::try_from(plan.stamp_ns).unwrap_or(0);
+    let period = (ts * 1e9).round() as i64;
+    let header = |ns: i64| msgs::Header {
+        stamp: msgs::Time::from_ns(ns),
+        frame_id: frame.to_string(),
+    };
+    msgs::Path {
+        header: header(stamp),
+        poses: plan
+            .used()
+            .iter()
+            .enumerate()
+            .map(|(i, p)| msgs::PoseStamped {
+                header: header(stamp + i as i64 * period),
+                pose: msgs::Pose {
+                    position: msgs::Point {
+                        x: p.x,
+                        y: p.y,
+                        z: 0.0,
+                    },
+                    orientation: quaternion_of(p.theta),
+                },
+            })
+            .collect(),
+    }
+}
+
 /// Registers an iceoryx2 listener's socket with the poll.
 fn register_listener<T>(poll: &Poll, rx: &Receiver<T>, token: Token) -> Result<()>
 where
@@ -539,6 +607,7 @@ pub fn run(bus: &BusConfig, ts: f64, command_timeout: f64, config: Ros2Config) -
         states: b.state_sender()?,
         commands: b.command_receiver()?,
         status: b.status_receiver()?,
+        plans: b.plan_receiver()?,
         _bus: b,
     };
     let mut ros = Ros::new(&config)?;
@@ -552,6 +621,7 @@ pub fn run(bus: &BusConfig, ts: f64, command_timeout: f64, config: Ros2Config) -
         .context("cannot poll the path")?;
     register_listener(&poll, &bus_side.commands, COMMANDS)?;
     register_listener(&poll, &bus_side.status, STATUS)?;
+    register_listener(&poll, &bus_side.plans, PLANS)?;
     let mut bridge = Bridge {
         robot: bus.robot.clone(),
         ts,
@@ -599,6 +669,7 @@ pub fn run(bus: &BusConfig, ts: f64, command_timeout: f64, config: Ros2Config) -
         for event in events.iter() {
             match event.token() {
                 STATUS => bridge.on_status(),
+                PLANS => bridge.on_plans(),
                 PATH => bridge.on_path(),
                 _ => {}
             }
@@ -624,7 +695,6 @@ fn percentiles(v: &mut [f64]) -> Option<[f64; 4]> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::convert::quaternion_of;
     use ros2_client::dds::rustdds::cdr_encoding;
 
     fn odometry(stamp_ns: i64, x: f64, y: f64, yaw: f64, v: f64) -> msgs::Odometry {
@@ -674,6 +744,37 @@ mod tests {
             .0;
         assert_eq!(back, m);
         assert!((yaw_of(&back.pose.pose.orientation) - 0.5).abs() < 1e-15);
+    }
+
+    #[test]
+    fn a_plan_becomes_a_path_of_poses_one_period_apart() {
+        let mut plan = Plan {
+            stamp_ns: 1_700_000_000_250_000_000,
+            len: 3,
+            ..Plan::default()
+        };
+        for (i, p) in plan.points.iter_mut().enumerate().take(4) {
+            *p = kmpc_bus::PlanPoint {
+                x: i as f64,
+                y: -(i as f64),
+                theta: 0.1 * i as f64,
+            };
+        }
+        let path = predicted_path(&plan, 0.05, "odom");
+        assert_eq!(path.header.stamp.ns(), 1_700_000_000_250_000_000);
+        assert_eq!(path.header.frame_id, "odom");
+        assert_eq!(path.poses.len(), 3, "the used points only");
+        for (i, p) in path.poses.iter().enumerate() {
+            assert_eq!(
+                p.header.stamp.ns(),
+                1_700_000_000_250_000_000 + i as i64 * 50_000_000
+            );
+            assert_eq!(
+                (p.pose.position.x, p.pose.position.y),
+                (i as f64, -(i as f64))
+            );
+            assert!((yaw_of(&p.pose.orientation) - 0.1 * i as f64).abs() < 1e-15);
+        }
     }
 
     #[test]

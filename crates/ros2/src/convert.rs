@@ -9,8 +9,7 @@ pub fn yaw_of(q: &Quaternion) -> f64 {
     (2.0 * (q.w * q.z + q.x * q.y)).atan2(1.0 - 2.0 * (q.y * q.y + q.z * q.z))
 }
 
-/// The quaternion of a rotation by `yaw` about z (the robot's side: tests).
-#[cfg(test)]
+/// The quaternion of a rotation by `yaw` about z.
 pub fn quaternion_of(yaw: f64) -> Quaternion {
     Quaternion {
         x: 0.0,

@@ -2,7 +2,8 @@
 //! native Rust, no ROS 2 install). A robot-side program on the bus like `kmpc plant`: it
 //! turns `nav_msgs/Odometry` into the robot's state on the bus, and the daemon's commands into
 //! `geometry_msgs/Twist`, `TwistStamped` or `ackermann_msgs/AckermannDriveStamped`; the
-//! daemon's status goes out as `diagnostic_msgs/DiagnosticArray`. See docs/ros2.md.
+//! daemon's status goes out as `diagnostic_msgs/DiagnosticArray`, its plans as `nav_msgs/Path`,
+//! and a `nav_msgs/Path` in becomes the daemon's reference. See docs/ros2.md.
 mod bridge;
 mod config;
 mod convert;
@@ -21,13 +22,15 @@ usage: kmpc-ros2 --config kmpcd.toml [--check] [--json]
 Reads the run's configuration (the file kmpcd reads): [bus], controller.ts,
 safety.command_timeout and the [ros2] table (domain_id, node_name, odom_topic,
 command_topic, command = \"twist\" | \"twist-stamped\" | \"ackermann\", path_topic,
-diagnostics_topic, odom_frame, base_frame, wheelbase, path_speed). Joins the bus as the
-robot (node kmpc-plant/<robot>) and DDS domain domain_id as a ROS 2 node:
+predicted_path_topic, diagnostics_topic, odom_frame, base_frame, wheelbase,
+path_speed). Joins the bus as the robot (node kmpc-plant/<robot>) and DDS domain
+domain_id as a ROS 2 node:
 
   odom_topic (nav_msgs/msg/Odometry, best effort)  -> the robot's state on the bus
   the daemon's commands                              -> command_topic (reliable)
   the daemon's status                                -> diagnostics_topic (1 Hz)
-  path_topic (nav_msgs/msg/Path)                     -> checked, reported
+  the daemon's plan of each solve                    -> predicted_path_topic (nav_msgs/msg/Path)
+  path_topic (nav_msgs/msg/Path)                     -> checked, sent to kmpcd (reference_path)
 
 Twist: linear.x = v, angular.z = v tan(delta) / wheelbase. Without a command for
 safety.command_timeout the robot is sent a stop (v = 0, steering held) until kmpcd
