@@ -220,6 +220,22 @@ struct Outputs {
 }
 
 impl Outputs {
+    /// The daemon's senders on `bus`, without a log or a live view yet. Each is refused,
+    /// naming the holder, when another process publishes there.
+    fn open(bus: &Bus) -> Result<Self> {
+        Ok(Self {
+            commands: bus.command_sender()?,
+            references: bus.reference_sender()?,
+            statuses: bus.status_sender()?,
+            plans: bus.plan_sender()?,
+            plan: Box::default(),
+            log: None,
+            live: None,
+            states: 0,
+            send_errors: 0,
+        })
+    }
+
     /// One output of the core: published first (the command is what the plant waits for),
     /// then queued for the log and the live view.
     fn emit(&mut self, o: Output) {
@@ -588,11 +604,7 @@ pub fn run(config: &DaemonConfig, config_text: &str) -> Result<RunSummary> {
     let paths = path_receiver(&bus, &config.bus)?;
     let plant_name = config.bus.plant_node_name();
     refuse_foreign_state_publishers(&states.publishers(), &plant_name, &config.bus)?;
-    // each of these is refused, naming the holder, when another process publishes there
-    let commands = bus.command_sender()?;
-    let references = bus.reference_sender()?;
-    let statuses = bus.status_sender()?;
-    let plans = bus.plan_sender()?;
+    let mut outputs = Outputs::open(&bus)?;
     let header = log_header(
         config,
         config_text,
@@ -600,8 +612,8 @@ pub fn run(config: &DaemonConfig, config_text: &str) -> Result<RunSummary> {
         session,
         core.tracker().reference_path(),
     );
-    let log = open_log(config, header)?;
-    let live = open_live(config, core.tracker().reference_path())?;
+    outputs.log = open_log(config, header)?;
+    outputs.live = open_live(config, core.tracker().reference_path())?;
 
     let waitset = WaitSetBuilder::new()
         .create::<ipc::Service>()
@@ -623,7 +635,7 @@ pub fn run(config: &DaemonConfig, config_text: &str) -> Result<RunSummary> {
     )?;
     // the loop's thread only: the helper threads are started (they keep the normal policy)
     super::sched::apply_realtime(&config.realtime)?;
-    say_ready(config, log.as_ref());
+    say_ready(config, outputs.log.as_ref());
     let mut daemon = Daemon {
         config,
         core,
@@ -631,17 +643,7 @@ pub fn run(config: &DaemonConfig, config_text: &str) -> Result<RunSummary> {
         paths: &paths,
         sources: StateSources::new(plant_name),
         watch,
-        outputs: Outputs {
-            commands,
-            references,
-            statuses,
-            plans,
-            plan: Box::default(),
-            log,
-            live,
-            states: 0,
-            send_errors: 0,
-        },
+        outputs,
         start: Instant::now(),
         log_fault_reported: false,
         failure: None,
