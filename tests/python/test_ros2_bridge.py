@@ -547,7 +547,7 @@ def bench(steps: int) -> dict:
     sb = Sandbox(tmp, "bench")
     try:
         seconds = steps * TS
-        extra = f"[reference]\nduration = {seconds}\n"
+        extra = f"[controller]\nschedule = \"periodic\"\n[reference]\nduration = {seconds}\n"
         kmpcd, kmpc, bridge = binary("kmpcd"), binary("kmpc"), binary("kmpc-ros2")
         iceoryx2 = subprocess.run(
             [kmpc, "bench-bus", "--json", "--runs", "5", "--log-seconds", "0"],
