@@ -19,7 +19,9 @@ use anyhow::{Result, anyhow, bail};
 use iceoryx2::prelude::*;
 use iceoryx2::waitset::WaitSetRunResult;
 use kmpc_bus::messages::{ControllerStatus, log_state};
-use kmpc_bus::{Bus, Command, Receiver, ReferencePath, ReferencePoint, RobotState, Sender};
+use kmpc_bus::{
+    Bus, Command, Plan, PlanPoint, Receiver, ReferencePath, ReferencePoint, RobotState, Sender,
+};
 use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
 
@@ -199,12 +201,16 @@ fn open_live(config: &DaemonConfig, reference_path: Vec<[f64; 2]>) -> Result<Opt
     Ok(Some(view))
 }
 
-/// Where the core's outputs go: the bus (commands to the plant, references and status to
-/// viewers), the log and the live view. [`Outputs::emit`] sends each output once to each.
+/// Where the core's outputs go: the bus (commands to the plant, references, status and plans
+/// to viewers and bridges), the log and the live view. [`Outputs::emit`] sends each output
+/// once to each.
 struct Outputs {
     commands: Sender<Command>,
     references: Sender<ReferencePoint>,
     statuses: Sender<ControllerStatus>,
+    plans: Sender<Plan>,
+    /// The plan message, filled in place (allocated at setup).
+    plan: Box<Plan>,
     log: Option<LogWriter>,
     live: Option<LiveView>,
     /// States received.
@@ -214,6 +220,22 @@ struct Outputs {
 }
 
 impl Outputs {
+    /// The daemon's senders on `bus`, without a log or a live view yet. Each is refused,
+    /// naming the holder, when another process publishes there.
+    fn open(bus: &Bus) -> Result<Self> {
+        Ok(Self {
+            commands: bus.command_sender()?,
+            references: bus.reference_sender()?,
+            statuses: bus.status_sender()?,
+            plans: bus.plan_sender()?,
+            plan: Box::default(),
+            log: None,
+            live: None,
+            states: 0,
+            send_errors: 0,
+        })
+    }
+
     /// One output of the core: published first (the command is what the plant waits for),
     /// then queued for the log and the live view.
     fn emit(&mut self, o: Output) {
@@ -252,7 +274,7 @@ impl Outputs {
                     })
                 })
             }
-            Output::Plan { .. } => Ok(()),
+            Output::Plan { stamp_ns, ref plan } => self.publish_plan(stamp_ns, plan),
             Output::ReferenceUpdate {
                 sequence,
                 points,
@@ -285,6 +307,33 @@ impl Outputs {
                 Ok(())
             }
         }
+    }
+
+    /// A solve's plan on the bus, while somebody subscribes (nothing is copied otherwise).
+    fn publish_plan(
+        &mut self,
+        stamp_ns: u64,
+        plan: &apst_mpc::PlanView<'_>,
+    ) -> kmpc_bus::error::Result<()> {
+        if self.plans.subscribers() == 0 {
+            return Ok(());
+        }
+        let m = &mut *self.plan;
+        let n = plan.y.len().min(kmpc_bus::messages::PLAN_POINTS);
+        for (slot, y) in m.points.iter_mut().zip(&plan.y[..n]) {
+            *slot = PlanPoint {
+                x: y[0],
+                y: y[1],
+                theta: y[2],
+            };
+        }
+        m.stamp_ns = stamp_ns;
+        m.start = plan.start as u64;
+        m.interval = plan.interval as u64;
+        m.len = n as u64;
+        let sent = self.plans.send(*m);
+        m.sequence += 1;
+        sent
     }
 
     /// The output's record, to the log and the live view.
@@ -555,10 +604,7 @@ pub fn run(config: &DaemonConfig, config_text: &str) -> Result<RunSummary> {
     let paths = path_receiver(&bus, &config.bus)?;
     let plant_name = config.bus.plant_node_name();
     refuse_foreign_state_publishers(&states.publishers(), &plant_name, &config.bus)?;
-    // each of these is refused, naming the holder, when another process publishes there
-    let commands = bus.command_sender()?;
-    let references = bus.reference_sender()?;
-    let statuses = bus.status_sender()?;
+    let mut outputs = Outputs::open(&bus)?;
     let header = log_header(
         config,
         config_text,
@@ -566,8 +612,8 @@ pub fn run(config: &DaemonConfig, config_text: &str) -> Result<RunSummary> {
         session,
         core.tracker().reference_path(),
     );
-    let log = open_log(config, header)?;
-    let live = open_live(config, core.tracker().reference_path())?;
+    outputs.log = open_log(config, header)?;
+    outputs.live = open_live(config, core.tracker().reference_path())?;
 
     let waitset = WaitSetBuilder::new()
         .create::<ipc::Service>()
@@ -589,7 +635,7 @@ pub fn run(config: &DaemonConfig, config_text: &str) -> Result<RunSummary> {
     )?;
     // the loop's thread only: the helper threads are started (they keep the normal policy)
     super::sched::apply_realtime(&config.realtime)?;
-    say_ready(config, log.as_ref());
+    say_ready(config, outputs.log.as_ref());
     let mut daemon = Daemon {
         config,
         core,
@@ -597,15 +643,7 @@ pub fn run(config: &DaemonConfig, config_text: &str) -> Result<RunSummary> {
         paths: &paths,
         sources: StateSources::new(plant_name),
         watch,
-        outputs: Outputs {
-            commands,
-            references,
-            statuses,
-            log,
-            live,
-            states: 0,
-            send_errors: 0,
-        },
+        outputs,
         start: Instant::now(),
         log_fault_reported: false,
         failure: None,
