@@ -2,8 +2,9 @@
 
 `target/release` and `target/debug` (under `CARGO_TARGET_DIR` when set) may both hold a build;
 the newer one is taken, so that a release build left from an older checkout never stands in for
-the code under test. `KMPC_BIN_DIR` names the directory outright; `KMPC` names the `kmpc`
-binary itself (scripts/table3.sh and scripts/make-models.sh take it too).
+the code under test. `KMPC_PROFILE` (`debug`, `release`) names the profile, `KMPC_BIN_DIR` the
+directory outright; `KMPC` names the `kmpc` binary itself (scripts/table3.sh and
+scripts/make-models.sh take it too).
 """
 import os
 import pathlib
@@ -18,7 +19,8 @@ def bin_dir(*names: str) -> pathlib.Path:
     if os.environ.get("KMPC_BIN_DIR"):
         return pathlib.Path(os.environ["KMPC_BIN_DIR"])
     target = pathlib.Path(os.environ.get("CARGO_TARGET_DIR", ROOT / "target"))
-    built = [target / p for p in ("release", "debug") if all((target / p / n).exists() for n in names)]
+    profiles = [os.environ["KMPC_PROFILE"]] if os.environ.get("KMPC_PROFILE") else ["release", "debug"]
+    built = [target / p for p in profiles if all((target / p / n).exists() for n in names)]
     if not built:
         pytest.skip(f"{', '.join(names)} not built (cargo build {' '.join('-p ' + n for n in names)})")
     return max(built, key=lambda d: max((d / n).stat().st_mtime for n in names))

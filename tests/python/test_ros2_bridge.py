@@ -26,6 +26,8 @@ from dataclasses import dataclass
 
 import pytest
 
+from binaries import binary
+
 pytest.importorskip("cyclonedds")
 from cyclonedds.core import InstanceState, Policy, Qos, ReadCondition, SampleState, ViewState, WaitSet  # noqa: E402
 from cyclonedds.domain import DomainParticipant  # noqa: E402
@@ -36,7 +38,6 @@ from cyclonedds.sub import DataReader  # noqa: E402
 from cyclonedds.topic import Topic  # noqa: E402
 from cyclonedds.util import duration  # noqa: E402
 
-ROOT = pathlib.Path(__file__).resolve().parents[2]
 TS = 0.05
 TS_NS = 50_000_000
 BASE_NS = 1_700_000_000 * 1_000_000_000
@@ -130,16 +131,6 @@ class TwistStamped(IdlStruct, typename="geometry_msgs::msg::dds_::TwistStamped_"
     header: Header
     twist: Twist
 
-
-def binary(name: str) -> str:
-    """The binary of the build the tests were built with: target/debug (what `cargo build` and
-    scripts/test-all.sh make), or the profile named by KMPC_PROFILE (e.g. `release`)."""
-    target = pathlib.Path(os.environ.get("CARGO_TARGET_DIR", ROOT / "target"))
-    profile = os.environ.get("KMPC_PROFILE", "debug")
-    candidate = target / profile / name
-    if candidate.exists():
-        return str(candidate)
-    pytest.skip(f"{candidate} is not built (cargo build -p kmpc -p kmpcd -p kmpc-ros2)")
 
 
 def derivative(x, v, d):

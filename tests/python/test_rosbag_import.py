@@ -12,7 +12,6 @@ of N messages for the import-speed benchmark (docs/benchmarks.md).
 """
 import json
 import math
-import os
 import pathlib
 import subprocess
 import sys
@@ -20,11 +19,12 @@ import sys
 import numpy as np
 import pytest
 
+from binaries import binary
+
 pytest.importorskip("rosbags")
 from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer  # noqa: E402
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore  # noqa: E402
 
-ROOT = pathlib.Path(__file__).resolve().parents[2]
 TS = 0.05
 TS_NS = 50_000_000
 WHEELBASE = 0.3
@@ -40,17 +40,6 @@ ACKERMANN_MSGS = {
     ),
 }
 
-
-def kmpc() -> str:
-    exe = os.environ.get("KMPC")
-    if exe:
-        return exe
-    target = pathlib.Path(os.environ.get("CARGO_TARGET_DIR", ROOT / "target"))
-    for profile in ("release", "debug"):
-        candidate = target / profile / "kmpc"
-        if candidate.exists():
-            return str(candidate)
-    pytest.skip("kmpc is not built (cargo build -p kmpc)")
 
 
 def typestore():
@@ -170,7 +159,7 @@ def write_bag(path: pathlib.Path, x, u, command="twist", compress=False, odom_st
 
 
 def run_import(*args, check=True):
-    return subprocess.run([kmpc(), "import", *args], capture_output=True, text=True, check=check)
+    return subprocess.run([binary("kmpc"), "import", *args], capture_output=True, text=True, check=check)
 
 
 def load(directory: pathlib.Path):
