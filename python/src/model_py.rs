@@ -199,8 +199,8 @@ impl PyKoopmanModel {
     }
 
     /// A built-in model, the same registry as `kmpc run --model` and `kmpcd`'s
-    /// `[model] builtin`: `"default"`, `"paper-linear"`, `"deep-koopman"` or `"analytic"`
-    /// (built at sample time `ts` with `harmonics` heading harmonics).
+    /// `[model] builtin`: `"default"`, `"paper-linear"`, `"deep-koopman"`, `"realistic"` or
+    /// `"analytic"` (built at sample time `ts` with `harmonics` heading harmonics).
     #[staticmethod]
     #[pyo3(signature = (name, ts = 0.05, harmonics = koopman::builtin::DEFAULT_HARMONICS))]
     fn builtin(name: &str, ts: f64, harmonics: u32) -> PyResult<Self> {
