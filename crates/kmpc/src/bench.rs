@@ -21,7 +21,9 @@ use sim::{DisturbanceConfig, ReferenceConfig};
                         MPC on --model: its total optimization time. (3) The same circle on \
                         --model with periodic MPC and APST-MPC (ε = 0.6): per solve, the \
                         optimization time (median), the QPs and iterations (mean); \
-                        the APST/MPC ratio of the total optimization times. Wall-clock times, \
+                        the APST/MPC ratio of the total optimization times. (4) APST-MPC on the same \
+                        circle: the wall-clock time of a step between triggers (no solve). \
+                        Wall-clock times, \
                         and the thread's CPU time per solve (less sensitive to other load); the \
                         load average is printed because the machine is shared."
 )]
@@ -74,6 +76,8 @@ struct Report {
     apst_over_mpc_total_time: f64,
     /// The ratio with Clarabel at every solve (`unconstrained_first = false`).
     apst_over_mpc_total_time_clarabel_only: f64,
+    /// `Controller::step` between triggers (no solve), APST-MPC on the circle, model --model.
+    step_between_triggers: StepTimes,
     load_average: Option<String>,
     targets: Targets,
 }
@@ -86,6 +90,14 @@ struct SolveStats {
     max_s: f64,
     mean_iterations: f64,
     cpu_per_solve_s: Option<f64>,
+}
+
+/// The distribution of a step's wall-clock time.
+#[derive(Debug, Serialize)]
+struct StepTimes {
+    steps: usize,
+    median_s: f64,
+    p99_s: f64,
 }
 
 #[derive(Debug, Serialize)]
@@ -168,10 +180,17 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         clarabel_only(&ControllerConfig::mpc()),
         clarabel_only(&ControllerConfig::apst(0.6)),
     ])?;
+    let steps = crate::bench_qps::steps_between_triggers(&model, args.repeats)?;
+    let between = StepTimes {
+        steps: steps.len(),
+        median_s: quantile(&steps, 0.5),
+        p99_s: quantile(&steps, 0.99),
+    };
     let report = Report {
         circle_per_solve: schedules,
         apst_over_mpc_total_time: ratio_now,
         apst_over_mpc_total_time_clarabel_only: ratio_clarabel,
+        step_between_triggers: between,
         solve_n25_l13_clarabel_only: stats_clarabel,
         targets: Targets {
             median_below_400us: stats.median_s < 400e-6,
@@ -320,6 +339,13 @@ fn print_text(report: &Report, repeats: usize) {
         "APST/MPC total optimization time: {:.3} (the paper's claim ≤ 0.10); Clarabel at every \
          solve: {:.3}",
         report.apst_over_mpc_total_time, report.apst_over_mpc_total_time_clarabel_only
+    );
+    let b = &report.step_between_triggers;
+    println!(
+        "a step between triggers (APST-MPC, circle, no solve; {} steps): median {:.2} µs, p99 {:.2} µs",
+        b.steps,
+        b.median_s * 1e6,
+        b.p99_s * 1e6
     );
     if let Some(l) = &report.load_average {
         println!("load average {l} (shared machine)");

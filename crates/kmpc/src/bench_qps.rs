@@ -4,7 +4,8 @@
 //! eq. 32 — the plain QP `min ½ wᵀ P w + qᵀ w  s.t.  A w ≤ b` over the `2N` inputs, the input
 //! box and the rate rows — as the controller last filled it at that step, with Clarabel's
 //! time on it here: the controller's in-place path (update `P, q, A, b`, then solve), the
-//! median of `repeats` solves.
+//! median of `repeats` solves. Also the time of a step between triggers
+//! ([`steps_between_triggers`]), which needs the same wrapping of the controller.
 use crate::scenario::NamedModel;
 use anyhow::{Context, Result, bail};
 use apst_mpc::closed_loop::{TrackingController, horizon_extended_reference};
@@ -92,6 +93,61 @@ impl TrackingController for Recording {
         }
         Ok(report)
     }
+}
+
+/// The Koopman controller with the wall-clock time of every step that did not solve.
+struct TimedSteps {
+    inner: Controller,
+    between_triggers: Vec<f64>,
+}
+
+impl TrackingController for TimedSteps {
+    fn ts(&self) -> f64 {
+        TrackingController::ts(&self.inner)
+    }
+    fn window_len(&self) -> usize {
+        TrackingController::window_len(&self.inner)
+    }
+    fn prepare(&mut self, x: &State, reference: &[ReferencePoint]) -> Result<usize, MpcError> {
+        self.inner.prepare(x, reference)
+    }
+    fn step(
+        &mut self,
+        k: usize,
+        x: &State,
+        reference: &[ReferencePoint],
+    ) -> Result<StepReport, MpcError> {
+        let t0 = Instant::now();
+        let report = self.inner.step(k, x, reference)?;
+        let elapsed = t0.elapsed().as_secs_f64();
+        if report.trigger == TriggerReason::None {
+            self.between_triggers.push(elapsed);
+        }
+        Ok(report)
+    }
+}
+
+/// The wall-clock time of `Controller::step` at the steps between triggers (the plan's next
+/// input, the feedback, the observer and the tube check; no solve) of the self-triggered
+/// default (ε = 0.6) on `model` along the 20-s circle from the origin, `repeats` runs: every
+/// such step's time, sorted.
+pub fn steps_between_triggers(model: &NamedModel, repeats: usize) -> Result<Vec<f64>> {
+    let config = ControllerConfig::apst(0.6);
+    let reference = ReferenceConfig::by_name("circle")?;
+    let trajectory = horizon_extended_reference(&reference, &config, 20.0)?;
+    let plant = Plant::new(PlantConfig::default(), config.ts)?;
+    let mut times = Vec::new();
+    for _ in 0..repeats.max(1) {
+        let mut timed = TimedSteps {
+            inner: Controller::new(config.clone(), model.model.clone())
+                .context("building the controller")?,
+            between_triggers: Vec::with_capacity(400),
+        };
+        apst_mpc::run_closed_loop(&plant, &trajectory, &mut timed, &RunConfig::default())?;
+        times.append(&mut timed.between_triggers);
+    }
+    times.sort_by(f64::total_cmp);
+    Ok(times)
 }
 
 /// Runs periodic MPC on `model` along the 20-s circle from the origin and times Clarabel on

@@ -390,3 +390,23 @@ fn bench_exports_the_controllers_qps_for_another_solver() {
     }
     assert!(unconstrained > 300, "{unconstrained} of 400 unconstrained");
 }
+
+/// `kmpc bench --json`: the solve with and without the unconstrained minimizer first, and the
+/// steps between triggers, each with its count (wall-clock figures: their values are not
+/// asserted).
+#[test]
+fn bench_reports_the_solve_both_ways_and_the_steps_between_triggers() {
+    let dir = tempfile::tempdir().unwrap();
+    let (code, out, err) = kmpc(dir.path(), &["bench", "--json", "--repeats", "1"]);
+    assert_eq!(code, 0, "{err}");
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(v["solve_n25_l13"]["solves"], 400);
+    assert_eq!(v["solve_n25_l13_clarabel_only"]["solves"], 400);
+    // Clarabel iterates at every solve; the default skips it where nothing binds
+    let iterations = |key: &str| v[key]["mean_iterations"].as_f64().unwrap();
+    assert!(iterations("solve_n25_l13_clarabel_only") > 3.0);
+    assert!(iterations("solve_n25_l13") < iterations("solve_n25_l13_clarabel_only"));
+    let between = &v["step_between_triggers"];
+    assert!(between["steps"].as_u64().unwrap() > 300, "{between}");
+    assert!(between["median_s"].as_f64().unwrap() > 0.0);
+}
