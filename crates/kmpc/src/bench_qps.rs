@@ -63,45 +63,14 @@ pub struct QpExport {
     pub qps: Vec<ExportedQp>,
 }
 
-/// The Koopman controller that keeps a copy of the relaxed QP of every step that solved.
-struct Recording {
+/// The Koopman controller with a hook after every step: the controller, the step's report
+/// and its wall-clock time.
+struct Observed<F: FnMut(&Controller, &StepReport, f64)> {
     inner: Controller,
-    qps: Vec<(usize, QpData)>,
+    after_step: F,
 }
 
-impl TrackingController for Recording {
-    fn ts(&self) -> f64 {
-        TrackingController::ts(&self.inner)
-    }
-    fn window_len(&self) -> usize {
-        TrackingController::window_len(&self.inner)
-    }
-    fn prepare(&mut self, x: &State, reference: &[ReferencePoint]) -> Result<usize, MpcError> {
-        self.inner.prepare(x, reference)
-    }
-    fn step(
-        &mut self,
-        k: usize,
-        x: &State,
-        reference: &[ReferencePoint],
-    ) -> Result<StepReport, MpcError> {
-        let report = self.inner.step(k, x, reference)?;
-        if report.trigger != TriggerReason::None
-            && let Some(data) = self.inner.qp_data(report.horizon, true)
-        {
-            self.qps.push((k, data.clone()));
-        }
-        Ok(report)
-    }
-}
-
-/// The Koopman controller with the wall-clock time of every step that did not solve.
-struct TimedSteps {
-    inner: Controller,
-    between_triggers: Vec<f64>,
-}
-
-impl TrackingController for TimedSteps {
+impl<F: FnMut(&Controller, &StepReport, f64)> TrackingController for Observed<F> {
     fn ts(&self) -> f64 {
         TrackingController::ts(&self.inner)
     }
@@ -120,11 +89,28 @@ impl TrackingController for TimedSteps {
         let t0 = Instant::now();
         let report = self.inner.step(k, x, reference)?;
         let elapsed = t0.elapsed().as_secs_f64();
-        if report.trigger == TriggerReason::None {
-            self.between_triggers.push(elapsed);
-        }
+        (self.after_step)(&self.inner, &report, elapsed);
         Ok(report)
     }
+}
+
+/// The 20-s circle from the origin on the ideal robot with `config` on `model`, calling
+/// `after_step` after every step.
+fn run_circle(
+    config: &ControllerConfig,
+    model: &NamedModel,
+    after_step: impl FnMut(&Controller, &StepReport, f64),
+) -> Result<()> {
+    let reference = ReferenceConfig::by_name("circle")?;
+    let trajectory = horizon_extended_reference(&reference, config, 20.0)?;
+    let plant = Plant::new(PlantConfig::default(), config.ts)?;
+    let mut observed = Observed {
+        inner: Controller::new(config.clone(), model.model.clone())
+            .context("building the controller")?,
+        after_step,
+    };
+    apst_mpc::run_closed_loop(&plant, &trajectory, &mut observed, &RunConfig::default())?;
+    Ok(())
 }
 
 /// The wall-clock time of `Controller::step` at the steps between triggers (the plan's next
@@ -133,18 +119,13 @@ impl TrackingController for TimedSteps {
 /// such step's time, sorted.
 pub fn steps_between_triggers(model: &NamedModel, repeats: usize) -> Result<Vec<f64>> {
     let config = ControllerConfig::apst(0.6);
-    let reference = ReferenceConfig::by_name("circle")?;
-    let trajectory = horizon_extended_reference(&reference, &config, 20.0)?;
-    let plant = Plant::new(PlantConfig::default(), config.ts)?;
     let mut times = Vec::new();
     for _ in 0..repeats.max(1) {
-        let mut timed = TimedSteps {
-            inner: Controller::new(config.clone(), model.model.clone())
-                .context("building the controller")?,
-            between_triggers: Vec::with_capacity(400),
-        };
-        apst_mpc::run_closed_loop(&plant, &trajectory, &mut timed, &RunConfig::default())?;
-        times.append(&mut timed.between_triggers);
+        run_circle(&config, model, |_, report, elapsed| {
+            if report.trigger == TriggerReason::None {
+                times.push(elapsed);
+            }
+        })?;
     }
     times.sort_by(f64::total_cmp);
     Ok(times)
@@ -157,17 +138,15 @@ pub fn export(model: &NamedModel, repeats: usize) -> Result<QpExport> {
     if !config.terminal.screening {
         bail!("the periodic preset does not screen its terminal constraint: no relaxed QP");
     }
-    let reference = ReferenceConfig::by_name("circle")?;
-    let trajectory = horizon_extended_reference(&reference, &config, 20.0)?;
-    let plant = Plant::new(PlantConfig::default(), config.ts)?;
-    let mut recording = Recording {
-        inner: Controller::new(config.clone(), model.model.clone())
-            .context("building the controller")?,
-        qps: Vec::new(),
-    };
-    apst_mpc::run_closed_loop(&plant, &trajectory, &mut recording, &RunConfig::default())?;
-    let qps = recording
-        .qps
+    let mut recorded = Vec::new();
+    run_circle(&config, model, |controller, report, _| {
+        if report.trigger != TriggerReason::None
+            && let Some(data) = controller.qp_data(report.horizon, true)
+        {
+            recorded.push((report.k, data.clone()));
+        }
+    })?;
+    let qps = recorded
         .into_iter()
         .map(|(k, data)| time_one(k, data, &config.solver, repeats.max(1)))
         .collect();
