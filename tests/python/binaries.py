@@ -1,4 +1,5 @@
-"""The project's binaries for the Python tests: this checkout's newest build of them.
+"""The project's binaries for the Python tests: this checkout's newest build of them, and
+kmpcd started on a configuration.
 
 `target/release` and `target/debug` (under `CARGO_TARGET_DIR` when set) may both hold a build;
 the newer one is taken, so that a release build left from an older checkout never stands in for
@@ -8,6 +9,8 @@ scripts/make-models.sh take it too).
 """
 import os
 import pathlib
+import subprocess
+import time
 
 import pytest
 
@@ -31,3 +34,16 @@ def binary(name: str) -> str:
     if name == "kmpc" and os.environ.get("KMPC"):
         return os.environ["KMPC"]
     return str(bin_dir(name) / name)
+
+
+def start_kmpcd(config) -> subprocess.Popen:
+    """kmpcd on `config`, once it has said it is ready (its stderr stays a pipe)."""
+    daemon = subprocess.Popen([binary("kmpcd"), "--config", str(config)], stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 60
+    for line in daemon.stderr:
+        if "kmpcd: ready" in line:
+            return daemon
+        if time.time() > deadline:
+            break
+    daemon.kill()
+    raise AssertionError("kmpcd did not start")

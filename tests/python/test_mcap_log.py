@@ -11,11 +11,10 @@ import os
 import pathlib
 import signal
 import subprocess
-import time
 
 import pytest
 
-from binaries import binary
+from binaries import binary, start_kmpcd
 
 mcap_reader = pytest.importorskip("mcap.reader")
 from mcap.stream_reader import StreamReader  # noqa: E402
@@ -58,13 +57,8 @@ def log(tmp_path_factory):
         f'[logging]\npath = "{path}"\n[plant]\nmode = "lock-step"\nduration = 2.0\n'
         '[plant.disturbance]\nscenario = "paper"\n'
     )
-    daemon = subprocess.Popen([binary("kmpcd"), "--config", str(config)], stderr=subprocess.PIPE, text=True)
+    daemon = start_kmpcd(config)
     try:
-        deadline = time.time() + 60
-        for line in daemon.stderr:
-            if "kmpcd: ready" in line:
-                break
-            assert time.time() < deadline, "kmpcd did not start"
         subprocess.run([binary("kmpc"), "plant", "--config", str(config)], check=True, timeout=120)
         daemon.send_signal(signal.SIGINT)
         assert daemon.wait(timeout=30) == 0

@@ -16,7 +16,7 @@ import time
 
 import pytest
 
-from binaries import binary
+from binaries import start_kmpcd
 
 pytest.importorskip("iceoryx2")
 
@@ -42,14 +42,9 @@ def test_the_python_robot_follows_kmpcd_and_stops_when_it_is_killed(tmp_path):
         f'[bus]\nrobot = "pyrobot"\niceoryx_prefix = "{prefix}"\nroot_path = "{root}"\n'
         '[reference.path]\nkind = "circle"\n[plant]\nmode = "lock-step"\n'
     )
-    daemon = subprocess.Popen([binary("kmpcd"), "--config", str(config)], stderr=subprocess.PIPE, text=True)
+    daemon = start_kmpcd(config)
     robot = None
     try:
-        deadline = time.time() + 60
-        for line in daemon.stderr:
-            if "kmpcd: ready" in line:
-                break
-            assert time.time() < deadline, "kmpcd did not start"
         robot = subprocess.Popen(
             [sys.executable, str(EXAMPLE), "pyrobot", "5", prefix, str(root)],
             stdout=subprocess.PIPE, text=True,
