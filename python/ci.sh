@@ -16,8 +16,18 @@ export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$root/target}"
 rm -rf "$venv"
 "${PYTHON:-python3}" -m venv "$venv"
 "$venv/bin/python" -m pip install --quiet --upgrade pip
-"$venv/bin/python" -m pip install --quiet "$here[train]" pytest
+# no wheel cache: PyTorch and its CUDA libraries are several GB, and a copy in the cache
+# doubles what this step needs on disk
+"$venv/bin/python" -m pip install --quiet --no-cache-dir "$here[train]" pytest
 # run from outside the source tree so that `import koopman_mpc` is the installed package
 cd "$venv"
 "$venv/bin/python" -c 'import koopman_mpc, torch; print("koopman_mpc", koopman_mpc.__version__, "from", koopman_mpc.__file__, "| torch", torch.__version__)'
-exec "$venv/bin/pytest" -q -p no:cacheprovider "$here/tests" "$@"
+status=0
+"$venv/bin/pytest" -q -p no:cacheprovider "$here/tests" "$@" || status=$?
+# in CI the environment (PyTorch with its CUDA libraries, several GB) goes once it has served:
+# the main job that runs next does not use it
+if [[ "${CI:-}" == "true" ]]; then
+  cd "$root"
+  rm -rf "$venv"
+fi
+exit "$status"

@@ -29,8 +29,12 @@ step "cargo test --workspace"
 if [[ "${CI:-}" == "true" ]]; then export PROPTEST_RNG_SEED="${PROPTEST_RNG_SEED:-20261221}"; fi
 cargo test --workspace
 
-step "kmpc, kmpcd and kmpc-ros2 for the Python tests (the test profile: already built by cargo test)"
-cargo build --profile test -p kmpc -p kmpcd -p kmpc-ros2
+step "kmpc, kmpcd and kmpc-ros2 for the Python tests (built by cargo test for their integration tests)"
+# a separate `cargo build` would resolve other features and build the dependencies again
+for bin in kmpc kmpcd kmpc-ros2; do
+  [[ -x "$CARGO_TARGET_DIR/debug/$bin" ]] || { echo "cargo test did not build $bin" >&2; exit 1; }
+done
+export KMPC_PROFILE=debug
 
 step "pytest tests/python (data files, MCAP logs, the tutorial)"
 python3 -m pytest -q tests/python

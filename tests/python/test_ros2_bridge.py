@@ -32,7 +32,7 @@ pytest.importorskip("cyclonedds")
 from cyclonedds.core import InstanceState, Policy, Qos, ReadCondition, SampleState, ViewState, WaitSet  # noqa: E402
 from cyclonedds.domain import DomainParticipant  # noqa: E402
 from cyclonedds.idl import IdlStruct  # noqa: E402
-from cyclonedds.idl.types import array, float64, int32, sequence, uint32  # noqa: E402
+from cyclonedds.idl.types import array, float32, float64, int32, sequence, uint32  # noqa: E402
 from cyclonedds.pub import DataWriter  # noqa: E402
 from cyclonedds.sub import DataReader  # noqa: E402
 from cyclonedds.topic import Topic  # noqa: E402
@@ -131,6 +131,20 @@ class TwistStamped(IdlStruct, typename="geometry_msgs::msg::dds_::TwistStamped_"
     header: Header
     twist: Twist
 
+
+@dataclass
+class AckermannDrive(IdlStruct, typename="ackermann_msgs::msg::dds_::AckermannDrive_"):
+    steering_angle: float32
+    steering_angle_velocity: float32
+    speed: float32
+    acceleration: float32
+    jerk: float32
+
+
+@dataclass
+class AckermannDriveStamped(IdlStruct, typename="ackermann_msgs::msg::dds_::AckermannDriveStamped_"):
+    header: Header
+    drive: AckermannDrive
 
 
 def derivative(x, v, d):
@@ -271,13 +285,17 @@ class RosRobot:
     """The robot over DDS: publishes odometry, applies the command that answers it; can send a
     `nav_msgs/Path` (reliable) between two steps."""
 
-    def __init__(self, domain: int):
+    def __init__(self, domain: int, ackermann: bool = False):
+        """The command comes as a `TwistStamped` on `rt/cmd_vel`, or with `ackermann` as an
+        `AckermannDriveStamped` on `rt/drive`."""
         dp = DomainParticipant(domain)
+        self.ackermann = ackermann
         self.writer = DataWriter(
             dp, Topic(dp, "rt/odom", Odometry), qos=Qos(Policy.Reliability.BestEffort, Policy.History.KeepLast(5))
         )
         reliable = Qos(Policy.Reliability.Reliable(duration(seconds=1)), Policy.History.KeepLast(10))
-        self.reader = DataReader(dp, Topic(dp, "rt/cmd_vel", TwistStamped), qos=reliable)
+        command_topic = Topic(dp, "rt/drive", AckermannDriveStamped) if ackermann else Topic(dp, "rt/cmd_vel", TwistStamped)
+        self.reader = DataReader(dp, command_topic, qos=reliable)
         # woken by a command's arrival (no polling)
         self.waitset = WaitSet(dp)
         self.waitset.attach(ReadCondition(self.reader, SampleState.Any | ViewState.Any | InstanceState.Any))
@@ -324,17 +342,25 @@ class RosRobot:
         self.round_trips_ns.append(time.perf_counter_ns() - sent)
         assert command is not None, f"no command answered odometry {k} within 10 s"
         self.plans.extend(self.plan_reader.take(N=16))
-        v, omega = command.twist.linear.x, command.twist.angular.z
-        if abs(v) >= 1e-3:
-            self.delta = math.atan(omega * WHEELBASE / v)
+        if self.ackermann:
+            v, self.delta = command.drive.speed, command.drive.steering_angle
+        else:
+            v, omega = command.twist.linear.x, command.twist.angular.z
+            if abs(v) >= 1e-3:
+                self.delta = math.atan(omega * WHEELBASE / v)
         self.x, self.v_applied = step(self.x, v, self.delta), v
 
-    def send_path(self, points) -> None:
-        """A `nav_msgs/Path` of `(X, Y)` poses with zero stamps, as planners publish them."""
+    def send_path(self, points, stamps_ns=None) -> None:
+        """A `nav_msgs/Path` of `(X, Y)` poses with zero stamps, as planners publish them, or
+        stamped with `stamps_ns`."""
         now = BASE_NS + len(self.states) * TS_NS
+        stamps_ns = stamps_ns or [0] * len(points)
         poses = [
-            PoseStamped(Header(Time(0, 0), "odom"), Pose(Point(x, y, 0.0), Quaternion(0.0, 0.0, 0.0, 1.0)))
-            for x, y in points
+            PoseStamped(
+                Header(Time(t // 1_000_000_000, t % 1_000_000_000), "odom"),
+                Pose(Point(x, y, 0.0), Quaternion(0.0, 0.0, 0.0, 1.0)),
+            )
+            for (x, y), t in zip(points, stamps_ns)
         ]
         self.path_writer.write(Path(Header(Time(now // 1_000_000_000, now % 1_000_000_000), "odom"), poses))
 
@@ -518,6 +544,75 @@ def test_a_path_sent_over_dds_mid_run_switches_the_reference_and_the_robot_follo
     assert verify.returncode == 0, verify.stdout[-3000:] + verify.stderr[-3000:]
     v = json.loads(verify.stdout)["verification"]
     assert v["passed"] and v["reference_switches"] == 1, v
+
+
+def test_ackermann_commands_refused_paths_and_a_stamped_path_over_dds(sandbox):
+    """The bridge with `command = "ackermann"`: the robot takes speed and steering angle from
+    `rt/drive` and tracks the circle as with the Twist. Mid-run, three paths the reference must
+    not take (one pose, a NaN coordinate: the bridge refuses them; one at 50 m/s: the daemon
+    refuses it) leave the circle in place, and a path timed by its poses' stamps then switches
+    the reference, and the robot follows it."""
+    kmpcd, kmpc, bridge = binary("kmpcd"), binary("kmpc"), binary("kmpc-ros2")
+    extra = 'command_topic = "/drive"\n'
+    config = sandbox.config("ros.toml", "ros.mcap", extra)
+    config.write_text(config.read_text().replace('command = "twist-stamped"', 'command = "ackermann"'))
+    daemon = sandbox.start([kmpcd, "--config", str(config)], ready="kmpcd: ready")
+    daemon_lines = sandbox.follow(daemon)
+    bridge_p = sandbox.start([bridge, "--config", str(config), "--json"], ready="kmpc-ros2: ready")
+    bridge_lines = sandbox.follow(bridge_p)
+    robot = RosRobot(sandbox.domain, ackermann=True)
+    robot.discovered()
+    for k in range(SWITCH):
+        robot.step(k)
+        if k == 120:
+            robot.send_path([(0.0, 0.0)])
+            wait_for_line(bridge_lines, "Path refused", 10.0)
+        if k == 140:
+            robot.send_path([(0.0, 0.0), (float("nan"), 1.0), (2.0, 2.0)])
+            wait_for_line(bridge_lines, "Path refused", 10.0)
+        if k == 160:
+            # 50 m/s along a straight line: beyond the input box's speed
+            robot.send_path([(0.0, 0.0), (50.0, 0.0)], [BASE_NS, BASE_NS + 1_000_000_000])
+            wait_for_line(daemon_lines, "reference path 0 refused", 10.0)
+    # the circle before the paths: the refused ones left it in place
+    circle = [abs(math.dist(robot.states[k][:2], (0.0, 3.0)) - 2.0) for k in range(100, SWITCH)]
+    # a path timed by its stamps: 13 m of the clockwise arc at 1 m/s, poses 0.1 s apart
+    start, heading = robot.x[:2], robot.x[2]
+    n = int(13.0 / POSE_SPACING) + 1
+    stamps = [BASE_NS + SWITCH * TS_NS + i * 100_000_000 for i in range(n)]
+    robot.send_path([arc(start, heading, i * POSE_SPACING) for i in range(n)], stamps)
+    # the bridge sent two of the four paths: the daemon's sequences 0 (refused) and 1
+    wait_for_line(daemon_lines, "reference path 1 taken", 10.0)
+    for k in range(SWITCH, STEPS):
+        robot.step(k)
+    out, _ = sandbox.stop(bridge_p)
+    summary = json.loads(out.strip().splitlines()[-1])
+    sandbox.stop(daemon)
+    assert summary["states"] == STEPS, summary
+    assert summary["paths"] == 4 and summary["paths_refused"] == 2, summary
+
+    errors = [
+        math.dist(robot.states[k][:2], arc(start, heading, (k - SWITCH) * TS * 1.0))
+        for k in range(SWITCH + SETTLE, STEPS)
+    ]
+    rmse = math.sqrt(sum(e * e for e in errors) / len(errors))
+    print(
+        f"ackermann: the circle's max radial error {max(circle):.5f} m before the switch; the "
+        f"stamped path's settled RMSE {rmse:.5f} m, max {max(errors):.5f} m"
+    )
+    # the commands are float32: the circle still settles to the Twist run's millimetre
+    assert max(circle) < 0.005, max(circle)
+    assert rmse <= RMSE_NEW_PATH and max(errors) <= MAX_NEW_PATH, (rmse, max(errors))
+
+    log = sandbox.tmp / "ros.mcap"
+    m = log_messages(log, ["/reference/update", "/events"])
+    updates = m["/reference/update"]
+    assert [u["sequence"] for u in updates] == [0, 1], updates
+    assert updates[0]["refused"] and updates[1]["refused"] is None, updates
+    switches = [e for e in m["/events"] if e["kind"] == "reference-switched"]
+    assert [e["state_sequence"] for e in switches] == [SWITCH], switches
+    verify = subprocess.run([kmpc, "replay", str(log), "--verify", "--json"], capture_output=True, text=True)
+    assert verify.returncode == 0, verify.stdout[-3000:] + verify.stderr[-3000:]
 
 
 def percentiles_us(ns):

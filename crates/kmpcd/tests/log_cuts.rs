@@ -527,10 +527,15 @@ fn flip_a_block_at_every_5_percent(pace: Pace, steps: u64) {
                     && g.first_after.is_none_or(|a| a.seq > *seq)
             });
             let Some(gap) = gap else {
-                // damage up to the end of the file: the log is said to end there
+                // damage up to the end of the file: the log is said to end there, either
+                // after a record that does not read or inside one whose length the damage
+                // made run past the end (where the block lands depends on the chunk layout,
+                // which a real-time log's wall clock decides)
                 let t = part.truncated.as_deref();
                 assert!(
-                    t.is_some_and(|t| t.contains("nothing readable after it")),
+                    t.is_some_and(
+                        |t| t.contains("nothing readable after it") || t.contains("(cut short)")
+                    ),
                     "{what}: state {seq} lost, in no gap: {t:?}"
                 );
                 assert!(
