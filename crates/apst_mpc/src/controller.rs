@@ -44,7 +44,6 @@ use crate::config::{ControllerConfig, FeedbackMode, Feedforward, InputSpace, Sch
 use crate::feedback::PlanFeedback;
 use crate::prediction::Prediction;
 use crate::qp::SolveStatus;
-use crate::relifted::OutputDisturbance;
 use crate::report::{Fallback, FallbackKind, StepReport, TriggerReason};
 use crate::targets::ModelTargets;
 use crate::trigger::{TriggerState, decide_trigger};
@@ -283,7 +282,7 @@ impl Controller {
         }
         let finite = x.iter().all(|v| v.is_finite());
         // the pose filter's estimate (the measured pose itself when it is off)
-        let filtered = self.estimation.pose_filter.correct(x);
+        let filtered = self.estimation.correct(x);
         let measured = &filtered;
         let predicted = self.predict_actuation(measured, finite);
         let x = &predicted;
@@ -352,21 +351,7 @@ impl Controller {
     /// also `φ(measured)` for the observer. The observer starts at the first finite
     /// measured state.
     fn observe(&mut self, measured: &State, x: &State, finite: bool) -> Option<Vector3<f64>> {
-        let est = &mut self.estimation;
-        if let Some(e) = est.eso.as_mut().filter(|e| !e.is_initialized() && finite) {
-            e.reset(measured);
-        }
-        if let Some(e) = &est.eso {
-            let (world, body) = e.disturbance_parts();
-            est.disturbance = OutputDisturbance { world, body };
-        }
-        let d_hat = est.eso.as_ref().map(|e| {
-            if finite {
-                e.disturbance_at(x[2])
-            } else {
-                *e.disturbance()
-            }
-        });
+        let d_hat = self.estimation.observe(measured, x[2], finite);
         if finite {
             self.model.lift_into(x, &mut self.ws.lift, &mut self.ws.z0);
             if self.actuation.is_some() {

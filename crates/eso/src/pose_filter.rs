@@ -40,6 +40,12 @@ pub struct PoseFilterConfig {
     /// What the one-step prediction `x̂⁻` misses per step, standard deviations
     /// `[q_p (m), q_θ (rad)]`: the process noise of the module docs (`q = q_p²`, `q_θ²`).
     pub process_noise: [f64; 2],
+    /// Estimate the disturbance together with the pose in one Kalman filter
+    /// ([`crate::joint`], default): the observer's `d̂` then comes from the innovation of the
+    /// measured pose itself, with jumps detected; false filters the pose first and lets the
+    /// observer read the filtered pose (the cascade, slower after a step in the disturbance).
+    /// Used when the observer is on and both noise levels are non-zero.
+    pub joint: bool,
 }
 
 /// The default process noise: 1 mm and 1 mrad per step. The observer's `d̂` takes up what
@@ -53,6 +59,7 @@ impl Default for PoseFilterConfig {
         Self {
             enabled: true,
             process_noise: DEFAULT_PROCESS_NOISE,
+            joint: true,
         }
     }
 }
@@ -168,6 +175,7 @@ mod tests {
         let config = PoseFilterConfig {
             enabled: true,
             process_noise: q,
+            joint: false,
         };
         PoseFilter::new(&config, sigma).unwrap()
     }

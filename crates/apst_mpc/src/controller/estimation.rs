@@ -18,6 +18,10 @@ pub(super) struct Estimation {
     pub(super) compensator: Option<eso::Compensator>,
     /// The observer's `d̂(k)`: world part and body part.
     pub(super) disturbance: OutputDisturbance,
+    /// With a noisy pose and `[observer.filter] joint` (the default): the pose and `d̂`
+    /// estimated together ([`eso::joint`]); it takes the pose filter's and the observer's
+    /// place.
+    pub(super) joint: Option<eso::JointFilter>,
 }
 
 impl Estimation {
@@ -41,8 +45,15 @@ impl Estimation {
         };
         let pose_filter = eso::PoseFilter::new(&observer.filter, observer.eso.measurement_noise)
             .map_err(MpcError::Observer)?;
+        let noise = observer.eso.measurement_noise;
+        let joint = (eso.is_some()
+            && observer.filter.enabled
+            && observer.filter.joint
+            && noise.iter().all(|s| *s > 0.0))
+        .then(|| eso::JointFilter::new(observer.filter.process_noise, noise));
         Ok(Self {
             pose_filter,
+            joint,
             eso,
             compensator,
             disturbance: OutputDisturbance {
@@ -56,6 +67,9 @@ impl Estimation {
     /// the next sample).
     pub(super) fn reset(&mut self) {
         self.pose_filter.reset();
+        if let Some(j) = &mut self.joint {
+            j.reset();
+        }
         if let Some(e) = &mut self.eso {
             e.reset(&Vector3::from_element(f64::NAN));
         }
@@ -66,6 +80,10 @@ impl Estimation {
     /// pose filter's prediction `x̂⁻_{k+1} = y_n(k) + d̂` (`d̂` at the heading of `x`, zero
     /// without an observer).
     pub(super) fn update(&mut self, x: &Vector3<f64>, y_next: &Vector3<f64>) {
+        if let Some(j) = &mut self.joint {
+            j.predict(y_next, x[2]);
+            return;
+        }
         if let Some(e) = &mut self.eso {
             let _ = e.update(x, y_next);
         }
@@ -78,9 +96,50 @@ impl Estimation {
         }
     }
 
+    /// The estimate of the pose from the measured `y`: the joint filter's, else the pose
+    /// filter's (`y` itself when that is off).
+    pub(super) fn correct(&mut self, y: &Vector3<f64>) -> Vector3<f64> {
+        match &mut self.joint {
+            Some(j) => j.correct(y),
+            None => self.pose_filter.correct(y),
+        }
+    }
+
+    /// Algorithm 2's first step for the estimators: the observer starts at the first finite
+    /// `measured` state; `d̂`'s parts are kept for the prediction and the targets; returns
+    /// `d̂(k)` in the world frame at `heading` (the state the problem starts from; without a
+    /// finite state, the world part alone), None without an observer.
+    pub(super) fn observe(
+        &mut self,
+        measured: &Vector3<f64>,
+        heading: f64,
+        finite: bool,
+    ) -> Option<Vector3<f64>> {
+        if let Some(j) = &self.joint {
+            let (world, body) = j.disturbance_parts();
+            self.disturbance = OutputDisturbance { world, body };
+            return Some(if finite {
+                j.disturbance_at(heading)
+            } else {
+                world
+            });
+        }
+        if let Some(e) = self.eso.as_mut().filter(|e| !e.is_initialized() && finite) {
+            e.reset(measured);
+        }
+        let e = self.eso.as_ref()?;
+        let (world, body) = e.disturbance_parts();
+        self.disturbance = OutputDisturbance { world, body };
+        Some(if finite {
+            e.disturbance_at(heading)
+        } else {
+            *e.disturbance()
+        })
+    }
+
     /// True when a step needs the one-step prediction `y_n(k)`: an observer or an active
     /// pose filter.
     pub(super) fn needs_prediction(&self) -> bool {
-        self.eso.is_some() || self.pose_filter.is_active()
+        self.eso.is_some() || self.pose_filter.is_active() || self.joint.is_some()
     }
 }
