@@ -21,6 +21,16 @@ fn run_with(
     actuation: Option<ActuationConfig>,
     edit: impl FnOnce(&mut ControllerConfig),
 ) -> ClosedLoopRun {
+    run_disturbed(plant, actuation, None, edit)
+}
+
+/// [`run_with`] with the plant's disturbance, if any.
+fn run_disturbed(
+    plant: PlantConfig,
+    actuation: Option<ActuationConfig>,
+    disturbance: Option<sim::DisturbanceConfig>,
+    edit: impl FnOnce(&mut ControllerConfig),
+) -> ClosedLoopRun {
     let model = koopman::BuiltinModel::Default.load(TS, 13).unwrap();
     let mut config = ControllerConfig {
         actuation,
@@ -35,7 +45,10 @@ fn run_with(
     let circle = ReferenceConfig::by_name("circle").unwrap();
     let reference = horizon_extended_reference(&circle, &config, duration).unwrap();
     let mut c = Controller::new(config, model).unwrap();
-    let plant = Plant::new(plant, TS).unwrap();
+    let mut plant = Plant::new(plant, TS).unwrap();
+    if let Some(d) = disturbance {
+        plant = plant.with_disturbance(d.build().unwrap());
+    }
     run_closed_loop(&plant, &reference, &mut c, &run_config).unwrap()
 }
 
@@ -176,4 +189,35 @@ fn the_pose_filter_keeps_the_noise_out_of_the_plan_and_the_trigger() {
         n_with < 100 && n_without > 250,
         "{n_with} vs {n_without} solves"
     );
+}
+
+/// The paper's disturbance (a random push on `[Ẋ, Ẏ, θ̇]` that jumps at t = 9 s, seed 7, as
+/// `kmpc run --disturbance paper`) under the preset, the observer told the noise level: with
+/// the pose and the disturbance estimated together (`[observer.filter] joint`, the default)
+/// the circle is tracked close to the ideal noise level; the cascade of the pose filter and the
+/// observer (`joint = false`) follows the push and its jump too slowly.
+#[test]
+fn the_joint_filter_follows_the_papers_push_under_noise() {
+    let plant = realistic(0);
+    let parts = plant.robot_parts();
+    let actuation = Some(ActuationConfig::from_robot(&parts));
+    let noise = [
+        parts.measurement.position_std,
+        parts.measurement.heading_std,
+    ];
+    let push = Some(sim::DisturbanceConfig::paper(7));
+    let joint = run_disturbed(plant, actuation, push, |c| {
+        c.observer.eso.measurement_noise = noise
+    });
+    let cascade = run_disturbed(plant, actuation, push, |c| {
+        c.observer.eso.measurement_noise = noise;
+        c.observer.filter.joint = false;
+    });
+    let (e_joint, e_cascade) = (settled_mm(&joint), settled_mm(&cascade));
+    eprintln!(
+        "circle, realistic robot, the paper's push: {e_joint:.2} mm with the joint filter, \
+         {e_cascade:.2} mm with the cascade"
+    );
+    assert!(e_joint < 10.0, "joint: {e_joint} mm");
+    assert!(e_cascade > 10.0, "cascade: {e_cascade} mm");
 }
