@@ -6,6 +6,8 @@
 # - the command line (kmpc) is the only crate of the workspace that depends on clap or plotters.
 # - the ROS 2 bridge (kmpc-ros2, crates/ros2) is the only crate of the workspace with ros2-client
 #   (or its DDS, rustdds) anywhere below it.
+# - the CDR messages (ros2_cdr, crates/ros2_cdr) depend on nothing: the daemon's log and the
+#   rosbag import share them without taking any ROS 2 or DDS crate in.
 # - inside each crate, the top-level modules (the `mod`s of lib.rs or main.rs) use each other
 #   without a cycle: an edge A -> B is a `crate::B…` or `super::B…` path in A's files (a name
 #   the crate root re-exports from B counts as B), comments and `#[cfg(test)]` code aside.
@@ -36,6 +38,11 @@ for member in $members; do
     if direct "$member" | grep -qx "$crate"; then echo "$member depends on $crate (only kmpc may)"; fail=1; fi
   done
 done
+cdr_direct=$(direct ros2_cdr | tr '\n' ' ')
+if [ -n "$cdr_direct" ]; then
+  echo "ros2_cdr must depend on nothing; it depends on: $cdr_direct"
+  fail=1
+fi
 for member in $members; do
   [ "$member" = kmpc-ros2 ] && continue
   for crate in ros2-client rustdds; do
@@ -231,5 +238,5 @@ fi
 if ! python3 "$(dirname "$0")/function_lengths.py" --limit 100; then
   fail=1
 fi
-[ "$fail" = 0 ] && echo "layers: kmpc_bus ($bus_direct) <- kmpcd <- kmpc; clap and plotters in kmpc only; ros2-client in kmpc-ros2 only; no module cycle; no function over 100 lines"
+[ "$fail" = 0 ] && echo "layers: kmpc_bus ($bus_direct) <- kmpcd <- kmpc; clap and plotters in kmpc only; ros2-client in kmpc-ros2 only; ros2_cdr on nothing; no module cycle; no function over 100 lines"
 exit "$fail"

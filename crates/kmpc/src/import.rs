@@ -64,8 +64,9 @@ pub struct ImportArgs {
     /// The longest pause (s) in a bag's odometry or commands inside one run.
     #[arg(long, default_value_t = 0.5)]
     pub max_gap: f64,
-    /// How a bag's messages are timed: `header` (header.stamp; a Twist has none: when it was
-    /// recorded) or `log` (when the recorder received each message).
+    /// How a bag's messages are timed: `header` (header.stamp; a Twist has none: the bag's
+    /// publish time, when it was sent or, before Jazzy, recorded) or `log` (when the recorder
+    /// received each message).
     #[arg(long, value_enum, default_value = "header")]
     pub stamps: StampSource,
     /// Output directory.

@@ -558,6 +558,7 @@ mod tests {
             metadata,
             reference_path: core.tracker().reference_path(),
             plan_points: config.controller.horizon + 1,
+            ros2: None,
         };
         let log = LogWriter::start(path, &config.logging, header).unwrap();
         let plant = sim::Plant::new(config.plant.sim, config.controller.ts).unwrap();

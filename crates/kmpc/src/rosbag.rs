@@ -4,7 +4,7 @@
 //! whose channels are ROS 2 topics: schema encoding `ros2msg`, message encoding `cdr`. This
 //! module reads the odometry (`nav_msgs/msg/Odometry`) and the command topic
 //! (`geometry_msgs/msg/Twist`, `TwistStamped` or `ackermann_msgs/msg/AckermannDriveStamped`),
-//! decodes them ([`cdr`]) and resamples them onto a grid of period `Ts`:
+//! decodes them ([`ros2_cdr`]) and resamples them onto a grid of period `Ts`:
 //!
 //! - the state `[X, Y, θ]` at `t_k` is the odometry interpolated linearly between the two
 //!   messages around `t_k` (θ made continuous first, so that it never jumps by 2π);
@@ -23,23 +23,16 @@
 //!
 //! Times are integer nanoseconds, so a grid that falls on the messages' stamps gives their
 //! values exactly.
-pub mod cdr;
-
 use anyhow::{Context, Result, bail};
-use cdr::{AckermannDrive, Odometry, Twist};
+use ros2_cdr::{AckermannDrive, Odometry, Twist};
 use std::path::{Path, PathBuf};
 
 /// Below this speed (m/s) a Twist's steering angle is not recovered from its yaw rate.
 pub const V_MIN: f64 = 1e-3;
 
-/// The ROS 2 type of the odometry topic.
-pub const ODOMETRY: &str = "nav_msgs/msg/Odometry";
-/// The ROS 2 types of a `--cmd` topic.
-pub const TWIST: &str = "geometry_msgs/msg/Twist";
-/// See [`TWIST`].
-pub const TWIST_STAMPED: &str = "geometry_msgs/msg/TwistStamped";
-/// The ROS 2 type of an `--ackermann` topic.
-pub const ACKERMANN: &str = "ackermann_msgs/msg/AckermannDriveStamped";
+/// The ROS 2 types of the odometry topic, of a `--cmd` topic (`TWIST`, `TWIST_STAMPED`) and of
+/// an `--ackermann` topic.
+pub use ros2_cdr::schema::{ACKERMANN, ODOMETRY, TWIST, TWIST_STAMPED};
 
 /// Which kind of command topic a bag is read with.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -56,7 +49,9 @@ pub enum CommandKind {
 /// How messages are timed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
 pub enum StampSource {
-    /// Their `header.stamp` (a Twist has none: the time it was recorded).
+    /// Their `header.stamp`. A Twist has none: the bag's publish time (rosbag2 since Jazzy
+    /// writes the sender's time there; older rosbag2 and the `rosbags` package write the time
+    /// it was recorded, as in the log time; kmpcd's log the stamp of the state it answers).
     #[default]
     Header,
     /// The time the recorder received them (the bag's log time), for every message.
@@ -267,6 +262,7 @@ impl Messages {
         role: Role,
         data: &[u8],
         log_time: i64,
+        publish_time: i64,
         options: &BagOptions,
     ) -> Result<()> {
         let header = options.stamps == StampSource::Header;
@@ -278,7 +274,7 @@ impl Messages {
             }
             (Role::Twist | Role::TwistStamped, CommandKind::Twist { wheelbase }) => {
                 let (stamp, m) = if role == Role::Twist {
-                    (log_time, Twist::from_cdr(data)?)
+                    (publish_time, Twist::from_cdr(data)?)
                 } else {
                     Twist::stamped_from_cdr(data)?
                 };
@@ -357,6 +353,7 @@ fn read_file(path: &Path, options: &BagOptions, messages: &mut Messages) -> Resu
             }
         };
         let log_time = i64::try_from(message.log_time).unwrap_or(i64::MAX);
+        let publish_time = i64::try_from(message.publish_time).unwrap_or(i64::MAX);
         let (topic, index, result) = match role {
             Role::Other => continue,
             Role::Odometry => {
@@ -371,7 +368,7 @@ fn read_file(path: &Path, options: &BagOptions, messages: &mut Messages) -> Resu
                     Role::TwistStamped => TWIST_STAMPED,
                     _ => ACKERMANN,
                 };
-                let r = messages.command(role, &message.data, log_time, options);
+                let r = messages.command(role, &message.data, log_time, publish_time, options);
                 (&options.cmd, counts[1], r)
             }
         };
@@ -584,25 +581,29 @@ mod tests {
             }
             b
         };
-        m.command(Role::Twist, &twist(1.0, 1.0), 10, &o).unwrap();
+        // a Twist is timed by its publish time (the log time is the recorder's)
+        m.command(Role::Twist, &twist(1.0, 1.0), 900, 10, &o)
+            .unwrap();
+        assert_eq!(m.inputs[0].t, 10);
         // δ = atan(ω ℓ / v) = atan(0.3)
         assert!((m.inputs[0].u[1] - 0.3f64.atan()).abs() < 1e-15);
         // reversing: ω = v tan δ / ℓ with v < 0 gives the same δ back
         let d = 0.2f64;
-        m.command(Role::Twist, &twist(-0.5, -0.5 * d.tan() / 0.3), 20, &o)
+        m.command(Role::Twist, &twist(-0.5, -0.5 * d.tan() / 0.3), 901, 20, &o)
             .unwrap();
         assert!((m.inputs[1].u[1] - d).abs() < 1e-15);
         // standing and turning: δ held, counted
-        m.command(Role::Twist, &twist(0.0, 0.4), 30, &o).unwrap();
+        m.command(Role::Twist, &twist(0.0, 0.4), 902, 30, &o)
+            .unwrap();
         assert_eq!(m.inputs[2].u, [0.0, m.inputs[1].u[1]]);
         assert_eq!(m.turn_in_place, 1);
-        // a Twist is timed by when it was recorded; earlier than the last: an error
+        // published earlier than the last: an error
         let e = m
-            .command(Role::Twist, &twist(1.0, 0.0), 25, &o)
+            .command(Role::Twist, &twist(1.0, 0.0), 903, 25, &o)
             .unwrap_err();
         assert!(e.to_string().contains("go backwards"), "{e}");
         let e = m
-            .command(Role::Twist, &twist(f64::NAN, 0.0), 40, &o)
+            .command(Role::Twist, &twist(f64::NAN, 0.0), 904, 40, &o)
             .unwrap_err();
         assert!(e.to_string().contains("non-finite"), "{e}");
     }

@@ -203,6 +203,12 @@ pub struct LoggingConfig {
     pub chunk_size: u64,
     /// Chunk compression.
     pub compression: LogCompression,
+    /// Also write the log's states, commands and plans as ROS 2 messages (schema encoding
+    /// `ros2msg`, CDR), so that `ros2 bag play` and Foxglove's ROS 2 panels read the log:
+    /// `/odom` (`nav_msgs/msg/Odometry`), `/cmd_vel` (`geometry_msgs/msg/Twist`) and
+    /// `/kmpc/predicted_path` (`nav_msgs/msg/Path`), in the frames and with the ℓ of the
+    /// `[ros2]` table (docs/ros2.md). Off by default: the log is then as without the key.
+    pub ros2_schemas: bool,
 }
 
 impl Default for LoggingConfig {
@@ -215,6 +221,7 @@ impl Default for LoggingConfig {
             chunk_period: 0.5,
             chunk_size: 1 << 20,
             compression: LogCompression::Lz4,
+            ros2_schemas: false,
         }
     }
 }
@@ -251,6 +258,29 @@ impl LoggingConfig {
             );
         }
         Ok(())
+    }
+}
+
+/// The frames and the wheelbase of the log's ROS 2 channels (REP 105 frames, as the bridge's
+/// `[ros2]` table names them): the odometry is the pose of `base_frame` in `odom_frame`, and
+/// a command `(v, δ)` is the Twist `linear.x = v`, `angular.z = v tan δ / ℓ`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Ros2LogFrames {
+    /// The fixed frame of the odometry and the plans (`odom`).
+    pub odom_frame: String,
+    /// The robot's body frame (`base_link`).
+    pub base_frame: String,
+    /// ℓ (m) of the Twist (0.5 m, the bridge's default).
+    pub wheelbase: f64,
+}
+
+impl Default for Ros2LogFrames {
+    fn default() -> Self {
+        Self {
+            odom_frame: "odom".into(),
+            base_frame: "base_link".into(),
+            wheelbase: 0.5,
+        }
     }
 }
 
@@ -687,12 +717,51 @@ impl DaemonConfig {
         }
         self.safety.validate(self.controller.ts)?;
         self.logging.validate()?;
+        self.ros2_log_frames()?;
         self.realtime.validate()?;
         if let Some(live) = &self.live {
             live.validate()?;
         }
         self.plant.validate()?;
         Ok(())
+    }
+
+    /// What the log's ROS 2 channels take from the `[ros2]` table (`[logging] ros2_schemas`):
+    /// `odom_frame`, `base_frame` and `wheelbase` where the table has them, the bridge's
+    /// defaults where not (the rest of the table is the bridge's to check); `None` with
+    /// `ros2_schemas` off.
+    pub fn ros2_log_frames(&self) -> Result<Option<Ros2LogFrames>> {
+        if !self.logging.ros2_schemas {
+            return Ok(None);
+        }
+        let mut frames = Ros2LogFrames::default();
+        let Some(table) = &self.ros2 else {
+            return Ok(Some(frames));
+        };
+        for (key, slot) in [
+            ("odom_frame", &mut frames.odom_frame),
+            ("base_frame", &mut frames.base_frame),
+        ] {
+            match table.get(key) {
+                None => {}
+                Some(toml::Value::String(s))
+                    if !s.is_empty() && !s.chars().any(char::is_whitespace) =>
+                {
+                    *slot = s.clone()
+                }
+                Some(v) => {
+                    bail!("invalid `ros2.{key}` = {v}: allowed a non-empty frame id without spaces")
+                }
+            }
+        }
+        match table.get("wheelbase") {
+            None => {}
+            Some(v) => match v.as_float().or(v.as_integer().map(|i| i as f64)) {
+                Some(l) if l.is_finite() && l > 0.0 && l <= 100.0 => frames.wheelbase = l,
+                _ => bail!("invalid `ros2.wheelbase` = {v}: allowed > 0 ..= 100 m"),
+            },
+        }
+        Ok(Some(frames))
     }
 
     /// Number of states the plant publishes: `round(duration / Ts)`.
@@ -851,6 +920,35 @@ mod tests {
     }
 
     #[test]
+    fn the_log_s_ros2_frames_come_from_the_ros2_table_where_it_has_them() {
+        let frames = |toml: &str| {
+            DaemonConfig::from_toml(toml, Path::new("/"))
+                .unwrap()
+                .ros2_log_frames()
+                .unwrap()
+        };
+        assert_eq!(frames(""), None, "off by default");
+        assert_eq!(
+            frames("[logging]\nros2_schemas = true\n"),
+            Some(Ros2LogFrames::default())
+        );
+        let f = frames(
+            "[logging]\nros2_schemas = true\n[ros2]\nodom_frame = \"map\"\nwheelbase = 1\n\
+             domain_id = 3\n",
+        )
+        .unwrap();
+        assert_eq!(
+            (f.odom_frame.as_str(), f.base_frame.as_str()),
+            ("map", "base_link")
+        );
+        assert_eq!(f.wheelbase, 1.0);
+        // the bridge's keys are not checked here unless the log uses them
+        assert_eq!(frames("[ros2]\nwheelbase = -1\n"), None);
+        let e = DaemonConfig::from_toml("[logging]\nros2_schemas = 1\n", Path::new("/"));
+        assert!(e.is_err());
+    }
+
+    #[test]
     fn bad_values_name_the_field() {
         let cases = [
             ("[safety]\nstop_after = 0.01\n", "safety.stop_after"),
@@ -886,6 +984,18 @@ mod tests {
             ("[live]\ndrain_period = 1.0\n", "live.drain_period"),
             ("[live]\nreference_period = 0.0\n", "live.reference_period"),
             ("[live]\nplans = 0\n", "live.plans"),
+            (
+                "[logging]\nros2_schemas = true\n[ros2]\nwheelbase = 0\n",
+                "ros2.wheelbase",
+            ),
+            (
+                "[logging]\nros2_schemas = true\n[ros2]\nodom_frame = \"a b\"\n",
+                "ros2.odom_frame",
+            ),
+            (
+                "[logging]\nros2_schemas = true\n[ros2]\nbase_frame = 3\n",
+                "ros2.base_frame",
+            ),
         ];
         for (text, field) in cases {
             let e = format!(

@@ -65,9 +65,9 @@ fn report_foreign_publisher(
     }
 }
 
-/// The predicted positions `[X, Y]` of a plan.
-pub fn plan_points<'a>(plan: &'a apst_mpc::PlanView<'_>) -> impl Iterator<Item = [f64; 2]> + 'a {
-    plan.y.iter().map(|s| [s[0], s[1]])
+/// The predicted outputs `[X, Y, θ]` of a plan.
+pub fn plan_points<'a>(plan: &'a apst_mpc::PlanView<'_>) -> impl Iterator<Item = [f64; 3]> + 'a {
+    plan.y.iter().map(|s| [s[0], s[1], s[2]])
 }
 
 /// What a daemon run did.
@@ -161,7 +161,18 @@ fn log_header(
         )],
         reference_path,
         plan_points: config.controller.horizon + 1,
+        ros2: ros2_log(config),
     }
+}
+
+/// The settings of the log's ROS 2 channels, with `[logging] ros2_schemas` (the frames were
+/// checked with the configuration).
+fn ros2_log(config: &DaemonConfig) -> Option<crate::log::ros2::Ros2Log> {
+    let frames = config.ros2_log_frames().ok().flatten()?;
+    Some(crate::log::ros2::Ros2Log {
+        frames,
+        ts: config.controller.ts,
+    })
 }
 
 /// Starts the log writer when `[logging] path` is set.

@@ -778,6 +778,72 @@ mod tests {
     }
 
     #[test]
+    fn the_log_s_ros2_messages_are_the_bytes_ros2_client_writes() {
+        // the daemon's log encodes with ros2_cdr; the bridge publishes with cdr-encoding: the
+        // same messages must be the same bytes (after ros2_cdr's encapsulation header)
+        let pose = ros2_cdr::write::Pose2 {
+            x: 1.0,
+            y: 2.0,
+            yaw: 0.5,
+        };
+        let mut buf = Vec::new();
+        let mut m = odometry(1_500_000_000, 1.0, 2.0, 0.5, 0.25);
+        m.twist.twist.angular.z = -0.75;
+        ros2_cdr::write::encode_odometry(
+            &mut buf,
+            1_500_000_000,
+            "odom",
+            "base_link",
+            pose,
+            0.25,
+            -0.75,
+        );
+        assert_eq!(&buf[..4], &[0, 1, 0, 0]);
+        assert_eq!(&buf[4..], le(&m));
+        let t = msgs::Twist {
+            linear: msgs::Vector3 {
+                x: 0.8,
+                ..Default::default()
+            },
+            angular: msgs::Vector3 {
+                z: 0.3,
+                ..Default::default()
+            },
+        };
+        ros2_cdr::write::encode_twist(&mut buf, 0.8, 0.3);
+        assert_eq!(&buf[4..], le(&t));
+        let mut plan = Plan {
+            stamp_ns: 1_700_000_000_250_000_000,
+            len: 4,
+            ..Plan::default()
+        };
+        for (i, p) in plan.points.iter_mut().enumerate().take(4) {
+            *p = kmpc_bus::PlanPoint {
+                x: i as f64,
+                y: 0.5 * i as f64,
+                theta: 0.1 * i as f64,
+            };
+        }
+        let path = predicted_path(&plan, 0.05, "map_frame");
+        let poses = plan.used().iter().enumerate().map(|(i, p)| {
+            let stamp = 1_700_000_000_250_000_000 + i as i64 * 50_000_000;
+            let pose = ros2_cdr::write::Pose2 {
+                x: p.x,
+                y: p.y,
+                yaw: p.theta,
+            };
+            (stamp, pose)
+        });
+        ros2_cdr::write::encode_path(&mut buf, 1_700_000_000_250_000_000, "map_frame", poses);
+        assert_eq!(&buf[4..], le(&path));
+    }
+
+    /// cdr-encoding's little-endian bytes of a message (no encapsulation header).
+    fn le<T: serde::Serialize>(m: &T) -> Vec<u8> {
+        cdr_encoding::to_vec::<_, byteorder::LittleEndian>(m).unwrap()
+    }
+
+    #[test]
     fn percentiles_of_latencies() {
         assert_eq!(percentiles(&mut []), None);
         let mut v: Vec<f64> = (1..=100).rev().map(f64::from).collect();

@@ -134,7 +134,7 @@ impl LiveView {
         log_ns: u64,
         stamp_ns: u64,
         k: u64,
-        points: impl IntoIterator<Item = [f64; 2]>,
+        points: impl IntoIterator<Item = [f64; 3]>,
     ) {
         self.drain.send_plan(log_ns, stamp_ns, k, points);
     }
@@ -224,7 +224,7 @@ mod tests {
             });
         }
         for k in 0..200 {
-            view.publish_plan(k, k, k, [[0.0, 0.0]; 30]);
+            view.publish_plan(k, k, k, [[0.0; 3]; 30]);
         }
         let dropped = view.dropped();
         let stats = view.finish().unwrap();

@@ -1,10 +1,12 @@
 //! Records as messages: what each [`LogRecord`] and [`PlanRecord`] becomes on which channel,
-//! encoded (JSON for our types, the SDK's protobuf for Foxglove's). The log writer and the
-//! live view both go through it, so that the live view publishes what the log holds.
+//! encoded (JSON for our types, the SDK's protobuf for Foxglove's, CDR for the ROS 2 channels
+//! of an encoder made [`Encoder::with_ros2`]). The log writer and the live view both go
+//! through it, so that the live view publishes what the log holds.
 use super::record::{
     LogRecord, PlanRecord, command_json, estimate_json, incident_json, reference_json, state_json,
     step_json,
 };
+use super::ros2::{self, Ros2Log};
 use super::schemas;
 use super::viz;
 use anyhow::Result;
@@ -18,6 +20,8 @@ pub type Emit<'a> = dyn FnMut(&'static str, u64, u64, &[u8]) -> Result<()> + 'a;
 #[derive(Debug, Default)]
 pub struct Encoder {
     buf: Vec<u8>,
+    /// The ROS 2 channels' settings, when they are written.
+    ros2: Option<Ros2Log>,
 }
 
 impl Encoder {
@@ -25,6 +29,15 @@ impl Encoder {
     pub fn new() -> Self {
         Self {
             buf: Vec::with_capacity(4096),
+            ros2: None,
+        }
+    }
+
+    /// An encoder that also writes the ROS 2 channels ([`super::ros2`]) when `ros2` is set.
+    pub fn with_ros2(ros2: Option<Ros2Log>) -> Self {
+        Self {
+            ros2,
+            ..Self::new()
         }
     }
 
@@ -69,6 +82,10 @@ impl Encoder {
                 let pose = [msg.x, msg.y, msg.theta];
                 if *accepted && pose.iter().all(|v| v.is_finite()) {
                     self.pose(schemas::POSE, *log_ns, msg.stamp_ns, pose, emit)?;
+                    if let Some(r) = &self.ros2 {
+                        r.odometry(msg, &mut self.buf);
+                        emit(ros2::ODOM, *log_ns, msg.stamp_ns, &self.buf)?;
+                    }
                 }
             }
             LogRecord::Command { log_ns, msg } => {
@@ -79,6 +96,10 @@ impl Encoder {
                     &command_json(msg),
                     emit,
                 )?;
+                if let Some(r) = &self.ros2 {
+                    r.twist(msg, &mut self.buf);
+                    emit(ros2::CMD_VEL, *log_ns, msg.stamp_ns, &self.buf)?;
+                }
             }
             LogRecord::Step {
                 log_ns,
@@ -116,7 +137,12 @@ impl Encoder {
     pub fn plan(&mut self, p: &PlanRecord, emit: &mut Emit) -> Result<()> {
         let scene = viz::line_scene(p.stamp_ns, viz::PLAN_ENTITY, &p.points, viz::PLAN_COLOR);
         viz::encode(&scene, &mut self.buf)?;
-        emit(schemas::PLAN, p.log_ns, p.stamp_ns, &self.buf)
+        emit(schemas::PLAN, p.log_ns, p.stamp_ns, &self.buf)?;
+        if let Some(r) = &self.ros2 {
+            r.path(p, &mut self.buf);
+            emit(ros2::PREDICTED_PATH, p.log_ns, p.stamp_ns, &self.buf)?;
+        }
+        Ok(())
     }
 
     /// The reference path, as the line of the entity `reference`.

@@ -4,8 +4,9 @@
 use super::encode::Encoder;
 use super::identity::{BUILD_METADATA, BuildIdentity};
 use super::record::LogRecord;
+use super::ros2::Ros2Log;
 use super::rotate::keep_previous;
-use super::schemas::CHANNELS;
+use super::schemas::{CHANNELS, ROS2_CHANNELS};
 use crate::config::{LogCompression, LoggingConfig};
 use anyhow::{Context, Result};
 use mcap::records::{MessageHeader, Metadata};
@@ -41,6 +42,8 @@ pub struct LogHeader {
     pub reference_path: Vec<[f64; 2]>,
     /// The most points of a plan (the largest horizon + 1); 0 takes the largest allowed.
     pub plan_points: usize,
+    /// The ROS 2 channels' settings (`[logging] ros2_schemas`); none: no ROS 2 channels.
+    pub ros2: Option<Ros2Log>,
 }
 
 /// The channel ids of an open log, the writer's message counter and the encoder.
@@ -93,7 +96,8 @@ impl Channels {
 
 /// Creates the log at `path` (a file there is kept, [`keep_previous`]) and writes what is
 /// known at the start: the header, the attachments, the build identity and the header's
-/// metadata, the schemas and channels, the reference path; flushed, so that the file is
+/// metadata, the schemas and channels (the ROS 2 ones after the others, when the header
+/// has their settings), the reference path; flushed, so that the file is
 /// readable from the start. Returns where a previous file was kept.
 pub fn open(
     path: &Path,
@@ -135,7 +139,12 @@ pub fn open(
     }
     let mut ids = BTreeMap::new();
     let mut schema_ids: BTreeMap<&str, u16> = BTreeMap::new();
-    for spec in &CHANNELS {
+    let ros2 = if header.ros2.is_some() {
+        &ROS2_CHANNELS[..]
+    } else {
+        &[]
+    };
+    for spec in CHANNELS.iter().chain(ros2) {
         let schema_id = match schema_ids.get(spec.schema_name) {
             Some(id) => *id,
             None => {
@@ -154,7 +163,7 @@ pub fn open(
     let mut channels = Channels {
         ids,
         sequence: 0,
-        encoder: Encoder::new(),
+        encoder: Encoder::with_ros2(header.ros2.clone()),
     };
     if !header.reference_path.is_empty() {
         channels.write(&mut w, |e, emit| {

@@ -1,6 +1,7 @@
 //! The MCAP log of a daemon run: our own types as JSON messages with JSON Schemas, Foxglove's
 //! well-known types (the poses, the plan, the reference path) as the Foxglove SDK's protobuf
-//! messages ([`viz`]); the configuration and the model as attachments; written on its own
+//! messages ([`viz`]); optionally the odometry, commands and plans once more as ROS 2
+//! messages ([`ros2`]); the configuration and the model as attachments; written on its own
 //! thread ([`writer`], fed through the queues of [`queue`]) into a file opened by [`file`]
 //! at a path checked and rotated by [`rotate`], with who wrote it ([`identity`]); read back,
 //! also after a crash or damage on disk ([`reader`], walking the framing with [`scan`]).
@@ -11,6 +12,7 @@ pub mod plan;
 pub mod queue;
 pub mod reader;
 pub mod record;
+pub mod ros2;
 pub mod rotate;
 pub mod scan;
 pub mod schemas;

@@ -51,7 +51,7 @@ impl PlanSender {
         log_ns: u64,
         stamp_ns: u64,
         k: u64,
-        points: impl IntoIterator<Item = [f64; 2]>,
+        points: impl IntoIterator<Item = [f64; 3]>,
     ) -> bool {
         let Ok(mut b) = self.free.try_recv() else {
             self.dropped.fetch_add(1, Ordering::Relaxed);
@@ -102,9 +102,9 @@ mod tests {
     #[test]
     fn buffers_go_round_and_a_consumer_behind_by_all_drops_and_counts() {
         let (tx, rx) = plan_queue(2, 4);
-        assert!(tx.send(1, 10, 0, [[0.0, 0.0], [1.0, 1.0]]));
-        assert!(tx.send(2, 20, 1, (0..9).map(|i| [i as f64, 0.0])));
-        assert!(!tx.send(3, 30, 2, [[0.0, 0.0]]), "no free buffer");
+        assert!(tx.send(1, 10, 0, [[0.0, 0.0, 0.0], [1.0, 1.0, 0.5]]));
+        assert!(tx.send(2, 20, 1, (0..9).map(|i| [i as f64, 0.0, 0.0])));
+        assert!(!tx.send(3, 30, 2, [[0.0; 3]]), "no free buffer");
         assert_eq!(tx.dropped(), 1);
         let mut seen = Vec::new();
         assert!(
@@ -115,7 +115,10 @@ mod tests {
             .unwrap()
         );
         assert_eq!(seen, [(0, 2, 4), (1, 4, 4)], "capacity bounds the points");
-        assert!(tx.send(4, 40, 3, [[2.0, 2.0]]), "the buffers came back");
+        assert!(
+            tx.send(4, 40, 3, [[2.0, 2.0, 0.0]]),
+            "the buffers came back"
+        );
         drop(tx);
         let mut n = 0;
         assert!(

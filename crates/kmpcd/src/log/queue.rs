@@ -130,7 +130,7 @@ impl<T: Send + 'static, R: Send + 'static> DrainThread<T, R> {
         log_ns: u64,
         stamp_ns: u64,
         k: u64,
-        points: impl IntoIterator<Item = [f64; 2]>,
+        points: impl IntoIterator<Item = [f64; 3]>,
     ) {
         if let Some(p) = &self.plans {
             p.send(log_ns, stamp_ns, k, points);

@@ -50,7 +50,7 @@ pub enum LogRecord {
     },
 }
 
-/// A plan: the predicted positions `[X, Y]` of one solve, `y*(k_j + i | k_j)` for
+/// A plan: the predicted outputs `[X, Y, θ]` of one solve, `y*(k_j + i | k_j)` for
 /// `i = 0 … N`. Not plain data (its points are on the heap): it travels in buffers allocated
 /// at setup ([`super::plan`]).
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -61,8 +61,8 @@ pub struct PlanRecord {
     pub stamp_ns: u64,
     /// The step `k_j` it was solved at.
     pub k: u64,
-    /// The predicted positions.
-    pub points: Vec<[f64; 2]>,
+    /// The predicted outputs `[X, Y, θ]`.
+    pub points: Vec<[f64; 3]>,
 }
 
 impl LogRecord {

@@ -1,7 +1,9 @@
 //! The channels of a kmpcd log and their schemas. Our own types are JSON (`jsonschema`
 //! schemas, `json` messages; non-finite numbers are written as `null`); Foxglove's well-known
 //! types (`foxglove.PoseInFrame`, `foxglove.SceneUpdate`) are the Foxglove SDK's own protobuf
-//! schemas and messages ([`super::viz`]), as the SDK writes them.
+//! schemas and messages ([`super::viz`]), as the SDK writes them; with `[logging]
+//! ros2_schemas`, three more channels are ROS 2 messages ([`super::ros2`]): CDR with the
+//! `ros2msg` schemas rosbag2 writes ([`ros2_cdr::schema`]).
 use serde_json::{Value, json};
 
 /// How a channel's messages are encoded.
@@ -11,6 +13,8 @@ pub enum Encoding {
     Json,
     /// `protobuf` messages with the Foxglove SDK's schema of that name ([`super::viz`]).
     Protobuf,
+    /// `cdr` messages with the `ros2msg` schema of that ROS 2 type ([`ros2_cdr::schema`]).
+    Cdr,
 }
 
 /// A channel of the log: topic, schema name and encoding.
@@ -26,15 +30,16 @@ pub struct ChannelSpec {
 }
 
 impl ChannelSpec {
-    /// The MCAP message encoding (`json` or `protobuf`).
+    /// The MCAP message encoding (`json`, `protobuf` or `cdr`).
     pub fn message_encoding(&self) -> &'static str {
         match self.encoding {
             Encoding::Json => "json",
             Encoding::Protobuf => "protobuf",
+            Encoding::Cdr => ros2_cdr::schema::MESSAGE_ENCODING,
         }
     }
 
-    /// The schema: its encoding (`jsonschema` or `protobuf`) and data.
+    /// The schema: its encoding (`jsonschema`, `protobuf` or `ros2msg`) and data.
     pub fn schema(&self) -> (&'static str, Vec<u8>) {
         match self.encoding {
             Encoding::Json => (
@@ -42,6 +47,13 @@ impl ChannelSpec {
                 serde_json::to_vec(&schema(self.schema_name)).unwrap_or_default(),
             ),
             Encoding::Protobuf => ("protobuf", super::viz::schema_data(self.schema_name)),
+            Encoding::Cdr => (
+                ros2_cdr::schema::SCHEMA_ENCODING,
+                ros2_cdr::schema::schema_text(self.schema_name)
+                    .unwrap_or_default()
+                    .as_bytes()
+                    .to_vec(),
+            ),
         }
     }
 }
@@ -153,6 +165,29 @@ pub const CHANNELS: [ChannelSpec; 13] = [
         schema_name: "kmpc.LogStats",
         description: "the writer's counters, at every chunk",
         encoding: Encoding::Json,
+    },
+];
+
+/// The ROS 2 channels ([`super::ros2`]), registered after [`CHANNELS`] with `[logging]
+/// ros2_schemas`.
+pub const ROS2_CHANNELS: [ChannelSpec; 3] = [
+    ChannelSpec {
+        topic: super::ros2::ODOM,
+        schema_name: ros2_cdr::schema::ODOMETRY,
+        description: "every accepted state as ROS 2 odometry (the pose of base_frame in odom_frame; twist v, v tan δ / ℓ)",
+        encoding: Encoding::Cdr,
+    },
+    ChannelSpec {
+        topic: super::ros2::CMD_VEL,
+        schema_name: ros2_cdr::schema::TWIST,
+        description: "every command as a ROS 2 Twist (linear.x = v, angular.z = v tan δ / ℓ); publish time: the stamp of the state it answers",
+        encoding: Encoding::Cdr,
+    },
+    ChannelSpec {
+        topic: super::ros2::PREDICTED_PATH,
+        schema_name: ros2_cdr::schema::PATH,
+        description: "the plan of each solve as a ROS 2 Path in odom_frame: N + 1 poses Ts apart from the state it was solved at",
+        encoding: Encoding::Cdr,
     },
 ];
 

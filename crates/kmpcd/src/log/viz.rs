@@ -52,9 +52,14 @@ pub fn pose_in_frame(stamp_ns: u64, x: f64, y: f64, theta: f64) -> PoseInFrame {
     }
 }
 
-/// A scene with one line strip `points` (`[x, y]`, at `z = 0`) as the entity `id`; it
-/// replaces the entity of the same id.
-pub fn line_scene(stamp_ns: u64, id: &str, points: &[[f64; 2]], color: [f64; 4]) -> SceneUpdate {
+/// A scene with one line strip through `points` (their `[x, y, …]`, at `z = 0`) as the entity
+/// `id`; it replaces the entity of the same id.
+pub fn line_scene<const N: usize>(
+    stamp_ns: u64,
+    id: &str,
+    points: &[[f64; N]],
+    color: [f64; 4],
+) -> SceneUpdate {
     let [r, g, b, a] = color;
     SceneUpdate {
         deletions: Vec::new(),
@@ -77,7 +82,11 @@ pub fn line_scene(stamp_ns: u64, id: &str, points: &[[f64; 2]], color: [f64; 4])
                 scale_invariant: false,
                 points: points
                     .iter()
-                    .map(|&[x, y]| Point3 { x, y, z: 0.0 })
+                    .map(|p| Point3 {
+                        x: p[0],
+                        y: p[1],
+                        z: 0.0,
+                    })
                     .collect(),
                 color: Some(Color { r, g, b, a }),
                 colors: Vec::new(),

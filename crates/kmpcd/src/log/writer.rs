@@ -335,7 +335,7 @@ impl LogWriter {
         log_ns: u64,
         stamp_ns: u64,
         k: u64,
-        points: impl IntoIterator<Item = [f64; 2]>,
+        points: impl IntoIterator<Item = [f64; 3]>,
     ) {
         self.drain.send_plan(log_ns, stamp_ns, k, points);
     }
@@ -551,6 +551,102 @@ mod tests {
             before = states;
         }
         assert_eq!(before, 400);
+    }
+
+    /// A log of two states, a command and a plan, with the ROS 2 channels or without.
+    fn ros2_log(path: &Path, ros2: bool) -> Vec<u8> {
+        let header = LogHeader {
+            plan_points: 3,
+            ros2: ros2.then(|| crate::log::ros2::Ros2Log {
+                frames: crate::config::Ros2LogFrames::default(),
+                ts: 0.05,
+            }),
+            ..LogHeader::default()
+        };
+        let w = LogWriter::start(path, &LoggingConfig::default(), header).unwrap();
+        w.log(state(1));
+        if let LogRecord::State { log_ns, msg, .. } = state(2) {
+            w.log(LogRecord::State {
+                log_ns,
+                msg,
+                accepted: false,
+            });
+        }
+        w.log(LogRecord::Command {
+            log_ns: 3,
+            msg: Command {
+                stamp_ns: 1,
+                v: 0.5,
+                delta: 0.1,
+                ..Command::default()
+            },
+        });
+        w.log_plan(4, 1, 1, [[0.0, 0.0, 0.0], [0.1, 0.0, 0.05]]);
+        w.finish().unwrap();
+        std::fs::read(path).unwrap()
+    }
+
+    #[test]
+    fn the_ros2_channels_are_added_only_when_asked() {
+        let dir = tempfile::tempdir().unwrap();
+        let (off, on) = (dir.path().join("off.mcap"), dir.path().join("on.mcap"));
+        let (off_bytes, on_bytes) = (ros2_log(&off, false), ros2_log(&on, true));
+        let channels = |bytes: &[u8]| {
+            let summary = mcap::Summary::read(bytes).unwrap().unwrap();
+            let mut c: Vec<(String, String, String, String)> = summary
+                .channels
+                .values()
+                .map(|c| {
+                    let s = c.schema.as_ref().unwrap();
+                    (
+                        c.topic.clone(),
+                        c.message_encoding.clone(),
+                        s.name.clone(),
+                        s.encoding.clone(),
+                    )
+                })
+                .collect();
+            c.sort();
+            c
+        };
+        let off_channels = channels(&off_bytes);
+        assert_eq!(off_channels.len(), schemas::CHANNELS.len());
+        assert!(off_channels.iter().all(|c| c.1 != "cdr"));
+        let on_channels = channels(&on_bytes);
+        let ros2: Vec<_> = on_channels.iter().filter(|c| c.1 == "cdr").collect();
+        let want = [
+            ("/cmd_vel", "geometry_msgs/msg/Twist"),
+            ("/kmpc/predicted_path", "nav_msgs/msg/Path"),
+            ("/odom", "nav_msgs/msg/Odometry"),
+        ];
+        assert_eq!(ros2.len(), 3);
+        for (c, (topic, schema)) in ros2.iter().zip(want) {
+            assert_eq!(
+                (c.0.as_str(), c.2.as_str(), c.3.as_str()),
+                (topic, schema, "ros2msg")
+            );
+        }
+        // the other channels and their messages are the same; the accepted state alone is on
+        // /odom
+        let (a, b) = (read(&off).unwrap(), read(&on).unwrap());
+        let states = |c: &crate::log::LogContents| c.states.iter().map(|s| s.1).collect::<Vec<_>>();
+        let commands =
+            |c: &crate::log::LogContents| c.commands.iter().map(|s| s.1).collect::<Vec<_>>();
+        assert_eq!(states(&a), states(&b));
+        assert_eq!(commands(&a), commands(&b));
+        assert_eq!(b.messages.get("/odom"), Some(&1));
+        assert_eq!(b.messages.get("/cmd_vel"), Some(&1));
+        assert_eq!(b.messages.get("/kmpc/predicted_path"), Some(&1));
+        assert_eq!(a.messages.get("/odom"), None);
+        for m in mcap::MessageStream::new(&on_bytes).unwrap() {
+            let m = m.unwrap();
+            if m.channel.topic == "/cmd_vel" {
+                let t = ros2_cdr::Twist::from_cdr(&m.data).unwrap();
+                assert_eq!(t.v, 0.5);
+                assert!((t.omega - 0.5 * 0.1f64.tan() / 0.5).abs() < 1e-15);
+                assert_eq!((m.log_time, m.publish_time), (3, 1));
+            }
+        }
     }
 
     #[test]

@@ -1,13 +1,10 @@
-//! The few ROS 2 messages a robot log needs, read from their CDR bytes (OMG CDR, as ROS 2's
-//! DDS layers write it): `nav_msgs/msg/Odometry`, `geometry_msgs/msg/Twist` and
-//! `TwistStamped`, `ackermann_msgs/msg/AckermannDriveStamped`.
-//!
-//! A CDR message is a 4-byte encapsulation header (`00 01`: little-endian CDR, `00 00`:
-//! big-endian; two option bytes) and then the fields in declaration order, each primitive
-//! aligned to its own size counted from the end of the header; a string is a `uint32` length
-//! that counts its terminating NUL, then the bytes. Only the fields used are decoded, the rest
+//! Reading: the few ROS 2 messages a robot log needs, from their CDR bytes:
+//! `nav_msgs/msg/Odometry`, `geometry_msgs/msg/Twist` and `TwistStamped`,
+//! `ackermann_msgs/msg/AckermannDriveStamped`. Only the fields used are decoded, the rest
 //! skipped by their known sizes; a message too short for a field is an error naming the field.
+//! Either byte order is read (a DDS peer may write big-endian CDR).
 
+use crate::{HEADER, quaternion_yaw};
 use std::fmt;
 
 /// A message that cannot be read: which field, where, and why.
@@ -32,9 +29,6 @@ impl fmt::Display for CdrError {
 }
 
 impl std::error::Error for CdrError {}
-
-/// Size of the encapsulation header.
-const HEADER: usize = 4;
 
 /// Reads the fields of one CDR message in order.
 pub struct CdrReader<'a> {
@@ -184,12 +178,6 @@ pub struct Odometry {
     pub yaw: f64,
     /// `twist.twist.linear.x` (m/s, in `child_frame_id`: the forward speed).
     pub v: f64,
-}
-
-/// The yaw (rotation about z) of the unit quaternion `(x, y, z, w)`, in (−π, π]: the
-/// heading of REP 103 (x forward, z up), also for a quaternion with roll or pitch.
-pub fn quaternion_yaw(x: f64, y: f64, z: f64, w: f64) -> f64 {
-    (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z))
 }
 
 impl Odometry {
