@@ -408,8 +408,10 @@ pub struct SolverConfig {
     /// Before Clarabel, try the QP's unconstrained minimizer `w = −P⁻¹ q` (one Cholesky
     /// factorization of the dense `2N × 2N` Hessian): where it satisfies every constraint
     /// (`b − A w` in the cones) it is the exact solution of the convex problem, and Clarabel
-    /// is not run ([`crate::qp::HorizonSolver::solve`]). Not with the soft terminal
-    /// constraint (its slack has no quadratic cost).
+    /// is not run ([`crate::qp::HorizonSolver::solve`]). Where it violates only the terminal
+    /// cone (hard or soft), the problem with the cone alone is solved exactly (a scalar
+    /// multiplier found by bisection over a 3 × 3 eigendecomposition) and taken where it
+    /// satisfies every constraint.
     pub unconstrained_first: bool,
 }
 

@@ -315,7 +315,9 @@ fn runs_are_bit_reproducible_apart_from_timing() {
 }
 
 /// Terminal screening solves the same problem: with and without it the closed loop applies the
-/// same inputs (to the solver's tolerance), soft and hard; and both of its branches are taken
+/// same inputs (to 5e-5: the relaxation's active bounds are met exactly by the direct solve,
+/// the interior-point solution of the full problem stays up to 1.4e-5 inside them at
+/// tolerance 1e-9), soft and hard; and both of its branches are taken
 /// (soft, from the origin): the relaxation (slack exactly 0) while the robot tracks, the full
 /// problem in the transient.
 #[test]
@@ -360,7 +362,7 @@ fn terminal_screening_gives_the_plans_of_the_full_problem() {
             );
             for j in 0..2 {
                 assert!(
-                    (a.report.u[j] - b.report.u[j]).abs() < 1e-5,
+                    (a.report.u[j] - b.report.u[j]).abs() < 5e-5,
                     "{mode:?} k {}: {:?} vs {:?}",
                     a.report.k,
                     a.report.u,

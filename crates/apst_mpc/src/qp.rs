@@ -35,6 +35,8 @@ use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
 use nalgebra::{DMatrix, DMatrixView, DVector, DVectorView, Vector2};
 
+mod active_set;
+
 /// A right-hand side standing in for "no bound" (rate limit at the very first step).
 const UNBOUNDED: f64 = 1e6;
 
@@ -536,50 +538,98 @@ pub struct HorizonSolver {
     direct: Option<Direct>,
 }
 
-/// The unconstrained minimizer `w = −P⁻¹ q` and its feasibility check, in preallocated
-/// buffers: the Cholesky factor (`2N × 2N`), `w`, and `s = b − A w`.
+/// The direct solution of the problem where no input or rate row binds, in preallocated
+/// buffers: the Cholesky factor `L` of `P` (`2N × 2N`), `x = [W; s]`, `s_c = b − A x`, and
+/// for the terminal step `Y = P⁻¹ Jᵀ` (`2N × 3`).
+///
+/// First the unconstrained minimizer `W₀ = −P⁻¹ q` (`s = 0`). With a terminal cone whose
+/// constraint `W₀` violates, the terminal step: with `r(W) = J W + d = P^{1/2} y_e(N)` (`J`,
+/// `d` the cone's tail rows of `A` and `b`, negated / as they are), the problem with only the
+/// cone is solved exactly. Its stationarity `P W + q + λ Jᵀ r = 0` (`λ ≥ 0`) gives
+/// `W(λ) = W₀ − λ Y (I + λK)⁻¹ r₀` and `r(λ) = (I + λK)⁻¹ r₀`, `K = J P⁻¹ Jᵀ` (3 × 3),
+/// `r₀ = r(W₀)`; with `K = U diag(κ) Uᵀ` and `a = Uᵀ r₀`, `g(λ)² = ‖r(λ)‖² = Σ aᵢ² / (1 + λκᵢ)²`
+/// falls monotonically. Hard: `g(λ) = Γ`. Soft (slack cost `ρ`): the same `λ` when its
+/// multiplier `λΓ ≤ ρ` (then `s = 0`), else `λ g(λ) = ρ` (increasing in `λ`) and
+/// `s = g(λ) − Γ`. Each is a root of a monotone scalar function, found by bisection. Where the
+/// result satisfies every row (`b − A x` in the cones) it is the exact optimum of the convex
+/// problem (KKT with zero multipliers on the inactive rows); otherwise Clarabel solves.
 struct Direct {
     factor: DMatrix<f64>,
-    w: DVector<f64>,
+    x: DVector<f64>,
     s: Vec<f64>,
-    /// True when the last solve's solution is `w` (Clarabel was not run).
+    y: DMatrix<f64>,
+    /// Without a cone (the relaxed problem), where `W₀` violates a row: the active-set
+    /// solve ([`active_set`]).
+    active: Option<active_set::ActiveSet>,
+    /// True when the last solve's solution is `x` (Clarabel was not run).
     used: bool,
 }
+
+/// Bisection steps of the terminal step's scalar roots (the interval shrinks to 2⁻⁸⁰ of its
+/// start: below rounding for any bracket that fits an `f64`).
+const BISECTION_STEPS: usize = 80;
 
 impl Direct {
     fn new(data: &QpData) -> Self {
         let nw = 2 * data.shape.n;
         Self {
             factor: DMatrix::zeros(nw, nw),
-            w: DVector::zeros(nw),
+            x: DVector::zeros(data.shape.variables()),
             s: vec![0.0; data.shape.rows()],
+            y: DMatrix::zeros(nw, 3),
+            active: (data.shape.terminal == TerminalMode::Off)
+                .then(|| active_set::ActiveSet::new(data)),
             used: false,
         }
     }
 
-    /// `w = −P⁻¹ q` when `P` is positive definite and `b − A w` lies in every cone; `false`
-    /// (and `w` not to be used) otherwise. Allocates only if a factorization fails.
+    /// The direct solution (type docs) when `P` is positive definite and it lies in every cone;
+    /// `false` (and `x` not to be used) otherwise. Allocates only if a factorization fails.
     fn try_solve(&mut self, data: &QpData) -> bool {
         self.used = false;
+        let nw = 2 * data.shape.n;
         self.factor.copy_from(&data.hessian);
         let m = std::mem::replace(&mut self.factor, DMatrix::zeros(0, 0));
         let Some(chol) = m.cholesky() else {
-            let nw = 2 * data.shape.n;
             self.factor = DMatrix::zeros(nw, nw);
             return false;
         };
-        self.w.copy_from(&data.gradient);
-        self.w.neg_mut();
-        chol.solve_mut(&mut self.w);
         self.factor = chol.unpack();
-        if !self.w.iter().all(|v| v.is_finite()) {
+        self.x.fill(0.0);
+        {
+            let mut w = self.x.rows_mut(0, nw);
+            w.copy_from(&data.gradient);
+            w.neg_mut();
+        }
+        if !self.cholesky_solve_w() {
             return false;
         }
-        // s = b − A w, column by column of A's fixed pattern
+        self.used = self.feasible(data);
+        if !self.used && data.shape.soc_rows() > 0 {
+            self.used = self.terminal_step(data) && self.feasible(data);
+        }
+        if let (false, Some(active)) = (self.used, &mut self.active) {
+            self.used = active.solve(data, &self.factor, &mut self.x) && self.feasible(data);
+        }
+        self.used
+    }
+
+    /// `x[..2N] ← P⁻¹ x[..2N]` with the factor `L`; false on a non-finite result.
+    fn cholesky_solve_w(&mut self) -> bool {
+        let nw = self.factor.nrows();
+        let mut w = self.x.rows_mut(0, nw);
+        let ok = self.factor.solve_lower_triangular_mut(&mut w)
+            && self.factor.tr_solve_lower_triangular_mut(&mut w);
+        ok && w.iter().all(|v| v.is_finite())
+    }
+
+    /// `s_c = b − A x` over `A`'s fixed pattern; true when it lies in every cone (the second-order
+    /// cone to a relative `1e-9`: the terminal step puts `x` on its boundary).
+    fn feasible(&mut self, data: &QpData) -> bool {
         self.s.copy_from_slice(&data.b);
-        for (col, w) in self.w.iter().enumerate() {
+        for (col, x) in self.x.iter().enumerate() {
             for k in data.a_colptr[col]..data.a_colptr[col + 1] {
-                self.s[data.a_rowval[k]] -= data.a_nz[k] * w;
+                self.s[data.a_rowval[k]] -= data.a_nz[k] * x;
             }
         }
         let nonneg = data.shape.nonneg_rows();
@@ -587,12 +637,118 @@ impl Direct {
             0 => true,
             _ => {
                 let t = &self.s[nonneg..];
-                t[0] >= (t[1] * t[1] + t[2] * t[2] + t[3] * t[3]).sqrt()
+                let norm = (t[1] * t[1] + t[2] * t[2] + t[3] * t[3]).sqrt();
+                t[0] >= norm - 1e-9 * t[0].abs().max(1e-9)
             }
         };
-        self.used = soc_ok && self.s[..nonneg].iter().all(|&v| v >= 0.0);
-        self.used
+        let rows_ok = self.s[..nonneg]
+            .iter()
+            .zip(&data.b)
+            .all(|(&s, b)| s >= -active_set::VIOLATION * (1.0 + b.abs()));
+        soc_ok && self.x.iter().all(|v| v.is_finite()) && rows_ok
     }
+
+    /// The terminal step (type docs) from `W₀` in `x`; false where it has no root.
+    fn terminal_step(&mut self, data: &QpData) -> bool {
+        let nw = 2 * data.shape.n;
+        let soc0 = data.shape.nonneg_rows();
+        let soft = data.shape.terminal == TerminalMode::Soft;
+        let radius = data.b[soc0];
+        // J's row r is −(the cone tail's A entries of row r); Y = P⁻¹ Jᵀ, r₀ = J W₀ + d
+        let mut r0 = nalgebra::Vector3::zeros();
+        for r in 0..3 {
+            r0[r] = data.b[soc0 + 1 + r];
+            for col in 0..nw {
+                let j = -data.a_nz[data.a_soc_tail[col] + r];
+                self.y[(col, r)] = j;
+                r0[r] += j * self.x[col];
+            }
+        }
+        if r0.norm() <= radius {
+            // the cone holds at W₀: another row is violated, not the step's case
+            return false;
+        }
+        // Y ← P⁻¹ Jᵀ, then K = J Y
+        if !(self.factor.solve_lower_triangular_mut(&mut self.y)
+            && self.factor.tr_solve_lower_triangular_mut(&mut self.y))
+        {
+            return false;
+        }
+        let mut k = nalgebra::Matrix3::zeros();
+        for r in 0..3 {
+            for c in 0..3 {
+                let mut v = 0.0;
+                for col in 0..nw {
+                    v += -data.a_nz[data.a_soc_tail[col] + r] * self.y[(col, c)];
+                }
+                k[(r, c)] = v;
+            }
+        }
+        let k = (k + k.transpose()) * 0.5;
+        let eig = nalgebra::SymmetricEigen::new(k);
+        let kappa = eig.eigenvalues.map(|v| v.max(0.0));
+        let a = eig.eigenvectors.transpose() * r0;
+        let g = |lambda: f64| {
+            (0..3)
+                .map(|i| (a[i] / (1.0 + lambda * kappa[i])).powi(2))
+                .sum::<f64>()
+                .sqrt()
+        };
+        let on_boundary = root_of_decreasing(|l| g(l) - radius);
+        let (lambda, slack) = match (soft, on_boundary) {
+            (false, Some(l)) => (l, 0.0),
+            (false, None) => return false,
+            (true, Some(l)) if l * radius <= data.q[nw] => (l, 0.0),
+            (true, _) => {
+                let rho = data.q[nw];
+                match root_of_decreasing(|l| rho - l * g(l)) {
+                    Some(l) => (l, (g(l) - radius).max(0.0)),
+                    None => return false,
+                }
+            }
+        };
+        if !(lambda.is_finite() && lambda >= 0.0) {
+            return false;
+        }
+        // W = W₀ − λ Y (I + λK)⁻¹ r₀
+        let v =
+            eig.eigenvectors * nalgebra::Vector3::from_fn(|i, _| a[i] / (1.0 + lambda * kappa[i]));
+        for col in 0..nw {
+            let yv = (0..3).map(|c| self.y[(col, c)] * v[c]).sum::<f64>();
+            self.x[col] -= lambda * yv;
+        }
+        if soft {
+            self.x[nw] = slack;
+        }
+        true
+    }
+}
+
+/// The root `λ ≥ 0` of a function that falls monotonically in `λ` and is positive at 0,
+/// bracketed by doubling and found by bisection; `None` when it is not positive at 0 or has
+/// no root below `1e15`.
+fn root_of_decreasing(f: impl Fn(f64) -> f64) -> Option<f64> {
+    let f0 = f(0.0);
+    if f0.is_nan() || f0 <= 0.0 {
+        return None;
+    }
+    let mut hi = 1.0;
+    while f(hi) > 0.0 {
+        hi *= 2.0;
+        if hi > 1e15 {
+            return None;
+        }
+    }
+    let mut lo = 0.0;
+    for _ in 0..BISECTION_STEPS {
+        let mid = 0.5 * (lo + hi);
+        if f(mid) > 0.0 {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    Some(hi)
 }
 
 impl std::fmt::Debug for HorizonSolver {
@@ -644,12 +800,11 @@ impl HorizonSolver {
         }
     }
 
-    /// With `on`, each [`HorizonSolver::solve`] first tries the unconstrained minimizer
-    /// ([`SolverConfig::unconstrained_first`]); it is never tried with a soft terminal
-    /// constraint (a slack without quadratic cost).
+    /// With `on`, each [`HorizonSolver::solve`] first tries the direct solution
+    /// ([`SolverConfig::unconstrained_first`]): the unconstrained minimizer, and where it
+    /// violates the terminal cone (hard or soft), the exact solution with only the cone.
     pub fn with_unconstrained_first(mut self, on: bool) -> Self {
-        let possible = self.data.shape.terminal != TerminalMode::Soft;
-        self.direct = (on && possible).then(|| Direct::new(&self.data));
+        self.direct = on.then(|| Direct::new(&self.data));
         self
     }
 
@@ -738,7 +893,7 @@ impl HorizonSolver {
     /// The last solution `x = [W; s]` (empty before the first solve).
     pub fn solution(&self) -> &[f64] {
         if let Some(direct) = self.direct.as_ref().filter(|d| d.used) {
-            return direct.w.as_slice();
+            return direct.x.as_slice();
         }
         self.solver
             .as_ref()

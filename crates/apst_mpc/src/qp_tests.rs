@@ -114,6 +114,17 @@ fn direct_cost(inst: &Instance, free: &DVector<f64>, g: &DMatrix<f64>, w: &DVect
 }
 
 fn build(inst: &Instance, shape: QpShape, set: &InputSet) -> QpData {
+    build_with(inst, shape, set, 0.2, 7.0)
+}
+
+/// [`build`] with the terminal radius `Γ` and the slack penalty `ρ`.
+fn build_with(
+    inst: &Instance,
+    shape: QpShape,
+    set: &InputSet,
+    radius: f64,
+    penalty: f64,
+) -> QpData {
     let mut pred = Prediction::new(&inst.model, inst.n + 3);
     pred.update(
         &inst.model,
@@ -123,7 +134,7 @@ fn build(inst: &Instance, shape: QpShape, set: &InputSet) -> QpData {
         BilinearPrediction::AlongPlan,
         None,
     );
-    let mut data = QpData::new(shape, set, 0.2, 7.0);
+    let mut data = QpData::new(shape, set, radius, penalty);
     data.fill(
         &pred,
         &inst.y_ref,
@@ -475,22 +486,170 @@ fn a_binding_constraint_falls_back_to_clarabel_bit_for_bit() {
     }
 }
 
-/// With the soft terminal constraint (a slack with a linear cost only) the unconstrained
-/// minimizer does not exist; the option is ignored.
+/// Where only the terminal cone binds (inputs unbounded, no rate limit), the direct solution
+/// is the terminal step: no interior-point iteration, and the solution of Clarabel at a tight
+/// tolerance (1e-10, Clarabel at every solve) to 1e-5, with a cost no higher. Hard, soft with
+/// the slack at zero (a large penalty) and soft with a positive slack (a small one).
 #[test]
-fn the_soft_terminal_constraint_never_takes_the_unconstrained_minimizer() {
+fn the_terminal_step_solves_a_binding_cone_as_clarabel_does() {
+    let wide = InputLimits {
+        v_max: 1e4,
+        delta_max: 1e4,
+    };
+    let set = InputSet::new(&wide, InputMap::Identity);
+    let tight = SolverConfig {
+        tolerance: 1e-10,
+        ..SolverConfig::default()
+    };
+    let mut cases = [0usize; 3];
+    for seed in 0..18u64 {
+        let n = 4 + seed as usize % 5;
+        let inst = instance(5000 + seed, n, seed % 2 == 0);
+        let (terminal, penalty) = match seed % 3 {
+            0 => (TerminalMode::Hard, 1.0),
+            1 => (TerminalMode::Soft, 1e3),
+            _ => (TerminalMode::Soft, 0.02),
+        };
+        let shape = QpShape {
+            n,
+            rate_limit: None,
+            terminal,
+        };
+        let data = || build_with(&inst, shape, &set, 0.01, penalty);
+        let mut reference = HorizonSolver::new(data(), solver_settings(&tight));
+        let info = reference.solve();
+        assert_eq!(info.status, SolveStatus::Solved, "seed {seed}");
+        let x_ref = reference.solution().to_vec();
+        let mut direct = HorizonSolver::new(data(), solver_settings(&SolverConfig::default()))
+            .with_unconstrained_first(true);
+        direct.solve();
+        let info = direct.solve();
+        assert_eq!(
+            (info.status, info.iterations),
+            (SolveStatus::Solved, 0),
+            "seed {seed}"
+        );
+        let x = direct.solution().to_vec();
+        assert_eq!(x.len(), x_ref.len());
+        let scale = x_ref.iter().fold(1.0f64, |m, v| m.max(v.abs()));
+        let diff = x
+            .iter()
+            .zip(&x_ref)
+            .fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
+        assert!(diff < 1e-5 * scale, "seed {seed} {terminal:?}: {diff}");
+        let d = direct.data.clone();
+        let cost = |x: &[f64]| {
+            let w = DVector::from_column_slice(&x[..2 * n]);
+            let slack = if terminal == TerminalMode::Soft {
+                penalty * x[2 * n]
+            } else {
+                0.0
+            };
+            0.5 * w.dot(&(&d.hessian * &w)) + d.gradient.dot(&w) + slack
+        };
+        assert!(cost(&x) <= cost(&x_ref) + 1e-9 * cost(&x_ref).abs().max(1.0));
+        let case = match terminal {
+            TerminalMode::Hard => 0,
+            _ if x[2 * n] > 1e-9 => 2,
+            _ => 1,
+        };
+        cases[case] += 1;
+    }
+    assert!(cases.iter().all(|&c| c > 0), "cases {cases:?}");
+}
+
+/// Where an input bound binds as well, the terminal step's result is infeasible and Clarabel
+/// solves the soft problem: the same iterations and bits as without the direct solution.
+#[test]
+fn a_soft_terminal_problem_with_binding_bounds_falls_back_to_clarabel_bit_for_bit() {
     let inst = instance(4000, 6, false);
-    let set = InputSet::new(&InputLimits::default(), InputMap::Identity);
+    let tight = InputLimits {
+        v_max: 0.05,
+        delta_max: 0.05,
+    };
+    let set = InputSet::new(&tight, InputMap::Identity);
     let shape = QpShape {
         n: 6,
         rate_limit: None,
         terminal: TerminalMode::Soft,
     };
-    let mut solver = HorizonSolver::new(
-        build(&inst, shape, &set),
-        solver_settings(&SolverConfig::default()),
-    )
-    .with_unconstrained_first(true);
-    solver.solve();
-    assert!(solver.solve().iterations > 0);
+    let solve_twice = |first: bool| {
+        let mut solver = HorizonSolver::new(
+            build(&inst, shape, &set),
+            solver_settings(&SolverConfig::default()),
+        )
+        .with_unconstrained_first(first);
+        solver.solve();
+        let info = solver.solve();
+        (info.status, info.iterations, solver.solution().to_vec())
+    };
+    let (with, without) = (solve_twice(true), solve_twice(false));
+    assert!(with.1 > 0, "a binding bound: Clarabel must run");
+    assert_eq!(with, without);
+}
+
+/// Without the cone, where input and rate bounds bind, the direct solution is the
+/// active-set solve: no interior-point iteration, and the solution of Clarabel at a tight
+/// tolerance (1e-10) to 1e-5, with a cost no higher and every row satisfied.
+#[test]
+fn the_active_set_solves_binding_bounds_as_clarabel_does() {
+    let limits = InputLimits {
+        v_max: 0.3,
+        delta_max: 0.2,
+    };
+    let tight = SolverConfig {
+        tolerance: 1e-10,
+        ..SolverConfig::default()
+    };
+    let mut binding = 0;
+    for seed in 0..12u64 {
+        let n = 4 + seed as usize % 6;
+        let inst = instance(6000 + seed, n, seed % 2 == 0);
+        let map = if seed % 3 == 0 {
+            InputMap::SpeedYawRate { wheelbase: 0.5 }
+        } else {
+            InputMap::Identity
+        };
+        let set = InputSet::new(&limits, map);
+        let shape = QpShape {
+            n,
+            rate_limit: (seed % 2 == 1).then_some([0.05, 0.08]),
+            terminal: TerminalMode::Off,
+        };
+        let mut reference = HorizonSolver::new(build(&inst, shape, &set), solver_settings(&tight));
+        if reference.solve().status != SolveStatus::Solved {
+            continue; // the rate limit from the random last input out of reach of 𝕌
+        }
+        let x_ref = reference.solution().to_vec();
+        let mut direct = HorizonSolver::new(
+            build(&inst, shape, &set),
+            solver_settings(&SolverConfig::default()),
+        )
+        .with_unconstrained_first(true);
+        direct.solve();
+        let info = direct.solve();
+        if info.iterations > 0 {
+            continue; // dependent active rows or too many changes: Clarabel, as before
+        }
+        assert_eq!(info.status, SolveStatus::Solved, "seed {seed}");
+        let x = direct.solution().to_vec();
+        let d = direct.data.clone();
+        let w = DVector::from_column_slice(&x);
+        let w_ref = DVector::from_column_slice(&x_ref);
+        let free_min = d.hessian.clone().lu().solve(&(-&d.gradient)).unwrap();
+        if (&free_min - &w).amax() > 1e-6 {
+            binding += 1;
+        }
+        let diff = (&w - &w_ref).amax();
+        assert!(diff < 1e-5 * w_ref.amax().max(1.0), "seed {seed}: {diff}");
+        let cost = |w: &DVector<f64>| 0.5 * w.dot(&(&d.hessian * w)) + d.gradient.dot(w);
+        assert!(cost(&w) <= cost(&w_ref) + 1e-9 * cost(&w_ref).abs().max(1.0));
+        let slack = DVector::from_column_slice(d.b()) - d.a_dense() * &w;
+        assert!(
+            slack.iter().all(|&s| s >= -1e-8),
+            "seed {seed}: {}",
+            slack.min()
+        );
+    }
+    assert!(binding >= 4, "only {binding} instances with binding bounds");
 }
