@@ -538,7 +538,7 @@ pub struct HorizonSolver {
     direct: Option<Direct>,
 }
 
-/// The direct solution of the problem where no input or rate row binds, in preallocated
+/// The direct solution of the problem, where it exists, in preallocated
 /// buffers: the Cholesky factor `L` of `P` (`2N × 2N`), `x = [W; s]`, `s_c = b − A x`, and
 /// for the terminal step `Y = P⁻¹ Jᵀ` (`2N × 3`).
 ///
@@ -552,7 +552,8 @@ pub struct HorizonSolver {
 /// multiplier `λΓ ≤ ρ` (then `s = 0`), else `λ g(λ) = ρ` (increasing in `λ`) and
 /// `s = g(λ) − Γ`. Each is a root of a monotone scalar function, found by bisection. Where the
 /// result satisfies every row (`b − A x` in the cones) it is the exact optimum of the convex
-/// problem (KKT with zero multipliers on the inactive rows); otherwise Clarabel solves.
+/// problem (KKT with zero multipliers on the inactive rows). Without a cone, where `W₀`
+/// violates a row, the active-set solve ([`active_set`]). Otherwise Clarabel solves.
 struct Direct {
     factor: DMatrix<f64>,
     x: DVector<f64>,
