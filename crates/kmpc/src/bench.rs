@@ -119,6 +119,12 @@ struct PerSolve {
     median_per_solve_s: f64,
     qp_solves_per_solve: f64,
     iterations_per_solve: f64,
+    /// The breakdown: solves in which Clarabel ran (at least one interior-point iteration;
+    /// the others took the direct solution of every QP), and their share of the total.
+    solves_with_clarabel: usize,
+    time_of_solves_with_clarabel_s: f64,
+    /// The median of the solves without Clarabel.
+    median_per_direct_solve_s: f64,
 }
 
 #[derive(Debug, Serialize)]
@@ -334,6 +340,12 @@ fn print_text(report: &Report, repeats: usize) {
             p.qp_solves_per_solve,
             p.iterations_per_solve
         );
+        println!(
+            "  Clarabel ran in {} solves ({:.1} ms of the total); the others median {:.0} µs",
+            p.solves_with_clarabel,
+            p.time_of_solves_with_clarabel_s * 1e3,
+            p.median_per_direct_solve_s * 1e6
+        );
     }
     println!(
         "APST/MPC total optimization time: {:.3} (the paper's claim ≤ 0.10); Clarabel at every \
@@ -377,6 +389,10 @@ fn per_solve(
     let n = solved.len().max(1) as f64;
     let mut times: Vec<f64> = solved.iter().map(|r| r.solve_time).collect();
     times.sort_by(f64::total_cmp);
+    let (clarabel, direct): (Vec<&apst_mpc::StepReport>, Vec<_>) =
+        solved.iter().partition(|r| r.iterations > 0);
+    let mut direct_times: Vec<f64> = direct.iter().map(|r| r.solve_time).collect();
+    direct_times.sort_by(f64::total_cmp);
     Ok(PerSolve {
         schedule: name.into(),
         solves: solved.len(),
@@ -384,5 +400,8 @@ fn per_solve(
         median_per_solve_s: quantile(&times, 0.5),
         qp_solves_per_solve: solved.iter().map(|r| f64::from(r.qp_solves)).sum::<f64>() / n,
         iterations_per_solve: solved.iter().map(|r| f64::from(r.iterations)).sum::<f64>() / n,
+        solves_with_clarabel: clarabel.len(),
+        time_of_solves_with_clarabel_s: clarabel.iter().map(|r| r.solve_time).sum(),
+        median_per_direct_solve_s: quantile(&direct_times, 0.5),
     })
 }
