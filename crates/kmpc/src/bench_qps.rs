@@ -47,7 +47,14 @@ pub struct ExportedQp {
     /// True when the unconstrained minimizer was feasible: the controller did not run Clarabel.
     pub unconstrained: bool,
     /// The largest `|w_i|` difference between the controller's solution and Clarabel's.
+    /// Where bounds bind, Clarabel's solution is as close as its tolerance makes it, and the
+    /// direct solve's is exact: their difference is Clarabel's inaccuracy, not an error.
     pub ours_max_difference: f64,
+    /// The objective at the controller's solution: at most Clarabel's, up to Clarabel's
+    /// tolerance, where both solved.
+    pub ours_objective: f64,
+    /// The largest `(A w − b)_i` at the controller's solution (≤ 0: feasible).
+    pub ours_max_violation: f64,
 }
 
 /// The file `--export-qps` writes.
@@ -190,9 +197,19 @@ fn time_one(k: usize, data: QpData, settings: &SolverConfig, repeats: usize) -> 
         .map(|(a, b)| (a - b).abs())
         .fold(0.0, f64::max);
     let w = solver.solution().to_vec();
-    let pw = &p * nalgebra::DVector::from_column_slice(&w);
-    let objective = 0.5 * w.iter().zip(pw.iter()).map(|(a, b)| a * b).sum::<f64>()
-        + q.iter().zip(&w).map(|(a, b)| a * b).sum::<f64>();
+    let objective_at = |w: &[f64]| {
+        let pw = &p * nalgebra::DVector::from_column_slice(w);
+        0.5 * w.iter().zip(pw.iter()).map(|(a, b)| a * b).sum::<f64>()
+            + q.iter().zip(w).map(|(a, b)| a * b).sum::<f64>()
+    };
+    let objective = objective_at(&w);
+    let ours_objective = objective_at(ours.solution());
+    let aw = &a * nalgebra::DVector::from_column_slice(ours.solution());
+    let ours_max_violation = aw
+        .iter()
+        .zip(&b)
+        .map(|(aw, b)| aw - b)
+        .fold(f64::NEG_INFINITY, f64::max);
     let rows = |m: &nalgebra::DMatrix<f64>| {
         (0..m.nrows())
             .map(|i| m.row(i).iter().copied().collect())
@@ -213,5 +230,7 @@ fn time_one(k: usize, data: QpData, settings: &SolverConfig, repeats: usize) -> 
         ours_s,
         unconstrained: direct,
         ours_max_difference: gap,
+        ours_objective,
+        ours_max_violation,
     }
 }

@@ -386,7 +386,23 @@ fn bench_exports_the_controllers_qps_for_another_solver() {
         }
         assert_eq!(qp["status"], "solved");
         unconstrained += usize::from(qp["unconstrained"].as_bool().unwrap());
-        assert!(qp["ours_max_difference"].as_f64().unwrap() < 0.05);
+        // the controller's solution is feasible and no worse than Clarabel's, which is
+        // only as close to the optimum as its tolerance (1e-4 on the gaps)
+        let (ours, clarabel) = (
+            qp["ours_objective"].as_f64().unwrap(),
+            qp["objective"].as_f64().unwrap(),
+        );
+        let tolerance = export["clarabel_tolerance"].as_f64().unwrap();
+        assert!(
+            ours <= clarabel + tolerance * (1.0 + clarabel.abs()),
+            "k = {}: ours {ours} > Clarabel's {clarabel}",
+            qp["k"]
+        );
+        assert!(
+            qp["ours_max_violation"].as_f64().unwrap() <= 1e-9,
+            "k = {}",
+            qp["k"]
+        );
     }
     assert!(unconstrained > 300, "{unconstrained} of 400 unconstrained");
 }
