@@ -9,6 +9,7 @@ scripts/make-models.sh take it too).
 """
 import os
 import pathlib
+import signal
 import subprocess
 import time
 
@@ -47,3 +48,18 @@ def start_kmpcd(config) -> subprocess.Popen:
             break
     daemon.kill()
     raise AssertionError("kmpcd did not start")
+
+
+def run_lock_step(config, prefix: str) -> None:
+    """kmpcd on `config` driven by `kmpc plant` (lock-step, to the end of `[plant] duration`),
+    then stopped with SIGINT; the bus files of `prefix` are removed from /dev/shm."""
+    daemon = start_kmpcd(config)
+    try:
+        subprocess.run([binary("kmpc"), "plant", "--config", str(config)], check=True, timeout=120)
+        daemon.send_signal(signal.SIGINT)
+        assert daemon.wait(timeout=30) == 0
+    finally:
+        if daemon.poll() is None:
+            daemon.kill()
+        for f in pathlib.Path("/dev/shm").glob(prefix + "*"):
+            f.unlink()

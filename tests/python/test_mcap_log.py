@@ -9,12 +9,11 @@ root directory; its shared memory is removed afterwards).
 import json
 import os
 import pathlib
-import signal
 import subprocess
 
 import pytest
 
-from binaries import binary, start_kmpcd
+from binaries import binary, run_lock_step
 
 mcap_reader = pytest.importorskip("mcap.reader")
 from mcap.stream_reader import StreamReader  # noqa: E402
@@ -57,16 +56,7 @@ def log(tmp_path_factory):
         f'[logging]\npath = "{path}"\n[plant]\nmode = "lock-step"\nduration = 2.0\n'
         '[plant.disturbance]\nscenario = "paper"\n'
     )
-    daemon = start_kmpcd(config)
-    try:
-        subprocess.run([binary("kmpc"), "plant", "--config", str(config)], check=True, timeout=120)
-        daemon.send_signal(signal.SIGINT)
-        assert daemon.wait(timeout=30) == 0
-    finally:
-        if daemon.poll() is None:
-            daemon.kill()
-        for f in pathlib.Path("/dev/shm").glob(prefix + "*"):
-            f.unlink()
+    run_lock_step(config, prefix)
     return path
 
 

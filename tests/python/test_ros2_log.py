@@ -13,13 +13,12 @@ import json
 import math
 import os
 import pathlib
-import signal
 import subprocess
 
 import numpy as np
 import pytest
 
-from binaries import binary, start_kmpcd
+from binaries import binary, run_lock_step
 
 mcap_reader = pytest.importorskip("mcap.reader")
 pytest.importorskip("rosbags")
@@ -50,16 +49,7 @@ def log(tmp_path_factory):
         '[plant]\nmode = "lock-step"\nduration = 4.0\n'
         f'[ros2]\nwheelbase = {WHEELBASE}\nbase_frame = "base_footprint"\n'
     )
-    daemon = start_kmpcd(config)
-    try:
-        subprocess.run([binary("kmpc"), "plant", "--config", str(config)], check=True, timeout=120)
-        daemon.send_signal(signal.SIGINT)
-        assert daemon.wait(timeout=30) == 0
-    finally:
-        if daemon.poll() is None:
-            daemon.kill()
-        for f in pathlib.Path("/dev/shm").glob(prefix + "*"):
-            f.unlink()
+    run_lock_step(config, prefix)
     return path
 
 
