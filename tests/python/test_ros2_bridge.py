@@ -46,6 +46,8 @@ WHEELBASE = 0.5  # [ros2] wheelbase: the Twist's conversion, not the plant's
 # the simulated plant (crates/sim: BicycleParams::plant, InputLimits::default, 4 RK4 sub-steps)
 L, LR, K = 0.55, 0.30, 0.05
 V_MAX, DELTA_MAX, SUBSTEPS = 1.5, 0.6, 4
+# the daemon's watchdog far beyond what a slow debug solve takes, for the tracking tests
+LENIENT_SAFETY = "hold_after_periods = 200.0\nstop_after = 20.0\n"
 
 
 @dataclass
@@ -189,10 +191,12 @@ class Sandbox:
         # iceoryx2's sockets live under the root: a short path (a socket path has 108 bytes)
         self.root = pathlib.Path(tempfile.mkdtemp(prefix="kr"))
 
-    def config(self, name: str, log: str, extra: str = "", duration: float = 20.0, bench=False) -> pathlib.Path:
+    def config(
+        self, name: str, log: str, extra: str = "", duration: float = 20.0, bench=False, safety=LENIENT_SAFETY
+    ) -> pathlib.Path:
         """The run's configuration; the tests' lets a solve take up to 60 s (a debug build on a
         loaded machine still gives the answer the yardstick got), a benchmark's keeps the
-        solver's defaults."""
+        solver's defaults. `safety` is the `[safety]` table's body."""
         path = self.tmp / name
         solver = "" if bench else "[controller.solver]\ntime_limit = 60.0\n"
         path.write_text(
@@ -201,9 +205,7 @@ robot = "ros"
 iceoryx_prefix = "{self.prefix}"
 root_path = "{self.root}"
 {solver}[safety]
-hold_after_periods = 200.0
-stop_after = 20.0
-[logging]
+{safety}[logging]
 path = "{self.tmp / log}"
 [plant]
 mode = "lock-step"
@@ -274,11 +276,25 @@ def sandbox(tmp_path, request):
     sb.close()
 
 
-def replay_metrics(log: pathlib.Path):
+def replay_summary(log: pathlib.Path) -> dict:
+    """`kmpc replay --json` of the log: its metrics, faults and events."""
     out = subprocess.run(
         [binary("kmpc"), "replay", str(log), "--json"], capture_output=True, text=True, check=True
     )
-    return json.loads(out.stdout)["metrics"]
+    return json.loads(out.stdout)
+
+
+def replay_metrics(log: pathlib.Path):
+    return replay_summary(log)["metrics"]
+
+
+def replay_verify(log: pathlib.Path) -> dict:
+    """`kmpc replay --verify --json` of the log, which must pass: its verification."""
+    verify = subprocess.run(
+        [binary("kmpc"), "replay", str(log), "--verify", "--json"], capture_output=True, text=True
+    )
+    assert verify.returncode == 0, verify.stdout[-3000:] + verify.stderr[-3000:]
+    return json.loads(verify.stdout)["verification"]
 
 
 class RosRobot:
@@ -349,6 +365,18 @@ class RosRobot:
             if abs(v) >= 1e-3:
                 self.delta = math.atan(omega * WHEELBASE / v)
         self.x, self.v_applied = step(self.x, v, self.delta), v
+
+    def listen(self, seconds: float) -> list:
+        """The commands that arrive in the next `seconds` while no odometry is sent, with the
+        time (s) since the call at which each was taken."""
+        start, got = time.monotonic(), []
+        while (left := seconds - (time.monotonic() - start)) > 0:
+            self.waitset.wait(duration(milliseconds=max(1, min(100, int(left * 1000)))))
+            got.extend((time.monotonic() - start, c) for c in self.reader.take(N=16))
+        return got
+
+    def speed_of(self, command) -> float:
+        return command.drive.speed if self.ackermann else command.twist.linear.x
 
     def send_path(self, points, stamps_ns=None) -> None:
         """A `nav_msgs/Path` of `(X, Y)` poses with zero stamps, as planners publish them, or
@@ -478,7 +506,7 @@ def wait_for_line(lines: "queue.Queue[str]", text: str, timeout: float) -> str:
 
 
 def test_a_path_sent_over_dds_mid_run_switches_the_reference_and_the_robot_follows_it(sandbox):
-    kmpcd, kmpc, bridge = binary("kmpcd"), binary("kmpc"), binary("kmpc-ros2")
+    kmpcd, bridge = binary("kmpcd"), binary("kmpc-ros2")
     config = sandbox.config("ros.toml", "ros.mcap", f"path_speed = {PATH_SPEED}\n")
     daemon = sandbox.start([kmpcd, "--config", str(config)], ready="kmpcd: ready")
     daemon_lines = sandbox.follow(daemon)
@@ -538,11 +566,7 @@ def test_a_path_sent_over_dds_mid_run_switches_the_reference_and_the_robot_follo
         want = arc(start, heading, (k - SWITCH) * TS * PATH_SPEED)
         assert math.dist((r["x"], r["y"]), want) < 2e-3, (k, r, want)
     # and replay --verify re-runs the daemon's core with the path fed back where it came
-    verify = subprocess.run(
-        [kmpc, "replay", str(log), "--verify", "--json"], capture_output=True, text=True
-    )
-    assert verify.returncode == 0, verify.stdout[-3000:] + verify.stderr[-3000:]
-    v = json.loads(verify.stdout)["verification"]
+    v = replay_verify(log)
     assert v["passed"] and v["reference_switches"] == 1, v
 
 
@@ -552,7 +576,7 @@ def test_ackermann_commands_refused_paths_and_a_stamped_path_over_dds(sandbox):
     not take (one pose, a NaN coordinate: the bridge refuses them; one at 50 m/s: the daemon
     refuses it) leave the circle in place, and a path timed by its poses' stamps then switches
     the reference, and the robot follows it."""
-    kmpcd, kmpc, bridge = binary("kmpcd"), binary("kmpc"), binary("kmpc-ros2")
+    kmpcd, bridge = binary("kmpcd"), binary("kmpc-ros2")
     extra = 'command_topic = "/drive"\n'
     config = sandbox.config("ros.toml", "ros.mcap", extra)
     config.write_text(config.read_text().replace('command = "twist-stamped"', 'command = "ackermann"'))
@@ -611,8 +635,97 @@ def test_ackermann_commands_refused_paths_and_a_stamped_path_over_dds(sandbox):
     assert updates[0]["refused"] and updates[1]["refused"] is None, updates
     switches = [e for e in m["/events"] if e["kind"] == "reference-switched"]
     assert [e["state_sequence"] for e in switches] == [SWITCH], switches
-    verify = subprocess.run([kmpc, "replay", str(log), "--verify", "--json"], capture_output=True, text=True)
-    assert verify.returncode == 0, verify.stdout[-3000:] + verify.stderr[-3000:]
+    assert replay_verify(log)["passed"]
+
+
+QUIET_AT = 100  # the step after which the robot's odometry goes quiet, or its bridge dies
+# the daemon's watchdog for the stale-odometry test: a hold after 10 periods (0.5 s) without
+# odometry, a stop after 2 s; the bridge's own stop comes 3 periods after that (2.15 s) since
+# the last command
+WATCHDOG_SAFETY = "hold_after_periods = 10.0\nstop_after = 2.0\n"
+
+
+def radial_errors(robot: RosRobot, steps) -> list:
+    """The distance of the robot to the circle (centre (0, 3), radius 2) at `steps`."""
+    return [abs(math.dist(robot.states[k][:2], (0.0, 3.0)) - 2.0) for k in steps]
+
+
+def test_stale_odometry_over_dds_gets_the_daemons_hold_then_its_stop_and_control_resumes(sandbox):
+    """The robot's odometry stops for 3 s (a driver that hangs) while it keeps listening: the
+    daemon's watchdog holds the last safe command after 0.5 s, then stops the robot (v = 0)
+    at 2 s, and the bridge hands both on over DDS, stamped with the last odometry's stamp.
+    When odometry comes back, the daemon answers it again and the robot goes on tracking."""
+    kmpcd, bridge = binary("kmpcd"), binary("kmpc-ros2")
+    config = sandbox.config("ros.toml", "ros.mcap", safety=WATCHDOG_SAFETY)
+    daemon = sandbox.start([kmpcd, "--config", str(config)], ready="kmpcd: ready")
+    bridge_p = sandbox.start([bridge, "--config", str(config), "--json"], ready="kmpc-ros2: ready")
+    robot = RosRobot(sandbox.domain)
+    robot.discovered()
+    for k in range(QUIET_AT):
+        robot.step(k)
+    last_speed = robot.v_applied
+    quiet = robot.listen(3.0)
+    for k in range(QUIET_AT, STEPS):
+        robot.step(k)
+    out, _ = sandbox.stop(bridge_p)
+    summary = json.loads(out.strip().splitlines()[-1])
+    sandbox.stop(daemon)
+
+    print(f"while quiet: {[(round(t, 3), robot.speed_of(c)) for t, c in quiet]}; bridge {summary}")
+    last_stamp = BASE_NS + (QUIET_AT - 1) * TS_NS
+    assert [stamp_ns(c.header.stamp) for _, c in quiet] == [last_stamp] * len(quiet), quiet
+    speeds = [robot.speed_of(c) for _, c in quiet]
+    # first the hold (the last safe command: the robot's speed), then the stop, and nothing
+    # else: the bridge's own stop would come at 2.15 s after the daemon's
+    assert len(speeds) == 2, quiet
+    assert speeds[0] == pytest.approx(last_speed, abs=0.05) and speeds[0] > 0.5, speeds
+    assert speeds[1] == 0.0, speeds
+    assert quiet[0][0] < quiet[1][0], quiet
+    assert summary["states"] == STEPS and summary["command_timeouts"] == 0, summary
+    report = replay_summary(sandbox.tmp / "ros.mcap")
+    assert report["faults"].get("stale-hold") == 1 and report["faults"].get("stale-stop") == 1, report
+    # control resumed: the robot is back on the circle at the end
+    settled = radial_errors(robot, range(STEPS - 100, STEPS))
+    assert max(settled) < 0.005, max(settled)
+
+
+def test_a_killed_bridge_is_a_dead_plant_to_the_daemon_and_a_new_bridge_is_served(sandbox):
+    """The bridge is SIGKILLed mid-run: the daemon's dead-node rule (the plant's node, which
+    the bridge holds, found dead) stops the session and commands a stop; a bridge started
+    again starts a new session, and the robot, which kept its DDS endpoints, is served again
+    and tracks the circle."""
+    kmpcd, bridge = binary("kmpcd"), binary("kmpc-ros2")
+    config = sandbox.config("ros.toml", "ros.mcap")
+    daemon = sandbox.start([kmpcd, "--config", str(config)], ready="kmpcd: ready")
+    daemon_lines = sandbox.follow(daemon)
+    first = sandbox.start([bridge, "--config", str(config)], ready="kmpc-ros2: ready")
+    robot = RosRobot(sandbox.domain)
+    robot.discovered()
+    for k in range(QUIET_AT):
+        robot.step(k)
+    first.kill()
+    first.wait(timeout=10)
+    wait_for_line(daemon_lines, "plant-died", 10.0)
+    matched = robot.reader.get_subscription_matched_status().total_count
+    second = sandbox.start([bridge, "--config", str(config), "--json"], ready="kmpc-ros2: ready")
+    robot.wait_for_bridge(lambda: robot.reader.get_subscription_matched_status().total_count - matched)
+    for k in range(QUIET_AT, STEPS):
+        robot.step(k)
+    out, _ = sandbox.stop(second)
+    summary = json.loads(out.strip().splitlines()[-1])
+    sandbox.stop(daemon)
+
+    assert summary["states"] == STEPS - QUIET_AT, summary
+    report = replay_summary(sandbox.tmp / "ros.mcap")
+    assert report["faults"].get("plant-died") == 1, report
+    assert report["events"].get("session-start") == 2, report
+    m = log_messages(sandbox.tmp / "ros.mcap", ["/faults", "/command"])
+    died = next(f for f in m["/faults"] if f["kind"] == "plant-died")
+    stops = [c for c in m["/command"] if c["mode"] == 2 and c["state_sequence"] == died["state_sequence"]]
+    assert stops, died
+    settled = radial_errors(robot, range(STEPS - 100, STEPS))
+    print(f"dead bridge: {died}; the second session's last 5 s off the circle by {max(settled):.5f} m at most")
+    assert max(settled) < 0.005, max(settled)
 
 
 def percentiles_us(ns):
