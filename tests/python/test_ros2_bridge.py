@@ -32,7 +32,7 @@ pytest.importorskip("cyclonedds")
 from cyclonedds.core import InstanceState, Policy, Qos, ReadCondition, SampleState, ViewState, WaitSet  # noqa: E402
 from cyclonedds.domain import DomainParticipant  # noqa: E402
 from cyclonedds.idl import IdlStruct  # noqa: E402
-from cyclonedds.idl.types import array, float32, float64, int32, sequence, uint32  # noqa: E402
+from cyclonedds.idl.types import array, float32, float64, int32, sequence, uint8, uint32  # noqa: E402
 from cyclonedds.pub import DataWriter  # noqa: E402
 from cyclonedds.sub import DataReader  # noqa: E402
 from cyclonedds.topic import Topic  # noqa: E402
@@ -147,6 +147,34 @@ class AckermannDrive(IdlStruct, typename="ackermann_msgs::msg::dds_::AckermannDr
 class AckermannDriveStamped(IdlStruct, typename="ackermann_msgs::msg::dds_::AckermannDriveStamped_"):
     header: Header
     drive: AckermannDrive
+
+
+@dataclass
+class KeyValue(IdlStruct, typename="diagnostic_msgs::msg::dds_::KeyValue_"):
+    key: str
+    value: str
+
+
+@dataclass
+class DiagnosticStatus(IdlStruct, typename="diagnostic_msgs::msg::dds_::DiagnosticStatus_"):
+    level: uint8
+    name: str
+    message: str
+    hardware_id: str
+    values: sequence[KeyValue]
+
+
+@dataclass
+class DiagnosticArray(IdlStruct, typename="diagnostic_msgs::msg::dds_::DiagnosticArray_"):
+    header: Header
+    status: sequence[DiagnosticStatus]
+
+
+@dataclass
+class TruncatedOdometry(IdlStruct, typename="nav_msgs::msg::dds_::Odometry_"):
+    """A publisher with the wrong idea of `nav_msgs/Odometry`: the header and nothing else."""
+
+    header: Header
 
 
 def derivative(x, v, d):
@@ -725,6 +753,71 @@ def test_a_killed_bridge_is_a_dead_plant_to_the_daemon_and_a_new_bridge_is_serve
     assert stops, died
     settled = radial_errors(robot, range(STEPS - 100, STEPS))
     print(f"dead bridge: {died}; the second session's last 5 s off the circle by {max(settled):.5f} m at most")
+    assert max(settled) < 0.005, max(settled)
+
+
+def test_bad_odometry_over_dds_is_rejected_and_said_and_the_bridge_keeps_running(sandbox):
+    """Between the circle's odometry messages, three bad ones: a message from a publisher
+    whose `nav_msgs/Odometry` has only a header (it cannot be read), a NaN position, and a
+    stamp that goes back 5 periods. The bridge says each on stderr, answers none of them, and
+    every good message is still answered; its `/diagnostics` (read by the peer) count the
+    three rejections, with the controller's status beside them."""
+    kmpcd, bridge = binary("kmpcd"), binary("kmpc-ros2")
+    config = sandbox.config("ros.toml", "ros.mcap")
+    daemon = sandbox.start([kmpcd, "--config", str(config)], ready="kmpcd: ready")
+    bridge_p = sandbox.start([bridge, "--config", str(config), "--json"], ready="kmpc-ros2: ready")
+    bridge_lines = sandbox.follow(bridge_p)
+    robot = RosRobot(sandbox.domain)
+    diagnostics = DataReader(
+        robot.dp,
+        Topic(robot.dp, "rt/diagnostics", DiagnosticArray),
+        qos=Qos(Policy.Reliability.Reliable(duration(seconds=1)), Policy.History.KeepLast(10)),
+    )
+    # the wrong type comes from a participant of its own (one participant, one type per name)
+    wrong_dp = DomainParticipant(sandbox.domain)
+    wrong = DataWriter(
+        wrong_dp,
+        Topic(wrong_dp, "rt/odom", TruncatedOdometry),
+        qos=Qos(Policy.Reliability.BestEffort, Policy.History.KeepLast(5)),
+    )
+    robot.wait_for_bridge(lambda: wrong.get_publication_matched_status().current_count)
+    robot.discovered()
+    received = []
+    for k in range(STEPS):
+        if k == 50:
+            t = BASE_NS + k * TS_NS
+            wrong.write(TruncatedOdometry(Header(Time(t // 1_000_000_000, t % 1_000_000_000), "odom")))
+            wait_for_line(bridge_lines, "cannot be read", 10.0)
+        if k == 60:
+            robot.writer.write(odometry(BASE_NS + k * TS_NS, [float("nan"), 0.0, 0.0], 1.0))
+            wait_for_line(bridge_lines, "odometry rejected", 10.0)
+        if k == 70:
+            robot.writer.write(odometry(BASE_NS + (k - 5) * TS_NS, robot.x, robot.v_applied))
+            wait_for_line(bridge_lines, "odometry rejected", 10.0)
+        if k == 80:
+            time.sleep(1.1)  # the next diagnostics (at most 1 Hz, with the daemon's status) are due
+        robot.step(k)
+        received.extend(diagnostics.take(N=16))
+    time.sleep(0.2)
+    received.extend(diagnostics.take(N=16))
+    out, _ = sandbox.stop(bridge_p)
+    summary = json.loads(out.strip().splitlines()[-1])
+    sandbox.stop(daemon)
+
+    assert summary["odometry_rejected"] == 3 and summary["states"] == STEPS, summary
+    assert summary["odometry"] == STEPS + 2, summary  # the unreadable one is not received
+    statuses = [status for array_ in received for status in array_.status]
+    bridge_status = [st for st in statuses if st.name == "kmpc: ros2 bridge"]
+    controller = [st for st in statuses if st.name == "kmpc: controller"]
+    assert bridge_status and controller, [st.name for st in statuses]
+    counts = [{kv.key: int(kv.value) for kv in st.values} for st in bridge_status]
+    print(f"diagnostics: {len(received)} arrays; the bridge's: {counts}")
+    assert all(st.level == 0 for st in bridge_status), [(st.level, st.message) for st in bridge_status]
+    rejected = [c["odometry rejected"] for c in counts]
+    assert rejected == sorted(rejected) and rejected[-1] == 3, counts
+    assert all(c["states"] + c["odometry rejected"] <= c["odometry"] + 1 for c in counts), counts
+    assert all(st.level == 0 for st in controller), [(st.level, st.message) for st in controller]
+    settled = radial_errors(robot, range(STEPS - 100, STEPS))
     assert max(settled) < 0.005, max(settled)
 
 
