@@ -329,16 +329,20 @@ class RosRobot:
     """The robot over DDS: publishes odometry, applies the command that answers it; can send a
     `nav_msgs/Path` (reliable) between two steps."""
 
-    def __init__(self, domain: int, ackermann: bool = False):
-        """The command comes as a `TwistStamped` on `rt/cmd_vel`, or with `ackermann` as an
-        `AckermannDriveStamped` on `rt/drive`."""
+    def __init__(self, domain: int, command: str = "twist-stamped"):
+        """`command` is the bridge's `[ros2] command`: a `TwistStamped` or a `Twist` on
+        `rt/cmd_vel`, or an `AckermannDriveStamped` on `rt/drive`."""
         dp = DomainParticipant(domain)
-        self.ackermann = ackermann
+        self.ackermann, self.stamped = command == "ackermann", command != "twist"
         self.writer = DataWriter(
             dp, Topic(dp, "rt/odom", Odometry), qos=Qos(Policy.Reliability.BestEffort, Policy.History.KeepLast(5))
         )
         reliable = Qos(Policy.Reliability.Reliable(duration(seconds=1)), Policy.History.KeepLast(10))
-        command_topic = Topic(dp, "rt/drive", AckermannDriveStamped) if ackermann else Topic(dp, "rt/cmd_vel", TwistStamped)
+        command_topic = {
+            "ackermann": lambda: Topic(dp, "rt/drive", AckermannDriveStamped),
+            "twist-stamped": lambda: Topic(dp, "rt/cmd_vel", TwistStamped),
+            "twist": lambda: Topic(dp, "rt/cmd_vel", Twist),
+        }[command]()
         self.reader = DataReader(dp, command_topic, qos=reliable)
         # woken by a command's arrival (no polling)
         self.waitset = WaitSet(dp)
@@ -369,7 +373,8 @@ class RosRobot:
         )
 
     def step(self, k: int) -> None:
-        """Odometry `k`, then the command whose stamp is its stamp, applied for one period."""
+        """Odometry `k`, then the command whose stamp is its stamp (a `Twist` has none: the
+        next command), applied for one period."""
         t = BASE_NS + k * TS_NS
         self.states.append(list(self.x))
         message = odometry(t, self.x, self.v_applied)
@@ -379,7 +384,7 @@ class RosRobot:
         wait_until = sent + 10_000_000_000
         while command is None and time.perf_counter_ns() < wait_until:
             for c in self.reader.take(N=16):
-                if c.header.stamp.sec * 1_000_000_000 + c.header.stamp.nanosec == t:
+                if not self.stamped or stamp_ns(c.header.stamp) == t:
                     command = c
             if command is None:
                 self.waitset.wait(duration(milliseconds=100))
@@ -389,7 +394,8 @@ class RosRobot:
         if self.ackermann:
             v, self.delta = command.drive.speed, command.drive.steering_angle
         else:
-            v, omega = command.twist.linear.x, command.twist.angular.z
+            twist = command.twist if self.stamped else command
+            v, omega = twist.linear.x, twist.angular.z
             if abs(v) >= 1e-3:
                 self.delta = math.atan(omega * WHEELBASE / v)
         self.x, self.v_applied = step(self.x, v, self.delta), v
@@ -404,7 +410,9 @@ class RosRobot:
         return got
 
     def speed_of(self, command) -> float:
-        return command.drive.speed if self.ackermann else command.twist.linear.x
+        if self.ackermann:
+            return command.drive.speed
+        return (command.twist if self.stamped else command).linear.x
 
     def send_path(self, points, stamps_ns=None) -> None:
         """A `nav_msgs/Path` of `(X, Y)` poses with zero stamps, as planners publish them, or
@@ -421,9 +429,9 @@ class RosRobot:
         self.path_writer.write(Path(Header(Time(now // 1_000_000_000, now % 1_000_000_000), "odom"), poses))
 
 
-def ros_robot(domain: int) -> RosRobot:
+def ros_robot(domain: int, command: str) -> RosRobot:
     """The circle, every odometry message answered."""
-    robot = RosRobot(domain)
+    robot = RosRobot(domain, command)
     robot.discovered()
     for k in range(STEPS):
         robot.step(k)
@@ -459,7 +467,10 @@ def check_predicted_paths(robot: RosRobot, steps) -> None:
                 assert abs(radial) < 0.01, (k, i, radial)
 
 
-def test_cyclone_dds_robot_tracks_the_circle_like_the_iceoryx2_plant(sandbox):
+@pytest.mark.parametrize("command", ["twist-stamped", "twist"])
+def test_cyclone_dds_robot_tracks_the_circle_like_the_iceoryx2_plant(sandbox, command):
+    """The circle over DDS beside the iceoryx2 plant, with the command as a `TwistStamped`
+    (matched to its odometry by the stamp) and as a plain `Twist` (the default kind, Nav2's)."""
     kmpcd, kmpc, bridge = binary("kmpcd"), binary("kmpc"), binary("kmpc-ros2")
     # the yardstick: kmpc plant on the iceoryx2 bus, lock-step
     first = sandbox.config("plant.toml", "plant.mcap")
@@ -473,9 +484,10 @@ def test_cyclone_dds_robot_tracks_the_circle_like_the_iceoryx2_plant(sandbox):
 
     # the same daemon with the bridge and the Cyclone DDS robot
     second = sandbox.config("ros.toml", "ros.mcap")
+    second.write_text(second.read_text().replace('command = "twist-stamped"', f'command = "{command}"'))
     daemon = sandbox.start([kmpcd, "--config", str(second)], ready="kmpcd: ready")
     bridge_p = sandbox.start([bridge, "--config", str(second), "--json"], ready="kmpc-ros2: ready")
-    robot = ros_robot(sandbox.domain)
+    robot = ros_robot(sandbox.domain, command)
     out, err = sandbox.stop(bridge_p)
     summary = json.loads(out.strip().splitlines()[-1])
     sandbox.stop(daemon)
@@ -612,7 +624,7 @@ def test_ackermann_commands_refused_paths_and_a_stamped_path_over_dds(sandbox):
     daemon_lines = sandbox.follow(daemon)
     bridge_p = sandbox.start([bridge, "--config", str(config), "--json"], ready="kmpc-ros2: ready")
     bridge_lines = sandbox.follow(bridge_p)
-    robot = RosRobot(sandbox.domain, ackermann=True)
+    robot = RosRobot(sandbox.domain, "ackermann")
     robot.discovered()
     for k in range(SWITCH):
         robot.step(k)
