@@ -54,9 +54,10 @@ duration = 5.0
     )
     path_csv = tmp_path / "path.csv"
     path_csv.write_text("t,X,Y\n" + "".join(f"{t},{x},{y}\n" for t, x, y in PATH))
-    daemon = start_kmpcd(config)
-    plant = subprocess.Popen([binary("kmpc"), "plant", "--config", str(config)], stderr=subprocess.PIPE, text=True)
+    daemon = plant = None
     try:
+        daemon = start_kmpcd(config)
+        plant = subprocess.Popen([binary("kmpc"), "plant", "--config", str(config)], stderr=subprocess.PIPE, text=True)
         time.sleep(1.5)
         sent = subprocess.run(
             [binary("kmpc"), "reference", "send", str(path_csv), "--config", str(config), "--json"],
@@ -73,7 +74,7 @@ duration = 5.0
         assert daemon.wait(timeout=30) == 0
     finally:
         for p in (plant, daemon):
-            if p.poll() is None:
+            if p is not None and p.poll() is None:
                 p.kill()
         for f in pathlib.Path("/dev/shm").glob(prefix + "*"):
             f.unlink()
