@@ -204,6 +204,41 @@ def test_the_bag_imports_to_the_csv_data_set(recorded):
     assert_same(a, b, 1e-12)
     # the heading crossed π and stayed continuous
     assert max(p[..., 2].max() for p in b["x"]) > math.pi
+    # a model fitted from the bag is the CSV-fitted one: its matrices and its accuracy
+    models = {}
+    for name in ("from_csv", "from_bag"):
+        models[name] = d / f"{name}.safetensors"
+        subprocess.run(
+            [binary("kmpc"), "model", "fit", "--method", "bilinear-edmd", "--data", str(d / name), "--out", str(models[name])],
+            capture_output=True, text=True, check=True,
+        )
+    fitted = {name: safetensors_matrices(path) for name, path in models.items()}
+    assert fitted["from_csv"].keys() == fitted["from_bag"].keys() >= {"a", "b", "n0", "n1"}
+    for key, matrix in fitted["from_csv"].items():
+        np.testing.assert_allclose(fitted["from_bag"][key], matrix, rtol=1e-8, atol=1e-9, err_msg=key)
+    evaluated = subprocess.run(
+        [binary("kmpc"), "model", "eval", "--model", str(models["from_csv"]), "--model", str(models["from_bag"]),
+         "--data", str(d / "from_csv"), "--json"],
+        capture_output=True, text=True, check=True,
+    )
+    csv_row, bag_row = json.loads(evaluated.stdout)
+    np.testing.assert_allclose(bag_row["rmse"], csv_row["rmse"], rtol=1e-8)
+
+
+def safetensors_matrices(path: pathlib.Path) -> dict:
+    """The float64 tensors of a safetensors file (an 8-byte header length, a JSON header, the
+    data), read without the `safetensors` package."""
+    raw = path.read_bytes()
+    n = int.from_bytes(raw[:8], "little")
+    header = json.loads(raw[8 : 8 + n])
+    out = {}
+    for key, t in header.items():
+        if key == "__metadata__":
+            continue
+        assert t["dtype"] == "F64", (key, t)
+        lo, hi = t["data_offsets"]
+        out[key] = np.frombuffer(raw[8 + n + lo : 8 + n + hi], dtype="<f8").reshape(t["shape"])
+    return out
 
 
 def test_a_zstd_bag_and_ackermann_commands(tmp_path):
