@@ -11,6 +11,7 @@
 # - inside each crate, the top-level modules (the `mod`s of lib.rs or main.rs) use each other
 #   without a cycle: an edge A -> B is a `crate::B…` or `super::B…` path in A's files (a name
 #   the crate root re-exports from B counts as B), comments and `#[cfg(test)]` code aside.
+# - in kmpc, no subcommand's module uses another subcommand's module.
 # (Cycles between crates are refused by cargo itself.) Exits non-zero on a broken rule.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -228,6 +229,15 @@ for pkg in meta["packages"]:
         for comp in cycles(graph):
             found += 1
             print(f"module cycle in {pkg['name']} ({root}): " + " -> ".join(one_cycle(graph, comp)))
+        if pkg["name"] == "kmpc":
+            # the subcommands (`Variant(module::…Args)` in the root) share code through modules
+            # of their own, never through each other
+            root_text = strip_comments(open(os.path.join(src, root)).read())
+            subcommands = set(re.findall(r"\(\s*(\w+)::\w+Args\s*\)", root_text))
+            for m in sorted(subcommands):
+                for other in sorted(graph.get(m, set()) & subcommands):
+                    found += 1
+                    print(f"subcommand {m} uses subcommand {other} in kmpc ({root}): move what they share into a module of its own")
 sys.exit(1 if found else 0)
 PY
 )
@@ -238,5 +248,5 @@ fi
 if ! python3 "$(dirname "$0")/function_lengths.py" --limit 100; then
   fail=1
 fi
-[ "$fail" = 0 ] && echo "layers: kmpc_bus ($bus_direct) <- kmpcd <- kmpc; clap and plotters in kmpc only; ros2-client in kmpc-ros2 only; ros2_cdr on nothing; no module cycle; no function over 100 lines"
+[ "$fail" = 0 ] && echo "layers: kmpc_bus ($bus_direct) <- kmpcd <- kmpc; clap and plotters in kmpc only; ros2-client in kmpc-ros2 only; ros2_cdr on nothing; no module cycle; no kmpc subcommand using another; no function over 100 lines"
 exit "$fail"

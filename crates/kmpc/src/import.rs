@@ -80,7 +80,7 @@ pub struct ImportArgs {
     pub seed: u64,
     /// The robot's actuation to reconstruct from the commands sent.
     #[command(flatten)]
-    pub actuation: crate::model::ActuationArgs,
+    pub actuation: crate::robot_log_args::ActuationArgs,
     /// Print the summary as JSON.
     #[arg(long)]
     pub json: bool,
@@ -255,7 +255,7 @@ pub fn run(args: &ImportArgs) -> Result<()> {
 /// so that a window's inputs do not restart from zero).
 fn prepare_runs(
     runs: &mut BTreeMap<String, Run>,
-    actuation: &crate::model::ActuationArgs,
+    actuation: &crate::robot_log_args::ActuationArgs,
 ) -> Result<()> {
     let model = actuation.model()?;
     for (id, run) in runs.iter_mut() {
@@ -501,8 +501,8 @@ mod tests {
         let log = dir.path().join("robot.csv");
         std::fs::write(&log, &csv).unwrap();
         let out = dir.path().join("ds");
-        let actuation = crate::model::ActuationArgs {
-            actuation: Some(crate::model::ActuationArg::Realistic),
+        let actuation = crate::robot_log_args::ActuationArgs {
+            actuation: Some(crate::robot_log_args::ActuationArg::Realistic),
             ..Default::default()
         };
         run(&ImportArgs {

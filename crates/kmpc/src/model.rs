@@ -15,8 +15,7 @@ const DEFAULT_TS: f64 = 0.05;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-mod logs;
-pub use logs::{ActuationArg, ActuationArgs, SmoothArgs};
+use crate::robot_log_args::{ActuationArgs, SmoothArgs};
 
 /// The `kmpc model` subcommands.
 #[derive(Debug, Subcommand)]

@@ -2,7 +2,7 @@
 //! a machine kept busy by CPU hogs; missed deadlines, latency, the daemon's memory, log drops.
 use crate::daemon::Daemon;
 use crate::latency::Latency;
-use crate::plant::PlantSummary;
+use crate::plant_summary::PlantSummary;
 use anyhow::{Context, Result, anyhow, bail};
 use clap::{Args, ValueEnum};
 use kmpc_bus::services::remove_shared_memory;

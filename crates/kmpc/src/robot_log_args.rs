@@ -1,4 +1,4 @@
-//! The options of `kmpc model fit | eval` for a robot's own log (`koopman::robot_logs`):
+//! The options of `kmpc model fit | eval` and `kmpc import` for a robot's own log (`koopman::robot_logs`):
 //! reconstruct the actuators' values from the commands sent, and smooth the noisy poses
 //! before a fit.
 use anyhow::{Context, Result, bail};
