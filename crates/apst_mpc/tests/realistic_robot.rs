@@ -60,6 +60,18 @@ fn realistic(seed: u64) -> PlantConfig {
     }
 }
 
+/// The preset robot (noise `seed`) with what `kmpc run --robot realistic` tells the
+/// controller about it: its actuation model and its pose noise (σ_p, σ_θ).
+fn realistic_as_kmpc_run_models_it(seed: u64) -> (PlantConfig, Option<ActuationConfig>, [f64; 2]) {
+    let plant = realistic(seed);
+    let parts = plant.robot_parts();
+    let noise = [
+        parts.measurement.position_std,
+        parts.measurement.heading_std,
+    ];
+    (plant, Some(ActuationConfig::from_robot(&parts)), noise)
+}
+
 fn settled_mm(run: &ClosedLoopRun) -> f64 {
     run.metrics.rmse_position_settled.unwrap() * 1e3
 }
@@ -163,13 +175,7 @@ fn the_nmpc_models_the_same_delay_and_lag() {
 /// off the noise reaches the plan and fires the tube almost every step.
 #[test]
 fn the_pose_filter_keeps_the_noise_out_of_the_plan_and_the_trigger() {
-    let plant = realistic(0);
-    let parts = plant.robot_parts();
-    let actuation = Some(ActuationConfig::from_robot(&parts));
-    let noise = [
-        parts.measurement.position_std,
-        parts.measurement.heading_std,
-    ];
+    let (plant, actuation, noise) = realistic_as_kmpc_run_models_it(0);
     let with = run_with(plant, actuation, |c| {
         c.observer.eso.measurement_noise = noise
     });
@@ -198,13 +204,7 @@ fn the_pose_filter_keeps_the_noise_out_of_the_plan_and_the_trigger() {
 /// observer (`joint = false`) follows the push and its jump too slowly.
 #[test]
 fn the_joint_filter_follows_the_papers_push_under_noise() {
-    let plant = realistic(0);
-    let parts = plant.robot_parts();
-    let actuation = Some(ActuationConfig::from_robot(&parts));
-    let noise = [
-        parts.measurement.position_std,
-        parts.measurement.heading_std,
-    ];
+    let (plant, actuation, noise) = realistic_as_kmpc_run_models_it(0);
     let push = Some(sim::DisturbanceConfig::paper(7));
     let joint = run_disturbed(plant, actuation, push, |c| {
         c.observer.eso.measurement_noise = noise
