@@ -209,6 +209,16 @@ pub struct LoggingConfig {
     /// `/kmpc/predicted_path` (`nav_msgs/msg/Path`), in the frames and with the ℓ of the
     /// `[ros2]` table (docs/ros2.md). Off by default: the log is then as without the key.
     pub ros2_schemas: bool,
+    /// Split the log into parts: a part is finished (summary written, a complete MCAP) and
+    /// the next begun once it holds this many seconds of robot time (the states' `time`) or
+    /// of wall-clock time, whichever comes first. Part 1 is `path`, part `n` is
+    /// `<stem>.part-<n>.<ext>` beside it; `kmpc replay` given part 1 reads them all. It
+    /// bounds the writer's memory, which grows by a chunk index per chunk until the file is
+    /// finished. None (the default): one file.
+    pub split_after: Option<f64>,
+    /// Also split when a part's file reaches this many bytes (checked as each chunk closes,
+    /// so a part ends up to a chunk past it). None (the default): no size limit.
+    pub split_size: Option<u64>,
 }
 
 impl Default for LoggingConfig {
@@ -222,11 +232,21 @@ impl Default for LoggingConfig {
             chunk_size: 1 << 20,
             compression: LogCompression::Lz4,
             ros2_schemas: false,
+            split_after: None,
+            split_size: None,
         }
     }
 }
 
 impl LoggingConfig {
+    /// When the log is split ([`crate::log::split`]).
+    pub fn split_rule(&self) -> crate::log::split::SplitRule {
+        crate::log::split::SplitRule {
+            after: self.split_after,
+            size: self.split_size,
+        }
+    }
+
     /// Checks the ranges, naming the bad field.
     pub fn validate(&self) -> Result<()> {
         if !(16..=16_777_216).contains(&self.queue) {
@@ -256,6 +276,16 @@ impl LoggingConfig {
                 "invalid `logging.chunk_size` = {}: allowed 4096 ..= 1073741824 bytes",
                 self.chunk_size
             );
+        }
+        if let Some(after) = self.split_after
+            && !(after.is_finite() && (1.0..=1e7).contains(&after))
+        {
+            bail!("invalid `logging.split_after` = {after}: allowed 1 ..= 10000000 s");
+        }
+        if let Some(size) = self.split_size
+            && !((1 << 16)..=(1 << 40)).contains(&size)
+        {
+            bail!("invalid `logging.split_size` = {size}: allowed 65536 ..= 1099511627776 bytes");
         }
         Ok(())
     }
@@ -959,6 +989,9 @@ mod tests {
             ("[safety]\ncheck_period = 5.0\n", "safety.check_period"),
             ("[logging]\nchunk_period = 2.0\n", "logging.chunk_period"),
             ("[logging]\nqueue = 1\n", "logging.queue"),
+            ("[logging]\nsplit_after = 0.5\n", "logging.split_after"),
+            ("[logging]\nsplit_after = nan\n", "logging.split_after"),
+            ("[logging]\nsplit_size = 1000\n", "logging.split_size"),
             ("[logging]\ndrain_period = 0.0\n", "logging.drain_period"),
             (
                 "[logging]\nchunk_period = 0.01\ndrain_period = 0.02\n",

@@ -94,19 +94,43 @@ impl Channels {
     }
 }
 
+/// An opened log ([`open`]).
+pub struct Opened {
+    /// The MCAP writer.
+    pub w: LogFile,
+    /// Its channels.
+    pub channels: Channels,
+    /// Where a file that was at the path was kept.
+    pub kept: Option<PathBuf>,
+    /// The file once more, for its length (the writer owns the other handle).
+    pub file: File,
+}
+
+impl Channels {
+    /// The writer's message counter: the number of the last message written.
+    pub fn sequence(&self) -> u32 {
+        self.sequence
+    }
+}
+
 /// Creates the log at `path` (a file there is kept, [`keep_previous`]) and writes what is
 /// known at the start: the header, the attachments, the build identity and the header's
 /// metadata, the schemas and channels (the ROS 2 ones after the others, when the header
 /// has their settings), the reference path; flushed, so that the file is
-/// readable from the start. Returns where a previous file was kept.
+/// readable from the start. Messages are numbered from `sequence + 1` (a later part of a
+/// split log goes on from the previous part's counter).
 pub fn open(
     path: &Path,
     config: &LoggingConfig,
     header: &LogHeader,
-) -> Result<(LogFile, Channels, Option<PathBuf>)> {
+    sequence: u32,
+) -> Result<Opened> {
     let kept = keep_previous(path)?;
     let file = File::create(path)
         .with_context(|| format!("cannot create the log `{}`", path.display()))?;
+    let probe = file
+        .try_clone()
+        .with_context(|| format!("cannot open the log `{}` twice", path.display()))?;
     let compression = match config.compression {
         LogCompression::Lz4 => Some(Compression::Lz4),
         LogCompression::None => None,
@@ -162,7 +186,7 @@ pub fn open(
     }
     let mut channels = Channels {
         ids,
-        sequence: 0,
+        sequence,
         encoder: Encoder::with_ros2(header.ros2.clone()),
     };
     if !header.reference_path.is_empty() {
@@ -172,7 +196,12 @@ pub fn open(
     }
     // the file is readable (header, attachments, metadata, schemas) from the start
     w.flush()?;
-    Ok((w, channels, kept))
+    Ok(Opened {
+        w,
+        channels,
+        kept,
+        file: probe,
+    })
 }
 
 /// Ends a writer after a failed write without writing anything more: the mcap writer is in

@@ -3,8 +3,9 @@
 //! messages ([`viz`]); optionally the odometry, commands and plans once more as ROS 2
 //! messages ([`ros2`]); the configuration and the model as attachments; written on its own
 //! thread ([`writer`], fed through the queues of [`queue`]) into a file opened by [`file`]
-//! at a path checked and rotated by [`rotate`], with who wrote it ([`identity`]); read back,
-//! also after a crash or damage on disk ([`reader`], walking the framing with [`scan`]).
+//! at a path checked and rotated by [`rotate`], with who wrote it ([`identity`]), in parts
+//! on a long run ([`split`]); read back, also after a crash or damage on disk ([`reader`],
+//! walking the framing with [`scan`]), across its parts ([`session`]).
 pub mod encode;
 pub mod file;
 pub mod identity;
@@ -16,6 +17,8 @@ pub mod ros2;
 pub mod rotate;
 pub mod scan;
 pub mod schemas;
+pub mod session;
+pub mod split;
 pub mod viz;
 pub mod writer;
 
@@ -23,6 +26,7 @@ pub use file::LogHeader;
 pub use identity::{BUILD_METADATA, BuildIdentity};
 pub use reader::{LogContents, LogGap, NotAnMcapLog, is_not_an_mcap_log, read};
 pub use record::{LogRecord, PlanRecord};
+pub use session::{SessionLog, read_session};
 pub use writer::{LogStats, LogWriter};
 
 /// Attachment name of the configuration file.

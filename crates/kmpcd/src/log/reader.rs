@@ -70,6 +70,8 @@ pub struct LogContents {
     /// The MCAP header's `library` (kmpcd writes `kmpcd <version>`); `None` when the file is
     /// cut before its header record.
     pub library: Option<String>,
+    /// The first and the last message read, in file order (on any channel).
+    pub message_range: Option<(Stamp, Stamp)>,
 }
 
 /// A damaged stretch of a log, skipped: reading went on at the next record that reads back.
@@ -91,12 +93,24 @@ pub struct LogGap {
     /// Robot time (s, `RobotState::time`) of the last state before it and of the first
     /// state after it.
     pub robot_time: (Option<f64>, Option<f64>),
+    /// In a log split into parts ([`super::session`]): where it is, in words (the part's
+    /// file and the bytes, or the parts it lies between); `None`: [`LogGap::bytes`] of the
+    /// file read.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub location: Option<String>,
 }
 
 impl LogGap {
     /// Whether it lost messages (or may have: none follows it).
     pub fn lost_messages(&self) -> bool {
         self.messages_lost != Some(0)
+    }
+
+    /// Where it is, in words: `bytes A to B` of the file, or [`LogGap::location`].
+    pub fn place(&self) -> String {
+        self.location
+            .clone()
+            .unwrap_or_else(|| format!("bytes {} to {}", self.bytes.0, self.bytes.1))
     }
 
     /// In words: where, why, and what was lost.
@@ -118,10 +132,7 @@ impl LogGap {
             ),
             _ => String::new(),
         };
-        format!(
-            "bytes {} to {}: {}; {lost}{span}{log_ns}",
-            self.bytes.0, self.bytes.1, self.reason
-        )
+        format!("{}: {}; {lost}{span}{log_ns}", self.place(), self.reason)
     }
 }
 
@@ -362,6 +373,29 @@ fn record_fits(opcode: u8, body: &[u8]) -> bool {
     header_len.is_some_and(|h| h.checked_add(4).is_some_and(|end| end <= body.len()))
 }
 
+/// Each gap's losses, from the messages on either side of it: the message numbers missing
+/// between them, and the robot times of the states next to it (`out.states` in message
+/// order).
+pub fn settle_gaps(out: &mut LogContents) {
+    let states = &out.states;
+    for gap in &mut out.gaps {
+        gap.messages_lost = match (gap.last_before, gap.first_after) {
+            (Some(b), Some(a)) => Some(u64::from(a.seq.wrapping_sub(b.seq).wrapping_sub(1))),
+            (None, Some(a)) => Some(u64::from(a.seq.saturating_sub(1))),
+            (_, None) => None,
+        };
+        let before = gap.last_before.and_then(|b| {
+            let n = states.partition_point(|(s, _)| s.seq <= b.seq);
+            n.checked_sub(1).map(|i| states[i].1.msg.time)
+        });
+        let after = gap.first_after.and_then(|a| {
+            let n = states.partition_point(|(s, _)| s.seq < a.seq);
+            states.get(n).map(|(_, s)| s.msg.time)
+        });
+        gap.robot_time = (before, after);
+    }
+}
+
 /// The records read so far.
 #[derive(Default)]
 struct Accumulator {
@@ -408,6 +442,7 @@ impl Accumulator {
             first_after: None,
             messages_lost: None,
             robot_time: (None, None),
+            location: None,
         });
         self.open_gaps += 1;
     }
@@ -444,23 +479,7 @@ impl Accumulator {
                 "{unreadable} messages on channels whose definitions were lost with damaged bytes"
             ));
         }
-        let states = &out.states;
-        for gap in &mut out.gaps {
-            gap.messages_lost = match (gap.last_before, gap.first_after) {
-                (Some(b), Some(a)) => Some(u64::from(a.seq.wrapping_sub(b.seq).wrapping_sub(1))),
-                (None, Some(a)) => Some(u64::from(a.seq.saturating_sub(1))),
-                (_, None) => None,
-            };
-            let before = gap.last_before.and_then(|b| {
-                let n = states.partition_point(|(s, _)| s.seq <= b.seq);
-                n.checked_sub(1).map(|i| states[i].1.msg.time)
-            });
-            let after = gap.first_after.and_then(|a| {
-                let n = states.partition_point(|(s, _)| s.seq < a.seq);
-                states.get(n).map(|(_, s)| s.msg.time)
-            });
-            gap.robot_time = (before, after);
-        }
+        settle_gaps(&mut out);
         out
     }
 
@@ -509,6 +528,10 @@ impl Accumulator {
                     log_ns: header.log_time,
                 };
                 self.last = Some(stamp);
+                out.message_range = Some(match out.message_range {
+                    None => (stamp, stamp),
+                    Some((first, _)) => (first, stamp),
+                });
                 let open = self.open_gaps;
                 let gaps = out.gaps.len();
                 for gap in &mut out.gaps[gaps - open..] {

@@ -1,8 +1,11 @@
 //! Where a log goes: the path must name a file (or nothing yet) whose parent is a directory
 //! or can be made one ([`check_path`]); a file already at the path (the log of a daemon that
 //! crashed and was restarted with the same configuration) is kept, renamed to
-//! `<stem>.<n>.<ext>`, the first free `n` from 1 ([`keep_previous`]). Only files are kept
-//! this way: a directory at the path is refused, not moved aside.
+//! `<stem>.<n>.<ext>`, the first free `n` from 1 ([`keep_previous`]), and the later parts
+//! of a split log ([`super::split`]) go with it, `<stem>.part-<k>.<ext>` to
+//! `<stem>.<n>.part-<k>.<ext>`, so that the kept log is read whole from its first part. Only
+//! files are kept this way: a directory at the path is refused, not moved aside.
+use super::split::{part_number, part_path};
 use anyhow::{Context, Result, bail};
 use std::path::{Path, PathBuf};
 
@@ -55,7 +58,8 @@ pub fn kept_path(path: &Path) -> PathBuf {
 }
 
 /// Checks the path ([`check_path`]), makes its parent directory, and renames a file already
-/// at `path` to [`kept_path`]; returns where it went.
+/// at `path` to [`kept_path`], and its later parts beside it to the kept name's
+/// ([`keep_parts`]); returns where it went.
 pub fn keep_previous(path: &Path) -> Result<Option<PathBuf>> {
     check_path(path)?;
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
@@ -73,7 +77,42 @@ pub fn keep_previous(path: &Path) -> Result<Option<PathBuf>> {
             kept.display()
         )
     })?;
+    keep_parts(path, &kept)?;
     Ok(Some(kept))
+}
+
+/// Renames the later parts of the split log whose first part was at `first` (files named
+/// [`part_path`]`(first, k)`) to the parts of `kept`; a name already taken keeps the part
+/// at its [`kept_path`].
+fn keep_parts(first: &Path, kept: &Path) -> Result<()> {
+    let dir = match first.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    let Some(name) = first.file_name().map(|n| n.to_string_lossy().into_owned()) else {
+        return Ok(());
+    };
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return Ok(());
+    };
+    for entry in entries.flatten() {
+        let Some(k) = part_number(&name, &entry.file_name().to_string_lossy()) else {
+            continue;
+        };
+        let from = part_path(first, k);
+        let mut to = part_path(kept, k);
+        if std::fs::symlink_metadata(&to).is_ok() {
+            to = kept_path(&to);
+        }
+        std::fs::rename(&from, &to).with_context(|| {
+            format!(
+                "cannot keep the previous log's part `{}` as `{}`",
+                from.display(),
+                to.display()
+            )
+        })?;
+    }
+    Ok(())
 }
 
 #[cfg(test)]
@@ -115,6 +154,16 @@ mod tests {
         let kept = keep_previous(&path).unwrap().unwrap();
         assert_eq!(kept, dir.path().join("new/run.1.mcap"));
         assert_eq!(std::fs::read(&kept).unwrap(), b"old");
+        // a split log's later parts go with its first; other files stay
+        std::fs::write(&path, b"first").unwrap();
+        std::fs::write(dir.path().join("new/run.part-2.mcap"), b"second").unwrap();
+        std::fs::write(dir.path().join("new/run.part-2.1.mcap"), b"other").unwrap();
+        let kept = keep_previous(&path).unwrap().unwrap();
+        assert_eq!(kept, dir.path().join("new/run.2.mcap"));
+        let part = dir.path().join("new/run.2.part-2.mcap");
+        assert_eq!(std::fs::read(&part).unwrap(), b"second");
+        assert!(!dir.path().join("new/run.part-2.mcap").exists());
+        assert!(dir.path().join("new/run.part-2.1.mcap").exists());
         check_path(Path::new("relative.mcap")).unwrap();
     }
 }

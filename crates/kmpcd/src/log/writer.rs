@@ -27,10 +27,13 @@ use super::plan::PlanReceiver;
 use super::queue::{DrainThread, Inbox, Queues};
 use super::record::{LogRecord, ReferenceUpdateRecord};
 use super::schemas;
+use super::split::{LogPart, NEXT_METADATA, PART_METADATA, PartClock, SplitRule, part_path};
 use crate::config::LoggingConfig;
 use anyhow::{Context, Result};
 use mcap::records::Metadata;
 use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::mpsc::{Receiver, TryRecvError};
@@ -54,6 +57,8 @@ pub struct LogStats {
     pub flushes: u64,
     /// True when writing failed (the file ends at its last complete chunk).
     pub failed: bool,
+    /// The parts of a split log written (the last one's number); 1 for a log not split.
+    pub parts: u32,
 }
 
 /// Handle of the writer thread.
@@ -79,6 +84,55 @@ struct Thread {
     /// The most robot time (s) in a chunk; also the wall-clock period.
     period: f64,
     drain_period: Duration,
+    /// The parts of a split log ([`super::split`]).
+    parts: Parts,
+}
+
+/// What the writer needs to begin the next part of a split log.
+struct Parts {
+    rule: SplitRule,
+    config: LoggingConfig,
+    /// What each part begins with (without the part's own record).
+    header: LogHeader,
+    /// The first part's path.
+    first: PathBuf,
+    session: String,
+    /// The open part's number, from 1.
+    part: u32,
+    /// The robot time in the open part.
+    clock: PartClock,
+    /// When the open part began.
+    started: Instant,
+    /// Records written in the open part.
+    records: u64,
+    /// The open part's file (for its length).
+    file: File,
+}
+
+impl Parts {
+    /// The header of part `n` ([`part_header`]).
+    fn header(&self, n: u32) -> LogHeader {
+        part_header(&self.header, self.rule, &self.session, &self.first, n)
+    }
+}
+
+/// The header of part `n` of the log at `first`: `base`, and the part's record when the
+/// log splits.
+fn part_header(
+    base: &LogHeader,
+    rule: SplitRule,
+    session: &str,
+    first: &Path,
+    n: u32,
+) -> LogHeader {
+    let mut header = base.clone();
+    if rule.active() {
+        let part = LogPart::new(session, first, n);
+        header
+            .metadata
+            .push((PART_METADATA.to_string(), part.to_metadata()));
+    }
+    header
 }
 
 impl Thread {
@@ -105,8 +159,15 @@ impl Thread {
         // the sender went with the record queue's: what is left is in the queue
         self.drain_plans(&inbox.plans)?;
         self.drain_updates()?;
-        self.stats.dropped = inbox.dropped.load(Ordering::Relaxed);
-        self.stats_message(&inbox.dropped)?;
+        self.end_part(&inbox.dropped)?;
+        self.w.finish()?;
+        Ok(())
+    }
+
+    /// Writes what ends a part: the counters, as a message and as metadata.
+    fn end_part(&mut self, dropped: &AtomicU64) -> Result<()> {
+        self.stats.dropped = dropped.load(Ordering::Relaxed);
+        self.stats_message(dropped)?;
         self.w.write_metadata(&Metadata {
             name: "kmpc.log_stats".into(),
             metadata: BTreeMap::from([
@@ -114,7 +175,41 @@ impl Thread {
                 ("dropped".to_string(), self.stats.dropped.to_string()),
             ]),
         })?;
-        self.w.finish()?;
+        Ok(())
+    }
+
+    /// Finishes the open part (its chunk closed, the next part named, the counters, the
+    /// summary) and goes on in the next, which begins as the first did and numbers its
+    /// messages on from this one's.
+    fn next_part(&mut self, dropped: &AtomicU64) -> Result<()> {
+        self.flush_chunk(dropped)?;
+        let n = self.parts.part + 1;
+        let path = part_path(&self.parts.first, n);
+        let name = path
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        self.w.write_metadata(&Metadata {
+            name: NEXT_METADATA.into(),
+            metadata: BTreeMap::from([
+                ("next".to_string(), name),
+                ("part".to_string(), n.to_string()),
+            ]),
+        })?;
+        self.end_part(dropped)?;
+        let header = self.parts.header(n);
+        let opened = open(&path, &self.parts.config, &header, self.channels.sequence())?;
+        let mut done = std::mem::replace(&mut self.w, opened.w);
+        self.channels = opened.channels;
+        done.finish()?;
+        done.into_inner()
+            .flush()
+            .context("writing the end of a log part")?;
+        let parts = &mut self.parts;
+        (parts.part, parts.file, parts.records) = (n, opened.file, 0);
+        parts.clock.restart();
+        parts.started = Instant::now();
+        self.stats.parts = n;
         Ok(())
     }
 
@@ -144,6 +239,12 @@ impl Thread {
     /// Writes a record; a state `period` of robot time after the open chunk's first starts
     /// a new chunk (so does one earlier than it: a new session's clock).
     fn write(&mut self, r: &LogRecord, dropped: &AtomicU64) -> Result<()> {
+        if let LogRecord::State { msg, .. } = r {
+            if self.parts.records > 0 && self.parts.rule.due_at_state(&self.parts.clock, msg.time) {
+                self.next_part(dropped)?;
+            }
+            self.parts.clock.add(msg.time);
+        }
         if let LogRecord::State { msg, .. } = r
             && msg.time.is_finite()
         {
@@ -161,6 +262,7 @@ impl Thread {
         }
         self.channels.record(&mut self.w, r)?;
         self.stats.records += 1;
+        self.parts.records += 1;
         self.dirty = true;
         Ok(())
     }
@@ -178,13 +280,39 @@ impl Thread {
             self.channels
                 .json(&mut self.w, schemas::REFERENCE_UPDATE, log_ns, &v)?;
             self.stats.records += 1;
+            self.parts.records += 1;
             self.dirty = true;
         }
         Ok(())
     }
 
-    /// Closes the open chunk, with the counters as its last message, and flushes the file.
+    /// Closes the open chunk ([`Thread::flush_chunk`]); then a split log goes on in its next
+    /// part when the open one has held `split_after` of wall-clock time or reached
+    /// `split_size` bytes.
     fn close_chunk(&mut self, dropped: &AtomicU64) -> Result<()> {
+        let was_dirty = self.dirty;
+        self.flush_chunk(dropped)?;
+        let parts = &self.parts;
+        if !(was_dirty && parts.rule.active() && parts.records > 0) {
+            return Ok(());
+        }
+        let bytes = parts
+            .file
+            .metadata()
+            .context("the length of the log part")?
+            .len();
+        if parts
+            .rule
+            .due_at_chunk(parts.started.elapsed().as_secs_f64(), bytes)
+            .is_some()
+        {
+            self.next_part(dropped)?;
+        }
+        Ok(())
+    }
+
+    /// Closes the open chunk, with the counters as its last message, and flushes the file.
+    fn flush_chunk(&mut self, dropped: &AtomicU64) -> Result<()> {
         self.chunk_robot_start = None;
         if !self.dirty {
             return Ok(());
@@ -266,7 +394,22 @@ impl LogWriter {
         let (path_buf, config) = (path.to_path_buf(), config.clone());
         let (updates, updates_rx) = std::sync::mpsc::channel();
         let setup = move || -> Result<(Option<PathBuf>, Thread)> {
-            let (w, channels, kept) = open(&path_buf, &config, &header)?;
+            let (rule, session) = (config.split_rule(), LogPart::new_session());
+            let first_header = part_header(&header, rule, &session, &path_buf, 1);
+            let opened = open(&path_buf, &config, &first_header, 0)?;
+            let (w, channels, kept) = (opened.w, opened.channels, opened.kept);
+            let parts = Parts {
+                rule,
+                config: config.clone(),
+                header,
+                first: path_buf.clone(),
+                session,
+                part: 1,
+                clock: PartClock::default(),
+                started: Instant::now(),
+                records: 0,
+                file: opened.file,
+            };
             if config.background
                 && let Err(e) = crate::sched::idle_priority()
             {
@@ -276,11 +419,15 @@ impl LogWriter {
                 w,
                 channels,
                 updates: updates_rx,
-                stats: LogStats::default(),
+                stats: LogStats {
+                    parts: 1,
+                    ..LogStats::default()
+                },
                 dirty: false,
                 chunk_robot_start: None,
                 period: config.chunk_period,
                 drain_period: Duration::from_secs_f64(config.drain_period),
+                parts,
             };
             Ok((kept, thread))
         };
