@@ -31,12 +31,17 @@ pub use super::verify::{Provenance, Verification, provenance, verify};
                   for bit. Damaged bytes (a chunk whose CRC does not check) are skipped to \
                   the next chunk that reads, and each gap is reported with the messages and \
                   the robot time it lost; --verify re-runs up to the first gap and fails \
-                  unless --allow-gaps is given.\n\nExit status: 0 (also for a log cut short), \
+                  unless --allow-gaps is given. A log split into parts (`[logging] \
+                  split_after`, `split_size`) is read from its first part across all its \
+                  parts (`<stem>.part-<n>.<ext>` beside it), as one log; a missing part is a \
+                  gap. A later part given alone is summarized alone, and --verify of it \
+                  fails: verify needs the log from its first part.\n\nExit status: 0 (also for a log cut short), \
                   1 on an error, a failed --verify, or a --verify of a log with gaps without \
                   --allow-gaps, 2 for a file that is not an MCAP log."
 )]
 pub struct ReplayArgs {
-    /// The log file.
+    /// The log file; the first part of a split log (`[logging] split_after`) reads all its
+    /// parts, found beside it.
     pub log: PathBuf,
     /// Print the summary as JSON.
     #[arg(long)]
@@ -73,6 +78,9 @@ pub struct ReplayArgs {
 pub struct ReplaySummary {
     /// The file.
     pub log: PathBuf,
+    /// The files of a split log read, in order, from the first part (empty: not split).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub parts: Vec<PathBuf>,
     /// Wall-clock time from the first to the last message (s; the daemon's clock, which a
     /// lock-step run outpaces): `None` without a message.
     pub wall_clock_duration_s: Option<f64>,
@@ -162,6 +170,7 @@ pub fn summarize(path: &Path, log: &LogContents, settle_time: f64) -> ReplaySumm
         .or(log.last_stats.map(|(_, d)| d));
     ReplaySummary {
         log: path.to_path_buf(),
+        parts: Vec::new(),
         wall_clock_duration_s: log.log_time_range.map(|_| log.duration()),
         robot_time_duration_s: robot_time_duration(log),
         messages: log.messages.clone(),
@@ -297,6 +306,10 @@ fn plot(png: &Path, path: &Path, log: &LogContents, summary: &ReplaySummary) -> 
 fn print_summary(s: &ReplaySummary) {
     let m = &s.metrics;
     println!("log        {}", s.log.display());
+    if !s.parts.is_empty() {
+        let names: Vec<String> = s.parts.iter().map(|p| p.display().to_string()).collect();
+        println!("parts      {}: {}", s.parts.len(), names.join(", "));
+    }
     let f = apst_mpc::closed_loop::format_metric;
     println!(
         "duration   {} of robot time, {} of wall-clock time",
@@ -406,7 +419,11 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
         );
         return Ok(());
     }
-    let log = kmpcd::log::read(&args.log)?;
+    let session = kmpcd::log::read_session(&args.log)?;
+    for n in &session.notes {
+        eprintln!("note: {n}");
+    }
+    let log = session.contents;
     if let Some(lib) = &log.library
         && !lib.starts_with("kmpcd")
     {
@@ -432,10 +449,14 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
         eprintln!("warning: {}: unreadable message: {e}", args.log.display());
     }
     let mut summary = summarize(&args.log, &log, args.settle_time);
+    if session.files.len() > 1 {
+        summary.parts = session.files;
+    }
     for w in summary.metrics.warnings() {
         eprintln!("warning: {}: {w}", args.log.display());
     }
-    if args.verify {
+    let later = session.part.as_ref().filter(|p| p.part > 1);
+    if args.verify && later.is_none() {
         summary.verification = Some(verify(&log)?);
     }
     if let Some(dir) = &args.csv {
@@ -448,6 +469,18 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
         println!("{}", serde_json::to_string_pretty(&summary)?);
     } else {
         print_summary(&summary);
+    }
+    if args.verify
+        && let Some(p) = later
+    {
+        bail!(
+            "cannot verify {} alone: it is part {} of a split log, and the controller's state \
+             at its start is in the parts before it; verify needs the log from its first part \
+             `{}`, which reads all its parts",
+            args.log.display(),
+            p.part,
+            p.first
+        );
     }
     if let Some(v) = &summary.verification
         && !v.passed
@@ -906,6 +939,54 @@ mod tests {
         let v = verify(&kmpcd::log::read(&path).unwrap()).unwrap();
         assert!(v.passed, "{v:?}");
         assert!(v.provenance.notice.contains("kmpcd 0.0.1"));
+    }
+
+    #[test]
+    fn a_split_log_verifies_from_its_first_part_as_the_unsplit_one() {
+        let dir = tempfile::tempdir().unwrap();
+        let (whole, path) = (dir.path().join("whole.mcap"), dir.path().join("run.mcap"));
+        logged_run(&whole, 200);
+        // 10 s of robot time in parts of at most 2 s (the wall clock may end one earlier)
+        logged_run_with(&path, 200, "[logging]\nsplit_after = 2.0\n", "", vec![]);
+        let unsplit = verify(&kmpcd::log::read(&whole).unwrap()).unwrap();
+        let session = kmpcd::log::read_session(&path).unwrap();
+        let parts = session.files.len();
+        assert!(parts >= 5, "{parts} parts");
+        assert_eq!(session.files[1], dir.path().join("run.part-2.mcap"));
+        let split = verify(&session.contents).unwrap();
+        assert!(split.passed && unsplit.passed, "{split:?}");
+        assert_eq!(
+            (split.steps_checked, split.commands_checked),
+            (unsplit.steps_checked, unsplit.commands_checked)
+        );
+        assert!(split.steps_checked > 0);
+        run(&verify_args(&path)).unwrap();
+        // a later part alone: summarized, but not verified
+        let later = dir.path().join("run.part-3.mcap");
+        let e = format!("{:#}", run(&verify_args(&later)).unwrap_err());
+        assert!(
+            e.contains("it is part 3 of a split log")
+                && e.contains("verify needs the log from its first part `run.mcap`"),
+            "{e}"
+        );
+        run(&ReplayArgs {
+            verify: false,
+            ..verify_args(&later)
+        })
+        .unwrap();
+        // a middle part gone: a gap, verified up to it only with --allow-gaps
+        std::fs::remove_file(&later).unwrap();
+        let log = kmpcd::log::read_session(&path).unwrap().contents;
+        assert_eq!(log.gaps.len(), 1, "{:?}", log.gaps);
+        assert!(log.gaps[0].lost_messages());
+        let e = format!("{:#}", run(&verify_args(&path)).unwrap_err());
+        assert!(
+            e.starts_with("verification incomplete: the log has 1 gaps that lost messages (first: between `run.part-2.mcap` and `run.part-4.mcap`: part 3 (`run.part-3.mcap`) is missing;"),
+            "{e}"
+        );
+        let mut args = verify_args(&path);
+        args.allow_gaps = true;
+        run(&args).unwrap();
     }
 
     #[test]

@@ -487,11 +487,9 @@ pub fn verify(log: &LogContents) -> Result<Verification> {
     let mut v = verify_contents(&before_gap(log, first))?;
     v.gaps = lossy.iter().map(|g| g.describe()).collect();
     v.unverified = Some(format!(
-        "re-run up to the first of {} gaps (bytes {} to {}){}; the rest of the log is not \
-         verified",
+        "re-run up to the first of {} gaps ({}){}; the rest of the log is not verified",
         lossy.len(),
-        first.bytes.0,
-        first.bytes.1,
+        first.place(),
         first
             .robot_time
             .0
@@ -511,7 +509,7 @@ fn before_gap(log: &LogContents, gap: &LogGap) -> LogContents {
     part.incidents.retain(|(s, _)| keep(s));
     part.reference_updates.retain(|(s, _)| keep(s));
     part.gaps.clear();
-    part.truncated = Some(format!("cut at the gap at byte {}", gap.bytes.0));
+    part.truncated = Some(format!("cut at the gap at {}", gap.place()));
     part
 }
 
