@@ -40,7 +40,10 @@ pub enum PolicyArg {
                   the previous state had not arrived), the state → command latency seen by the \
                   plant, the daemon's resident memory (from /proc) after --warmup, at the end \
                   and every --rss-every seconds, with the least-squares slope of those samples \
-                  after the warm-up (kB/hour), and the log's dropped records. Exits with 1 \
+                  after the warm-up (kB/hour), and the log's dropped records. --split-after \
+                  splits the log into parts (the MCAP writer keeps an index entry per chunk \
+                  until its file is finished); --no-log runs without a log, to tell the \
+                  log's memory from the loop's. Exits with 1 \
                   when a deadline was missed, unless --allow-misses."
 )]
 pub struct SoakArgs {
@@ -73,6 +76,14 @@ pub struct SoakArgs {
     /// applied commands) in this directory.
     #[arg(long)]
     pub keep: Option<PathBuf>,
+    /// Split the daemon's log into parts of this many seconds (`[logging] split_after`),
+    /// which bounds the log writer's memory.
+    #[arg(long, value_name = "SECONDS", conflicts_with = "no_log")]
+    pub split_after: Option<f64>,
+    /// Run the daemon without a log: a control run that tells the log writer's memory from
+    /// the control loop's.
+    #[arg(long)]
+    pub no_log: bool,
     /// Exit with 0 also when deadlines were missed.
     #[arg(long)]
     pub allow_misses: bool,
@@ -127,8 +138,10 @@ pub struct Soak {
     pub log_dropped: u64,
     /// True when writing the log failed.
     pub log_failed: bool,
-    /// The log's size (bytes).
+    /// The log's size (bytes, all its parts).
     pub log_bytes: u64,
+    /// The log's files (its parts when split; 0 with `--no-log`).
+    pub log_files: usize,
     /// The 1-minute load average at the end.
     pub load_average: f64,
 }
@@ -178,15 +191,24 @@ fn config_text(args: &SoakArgs, dir: &Path, prefix: &str) -> String {
         .daemon_cpu
         .map(|c| format!("cpu = {c}\n"))
         .unwrap_or_default();
+    let logging = match (args.no_log, args.split_after) {
+        (true, _) => String::new(),
+        (false, split) => format!(
+            "[logging]\npath = \"{}\"\n{}",
+            dir.join("soak.mcap").display(),
+            split
+                .map(|s| format!("split_after = {s:?}\n"))
+                .unwrap_or_default()
+        ),
+    };
     format!(
         "[bus]\nrobot = \"soak\"\niceoryx_prefix = \"{prefix}\"\nroot_path = \"{root}\"\n\
          [reference]\nduration = {duration}\n\
-         [logging]\npath = \"{log}\"\n\
+         {logging}\
          [realtime]\npolicy = \"{policy}\"\npriority = {priority}\n{cpu}\
          [plant]\nmode = \"real-time\"\nduration = {duration}\nwait_for_daemon = 120.0\n",
         root = dir.join("iceoryx2").display(),
         duration = args.duration,
-        log = dir.join("soak.mcap").display(),
         priority = args.priority,
     )
 }
@@ -327,6 +349,7 @@ fn soak(args: &SoakArgs, dir: &Path) -> Result<Soak> {
     }
     remove_shared_memory(&prefix);
     let Observed { plant, daemon, rss } = observed?;
+    let log_files = log_files(dir);
     let rss_start = rss.start.unwrap_or(rss.end);
     Ok(Soak {
         duration_s: args.duration,
@@ -353,11 +376,19 @@ fn soak(args: &SoakArgs, dir: &Path) -> Result<Soak> {
         log_records: daemon.log_records,
         log_dropped: daemon.log_dropped,
         log_failed: daemon.log_failed,
-        log_bytes: std::fs::metadata(dir.join("soak.mcap"))
-            .map(|m| m.len())
-            .unwrap_or(0),
+        log_bytes: log_files.iter().map(|(_, b)| b).sum(),
+        log_files: log_files.len(),
         load_average: load_average(),
     })
+}
+
+/// The soak log's files in `dir` (`soak.mcap` and its parts) and their sizes (bytes).
+fn log_files(dir: &Path) -> Vec<(PathBuf, u64)> {
+    let first = dir.join("soak.mcap");
+    (1..)
+        .map(|n| kmpcd::log::split::part_path(&first, n))
+        .map_while(|p| std::fs::metadata(&p).ok().map(|m| (p, m.len())))
+        .collect()
 }
 
 /// The name of `policy` in kmpcd.toml and the report.
@@ -456,6 +487,12 @@ fn check_args(args: &SoakArgs) -> Result<()> {
     if args.policy != PolicyArg::Other && !(1..=99).contains(&args.priority) {
         bail!("--priority must be in 1..=99 under fifo or rr");
     }
+    if args
+        .split_after
+        .is_some_and(|s| !(s.is_finite() && (1.0..=1e7).contains(&s)))
+    {
+        bail!("--split-after must be in [1, 10000000] s");
+    }
     if args.hogs.is_some_and(|n| n > 1024) {
         bail!("--hogs must be at most 1024");
     }
@@ -532,14 +569,21 @@ fn print_text(r: &Soak, args: &SoakArgs) {
         r.rss_max_kb,
         slope_text(r, args),
     );
+    let log = if r.log_files == 0 {
+        "no log".to_string()
+    } else {
+        format!(
+            "log {} records, {} dropped{}, {:.1} MB in {} files",
+            r.log_records,
+            r.log_dropped,
+            if r.log_failed { ", FAILED" } else { "" },
+            r.log_bytes as f64 / 1e6,
+            r.log_files
+        )
+    };
     println!(
-        "log {} records, {} dropped{}, {:.1} MB; {} daemon faults; load {:.2}",
-        r.log_records,
-        r.log_dropped,
-        if r.log_failed { ", FAILED" } else { "" },
-        r.log_bytes as f64 / 1e6,
-        r.daemon_faults,
-        r.load_average
+        "{log}; {} daemon faults; load {:.2}",
+        r.daemon_faults, r.load_average
     );
 }
 
@@ -585,6 +629,8 @@ mod tests {
             warmup: 10.0,
             rss_every: 10.0,
             keep: None,
+            split_after: None,
+            no_log: false,
             allow_misses: false,
             json: false,
         };
@@ -606,5 +652,38 @@ mod tests {
         trace.finish(22.0, 10, &args);
         assert_eq!(trace.samples.last(), Some(&RssSample { t_s: 22.0, kb: 10 }));
         assert_eq!(trace.end, 10);
+    }
+
+    #[test]
+    fn the_soak_logs_in_parts_with_split_after_and_not_at_all_with_no_log() {
+        let mut args = SoakArgs {
+            duration: 60.0,
+            hogs: None,
+            policy: PolicyArg::Other,
+            priority: 50,
+            daemon_cpu: None,
+            plant_cpu: None,
+            warmup: 10.0,
+            rss_every: 10.0,
+            keep: None,
+            split_after: Some(30.0),
+            no_log: false,
+            allow_misses: false,
+            json: false,
+        };
+        let dir = Path::new("/tmp/soak");
+        let config = |args: &SoakArgs| {
+            kmpcd::DaemonConfig::from_toml(&config_text(args, dir, "p_"), dir).unwrap()
+        };
+        let c = config(&args);
+        assert_eq!(c.logging.split_after, Some(30.0));
+        assert_eq!(c.logging.path, Some(dir.join("soak.mcap")));
+        args.split_after = None;
+        assert_eq!(config(&args).logging.split_after, None);
+        args.no_log = true;
+        assert_eq!(config(&args).logging.path, None);
+        args.split_after = Some(0.1);
+        let e = check_args(&args).unwrap_err().to_string();
+        assert_eq!(e, "--split-after must be in [1, 10000000] s");
     }
 }
