@@ -401,6 +401,41 @@ fn print_summary(s: &ReplaySummary) {
     }
 }
 
+/// The warnings about a log read: its notes, another writer, a cut, gaps, unreadable
+/// messages.
+fn warn_about(path: &Path, session: &kmpcd::log::SessionLog) {
+    for n in &session.notes {
+        eprintln!("note: {n}");
+    }
+    let log = &session.contents;
+    if let Some(lib) = &log.library
+        && !lib.starts_with("kmpcd")
+    {
+        eprintln!(
+            "warning: {}: an MCAP file written by `{lib}`, not by kmpcd",
+            path.display()
+        );
+    }
+    if let Some(t) = &log.truncated {
+        eprintln!(
+            "warning: {}: the log is truncated ({t}); read up to its last complete chunk",
+            path.display()
+        );
+    }
+    for g in &log.gaps {
+        // a gap between the parts of a split log has no bytes of its own
+        let what = if g.bytes == (0, 0) && g.location.is_some() {
+            "messages missing"
+        } else {
+            "damaged bytes skipped"
+        };
+        eprintln!("warning: {}: {what}: {}", path.display(), g.describe());
+    }
+    for e in &log.parse_errors {
+        eprintln!("warning: {}: unreadable message: {e}", path.display());
+    }
+}
+
 /// Runs `kmpc replay`.
 pub fn run(args: &ReplayArgs) -> Result<()> {
     if let Some(addr) = &args.serve {
@@ -420,34 +455,8 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
         return Ok(());
     }
     let session = kmpcd::log::read_session(&args.log)?;
-    for n in &session.notes {
-        eprintln!("note: {n}");
-    }
+    warn_about(&args.log, &session);
     let log = session.contents;
-    if let Some(lib) = &log.library
-        && !lib.starts_with("kmpcd")
-    {
-        eprintln!(
-            "warning: {}: an MCAP file written by `{lib}`, not by kmpcd",
-            args.log.display()
-        );
-    }
-    if let Some(t) = &log.truncated {
-        eprintln!(
-            "warning: {}: the log is truncated ({t}); read up to its last complete chunk",
-            args.log.display()
-        );
-    }
-    for g in &log.gaps {
-        eprintln!(
-            "warning: {}: damaged bytes skipped: {}",
-            args.log.display(),
-            g.describe()
-        );
-    }
-    for e in &log.parse_errors {
-        eprintln!("warning: {}: unreadable message: {e}", args.log.display());
-    }
     let mut summary = summarize(&args.log, &log, args.settle_time);
     if session.files.len() > 1 {
         summary.parts = session.files;

@@ -239,14 +239,6 @@ impl Default for LoggingConfig {
 }
 
 impl LoggingConfig {
-    /// When the log is split ([`crate::log::split`]).
-    pub fn split_rule(&self) -> crate::log::split::SplitRule {
-        crate::log::split::SplitRule {
-            after: self.split_after,
-            size: self.split_size,
-        }
-    }
-
     /// Checks the ranges, naming the bad field.
     pub fn validate(&self) -> Result<()> {
         if !(16..=16_777_216).contains(&self.queue) {

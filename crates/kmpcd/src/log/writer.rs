@@ -394,7 +394,11 @@ impl LogWriter {
         let (path_buf, config) = (path.to_path_buf(), config.clone());
         let (updates, updates_rx) = std::sync::mpsc::channel();
         let setup = move || -> Result<(Option<PathBuf>, Thread)> {
-            let (rule, session) = (config.split_rule(), LogPart::new_session());
+            let rule = SplitRule {
+                after: config.split_after,
+                size: config.split_size,
+            };
+            let session = LogPart::new_session();
             let first_header = part_header(&header, rule, &session, &path_buf, 1);
             let opened = open(&path_buf, &config, &first_header, 0)?;
             let (w, channels, kept) = (opened.w, opened.channels, opened.kept);
