@@ -617,9 +617,9 @@ mod tests {
         assert_eq!(rss_slope(&samples(&[(5.0, 1), (5.0, 2)]), 0.0), None);
     }
 
-    #[test]
-    fn the_trace_samples_every_interval_and_keeps_the_warm_up_reading() {
-        let args = SoakArgs {
+    /// `kmpc soak`'s defaults, under `other`.
+    fn default_args() -> SoakArgs {
+        SoakArgs {
             duration: 60.0,
             hogs: None,
             policy: PolicyArg::Other,
@@ -633,7 +633,12 @@ mod tests {
             no_log: false,
             allow_misses: false,
             json: false,
-        };
+        }
+    }
+
+    #[test]
+    fn the_trace_samples_every_interval_and_keeps_the_warm_up_reading() {
+        let args = default_args();
         let mut trace = RssTrace::default();
         for (t, kb) in [
             (0.0, 5),
@@ -657,19 +662,8 @@ mod tests {
     #[test]
     fn the_soak_logs_in_parts_with_split_after_and_not_at_all_with_no_log() {
         let mut args = SoakArgs {
-            duration: 60.0,
-            hogs: None,
-            policy: PolicyArg::Other,
-            priority: 50,
-            daemon_cpu: None,
-            plant_cpu: None,
-            warmup: 10.0,
-            rss_every: 10.0,
-            keep: None,
             split_after: Some(30.0),
-            no_log: false,
-            allow_misses: false,
-            json: false,
+            ..default_args()
         };
         let dir = Path::new("/tmp/soak");
         let config = |args: &SoakArgs| {

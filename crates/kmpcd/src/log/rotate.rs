@@ -36,9 +36,9 @@ pub fn check_path(path: &Path) -> Result<()> {
     Ok(())
 }
 
-/// Where the file already at `path` is kept: `<stem>.<n>.<ext>` (`<name>.<n>` without an
-/// extension), the first free `n` from 1.
-pub fn kept_path(path: &Path) -> PathBuf {
+/// A file's stem and its extension with the dot (`run.mcap`: `run`, `.mcap`; `log`: `log`,
+/// nothing).
+pub fn stem_and_extension(path: &Path) -> (String, String) {
     let stem = path
         .file_stem()
         .map(|s| s.to_string_lossy().into_owned())
@@ -47,6 +47,13 @@ pub fn kept_path(path: &Path) -> PathBuf {
         .extension()
         .map(|e| format!(".{}", e.to_string_lossy()))
         .unwrap_or_default();
+    (stem, ext)
+}
+
+/// Where the file already at `path` is kept: `<stem>.<n>.<ext>` (`<name>.<n>` without an
+/// extension), the first free `n` from 1.
+pub fn kept_path(path: &Path) -> PathBuf {
+    let (stem, ext) = stem_and_extension(path);
     let mut n = 1u64;
     loop {
         let candidate = path.with_file_name(format!("{stem}.{n}{ext}"));

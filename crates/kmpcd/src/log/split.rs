@@ -13,6 +13,7 @@
 //! finished for a split also records the next part's name ([`NEXT_METADATA`]). The writer's
 //! message counter goes on from part to part, so a missing part is a run of missing message
 //! numbers, as a damaged chunk is.
+use super::rotate::stem_and_extension;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
@@ -108,26 +109,17 @@ pub fn part_path(first: &Path, n: u32) -> PathBuf {
     if n <= 1 {
         return first.to_path_buf();
     }
-    let stem = first
-        .file_stem()
-        .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let ext = first
-        .extension()
-        .map(|e| format!(".{}", e.to_string_lossy()))
-        .unwrap_or_default();
+    let (stem, ext) = stem_and_extension(first);
     first.with_file_name(format!("{stem}.part-{n}{ext}"))
 }
 
 /// The part number `n` ≥ 2 when `name` is the file name of part `n` of the log whose
 /// first part is named `first` ([`part_path`]).
 pub fn part_number(first: &str, name: &str) -> Option<u32> {
-    let path = Path::new(first);
-    let stem = path.file_stem()?.to_string_lossy();
-    let ext = path
-        .extension()
-        .map(|e| format!(".{}", e.to_string_lossy()))
-        .unwrap_or_default();
+    let (stem, ext) = stem_and_extension(Path::new(first));
+    if stem.is_empty() {
+        return None;
+    }
     let n = name
         .strip_prefix(&format!("{stem}.part-"))?
         .strip_suffix(ext.as_str())?;
