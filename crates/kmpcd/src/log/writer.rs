@@ -14,6 +14,11 @@
 //! `chunk_period` of robot time and what was still queued, also a lock-step run that goes
 //! many times faster than real time.
 //!
+//! With `split_after` or `split_size` set, the thread also finishes the file at a chunk's
+//! close (or before a state that would take the part past `split_after` of robot time) and
+//! goes on in the next part ([`super::split`]): opening a file is the writer's work, never
+//! the loop's, whose records wait in the queue meanwhile.
+//!
 //! A write that fails (a full disk, `EFBIG` past a file-size limit, an I/O error) ends the
 //! writing, not the daemon: the writer stops at once, without touching the file again (what
 //! is buffered is discarded), so the file ends after its last complete chunk, which
