@@ -66,7 +66,7 @@ pub fn kept_path(path: &Path) -> PathBuf {
 
 /// Checks the path ([`check_path`]), makes its parent directory, and renames a file already
 /// at `path` to [`kept_path`], and its later parts beside it to the kept name's
-/// ([`keep_parts`]); returns where it went.
+/// (`keep_parts`); returns where it went.
 pub fn keep_previous(path: &Path) -> Result<Option<PathBuf>> {
     check_path(path)?;
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
