@@ -245,25 +245,27 @@ impl Thread {
     /// a new chunk (so does one earlier than it: a new session's clock).
     fn write(&mut self, r: &LogRecord, dropped: &AtomicU64) -> Result<()> {
         if let LogRecord::State { msg, .. } = r {
-            if self.parts.records > 0 && self.parts.rule.due_at_state(&self.parts.clock, msg.time) {
+            // a split log goes on in its next part before a state past `split_after`
+            let parts = &self.parts;
+            if parts.records > 0 && parts.rule.due_at_state(&parts.clock, msg.time) {
                 self.next_part(dropped)?;
             }
-            self.parts.clock.add(msg.time);
-        }
-        if let LogRecord::State { msg, .. } = r
-            && msg.time.is_finite()
-        {
-            match self.chunk_robot_start {
-                // (less a rounding error: states every period / n close every n states)
-                Some(start)
-                    if msg.time - start >= self.period * (1.0 - 1e-9) || msg.time < start =>
-                {
-                    self.close_chunk(dropped)?;
-                    self.chunk_robot_start = Some(msg.time);
+            if msg.time.is_finite() {
+                match self.chunk_robot_start {
+                    // (less a rounding error: states every period / n close every n states)
+                    Some(start)
+                        if msg.time - start >= self.period * (1.0 - 1e-9) || msg.time < start =>
+                    {
+                        // (which may end the part by its size or wall-clock time)
+                        self.close_chunk(dropped)?;
+                        self.chunk_robot_start = Some(msg.time);
+                    }
+                    Some(_) => {}
+                    None => self.chunk_robot_start = Some(msg.time),
                 }
-                Some(_) => {}
-                None => self.chunk_robot_start = Some(msg.time),
             }
+            // in the part it is written to
+            self.parts.clock.add(msg.time);
         }
         self.channels.record(&mut self.w, r)?;
         self.stats.records += 1;
@@ -803,6 +805,39 @@ mod tests {
                 assert_eq!((m.log_time, m.publish_time), (3, 1));
             }
         }
+    }
+
+    #[test]
+    fn a_part_ends_once_its_file_reaches_split_size() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("size.mcap");
+        let config = LoggingConfig {
+            split_size: Some(1 << 16),
+            background: false,
+            ..LoggingConfig::default()
+        };
+        let w = LogWriter::start(&path, &config, LogHeader::default()).unwrap();
+        // 20 s of robot time: a chunk every 0.5 s of it, the size checked at each
+        for k in 0..20_000 {
+            w.log(state(k));
+        }
+        let stats = w.finish().unwrap();
+        assert!(stats.parts >= 2, "{stats:?}");
+        let mut states = 0;
+        for n in 1..=stats.parts {
+            let file = crate::log::split::part_path(&path, n);
+            let len = std::fs::metadata(&file).unwrap().len();
+            if n < stats.parts {
+                assert!(len >= 1 << 16, "part {n}: {len} bytes");
+            }
+            let c = read(&file).unwrap();
+            assert!(c.truncated.is_none(), "part {n}");
+            states += c.states.len();
+        }
+        assert_eq!(states, 20_000);
+        let session = crate::log::read_session(&path).unwrap();
+        assert_eq!(session.files.len() as u32, stats.parts);
+        assert_eq!(session.contents.states.len(), 20_000);
     }
 
     #[test]
