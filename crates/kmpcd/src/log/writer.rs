@@ -14,6 +14,11 @@
 //! `chunk_period` of robot time and what was still queued, also a lock-step run that goes
 //! many times faster than real time.
 //!
+//! With `split_after` or `split_size` set, the thread also finishes the file at a chunk's
+//! close (or before a state that would take the part past `split_after` of robot time) and
+//! goes on in the next part ([`super::split`]): opening a file is the writer's work, never
+//! the loop's, whose records wait in the queue meanwhile.
+//!
 //! A write that fails (a full disk, `EFBIG` past a file-size limit, an I/O error) ends the
 //! writing, not the daemon: the writer stops at once, without touching the file again (what
 //! is buffered is discarded), so the file ends after its last complete chunk, which
@@ -27,10 +32,13 @@ use super::plan::PlanReceiver;
 use super::queue::{DrainThread, Inbox, Queues};
 use super::record::{LogRecord, ReferenceUpdateRecord};
 use super::schemas;
+use super::split::{LogPart, NEXT_METADATA, PART_METADATA, PartClock, SplitRule, part_path};
 use crate::config::LoggingConfig;
 use anyhow::{Context, Result};
 use mcap::records::Metadata;
 use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::mpsc::{Receiver, TryRecvError};
@@ -54,6 +62,8 @@ pub struct LogStats {
     pub flushes: u64,
     /// True when writing failed (the file ends at its last complete chunk).
     pub failed: bool,
+    /// The parts of a split log written (the last one's number); 1 for a log not split.
+    pub parts: u32,
 }
 
 /// Handle of the writer thread.
@@ -79,6 +89,55 @@ struct Thread {
     /// The most robot time (s) in a chunk; also the wall-clock period.
     period: f64,
     drain_period: Duration,
+    /// The parts of a split log ([`super::split`]).
+    parts: Parts,
+}
+
+/// What the writer needs to begin the next part of a split log.
+struct Parts {
+    rule: SplitRule,
+    config: LoggingConfig,
+    /// What each part begins with (without the part's own record).
+    header: LogHeader,
+    /// The first part's path.
+    first: PathBuf,
+    session: String,
+    /// The open part's number, from 1.
+    part: u32,
+    /// The robot time in the open part.
+    clock: PartClock,
+    /// When the open part began.
+    started: Instant,
+    /// Records written in the open part.
+    records: u64,
+    /// The open part's file (for its length).
+    file: File,
+}
+
+impl Parts {
+    /// The header of part `n` ([`part_header`]).
+    fn header(&self, n: u32) -> LogHeader {
+        part_header(&self.header, self.rule, &self.session, &self.first, n)
+    }
+}
+
+/// The header of part `n` of the log at `first`: `base`, and the part's record when the
+/// log splits.
+fn part_header(
+    base: &LogHeader,
+    rule: SplitRule,
+    session: &str,
+    first: &Path,
+    n: u32,
+) -> LogHeader {
+    let mut header = base.clone();
+    if rule.active() {
+        let part = LogPart::new(session, first, n);
+        header
+            .metadata
+            .push((PART_METADATA.to_string(), part.to_metadata()));
+    }
+    header
 }
 
 impl Thread {
@@ -105,8 +164,15 @@ impl Thread {
         // the sender went with the record queue's: what is left is in the queue
         self.drain_plans(&inbox.plans)?;
         self.drain_updates()?;
-        self.stats.dropped = inbox.dropped.load(Ordering::Relaxed);
-        self.stats_message(&inbox.dropped)?;
+        self.end_part(&inbox.dropped)?;
+        self.w.finish()?;
+        Ok(())
+    }
+
+    /// Writes what ends a part: the counters, as a message and as metadata.
+    fn end_part(&mut self, dropped: &AtomicU64) -> Result<()> {
+        self.stats.dropped = dropped.load(Ordering::Relaxed);
+        self.stats_message(dropped)?;
         self.w.write_metadata(&Metadata {
             name: "kmpc.log_stats".into(),
             metadata: BTreeMap::from([
@@ -114,7 +180,41 @@ impl Thread {
                 ("dropped".to_string(), self.stats.dropped.to_string()),
             ]),
         })?;
-        self.w.finish()?;
+        Ok(())
+    }
+
+    /// Finishes the open part (its chunk closed, the next part named, the counters, the
+    /// summary) and goes on in the next, which begins as the first did and numbers its
+    /// messages on from this one's.
+    fn next_part(&mut self, dropped: &AtomicU64) -> Result<()> {
+        self.flush_chunk(dropped)?;
+        let n = self.parts.part + 1;
+        let path = part_path(&self.parts.first, n);
+        let name = path
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        self.w.write_metadata(&Metadata {
+            name: NEXT_METADATA.into(),
+            metadata: BTreeMap::from([
+                ("next".to_string(), name),
+                ("part".to_string(), n.to_string()),
+            ]),
+        })?;
+        self.end_part(dropped)?;
+        let header = self.parts.header(n);
+        let opened = open(&path, &self.parts.config, &header, self.channels.sequence())?;
+        let mut done = std::mem::replace(&mut self.w, opened.w);
+        self.channels = opened.channels;
+        done.finish()?;
+        done.into_inner()
+            .flush()
+            .context("writing the end of a log part")?;
+        let parts = &mut self.parts;
+        (parts.part, parts.file, parts.records) = (n, opened.file, 0);
+        parts.clock.restart();
+        parts.started = Instant::now();
+        self.stats.parts = n;
         Ok(())
     }
 
@@ -144,23 +244,32 @@ impl Thread {
     /// Writes a record; a state `period` of robot time after the open chunk's first starts
     /// a new chunk (so does one earlier than it: a new session's clock).
     fn write(&mut self, r: &LogRecord, dropped: &AtomicU64) -> Result<()> {
-        if let LogRecord::State { msg, .. } = r
-            && msg.time.is_finite()
-        {
-            match self.chunk_robot_start {
-                // (less a rounding error: states every period / n close every n states)
-                Some(start)
-                    if msg.time - start >= self.period * (1.0 - 1e-9) || msg.time < start =>
-                {
-                    self.close_chunk(dropped)?;
-                    self.chunk_robot_start = Some(msg.time);
-                }
-                Some(_) => {}
-                None => self.chunk_robot_start = Some(msg.time),
+        if let LogRecord::State { msg, .. } = r {
+            // a split log goes on in its next part before a state past `split_after`
+            let parts = &self.parts;
+            if parts.records > 0 && parts.rule.due_at_state(&parts.clock, msg.time) {
+                self.next_part(dropped)?;
             }
+            if msg.time.is_finite() {
+                match self.chunk_robot_start {
+                    // (less a rounding error: states every period / n close every n states)
+                    Some(start)
+                        if msg.time - start >= self.period * (1.0 - 1e-9) || msg.time < start =>
+                    {
+                        // (which may end the part by its size or wall-clock time)
+                        self.close_chunk(dropped)?;
+                        self.chunk_robot_start = Some(msg.time);
+                    }
+                    Some(_) => {}
+                    None => self.chunk_robot_start = Some(msg.time),
+                }
+            }
+            // in the part it is written to
+            self.parts.clock.add(msg.time);
         }
         self.channels.record(&mut self.w, r)?;
         self.stats.records += 1;
+        self.parts.records += 1;
         self.dirty = true;
         Ok(())
     }
@@ -178,13 +287,39 @@ impl Thread {
             self.channels
                 .json(&mut self.w, schemas::REFERENCE_UPDATE, log_ns, &v)?;
             self.stats.records += 1;
+            self.parts.records += 1;
             self.dirty = true;
         }
         Ok(())
     }
 
-    /// Closes the open chunk, with the counters as its last message, and flushes the file.
+    /// Closes the open chunk ([`Thread::flush_chunk`]); then a split log goes on in its next
+    /// part when the open one has held `split_after` of wall-clock time or reached
+    /// `split_size` bytes.
     fn close_chunk(&mut self, dropped: &AtomicU64) -> Result<()> {
+        let was_dirty = self.dirty;
+        self.flush_chunk(dropped)?;
+        let parts = &self.parts;
+        if !(was_dirty && parts.rule.active() && parts.records > 0) {
+            return Ok(());
+        }
+        let bytes = parts
+            .file
+            .metadata()
+            .context("the length of the log part")?
+            .len();
+        if parts
+            .rule
+            .due_at_chunk(parts.started.elapsed().as_secs_f64(), bytes)
+            .is_some()
+        {
+            self.next_part(dropped)?;
+        }
+        Ok(())
+    }
+
+    /// Closes the open chunk, with the counters as its last message, and flushes the file.
+    fn flush_chunk(&mut self, dropped: &AtomicU64) -> Result<()> {
         self.chunk_robot_start = None;
         if !self.dirty {
             return Ok(());
@@ -266,7 +401,26 @@ impl LogWriter {
         let (path_buf, config) = (path.to_path_buf(), config.clone());
         let (updates, updates_rx) = std::sync::mpsc::channel();
         let setup = move || -> Result<(Option<PathBuf>, Thread)> {
-            let (w, channels, kept) = open(&path_buf, &config, &header)?;
+            let rule = SplitRule {
+                after: config.split_after,
+                size: config.split_size,
+            };
+            let session = LogPart::new_session();
+            let first_header = part_header(&header, rule, &session, &path_buf, 1);
+            let opened = open(&path_buf, &config, &first_header, 0)?;
+            let (w, channels, kept) = (opened.w, opened.channels, opened.kept);
+            let parts = Parts {
+                rule,
+                config: config.clone(),
+                header,
+                first: path_buf.clone(),
+                session,
+                part: 1,
+                clock: PartClock::default(),
+                started: Instant::now(),
+                records: 0,
+                file: opened.file,
+            };
             if config.background
                 && let Err(e) = crate::sched::idle_priority()
             {
@@ -276,11 +430,15 @@ impl LogWriter {
                 w,
                 channels,
                 updates: updates_rx,
-                stats: LogStats::default(),
+                stats: LogStats {
+                    parts: 1,
+                    ..LogStats::default()
+                },
                 dirty: false,
                 chunk_robot_start: None,
                 period: config.chunk_period,
                 drain_period: Duration::from_secs_f64(config.drain_period),
+                parts,
             };
             Ok((kept, thread))
         };
@@ -647,6 +805,39 @@ mod tests {
                 assert_eq!((m.log_time, m.publish_time), (3, 1));
             }
         }
+    }
+
+    #[test]
+    fn a_part_ends_once_its_file_reaches_split_size() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("size.mcap");
+        let config = LoggingConfig {
+            split_size: Some(1 << 16),
+            background: false,
+            ..LoggingConfig::default()
+        };
+        let w = LogWriter::start(&path, &config, LogHeader::default()).unwrap();
+        // 20 s of robot time: a chunk every 0.5 s of it, the size checked at each
+        for k in 0..20_000 {
+            w.log(state(k));
+        }
+        let stats = w.finish().unwrap();
+        assert!(stats.parts >= 2, "{stats:?}");
+        let mut states = 0;
+        for n in 1..=stats.parts {
+            let file = crate::log::split::part_path(&path, n);
+            let len = std::fs::metadata(&file).unwrap().len();
+            if n < stats.parts {
+                assert!(len >= 1 << 16, "part {n}: {len} bytes");
+            }
+            let c = read(&file).unwrap();
+            assert!(c.truncated.is_none(), "part {n}");
+            states += c.states.len();
+        }
+        assert_eq!(states, 20_000);
+        let session = crate::log::read_session(&path).unwrap();
+        assert_eq!(session.files.len() as u32, stats.parts);
+        assert_eq!(session.contents.states.len(), 20_000);
     }
 
     #[test]
