@@ -8,6 +8,9 @@ use serde::{Deserialize, Serialize};
 use sim::{DisturbanceConfig, PlantConfig, ReferenceConfig, ReferenceTrajectory};
 use std::path::{Path, PathBuf};
 
+mod ros2;
+pub use ros2::{CommandKind, Ros2Config, Ros2LogFrames};
+
 /// Where the prediction model comes from.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -258,29 +261,6 @@ impl LoggingConfig {
             );
         }
         Ok(())
-    }
-}
-
-/// The frames and the wheelbase of the log's ROS 2 channels (REP 105 frames, as the bridge's
-/// `[ros2]` table names them): the odometry is the pose of `base_frame` in `odom_frame`, and
-/// a command `(v, δ)` is the Twist `linear.x = v`, `angular.z = v tan δ / ℓ`.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Ros2LogFrames {
-    /// The fixed frame of the odometry and the plans (`odom`).
-    pub odom_frame: String,
-    /// The robot's body frame (`base_link`).
-    pub base_frame: String,
-    /// ℓ (m) of the Twist (0.5 m, the bridge's default).
-    pub wheelbase: f64,
-}
-
-impl Default for Ros2LogFrames {
-    fn default() -> Self {
-        Self {
-            odom_frame: "odom".into(),
-            base_frame: "base_link".into(),
-            wheelbase: 0.5,
-        }
     }
 }
 
@@ -544,10 +524,10 @@ pub struct DaemonConfig {
     pub live: Option<LiveConfig>,
     /// The simulated plant (`kmpc plant`).
     pub plant: PlantSection,
-    /// The ROS 2 bridge (`kmpc-ros2`, crates/ros2): kept as a table here, read and checked
-    /// (unknown keys refused) by the bridge, so that one file configures the run.
+    /// The ROS 2 bridge (`kmpc-ros2`, crates/ros2); the daemon's log takes its frames and ℓ
+    /// (`[logging] ros2_schemas`). Without the table, the bridge runs on the defaults.
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub ros2: Option<toml::Table>,
+    pub ros2: Option<Ros2Config>,
 }
 
 /// The largest CSV reference file read (64 MiB: a million points).
@@ -717,7 +697,9 @@ impl DaemonConfig {
         }
         self.safety.validate(self.controller.ts)?;
         self.logging.validate()?;
-        self.ros2_log_frames()?;
+        if let Some(ros2) = &self.ros2 {
+            ros2.validate()?;
+        }
         self.realtime.validate()?;
         if let Some(live) = &self.live {
             live.validate()?;
@@ -726,42 +708,12 @@ impl DaemonConfig {
         Ok(())
     }
 
-    /// What the log's ROS 2 channels take from the `[ros2]` table (`[logging] ros2_schemas`):
-    /// `odom_frame`, `base_frame` and `wheelbase` where the table has them, the bridge's
-    /// defaults where not (the rest of the table is the bridge's to check); `None` with
-    /// `ros2_schemas` off.
-    pub fn ros2_log_frames(&self) -> Result<Option<Ros2LogFrames>> {
-        if !self.logging.ros2_schemas {
-            return Ok(None);
-        }
-        let mut frames = Ros2LogFrames::default();
-        let Some(table) = &self.ros2 else {
-            return Ok(Some(frames));
-        };
-        for (key, slot) in [
-            ("odom_frame", &mut frames.odom_frame),
-            ("base_frame", &mut frames.base_frame),
-        ] {
-            match table.get(key) {
-                None => {}
-                Some(toml::Value::String(s))
-                    if !s.is_empty() && !s.chars().any(char::is_whitespace) =>
-                {
-                    *slot = s.clone()
-                }
-                Some(v) => {
-                    bail!("invalid `ros2.{key}` = {v}: allowed a non-empty frame id without spaces")
-                }
-            }
-        }
-        match table.get("wheelbase") {
-            None => {}
-            Some(v) => match v.as_float().or(v.as_integer().map(|i| i as f64)) {
-                Some(l) if l.is_finite() && l > 0.0 && l <= 100.0 => frames.wheelbase = l,
-                _ => bail!("invalid `ros2.wheelbase` = {v}: allowed > 0 ..= 100 m"),
-            },
-        }
-        Ok(Some(frames))
+    /// What the log's ROS 2 channels take from the `[ros2]` table (its defaults without one),
+    /// with `[logging] ros2_schemas`; `None` without.
+    pub fn ros2_log_frames(&self) -> Option<Ros2LogFrames> {
+        self.logging
+            .ros2_schemas
+            .then(|| self.ros2.clone().unwrap_or_default().log_frames())
     }
 
     /// Number of states the plant publishes: `round(duration / Ts)`.
@@ -925,7 +877,6 @@ mod tests {
             DaemonConfig::from_toml(toml, Path::new("/"))
                 .unwrap()
                 .ros2_log_frames()
-                .unwrap()
         };
         assert_eq!(frames(""), None, "off by default");
         assert_eq!(
@@ -942,8 +893,14 @@ mod tests {
             ("map", "base_link")
         );
         assert_eq!(f.wheelbase, 1.0);
-        // the bridge's keys are not checked here unless the log uses them
-        assert_eq!(frames("[ros2]\nwheelbase = -1\n"), None);
+        assert_eq!(
+            frames("[ros2]\nwheelbase = 2\n"),
+            None,
+            "off without ros2_schemas"
+        );
+        // the table is the bridge's too: checked whether or not the log uses it
+        let e = DaemonConfig::from_toml("[ros2]\nwheelbase = -1\n", Path::new("/"));
+        assert!(format!("{:#}", e.unwrap_err()).contains("ros2.wheelbase"));
         let e = DaemonConfig::from_toml("[logging]\nros2_schemas = 1\n", Path::new("/"));
         assert!(e.is_err());
     }
@@ -992,9 +949,10 @@ mod tests {
                 "[logging]\nros2_schemas = true\n[ros2]\nodom_frame = \"a b\"\n",
                 "ros2.odom_frame",
             ),
+            // a type error is serde's, as in every table: the line, the key and the type
             (
                 "[logging]\nros2_schemas = true\n[ros2]\nbase_frame = 3\n",
-                "ros2.base_frame",
+                "base_frame = 3",
             ),
         ];
         for (text, field) in cases {

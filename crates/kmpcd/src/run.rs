@@ -168,7 +168,7 @@ fn log_header(
 /// The settings of the log's ROS 2 channels, with `[logging] ros2_schemas` (the frames were
 /// checked with the configuration).
 fn ros2_log(config: &DaemonConfig) -> Option<crate::log::ros2::Ros2Log> {
-    let frames = config.ros2_log_frames().ok().flatten()?;
+    let frames = config.ros2_log_frames()?;
     Some(crate::log::ros2::Ros2Log {
         frames,
         ts: config.controller.ts,

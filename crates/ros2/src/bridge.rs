@@ -1,7 +1,6 @@
 //! The bridge's loop: one thread, one `mio` poll over the DDS readers and the bus's listener
 //! file descriptors (iceoryx2 event listeners are sockets), so a command goes out as soon as
 //! the daemon publishes it.
-use crate::config::{CommandKind, Ros2Config};
 use crate::convert::{Timeline, path_points, quaternion_of, twist_of, yaw_of};
 use crate::diagnostics::controller_status;
 use crate::gate::{CommandGate, Verdict};
@@ -11,6 +10,7 @@ use iceoryx2::prelude::FileDescriptorBased;
 use kmpc_bus::{
     Bus, BusConfig, Command, CommandMode, ControllerStatus, Plan, Receiver, RobotState, Sender,
 };
+use kmpcd::config::{CommandKind, Ros2Config};
 use mio::unix::SourceFd;
 use mio::{Events, Interest, Poll, Token};
 use ros2_client::{

@@ -5,7 +5,6 @@
 //! daemon's status goes out as `diagnostic_msgs/DiagnosticArray`, its plans as `nav_msgs/Path`,
 //! and a `nav_msgs/Path` in becomes the daemon's reference. See docs/ros2.md.
 mod bridge;
-mod config;
 mod convert;
 mod diagnostics;
 mod gate;
@@ -73,15 +72,13 @@ fn run() -> Result<()> {
         return Ok(());
     };
     let (daemon, _) = kmpcd::config::DaemonConfig::load(&args.config)?;
-    let text = std::fs::read_to_string(&args.config)?;
-    let ros = config::Ros2Config::from_run_toml(&text)
-        .with_context(|| format!("invalid configuration `{}`", args.config.display()))?;
     if args.check {
         println!("configuration `{}` is valid", args.config.display());
         return Ok(());
     }
     let ts = daemon.controller.ts;
     let timeout = daemon.safety.command_timeout(ts);
+    let ros = daemon.ros2.clone().unwrap_or_default();
     let summary = bridge::run(&daemon.bus, ts, timeout, ros)?;
     if args.json {
         println!("{}", serde_json::to_string(&summary)?);

@@ -1,4 +1,6 @@
-//! The `[ros2]` table of the run's TOML file (the one kmpcd reads).
+//! `[ros2]`: the ROS 2 bridge's table of the run's file (`kmpc-ros2`, crates/ros2). Plain
+//! serde, no ROS 2 crate: the daemon reads it too, for the frames and ℓ of its log's ROS 2
+//! channels (`[logging] ros2_schemas`), so both check it with the one [`Ros2Config::validate`].
 use anyhow::{Result, bail};
 use serde::{Deserialize, Serialize};
 
@@ -141,18 +143,33 @@ impl Ros2Config {
         Ok(())
     }
 
-    /// The `[ros2]` table of a run's TOML text (the default without one), validated.
-    pub fn from_run_toml(text: &str) -> Result<Self> {
-        let doc: toml::Table = toml::from_str(text)?;
-        let config: Self = match doc.get("ros2") {
-            Some(t) => t
-                .clone()
-                .try_into()
-                .map_err(|e| anyhow::anyhow!("in [ros2]: {e}"))?,
-            None => Self::default(),
-        };
-        config.validate()?;
-        Ok(config)
+    /// What the log's ROS 2 channels take from the table.
+    pub fn log_frames(&self) -> Ros2LogFrames {
+        Ros2LogFrames {
+            odom_frame: self.odom_frame.clone(),
+            base_frame: self.base_frame.clone(),
+            wheelbase: self.wheelbase,
+        }
+    }
+}
+
+/// The frames and the wheelbase of the log's ROS 2 channels (REP 105 frames, as the bridge's
+/// `[ros2]` table names them): the odometry is the pose of `base_frame` in `odom_frame`, and
+/// a command `(v, δ)` is the Twist `linear.x = v`, `angular.z = v tan δ / ℓ`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Ros2LogFrames {
+    /// The fixed frame of the odometry and the plans (`odom`).
+    pub odom_frame: String,
+    /// The robot's body frame (`base_link`).
+    pub base_frame: String,
+    /// ℓ (m) of the Twist.
+    pub wheelbase: f64,
+}
+
+impl Default for Ros2LogFrames {
+    /// The frames of the default `[ros2]` table.
+    fn default() -> Self {
+        Ros2Config::default().log_frames()
     }
 }
 
@@ -160,10 +177,17 @@ impl Ros2Config {
 mod tests {
     use super::*;
 
+    /// The `[ros2]` table of a run's file `text` (the default without one), read and checked
+    /// with the rest of the file.
+    fn table(text: &str) -> Result<Ros2Config> {
+        let c = super::super::DaemonConfig::from_toml(text, std::path::Path::new("/"))?;
+        Ok(c.ros2.unwrap_or_default())
+    }
+
     #[test]
     fn defaults_validate_and_tables_parse() {
         Ros2Config::default().validate().unwrap();
-        let c = Ros2Config::from_run_toml(
+        let c = table(
             "[bus]\nrobot = \"r\"\n[ros2]\ndomain_id = 7\ncommand = \"twist-stamped\"\nodom_topic = \"/robot1/odom\"\n",
         )
         .unwrap();
@@ -171,15 +195,12 @@ mod tests {
         assert_eq!(c.command, CommandKind::TwistStamped);
         assert_eq!(c.odom_topic, "/robot1/odom");
         assert_eq!(c.command_topic, "/cmd_vel");
-        assert_eq!(
-            Ros2Config::from_run_toml("").unwrap(),
-            Ros2Config::default()
-        );
+        assert_eq!(table("").unwrap(), Ros2Config::default());
     }
 
     #[test]
     fn bad_fields_are_named() {
-        let e = |text: &str| format!("{:#}", Ros2Config::from_run_toml(text).unwrap_err());
+        let e = |text: &str| format!("{:#}", table(text).unwrap_err());
         assert!(e("[ros2]\ndomian_id = 1\n").contains("domian_id"));
         assert!(e("[ros2]\ndomain_id = 300\n").contains("ros2.domain_id"));
         assert!(e("[ros2]\ncommand = \"tank\"\n").contains("tank"));
