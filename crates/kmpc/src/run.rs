@@ -7,7 +7,7 @@ use crate::scenario::{
     ControllerKind, NmpcParams, Scenario, describe_controller, describe_nmpc, resolve_model,
     robot_actuation, robot_measurement_noise, simulate_nmpc_on, simulate_on,
 };
-use crate::scenario_args::{RobotArg, disturbance_from_arg, reference_from_arg, robot_plant};
+use crate::scenario_args::ScenarioArgs;
 use anyhow::{Context, Result, bail};
 use apst_mpc::ClosedLoopRun;
 use clap::Args;
@@ -69,12 +69,10 @@ use std::path::PathBuf;
                   IPOPT NMPC of docs/design.md#yardsticks)."
 )]
 pub struct RunArgs {
-    /// circle, double-lane-change, square, figure-eight, or csv:PATH: a CSV of points whose
-    /// header names the columns t, X, Y (any order; a file without a header is read as t,X,Y),
-    /// passed through at their times by a centripetal Catmull–Rom curve timed by a monotone
-    /// cubic (no overshoot at sparse corners; docs/design.md, "References").
-    #[arg(long)]
-    pub reference: String,
+    /// The reference, the duration, the disturbance and the simulated robot; `--config`'s
+    /// `[plant]` robot is replaced by `--robot`.
+    #[command(flatten)]
+    pub scenario: ScenarioArgs,
     /// apst (self-triggered, the default), mpc (periodic), both with the offset-free observer;
     /// eso-apst (the paper's input compensation, eq. 41); mpc-no-observer and
     /// apst-no-observer (without the observer: the paper's baselines); or nmpc (the physics
@@ -93,21 +91,6 @@ pub struct RunArgs {
     /// ε of the self-trigger (eq. 37), in [0, 1); default 0.6.
     #[arg(long, allow_hyphen_values = true)]
     pub epsilon: Option<f64>,
-    /// none, or paper (a random constant on [Ẋ, Ẏ, θ̇] from t = 0 that jumps at t = 9 s).
-    #[arg(long, default_value = "none")]
-    pub disturbance: String,
-    /// Seed of the disturbance.
-    #[arg(long, default_value_t = 7)]
-    pub seed: u64,
-    /// The simulated robot: ideal (the default: exact pose, continuous heading, commands
-    /// acting at once) or realistic (docs/design.md: pose noise σ = 1 cm and 0.01 rad, the
-    /// heading wrapped, one step of command delay, lagging rate-limited actuators); replaces
-    /// the --config file's `[plant]` robot.
-    #[arg(long, value_enum)]
-    pub robot: Option<RobotArg>,
-    /// Seed of the robot's measurement noise (`plant.seed`, default 0).
-    #[arg(long)]
-    pub robot_seed: Option<u64>,
     /// Do not give the learned-model controller the simulated robot's delay, lag and rate
     /// limits (by default it models them when --config sets no `[actuation]`).
     #[arg(long)]
@@ -121,9 +104,6 @@ pub struct RunArgs {
     /// default, paper-linear, deep-koopman, analytic, or a model file.
     #[arg(long)]
     pub model: Option<String>,
-    /// Duration (s).
-    #[arg(long, default_value_t = 20.0, allow_hyphen_values = true)]
-    pub duration: f64,
     /// Initial state "X,Y,θ".
     #[arg(long, default_value = "0,0,0", allow_hyphen_values = true)]
     pub start: String,
@@ -244,17 +224,18 @@ struct RunDescription {
 /// Runs `kmpc run`.
 pub fn run(args: &RunArgs) -> Result<()> {
     let scenario = Scenario {
-        reference: reference_from_arg(&args.reference)?,
-        disturbance: disturbance_from_arg(&args.disturbance, args.seed)?,
+        reference: args.scenario.reference_config()?,
+        disturbance: args.scenario.disturbance_config()?,
         start: parse_state(&args.start)?,
-        duration: args.duration,
+        duration: args.scenario.duration,
         settle_time: args.settle_time,
     };
-    for w in crate::scenario_args::input_box_warnings(&scenario.reference, args.duration)? {
+    for w in crate::scenario_args::input_box_warnings(&scenario.reference, args.scenario.duration)?
+    {
         eprintln!("kmpc run: warning: {w}");
     }
     let (plant, overlay) = split_config(args.config.as_deref())?;
-    let plant = robot_plant(plant, args.robot, args.robot_seed)?;
+    let plant = args.scenario.plant(plant)?;
     let name = args
         .config
         .as_ref()
@@ -353,7 +334,7 @@ fn print_run(
         let name = args.controller.name();
         let title = format!(
             "kmpc run: {}, {name}, model {}",
-            args.reference, description.model
+            args.scenario.reference, description.model
         );
         crate::panels::save_run_figure(path, &title, trajectory, m.steps, name, result)?;
     }
@@ -367,14 +348,14 @@ fn print_run(
         println!(
             "{}",
             serde_json::to_string_pretty(&serde_json::json!({
-                "reference": args.reference,
+                "reference": args.scenario.reference,
                 "controller": args.controller,
                 "nmpc_params": description.nmpc_params,
                 "model": description.model,
                 "model_source": description.model_source,
-                "disturbance": args.disturbance,
-                "seed": args.seed,
-                "duration_s": args.duration,
+                "disturbance": args.scenario.disturbance,
+                "seed": args.scenario.seed,
+                "duration_s": args.scenario.duration,
                 "start": scenario.start,
                 "robot": description.plant.robot_parts(),
                 "plant": description.plant,
@@ -386,7 +367,11 @@ fn print_run(
     } else {
         println!(
             "{} for {} s on `{}`, disturbance {}, start {:?}",
-            description.controller, args.duration, args.reference, args.disturbance, scenario.start
+            description.controller,
+            args.scenario.duration,
+            args.scenario.reference,
+            args.scenario.disturbance,
+            scenario.start
         );
         println!("model {}", description.model_line);
         let f = apst_mpc::closed_loop::format_metric;
@@ -454,6 +439,7 @@ mod tests {
     use super::*;
     use crate::overlay::{overlay_config, overlay_nmpc_config};
     use crate::scenario::*;
+    use crate::scenario_args::{RobotArg, robot_plant};
     use apst_mpc::nmpc::NmpcConfig;
     use apst_mpc::{ControllerConfig, ObserverMode, Schedule};
     use sim::{BicycleParams, DisturbanceConfig, ReferenceConfig};

@@ -1,12 +1,59 @@
-//! The scenario arguments that `kmpc run`, `simulate` and `dataset` share: the robot preset,
-//! the reference and the disturbance by name, and the reference's input-box check.
+//! The scenario arguments that `kmpc run`, `simulate` and `dataset` share: the flags of the
+//! simulated run ([`ScenarioArgs`], flattened into `run` and `simulate`), the robot preset, the
+//! reference and the disturbance by name, and the reference's input-box check.
 use anyhow::{Context, Result, bail};
-use clap::ValueEnum;
+use clap::{Args, ValueEnum};
 use sim::{
     BicycleParams, DisturbanceConfig, DisturbanceScenario, InputLimits, PlantConfig,
     ReferenceConfig, RobotPreset, reference::parse_points_csv,
 };
 use std::path::Path;
+
+/// The flags of `kmpc run` and `kmpc simulate` that set the simulated run: the reference, its
+/// duration, the disturbance and the robot.
+#[derive(Debug, Args)]
+pub struct ScenarioArgs {
+    /// circle, double-lane-change, square, figure-eight, or csv:PATH: a CSV of points whose
+    /// header names the columns t, X, Y (any order; a file without a header is read as t,X,Y),
+    /// passed through at their times by a centripetal Catmull–Rom curve timed by a monotone
+    /// cubic (no overshoot at sparse corners; docs/design.md, "References").
+    #[arg(long)]
+    pub reference: String,
+    /// Duration (s).
+    #[arg(long, default_value_t = 20.0, allow_hyphen_values = true)]
+    pub duration: f64,
+    /// none, or paper (a random constant on [Ẋ, Ẏ, θ̇] from t = 0 that jumps at t = 9 s).
+    #[arg(long, default_value = "none")]
+    pub disturbance: String,
+    /// Seed of the disturbance.
+    #[arg(long, default_value_t = 7)]
+    pub seed: u64,
+    /// The simulated robot: ideal (the default: exact pose, continuous heading, commands
+    /// acting at once) or realistic (docs/design.md: pose noise σ = 1 cm and 0.01 rad, the
+    /// heading wrapped, one step of command delay, lagging rate-limited actuators).
+    #[arg(long, value_enum)]
+    pub robot: Option<RobotArg>,
+    /// Seed of the robot's measurement noise (`plant.seed`, default 0).
+    #[arg(long)]
+    pub robot_seed: Option<u64>,
+}
+
+impl ScenarioArgs {
+    /// `--reference` resolved ([`reference_from_arg`]).
+    pub fn reference_config(&self) -> Result<ReferenceConfig> {
+        reference_from_arg(&self.reference)
+    }
+
+    /// `--disturbance` with `--seed` ([`disturbance_from_arg`]).
+    pub fn disturbance_config(&self) -> Result<DisturbanceConfig> {
+        disturbance_from_arg(&self.disturbance, self.seed)
+    }
+
+    /// `plant` with `--robot` and `--robot-seed` applied ([`robot_plant`]).
+    pub fn plant(&self, plant: PlantConfig) -> Result<PlantConfig> {
+        robot_plant(plant, self.robot, self.robot_seed)
+    }
+}
 
 /// `--robot` of `kmpc run`, `simulate` and `dataset`: a preset of the robot's imperfections
 /// (sim::RobotPreset).

@@ -1,5 +1,5 @@
 //! `kmpc simulate`: the robot driven open loop by a reference's feed-forward input.
-use crate::scenario_args::{RobotArg, disturbance_from_arg, reference_from_arg, robot_plant};
+use crate::scenario_args::ScenarioArgs;
 use anyhow::{Result, bail};
 use clap::Args;
 use sim::{BicycleParams, InputLimits, Plant, PlantConfig, Robot, wrap_angle};
@@ -21,30 +21,12 @@ use std::path::PathBuf;
                   heading wrapped."
 )]
 pub struct SimulateArgs {
-    /// circle, double-lane-change, square, figure-eight, or csv:PATH: a CSV of points whose
-    /// header names the columns t, X, Y (any order; a file without a header is read as t,X,Y),
-    /// passed through at their times by a centripetal Catmull–Rom curve timed by a monotone
-    /// cubic (no overshoot at sparse corners; docs/design.md, "References").
-    #[arg(long)]
-    pub reference: String,
-    /// Duration in seconds.
-    #[arg(long, default_value_t = 20.0, allow_hyphen_values = true)]
-    pub duration: f64,
+    /// The reference, the duration, the disturbance and the simulated robot.
+    #[command(flatten)]
+    pub scenario: ScenarioArgs,
     /// Sample time in seconds.
     #[arg(long, default_value_t = 0.05, allow_hyphen_values = true)]
     pub dt: f64,
-    /// Disturbance: none, or paper (a random constant from t = 0 that jumps at t = 9 s).
-    #[arg(long, default_value = "none")]
-    pub disturbance: String,
-    /// Seed of the disturbance.
-    #[arg(long, default_value_t = 7)]
-    pub seed: u64,
-    /// The simulated robot: ideal (default) or realistic (docs/design.md).
-    #[arg(long, value_enum)]
-    pub robot: Option<RobotArg>,
-    /// Seed of the robot's measurement noise.
-    #[arg(long)]
-    pub robot_seed: Option<u64>,
     /// Output CSV file.
     #[arg(long)]
     pub out: PathBuf,
@@ -61,20 +43,21 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
             args.dt
         );
     }
-    if !(args.duration.is_finite() && args.duration > 0.0) {
+    if !(args.scenario.duration.is_finite() && args.scenario.duration > 0.0) {
         bail!(
             "--duration must be a positive number of seconds (got {})",
-            args.duration
+            args.scenario.duration
         );
     }
-    let reference = reference_from_arg(&args.reference)?;
-    let disturbance = disturbance_from_arg(&args.disturbance, args.seed)?.build()?;
+    let reference = args.scenario.reference_config()?;
+    let disturbance = args.scenario.disturbance_config()?.build()?;
     let nominal = BicycleParams::nominal();
     let limits = InputLimits::default();
-    let trajectory = reference
-        .build()?
-        .sample(args.dt, args.duration, &nominal, &limits)?;
-    let plant_config = robot_plant(PlantConfig::default(), args.robot, args.robot_seed)?;
+    let trajectory =
+        reference
+            .build()?
+            .sample(args.dt, args.scenario.duration, &nominal, &limits)?;
+    let plant_config = args.scenario.plant(PlantConfig::default())?;
     let plant = Plant::new(plant_config, args.dt)?.with_disturbance(disturbance);
     let mut robot = Robot::new(plant, trajectory.points[0].state);
 
