@@ -80,7 +80,8 @@ impl PyController {
     /// One control step at sample `k` from the measured state `x` (3,) with the reference
     /// window `x_r` (K, 3), `u_r` (K, 2) from sample `k` on (K ≥ 1; shorter than `N0 + 1` holds
     /// the last point). Returns the step report as a dict (`u`, `solved`, `trigger`, `horizon`,
-    /// `solve_time`, `cost`, `disturbance`, …).
+    /// `solve_time`, `cost`, `disturbance`, …; `feedback_gain_time`, the part of `solve_time`
+    /// that computed the feedback gains, only where it is not 0).
     fn step<'py>(
         &self,
         py: Python<'py>,
@@ -147,7 +148,8 @@ impl PyController {
 /// disturbance=None)`: the controller on the simulated plant (`apst_mpc::run_closed_loop`).
 /// `run` is a `RunConfig` dict (`steps`, `initial_state`, `settle_time`). Returns `metrics`
 /// (dict) and per-step arrays `t`, `state`, `reference`, `error`, `u`, `solved`, `horizon`,
-/// `solve_time`.
+/// `solve_time` (the optimization and the feedback gains), `optimization_time` and
+/// `feedback_gain_time` (its two parts).
 #[pyfunction]
 #[pyo3(signature = (model, reference=None, config=None, run=None, plant=None, disturbance=None))]
 pub fn run_closed_loop<'py>(
@@ -206,6 +208,14 @@ pub fn run_closed_loop<'py>(
     )?;
     out.set_item("horizon", col(&|r| vec![r.report.horizon as f64], 1)?)?;
     out.set_item("solve_time", col(&|r| vec![r.report.solve_time], 1)?)?;
+    out.set_item(
+        "optimization_time",
+        col(&|r| vec![r.report.optimization_time()], 1)?,
+    )?;
+    out.set_item(
+        "feedback_gain_time",
+        col(&|r| vec![r.report.feedback_gain_time], 1)?,
+    )?;
     out.set_item(
         "final_state",
         to_numpy(py, result.final_state.to_vec(), &[3])?,

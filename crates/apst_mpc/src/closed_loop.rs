@@ -168,13 +168,21 @@ pub struct Metrics {
     pub solve_attempts: usize,
     /// Steps whose input came from a fallback.
     pub fallbacks: usize,
-    /// Total optimization time (s); 0 when nothing was solved (a sum of nothing).
+    /// Total solve time (s): the optimization and the feedback gains; 0 when nothing was
+    /// solved (a sum of nothing).
     pub total_solve_time: f64,
-    /// Median optimization time per solve attempt (s).
+    /// Total optimization time (s): [`Self::total_solve_time`] without the feedback gains
+    /// ([`crate::StepReport::optimization_time`]), the time the paper's Table 4 compares.
+    #[serde(default)]
+    pub total_optimization_time: f64,
+    /// Total time of the feedback gains along the plans (s).
+    #[serde(default)]
+    pub total_feedback_gain_time: f64,
+    /// Median solve time per solve attempt (s).
     pub p50_solve_time: Option<f64>,
-    /// 99th percentile optimization time per solve attempt (s).
+    /// 99th percentile solve time per solve attempt (s).
     pub p99_solve_time: Option<f64>,
-    /// Largest optimization time (s).
+    /// Largest solve time (s).
     pub max_solve_time: Option<f64>,
     /// Mean horizon over the solves.
     pub mean_horizon: Option<f64>,
@@ -407,6 +415,8 @@ pub fn metrics(records: &[StepRecord], settle_time: f64) -> Metrics {
         solve_attempts: 0,
         fallbacks: 0,
         total_solve_time: 0.0,
+        total_optimization_time: 0.0,
+        total_feedback_gain_time: 0.0,
         p50_solve_time: None,
         p99_solve_time: None,
         max_solve_time: None,
@@ -420,6 +430,8 @@ pub fn metrics(records: &[StepRecord], settle_time: f64) -> Metrics {
         if rep.trigger != crate::TriggerReason::None {
             m.solve_attempts += 1;
             m.total_solve_time += rep.solve_time;
+            m.total_optimization_time += rep.optimization_time();
+            m.total_feedback_gain_time += rep.feedback_gain_time;
             times.push(rep.solve_time);
         }
         if rep.solved {
@@ -652,6 +664,7 @@ mod tests {
             (None, None, None)
         );
         assert_eq!(m.total_solve_time, 0.0);
+        assert_eq!(m.total_optimization_time + m.total_feedback_gain_time, 0.0);
         assert_eq!(
             m.warnings(),
             vec!["no control step was recorded: every tracking and solver metric is n/a"]

@@ -447,7 +447,7 @@ impl Controller {
         }
         let (e0, problem, status) = solved.expect("at least one pass");
         self.evaluate_plan(s.x, n, &e0, problem, report);
-        self.schedule(s.k, n);
+        self.schedule(s.k, n, report);
         status
     }
 

@@ -35,8 +35,7 @@ fn without_timing(run: &crate::ClosedLoopRun) -> Vec<crate::StepRecord> {
         .iter()
         .map(|s| {
             let mut s = *s;
-            s.report.solve_time = 0.0;
-            s.report.solver_time = 0.0;
+            s.report = s.report.without_timing();
             s
         })
         .collect()
@@ -130,6 +129,36 @@ fn self_triggered_gaps_follow_the_reported_intervals() {
     // the horizon adapts: it shrinks somewhere and (regrowth) is back at N0 at the start
     assert_eq!(solves[0].horizon, 25);
     assert!(solves.iter().any(|s| s.horizon < 25));
+}
+
+#[test]
+fn the_feedback_gains_are_timed_apart_from_the_optimization() {
+    let mut c = Controller::new(ControllerConfig::apst(0.6), model()).unwrap();
+    let run = run_closed_loop(
+        &nominal_plant(),
+        &circle(10.0),
+        &mut c,
+        &RunConfig::default(),
+    )
+    .unwrap();
+    let mut with_gains = 0;
+    for r in run.records.iter().map(|r| &r.report) {
+        assert!(
+            r.feedback_gain_time >= 0.0 && r.optimization_time() >= 0.0,
+            "{r:?}"
+        );
+        if !r.solved || r.interval <= 1 {
+            // no gains along a plan of one step, none without a solve
+            assert_eq!(r.feedback_gain_time, 0.0, "{r:?}");
+        } else {
+            assert!(r.feedback_gain_time > 0.0, "{r:?}");
+            with_gains += 1;
+        }
+    }
+    assert!(with_gains > 10, "{with_gains}");
+    let m = &run.metrics;
+    let parts = m.total_optimization_time + m.total_feedback_gain_time;
+    assert!((parts - m.total_solve_time).abs() <= 1e-12, "{m:?}");
 }
 
 #[test]

@@ -71,8 +71,16 @@ pub struct StepReport {
     pub qp_solves: u32,
     /// Interior-point iterations (of all the step's solves).
     pub iterations: u32,
-    /// Optimization time (s): building the condensed problem and solving it; 0 without a solve.
+    /// The solve's time (s), 0 without a solve: the optimization ([`Self::optimization_time`]:
+    /// building the condensed problem(s), solving them, evaluating the plan) and the feedback
+    /// gains along the plan ([`Self::feedback_gain_time`]).
     pub solve_time: f64,
+    /// The part of `solve_time` that computed the feedback gains along the plan (s): the
+    /// feedback law's, not the optimization's; 0 without gains (periodic MPC, a plan of one
+    /// step, feedback off). Left out of the text form when 0; a log written before it was
+    /// recorded reads as 0, its `solve_time` including the gains.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub feedback_gain_time: f64,
     /// Clarabel's own solve time (s).
     pub solver_time: f64,
     /// The optimal cost `J*` of eq. 32 (without the slack penalty), when this step solved.
@@ -105,6 +113,7 @@ impl StepReport {
             qp_solves: 0,
             iterations: 0,
             solve_time: 0.0,
+            feedback_gain_time: 0.0,
             solver_time: 0.0,
             cost: None,
             terminal_slack: None,
@@ -114,10 +123,30 @@ impl StepReport {
         }
     }
 
+    /// The optimization's time (s): [`Self::solve_time`] without the feedback gains, the time
+    /// that the paper's Table 4 compares.
+    pub fn optimization_time(&self) -> f64 {
+        self.solve_time - self.feedback_gain_time
+    }
+
+    /// The report without its wall-clock timings (`solve_time`, `feedback_gain_time`,
+    /// `solver_time` zeroed): what a deterministic run reproduces bit for bit.
+    pub fn without_timing(mut self) -> Self {
+        self.solve_time = 0.0;
+        self.feedback_gain_time = 0.0;
+        self.solver_time = 0.0;
+        self
+    }
+
     /// The command as a [`sim::Input`].
     pub fn input(&self) -> Input {
         Input::new(self.u[0], self.u[1])
     }
+}
+
+/// Serde's test for an absent time.
+fn is_zero(t: &f64) -> bool {
+    *t == 0.0
 }
 
 #[cfg(test)]
@@ -138,5 +167,27 @@ mod tests {
         let text = serde_json::to_string(&r).unwrap();
         assert!(text.contains("\"trigger\":\"scheduled\""), "{text}");
         assert_eq!(serde_json::from_str::<StepReport>(&text).unwrap(), r);
+    }
+
+    #[test]
+    fn the_feedback_gain_time_is_apart_from_the_optimization_and_optional_in_the_text() {
+        let mut r = StepReport::new(4, TriggerReason::Scheduled, 25, 3);
+        r.solve_time = 50e-6;
+        r.solver_time = 10e-6;
+        let old = serde_json::to_string(&r).unwrap();
+        assert!(!old.contains("feedback_gain_time"), "{old}");
+        assert_eq!(serde_json::from_str::<StepReport>(&old).unwrap(), r);
+        r.feedback_gain_time = 8e-6;
+        assert!((r.optimization_time() - 42e-6).abs() < 1e-18);
+        let text = serde_json::to_string(&r).unwrap();
+        assert!(text.contains("\"feedback_gain_time\":8e-6"), "{text}");
+        assert_eq!(serde_json::from_str::<StepReport>(&text).unwrap(), r);
+        let zeroed = StepReport {
+            solve_time: 0.0,
+            feedback_gain_time: 0.0,
+            solver_time: 0.0,
+            ..r
+        };
+        assert_eq!(r.without_timing(), zeroed);
     }
 }

@@ -73,13 +73,28 @@ struct Report {
     solve_n25_l13_clarabel_only: SolveStats,
     circle_periodic_total_s: Vec<CircleRun>,
     circle_per_solve: Vec<PerSolve>,
+    /// APST-MPC's total optimization time over periodic MPC's (the solves without the
+    /// feedback gains: what the paper's Table 4 compares), the median runs.
+    apst_over_mpc_optimization_time: f64,
+    /// The same with the feedback gains: the total solve time.
     apst_over_mpc_total_time: f64,
-    /// The ratio with Clarabel at every solve (`unconstrained_first = false`).
+    /// Both ratios from the medians per solve (solves × median), which preemption on a
+    /// shared machine moves less than the totals.
+    apst_over_mpc_from_medians: Ratios,
+    /// The total solve time's ratio with Clarabel at every solve (`unconstrained_first =
+    /// false`).
     apst_over_mpc_total_time_clarabel_only: f64,
     /// `Controller::step` between triggers (no solve), APST-MPC on the circle, model --model.
     step_between_triggers: StepTimes,
     load_average: Option<String>,
     targets: Targets,
+}
+
+/// APST-MPC's time over periodic MPC's: the optimization, and with the feedback gains.
+#[derive(Debug, Serialize)]
+struct Ratios {
+    optimization: f64,
+    with_feedback_gains: f64,
 }
 
 #[derive(Debug, Serialize)]
@@ -114,9 +129,18 @@ struct CircleRun {
 struct PerSolve {
     schedule: String,
     solves: usize,
+    /// The solves' time: the optimization and the feedback gains.
     total_solve_time_s: f64,
-    /// The controller's timer per solve: the condensed problem(s), Clarabel, the plan.
+    /// The optimization's part (the condensed problem(s), the QPs, the plan).
+    total_optimization_time_s: f64,
+    /// The feedback gains' part.
+    total_feedback_gain_time_s: f64,
+    /// The controller's timer per solve: the optimization and the feedback gains.
     median_per_solve_s: f64,
+    /// The optimization per solve.
+    median_optimization_per_solve_s: f64,
+    /// The feedback gains per solve (0 where a plan has none).
+    median_feedback_gains_per_solve_s: f64,
     qp_solves_per_solve: f64,
     iterations_per_solve: f64,
     /// The breakdown: solves in which Clarabel ran (at least one interior-point iteration;
@@ -182,6 +206,14 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         Ok((schedules, r))
     };
     let (schedules, ratio_now) = ratio([ControllerConfig::mpc(), ControllerConfig::apst(0.6)])?;
+    let (mpc, apst) = (&schedules[0], &schedules[1]);
+    let from_medians =
+        |f: fn(&PerSolve) -> f64| (apst.solves as f64 * f(apst)) / (mpc.solves as f64 * f(mpc));
+    let ratio_optimization = apst.total_optimization_time_s / mpc.total_optimization_time_s;
+    let from_medians = Ratios {
+        optimization: from_medians(|p| p.median_optimization_per_solve_s),
+        with_feedback_gains: from_medians(|p| p.median_per_solve_s),
+    };
     let (_, ratio_clarabel) = ratio([
         clarabel_only(&ControllerConfig::mpc()),
         clarabel_only(&ControllerConfig::apst(0.6)),
@@ -194,7 +226,9 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     };
     let report = Report {
         circle_per_solve: schedules,
+        apst_over_mpc_optimization_time: ratio_optimization,
         apst_over_mpc_total_time: ratio_now,
+        apst_over_mpc_from_medians: from_medians,
         apst_over_mpc_total_time_clarabel_only: ratio_clarabel,
         step_between_triggers: between,
         solve_n25_l13_clarabel_only: stats_clarabel,
@@ -332,11 +366,17 @@ fn print_text(report: &Report, repeats: usize) {
     }
     for p in &report.circle_per_solve {
         println!(
-            "20 s circle, {} ({} solves, total {:.1} ms): per solve median {:.0} µs, {:.2} QPs, {:.1} iterations",
+            "20 s circle, {} ({} solves, total {:.1} ms = optimization {:.1} + feedback gains {:.1}): \
+             per solve median {:.0} µs (optimization {:.0}, gains {:.0}), {:.2} QPs, {:.1} \
+             iterations",
             p.schedule,
             p.solves,
             p.total_solve_time_s * 1e3,
+            p.total_optimization_time_s * 1e3,
+            p.total_feedback_gain_time_s * 1e3,
             p.median_per_solve_s * 1e6,
+            p.median_optimization_per_solve_s * 1e6,
+            p.median_feedback_gains_per_solve_s * 1e6,
             p.qp_solves_per_solve,
             p.iterations_per_solve
         );
@@ -347,10 +387,16 @@ fn print_text(report: &Report, repeats: usize) {
             p.median_per_direct_solve_s * 1e6
         );
     }
+    let m = &report.apst_over_mpc_from_medians;
     println!(
-        "APST/MPC total optimization time: {:.3} (the paper's claim ≤ 0.10); Clarabel at every \
-         solve: {:.3}",
-        report.apst_over_mpc_total_time, report.apst_over_mpc_total_time_clarabel_only
+        "APST/MPC total optimization time: {:.3} (the paper's claim ≤ 0.10; from the medians \
+         {:.3}); with the feedback gains: {:.3} (from the medians {:.3}); with the gains and \
+         Clarabel at every solve: {:.3}",
+        report.apst_over_mpc_optimization_time,
+        m.optimization,
+        report.apst_over_mpc_total_time,
+        m.with_feedback_gains,
+        report.apst_over_mpc_total_time_clarabel_only
     );
     let b = &report.step_between_triggers;
     println!(
@@ -387,8 +433,14 @@ fn per_solve(
     runs.sort_by(|a, b| a.0.total_cmp(&b.0));
     let (total, solved) = runs.swap_remove(runs.len() / 2);
     let n = solved.len().max(1) as f64;
-    let mut times: Vec<f64> = solved.iter().map(|r| r.solve_time).collect();
-    times.sort_by(f64::total_cmp);
+    let sorted = |f: &dyn Fn(&apst_mpc::StepReport) -> f64| {
+        let mut v: Vec<f64> = solved.iter().map(f).collect();
+        v.sort_by(f64::total_cmp);
+        v
+    };
+    let times = sorted(&|r| r.solve_time);
+    let optimization = sorted(&|r| r.optimization_time());
+    let gains = sorted(&|r| r.feedback_gain_time);
     let (clarabel, direct): (Vec<&apst_mpc::StepReport>, Vec<_>) =
         solved.iter().partition(|r| r.iterations > 0);
     let mut direct_times: Vec<f64> = direct.iter().map(|r| r.solve_time).collect();
@@ -397,7 +449,11 @@ fn per_solve(
         schedule: name.into(),
         solves: solved.len(),
         total_solve_time_s: total,
+        total_optimization_time_s: optimization.iter().sum(),
+        total_feedback_gain_time_s: gains.iter().sum(),
         median_per_solve_s: quantile(&times, 0.5),
+        median_optimization_per_solve_s: quantile(&optimization, 0.5),
+        median_feedback_gains_per_solve_s: quantile(&gains, 0.5),
         qp_solves_per_solve: solved.iter().map(|r| f64::from(r.qp_solves)).sum::<f64>() / n,
         iterations_per_solve: solved.iter().map(|r| f64::from(r.iterations)).sum::<f64>() / n,
         solves_with_clarabel: clarabel.len(),

@@ -240,7 +240,7 @@ pub fn save_run_figure(
     crate::plot::save_rows(path, title, WIDTH, &rows)
 }
 
-/// Optimization time per solve over time (Fig. 13).
+/// Optimization time per solve over time (Fig. 13): the solve without the feedback gains.
 pub fn solve_time_panel(title: &str, runs: &[(&str, &ClosedLoopRun)]) -> Panel {
     Panel {
         title: title.into(),
@@ -253,12 +253,12 @@ pub fn solve_time_panel(title: &str, runs: &[(&str, &ClosedLoopRun)]) -> Panel {
                 Series::new(
                     format!(
                         "{name} (total {:.0} ms)",
-                        run.metrics.total_solve_time * 1e3
+                        run.metrics.total_optimization_time * 1e3
                     ),
                     run.records
                         .iter()
                         .filter(|r| r.report.trigger != apst_mpc::TriggerReason::None)
-                        .map(|r| (r.t, r.report.solve_time * 1e3))
+                        .map(|r| (r.t, r.report.optimization_time() * 1e3))
                         .collect(),
                     Style::Points,
                     i + 1,

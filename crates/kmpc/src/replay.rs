@@ -208,7 +208,7 @@ fn write_csv(dir: &Path, log: &LogContents) -> Result<()> {
     }
     crate::atomic_file::write_atomic(&dir.join("commands.csv"), s.as_bytes())?;
     let mut s = String::from(
-        "log_ns,stamp_ns,state_sequence,k,solved,trigger,horizon,interval,solver_status,iterations,solve_time,cost,fallback,x_ref,y_ref,theta_ref,d_x,d_y,d_theta\n",
+        "log_ns,stamp_ns,state_sequence,k,solved,trigger,horizon,interval,solver_status,iterations,solve_time,feedback_gain_time,cost,fallback,x_ref,y_ref,theta_ref,d_x,d_y,d_theta\n",
     );
     for ((t, st), (_, r)) in log.steps.iter().zip(&log.references) {
         let p = &st.report;
@@ -216,7 +216,7 @@ fn write_csv(dir: &Path, log: &LogContents) -> Result<()> {
         let name = |v: serde_json::Value| v.as_str().map(str::to_string).unwrap_or_default();
         let _ = writeln!(
             s,
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
             t.log_ns,
             st.stamp_ns,
             st.state_sequence,
@@ -228,6 +228,7 @@ fn write_csv(dir: &Path, log: &LogContents) -> Result<()> {
             name(serde_json::to_value(p.solver_status)?),
             p.iterations,
             p.solve_time,
+            p.feedback_gain_time,
             p.cost.unwrap_or(f64::NAN),
             p.fallback.is_some(),
             r.x,
@@ -331,11 +332,12 @@ fn print_summary(s: &ReplaySummary) {
         f(m.rmse_position_settled, 1.0, 4, "m")
     );
     println!(
-        "solves     {} ({} attempts, {} fallbacks), total {:.1} ms, p50 {}, p99 {}, mean horizon {}",
+        "solves     {} ({} attempts, {} fallbacks), total {:.1} ms (feedback gains {:.1} ms), p50 {}, p99 {}, mean horizon {}",
         m.solves,
         m.solve_attempts,
         m.fallbacks,
         m.total_solve_time * 1e3,
+        m.total_feedback_gain_time * 1e3,
         f(m.p50_solve_time, 1e3, 3, "ms"),
         f(m.p99_solve_time, 1e3, 3, "ms"),
         f(m.mean_horizon, 1.0, 1, "")

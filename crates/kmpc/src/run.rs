@@ -179,7 +179,7 @@ fn split_config(path: Option<&std::path::Path>) -> Result<(PlantConfig, Option<S
 fn records_csv(run: &ClosedLoopRun) -> String {
     let mut s = String::from(
         "t,X,Y,θ,X_r,Y_r,θ_r,x_e,y_e,θ_e,cross_track,v,δ,solved,trigger,horizon,interval,status,\
-         iterations,solve_time_s,cost,d_hat_X,d_hat_Y,d_hat_θ,d_true_X,d_true_Y,d_true_θ,\
+         iterations,solve_time_s,feedback_gain_time_s,cost,d_hat_X,d_hat_Y,d_hat_θ,d_true_X,d_true_Y,d_true_θ,\
          X_m,Y_m,θ_m\n",
     );
     for r in &run.records {
@@ -187,7 +187,7 @@ fn records_csv(run: &ClosedLoopRun) -> String {
         let d = p.disturbance.unwrap_or([f64::NAN; 3]);
         let _ = writeln!(
             s,
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{:?},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{:?},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
             r.t,
             r.state[0],
             r.state[1],
@@ -208,6 +208,7 @@ fn records_csv(run: &ClosedLoopRun) -> String {
             p.solver_status.name(),
             p.iterations,
             p.solve_time,
+            p.feedback_gain_time,
             p.cost.unwrap_or(f64::NAN),
             d[0],
             d[1],
@@ -413,8 +414,10 @@ fn print_run(
             f(m.mean_horizon, 1.0, 1, "")
         );
         println!(
-            "optimization time: total {:.1} ms, p50 {}, p99 {}, max {}",
+            "solve time: total {:.1} ms (optimization {:.1} ms, feedback gains {:.1} ms), p50 {}, p99 {}, max {}",
             m.total_solve_time * 1e3,
+            m.total_optimization_time * 1e3,
+            m.total_feedback_gain_time * 1e3,
             f(m.p50_solve_time, 1e3, 3, "ms"),
             f(m.p99_solve_time, 1e3, 3, "ms"),
             f(m.max_solve_time, 1e3, 3, "ms")

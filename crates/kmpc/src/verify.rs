@@ -289,10 +289,7 @@ fn inputs(log: &LogContents) -> Vec<Input<'_>> {
 
 /// A step report as compared: through the log's text form, without the timings.
 fn step_value(report: &apst_mpc::StepReport) -> Result<Value> {
-    let mut r = *report;
-    r.solve_time = 0.0;
-    r.solver_time = 0.0;
-    Ok(serde_json::to_value(r)?)
+    Ok(serde_json::to_value(report.without_timing())?)
 }
 
 /// Feeds the reference paths that arrived after the commands the core has published so far

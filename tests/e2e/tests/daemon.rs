@@ -107,9 +107,7 @@ fn contents(log: &std::path::Path) -> Value {
         .steps
         .iter()
         .map(|(_, s)| {
-            let mut r = s.report;
-            r.solve_time = 0.0;
-            r.solver_time = 0.0;
+            let r = s.report.without_timing();
             serde_json::json!([s.stamp_ns, s.sequence, s.state_sequence, r])
         })
         .collect();

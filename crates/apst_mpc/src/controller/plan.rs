@@ -12,6 +12,7 @@ use crate::trigger::{
 };
 use nalgebra::{Vector2, Vector3};
 use sim::State;
+use std::time::Instant;
 
 /// The optimal plan of the last successful solve.
 #[derive(Debug, Clone)]
@@ -146,8 +147,8 @@ impl Controller {
 
     /// Makes the evaluated plan of horizon `n` solved at `k` the one in use, and schedules the
     /// next solve: the interval `I` of eq. 37 and the horizon of eqs. 38–39 (periodic MPC: 1
-    /// and `N0`); then the feedback gains along the plan.
-    pub(super) fn schedule(&mut self, k: usize, n: usize) {
+    /// and `N0`); then the feedback gains along the plan, their time in `report`.
+    pub(super) fn schedule(&mut self, k: usize, n: usize, report: &mut StepReport) {
         let cfg = &self.config;
         let (interval, next_n) = match cfg.schedule {
             Schedule::Periodic => (1, cfg.horizon),
@@ -171,19 +172,20 @@ impl Controller {
         self.plan.start = k;
         self.plan.n = n;
         self.plan.interval = interval;
-        self.feedback_gains(n, interval);
+        self.feedback_gains(n, interval, report);
         self.next.at = k.saturating_add(interval);
         self.next.horizon = next_n;
     }
 
     /// The feedback gains along the plan of horizon `n` ([`crate::feedback`]), when it runs
-    /// for more than one step; none otherwise.
-    fn feedback_gains(&mut self, n: usize, interval: usize) {
+    /// for more than one step, timed into `report.feedback_gain_time`; none otherwise.
+    fn feedback_gains(&mut self, n: usize, interval: usize, report: &mut StepReport) {
         self.feedback.clear();
         let cfg = &self.config;
         if cfg.feedback.mode != FeedbackMode::Lqr || interval <= 1 {
             return;
         }
+        let started = Instant::now();
         let maps = &mut self.ws.stage_maps;
         for i in 0..n {
             maps[i] = match cfg.weights.input_space {
@@ -199,5 +201,6 @@ impl Controller {
             &cfg.weights,
             cfg.feedback.tracking_scale,
         );
+        report.feedback_gain_time = started.elapsed().as_secs_f64();
     }
 }

@@ -209,7 +209,7 @@ fn overview_cell(study: &Study, model: &str, case: CaseId, c: Ctrl) -> String {
     format!(
         "{rmse}{rel} · {}{tube} · {:.1} ms",
         m.solves,
-        m.total_solve_time * 1e3
+        m.total_optimization_time * 1e3
     )
 }
 
@@ -224,8 +224,12 @@ fn setup_section(md: &mut String, study: &Study, args: &PaperArgs) {
              know; the robot starts at the origin unless noted, away from the reference \
              (paper §5.2). Errors are in the world frame (the paper's x_e = X − X_r, \
              y_e = Y − Y_r); \"settled\" ignores t < {} s (the initial transient). \
-             Optimization time = building the condensed problem + Clarabel, per solve, on this \
-             machine (wall clock).",
+             Optimization time = building the condensed problem(s), solving the QPs (the direct \
+             solution or Clarabel) and evaluating the plan, per solve, on this machine (wall \
+             clock): the time the paper's Table 4 compares; the feedback gains along a \
+             self-triggered plan (the feedback law's, computed after the optimization) are timed \
+             apart, and Table 4 and the claims show the ratio with them too. The table of all \
+             runs times the whole solve, the gains included.",
             args.to_command_line(),
             args.settle_time
         ),
@@ -341,14 +345,16 @@ const PAPER_ERROR_REDUCTION: f64 = 0.4603;
 /// The paper's least reduction of the triggers of APST-MPC against MPC (abstract).
 const PAPER_FEWER_TRIGGERS: f64 = 0.598;
 
-const TABLE4_ALIGN: &str = "lrrrrrrrrr";
-const TABLE4_HEAD: [&str; 10] = [
+const TABLE4_ALIGN: &str = "lrrrrrrrrrrr";
+const TABLE4_HEAD: [&str; 12] = [
     "controller",
     "solves",
     "tube triggers",
     "fewer solves than MPC",
     "total optimization time (ms)",
     "ratio to MPC",
+    "feedback gains (ms)",
+    "ratio to MPC with the gains",
     "mean horizon",
     "settled RMSE (m)",
     "paper (ms)",
@@ -380,20 +386,26 @@ fn table4(study: &Study, model: &str, track: Track) -> Vec<Vec<String>> {
             Some(ms) => (format!("{ms:.0}"), format!("{:.3}", ms / PAPER_TABLE4[0].1)),
             None => ("–".into(), "–".into()),
         };
-        let (fewer, time_ratio) = match mpc {
+        let (fewer, time_ratio, with_gains) = match mpc {
             Some(b) => (
                 format!("{:.1} %", 100.0 * fewer_solves(m.solves, b.solves)),
+                format!(
+                    "{:.3}",
+                    m.total_optimization_time / b.total_optimization_time
+                ),
                 format!("{:.3}", m.total_solve_time / b.total_solve_time),
             ),
-            None => ("–".into(), "–".into()),
+            None => ("–".into(), "–".into(), "–".into()),
         };
         out.push(vec![
             format!("{} `{}`", c.label(), c.id()),
             m.solves.to_string(),
             tube_cell(c, o),
             fewer,
-            format!("{:.1}", m.total_solve_time * 1e3),
+            format!("{:.1}", m.total_optimization_time * 1e3),
             time_ratio,
+            format!("{:.1}", m.total_feedback_gain_time * 1e3),
+            with_gains,
             format!("{:.1}", v(m.mean_horizon)),
             format!("{:.4}", v(m.rmse_position_settled)),
             paper_ms,
@@ -447,6 +459,7 @@ fn trigger_claims(study: &Study, model: &str) -> Vec<Vec<String>> {
     for disturbed in [false, true] {
         for c in Ctrl::APST {
             let (mut fewer, mut times, mut tubes) = (Vec::new(), Vec::new(), Vec::new());
+            let mut with_gains = Vec::new();
             for track in tracks {
                 let case = track.case(disturbed);
                 let (Some(mpc), Some(o)) =
@@ -455,7 +468,9 @@ fn trigger_claims(study: &Study, model: &str) -> Vec<Vec<String>> {
                     continue;
                 };
                 fewer.push(fewer_solves(o.metrics.solves, mpc.metrics.solves));
-                times.push(o.metrics.total_solve_time / mpc.metrics.total_solve_time);
+                let (m, b) = (&o.metrics, &mpc.metrics);
+                times.push(m.total_optimization_time / b.total_optimization_time);
+                with_gains.push(m.total_solve_time / b.total_solve_time);
                 tubes.push(o.tube_triggers.to_string());
             }
             if fewer.is_empty() {
@@ -468,13 +483,18 @@ fn trigger_claims(study: &Study, model: &str) -> Vec<Vec<String>> {
             let fewer_held = fewer.iter().filter(|f| **f >= PAPER_FEWER_TRIGGERS).count();
             let time_held = times.iter().filter(|t| **t <= 0.1).count();
             rows.push(vec![
-                format!("`{}` vs `mpc`: ≥ 59.8 % fewer solves, time ≤ 1/10", c.id()),
+                format!(
+                    "`{}` vs `mpc`: ≥ 59.8 % fewer solves, optimization time ≤ 1/10",
+                    c.id()
+                ),
                 format!("{labels}, {}", disturbance_words(disturbed)),
                 format!(
-                    "{} % fewer (tube triggers {}); time × {}",
+                    "{} % fewer (tube triggers {}); optimization time × {} (with the feedback \
+                     gains × {})",
                     joined(&fewer, &|f| format!("{:.1}", 100.0 * f)),
                     tubes.join(" / "),
                     joined(&times, &|t| format!("{t:.3}")),
+                    joined(&with_gains, &|t| format!("{t:.3}")),
                 ),
                 format!("{fewer_held} of {n} / {time_held} of {n}"),
             ]);

@@ -348,7 +348,7 @@ fn check_overview(heading: &str, case: impl Fn(bool) -> CaseId) {
             }
             printed(
                 parts[2].trim_end_matches(" ms"),
-                m.total_solve_time * 1e3,
+                m.total_optimization_time * 1e3,
                 1,
             );
         }
@@ -395,13 +395,24 @@ fn table_4_compares_each_controller_with_periodic_mpc() {
                 100.0 * (1.0 - o.solves as f64 / mpc.solves as f64),
                 1,
             );
-            printed(&row[5], o.total_solve_time / mpc.total_solve_time, 3);
-            printed(&row[7], v(o.rmse_position_settled), 4);
+            printed(&row[4], o.total_optimization_time * 1e3, 1);
+            printed(
+                &row[5],
+                o.total_optimization_time / mpc.total_optimization_time,
+                3,
+            );
+            printed(&row[6], o.total_feedback_gain_time * 1e3, 1);
+            printed(&row[7], o.total_solve_time / mpc.total_solve_time, 3);
+            printed(&row[9], v(o.rmse_position_settled), 4);
+            // the gains are apart from the optimization: periodic MPC computes none
+            if !c.is_self_triggered() {
+                assert_eq!(o.total_feedback_gain_time, 0.0, "{row:?}");
+            }
         }
         // the paper's column: its milliseconds and their ratio to its MPC
-        assert_eq!(rows[1][8..], ["31986", "1.000"]);
-        assert_eq!(rows[3][8..], ["1808", "0.057"]);
-        assert_eq!(rows[5][8..], ["–", "–"]);
+        assert_eq!(rows[1][10..], ["31986", "1.000"]);
+        assert_eq!(rows[3][10..], ["1808", "0.057"]);
+        assert_eq!(rows[5][10..], ["–", "–"]);
     }
 }
 
@@ -425,7 +436,7 @@ fn the_claims_count_the_cases_that_hold() {
         for c in Ctrl::APST {
             let o = s.get(OURS, case, c).unwrap().metrics;
             let fewer = 1.0 - o.solves as f64 / mpc.solves as f64;
-            let faster = o.total_solve_time / mpc.total_solve_time <= 0.1;
+            let faster = o.total_optimization_time / mpc.total_optimization_time <= 0.1;
             let expected = format!(
                 "{} of 1 / {} of 1",
                 usize::from(fewer >= 0.598),

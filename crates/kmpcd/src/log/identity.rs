@@ -64,9 +64,9 @@ fn controller_probe() -> Result<u64> {
         // states the controller has to work on, independent of the simulator's code
         let (mut x, mut y, mut theta) = (-0.2, 0.3, 0.1);
         for k in 0..12 {
-            let mut report = tracker.step(k, &sim::State::new(x, y, theta))?;
-            report.solve_time = 0.0;
-            report.solver_time = 0.0;
+            let report = tracker
+                .step(k, &sim::State::new(x, y, theta))?
+                .without_timing();
             h = fnv1a(&serde_json::to_vec(&report)?, h);
             let [v, delta] = report.u;
             x += v * theta.cos() * ts;

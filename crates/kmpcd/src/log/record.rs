@@ -283,6 +283,7 @@ mod tests {
             solver_status: apst_mpc::SolveStatus::Solved,
             iterations: 9,
             solve_time: 0.001,
+            feedback_gain_time: 0.0001,
             solver_time: 0.0008,
             cost: Some(1.5),
             terminal_slack: Some(0.0),
@@ -355,6 +356,21 @@ mod tests {
         assert_valid("kmpc.ControllerStep", &j);
         let back = parse_step(&serde_json::from_str(&j.to_string()).unwrap()).unwrap();
         assert_eq!(back.report, report());
+        // a step written before the feedback gains were timed apart: 0, the rest the same
+        let mut old = j.clone();
+        old["report"]
+            .as_object_mut()
+            .unwrap()
+            .remove("feedback_gain_time");
+        assert_valid("kmpc.ControllerStep", &old);
+        let back = parse_step(&old).unwrap();
+        assert_eq!(
+            back.report,
+            StepReport {
+                feedback_gain_time: 0.0,
+                ..report()
+            }
+        );
 
         assert_valid(
             "kmpc.DisturbanceEstimate",
