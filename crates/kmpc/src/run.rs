@@ -602,7 +602,9 @@ mod tests {
         assert!(run.records.iter().all(|r| r.measured != r.state));
         let csv = records_csv(&run);
         assert!(csv.lines().next().unwrap().ends_with(",X_m,Y_m,θ_m"));
-        assert_eq!(csv.lines().nth(1).unwrap().split(',').count(), 30);
+        let header = csv.lines().next().unwrap().split(',').count();
+        assert_eq!(header, 31);
+        assert_eq!(csv.lines().nth(1).unwrap().split(',').count(), header);
         let (_, ideal) = simulate(&scenario, &config, &model.model).unwrap();
         assert!(ideal.records.iter().all(|r| r.measured == r.state));
     }
