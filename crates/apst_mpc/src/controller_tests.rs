@@ -29,6 +29,18 @@ fn nominal_plant() -> Plant {
     Plant::new(config, 0.05).unwrap()
 }
 
+/// `config` on the nominal plant along the circle of `duration` seconds, the default run.
+fn nominal_circle(config: &ControllerConfig, duration: f64) -> crate::ClosedLoopRun {
+    let mut c = Controller::new(config.clone(), model()).unwrap();
+    run_closed_loop(
+        &nominal_plant(),
+        &circle(duration),
+        &mut c,
+        &RunConfig::default(),
+    )
+    .unwrap()
+}
+
 /// A run's records with the (wall-clock) timing fields zeroed: what must be reproducible.
 fn without_timing(run: &crate::ClosedLoopRun) -> Vec<crate::StepRecord> {
     run.records
@@ -94,14 +106,7 @@ fn epsilon_zero_solves_every_step() {
 fn self_triggered_gaps_follow_the_reported_intervals() {
     let mut config = ControllerConfig::apst(0.6);
     config.trigger.tube = 0.0; // no early triggers: the gaps are exactly eq. 37's intervals
-    let mut c = Controller::new(config.clone(), model()).unwrap();
-    let run = run_closed_loop(
-        &nominal_plant(),
-        &circle(20.0),
-        &mut c,
-        &RunConfig::default(),
-    )
-    .unwrap();
+    let run = nominal_circle(&config, 20.0);
     let solves: Vec<_> = run
         .records
         .iter()
@@ -133,14 +138,7 @@ fn self_triggered_gaps_follow_the_reported_intervals() {
 
 #[test]
 fn the_feedback_gains_are_timed_apart_from_the_optimization() {
-    let mut c = Controller::new(ControllerConfig::apst(0.6), model()).unwrap();
-    let run = run_closed_loop(
-        &nominal_plant(),
-        &circle(10.0),
-        &mut c,
-        &RunConfig::default(),
-    )
-    .unwrap();
+    let run = nominal_circle(&ControllerConfig::apst(0.6), 10.0);
     let mut with_gains = 0;
     for r in run.records.iter().map(|r| &r.report) {
         assert!(

@@ -341,7 +341,7 @@ pub struct ControllerStatus {
     pub solver_status: u64,
     /// Solver iterations (0 without a solve).
     pub iterations: u64,
-    /// Solve time (ns; 0 without a solve).
+    /// Solve time (ns; 0 without a solve): the optimization and the feedback gains.
     pub solve_time_ns: u64,
     /// Optimal cost (NaN without a solve).
     pub cost: f64,
