@@ -29,14 +29,25 @@ fn nominal_plant() -> Plant {
     Plant::new(config, 0.05).unwrap()
 }
 
+/// `config` on the nominal plant along the circle of `duration` seconds, the default run.
+fn nominal_circle(config: &ControllerConfig, duration: f64) -> crate::ClosedLoopRun {
+    let mut c = Controller::new(config.clone(), model()).unwrap();
+    run_closed_loop(
+        &nominal_plant(),
+        &circle(duration),
+        &mut c,
+        &RunConfig::default(),
+    )
+    .unwrap()
+}
+
 /// A run's records with the (wall-clock) timing fields zeroed: what must be reproducible.
 fn without_timing(run: &crate::ClosedLoopRun) -> Vec<crate::StepRecord> {
     run.records
         .iter()
         .map(|s| {
             let mut s = *s;
-            s.report.solve_time = 0.0;
-            s.report.solver_time = 0.0;
+            s.report = s.report.without_timing();
             s
         })
         .collect()
@@ -95,14 +106,7 @@ fn epsilon_zero_solves_every_step() {
 fn self_triggered_gaps_follow_the_reported_intervals() {
     let mut config = ControllerConfig::apst(0.6);
     config.trigger.tube = 0.0; // no early triggers: the gaps are exactly eq. 37's intervals
-    let mut c = Controller::new(config.clone(), model()).unwrap();
-    let run = run_closed_loop(
-        &nominal_plant(),
-        &circle(20.0),
-        &mut c,
-        &RunConfig::default(),
-    )
-    .unwrap();
+    let run = nominal_circle(&config, 20.0);
     let solves: Vec<_> = run
         .records
         .iter()
@@ -130,6 +134,29 @@ fn self_triggered_gaps_follow_the_reported_intervals() {
     // the horizon adapts: it shrinks somewhere and (regrowth) is back at N0 at the start
     assert_eq!(solves[0].horizon, 25);
     assert!(solves.iter().any(|s| s.horizon < 25));
+}
+
+#[test]
+fn the_feedback_gains_are_timed_apart_from_the_optimization() {
+    let run = nominal_circle(&ControllerConfig::apst(0.6), 10.0);
+    let mut with_gains = 0;
+    for r in run.records.iter().map(|r| &r.report) {
+        assert!(
+            r.feedback_gain_time >= 0.0 && r.optimization_time() >= 0.0,
+            "{r:?}"
+        );
+        if !r.solved || r.interval <= 1 {
+            // no gains along a plan of one step, none without a solve
+            assert_eq!(r.feedback_gain_time, 0.0, "{r:?}");
+        } else {
+            assert!(r.feedback_gain_time > 0.0, "{r:?}");
+            with_gains += 1;
+        }
+    }
+    assert!(with_gains > 10, "{with_gains}");
+    let m = &run.metrics;
+    let parts = m.total_optimization_time + m.total_feedback_gain_time;
+    assert!((parts - m.total_solve_time).abs() <= 1e-12, "{m:?}");
 }
 
 #[test]
