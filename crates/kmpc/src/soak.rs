@@ -77,7 +77,7 @@ pub struct SoakArgs {
     #[arg(long)]
     pub keep: Option<PathBuf>,
     /// Split the daemon's log into parts of this many seconds (`[logging] split_after`),
-    /// which bounds the log writer's memory.
+    /// which bounds the log writer's memory; the daemon's default (an hour) without it.
     #[arg(long, value_name = "SECONDS", conflicts_with = "no_log")]
     pub split_after: Option<f64>,
     /// Run the daemon without a log: a control run that tells the log writer's memory from
@@ -673,7 +673,11 @@ mod tests {
         assert_eq!(c.logging.split_after, Some(30.0));
         assert_eq!(c.logging.path, Some(dir.join("soak.mcap")));
         args.split_after = None;
-        assert_eq!(config(&args).logging.split_after, None);
+        assert_eq!(
+            config(&args).logging.split_after,
+            kmpcd::config::LoggingConfig::default().split_after,
+            "the daemon's default"
+        );
         args.no_log = true;
         assert_eq!(config(&args).logging.path, None);
         args.split_after = Some(0.1);

@@ -217,7 +217,9 @@ pub struct LoggingConfig {
     /// of wall-clock time, whichever comes first. Part 1 is `path`, part `n` is
     /// `<stem>.part-<n>.<ext>` beside it; `kmpc replay` given part 1 reads them all. It
     /// bounds the writer's memory, which grows by a chunk index per chunk until the file is
-    /// finished. None (the default): one file.
+    /// finished (about 0.24 kB per chunk: 1.7 MB per hour at the default `chunk_period`).
+    /// Default 3,600 s: the growth stops after the first hour, and a log shorter than an hour
+    /// is one file; up to 10⁷ s for fewer parts.
     pub split_after: Option<f64>,
     /// Also split when a part's file reaches this many bytes (checked as each chunk closes,
     /// so a part ends up to a chunk past it). None (the default): no size limit.
@@ -235,7 +237,7 @@ impl Default for LoggingConfig {
             chunk_size: 1 << 20,
             compression: LogCompression::Lz4,
             ros2_schemas: false,
-            split_after: None,
+            split_after: Some(3600.0),
             split_size: None,
         }
     }
