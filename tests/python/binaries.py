@@ -9,6 +9,7 @@ scripts/make-models.sh take it too).
 """
 import os
 import pathlib
+import shutil
 import signal
 import subprocess
 import time
@@ -63,3 +64,16 @@ def run_lock_step(config, prefix: str) -> None:
             daemon.kill()
         for f in pathlib.Path("/dev/shm").glob(prefix + "*"):
             f.unlink()
+
+
+def clean_up(processes, prefix: str, root=None) -> None:
+    """Kills what still runs of `processes` (`None` entries are skipped), removes the bus files
+    of `prefix` from /dev/shm and the iceoryx2 `root` directory."""
+    for p in processes:
+        if p is not None and p.poll() is None:
+            p.kill()
+            p.wait()
+    for f in pathlib.Path("/dev/shm").glob(prefix + "*"):
+        f.unlink()
+    if root is not None:
+        shutil.rmtree(root, ignore_errors=True)

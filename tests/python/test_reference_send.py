@@ -9,7 +9,6 @@ afterwards).
 import json
 import os
 import pathlib
-import shutil
 import signal
 import subprocess
 import tempfile
@@ -17,7 +16,7 @@ import time
 
 import pytest
 
-from binaries import binary, start_kmpcd
+from binaries import binary, clean_up, start_kmpcd
 
 mcap_reader = pytest.importorskip("mcap.reader")
 
@@ -73,12 +72,7 @@ duration = 5.0
         daemon.send_signal(signal.SIGINT)
         assert daemon.wait(timeout=30) == 0
     finally:
-        for p in (plant, daemon):
-            if p is not None and p.poll() is None:
-                p.kill()
-        for f in pathlib.Path("/dev/shm").glob(prefix + "*"):
-            f.unlink()
-        shutil.rmtree(root, ignore_errors=True)
+        clean_up((plant, daemon), prefix, root)
 
     log = tmp_path / "run.mcap"
     m = log_messages(log, ["/reference/update", "/events", "/reference"])

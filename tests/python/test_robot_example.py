@@ -9,14 +9,13 @@ import os
 import pathlib
 import re
 import subprocess
-import shutil
 import sys
 import tempfile
 import time
 
 import pytest
 
-from binaries import start_kmpcd
+from binaries import clean_up, start_kmpcd
 
 pytest.importorskip("iceoryx2")
 
@@ -60,12 +59,7 @@ def test_the_python_robot_follows_kmpcd_and_stops_when_it_is_killed(tmp_path):
                 stopped_after = time.monotonic() - killed
         assert robot.wait(timeout=60) == 0, lines
     finally:
-        for p in (daemon, robot):
-            if p is not None and p.poll() is None:
-                p.kill()
-        for f in pathlib.Path("/dev/shm").glob(prefix + "*"):
-            f.unlink()
-        shutil.rmtree(root, ignore_errors=True)
+        clean_up((daemon, robot), prefix, root)
     stop = next(l for l in lines if l.startswith("no command for "))
     assert stop.startswith("no command for 0.65 s: stopping (v = 0, delta held at "), stop
     # the first state after the kill waits the timeout: the stop comes within timeout + 1 period
