@@ -65,7 +65,8 @@ pub enum CommandMode {
     Control = 0,
     /// No fresh state for a few periods: the last safe command, held.
     Hold = 1,
-    /// Standstill: `v = 0, δ = 0` (stale state for too long, plant lost, shutdown).
+    /// Standstill: `v = 0`, the steering `δ` held where it was (stale state for too long,
+    /// plant lost, shutdown).
     Stop = 2,
 }
 
