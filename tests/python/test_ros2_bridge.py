@@ -435,8 +435,14 @@ def ros_robot(domain: int, command: str) -> RosRobot:
     robot.discovered()
     for k in range(STEPS):
         robot.step(k)
-    time.sleep(0.2)  # the last plan
-    robot.plans.extend(robot.plan_reader.take(N=16))
+    # the last plans: until none came for 0.5 s (a loaded machine delays them)
+    quiet_since, deadline = time.monotonic(), time.monotonic() + 10
+    while time.monotonic() - quiet_since < 0.5 and time.monotonic() < deadline:
+        time.sleep(0.05)
+        late = robot.plan_reader.take(N=16)
+        if late:
+            robot.plans.extend(late)
+            quiet_since = time.monotonic()
     return robot
 
 
@@ -444,14 +450,19 @@ def stamp_ns(t: Time) -> int:
     return t.sec * 1_000_000_000 + t.nanosec
 
 
-def check_predicted_paths(robot: RosRobot, steps) -> None:
-    """One `nav_msgs/Path` on /kmpc/predicted_path per solve of the log's steps: stamped with
-    the odometry it was solved at, starting at that state, poses one period apart over the
-    horizon, on the circle."""
-    solves = [s for s in steps if s["report"]["solved"]]
-    assert len(robot.plans) == len(solves) > 0, (len(robot.plans), len(solves))
-    for plan, step in zip(robot.plans, solves):
-        k = step["state_sequence"]
+def check_predicted_paths(robot: RosRobot, steps, published: int) -> None:
+    """One `nav_msgs/Path` on /kmpc/predicted_path per solve of the log's steps (`published`,
+    the bridge's count, is exact; the peer may miss one now and then on a loaded machine: a
+    reliable keep-last-10 writer drops a sample it could not repair before ten newer ones):
+    each stamped with the odometry it was solved at, starting at that state, poses one period
+    apart over the horizon, on the circle."""
+    solves = {s["state_sequence"]: s for s in steps if s["report"]["solved"]}
+    assert published == len(solves) > 0, (published, len(solves))
+    missed = sorted(set(solves) - {(stamp_ns(p.header.stamp) - BASE_NS) // TS_NS for p in robot.plans})
+    assert len(robot.plans) + len(missed) == len(solves) and len(missed) <= 2, (len(robot.plans), missed)
+    for plan in robot.plans:
+        k = (stamp_ns(plan.header.stamp) - BASE_NS) // TS_NS
+        step = solves[k]
         assert stamp_ns(plan.header.stamp) == BASE_NS + k * TS_NS, (k, plan.header)
         assert plan.header.frame_id == "odom"
         assert len(plan.poses) == step["report"]["horizon"] + 1
@@ -494,8 +505,8 @@ def test_cyclone_dds_robot_tracks_the_circle_like_the_iceoryx2_plant(sandbox, co
     metrics = replay_metrics(sandbox.tmp / "ros.mcap")
 
     assert len(robot.states) == STEPS
-    assert summary["predicted_paths"] == len(robot.plans), summary
-    check_predicted_paths(robot, log_messages(sandbox.tmp / "ros.mcap", ["/controller/step"])["/controller/step"])
+    steps = log_messages(sandbox.tmp / "ros.mcap", ["/controller/step"])["/controller/step"]
+    check_predicted_paths(robot, steps, summary["predicted_paths"])
     assert summary["states"] == STEPS and summary["odometry_rejected"] == 0, summary
     assert metrics["steps"] == STEPS, metrics
     for key in ("rmse_position_settled", "max_position_error_settled"):
@@ -768,6 +779,15 @@ def test_a_killed_bridge_is_a_dead_plant_to_the_daemon_and_a_new_bridge_is_serve
     assert max(settled) < 0.005, max(settled)
 
 
+def diagnostics_reader(robot: RosRobot) -> DataReader:
+    """The peer's reader of `rt/diagnostics` (reliable, keep last 10)."""
+    return DataReader(
+        robot.dp,
+        Topic(robot.dp, "rt/diagnostics", DiagnosticArray),
+        qos=Qos(Policy.Reliability.Reliable(duration(seconds=1)), Policy.History.KeepLast(10)),
+    )
+
+
 def test_bad_odometry_over_dds_is_rejected_and_said_and_the_bridge_keeps_running(sandbox):
     """Between the circle's odometry messages, three bad ones: a message from a publisher
     whose `nav_msgs/Odometry` has only a header (it cannot be read), a NaN position, and a
@@ -780,11 +800,7 @@ def test_bad_odometry_over_dds_is_rejected_and_said_and_the_bridge_keeps_running
     bridge_p = sandbox.start([bridge, "--config", str(config), "--json"], ready="kmpc-ros2: ready")
     bridge_lines = sandbox.follow(bridge_p)
     robot = RosRobot(sandbox.domain)
-    diagnostics = DataReader(
-        robot.dp,
-        Topic(robot.dp, "rt/diagnostics", DiagnosticArray),
-        qos=Qos(Policy.Reliability.Reliable(duration(seconds=1)), Policy.History.KeepLast(10)),
-    )
+    diagnostics = diagnostics_reader(robot)
     # the wrong type comes from a participant of its own (one participant, one type per name)
     wrong_dp = DomainParticipant(sandbox.domain)
     wrong = DataWriter(
@@ -828,9 +844,56 @@ def test_bad_odometry_over_dds_is_rejected_and_said_and_the_bridge_keeps_running
     rejected = [c["odometry rejected"] for c in counts]
     assert rejected == sorted(rejected) and rejected[-1] == 3, counts
     assert all(c["states"] + c["odometry rejected"] <= c["odometry"] + 1 for c in counts), counts
-    assert all(st.level == 0 for st in controller), [(st.level, st.message) for st in controller]
+    # STALE (3) only before the daemon's first status, OK from then on
+    levels = [st.level for st in controller]
+    first_ok = levels.index(0)
+    assert set(levels[:first_ok]) <= {3} and set(levels[first_ok:]) == {0}, [(st.level, st.message) for st in controller]
     settled = radial_errors(robot, range(STEPS - 100, STEPS))
     assert max(settled) < 0.005, max(settled)
+
+
+def test_a_killed_kmpcd_stops_the_robot_through_the_bridge_and_its_diagnostics_say_so(sandbox):
+    """kmpcd is SIGKILLed mid-run while the robot keeps publishing odometry at 20 Hz: after
+    `safety.command_timeout` (stop_after + 3 Ts = 2.15 s) without a command the bridge stops the
+    robot (v = 0) and repeats the stop with every odometry message; its diagnostics turn the
+    controller STALE (no status for 2 s) and itself ERROR ("stopped: no command from kmpcd")."""
+    kmpcd, bridge = binary("kmpcd"), binary("kmpc-ros2")
+    config = sandbox.config("ros.toml", "ros.mcap", safety=WATCHDOG_SAFETY)
+    daemon = sandbox.start([kmpcd, "--config", str(config)], ready="kmpcd: ready")
+    bridge_p = sandbox.start([bridge, "--config", str(config), "--json"], ready="kmpc-ros2: ready")
+    robot = RosRobot(sandbox.domain)
+    diagnostics = diagnostics_reader(robot)
+    robot.discovered()
+    for k in range(QUIET_AT):
+        robot.step(k)
+    diagnostics.take(N=64)
+    daemon.kill()
+    killed = time.monotonic()
+    commands, arrays = [], []
+    for k in range(QUIET_AT, QUIET_AT + 80):  # 4 s of odometry, no answer
+        robot.writer.write(odometry(BASE_NS + k * TS_NS, robot.x, robot.v_applied))
+        time.sleep(TS)
+        commands.extend((time.monotonic() - killed, c) for c in robot.reader.take(N=16))
+        arrays.extend(diagnostics.take(N=16))
+    out, _ = sandbox.stop(bridge_p)
+    summary = json.loads(out.strip().splitlines()[-1])
+
+    stops = [(t, c) for t, c in commands if robot.speed_of(c) == 0.0]
+    print(f"after the kill: {len(commands)} commands, the first stop at {stops[0][0] if stops else None} s; {summary}")
+    assert summary["command_timeouts"] == 1, summary
+    # nothing but stops after the kill (the daemon answered every odometry before it), the
+    # first one 2.15 s after the last command, then one per odometry message
+    assert stops and len(stops) == len(commands), [(t, robot.speed_of(c)) for t, c in commands]
+    assert 1.5 < stops[0][0] < 3.5, stops[0][0]
+    assert len(stops) >= 20, len(stops)
+    statuses = {}
+    for a in arrays:
+        for st in a.status:
+            statuses.setdefault(st.name, []).append((st.level, st.message))
+    print(f"diagnostics after the kill: {statuses}")
+    stale = [m for level, m in statuses["kmpc: controller"] if level == 3]
+    assert stale and all(m.startswith("no status from kmpcd for ") for m in stale), statuses
+    assert (2, "stopped: no command from kmpcd") in statuses["kmpc: ros2 bridge"], statuses
 
 
 def percentiles_us(ns):

@@ -2,7 +2,7 @@
 //! file descriptors (iceoryx2 event listeners are sockets), so a command goes out as soon as
 //! the daemon publishes it.
 use crate::convert::{Timeline, path_points, quaternion_of, twist_of, yaw_of};
-use crate::diagnostics::controller_status;
+use crate::diagnostics::{STATUS_STALE_AFTER, controller_status, stale_status};
 use crate::gate::{CommandGate, Verdict};
 use crate::msgs::{self, types};
 use anyhow::{Context as _, Result, anyhow};
@@ -218,7 +218,9 @@ struct Bridge {
     recent: VecDeque<(u64, i64, Instant)>,
     last_delta: f64,
     next_state: u64,
-    last_diagnostics: Option<(Instant, u8)>,
+    last_diagnostics: Option<(Instant, (u8, u8))>,
+    /// The daemon's newest status, as a diagnostic, and when it came.
+    last_status: Option<(Instant, msgs::DiagnosticStatus)>,
     latencies: Vec<f64>,
     summary: Summary,
     say: Say,
@@ -415,6 +417,7 @@ impl Bridge {
             let stamp = self.recent.back().map_or(0, |r| r.1);
             self.publish(0.0, self.last_delta, stamp);
         }
+        self.publish_diagnostics();
     }
 
     fn on_status(&mut self) {
@@ -424,16 +427,28 @@ impl Bridge {
             newest = Some(s);
         }
         let Some(s) = newest else { return };
-        let status = controller_status(&s, &self.robot);
-        // at 1 Hz, and at once when the level changes
-        let due = self.last_diagnostics.is_none_or(|(at, level)| {
-            at.elapsed() >= Duration::from_secs(1) || level != status.level
-        });
+        self.last_status = Some((Instant::now(), controller_status(&s, &self.robot)));
+        self.publish_diagnostics();
+    }
+
+    /// The diagnostics, at 1 Hz and at once when a level changes: the daemon's newest status
+    /// (STALE once none came for [`STATUS_STALE_AFTER`] s, as when kmpcd is gone) and the
+    /// bridge's own. Called on each status and on each tick, so that a silent daemon shows.
+    fn publish_diagnostics(&mut self) {
+        let status = match &self.last_status {
+            Some((at, s)) if at.elapsed().as_secs_f64() < STATUS_STALE_AFTER => s.clone(),
+            Some((at, s)) => stale_status(Some(s), Some(at.elapsed().as_secs_f64()), &self.robot),
+            None => stale_status(None, None, &self.robot),
+        };
+        let bridge = self.bridge_status();
+        let levels = (status.level, bridge.level);
+        let due = self
+            .last_diagnostics
+            .is_none_or(|(at, last)| at.elapsed() >= Duration::from_secs(1) || last != levels);
         if !due {
             return;
         }
-        self.last_diagnostics = Some((Instant::now(), status.level));
-        let bridge = self.bridge_status();
+        self.last_diagnostics = Some((Instant::now(), levels));
         let msg = msgs::DiagnosticArray {
             header: msgs::Header {
                 stamp: msgs::Time::from_ns(self.recent.back().map_or(0, |r| r.1)),
@@ -632,6 +647,7 @@ pub fn run(bus: &BusConfig, ts: f64, command_timeout: f64, config: Ros2Config) -
         last_delta: 0.0,
         next_state: 0,
         last_diagnostics: None,
+        last_status: None,
         latencies: Vec::with_capacity(1 << 16),
         summary: Summary::default(),
         say: Say {

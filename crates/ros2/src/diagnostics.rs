@@ -9,6 +9,31 @@ pub const OK: u8 = 0;
 pub const WARN: u8 = 1;
 /// `DiagnosticStatus.level`: ERROR.
 pub const ERROR: u8 = 2;
+/// `DiagnosticStatus.level`: STALE (no fresh information).
+pub const STALE: u8 = 3;
+
+/// A daemon status older than this is reported STALE.
+pub const STATUS_STALE_AFTER: f64 = 2.0;
+
+/// `kmpc: controller` when no status from the daemon is fresh: STALE, saying for how long
+/// (`age` s since the last one, or `None` when none came yet), with the last one's values.
+pub fn stale_status(
+    last: Option<&DiagnosticStatus>,
+    age: Option<f64>,
+    hardware_id: &str,
+) -> DiagnosticStatus {
+    let message = match age {
+        Some(age) => format!("no status from kmpcd for {age:.1} s"),
+        None => "no status from kmpcd yet".to_string(),
+    };
+    DiagnosticStatus {
+        level: STALE,
+        name: "kmpc: controller".into(),
+        message,
+        hardware_id: hardware_id.into(),
+        values: last.map(|s| s.values.clone()).unwrap_or_default(),
+    }
+}
 
 /// The name of a `solver_status` code (docs/bus.md).
 pub fn solver_status_name(code: u64) -> &'static str {
@@ -99,6 +124,21 @@ mod tests {
                 .any(|v| v.key == "horizon" && v.value == "25")
         );
         let stop = ControllerStatus { fallback: 2, ..ok };
+        let fresh = controller_status(&ok, "r");
+        let stale = stale_status(Some(&fresh), Some(2.5), "r");
+        assert_eq!(
+            (stale.level, stale.message.as_str()),
+            (STALE, "no status from kmpcd for 2.5 s")
+        );
+        assert_eq!(
+            (stale.name, stale.values),
+            (fresh.name.clone(), fresh.values.clone())
+        );
+        let never = stale_status(None, None, "r");
+        assert_eq!(
+            (never.level, never.message.as_str(), never.values.len()),
+            (STALE, "no status from kmpcd yet", 0)
+        );
         assert_eq!(level_of(&stop).0, ERROR);
         let infeasible = ControllerStatus {
             solver_status: 5,
