@@ -435,13 +435,17 @@ impl Bridge {
     /// (STALE once none came for [`STATUS_STALE_AFTER`] s, as when kmpcd is gone) and the
     /// bridge's own. Called on each status and on each tick, so that a silent daemon shows.
     fn publish_diagnostics(&mut self) {
-        let status = match &self.last_status {
-            Some((at, s)) if at.elapsed().as_secs_f64() < STATUS_STALE_AFTER => s.clone(),
-            Some((at, s)) => stale_status(Some(s), Some(at.elapsed().as_secs_f64()), &self.robot),
-            None => stale_status(None, None, &self.robot),
+        // the levels first, without building the messages: this runs on every tick
+        let age = self
+            .last_status
+            .as_ref()
+            .map(|(at, _)| at.elapsed().as_secs_f64());
+        let fresh = age.is_some_and(|age| age < STATUS_STALE_AFTER);
+        let controller_level = match &self.last_status {
+            Some((_, s)) if fresh => s.level,
+            _ => crate::diagnostics::STALE,
         };
-        let bridge = self.bridge_status();
-        let levels = (status.level, bridge.level);
+        let levels = (controller_level, self.bridge_level());
         let due = self
             .last_diagnostics
             .is_none_or(|(at, last)| at.elapsed() >= Duration::from_secs(1) || last != levels);
@@ -449,6 +453,11 @@ impl Bridge {
             return;
         }
         self.last_diagnostics = Some((Instant::now(), levels));
+        let status = match &self.last_status {
+            Some((_, s)) if fresh => s.clone(),
+            last => stale_status(last.as_ref().map(|(_, s)| s), age, &self.robot),
+        };
+        let bridge = self.bridge_status();
         let msg = msgs::DiagnosticArray {
             header: msgs::Header {
                 stamp: msgs::Time::from_ns(self.recent.back().map_or(0, |r| r.1)),
@@ -488,20 +497,28 @@ impl Bridge {
         }
     }
 
+    /// `kmpc: ros2 bridge`'s level: ERROR while stopped for no command, OK otherwise.
+    fn bridge_level(&self) -> u8 {
+        if self.gate.stopped() {
+            crate::diagnostics::ERROR
+        } else {
+            crate::diagnostics::OK
+        }
+    }
+
     fn bridge_status(&self) -> msgs::DiagnosticStatus {
         let kv = |key: &str, value: u64| msgs::KeyValue {
             key: key.into(),
             value: value.to_string(),
         };
         let s = &self.summary;
-        let (level, message) = if self.gate.stopped() {
-            (
-                crate::diagnostics::ERROR,
-                "stopped: no command from kmpcd".to_string(),
-            )
+        let level = self.bridge_level();
+        let message = if level == crate::diagnostics::ERROR {
+            "stopped: no command from kmpcd"
         } else {
-            (crate::diagnostics::OK, "bridging".to_string())
-        };
+            "bridging"
+        }
+        .to_string();
         msgs::DiagnosticStatus {
             level,
             name: "kmpc: ros2 bridge".into(),
