@@ -8,7 +8,7 @@
 //! names a next one that is not there. Given a later part, it reads that part alone and says
 //! so ([`SessionLog::later_part`]).
 use super::reader::{LogContents, LogGap, read, settle_gaps};
-use super::split::{LogPart, NEXT_METADATA, PART_METADATA, part_number, part_path};
+use super::split::{LogPart, NEXT_METADATA, PART_METADATA, file_name, part_number, part_path};
 use anyhow::Result;
 use std::path::{Path, PathBuf};
 
@@ -33,13 +33,6 @@ impl SessionLog {
     }
 }
 
-/// A file name as text.
-fn name_of(path: &Path) -> String {
-    path.file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default()
-}
-
 /// Reads the log at `path` and, when it is the first part of a split session, its later
 /// parts (module docs).
 pub fn read_session(path: &Path) -> Result<SessionLog> {
@@ -58,7 +51,7 @@ pub fn read_session(path: &Path) -> Result<SessionLog> {
         session.notes.push(format!(
             "`{}` is part {} of a split log whose first part is `{}`: read alone, without \
              what came before it",
-            name_of(path),
+            file_name(path),
             part.part,
             part.first
         ));
@@ -85,13 +78,17 @@ pub fn read_session(path: &Path) -> Result<SessionLog> {
     let mut expected = 2;
     for (n, file, c) in parts {
         let missing: Vec<String> = (expected..n)
-            .map(|k| format!("part {k} (`{}`) is missing", name_of(&part_path(path, k))))
+            .map(|k| format!("part {k} (`{}`) is missing", file_name(&part_path(path, k))))
             .collect();
         append(&mut session, c, &file, missing);
         expected = n + 1;
     }
     if let Some(next) = LogPart::next_of(&session.contents.metadata) {
-        let last = session.files.last().map(|f| name_of(f)).unwrap_or_default();
+        let last = session
+            .files
+            .last()
+            .map(|f| file_name(f))
+            .unwrap_or_default();
         session.contents.gaps.push(LogGap {
             bytes: (0, 0),
             reason: format!("the log goes on in `{next}`, which is missing"),
@@ -112,7 +109,7 @@ fn later_parts(first: &Path) -> Vec<(u32, PathBuf)> {
         Some(d) if !d.as_os_str().is_empty() => d,
         _ => Path::new("."),
     };
-    let name = name_of(first);
+    let name = file_name(first);
     let mut parts: Vec<(u32, PathBuf)> = std::fs::read_dir(dir)
         .into_iter()
         .flatten()
@@ -132,8 +129,12 @@ fn later_parts(first: &Path) -> Vec<(u32, PathBuf)> {
 fn append(session: &mut SessionLog, mut c: LogContents, file: &Path, missing: Vec<String>) {
     let out = &mut session.contents;
     let (before, after) = (out.message_range.map(|r| r.1), c.message_range.map(|r| r.0));
-    let previous = session.files.last().map(|f| name_of(f)).unwrap_or_default();
-    let name = name_of(file);
+    let previous = session
+        .files
+        .last()
+        .map(|f| file_name(f))
+        .unwrap_or_default();
+    let name = file_name(file);
     // the previous part's gaps that no message followed are followed by this part's first
     for gap in out.gaps.iter_mut().filter(|g| g.first_after.is_none()) {
         gap.first_after = after;

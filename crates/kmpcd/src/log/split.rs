@@ -142,8 +142,8 @@ pub struct LogPart {
     pub previous: Option<String>,
 }
 
-/// A file name as text.
-fn file_name(path: &Path) -> String {
+/// A file name as text (empty for a path without one).
+pub fn file_name(path: &Path) -> String {
     path.file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_default()

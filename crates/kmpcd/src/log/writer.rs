@@ -32,7 +32,9 @@ use super::plan::PlanReceiver;
 use super::queue::{DrainThread, Inbox, Queues};
 use super::record::{LogRecord, ReferenceUpdateRecord};
 use super::schemas;
-use super::split::{LogPart, NEXT_METADATA, PART_METADATA, PartClock, SplitRule, part_path};
+use super::split::{
+    LogPart, NEXT_METADATA, PART_METADATA, PartClock, SplitRule, file_name, part_path,
+};
 use crate::config::LoggingConfig;
 use anyhow::{Context, Result};
 use mcap::records::Metadata;
@@ -190,10 +192,7 @@ impl Thread {
         self.flush_chunk(dropped)?;
         let n = self.parts.part + 1;
         let path = part_path(&self.parts.first, n);
-        let name = path
-            .file_name()
-            .map(|n| n.to_string_lossy().into_owned())
-            .unwrap_or_default();
+        let name = file_name(&path);
         self.w.write_metadata(&Metadata {
             name: NEXT_METADATA.into(),
             metadata: BTreeMap::from([
