@@ -458,6 +458,7 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
     }
     let session = kmpcd::log::read_session(&args.log)?;
     warn_about(&args.log, &session);
+    let later = session.later_part().cloned();
     let log = session.contents;
     let mut summary = summarize(&args.log, &log, args.settle_time);
     if session.files.len() > 1 {
@@ -466,7 +467,6 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
     for w in summary.metrics.warnings() {
         eprintln!("warning: {}: {w}", args.log.display());
     }
-    let later = session.part.as_ref().filter(|p| p.part > 1);
     if args.verify && later.is_none() {
         summary.verification = Some(verify(&log)?);
     }
@@ -482,7 +482,7 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
         print_summary(&summary);
     }
     if args.verify
-        && let Some(p) = later
+        && let Some(p) = &later
     {
         bail!(
             "cannot verify {} alone: it is part {} of a split log, and the controller's state \
