@@ -33,8 +33,10 @@ stage "checking the tools"
 command -v cargo >/dev/null || { echo "cargo not found: install Rust with rustup" >&2; exit 1; }
 command -v python3 >/dev/null || { echo "python3 not found" >&2; exit 1; }
 
-stage "building kmpc and kmpcd (release)"
-cargo build --release -p kmpc -p kmpcd
+stage "building kmpc and kmpcd (release, without the live view and zstd, which the main job does not use)"
+# the default features (`cargo build --release -p kmpc -p kmpcd`) add the live view and the
+# import of zstd-compressed rosbag2 bags: a fifth more to build
+cargo build --release -p kmpc -p kmpcd --no-default-features
 BIN="$CARGO_TARGET_DIR/release"
 KMPC="$BIN/kmpc"
 KMPCD="$BIN/kmpcd"

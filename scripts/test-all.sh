@@ -21,6 +21,10 @@ cargo fmt --all --check
 step "cargo clippy --all-targets -- -D warnings"
 cargo clippy --workspace --all-targets -- -D warnings
 
+step "kmpc and kmpcd without their default features (live view, zstd), as scripts/run-all.sh builds them: lints and kmpcd's unit tests"
+cargo clippy -p kmpc -p kmpcd --no-default-features --all-targets -- -D warnings
+cargo test -p kmpcd --no-default-features --lib
+
 step "the crate graph: the bus depends on iceoryx2 and serde only, clap and plotters in kmpc only"
 bash scripts/check-layers.sh
 

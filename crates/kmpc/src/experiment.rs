@@ -10,6 +10,7 @@
 //! report.md, results.json and the figures. Controllers (`Ctrl`), references (`Track`) and cases
 //! (`CaseId`) are enums; their string ids exist only in the report and the JSON.
 mod figures;
+mod parallel;
 mod report;
 mod robot_report;
 mod robot_sweep;
@@ -92,6 +93,10 @@ pub struct PaperArgs {
     /// and one noise seed (`scripts/run-all.sh --quick`).
     #[arg(long)]
     pub quick: bool,
+    /// Runs side by side: each run is independent, so the results are the same bits on any
+    /// number (only the wall-clock times differ); 0: one per core.
+    #[arg(long, default_value_t = 0)]
+    pub jobs: usize,
 }
 
 impl PaperArgs {
@@ -99,6 +104,7 @@ impl PaperArgs {
     /// the shell would split or expand is single-quoted).
     pub fn to_command_line(&self) -> String {
         let out = self.out.display().to_string();
+        // --jobs is left out: it does not change the results
         let options: [(&str, String); 8] = [
             ("--model", self.model.clone()),
             ("--paper-model", self.paper_model.clone()),
@@ -745,10 +751,14 @@ fn run_study(args: &PaperArgs, plan: Plan) -> Result<Study> {
         ProgressStyle::with_template("{msg:>40} [{bar:30}] {pos}/{len} runs ({eta})")
             .expect("valid template"),
     );
-    let mut outcomes = learned_runs(args, &models, &cases, &bar)?;
-    outcomes.extend(nmpc_runs(&cases, &bar)?);
-    let sweep = sweep_runs(&plan, &models, &cases, &bar)?;
-    let robot = robot_sweep::robot_runs(args, &plan.robot, &models[0], &bar)?;
+    let workers = match args.jobs {
+        0 => parallel::default_workers(),
+        n => n,
+    };
+    let mut outcomes = learned_runs(args, &models, &cases, &bar, workers)?;
+    outcomes.extend(nmpc_runs(&cases, &bar, workers)?);
+    let sweep = sweep_runs(&plan, &models, &cases, &bar, workers)?;
+    let robot = robot_sweep::robot_runs(args, &plan.robot, &models[0], &bar, workers)?;
     bar.finish_and_clear();
     Ok(Study {
         plan,
@@ -760,27 +770,33 @@ fn run_study(args: &PaperArgs, plan: Plan) -> Result<Study> {
     })
 }
 
-/// Each model × case × the case's learned-model controllers.
+/// Each model × case × the case's learned-model controllers, on `workers` threads.
 fn learned_runs(
     args: &PaperArgs,
     models: &[NamedModel],
     cases: &[Case],
     bar: &ProgressBar,
+    workers: usize,
 ) -> Result<Vec<Outcome>> {
-    let mut outcomes = Vec::new();
-    for model in models {
-        for case in cases {
-            for ctrl in case.id.controllers() {
-                let config = learned_config(*ctrl, args.eso_epsilon, &case.plant);
-                bar.set_message(format!("{} {} {}", model.name, case.id, ctrl.id()));
-                let (_, run) = simulate_on(&case.plant, &case.scenario, &config, &model.model)
-                    .with_context(|| format!("{} / {} / {}", model.name, case.id, ctrl.id()))?;
-                outcomes.push(Outcome::new(model.name.clone(), case.id, *ctrl, run));
-                bar.inc(1);
-            }
-        }
-    }
-    Ok(outcomes)
+    let jobs: Vec<(&NamedModel, &Case, Ctrl)> = models
+        .iter()
+        .flat_map(|model| {
+            cases.iter().flat_map(move |case| {
+                case.id
+                    .controllers()
+                    .iter()
+                    .map(move |&ctrl| (model, case, ctrl))
+            })
+        })
+        .collect();
+    parallel::run_in_order(&jobs, workers, |&(model, case, ctrl)| {
+        let config = learned_config(ctrl, args.eso_epsilon, &case.plant);
+        bar.set_message(format!("{} {} {}", model.name, case.id, ctrl.id()));
+        let (_, run) = simulate_on(&case.plant, &case.scenario, &config, &model.model)
+            .with_context(|| format!("{} / {} / {}", model.name, case.id, ctrl.id()))?;
+        bar.inc(1);
+        Ok(Outcome::new(model.name.clone(), case.id, ctrl, run))
+    })
 }
 
 /// The configuration of the learned-model controller `ctrl` on the robot of `plant`: on a
@@ -804,30 +820,32 @@ fn nmpc_config_on(ctrl: Ctrl, plant: &PlantConfig) -> apst_mpc::nmpc::NmpcConfig
     config
 }
 
-/// The physics baselines: no learned model, so once per case.
-fn nmpc_runs(cases: &[Case], bar: &ProgressBar) -> Result<Vec<Outcome>> {
-    let mut outcomes = Vec::new();
-    for case in cases {
-        for n in Ctrl::NMPC {
-            bar.set_message(format!("{PHYSICS} {} {}", case.id, n.id()));
-            let config = nmpc_config_on(n, &case.plant);
-            let (_, run) = simulate_nmpc_on(&case.plant, &case.scenario, &config)
-                .with_context(|| format!("{PHYSICS} / {} / {}", case.id, n.id()))?;
-            outcomes.push(Outcome::new(PHYSICS.into(), case.id, n, run));
-            bar.inc(1);
-        }
-    }
-    Ok(outcomes)
+/// The physics baselines: no learned model, so once per case; on `workers` threads.
+fn nmpc_runs(cases: &[Case], bar: &ProgressBar, workers: usize) -> Result<Vec<Outcome>> {
+    let jobs: Vec<(&Case, Ctrl)> = cases
+        .iter()
+        .flat_map(|case| Ctrl::NMPC.into_iter().map(move |n| (case, n)))
+        .collect();
+    parallel::run_in_order(&jobs, workers, |&(case, n)| {
+        bar.set_message(format!("{PHYSICS} {} {}", case.id, n.id()));
+        let config = nmpc_config_on(n, &case.plant);
+        let (_, run) = simulate_nmpc_on(&case.plant, &case.scenario, &config)
+            .with_context(|| format!("{PHYSICS} / {} / {}", case.id, n.id()))?;
+        bar.inc(1);
+        Ok(Outcome::new(PHYSICS.into(), case.id, n, run))
+    })
 }
 
-/// APST-MPC at each of the plan's `G_ref` and ε, with each model, on its sweep paths.
+/// APST-MPC at each of the plan's `G_ref` and ε, with each model, on its sweep paths; on
+/// `workers` threads.
 fn sweep_runs(
     plan: &Plan,
     models: &[NamedModel],
     cases: &[Case],
     bar: &ProgressBar,
+    workers: usize,
 ) -> Result<Vec<SweepOutcome>> {
-    let mut sweep = Vec::new();
+    let mut jobs: Vec<(&NamedModel, &Case, f64, f64)> = Vec::new();
     for model in models {
         for path in &plan.sweep_paths {
             let case = cases
@@ -836,21 +854,23 @@ fn sweep_runs(
                 .context("a sweep path that the plan does not run")?;
             for &g_ref in &plan.sweep_g_ref {
                 for &epsilon in &plan.sweep_epsilon {
-                    let mut config = ControllerConfig::apst(epsilon);
-                    config.trigger.g_ref = g_ref;
-                    bar.set_message(format!("{} {} sweep", model.name, case.id));
-                    let (_, run) = simulate_on(&case.plant, &case.scenario, &config, &model.model)?;
-                    sweep.push(SweepOutcome {
-                        model: model.name.clone(),
-                        case: case.id,
-                        g_ref,
-                        epsilon,
-                        metrics: run.metrics,
-                    });
-                    bar.inc(1);
+                    jobs.push((model, case, g_ref, epsilon));
                 }
             }
         }
     }
-    Ok(sweep)
+    parallel::run_in_order(&jobs, workers, |&(model, case, g_ref, epsilon)| {
+        let mut config = ControllerConfig::apst(epsilon);
+        config.trigger.g_ref = g_ref;
+        bar.set_message(format!("{} {} sweep", model.name, case.id));
+        let (_, run) = simulate_on(&case.plant, &case.scenario, &config, &model.model)?;
+        bar.inc(1);
+        Ok(SweepOutcome {
+            model: model.name.clone(),
+            case: case.id,
+            g_ref,
+            epsilon,
+            metrics: run.metrics,
+        })
+    })
 }

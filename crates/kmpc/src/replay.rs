@@ -438,23 +438,39 @@ fn warn_about(path: &Path, session: &kmpcd::log::SessionLog) {
     }
 }
 
+/// `--serve`: plays the log into a Foxglove WebSocket server at `addr`.
+#[cfg(feature = "live")]
+fn serve(log: &Path, addr: std::net::SocketAddr, speed: f64) -> Result<()> {
+    let p = kmpcd::live::playback::play(log, addr, speed, |a| {
+        eprintln!(
+            "kmpc replay: serving {} on ws://{a}; playing from the first subscription",
+            log.display()
+        )
+    })?;
+    eprintln!(
+        "kmpc replay: played {} messages ({:.1} s of log) in {:.1} s",
+        p.messages, p.duration, p.wall
+    );
+    Ok(())
+}
+
+/// `--serve` in a kmpc built without the live view: says so.
+#[cfg(not(feature = "live"))]
+fn serve(_log: &Path, _addr: std::net::SocketAddr, _speed: f64) -> Result<()> {
+    bail!(
+        "--serve: this kmpc was built without the live view (cargo feature `live`, on by \
+         default; `scripts/run-all.sh` builds without it): build it with \
+         `cargo build --release -p kmpc`"
+    )
+}
+
 /// Runs `kmpc replay`.
 pub fn run(args: &ReplayArgs) -> Result<()> {
     if let Some(addr) = &args.serve {
         let addr: std::net::SocketAddr = addr
             .parse()
             .with_context(|| format!("invalid --serve {addr:?}: allowed IP:PORT"))?;
-        let p = kmpcd::live::playback::play(&args.log, addr, args.speed, |a| {
-            eprintln!(
-                "kmpc replay: serving {} on ws://{a}; playing from the first subscription",
-                args.log.display()
-            )
-        })?;
-        eprintln!(
-            "kmpc replay: played {} messages ({:.1} s of log) in {:.1} s",
-            p.messages, p.duration, p.wall
-        );
-        return Ok(());
+        return serve(&args.log, addr, args.speed);
     }
     let session = kmpcd::log::read_session(&args.log)?;
     warn_about(&args.log, &session);

@@ -318,6 +318,21 @@ fn seconds(t_ns: i64) -> String {
     format!("{:.9} s", t_ns as f64 * 1e-9)
 }
 
+/// The error of a message of the bag `file` that cannot be read; for zstd-compressed chunks
+/// in a kmpc built without zstd, how to build one with it.
+fn unreadable(file: &str, e: mcap::McapError) -> anyhow::Error {
+    let zstd_missing = matches!(&e, mcap::McapError::UnsupportedCompression(c) if c == "zstd");
+    let e = anyhow::Error::new(e).context(format!("`{file}` cannot be read"));
+    if zstd_missing && !cfg!(feature = "rosbag-zstd") {
+        return e.context(format!(
+            "`{file}` has zstd-compressed chunks, and this kmpc was built without zstd (cargo \
+             feature `rosbag-zstd`, on by default; `scripts/run-all.sh` builds without it): \
+             build it with `cargo build --release -p kmpc`"
+        ));
+    }
+    e
+}
+
 /// Reads one MCAP file's messages of the two topics into `messages`.
 fn read_file(path: &Path, options: &BagOptions, messages: &mut Messages) -> Result<()> {
     let file = path.display().to_string();
@@ -334,7 +349,7 @@ fn read_file(path: &Path, options: &BagOptions, messages: &mut Messages) -> Resu
     let mut roles: Vec<Option<Role>> = Vec::new();
     let mut counts = [0usize; 2];
     for message in stream {
-        let message = message.with_context(|| format!("`{file}` cannot be read"))?;
+        let message = message.map_err(|e| unreadable(&file, e))?;
         let id = usize::from(message.channel.id);
         if roles.len() <= id {
             roles.resize(id + 1, None);

@@ -727,6 +727,13 @@ impl DaemonConfig {
         self.realtime.validate()?;
         if let Some(live) = &self.live {
             live.validate()?;
+            if !cfg!(feature = "live") {
+                bail!(
+                    "a `[live]` table, but this kmpcd was built without the live view \
+                     (cargo feature `live`, on by default; `scripts/run-all.sh` builds without \
+                     it): build it with `cargo build --release -p kmpcd`"
+                );
+            }
         }
         self.plant.validate()?;
         Ok(())
@@ -789,12 +796,29 @@ mod tests {
         assert_eq!(c.plant.mode, PlantMode::RealTime);
         assert_eq!(c.plant_steps(), 400);
         assert_eq!(c.live, None, "the live view is off by default");
+    }
+
+    #[test]
+    #[cfg(feature = "live")]
+    fn a_live_table_turns_the_view_on() {
         let c = DaemonConfig::from_toml("[live]\n", Path::new("/")).unwrap();
         let live = c.live.expect("a [live] table turns it on");
         assert_eq!(live.address().unwrap().to_string(), "127.0.0.1:8765");
         assert!(live.address().unwrap().ip().is_loopback());
         let c = DaemonConfig::from_toml("[live]\nlisten = \"0.0.0.0:9000\"\n", Path::new("/"));
         assert_eq!(c.unwrap().live.unwrap().address().unwrap().port(), 9000);
+    }
+
+    #[test]
+    #[cfg(not(feature = "live"))]
+    fn a_live_table_is_refused_without_the_live_feature() {
+        let e = DaemonConfig::from_toml("[live]\n", Path::new("/")).unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "a `[live]` table, but this kmpcd was built without the live view (cargo feature \
+             `live`, on by default; `scripts/run-all.sh` builds without it): build it with \
+             `cargo build --release -p kmpcd`"
+        );
     }
 
     #[test]

@@ -10,8 +10,8 @@
 //! * [`core`]: validation, the control step, the watchdog and plant loss, without the bus;
 //! * [`tracker`]: the controller with its reference (also used by `kmpc replay --verify`);
 //! * [`log`]: the MCAP log, written on its own thread and read back (`kmpc replay`);
-//! * [`live`]: the Foxglove WebSocket view of a run (`[live]`) and of a log (`kmpc replay
-//!   --serve`);
+//! * `live`: the Foxglove WebSocket view of a run (`[live]`) and of a log (`kmpc replay
+//!   --serve`), with the cargo feature `live` (on by default);
 //! * [`sources`]: states are taken from the plant's publisher only;
 //! * [`watch`]: the plant's liveness and foreign nodes on the bus, checked off the loop's
 //!   thread;
@@ -21,6 +21,7 @@
 pub mod config;
 pub mod core;
 pub mod incident;
+#[cfg(feature = "live")]
 pub mod live;
 pub mod log;
 pub mod run;

@@ -11,6 +11,7 @@ use super::incident::IncidentKind;
 use super::sources::{Origin, StateSources};
 use super::tracker::{build_tracker, load_model};
 use super::watch::BusWatch;
+#[cfg(feature = "live")]
 use crate::live::view::LiveView;
 use crate::log::record::ReferenceUpdateRecord;
 use crate::log::writer::wall_ns;
@@ -203,6 +204,7 @@ fn open_log(config: &DaemonConfig, header: LogHeader) -> Result<Option<LogWriter
 }
 
 /// Starts the live view when `[live]` is set.
+#[cfg(feature = "live")]
 fn open_live(config: &DaemonConfig, reference_path: Vec<[f64; 2]>) -> Result<Option<LiveView>> {
     let Some(live) = &config.live else {
         return Ok(None);
@@ -223,6 +225,7 @@ struct Outputs {
     /// The plan message, filled in place (allocated at setup).
     plan: Box<Plan>,
     log: Option<LogWriter>,
+    #[cfg(feature = "live")]
     live: Option<LiveView>,
     /// States received.
     states: u64,
@@ -241,6 +244,7 @@ impl Outputs {
             plans: bus.plan_sender()?,
             plan: Box::default(),
             log: None,
+            #[cfg(feature = "live")]
             live: None,
             states: 0,
             send_errors: 0,
@@ -355,6 +359,7 @@ impl Outputs {
                 if let Some(l) = &self.log {
                     l.log(r);
                 }
+                #[cfg(feature = "live")]
                 if let Some(v) = &self.live {
                     v.publish(r);
                 }
@@ -364,6 +369,7 @@ impl Outputs {
                 if let Some(l) = &self.log {
                     l.log_plan(log_ns, stamp_ns, k, plan_points(&plan));
                 }
+                #[cfg(feature = "live")]
                 if let Some(v) = &self.live {
                     v.publish_plan(log_ns, stamp_ns, k, plan_points(&plan));
                 }
@@ -392,6 +398,7 @@ impl Outputs {
     fn finish(self, summary: &mut RunSummary) -> Result<()> {
         summary.states = self.states;
         summary.send_errors = self.send_errors;
+        #[cfg(feature = "live")]
         if let Some(v) = self.live {
             let stats = v.finish()?;
             summary.live_dropped = stats.dropped;
@@ -624,7 +631,10 @@ pub fn run(config: &DaemonConfig, config_text: &str) -> Result<RunSummary> {
         core.tracker().reference_path(),
     );
     outputs.log = open_log(config, header)?;
-    outputs.live = open_live(config, core.tracker().reference_path())?;
+    #[cfg(feature = "live")]
+    {
+        outputs.live = open_live(config, core.tracker().reference_path())?;
+    }
 
     let waitset = WaitSetBuilder::new()
         .create::<ipc::Service>()

@@ -5,7 +5,8 @@
 //! each run's case ([`RobotCase`]) and its metrics ([`RobotRun`]); `robot_report.rs` and
 //! `figures.rs` show them.
 use super::{
-    Ctrl, NamedModel, PaperArgs, Track, learned_config, nmpc_config_on, realistic_robot, scenario,
+    Ctrl, NamedModel, PaperArgs, Track, learned_config, nmpc_config_on, parallel, realistic_robot,
+    scenario,
 };
 use crate::scenario::{simulate_nmpc_on, simulate_on};
 use anyhow::{Context, Result};
@@ -160,47 +161,58 @@ pub(super) struct RobotRun {
     pub metrics: Metrics,
 }
 
-/// Every run of `plan`: each case × seed × [`CTRLS`] (APST-MPC with `model`), in that order.
+/// Every run of `plan`: each case × seed × [`CTRLS`] (APST-MPC with `model`), in that order,
+/// on `workers` threads.
 pub(super) fn robot_runs(
     args: &PaperArgs,
     plan: &RobotSweepPlan,
     model: &NamedModel,
     bar: &ProgressBar,
+    workers: usize,
 ) -> Result<Vec<RobotRun>> {
-    let mut runs = Vec::new();
-    for case in plan.cases() {
-        let scenario = scenario(args, case.track.reference()?, case.disturbed, [0.0; 3]);
+    let scenarios = plan
+        .cases()
+        .into_iter()
+        .map(|case| {
+            let reference = case.track.reference()?;
+            Ok((case, scenario(args, reference, case.disturbed, [0.0; 3])))
+        })
+        .collect::<Result<Vec<_>>>()?;
+    let mut jobs = Vec::new();
+    for (case, scenario) in &scenarios {
         for seed in (0..plan.seeds as u64).map(|i| args.seed + i) {
-            let plant = case.point.plant(seed);
             for controller in CTRLS {
-                let what = format!(
-                    "{} d = {} σ_p = {} m seed {seed} {}",
-                    case.track.name(),
-                    case.point.delay,
-                    case.point.position_std,
-                    controller.id()
-                );
-                bar.set_message(what.clone());
-                let run = if controller.is_nmpc() {
-                    let config = nmpc_config_on(controller, &plant);
-                    simulate_nmpc_on(&plant, &scenario, &config)
-                } else {
-                    let config = learned_config(controller, args.eso_epsilon, &plant);
-                    simulate_on(&plant, &scenario, &config, &model.model)
-                }
-                .with_context(|| what.clone())?
-                .1;
-                runs.push(RobotRun {
-                    case,
-                    controller,
-                    seed,
-                    metrics: run.metrics,
-                });
-                bar.inc(1);
+                jobs.push((*case, scenario, seed, controller));
             }
         }
     }
-    Ok(runs)
+    parallel::run_in_order(&jobs, workers, |&(case, scenario, seed, controller)| {
+        let plant = case.point.plant(seed);
+        let what = format!(
+            "{} d = {} σ_p = {} m seed {seed} {}",
+            case.track.name(),
+            case.point.delay,
+            case.point.position_std,
+            controller.id()
+        );
+        bar.set_message(what.clone());
+        let run = if controller.is_nmpc() {
+            let config = nmpc_config_on(controller, &plant);
+            simulate_nmpc_on(&plant, scenario, &config)
+        } else {
+            let config = learned_config(controller, args.eso_epsilon, &plant);
+            simulate_on(&plant, scenario, &config, &model.model)
+        }
+        .with_context(|| what.clone())?
+        .1;
+        bar.inc(1);
+        Ok(RobotRun {
+            case,
+            controller,
+            seed,
+            metrics: run.metrics,
+        })
+    })
 }
 
 /// The mean, least and largest of `f` over the seeds of `controller` on `case`; `None`

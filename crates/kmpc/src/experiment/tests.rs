@@ -20,6 +20,7 @@ fn small_args(out: PathBuf) -> PaperArgs {
         eso_epsilon: 0.6,
         noise_seeds: 2,
         quick: false,
+        jobs: 2,
     }
 }
 
@@ -182,6 +183,47 @@ fn the_study_makes_every_planned_run_once_in_order() {
     assert_eq!(s.sweep.len(), 2 * 2 * 2);
     for o in &s.sweep {
         assert!(plan.sweep_g_ref.contains(&o.g_ref) && plan.sweep_epsilon.contains(&o.epsilon));
+    }
+}
+
+/// `m` without its wall-clock times.
+fn untimed(mut m: Metrics) -> Metrics {
+    m.total_solve_time = 0.0;
+    m.total_optimization_time = 0.0;
+    m.total_feedback_gain_time = 0.0;
+    m.p50_solve_time = None;
+    m.p99_solve_time = None;
+    m.max_solve_time = None;
+    m
+}
+
+#[test]
+fn the_study_on_one_thread_is_the_same_bits_as_on_two() {
+    let two = study();
+    let args = PaperArgs {
+        jobs: 1,
+        ..small_args(PathBuf::from("unused"))
+    };
+    let one = run_study(&args, small_plan()).unwrap();
+    let runs = |s: &Study| {
+        let learned = s.outcomes.iter().map(|o| {
+            let key = format!("{} {} {}", o.model, o.case, o.controller.id());
+            (key, untimed(o.metrics), o.run.final_state.map(f64::to_bits))
+        });
+        let sweep = s.sweep.iter().map(|o| {
+            let key = format!("{} {} {} {}", o.model, o.case, o.g_ref, o.epsilon);
+            (key, untimed(o.metrics), [0; 3])
+        });
+        let robot = s.robot.iter().map(|r| {
+            let key = format!("{:?} {} {}", r.case, r.seed, r.controller.id());
+            (key, untimed(r.metrics), [0; 3])
+        });
+        learned.chain(sweep).chain(robot).collect::<Vec<_>>()
+    };
+    let (a, b) = (runs(&one), runs(two));
+    assert_eq!(a.len(), b.len());
+    for (x, y) in a.iter().zip(&b) {
+        assert_eq!(x, y);
     }
 }
 
@@ -598,6 +640,7 @@ fn the_command_line_parses_back_to_the_same_options() {
             eso_epsilon: 0.35,
             noise_seeds: 3,
             quick: out.contains(' '),
+            jobs: 0,
         };
         let line = args.to_command_line();
         let Top::Experiment(ExperimentArgs::Paper(back)) =
