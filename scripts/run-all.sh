@@ -4,7 +4,7 @@
 # closed-loop experiments (Tables 4-5), runs the last case again as two processes over the bus
 # (kmpcd + kmpc plant, logged to MCAP), and writes results/REPORT.md with the figures.
 #
-#   scripts/run-all.sh            the full job (about 5 minutes on 2 cores, 3 of them the build)
+#   scripts/run-all.sh            the full job (about 4 minutes on 2 cores, 3 of them the build)
 #   scripts/run-all.sh --quick    every stage on small sizes (CI)
 #   scripts/run-all.sh --train    also train a deep Koopman model (PyTorch; 10+ minutes more)
 #
