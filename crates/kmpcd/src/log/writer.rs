@@ -209,6 +209,7 @@ impl Thread {
         done.into_inner()
             .flush()
             .context("writing the end of a log part")?;
+        release_freed_memory();
         let parts = &mut self.parts;
         (parts.part, parts.file, parts.records) = (n, opened.file, 0);
         parts.clock.restart();
@@ -337,6 +338,20 @@ impl Thread {
         });
         self.channels
             .json(&mut self.w, schemas::LOG_STATS, wall_ns(), &v)
+    }
+}
+
+/// Gives the allocator's free memory back to the system, after a part is finished: for a
+/// moment the finished part's writer (its index of every chunk, its summary and their copy)
+/// and the new part's are both held, and glibc keeps such a peak as resident memory
+/// otherwise, a step in the daemon's RSS at each of the first splits (docs/benchmarks.md,
+/// "Soak"). On the writer's thread, once an hour by default; the control loop allocates
+/// nothing, so it takes no lock that the loop waits on.
+fn release_freed_memory() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: malloc_trim takes no pointer; it only returns free pages of the heap.
+    unsafe {
+        libc::malloc_trim(0);
     }
 }
 
