@@ -43,8 +43,11 @@
 //! inputs: exactly the form [`QpData::fill_condensed`] takes, with identity input maps
 //! ([`StageMap::identity`]) since the QP's variables are the robot's inputs `u = [v, δ]`.
 //! The cost is eq. 32 in the robot's units (tracking `τ1`, terminal `τ3`, level `τ2` on
-//! `u − u_r`, rate `τ2'`), the constraints the input box; no terminal constraint. The QP's
-//! solution (clamped to the box) is the next `ū`; the iteration stops after
+//! `u − u_r`, rate `τ2'`), the constraints the input box; no terminal constraint. As the
+//! controller's, the QP is solved directly where it can be
+//! ([`SolverConfig::unconstrained_first`], on by default: the unconstrained minimizer, else the
+//! active-set method for the binding box rows, each taken only at the exact optimum) and by
+//! Clarabel otherwise. The QP's solution (clamped to the box) is the next `ū`; the iteration stops after
 //! [`NmpcConfig::iterations`] QPs or once the largest input change is below
 //! [`NmpcConfig::step_tolerance`]. One iteration is the real-time iteration.
 //!
@@ -292,7 +295,8 @@ impl Nmpc {
         let solver = HorizonSolver::new(
             QpData::new(shape, &set, 1.0, 1.0),
             solver_settings(&config.solver),
-        );
+        )
+        .with_unconstrained_first(config.solver.unconstrained_first);
         Ok(Self {
             set,
             solver,

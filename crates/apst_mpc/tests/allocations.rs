@@ -153,28 +153,37 @@ fn steady_state_steps_do_not_allocate() {
             assert_eq!(count, qp_solves * per_solve, "{message}");
         }
     }
-    // the physics NMPC too (in the same test: the counter is global), on the figure eight
-    let config = apst_mpc::nmpc::NmpcConfig::default();
-    let reference = ReferenceConfig::nominal_trajectory("figure-eight", config.ts, 40.0).unwrap();
-    let plant = Plant::new(PlantConfig::default(), config.ts).unwrap();
-    let window: Vec<_> = (0..600)
-        .map(|k| (0..26).map(|i| reference.at(k + i)).collect::<Vec<_>>())
-        .collect();
-    let mut nmpc = apst_mpc::nmpc::Nmpc::new(config).unwrap();
-    let mut x = sim::State::zeros();
-    nmpc.prepare(&x, &window[0]).unwrap();
-    let before = ALLOCATIONS.load(Ordering::Relaxed);
-    let mut qp_solves = 0;
-    for k in 0..600 {
-        let r = nmpc.step(k, &x, &window[k]).unwrap();
-        assert!(r.solved, "step {k}: {:?}", r.solver_status);
-        qp_solves += r.qp_solves as usize;
-        x = plant.step(&x, &r.input(), k as f64 * 0.05);
+    // the physics NMPC too (in the same test: the counter is global), on the figure eight,
+    // with its QPs solved directly where they can be and by Clarabel only
+    for unconstrained_first in [true, false] {
+        let mut config = apst_mpc::nmpc::NmpcConfig::default();
+        config.solver.unconstrained_first = unconstrained_first;
+        let reference =
+            ReferenceConfig::nominal_trajectory("figure-eight", config.ts, 40.0).unwrap();
+        let plant = Plant::new(PlantConfig::default(), config.ts).unwrap();
+        let window: Vec<_> = (0..600)
+            .map(|k| (0..26).map(|i| reference.at(k + i)).collect::<Vec<_>>())
+            .collect();
+        let mut nmpc = apst_mpc::nmpc::Nmpc::new(config).unwrap();
+        let mut x = sim::State::zeros();
+        nmpc.prepare(&x, &window[0]).unwrap();
+        let before = ALLOCATIONS.load(Ordering::Relaxed);
+        let mut qp_solves = 0;
+        for k in 0..600 {
+            let r = nmpc.step(k, &x, &window[k]).unwrap();
+            assert!(r.solved, "step {k}: {:?}", r.solver_status);
+            qp_solves += r.qp_solves as usize;
+            x = plant.step(&x, &r.input(), k as f64 * 0.05);
+        }
+        let count = ALLOCATIONS.load(Ordering::Relaxed) - before;
+        let message = format!(
+            "NMPC, unconstrained first {unconstrained_first}: {count} allocations in 600 steps \
+             with {qp_solves} QP solves ({per_solve} each in Clarabel)"
+        );
+        if unconstrained_first {
+            assert!(count < qp_solves * per_solve, "{message}");
+        } else {
+            assert_eq!(count, qp_solves * per_solve, "{message}");
+        }
     }
-    let count = ALLOCATIONS.load(Ordering::Relaxed) - before;
-    assert_eq!(
-        count,
-        qp_solves * per_solve,
-        "NMPC: {count} allocations in 600 steps with {qp_solves} QP solves"
-    );
 }
