@@ -16,6 +16,9 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
+mod rss;
+pub use rss::{RssPart, RssSample, rss_parts, rss_slope};
+
 /// Scheduling policy on the command line.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum PolicyArg {
@@ -40,9 +43,12 @@ pub enum PolicyArg {
                   the previous state had not arrived), the state → command latency seen by the \
                   plant, the daemon's resident memory (from /proc) after --warmup, at the end \
                   and every --rss-every seconds, with the least-squares slope of those samples \
-                  after the warm-up (kB/hour), and the log's dropped records. --split-after \
-                  splits the log into parts (the MCAP writer keeps an index entry per chunk \
-                  until its file is finished); --no-log runs without a log, to tell the \
+                  after the warm-up (kB/hour), the same samples per log part (first, last, \
+                  min, max: the writer's memory is a sawtooth that starts over at each split, \
+                  so a leak is peaks that rise from part to part), and the log's dropped \
+                  records. --split-after splits the log into parts (the MCAP writer keeps an \
+                  index entry per chunk until its file is finished); --no-log runs without a \
+                  log, to tell the \
                   log's memory from the loop's. Exits with 1 \
                   when a deadline was missed, unless --allow-misses."
 )]
@@ -130,6 +136,9 @@ pub struct Soak {
     /// The least-squares slope of the samples at or after the warm-up (kB/hour); `null` with
     /// fewer than two of them.
     pub rss_slope_kb_per_hour: Option<f64>,
+    /// The samples cut at the log's splits (every `split_after` seconds; empty without a
+    /// log): the peak of each part tells a sawtooth that levels off from a leak.
+    pub rss_parts: Vec<RssPart>,
     /// The daemon's faults (stale holds, clamped commands, …).
     pub daemon_faults: u64,
     /// Log records written.
@@ -244,36 +253,6 @@ fn plant_scheduling(
     }
 }
 
-/// The daemon's resident memory at one time of the soak.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct RssSample {
-    /// Seconds since the plant started.
-    pub t_s: f64,
-    /// `VmRSS` (kB).
-    pub kb: u64,
-}
-
-/// The least-squares slope of `samples` at or after `from_s` (kB/hour); `None` with fewer
-/// than two of them or all at one time.
-pub fn rss_slope(samples: &[RssSample], from_s: f64) -> Option<f64> {
-    let used: Vec<(f64, f64)> = samples
-        .iter()
-        .filter(|s| s.t_s >= from_s)
-        .map(|s| (s.t_s, s.kb as f64))
-        .collect();
-    if used.len() < 2 {
-        return None;
-    }
-    let n = used.len() as f64;
-    let (mt, mk) = used
-        .iter()
-        .fold((0.0, 0.0), |(a, b), (t, k)| (a + t / n, b + k / n));
-    let (stk, stt) = used.iter().fold((0.0, 0.0), |(a, b), (t, k)| {
-        (a + (t - mt) * (k - mk), b + (t - mt) * (t - mt))
-    });
-    (stt > 0.0).then(|| 3600.0 * stk / stt)
-}
-
 /// The daemon's memory along the run, read once a second.
 #[derive(Debug, Default)]
 struct RssTrace {
@@ -371,6 +350,11 @@ fn soak(args: &SoakArgs, dir: &Path) -> Result<Soak> {
         rss_growth_kb: rss.end as i64 - rss_start as i64,
         rss_max_kb: rss.max,
         rss_slope_kb_per_hour: rss_slope(&rss.samples, args.warmup),
+        rss_parts: if args.no_log {
+            Vec::new()
+        } else {
+            rss_parts(&rss.samples, split_after(args), args.duration)
+        },
         rss_samples: rss.samples,
         daemon_faults: daemon.faults,
         log_records: daemon.log_records,
@@ -389,6 +373,34 @@ fn log_files(dir: &Path) -> Vec<(PathBuf, u64)> {
         .map(|n| kmpcd::log::split::part_path(&first, n))
         .map_while(|p| std::fs::metadata(&p).ok().map(|m| (p, m.len())))
         .collect()
+}
+
+/// The length of the log's parts (s): `--split-after`, else the daemon's default; the whole
+/// run when the log is not split.
+fn split_after(args: &SoakArgs) -> f64 {
+    args.split_after
+        .or(kmpcd::config::LoggingConfig::default().split_after)
+        .unwrap_or(args.duration)
+}
+
+/// The RSS of each log part in words, one line: "0–3600 s 53228 → 54596 kB (max 54600), …".
+fn parts_text(parts: &[RssPart]) -> String {
+    parts
+        .iter()
+        .map(|p| {
+            format!(
+                "{:.0}–{:.0} s{} {} → {} kB (min {}, max {})",
+                p.start_s,
+                p.end_s,
+                if p.complete { "" } else { " (cut short)" },
+                p.first_kb,
+                p.last_kb,
+                p.min_kb,
+                p.max_kb
+            )
+        })
+        .collect::<Vec<_>>()
+        .join("; ")
 }
 
 /// The name of `policy` in kmpcd.toml and the report.
@@ -569,6 +581,9 @@ fn print_text(r: &Soak, args: &SoakArgs) {
         r.rss_max_kb,
         slope_text(r, args),
     );
+    if !r.rss_parts.is_empty() {
+        println!("kmpcd RSS per log part: {}", parts_text(&r.rss_parts));
+    }
     let log = if r.log_files == 0 {
         "no log".to_string()
     } else {
@@ -589,33 +604,8 @@ fn print_text(r: &Soak, args: &SoakArgs) {
 
 #[cfg(test)]
 mod tests {
+    use super::rss::samples;
     use super::*;
-
-    fn samples(points: &[(f64, u64)]) -> Vec<RssSample> {
-        points
-            .iter()
-            .map(|&(t_s, kb)| RssSample { t_s, kb })
-            .collect()
-    }
-
-    #[test]
-    fn the_rss_slope_is_the_least_squares_line_after_the_warm_up() {
-        // 1 kB every 10 s after t = 10 s = 360 kB/hour; the jump before the warm-up is ignored
-        let s = samples(&[(0.0, 9000), (10.0, 10_000), (20.0, 10_001), (30.0, 10_002)]);
-        let slope = rss_slope(&s, 10.0).unwrap();
-        assert!((slope - 360.0).abs() < 1e-9, "{slope}");
-        // noise around a flat line: the fit, not the end points
-        let s = samples(&[(10.0, 100), (20.0, 104), (30.0, 96), (40.0, 100)]);
-        let slope = rss_slope(&s, 0.0).unwrap();
-        assert!((slope - 3600.0 * -0.08).abs() < 1e-9, "{slope}");
-    }
-
-    #[test]
-    fn no_rss_slope_without_two_samples_after_the_warm_up() {
-        assert_eq!(rss_slope(&[], 0.0), None);
-        assert_eq!(rss_slope(&samples(&[(0.0, 1), (5.0, 2)]), 5.0), None);
-        assert_eq!(rss_slope(&samples(&[(5.0, 1), (5.0, 2)]), 0.0), None);
-    }
 
     /// `kmpc soak`'s defaults, under `other`.
     fn default_args() -> SoakArgs {
