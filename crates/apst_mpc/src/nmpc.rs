@@ -47,8 +47,8 @@
 //! controller's, the QP is solved directly where it can be
 //! ([`SolverConfig::unconstrained_first`], on by default: the unconstrained minimizer, else the
 //! active-set method for the binding box rows, each taken only at the exact optimum) and by
-//! Clarabel otherwise. The QP's solution (clamped to the box) is the next `ū`; the iteration stops after
-//! [`NmpcConfig::iterations`] QPs or once the largest input change is below
+//! Clarabel otherwise. The QP's solution (clamped to the box) is the next `ū`; the iteration
+//! stops after [`NmpcConfig::iterations`] QPs or once the largest input change is below
 //! [`NmpcConfig::step_tolerance`]. One iteration is the real-time iteration.
 //!
 //! The reference is read as by the [`crate::Controller`]: `reference[i]` is the point `k + i`,

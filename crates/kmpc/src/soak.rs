@@ -314,7 +314,7 @@ fn soak(args: &SoakArgs, dir: &Path) -> Result<Soak> {
     let config = dir.join("kmpcd.toml");
     std::fs::write(&config, config_text(args, dir, &prefix))?;
     // the same checks as kmpcd's, before anything starts
-    kmpcd::DaemonConfig::load(&config)?;
+    let logging = kmpcd::DaemonConfig::load(&config)?.0.logging;
     crate::daemon::kmpcd_path()?;
     let hogs = args
         .hogs
@@ -350,10 +350,14 @@ fn soak(args: &SoakArgs, dir: &Path) -> Result<Soak> {
         rss_growth_kb: rss.end as i64 - rss_start as i64,
         rss_max_kb: rss.max,
         rss_slope_kb_per_hour: rss_slope(&rss.samples, args.warmup),
-        rss_parts: if args.no_log {
-            Vec::new()
-        } else {
-            rss_parts(&rss.samples, split_after(args), args.duration)
+        // the parts of the log the daemon writes: none without one, one without splits
+        rss_parts: match logging.path {
+            None => Vec::new(),
+            Some(_) => rss_parts(
+                &rss.samples,
+                logging.split_after.unwrap_or(args.duration),
+                args.duration,
+            ),
         },
         rss_samples: rss.samples,
         daemon_faults: daemon.faults,
@@ -375,15 +379,8 @@ fn log_files(dir: &Path) -> Vec<(PathBuf, u64)> {
         .collect()
 }
 
-/// The length of the log's parts (s): `--split-after`, else the daemon's default; the whole
-/// run when the log is not split.
-fn split_after(args: &SoakArgs) -> f64 {
-    args.split_after
-        .or(kmpcd::config::LoggingConfig::default().split_after)
-        .unwrap_or(args.duration)
-}
-
-/// The RSS of each log part in words, one line: "0–3600 s 53228 → 54596 kB (max 54600), …".
+/// The RSS of each log part in words, one line: "0–3600 s 53228 → 54596 kB (min 53228, max
+/// 54600); …".
 fn parts_text(parts: &[RssPart]) -> String {
     parts
         .iter()
