@@ -263,7 +263,7 @@ def test_replay_serve_plays_past_a_damaged_chunk(tmp_path):
     """A log with a damaged chunk in the middle plays the poses before and after the damage,
     exactly those `kmpc replay` reads: the damaged chunk's are lost, none is played from bytes
     that do not read back (the MCAP crate's stream would have played them)."""
-    fixture = ROOT / "tests/fixtures/faults-2026-12-24.mcap"
+    fixture = ROOT / "tests/fixtures/faults-2026-12-25.mcap"
     data = bytearray(fixture.read_bytes())
     with open(fixture, "rb") as f:
         log_summary = mcap_reader.make_reader(f).get_summary()

@@ -408,12 +408,12 @@ pub struct SolverConfig {
     /// Before Clarabel, try the QP's unconstrained minimizer `w = −P⁻¹ q` (one Cholesky
     /// factorization of the dense `2N × 2N` Hessian): where it satisfies every constraint
     /// (`b − A w` in the cones) it is the exact solution of the convex problem, and Clarabel
-    /// is not run ([`crate::qp::HorizonSolver::solve`]). Where it violates the terminal cone
-    /// (hard or soft), the problem with the cone alone is solved exactly (a scalar multiplier
-    /// found by bisection over a 3 × 3 eigendecomposition); without a cone (the screened
-    /// relaxation), binding input and rate rows by an active-set method on the same factor.
-    /// Either result is taken only where it satisfies every constraint (and, for the active
-    /// set, every multiplier is nonnegative): the exact optimum; otherwise Clarabel solves.
+    /// is not run ([`crate::qp::HorizonSolver::solve`]). Where it violates a row, the cone, or
+    /// both, an active-set method on the same factor holds the binding input and rate rows as
+    /// equalities and takes the cone's exact step on what they leave free (a scalar multiplier
+    /// found by bisection over a 3 × 3 eigendecomposition). Its result is taken only where it
+    /// satisfies every constraint and every multiplier is nonnegative: the exact optimum;
+    /// otherwise Clarabel solves.
     pub unconstrained_first: bool,
 }
 

@@ -342,16 +342,18 @@ fn runs_are_bit_reproducible_apart_from_timing() {
 }
 
 /// Terminal screening solves the same problem: with and without it the closed loop applies the
-/// same inputs (to 5e-5: the relaxation's active bounds are met exactly by the direct solve,
-/// the interior-point solution of the full problem stays up to 1.4e-5 inside them at
-/// tolerance 1e-9), soft and hard; and both of its branches are taken
-/// (soft, from the origin): the relaxation (slack exactly 0) while the robot tracks, the full
-/// problem in the transient.
+/// same inputs (to 5e-5: the direct solve meets active bounds exactly, the interior-point
+/// solution stays up to 1.4e-5 inside them at tolerance 1e-9), soft and hard, with the direct
+/// solve and with Clarabel alone; and both of its branches are taken (soft, from the origin,
+/// Clarabel alone, where the full problem's slack is positive): the relaxation (slack exactly
+/// 0) while the robot tracks, the full problem in the transient.
 #[test]
 fn terminal_screening_gives_the_plans_of_the_full_problem() {
-    for mode in [TerminalMode::Soft, TerminalMode::Hard] {
+    let cases = [TerminalMode::Soft, TerminalMode::Hard].map(|m| [(m, false), (m, true)]);
+    for (mode, direct) in cases.into_iter().flatten() {
         let mut config = ControllerConfig::mpc();
         config.terminal.mode = mode;
+        config.solver.unconstrained_first = direct;
         config.solver.tolerance = 1e-9;
         // a smaller Ω than the default's, so that the default weights' plans from the origin
         // end outside it for a while and the full problem is solved too
@@ -384,7 +386,7 @@ fn terminal_screening_gives_the_plans_of_the_full_problem() {
         for (a, b) in screened.records.iter().zip(&full.records) {
             assert!(
                 a.report.solved && b.report.solved,
-                "{mode:?} k {}",
+                "{mode:?} {direct} k {}",
                 a.report.k
             );
             for j in 0..2 {
@@ -404,7 +406,7 @@ fn terminal_screening_gives_the_plans_of_the_full_problem() {
                 full_steps += 1;
             }
         }
-        if mode == TerminalMode::Soft {
+        if mode == TerminalMode::Soft && !direct {
             assert!(relaxed_steps > 100, "{relaxed_steps} relaxed solves");
             assert!(full_steps > 0, "the full problem was never solved");
         }

@@ -36,6 +36,7 @@ use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus, S
 use nalgebra::{DMatrix, DMatrixView, DVector, DVectorView, Vector2};
 
 mod active_set;
+mod terminal;
 
 /// A right-hand side standing in for "no bound" (rate limit at the very first step).
 const UNBOUNDED: f64 = 1e6;
@@ -538,37 +539,26 @@ pub struct HorizonSolver {
     direct: Option<Direct>,
 }
 
-/// The direct solution of the problem, where it exists, in preallocated
-/// buffers: the Cholesky factor `L` of `P` (`2N × 2N`), `x = [W; s]`, `s_c = b − A x`, and
-/// for the terminal step `Y = P⁻¹ Jᵀ` (`2N × 3`).
+/// The direct solution of the problem, where it exists, in preallocated buffers: the
+/// Cholesky factor `L` of `P` (`2N × 2N`), `x = [W; s]`, `s_c = b − A x`, and for the
+/// terminal cone `Jᵀ` and `V = L⁻¹ Jᵀ` (`2N × 3`; `J`, `d` the cone's tail rows of `A` and `b`,
+/// negated / as they are, so that `J W + d = P^{1/2} y_e(N)`).
 ///
-/// First the unconstrained minimizer `W₀ = −P⁻¹ q` (`s = 0`). With a terminal cone whose
-/// constraint `W₀` violates, the terminal step: with `r(W) = J W + d = P^{1/2} y_e(N)` (`J`,
-/// `d` the cone's tail rows of `A` and `b`, negated / as they are), the problem with only the
-/// cone is solved exactly. Its stationarity `P W + q + λ Jᵀ r = 0` (`λ ≥ 0`) gives
-/// `W(λ) = W₀ − λ Y (I + λK)⁻¹ r₀` and `r(λ) = (I + λK)⁻¹ r₀`, `K = J P⁻¹ Jᵀ` (3 × 3),
-/// `r₀ = r(W₀)`; with `K = U diag(κ) Uᵀ` and `a = Uᵀ r₀`, `g(λ)² = ‖r(λ)‖² = Σ aᵢ² / (1 + λκᵢ)²`
-/// falls monotonically. Hard: `g(λ) = Γ`. Soft (slack cost `ρ`): the same `λ` when its
-/// multiplier `λΓ ≤ ρ` (then `s = 0`), else `λ g(λ) = ρ` (increasing in `λ`) and
-/// `s = g(λ) − Γ`. Each is a root of a monotone scalar function, found by bisection. Where the
-/// result satisfies every row (`b − A x` in the cones) it is the exact optimum of the convex
-/// problem (KKT with zero multipliers on the inactive rows). Without a cone, where `W₀`
-/// violates a row, the active-set solve ([`active_set`]). Otherwise Clarabel solves.
+/// First the unconstrained minimizer `W₀ = −P⁻¹ q` (`s = 0`). Where it violates a row or the
+/// cone, the active-set solve ([`active_set`]) from it, which takes the cone's exact step
+/// ([`terminal`]) on the active rows' null space: binding bounds, a binding cone, or both.
+/// Where the result satisfies every row (`b − A x` in the cones) it is the exact optimum of
+/// the convex problem (its KKT conditions hold). Otherwise Clarabel solves.
 struct Direct {
     factor: DMatrix<f64>,
     x: DVector<f64>,
     s: Vec<f64>,
-    y: DMatrix<f64>,
-    /// Without a cone (the relaxed problem), where `W₀` violates a row: the active-set
-    /// solve ([`active_set`]).
-    active: Option<active_set::ActiveSet>,
+    jt: DMatrix<f64>,
+    v: DMatrix<f64>,
+    active: active_set::ActiveSet,
     /// True when the last solve's solution is `x` (Clarabel was not run).
     used: bool,
 }
-
-/// Bisection steps of the terminal step's scalar roots (the interval shrinks to 2⁻⁸⁰ of its
-/// start: below rounding for any bracket that fits an `f64`).
-const BISECTION_STEPS: usize = 80;
 
 impl Direct {
     fn new(data: &QpData) -> Self {
@@ -577,9 +567,9 @@ impl Direct {
             factor: DMatrix::zeros(nw, nw),
             x: DVector::zeros(data.shape.variables()),
             s: vec![0.0; data.shape.rows()],
-            y: DMatrix::zeros(nw, 3),
-            active: (data.shape.terminal == TerminalMode::Off)
-                .then(|| active_set::ActiveSet::new(data)),
+            jt: DMatrix::zeros(nw, 3),
+            v: DMatrix::zeros(nw, 3),
+            active: active_set::ActiveSet::new(data),
             used: false,
         }
     }
@@ -605,13 +595,28 @@ impl Direct {
         if !self.cholesky_solve_w() {
             return false;
         }
-        self.used = self.feasible(data);
-        if !self.used && data.shape.soc_rows() > 0 {
-            self.used = self.terminal_step(data) && self.feasible(data);
+        if self.feasible(data) {
+            self.used = true;
+            return true;
         }
-        if let (false, Some(active)) = (self.used, &mut self.active) {
-            self.used = active.solve(data, &self.factor, &mut self.x) && self.feasible(data);
-        }
+        let cone = match data.shape.soc_rows() {
+            0 => None,
+            _ => match self.cone(data) {
+                Some(cone) => Some(cone),
+                None => return false,
+            },
+        };
+        let cone = cone.map(|(d, radius, slack_cost)| active_set::Cone {
+            jt: &self.jt,
+            v: &self.v,
+            d,
+            radius,
+            slack_cost,
+        });
+        self.used = self
+            .active
+            .solve(data, &self.factor, cone.as_ref(), &mut self.x)
+            && self.feasible(data);
         self.used
     }
 
@@ -624,8 +629,27 @@ impl Direct {
         ok && w.iter().all(|v| v.is_finite())
     }
 
+    /// The cone's `Jᵀ` and `V = L⁻¹ Jᵀ` into their buffers; `(d, Γ, ρ for a soft cone)`, or
+    /// `None` on a non-finite `V`.
+    fn cone(&mut self, data: &QpData) -> Option<(nalgebra::Vector3<f64>, f64, Option<f64>)> {
+        let nw = 2 * data.shape.n;
+        let soc0 = data.shape.nonneg_rows();
+        for r in 0..3 {
+            for col in 0..nw {
+                self.jt[(col, r)] = -data.a_nz[data.a_soc_tail[col] + r];
+            }
+        }
+        self.v.copy_from(&self.jt);
+        if !self.factor.solve_lower_triangular_mut(&mut self.v) {
+            return None;
+        }
+        let d = nalgebra::Vector3::from_fn(|r, _| data.b[soc0 + 1 + r]);
+        let soft = (data.shape.terminal == TerminalMode::Soft).then(|| data.q[nw]);
+        Some((d, data.b[soc0], soft))
+    }
+
     /// `s_c = b − A x` over `A`'s fixed pattern; true when it lies in every cone (the second-order
-    /// cone to a relative `1e-9`: the terminal step puts `x` on its boundary).
+    /// cone to a relative `1e-9`: the cone's step puts `x` on its boundary).
     fn feasible(&mut self, data: &QpData) -> bool {
         self.s.copy_from_slice(&data.b);
         for (col, x) in self.x.iter().enumerate() {
@@ -648,108 +672,6 @@ impl Direct {
             .all(|(&s, b)| s >= -active_set::VIOLATION * (1.0 + b.abs()));
         soc_ok && self.x.iter().all(|v| v.is_finite()) && rows_ok
     }
-
-    /// The terminal step (type docs) from `W₀` in `x`; false where it has no root.
-    fn terminal_step(&mut self, data: &QpData) -> bool {
-        let nw = 2 * data.shape.n;
-        let soc0 = data.shape.nonneg_rows();
-        let soft = data.shape.terminal == TerminalMode::Soft;
-        let radius = data.b[soc0];
-        // J's row r is −(the cone tail's A entries of row r); Y = P⁻¹ Jᵀ, r₀ = J W₀ + d
-        let mut r0 = nalgebra::Vector3::zeros();
-        for r in 0..3 {
-            r0[r] = data.b[soc0 + 1 + r];
-            for col in 0..nw {
-                let j = -data.a_nz[data.a_soc_tail[col] + r];
-                self.y[(col, r)] = j;
-                r0[r] += j * self.x[col];
-            }
-        }
-        if r0.norm() <= radius {
-            // the cone holds at W₀: another row is violated, not the step's case
-            return false;
-        }
-        // Y ← P⁻¹ Jᵀ, then K = J Y
-        if !(self.factor.solve_lower_triangular_mut(&mut self.y)
-            && self.factor.tr_solve_lower_triangular_mut(&mut self.y))
-        {
-            return false;
-        }
-        let mut k = nalgebra::Matrix3::zeros();
-        for r in 0..3 {
-            for c in 0..3 {
-                let mut v = 0.0;
-                for col in 0..nw {
-                    v += -data.a_nz[data.a_soc_tail[col] + r] * self.y[(col, c)];
-                }
-                k[(r, c)] = v;
-            }
-        }
-        let k = (k + k.transpose()) * 0.5;
-        let eig = nalgebra::SymmetricEigen::new(k);
-        let kappa = eig.eigenvalues.map(|v| v.max(0.0));
-        let a = eig.eigenvectors.transpose() * r0;
-        let g = |lambda: f64| {
-            (0..3)
-                .map(|i| (a[i] / (1.0 + lambda * kappa[i])).powi(2))
-                .sum::<f64>()
-                .sqrt()
-        };
-        let on_boundary = root_of_decreasing(|l| g(l) - radius);
-        let (lambda, slack) = match (soft, on_boundary) {
-            (false, Some(l)) => (l, 0.0),
-            (false, None) => return false,
-            (true, Some(l)) if l * radius <= data.q[nw] => (l, 0.0),
-            (true, _) => {
-                let rho = data.q[nw];
-                match root_of_decreasing(|l| rho - l * g(l)) {
-                    Some(l) => (l, (g(l) - radius).max(0.0)),
-                    None => return false,
-                }
-            }
-        };
-        if !(lambda.is_finite() && lambda >= 0.0) {
-            return false;
-        }
-        // W = W₀ − λ Y (I + λK)⁻¹ r₀
-        let v =
-            eig.eigenvectors * nalgebra::Vector3::from_fn(|i, _| a[i] / (1.0 + lambda * kappa[i]));
-        for col in 0..nw {
-            let yv = (0..3).map(|c| self.y[(col, c)] * v[c]).sum::<f64>();
-            self.x[col] -= lambda * yv;
-        }
-        if soft {
-            self.x[nw] = slack;
-        }
-        true
-    }
-}
-
-/// The root `λ ≥ 0` of a function that falls monotonically in `λ` and is positive at 0,
-/// bracketed by doubling and found by bisection; `None` when it is not positive at 0 or has
-/// no root below `1e15`.
-fn root_of_decreasing(f: impl Fn(f64) -> f64) -> Option<f64> {
-    let f0 = f(0.0);
-    if f0.is_nan() || f0 <= 0.0 {
-        return None;
-    }
-    let mut hi = 1.0;
-    while f(hi) > 0.0 {
-        hi *= 2.0;
-        if hi > 1e15 {
-            return None;
-        }
-    }
-    let mut lo = 0.0;
-    for _ in 0..BISECTION_STEPS {
-        let mid = 0.5 * (lo + hi);
-        if f(mid) > 0.0 {
-            lo = mid;
-        } else {
-            hi = mid;
-        }
-    }
-    Some(hi)
 }
 
 impl std::fmt::Debug for HorizonSolver {
@@ -803,7 +725,8 @@ impl HorizonSolver {
 
     /// With `on`, each [`HorizonSolver::solve`] first tries the direct solution
     /// ([`SolverConfig::unconstrained_first`]): the unconstrained minimizer, and where it
-    /// violates the terminal cone (hard or soft), the exact solution with only the cone.
+    /// violates a row or the terminal cone (hard or soft), the active-set solve with the
+    /// cone's exact step.
     pub fn with_unconstrained_first(mut self, on: bool) -> Self {
         self.direct = on.then(|| Direct::new(&self.data));
         self

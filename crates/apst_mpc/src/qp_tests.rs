@@ -558,24 +558,132 @@ fn the_terminal_step_solves_a_binding_cone_as_clarabel_does() {
     assert!(cases.iter().all(|&c| c > 0), "cases {cases:?}");
 }
 
-/// Where an input bound binds as well, the terminal step's result is infeasible and Clarabel
-/// solves the soft problem: the same iterations and bits as without the direct solution.
+/// Where the terminal cone and input (and rate) bounds bind together, the direct solution is
+/// the active-set solve with the cone's step: no interior-point iteration, and the solution of
+/// Clarabel at a tight tolerance (1e-10) to 1e-5, with a cost no higher, every row and the cone
+/// satisfied. Hard, soft with the slack at zero and soft with a positive slack.
 #[test]
-fn a_soft_terminal_problem_with_binding_bounds_falls_back_to_clarabel_bit_for_bit() {
+fn the_cone_and_binding_bounds_together_are_solved_as_clarabel_does() {
+    let limits = InputLimits {
+        v_max: 0.6,
+        delta_max: 0.5,
+    };
+    let tight = SolverConfig {
+        tolerance: 1e-10,
+        ..SolverConfig::default()
+    };
+    let mut taken = [0usize; 3];
+    let mut clarabel = 0;
+    for seed in 0..90u64 {
+        let n = 4 + seed as usize % 6;
+        let inst = instance(7000 + seed, n, seed % 2 == 0);
+        let (terminal, penalty) = match seed % 3 {
+            0 => (TerminalMode::Hard, 1.0),
+            1 => (TerminalMode::Soft, 1e3),
+            _ => (TerminalMode::Soft, 0.05),
+        };
+        let set = InputSet::new(&limits, InputMap::Identity);
+        let shape = QpShape {
+            n,
+            rate_limit: (seed % 4 >= 2).then_some([0.15, 0.2]),
+            terminal,
+        };
+        // Γ inside the terminal error of the optimum with the bounds alone, so that the cone
+        // binds
+        let relaxed = QpShape {
+            terminal: TerminalMode::Off,
+            ..shape
+        };
+        let mut bounds_only =
+            HorizonSolver::new(build(&inst, relaxed, &set), solver_settings(&tight));
+        if bounds_only.solve().status != SolveStatus::Solved {
+            continue; // out of reach of 𝕌 and the rate limit
+        }
+        let probe = build_with(&inst, shape, &set, 1.0, penalty);
+        let mut x_bounds = DVector::zeros(shape.variables());
+        x_bounds
+            .rows_mut(0, 2 * n)
+            .copy_from_slice(bounds_only.solution());
+        let tail = DVector::from_column_slice(probe.b()) - probe.a_dense() * &x_bounds;
+        let radius = 0.9 * tail.rows(shape.nonneg_rows() + 1, 3).norm();
+        let data = || build_with(&inst, shape, &set, radius, penalty);
+        let mut reference = HorizonSolver::new(data(), solver_settings(&tight));
+        if reference.solve().status != SolveStatus::Solved {
+            continue; // the cone out of reach of the bounds
+        }
+        let x_ref = reference.solution().to_vec();
+        let mut direct = HorizonSolver::new(data(), solver_settings(&SolverConfig::default()))
+            .with_unconstrained_first(true);
+        direct.solve();
+        let info = direct.solve();
+        if info.iterations > 0 {
+            clarabel += 1;
+            continue;
+        }
+        assert_eq!(info.status, SolveStatus::Solved, "seed {seed}");
+        let x = DVector::from_column_slice(direct.solution());
+        let d = direct.data.clone();
+        let nw = 2 * n;
+        let w = x.rows(0, nw).into_owned();
+        // independent: the constraints and the cone from the dense A and b
+        let slack = DVector::from_column_slice(d.b()) - d.a_dense() * &x;
+        let nonneg = shape.nonneg_rows();
+        let rows = slack.rows(0, nonneg);
+        assert!(rows.min() >= -1e-8, "seed {seed}: row {}", rows.min());
+        let tail = slack.rows(nonneg + 1, 3).norm();
+        assert!(slack[nonneg] >= tail - 1e-8, "seed {seed}: cone");
+        let x_ref = DVector::from_column_slice(&x_ref);
+        let cost = |x: &DVector<f64>| {
+            let w = x.rows(0, nw);
+            let slack = if terminal == TerminalMode::Soft {
+                penalty * x[nw]
+            } else {
+                0.0
+            };
+            0.5 * w.dot(&(&d.hessian * w)) + d.gradient.dot(&w) + slack
+        };
+        assert!(cost(&x) <= cost(&x_ref) + 1e-9 * cost(&x_ref).abs().max(1.0));
+        let diff = (&x - &x_ref).amax();
+        assert!(diff < 1e-5 * x_ref.amax().max(1.0), "seed {seed}: {diff}");
+        // count the instances where both bind: a bound at zero slack and the cone on its
+        // boundary (its free minimizer outside)
+        let free_min = d.hessian.clone().lu().solve(&(-&d.gradient)).unwrap();
+        let bound_binds = rows.iter().any(|&s| s.abs() < 1e-7);
+        let cone_binds = (slack[nonneg] - tail).abs() < 1e-7 && (&free_min - &w).amax() > 1e-6;
+        if bound_binds && cone_binds {
+            let case = match terminal {
+                TerminalMode::Hard => 0,
+                _ if x[nw] > 1e-9 => 2,
+                _ => 1,
+            };
+            taken[case] += 1;
+        }
+    }
+    assert!(
+        taken.iter().all(|&c| c >= 2),
+        "instances with both binding, solved directly (hard, soft at 0, soft > 0): {taken:?}; \
+         {clarabel} by Clarabel"
+    );
+}
+
+/// Where no active set is found (an empty feasible set: a cone out of reach of tight bounds),
+/// Clarabel solves: the same status, iterations and bits as without the direct solution.
+#[test]
+fn an_unsolved_direct_attempt_falls_back_to_clarabel_bit_for_bit() {
     let inst = instance(4000, 6, false);
     let tight = InputLimits {
-        v_max: 0.05,
-        delta_max: 0.05,
+        v_max: 0.01,
+        delta_max: 0.01,
     };
     let set = InputSet::new(&tight, InputMap::Identity);
     let shape = QpShape {
         n: 6,
         rate_limit: None,
-        terminal: TerminalMode::Soft,
+        terminal: TerminalMode::Hard,
     };
     let solve_twice = |first: bool| {
         let mut solver = HorizonSolver::new(
-            build(&inst, shape, &set),
+            build_with(&inst, shape, &set, 1e-6, 1.0),
             solver_settings(&SolverConfig::default()),
         )
         .with_unconstrained_first(first);
@@ -584,7 +692,8 @@ fn a_soft_terminal_problem_with_binding_bounds_falls_back_to_clarabel_bit_for_bi
         (info.status, info.iterations, solver.solution().to_vec())
     };
     let (with, without) = (solve_twice(true), solve_twice(false));
-    assert!(with.1 > 0, "a binding bound: Clarabel must run");
+    assert!(with.1 > 0, "no direct solution: Clarabel must run");
+    assert_ne!(with.0, SolveStatus::Solved);
     assert_eq!(with, without);
 }
 
@@ -594,8 +703,8 @@ fn a_soft_terminal_problem_with_binding_bounds_falls_back_to_clarabel_bit_for_bi
 #[test]
 fn the_active_set_solves_binding_bounds_as_clarabel_does() {
     let limits = InputLimits {
-        v_max: 0.3,
-        delta_max: 0.2,
+        v_max: 0.5,
+        delta_max: 0.4,
     };
     let tight = SolverConfig {
         tolerance: 1e-10,

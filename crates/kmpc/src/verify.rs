@@ -697,10 +697,10 @@ mod tests {
     }
 
     fn fixture() -> LogContents {
-        read_fixture("faults-2026-12-24.mcap")
+        read_fixture("faults-2026-12-25.mcap")
     }
 
-    /// The log that kmpcd of 2026-12-24 wrote (tests/fixtures/make_fault_log.py): every
+    /// The log that kmpcd of 2026-12-25 wrote (tests/fixtures/make_fault_log.py): every
     /// rule of the core once (a non-finite and an out-of-order state, two stale episodes with
     /// a hold, a stop and resets, the plant's last state, the shutdown), re-run through
     /// today's core: the same commands, verdicts, steps and incidents.

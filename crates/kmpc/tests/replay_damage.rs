@@ -6,7 +6,7 @@ use std::process::Command;
 
 fn fixture() -> Vec<u8> {
     std::fs::read(
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures/faults-2026-12-24.mcap"),
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures/faults-2026-12-25.mcap"),
     )
     .unwrap()
 }

@@ -1,24 +1,54 @@
-//! The plain QP `min ½ wᵀ P w + qᵀ w` s.t. `A w ≤ b` (the relaxed problem: input and rate
-//! rows, no cone) by a primal-dual active-set method from the unconstrained minimizer
-//! `w₀ = −P⁻¹ q`, on the Cholesky factor `P = L Lᵀ`.
+//! The QP `min ½ wᵀ P w + qᵀ w` s.t. `A w ≤ b` (input and rate rows) and, optionally, the
+//! terminal cone `‖J w + d‖ ≤ Γ (+ s)`, by a primal-dual active-set method from the
+//! unconstrained minimizer `w₀ = −P⁻¹ q`, on the Cholesky factor `P = L Lᵀ`.
 //!
 //! With the rows `A_a` of the active set held as equalities, the stationarity
 //! `P w + q + A_aᵀ μ = 0` and `A_a w = b_a` give `w = w₀ − P⁻¹ A_aᵀ μ` with
-//! `S μ = A_a w₀ − b_a`, `S = A_a P⁻¹ A_aᵀ = Yᵀ Y`, `Y = L⁻¹ A_aᵀ` (one column per active row,
-//! kept across changes). Each change adds the most violated row; while a multiplier is
-//! negative the most negative one's row is dropped. The result is accepted only where every
-//! `μ ≥ 0` and every row holds: the KKT conditions of the convex problem, so it is its exact
-//! optimum. Dependent active rows (a singular `S`) or too many changes: not solved (Clarabel
-//! then solves).
+//! `S μ = A_a w₀ − b_a`, `S = A_a P⁻¹ A_aᵀ = Yᵀ Y`, `Y = L⁻¹ A_aᵀ` (one column per active row)
+//! and `S`'s Cholesky factor, both kept across changes (a row added: one more row of the
+//! factor; a row removed: a rank-one update by rotations). With the cone, the step of
+//! [`super::terminal`] on the active rows' null space follows from that point, and moves `μ`
+//! by the cone's share of the stationarity `P w + q + A_aᵀ μ + λ Jᵀ r = 0`.
+//!
+//! The rows `w₀` violates start active (where the plan saturates most of them bind). Then
+//! each change drops the row of the most negative multiplier, or else adds the most violated
+//! row; a row that depends on the active ones replaces the one whose multiplier reaches zero
+//! first as the new row's grows (the dual method's partial step). The result is accepted only
+//! where every `μ ≥ 0`, every row holds, and the cone holds with `λ ≥ 0` (on its boundary where
+//! `λ > 0`): the KKT conditions of the convex problem, so it is its exact optimum. A singular
+//! `S`, a cone out of reach, or too many changes: not solved (Clarabel then solves).
 use super::QpData;
 use nalgebra::{DMatrix, DVector};
 
-/// Most changes of the active set (additions and removals) before giving up.
+/// Without the cone: most changes of the active set (removals, additions, exchanges).
 const MAX_CHANGES: usize = 60;
+
+/// With the cone, each change costs about 10 µs at N = 25 (the cone's step on the active
+/// rows' null space), so a plan that saturates over the horizon (tens of changes) is cheaper
+/// for the interior-point method: where `w₀` violates more rows than one in this many decision
+/// variables (at least [`CONE_MIN_START`]), the solve is left to Clarabel at once, and it is
+/// given up after more than one change in [`CONE_CHANGES_DIVISOR`] variables (at least
+/// [`MAX_CHANGES`] / 6). Measured over `kmpc experiment paper` (docs/benchmarks.md, "The cone
+/// and the bounds together").
+const CONE_START_DIVISOR: usize = 10;
+/// See [`CONE_START_DIVISOR`].
+const CONE_MIN_START: usize = 5;
+/// See [`CONE_START_DIVISOR`].
+const CONE_CHANGES_DIVISOR: usize = 2;
 
 /// A row counts as violated below `−VIOLATION · (1 + |b_j|)` (the active rows hold to
 /// rounding).
 pub(super) const VIOLATION: f64 = 1e-9;
+
+/// The terminal cone for [`ActiveSet::solve`]: `Jᵀ` (`2N × 3`), `V = L⁻¹ Jᵀ`, `d`, `Γ`, and
+/// the slack's cost `ρ` where it is soft.
+pub(super) struct Cone<'a> {
+    pub jt: &'a DMatrix<f64>,
+    pub v: &'a DMatrix<f64>,
+    pub d: nalgebra::Vector3<f64>,
+    pub radius: f64,
+    pub slack_cost: Option<f64>,
+}
 
 /// The active-set solver's buffers, allocated once per horizon.
 pub(super) struct ActiveSet {
@@ -27,6 +57,10 @@ pub(super) struct ActiveSet {
     ptr: Vec<usize>,
     entries: Vec<(usize, usize)>,
     active: Vec<usize>,
+    /// `is_active[j]`: row `j` is in `active`.
+    is_active: Vec<bool>,
+    /// `1 / (1 + |b_j|)`: a row's violation is measured relative to its bound.
+    inv_scale: Vec<f64>,
     /// `Y = L⁻¹ A_aᵀ`, column `j` for `active[j]` (`2N × 2N`, the first columns used).
     y: DMatrix<f64>,
     /// The Cholesky factor of `S` (its top-left block used).
@@ -34,6 +68,11 @@ pub(super) struct ActiveSet {
     mu: DVector<f64>,
     w0: DVector<f64>,
     t: DVector<f64>,
+    /// A row of `S`'s factor being computed.
+    row: DVector<f64>,
+    /// `C = S⁻¹ Yᵀ V` (its first rows used) and `Ṽ = V − Y C` (the cone's step).
+    c: DMatrix<f64>,
+    v_free: DMatrix<f64>,
     /// Changes of the active set in the last solve.
     pub(super) changes: usize,
 }
@@ -61,11 +100,16 @@ impl ActiveSet {
             ptr,
             entries,
             active: Vec::with_capacity(nw),
+            is_active: vec![false; rows],
+            inv_scale: vec![1.0; rows],
             y: DMatrix::zeros(nw, nw),
             schur: DMatrix::zeros(nw, nw),
             mu: DVector::zeros(nw),
             w0: DVector::zeros(nw),
             t: DVector::zeros(nw),
+            row: DVector::zeros(nw),
+            c: DMatrix::zeros(nw, 3),
+            v_free: DMatrix::zeros(nw, 3),
             changes: 0,
         }
     }
@@ -76,122 +120,340 @@ impl ActiveSet {
         data.b[j] - row.iter().map(|&(c, k)| data.a_nz[k] * w[c]).sum::<f64>()
     }
 
-    /// Solves from `w₀` in `x[..2N]` with the factor `l` of `P`; on success `x` is the
-    /// optimum. False where it is not found (module docs).
-    pub(super) fn solve(&mut self, data: &QpData, l: &DMatrix<f64>, x: &mut DVector<f64>) -> bool {
+    /// Solves from `w₀` in `x[..2N]` with the factor `l` of `P`, with the terminal `cone` if
+    /// any; on success `x` is the optimum (with a soft cone, its slack in `x[2N]`). False where
+    /// it is not found (module docs).
+    pub(super) fn solve(
+        &mut self,
+        data: &QpData,
+        l: &DMatrix<f64>,
+        cone: Option<&Cone<'_>>,
+        x: &mut DVector<f64>,
+    ) -> bool {
         let nw = 2 * data.shape.n;
-        let rows = data.shape.nonneg_rows();
-        self.w0.copy_from(&x.rows(0, nw));
-        self.active.clear();
-        self.changes = 0;
-        while self.changes < MAX_CHANGES {
-            // the most violated inactive row
-            let mut worst = None;
-            let mut worst_s = 0.0;
-            for j in 0..rows {
-                let s = self.residual(data, j, x) / (1.0 + data.b[j].abs());
-                if s < -VIOLATION && s < worst_s && !self.active.contains(&j) {
-                    worst = Some(j);
-                    worst_s = s;
-                }
-            }
-            let Some(j) = worst else {
-                return true;
-            };
-            if self.active.len() == nw {
+        self.start(data, l, x);
+        let max_changes = match cone {
+            None => MAX_CHANGES,
+            Some(_) if self.active.len() > (nw / CONE_START_DIVISOR).max(CONE_MIN_START) => {
                 return false;
             }
-            self.add(data, l, j);
-            self.changes += 1;
-            loop {
-                if !self.multipliers(data) {
+            Some(_) => (nw / CONE_CHANGES_DIVISOR).max(MAX_CHANGES / 6),
+        };
+        loop {
+            if !(self.multipliers(data) && self.equality_point(l, x)) {
+                return false;
+            }
+            if let Some(cone) = cone
+                && !self.cone_step(l, cone, x)
+            {
+                return false;
+            }
+            let m = self.active.len();
+            let drop = (0..m)
+                .filter(|&i| self.mu[i] < 0.0)
+                .min_by(|&a, &b| self.mu[a].total_cmp(&self.mu[b]));
+            if let Some(i) = drop {
+                if !self.remove(i) {
                     return false;
                 }
-                let m = self.active.len();
-                let drop = (0..m)
-                    .filter(|&i| self.mu[i] < 0.0)
-                    .min_by(|&a, &b| self.mu[a].total_cmp(&self.mu[b]));
-                match drop {
-                    Some(i) if self.changes < MAX_CHANGES => {
-                        self.remove(i);
-                        self.changes += 1;
-                    }
-                    Some(_) => return false,
-                    None => break,
+            } else {
+                let Some(j) = self.most_violated(data, x) else {
+                    return true;
+                };
+                if m == nw {
+                    return false;
+                }
+                if !self.add(data, l, j) && !self.replace_dependent(data, l, j) {
+                    return false;
                 }
             }
-            // x = w₀ − L⁻ᵀ (Y μ)
-            let m = self.active.len();
-            self.t
-                .gemv(1.0, &self.y.columns(0, m), &self.mu.rows(0, m), 0.0);
+            self.changes += 1;
+            if self.changes > max_changes {
+                return false;
+            }
+        }
+    }
+
+    /// The first active set from `w₀` in `x`: every row it violates, in row order, but one
+    /// that depends on those before it.
+    fn start(&mut self, data: &QpData, l: &DMatrix<f64>, x: &DVector<f64>) {
+        let nw = 2 * data.shape.n;
+        self.w0.copy_from(&x.rows(0, nw));
+        for &j in &self.active {
+            self.is_active[j] = false;
+        }
+        self.active.clear();
+        self.changes = 0;
+        for (scale, b) in self.inv_scale.iter_mut().zip(&data.b) {
+            *scale = 1.0 / (1.0 + b.abs());
+        }
+        for j in 0..data.shape.nonneg_rows() {
+            let s = self.residual(data, j, x) * self.inv_scale[j];
+            if s < -VIOLATION && self.active.len() < nw && !self.add(data, l, j) {
+                self.is_active[j] = false;
+                self.active.pop();
+            }
+        }
+    }
+
+    /// The inactive row violated the most at `x`, if any.
+    fn most_violated(&self, data: &QpData, x: &DVector<f64>) -> Option<usize> {
+        let mut worst = None;
+        let mut worst_s = 0.0;
+        for j in 0..data.shape.nonneg_rows() {
+            let s = self.residual(data, j, x) * self.inv_scale[j];
+            if s < -VIOLATION && s < worst_s && !self.is_active[j] {
+                worst = Some(j);
+                worst_s = s;
+            }
+        }
+        worst
+    }
+
+    /// `x[..2N] = w₀ − L⁻ᵀ (Y μ)`: the minimizer with the active rows as equalities.
+    fn equality_point(&mut self, l: &DMatrix<f64>, x: &mut DVector<f64>) -> bool {
+        let nw = self.w0.len();
+        let m = self.active.len();
+        self.t
+            .gemv(1.0, &self.y.columns(0, m), &self.mu.rows(0, m), 0.0);
+        if !l.tr_solve_lower_triangular_mut(&mut self.t) {
+            return false;
+        }
+        let mut w = x.rows_mut(0, nw);
+        w.copy_from(&self.w0);
+        w -= &self.t;
+        true
+    }
+
+    /// From the equality point in `x`, the cone's step on the active rows' null space
+    /// ([`super::terminal`]): with `V = L⁻¹ Jᵀ`, `B = Yᵀ V`, `C = S⁻¹ B` and `Ṽ = V − Y C`,
+    /// `K = Vᵀ Ṽ`, `W −= λ L⁻ᵀ Ṽ r(λ)` and `μ −= λ C r(λ)`. False where it has no step.
+    fn cone_step(&mut self, l: &DMatrix<f64>, cone: &Cone<'_>, x: &mut DVector<f64>) -> bool {
+        let nw = self.w0.len();
+        let m = self.active.len();
+        let mut r_eq = cone.d;
+        for c in 0..3 {
+            r_eq[c] += cone.jt.column(c).dot(&x.rows(0, nw));
+        }
+        if r_eq.norm() <= cone.radius {
+            if cone.slack_cost.is_some() {
+                x[nw] = 0.0;
+            }
+            return true;
+        }
+        self.v_free.copy_from(cone.v);
+        if m > 0 {
+            self.c
+                .rows_mut(0, m)
+                .gemm_tr(1.0, &self.y.columns(0, m), cone.v, 0.0);
+            if !solve_factored(&self.schur, m, &mut self.c.rows_mut(0, m)) {
+                return false;
+            }
+            self.v_free
+                .gemm(-1.0, &self.y.columns(0, m), &self.c.rows(0, m), 1.0);
+        }
+        let k = nalgebra::Matrix3::from_fn(|r, c| cone.v.column(r).dot(&self.v_free.column(c)));
+        let Some(step) = super::terminal::cone_step(&k, &r_eq, cone.radius, cone.slack_cost) else {
+            return false;
+        };
+        if step.lambda > 0.0 {
+            self.t.gemv(1.0, &self.v_free, &step.v, 0.0);
             if !l.tr_solve_lower_triangular_mut(&mut self.t) {
                 return false;
             }
-            let mut w = x.rows_mut(0, nw);
-            w.copy_from(&self.w0);
-            w -= &self.t;
+            x.rows_mut(0, nw).axpy(-step.lambda, &self.t, 1.0);
+            for a in 0..m {
+                let dmu = (0..3).map(|c| self.c[(a, c)] * step.v[c]).sum::<f64>();
+                self.mu[a] -= step.lambda * dmu;
+            }
         }
-        false
+        if cone.slack_cost.is_some() {
+            x[nw] = step.slack;
+        }
+        true
     }
 
-    /// Row `j` joins the active set: its column `L⁻¹ a_j` of `Y`.
-    fn add(&mut self, data: &QpData, l: &DMatrix<f64>, j: usize) {
+    /// Row `j` joins the active set: its column `L⁻¹ a_j` of `Y`, and the new last row of
+    /// `S`'s factor; false where it depends on the active rows (`S` numerically singular).
+    fn add(&mut self, data: &QpData, l: &DMatrix<f64>, j: usize) -> bool {
         let m = self.active.len();
         self.active.push(j);
+        self.is_active[j] = true;
         let mut col = self.y.column_mut(m);
         col.fill(0.0);
         for &(c, k) in &self.entries[self.ptr[j]..self.ptr[j + 1]] {
             col[c] = data.a_nz[k];
         }
         l.solve_lower_triangular_mut(&mut col);
+        self.factor_row(m)
     }
 
-    /// The active set's `i`-th row leaves it (the last one takes its place).
-    fn remove(&mut self, i: usize) {
-        let last = self.active.len() - 1;
-        self.active.swap_remove(i);
-        if i != last {
-            self.y.swap_columns(i, last);
+    /// Row `j`, just added as the last active row, depends on the rows before it
+    /// (`a_j = A_aᵀ r`, `S r = Yᵀ y_j`): as its multiplier `t` grows at a fixed `w`, the others
+    /// become `μ − t r`, and the first to reach zero, `argmin μ_i / r_i` over `r_i > 0`,
+    /// leaves for it (the dual method's partial step). False where no `r_i > 0` (the rows
+    /// cannot all hold) or the exchange fails.
+    fn replace_dependent(&mut self, data: &QpData, l: &DMatrix<f64>, j: usize) -> bool {
+        let m = self.active.len() - 1;
+        // r = L_S⁻ᵀ (L_S⁻¹ Yᵀ y_j): the forward part is row m of the factor's attempt
+        for a in 0..m {
+            self.t[a] = self.schur[(m, a)];
+        }
+        if !self
+            .schur
+            .view((0, 0), (m, m))
+            .tr_solve_lower_triangular_mut(&mut self.t.rows_mut(0, m))
+        {
+            return false;
+        }
+        let leaving = (0..m)
+            .filter(|&i| self.t[i] > 1e-12)
+            .min_by(|&a, &b| (self.mu[a] / self.t[a]).total_cmp(&(self.mu[b] / self.t[b])));
+        self.is_active[j] = false;
+        self.active.pop();
+        match leaving {
+            Some(i) => self.remove(i) && self.add(data, l, j),
+            None => false,
         }
     }
 
-    /// `μ = S⁻¹ (A_a w₀ − b_a)` through the Cholesky factor of `S = Yᵀ Y`; false where `S` is
-    /// (numerically) singular.
+    /// The active set's `i`-th row leaves it (the rows after it move up), and `S`'s factor
+    /// follows: without row and column `i` of `L_S`, the rows below are the factor of
+    /// `L₂₂ L₂₂ᵀ + l lᵀ` (`l` the old column `i` below the diagonal), a rank-one update by
+    /// rotations. False where a diagonal is not positive.
+    fn remove(&mut self, i: usize) -> bool {
+        let m = self.active.len();
+        self.is_active[self.active[i]] = false;
+        self.active.remove(i);
+        for a in i + 1..m {
+            self.row[a - i - 1] = self.schur[(a, i)];
+        }
+        for a in i..m - 1 {
+            self.y.swap_columns(a, a + 1);
+            for b in 0..=a {
+                let from = if b < i { b } else { b + 1 };
+                self.schur[(a, b)] = self.schur[(a + 1, from)];
+            }
+        }
+        // rank-one update of rows/columns i.. with x = row[..m − 1 − i]
+        for k in i..m - 1 {
+            let (d, x) = (self.schur[(k, k)], self.row[k - i]);
+            let r = d.hypot(x);
+            if !(r > 0.0 && r.is_finite() && d > 0.0) {
+                return false;
+            }
+            let (c, s) = (r / d, x / d);
+            self.schur[(k, k)] = r;
+            for a in k + 1..m - 1 {
+                let l = (self.schur[(a, k)] + s * self.row[a - i]) / c;
+                self.row[a - i] = c * self.row[a - i] - s * l;
+                self.schur[(a, k)] = l;
+            }
+        }
+        true
+    }
+
+    /// Row `a` of the Cholesky factor of `S = Yᵀ Y` from its rows above: the forward
+    /// substitution `L_S l = Y[:, ..a]ᵀ y_a` and the diagonal `√(‖y_a‖² − ‖l‖²)`; false where
+    /// `S` is (numerically) singular (row `a` then holds `l`).
+    fn factor_row(&mut self, a: usize) -> bool {
+        let mut row = self.row.rows_mut(0, a);
+        row.gemv_tr(1.0, &self.y.columns(0, a), &self.y.column(a), 0.0);
+        if !self
+            .schur
+            .view((0, 0), (a, a))
+            .solve_lower_triangular_mut(&mut row)
+        {
+            return false;
+        }
+        let scale = self.y.column(a).norm_squared();
+        let v = scale - row.norm_squared();
+        for (b, &l) in row.iter().enumerate() {
+            self.schur[(a, b)] = l;
+        }
+        if v.is_nan() || v <= 1e-12 * scale {
+            return false;
+        }
+        self.schur[(a, a)] = v.sqrt();
+        true
+    }
+
+    /// `μ = S⁻¹ (A_a w₀ − b_a)` through the factor of `S`; false on a non-finite result.
     fn multipliers(&mut self, data: &QpData) -> bool {
         let m = self.active.len();
         for a in 0..m {
-            for b in 0..=a {
-                let mut v = self.y.column(a).dot(&self.y.column(b));
-                for k in 0..b {
-                    v -= self.schur[(a, k)] * self.schur[(b, k)];
-                }
-                if a == b {
-                    let scale = self.y.column(a).norm_squared();
-                    if v.is_nan() || v <= 1e-12 * scale {
-                        return false;
-                    }
-                    self.schur[(a, a)] = v.sqrt();
-                } else {
-                    self.schur[(a, b)] = v / self.schur[(b, b)];
-                }
-            }
-        }
-        for a in 0..m {
             let j = self.active[a];
-            let rhs = -self.residual(data, j, &self.w0);
-            let mut v = rhs;
-            for k in 0..a {
-                v -= self.schur[(a, k)] * self.mu[k];
-            }
-            self.mu[a] = v / self.schur[(a, a)];
+            self.mu[a] = -self.residual(data, j, &self.w0);
         }
-        for a in (0..m).rev() {
-            let mut v = self.mu[a];
-            for k in a + 1..m {
-                v -= self.schur[(k, a)] * self.mu[k];
-            }
-            self.mu[a] = v / self.schur[(a, a)];
+        solve_factored(&self.schur, m, &mut self.mu.rows_mut(0, m))
+            && self.mu.rows(0, m).iter().all(|v| v.is_finite())
+    }
+}
+
+/// `v ← S⁻¹ v` for `S = L_S L_Sᵀ`, `L_S` the top-left `m × m` lower triangle of `schur`.
+fn solve_factored<C: nalgebra::Dim, S: nalgebra::StorageMut<f64, nalgebra::Dyn, C>>(
+    schur: &DMatrix<f64>,
+    m: usize,
+    v: &mut nalgebra::Matrix<f64, nalgebra::Dyn, C, S>,
+) -> bool {
+    let l = schur.view((0, 0), (m, m));
+    l.solve_lower_triangular_mut(v) && l.tr_solve_lower_triangular_mut(v)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::analytic::TestRng;
+
+    fn buffers(nw: usize, rows: usize) -> ActiveSet {
+        ActiveSet {
+            ptr: vec![0; rows + 1],
+            entries: Vec::new(),
+            active: Vec::new(),
+            is_active: vec![false; rows],
+            inv_scale: vec![1.0; rows],
+            y: DMatrix::zeros(nw, nw),
+            schur: DMatrix::zeros(nw, nw),
+            mu: DVector::zeros(nw),
+            w0: DVector::zeros(nw),
+            t: DVector::zeros(nw),
+            row: DVector::zeros(nw),
+            c: DMatrix::zeros(nw, 3),
+            v_free: DMatrix::zeros(nw, 3),
+            changes: 0,
         }
-        self.mu.rows(0, m).iter().all(|v| v.is_finite())
+    }
+
+    /// `S`'s factor, grown row by row and shrunk by removals anywhere, is the Cholesky factor
+    /// of `Yᵀ Y` for the columns left (checked against nalgebra's, computed afresh), and a
+    /// dependent column is refused.
+    #[test]
+    fn the_schur_factor_follows_additions_and_removals() {
+        let (nw, m) = (12, 8);
+        let mut rng = TestRng::new(7);
+        let mut set = buffers(nw, m + 1);
+        for a in 0..m {
+            set.active.push(a);
+            set.is_active[a] = true;
+            for r in 0..nw {
+                set.y[(r, a)] = rng.next();
+            }
+            assert!(set.factor_row(a));
+        }
+        for (step, i) in [3usize, 0, 4, 2].into_iter().enumerate() {
+            assert!(set.remove(i));
+            let k = m - 1 - step;
+            assert_eq!(set.active.len(), k);
+            let y = set.y.columns(0, k).into_owned();
+            let reference = (y.transpose() * &y).cholesky().unwrap().unpack();
+            let ours = set.schur.view((0, 0), (k, k)).lower_triangle();
+            assert!((ours - reference).amax() < 1e-12, "after removing {i}");
+        }
+        // a column in the span of the others
+        let k = set.active.len();
+        let dependent = set.y.column(0) * 2.0 - set.y.column(1);
+        set.y.set_column(k, &dependent);
+        set.active.push(m);
+        assert!(!set.factor_row(k));
     }
 }
