@@ -96,6 +96,12 @@ impl ActiveSet {
             entries.extend(l);
             ptr.push(entries.len());
         }
+        Self::from_rows(ptr, entries, nw)
+    }
+
+    /// Buffers for `nw` variables and the rows `entries[ptr[j]..ptr[j + 1]]`.
+    fn from_rows(ptr: Vec<usize>, entries: Vec<(usize, usize)>, nw: usize) -> Self {
+        let rows = ptr.len() - 1;
         Self {
             ptr,
             entries,
@@ -405,25 +411,6 @@ mod tests {
     use super::*;
     use crate::analytic::TestRng;
 
-    fn buffers(nw: usize, rows: usize) -> ActiveSet {
-        ActiveSet {
-            ptr: vec![0; rows + 1],
-            entries: Vec::new(),
-            active: Vec::new(),
-            is_active: vec![false; rows],
-            inv_scale: vec![1.0; rows],
-            y: DMatrix::zeros(nw, nw),
-            schur: DMatrix::zeros(nw, nw),
-            mu: DVector::zeros(nw),
-            w0: DVector::zeros(nw),
-            t: DVector::zeros(nw),
-            row: DVector::zeros(nw),
-            c: DMatrix::zeros(nw, 3),
-            v_free: DMatrix::zeros(nw, 3),
-            changes: 0,
-        }
-    }
-
     /// `S`'s factor, grown row by row and shrunk by removals anywhere, is the Cholesky factor
     /// of `Yᵀ Y` for the columns left (checked against nalgebra's, computed afresh), and a
     /// dependent column is refused.
@@ -431,7 +418,7 @@ mod tests {
     fn the_schur_factor_follows_additions_and_removals() {
         let (nw, m) = (12, 8);
         let mut rng = TestRng::new(7);
-        let mut set = buffers(nw, m + 1);
+        let mut set = ActiveSet::from_rows(vec![0; m + 2], Vec::new(), nw);
         for a in 0..m {
             set.active.push(a);
             set.is_active[a] = true;
