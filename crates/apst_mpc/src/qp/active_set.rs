@@ -8,7 +8,9 @@
 //! and `S`'s Cholesky factor, both kept across changes (a row added: one more row of the
 //! factor; a row removed: a rank-one update by rotations). With the cone, the step of
 //! [`super::terminal`] on the active rows' null space follows from that point, and moves `μ`
-//! by the cone's share of the stationarity `P w + q + A_aᵀ μ + λ Jᵀ r = 0`.
+//! by the cone's share of the stationarity `P w + q + A_aᵀ μ + λ Jᵀ r = 0`; what it needs
+//! of the active rows is `B = Yᵀ V` (`V = L⁻¹ Jᵀ`, a row per active row, kept across
+//! changes) and `F = L_S⁻¹ B`, so a change costs `O(m² + m·2N)` for `m` active rows.
 //!
 //! The rows `w₀` violates start active (where the plan saturates most of them bind). Then
 //! each change drops the row of the most negative multiplier, or else adds the most violated
@@ -18,14 +20,15 @@
 //! `λ > 0`): the KKT conditions of the convex problem, so it is its exact optimum. A singular
 //! `S`, a cone out of reach, or too many changes: not solved (Clarabel then solves).
 use super::QpData;
-use nalgebra::{DMatrix, DVector};
+use super::terminal::ConeStep;
+use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
 
 /// Without the cone: most changes of the active set (removals, additions, exchanges).
 const MAX_CHANGES: usize = 60;
 
-/// With the cone, each change costs about 10 µs at N = 25 (the cone's step on the active
-/// rows' null space), so a plan that saturates over the horizon (tens of changes) is cheaper
-/// for the interior-point method: where `w₀` violates more rows than one in this many decision
+/// With the cone, a plan that saturates over the horizon (tens of changes, each with the
+/// cone's step on the active rows' null space) costs the active set about as much as the
+/// interior-point method, and its attempts that fail cost both: where `w₀` violates more rows than one in this many decision
 /// variables (at least [`CONE_MIN_START`]), the solve is left to Clarabel at once, and it is
 /// given up after more than one change in [`CONE_CHANGES_DIVISOR`] variables (at least
 /// [`MAX_CHANGES`] / 6). Measured over `kmpc experiment paper` (docs/benchmarks.md, "The cone
@@ -45,7 +48,7 @@ pub(super) const VIOLATION: f64 = 1e-9;
 pub(super) struct Cone<'a> {
     pub jt: &'a DMatrix<f64>,
     pub v: &'a DMatrix<f64>,
-    pub d: nalgebra::Vector3<f64>,
+    pub d: Vector3<f64>,
     pub radius: f64,
     pub slack_cost: Option<f64>,
 }
@@ -70,9 +73,14 @@ pub(super) struct ActiveSet {
     t: DVector<f64>,
     /// A row of `S`'s factor being computed.
     row: DVector<f64>,
-    /// `C = S⁻¹ Yᵀ V` (its first rows used) and `Ṽ = V − Y C` (the cone's step).
-    c: DMatrix<f64>,
-    v_free: DMatrix<f64>,
+    /// With the cone: `V = L⁻¹ Jᵀ`, `B = Yᵀ V` (a row per active row, kept across changes),
+    /// `F = L_S⁻¹ B` (per change), `K₀ = Vᵀ V` and `r₀ = J w₀ + d`.
+    v: DMatrix<f64>,
+    b: DMatrix<f64>,
+    f: DMatrix<f64>,
+    k0: Matrix3<f64>,
+    r0: Vector3<f64>,
+    cone_on: bool,
     /// Changes of the active set in the last solve.
     pub(super) changes: usize,
 }
@@ -114,8 +122,12 @@ impl ActiveSet {
             w0: DVector::zeros(nw),
             t: DVector::zeros(nw),
             row: DVector::zeros(nw),
-            c: DMatrix::zeros(nw, 3),
-            v_free: DMatrix::zeros(nw, 3),
+            v: DMatrix::zeros(nw, 3),
+            b: DMatrix::zeros(nw, 3),
+            f: DMatrix::zeros(nw, 3),
+            k0: Matrix3::zeros(),
+            r0: Vector3::zeros(),
+            cone_on: false,
             changes: 0,
         }
     }
@@ -137,6 +149,10 @@ impl ActiveSet {
         x: &mut DVector<f64>,
     ) -> bool {
         let nw = 2 * data.shape.n;
+        self.cone_on = false;
+        if let Some(cone) = cone {
+            self.set_cone(cone, x);
+        }
         self.start(data, l, x);
         let max_changes = match cone {
             None => MAX_CHANGES,
@@ -146,13 +162,21 @@ impl ActiveSet {
             Some(_) => (nw / CONE_CHANGES_DIVISOR).max(MAX_CHANGES / 6),
         };
         loop {
-            if !(self.multipliers(data) && self.equality_point(l, x)) {
+            if !self.multipliers(data) {
                 return false;
             }
-            if let Some(cone) = cone
-                && !self.cone_step(l, cone, x)
-            {
+            let step = match cone {
+                Some(cone) => match self.cone_step(cone) {
+                    Some(step) => step,
+                    None => return false,
+                },
+                None => ConeStep::NONE,
+            };
+            if !self.point(l, &step, x) {
                 return false;
+            }
+            if cone.is_some_and(|c| c.slack_cost.is_some()) {
+                x[nw] = step.slack;
             }
             let m = self.active.len();
             let drop = (0..m)
@@ -216,12 +240,29 @@ impl ActiveSet {
         worst
     }
 
-    /// `x[..2N] = w₀ − L⁻ᵀ (Y μ)`: the minimizer with the active rows as equalities.
-    fn equality_point(&mut self, l: &DMatrix<f64>, x: &mut DVector<f64>) -> bool {
+    /// The cone's `V`, `K₀ = Vᵀ V` and `r₀ = J w₀ + d` for a solve from `w₀` in `x`.
+    fn set_cone(&mut self, cone: &Cone<'_>, x: &DVector<f64>) {
+        let nw = self.w0.len();
+        self.cone_on = true;
+        self.v.copy_from(cone.v);
+        self.k0 = Matrix3::from_fn(|r, c| self.v.column(r).dot(&self.v.column(c)));
+        self.r0 = cone.d;
+        for c in 0..3 {
+            self.r0[c] += cone.jt.column(c).dot(&x.rows(0, nw));
+        }
+    }
+
+    /// `x[..2N] = w₀ − L⁻ᵀ (Y μ + λ V r(λ))`: the minimizer with the active rows as
+    /// equalities, moved by the cone's step (stationarity with the multipliers `μ` of after
+    /// the step).
+    fn point(&mut self, l: &DMatrix<f64>, step: &ConeStep, x: &mut DVector<f64>) -> bool {
         let nw = self.w0.len();
         let m = self.active.len();
         self.t
             .gemv(1.0, &self.y.columns(0, m), &self.mu.rows(0, m), 0.0);
+        if step.lambda > 0.0 {
+            self.t.gemv(step.lambda, &self.v, &step.v, 1.0);
+        }
         if !l.tr_solve_lower_triangular_mut(&mut self.t) {
             return false;
         }
@@ -231,52 +272,51 @@ impl ActiveSet {
         true
     }
 
-    /// From the equality point in `x`, the cone's step on the active rows' null space
-    /// ([`super::terminal`]): with `V = L⁻¹ Jᵀ`, `B = Yᵀ V`, `C = S⁻¹ B` and `Ṽ = V − Y C`,
-    /// `K = Vᵀ Ṽ`, `W −= λ L⁻ᵀ Ṽ r(λ)` and `μ −= λ C r(λ)`. False where it has no step.
-    fn cone_step(&mut self, l: &DMatrix<f64>, cone: &Cone<'_>, x: &mut DVector<f64>) -> bool {
-        let nw = self.w0.len();
+    /// The cone's step ([`super::terminal`]) on the active rows' null space, from the
+    /// multipliers `μ` of the equality-constrained minimizer: there `r_eq = r₀ − Bᵀ μ`; with
+    /// `F = L_S⁻¹ B`, `K = K₀ − Fᵀ F` (`J G Jᵀ`), and the step moves `μ` by
+    /// `−λ S⁻¹ B r(λ) = −λ L_S⁻ᵀ F r(λ)`. `None` where it has no step.
+    fn cone_step(&mut self, cone: &Cone<'_>) -> Option<ConeStep> {
         let m = self.active.len();
-        let mut r_eq = cone.d;
-        for c in 0..3 {
-            r_eq[c] += cone.jt.column(c).dot(&x.rows(0, nw));
+        let mut r_eq = self.r0;
+        for a in 0..m {
+            for c in 0..3 {
+                r_eq[c] -= self.b[(a, c)] * self.mu[a];
+            }
         }
         if r_eq.norm() <= cone.radius {
-            if cone.slack_cost.is_some() {
-                x[nw] = 0.0;
-            }
-            return true;
+            return Some(ConeStep {
+                v: r_eq,
+                ..ConeStep::NONE
+            });
         }
-        self.v_free.copy_from(cone.v);
-        if m > 0 {
-            self.c
-                .rows_mut(0, m)
-                .gemm_tr(1.0, &self.y.columns(0, m), cone.v, 0.0);
-            if !solve_factored(&self.schur, m, &mut self.c.rows_mut(0, m)) {
-                return false;
-            }
-            self.v_free
-                .gemm(-1.0, &self.y.columns(0, m), &self.c.rows(0, m), 1.0);
+        let mut f = self.f.rows_mut(0, m);
+        f.copy_from(&self.b.rows(0, m));
+        if !self
+            .schur
+            .view((0, 0), (m, m))
+            .solve_lower_triangular_mut(&mut f)
+        {
+            return None;
         }
-        let k = nalgebra::Matrix3::from_fn(|r, c| cone.v.column(r).dot(&self.v_free.column(c)));
-        let Some(step) = super::terminal::cone_step(&k, &r_eq, cone.radius, cone.slack_cost) else {
-            return false;
-        };
-        if step.lambda > 0.0 {
-            self.t.gemv(1.0, &self.v_free, &step.v, 0.0);
-            if !l.tr_solve_lower_triangular_mut(&mut self.t) {
-                return false;
-            }
-            x.rows_mut(0, nw).axpy(-step.lambda, &self.t, 1.0);
+        let k = self.k0 - Matrix3::from_fn(|r, c| f.column(r).dot(&f.column(c)));
+        let step = super::terminal::cone_step(&k, &r_eq, cone.radius, cone.slack_cost)?;
+        if step.lambda > 0.0 && m > 0 {
             for a in 0..m {
-                let dmu = (0..3).map(|c| self.c[(a, c)] * step.v[c]).sum::<f64>();
-                self.mu[a] -= step.lambda * dmu;
+                self.t[a] = (0..3).map(|c| self.f[(a, c)] * step.v[c]).sum::<f64>();
+            }
+            if !self
+                .schur
+                .view((0, 0), (m, m))
+                .tr_solve_lower_triangular_mut(&mut self.t.rows_mut(0, m))
+            {
+                return None;
+            }
+            for a in 0..m {
+                self.mu[a] -= step.lambda * self.t[a];
             }
         }
-        if cone.slack_cost.is_some() {
-            x[nw] = step.slack;
-        }
-        true
+        Some(step)
     }
 
     /// Row `j` joins the active set: its column `L⁻¹ a_j` of `Y`, and the new last row of
@@ -291,6 +331,11 @@ impl ActiveSet {
             col[c] = data.a_nz[k];
         }
         l.solve_lower_triangular_mut(&mut col);
+        if self.cone_on {
+            for c in 0..3 {
+                self.b[(m, c)] = self.y.column(m).dot(&self.v.column(c));
+            }
+        }
         self.factor_row(m)
     }
 
@@ -336,6 +381,7 @@ impl ActiveSet {
         }
         for a in i..m - 1 {
             self.y.swap_columns(a, a + 1);
+            self.b.swap_rows(a, a + 1);
             for b in 0..=a {
                 let from = if b < i { b } else { b + 1 };
                 self.schur[(a, b)] = self.schur[(a + 1, from)];

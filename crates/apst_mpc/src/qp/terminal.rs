@@ -28,6 +28,15 @@ pub(super) struct ConeStep {
     pub v: Vector3<f64>,
 }
 
+impl ConeStep {
+    /// No step (the cone absent or not binding; `v` then unused).
+    pub const NONE: Self = Self {
+        lambda: 0.0,
+        slack: 0.0,
+        v: Vector3::new(0.0, 0.0, 0.0),
+    };
+}
+
 /// The step for the residual `r_eq` at the equality-constrained minimizer, `K` (module
 /// docs), the radius `Γ` and, for a soft cone, the slack's cost `ρ`; `None` where it has no
 /// root (the equalities leave the cone out of reach).
