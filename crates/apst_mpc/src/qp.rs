@@ -541,8 +541,8 @@ pub struct HorizonSolver {
 
 /// The direct solution of the problem, where it exists, in preallocated buffers: the
 /// Cholesky factor `L` of `P` (`2N × 2N`), `x = [W; s]`, `s_c = b − A x`, and for the
-/// terminal cone `Jᵀ` and `V = L⁻¹ Jᵀ` (`2N × 3`; `J`, `d` the cone's tail rows of `A` and `b`,
-/// negated / as they are, so that `J W + d = P^{1/2} y_e(N)`).
+/// terminal cone `Jᵀ` (`2N × 3`; `J`, `d` the cone's tail rows of `A` and `b`, negated / as
+/// they are, so that `J W + d = P^{1/2} y_e(N)`).
 ///
 /// First the unconstrained minimizer `W₀ = −P⁻¹ q` (`s = 0`). Where it violates a row or the
 /// cone, the active-set solve ([`active_set`]) from it, which takes the cone's exact step
@@ -554,7 +554,6 @@ struct Direct {
     x: DVector<f64>,
     s: Vec<f64>,
     jt: DMatrix<f64>,
-    v: DMatrix<f64>,
     active: active_set::ActiveSet,
     /// True when the last solve's solution is `x` (Clarabel was not run).
     used: bool,
@@ -568,7 +567,6 @@ impl Direct {
             x: DVector::zeros(data.shape.variables()),
             s: vec![0.0; data.shape.rows()],
             jt: DMatrix::zeros(nw, 3),
-            v: DMatrix::zeros(nw, 3),
             active: active_set::ActiveSet::new(data),
             used: false,
         }
@@ -599,16 +597,9 @@ impl Direct {
             self.used = true;
             return true;
         }
-        let cone = match data.shape.soc_rows() {
-            0 => None,
-            _ => match self.cone(data) {
-                Some(cone) => Some(cone),
-                None => return false,
-            },
-        };
+        let cone = (data.shape.soc_rows() > 0).then(|| self.cone(data));
         let cone = cone.map(|(d, radius, slack_cost)| active_set::Cone {
             jt: &self.jt,
-            v: &self.v,
             d,
             radius,
             slack_cost,
@@ -629,9 +620,8 @@ impl Direct {
         ok && w.iter().all(|v| v.is_finite())
     }
 
-    /// The cone's `Jᵀ` and `V = L⁻¹ Jᵀ` into their buffers; `(d, Γ, ρ for a soft cone)`, or
-    /// `None` on a non-finite `V`.
-    fn cone(&mut self, data: &QpData) -> Option<(nalgebra::Vector3<f64>, f64, Option<f64>)> {
+    /// The cone's `Jᵀ` into its buffer; `(d, Γ, ρ for a soft cone)`.
+    fn cone(&mut self, data: &QpData) -> (nalgebra::Vector3<f64>, f64, Option<f64>) {
         let nw = 2 * data.shape.n;
         let soc0 = data.shape.nonneg_rows();
         for r in 0..3 {
@@ -639,13 +629,9 @@ impl Direct {
                 self.jt[(col, r)] = -data.a_nz[data.a_soc_tail[col] + r];
             }
         }
-        self.v.copy_from(&self.jt);
-        if !self.factor.solve_lower_triangular_mut(&mut self.v) {
-            return None;
-        }
         let d = nalgebra::Vector3::from_fn(|r, _| data.b[soc0 + 1 + r]);
         let soft = (data.shape.terminal == TerminalMode::Soft).then(|| data.q[nw]);
-        Some((d, data.b[soc0], soft))
+        (d, data.b[soc0], soft)
     }
 
     /// `s_c = b − A x` over `A`'s fixed pattern; true when it lies in every cone (the second-order

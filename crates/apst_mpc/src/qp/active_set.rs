@@ -28,10 +28,10 @@ const MAX_CHANGES: usize = 60;
 
 /// With the cone, a plan that saturates over the horizon (tens of changes, each with the
 /// cone's step on the active rows' null space) costs the active set about as much as the
-/// interior-point method, and its attempts that fail cost both: where `w₀` violates more rows than one in this many decision
-/// variables (at least [`CONE_MIN_START`]), the solve is left to Clarabel at once, and it is
-/// given up after more than one change in [`CONE_CHANGES_DIVISOR`] variables (at least
-/// [`MAX_CHANGES`] / 6). Measured over `kmpc experiment paper` (docs/benchmarks.md, "The cone
+/// interior-point method, and its attempts that fail cost both: where `w₀` violates more rows
+/// than one in this many decision variables (at least [`CONE_MIN_START`]), the solve is left
+/// to Clarabel at once, and it is given up after more than one change in
+/// [`CONE_CHANGES_DIVISOR`] variables (at least [`MAX_CHANGES`] / 6). Measured over `kmpc experiment paper` (docs/benchmarks.md, "The cone
 /// and the bounds together").
 const CONE_START_DIVISOR: usize = 10;
 /// See [`CONE_START_DIVISOR`].
@@ -43,11 +43,10 @@ const CONE_CHANGES_DIVISOR: usize = 2;
 /// rounding).
 pub(super) const VIOLATION: f64 = 1e-9;
 
-/// The terminal cone for [`ActiveSet::solve`]: `Jᵀ` (`2N × 3`), `V = L⁻¹ Jᵀ`, `d`, `Γ`, and
-/// the slack's cost `ρ` where it is soft.
+/// The terminal cone for [`ActiveSet::solve`]: `Jᵀ` (`2N × 3`), `d`, `Γ`, and the slack's
+/// cost `ρ` where it is soft.
 pub(super) struct Cone<'a> {
     pub jt: &'a DMatrix<f64>,
-    pub v: &'a DMatrix<f64>,
     pub d: Vector3<f64>,
     pub radius: f64,
     pub slack_cost: Option<f64>,
@@ -150,8 +149,10 @@ impl ActiveSet {
     ) -> bool {
         let nw = 2 * data.shape.n;
         self.cone_on = false;
-        if let Some(cone) = cone {
-            self.set_cone(cone, x);
+        if let Some(cone) = cone
+            && !self.set_cone(l, cone, x)
+        {
+            return false;
         }
         self.start(data, l, x);
         let max_changes = match cone {
@@ -240,16 +241,21 @@ impl ActiveSet {
         worst
     }
 
-    /// The cone's `V`, `K₀ = Vᵀ V` and `r₀ = J w₀ + d` for a solve from `w₀` in `x`.
-    fn set_cone(&mut self, cone: &Cone<'_>, x: &DVector<f64>) {
+    /// The cone's `V = L⁻¹ Jᵀ`, `K₀ = Vᵀ V` and `r₀ = J w₀ + d` for a solve from `w₀` in `x`;
+    /// false where `L` has a zero diagonal.
+    fn set_cone(&mut self, l: &DMatrix<f64>, cone: &Cone<'_>, x: &DVector<f64>) -> bool {
         let nw = self.w0.len();
         self.cone_on = true;
-        self.v.copy_from(cone.v);
+        self.v.copy_from(cone.jt);
+        if !l.solve_lower_triangular_mut(&mut self.v) {
+            return false;
+        }
         self.k0 = Matrix3::from_fn(|r, c| self.v.column(r).dot(&self.v.column(c)));
         self.r0 = cone.d;
         for c in 0..3 {
             self.r0[c] += cone.jt.column(c).dot(&x.rows(0, nw));
         }
+        true
     }
 
     /// `x[..2N] = w₀ − L⁻ᵀ (Y μ + λ V r(λ))`: the minimizer with the active rows as
